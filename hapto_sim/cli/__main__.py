@@ -1,0 +1,3 @@
+from hapto_sim.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,199 @@
+"""``hapto-sim rig``: the thesis' 1-DOF bilateral rig under one of its three controllers."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+import numpy as np
+
+from hapto_sim.control import CONTROLLERS, gains_from_overrides, linear_stability, make_controller
+from hapto_sim.control.bilateral import FORCE_MODE_INITIAL_STATE_5_40, force_state_to_plant
+from hapto_sim.exceptions import InvalidInput, UnstableGains
+from hapto_sim.hydraulics import FrictionParams
+from hapto_sim.rig.experiment import RECORDED, MeasurementOptions, RigResult, run_rig
+from hapto_sim.rig.inputs import INPUT_KINDS, OperatorInput
+from hapto_sim.rig.params import RigParams
+from hapto_sim.rig.sim import RIG_FRICTION, STATE_NAMES, RigConfig
+
+DESCRIPTION = """\
+Simulate the thesis' 1-DOF bilateral test rig (Fig. 3.5): a servovalve-controlled cylinder
+pushing a spring, a haptic master and the operator's arm, under one of the three Lyapunov
+controllers of Chapter 5, at a 1 kHz control rate in MuJoCo with the hydraulic actuator model.
+
+Before running, the stability conditions of the controller are evaluated with the gains and
+plant given, and the closed loop is linearised at its equilibrium on both sides of x_sp = 0.
+A failing condition is a warning; a locally unstable equilibrium is refused (exit 2) unless
+--allow-unstable is given.
+"""
+
+EPILOG = """\
+defaults per controller:
+  force     k_s = 125e3 N/m in contact, gains k_p, K_ps, alpha, K_fs;
+            x0 from (5.40) for the step input (Fig. 5.1), else 0 (Figs. 5.2, 5.3)
+  free      k_s = 0 (free motion), x0 = 0, gains K_p1..K_p4
+  combined  k_s = 125e3 N/m in contact, x0 = 0, gains K_p1..K_p4
+
+examples:
+  hapto-sim rig --controller force --input sine --plot force_sine.png
+  hapto-sim rig --controller combined --ks 0 --json
+  hapto-sim rig --controller combined --contact-at 0.02 --ks 180e3 --ps 6.9e6 --plot c.png
+  hapto-sim rig --controller free --gain K_p3=80 --allow-unstable
+"""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "rig",
+        help="run the 1-DOF bilateral rig under a Chapter 5 controller",
+        description=DESCRIPTION,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--controller", required=True, choices=list(CONTROLLERS), help="control law")
+    p.add_argument(
+        "--input", default="step", choices=INPUT_KINDS,
+        help="operator force F_h(t): step holds fh; ramp rises to fh over 2 s; "
+        "sine is fh(1-cos 2 pi f t)/2 (default: step)",
+    )  # fmt: skip
+    p.add_argument("--fh", type=float, default=0.4, help="operator force amplitude [N] (0.4)")
+    p.add_argument("--freq", type=float, default=0.13, help="sine frequency [Hz] (0.13)")
+    p.add_argument("--ks", type=float, default=None, help="environment stiffness k_s [N/m]")
+    p.add_argument(
+        "--contact-at", type=float, default=None, metavar="M",
+        help="free motion until x_s = M [m], then the spring; default: in contact throughout",
+    )  # fmt: skip
+    p.add_argument("--ps", type=float, default=17.2e6, help="supply pressure P_s [Pa] (17.2e6)")
+    p.add_argument(
+        "--gain", action="append", default=[], metavar="NAME=VALUE",
+        help="override a gain, e.g. --gain k_p=27.6e-11 (repeatable)",
+    )  # fmt: skip
+    p.add_argument(
+        "--x0", default=None, metavar="xs,xs_dot,PL,xsp,xm,xm_dot",
+        help="initial plant state (3.12) in SI units",
+    )  # fmt: skip
+    p.add_argument("--duration", type=float, default=10.0, help="simulated time [s] (10)")
+    p.add_argument("--friction", action="store_true", help="Tustin friction F_S=1000, F_C=500 N")
+    p.add_argument("--estimate-fh", action="store_true", help="F_h estimated from x_m, (5.13)")
+    p.add_argument("--regress-velocity", action="store_true", help="20-point regression on x_s")
+    p.add_argument("--estimate-ks", action="store_true", help="k_s estimated online as F_l/x_s")
+    p.add_argument("--out", default=None, metavar="run.npz", help="write the recorded arrays")
+    p.add_argument("--plot", default=None, metavar="fig.png", help="write a Fig. 5.2-style plot")
+    p.add_argument("--json", action="store_true", help="print one JSON object to stdout")
+    p.add_argument(
+        "--allow-unstable", action="store_true",
+        help="run even if the linearised equilibrium is unstable",
+    )  # fmt: skip
+    p.set_defaults(func=run)
+
+
+def parse_state(text: str) -> tuple[float, ...]:
+    """Parse ``--x0``: six comma-separated finite numbers."""
+    parts = [s.strip() for s in text.split(",")]
+    if len(parts) != 6:
+        raise InvalidInput(
+            f"--x0 needs 6 comma-separated values {','.join(STATE_NAMES)}, got {len(parts)}"
+        )
+    try:
+        values = tuple(float(s) for s in parts)
+    except ValueError:
+        raise InvalidInput(f"--x0: cannot parse {text!r} as numbers") from None
+    if not all(math.isfinite(v) for v in values):
+        raise InvalidInput(f"--x0 values must be finite, got {text!r}")
+    return values
+
+
+def _finite(name: str, value: float) -> float:
+    if not math.isfinite(value):
+        raise InvalidInput(f"{name} must be finite, got {value}")
+    return value
+
+
+def run(args: argparse.Namespace) -> int:
+    name = args.controller
+    ks = _finite("--ks", args.ks) if args.ks is not None else (0.0 if name == "free" else 125e3)
+    params = RigParams(supply_pressure=_finite("--ps", args.ps), env_stiffness=ks)
+    gains = gains_from_overrides(name, args.gain)
+    controller = make_controller(name, gains, params)
+    config = RigConfig(
+        params=params,
+        contact_at=args.contact_at,
+        friction=RIG_FRICTION if args.friction else FrictionParams(),
+    )
+    operator_input = OperatorInput(args.input, _finite("--fh", args.fh), args.freq)
+    if args.x0 is not None:
+        x0 = parse_state(args.x0)
+    elif name == "force" and args.input == "step":
+        x0 = tuple(force_state_to_plant(FORCE_MODE_INITIAL_STATE_5_40, controller.gains.K_ps))
+    else:
+        x0 = (0.0,) * 6
+
+    stability = linear_stability(controller, operator_input.fh, ks)
+    if not stability.stable:
+        msg = (
+            f"the gains give a locally unstable equilibrium (largest real eigenvalue "
+            f"{stability.max_real_eigenvalue:.4g} 1/s)"
+        )
+        if not args.allow_unstable:
+            raise UnstableGains(msg + "; pass --allow-unstable to run anyway")
+        print(f"warning: {msg}", file=sys.stderr)
+
+    show_progress = not args.json and sys.stderr.isatty() and args.duration > 30
+    progress = (
+        (lambda f: print(f"\r  {100 * f:5.1f} %", end="", file=sys.stderr))
+        if show_progress
+        else None
+    )
+    result = run_rig(
+        controller,
+        config,
+        operator_input,
+        duration=args.duration,
+        x0=x0,
+        measurement=MeasurementOptions(args.estimate_fh, args.regress_velocity, args.estimate_ks),
+        progress=progress,
+    )
+    if show_progress:
+        print(file=sys.stderr)
+    for c in result.conditions:
+        if not c.holds:
+            print(f"warning: stability condition {c.name} fails: {c.detail}", file=sys.stderr)
+    if args.out:
+        np.savez(args.out, **{k: result.arrays[k] for k in RECORDED})
+    if args.plot:
+        from hapto_sim.rig.plot import plot_rig
+
+        plot_rig(result, args.plot)
+    summary = result.summary()
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        _print_report(result, summary, args)
+    return 0
+
+
+def _print_report(result: RigResult, s: dict, args: argparse.Namespace) -> None:
+    fs, eq = s["final_state"], s["equilibrium"]
+    print(f"controller  {s['controller']}   gains {s['gains']}")
+    print(f"{'state':8} {'final':>14} {'equilibrium':>14}")
+    for k in STATE_NAMES:
+        print(f"{k:8} {fs[k]:14.6g} {eq[k]:14.6g}")
+    print(f"max |K_ps x_m - x_s| after 1 s   {1e3 * s['max_abs_position_error']:.4g} mm")
+    if s["max_abs_force_error"] is not None:
+        print(f"max | |F_m| - K_fs F_l | after 1 s {s['max_abs_force_error']:.4g} N")
+    print(f"Lyapunov function: largest increase {s['lyapunov_max_increase']:.4g}")
+    for note in s["lyapunov_notes"]:
+        print(f"  note: {note}")
+    for c in s["conditions"]:
+        print(f"  {'ok  ' if c['holds'] else 'FAIL'} {c['name']:<12} {c['detail']}")
+    ls = s["linear_stability"]
+    print(
+        f"linearised equilibrium: {'stable' if ls['stable'] else 'UNSTABLE'} "
+        f"(max Re λ = {ls['max_real_eigenvalue']:.4g} 1/s)"
+    )
+    print(f"real-time factor {s['realtime_factor']:.1f}x")
+    for flag, what in ((args.out, "arrays"), (args.plot, "plot")):
+        if flag:
+            print(f"wrote {what} to {flag}")

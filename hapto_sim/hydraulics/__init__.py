@@ -1,0 +1,24 @@
+"""Valve-controlled hydraulic actuators: pure physics (Chapter 3) and the MuJoCo adapter."""
+
+from hapto_sim.hydraulics.adapter import ACT_DIM, HydraulicActuators
+from hapto_sim.hydraulics.callbacks import compile_model, installed, suspended
+from hapto_sim.hydraulics.params import (
+    ActuatorParams,
+    FrictionParams,
+    SupplyParams,
+    ValveParams,
+    rig_cylinder,
+)
+
+__all__ = [
+    "ACT_DIM",
+    "ActuatorParams",
+    "FrictionParams",
+    "HydraulicActuators",
+    "SupplyParams",
+    "ValveParams",
+    "compile_model",
+    "installed",
+    "rig_cylinder",
+    "suspended",
+]

@@ -1,0 +1,263 @@
+"""Thin MuJoCo adapter: hydraulic actuator states in the actuators' activations.
+
+An MJCF hydraulic actuator is declared with this default class (models use exactly it)::
+
+    <default class="hydraulic">
+      <general dyntype="user" actdim="4" gaintype="fixed" gainprm="1" biastype="none"
+               ctrllimited="true" ctrlrange="-10 10" actearly="true"/>
+    </default>
+
+Its activation is ``[x_sp, P1, P2, F]`` (spool [m], chamber pressures [Pa], force [N] or [N·m]),
+its ctrl the valve voltage u [V], and its transmission (a joint, or a pin-to-pin tendon for a
+cylinder) gives the piston position and velocity. MuJoCo's actuator force is ``gain·act[3]``:
+the force lives in the activation, so no bias callback (one Python call per actuator per step)
+is needed.
+
+On the *last* hydraulic actuator's ``mjcb_act_dyn`` call (MuJoCo zeroes each actuator's
+``act_dot`` just before calling for it), :meth:`HydraulicActuators.act_dyn` advances every
+actuator of the model at once and writes ``act_dot = (state' − state)/dt``, where ``state'`` is
+one step of the scheme in :mod:`hapto_sim.hydraulics.step`. MuJoCo's explicit update
+``act += dt·act_dot`` then lands exactly on ``state'``, and with ``actearly`` the mechanics of
+the same step already feel the new force. This needs a single-stage integrator (``Euler``,
+``implicit`` or ``implicitfast``). Under ``RK4`` the actuators are instead given their true
+derivatives (3.11), (3.5), (3.6), and MuJoCo integrates them; the models must then set
+``actearly="false"`` (checked).
+
+Friction (3.9): the static force F_S becomes the friction loss of the actuator's joint or tendon
+(written into the model here), and the actuator adds the Stribeck relief while sliding
+(:mod:`hapto_sim.hydraulics.friction`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import mujoco
+import numpy as np
+
+from hapto_sim.exceptions import InvalidInput, SimulationDiverged
+from hapto_sim.hydraulics import callbacks
+from hapto_sim.hydraulics.cylinder import holding_pressures, piston_force, piston_position
+from hapto_sim.hydraulics.params import ActuatorParams
+from hapto_sim.hydraulics.step import actuator_derivatives, actuator_step, clamp_pressure
+
+#: Activation layout of a hydraulic actuator.
+ACT_SPOOL, ACT_P1, ACT_P2, ACT_FORCE = 0, 1, 2, 3
+ACT_DIM = 4
+
+_SINGLE_STAGE = {
+    int(mujoco.mjtIntegrator.mjINT_EULER),
+    int(mujoco.mjtIntegrator.mjINT_IMPLICIT),
+    int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST),
+}
+
+
+class HydraulicActuators:
+    """The hydraulic actuators of one ``MjModel``; registers itself with the callback registry.
+
+    Args:
+        model: The compiled model. Its friction losses are set from the parameters.
+        params: Actuator name → parameters, one entry for every hydraulic actuator to drive.
+            Actuators of the model not named here are left alone.
+
+    Raises:
+        InvalidInput: a name is not an actuator, or the actuator is not declared as above.
+    """
+
+    def __init__(self, model: mujoco.MjModel, params: Mapping[str, ActuatorParams]) -> None:
+        if not params:
+            raise InvalidInput("HydraulicActuators needs at least one actuator")
+        self.model = model
+        self.names: tuple[str, ...] = tuple(params)
+        self.params: tuple[ActuatorParams, ...] = tuple(params[n] for n in self.names)
+        ids, adrs = [], []
+        rk4 = model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
+        for name, p in zip(self.names, self.params, strict=True):
+            if not isinstance(p, ActuatorParams):
+                raise InvalidInput(f"actuator {name!r}: parameters must be ActuatorParams")
+            i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
+            if i < 0:
+                raise InvalidInput(f"model has no actuator named {name!r}")
+            if (
+                model.actuator_dyntype[i] != mujoco.mjtDyn.mjDYN_USER
+                or model.actuator_actnum[i] != ACT_DIM
+                or model.actuator_gaintype[i] != mujoco.mjtGain.mjGAIN_FIXED
+                or model.actuator_gainprm[i, 0] != 1.0
+                or model.actuator_biastype[i] != mujoco.mjtBias.mjBIAS_NONE
+            ):
+                raise InvalidInput(
+                    f"actuator {name!r} is not declared hydraulic (dyntype='user' actdim='4' "
+                    "gaintype='fixed' gainprm='1' biastype='none')"
+                )
+            if bool(model.actuator_actearly[i]) == rk4:
+                want = "false" if rk4 else "true"
+                raise InvalidInput(
+                    f"actuator {name!r}: actearly must be {want} with the "
+                    f"{'RK4' if rk4 else 'single-stage'} integrator"
+                )
+            ids.append(i)
+            adrs.append(int(model.actuator_actadr[i]))
+        self.actuator_ids: tuple[int, ...] = tuple(ids)
+        self.act_adrs: tuple[int, ...] = tuple(adrs)
+        self._last_id = max(ids)
+        self._apply_friction_loss()
+        callbacks.register(model, self)
+
+    # ----------------------------------------------------------------------------- set-up
+    def _apply_friction_loss(self) -> None:
+        """F_S → friction loss of the transmission's joint or tendon, made stiff.
+
+        MuJoCo's default soft-constraint parameters let a friction loss creep at several mm/s
+        against a hydraulic spring; a time constant of two steps and an impedance of 0.999
+        hold the piston to tens of µm below breakaway (tests/test_hydraulics_adapter.py).
+        """
+        m = self.model
+        solref = (2.0 * m.opt.timestep, 1.0)
+        solimp = (0.999, 0.9999, 0.001, 0.5, 2.0)
+        for name, i, p in zip(self.names, self.actuator_ids, self.params, strict=True):
+            if p.friction.static == 0.0:
+                continue
+            trn = int(m.actuator_trntype[i])
+            target = m.actuator_trnid[i, 0]
+            if trn in (int(mujoco.mjtTrn.mjTRN_JOINT), int(mujoco.mjtTrn.mjTRN_JOINTINPARENT)):
+                dof = m.jnt_dofadr[target]
+                m.dof_frictionloss[dof] = p.friction.static
+                m.dof_solref[dof] = solref
+                m.dof_solimp[dof] = solimp
+            elif trn == int(mujoco.mjtTrn.mjTRN_TENDON):
+                m.tendon_frictionloss[target] = p.friction.static
+                m.tendon_solref_fri[target] = solref
+                m.tendon_solimp_fri[target] = solimp
+            else:
+                raise InvalidInput(
+                    f"actuator {name!r}: friction needs a joint or tendon transmission"
+                )
+
+    def index(self, name: str) -> int:
+        """Position of actuator ``name`` in :attr:`names`."""
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise InvalidInput(f"no hydraulic actuator named {name!r}") from None
+
+    def set_state(
+        self, data: mujoco.MjData, name: str, *, spool: float = 0.0, p1: float, p2: float
+    ) -> None:
+        """Set one actuator's spool [m] and chamber pressures [Pa] (and its force to match)."""
+        k = self.index(name)
+        p = self.params[k]
+        a = self.act_adrs[k]
+        data.act[a + ACT_SPOOL] = spool
+        data.act[a + ACT_P1] = clamp_pressure(p1, p)
+        data.act[a + ACT_P2] = clamp_pressure(p2, p)
+        data.act[a + ACT_FORCE] = piston_force(data.act[a + ACT_P1], data.act[a + ACT_P2], p)
+
+    def set_forces(self, data: mujoco.MjData, forces: Mapping[str, float]) -> None:
+        """Closed valves holding the given actuator forces [N]: spool at null and the chamber
+        pressures of :func:`~hapto_sim.hydraulics.cylinder.holding_pressures`."""
+        for name, force in forces.items():
+            p1, p2 = holding_pressures(force, self.params[self.index(name)])
+            self.set_state(data, name, spool=0.0, p1=p1, p2=p2)
+
+    def hold_pose(self, data: mujoco.MjData) -> np.ndarray:
+        """Set every actuator to the pressures that hold the current pose at rest (valves closed).
+
+        Solves moment·f = gravity and passive generalised forces at zero velocity, in the least
+        squares sense over the hydraulic actuators. Returns the forces [N or N·m].
+        """
+        m = self.model
+        qvel = data.qvel.copy()
+        data.qvel[:] = 0.0
+        mujoco.mj_forward(m, data)
+        need = data.qfrc_bias - data.qfrc_passive
+        moment = np.zeros((m.nu, m.nv))
+        mujoco.mju_sparse2dense(
+            moment,
+            data.actuator_moment,
+            data.moment_rownnz,
+            data.moment_rowadr,
+            data.moment_colind,
+        )
+        forces, *_ = np.linalg.lstsq(moment[list(self.actuator_ids)].T, need, rcond=None)
+        self.set_forces(data, dict(zip(self.names, forces.tolist(), strict=True)))
+        data.qvel[:] = qvel
+        mujoco.mj_forward(m, data)
+        return forces
+
+    def reset(self, data: mujoco.MjData) -> None:
+        """Closed valves and zero force: P1 and P2 at (P_s + P_r)/2 for a symmetric actuator."""
+        self.set_forces(data, {name: 0.0 for name in self.names})
+
+    # ----------------------------------------------------------------------------- readings
+    def _column(self, data: mujoco.MjData, offset: int) -> np.ndarray:
+        return np.array([data.act[a + offset] for a in self.act_adrs])
+
+    def spool(self, data: mujoco.MjData) -> np.ndarray:
+        """Spool positions x_sp [m], one per actuator in :attr:`names` order."""
+        return self._column(data, ACT_SPOOL)
+
+    def pressures(self, data: mujoco.MjData) -> np.ndarray:
+        """Chamber pressures, shape (n, 2): P1, P2 [Pa] per actuator."""
+        return np.stack([self._column(data, ACT_P1), self._column(data, ACT_P2)], axis=1)
+
+    def load_pressures(self, data: mujoco.MjData) -> np.ndarray:
+        """P_L = P1 − P2 [Pa] per actuator."""
+        return self._column(data, ACT_P1) - self._column(data, ACT_P2)
+
+    def forces(self, data: mujoco.MjData) -> np.ndarray:
+        """Actuator forces [N] or torques [N·m] as MuJoCo applies them."""
+        return self._column(data, ACT_FORCE)
+
+    def piston_positions(self, data: mujoco.MjData) -> np.ndarray:
+        """Piston positions y in [0, stroke] [m] or [rad]."""
+        return np.array(
+            [
+                piston_position(data.actuator_length[i], p)
+                for i, p in zip(self.actuator_ids, self.params, strict=True)
+            ]
+        )
+
+    # ----------------------------------------------------------------------------- callback
+    def act_dyn(self, model: mujoco.MjModel, data: mujoco.MjData, actuator_id: int) -> None:
+        """Registry entry point; does the work on the last hydraulic actuator's call."""
+        if actuator_id != self._last_id:
+            return
+        act = data.act.tolist()
+        ctrl = data.ctrl.tolist()
+        length = data.actuator_length.tolist()
+        velocity = data.actuator_velocity.tolist()
+        act_dot = data.act_dot
+        dt = model.opt.timestep
+        single_stage = model.opt.integrator in _SINGLE_STAGE
+        for i, a, p in zip(self.actuator_ids, self.act_adrs, self.params, strict=True):
+            x_sp, p1, p2, force = act[a], act[a + 1], act[a + 2], act[a + 3]
+            v = velocity[i]
+            if not math.isfinite(length[i] + v + x_sp + p1 + p2):
+                self._diverged(data, i, f"length={length[i]}, velocity={v}, act={act[a : a + 4]}")
+            y = piston_position(length[i], p)
+            if single_stage:
+                x_n, p1_n, p2_n, f_n = actuator_step(x_sp, p1, p2, ctrl[i], y, v, dt, p)
+                d0 = (x_n - x_sp) / dt
+                d1 = (p1_n - p1) / dt
+                d2 = (p2_n - p2) / dt
+                d3 = (f_n - force) / dt
+            else:
+                d0, d1, d2 = actuator_derivatives(x_sp, p1, p2, ctrl[i], y, v, p)
+                d3 = p.area_a * d1 - p.area_b * d2
+            if not math.isfinite(d0 + d1 + d2 + d3):
+                self._diverged(data, i, f"x_sp={x_sp}, P1={p1}, P2={p2}, velocity={v}")
+            act_dot[a] = d0
+            act_dot[a + 1] = d1
+            act_dot[a + 2] = d2
+            act_dot[a + 3] = d3
+
+    def _diverged(self, data: mujoco.MjData, actuator_id: int, detail: str) -> None:
+        name = self.names[self.actuator_ids.index(actuator_id)]
+        raise SimulationDiverged(
+            f"hydraulic actuator {name!r}: non-finite state at t = {data.time:.6g} s ({detail})"
+        )
+
+    def close(self) -> None:
+        """Unregister from the callback registry."""
+        callbacks.unregister(self.model)

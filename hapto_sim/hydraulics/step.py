@@ -1,0 +1,100 @@
+"""Time integration of one hydraulic actuator: derivatives, and the semi-implicit step we use.
+
+The state of one actuator is (x_sp, P1, P2): spool position (3.11) and chamber pressures
+(3.5)/(3.6). The mechanics (piston position and velocity) belong to MuJoCo.
+
+Scheme (see docs/hydraulics.md for the measurements behind the choice). Over one time step of
+length dt, with the valve input u and the piston velocity ẏ at the start of the step held:
+
+1. the spool follows the exact solution of the linear lag (3.11), then is clamped to its travel;
+2. each chamber pressure takes one linearly-implicit (Rosenbrock-Euler) step of (3.5)/(3.6),
+   P' = P + dt·f(P)/(1 − dt·∂f/∂P), with the flow evaluated at the mid-step spool position.
+   ∂f/∂P ≤ 0 always (more pressure, less inflow), so the step is never larger than an explicit
+   Euler step, and it settles on the chamber's flow balance instead of overshooting it when the
+   orifice is stiff;
+3. the pressures are clamped to the supply's bounds [p_min, p_max].
+
+MuJoCo then applies the force of the *new* pressures to the mechanics of the same step
+(``actearly``), which makes the pressure–velocity coupling symplectic-Euler: stable for the
+hydraulic spring–mass resonance whenever ω_h·dt < 2.
+"""
+
+from __future__ import annotations
+
+from hapto_sim.hydraulics.cylinder import chamber_volumes, pressure_derivatives, piston_force
+from hapto_sim.hydraulics.friction import stribeck_relief
+from hapto_sim.hydraulics.params import ActuatorParams
+from hapto_sim.hydraulics.valve import (
+    chamber_pressure_drops,
+    orifice_root_slope,
+    port_opening,
+    spool_derivative,
+    spool_step,
+    valve_flows,
+)
+
+
+def clamp_pressure(p: float, act: ActuatorParams) -> float:
+    """Clamp a chamber pressure to [p_min, p_max] of the supply [Pa]; NaN maps to p_min."""
+    lo, hi = act.supply.p_min, act.supply.p_max
+    if not p >= lo:  # also catches NaN
+        return lo
+    return hi if p > hi else p
+
+
+def actuator_derivatives(
+    x_sp: float, p1: float, p2: float, u: float, y: float, velocity: float, act: ActuatorParams
+) -> tuple[float, float, float]:
+    """(ẋ_sp, Ṗ1, Ṗ2) of (3.11), (3.5), (3.6) with the flows (3.2), (3.3)."""
+    q1, q2 = valve_flows(x_sp, p1, p2, act.supply, act.valve)
+    dp1, dp2 = pressure_derivatives(q1, q2, y, velocity, act)
+    return spool_derivative(x_sp, u, act.valve), dp1, dp2
+
+
+def actuator_force(p1: float, p2: float, velocity: float, act: ActuatorParams) -> float:
+    """Force the actuator applies through its transmission [N] or [N·m]: A1·P1 − A2·P2 plus the
+    Stribeck relief of the friction-loss constraint (see :mod:`hapto_sim.hydraulics.friction`)."""
+    return piston_force(p1, p2, act) + stribeck_relief(velocity, act.friction)
+
+
+def actuator_step(
+    x_sp: float,
+    p1: float,
+    p2: float,
+    u: float,
+    y: float,
+    velocity: float,
+    dt: float,
+    act: ActuatorParams,
+) -> tuple[float, float, float, float]:
+    """Advance one actuator by ``dt`` [s]; returns (x_sp', P1', P2', force').
+
+    Args:
+        x_sp: Spool position [m].
+        p1: Chamber 1 pressure [Pa].
+        p2: Chamber 2 pressure [Pa].
+        u: Valve voltage [V] (saturated here).
+        y: Piston position [m] (or [rad]), 0 at full retraction.
+        velocity: Piston velocity ẏ [m/s] (or [rad/s]).
+        dt: Time step [s].
+        act: Actuator parameters.
+    """
+    x_new = spool_step(x_sp, u, dt, act.valve)
+    x_mid = 0.5 * (x_sp + x_new)
+    q1, q2 = valve_flows(x_mid, p1, p2, act.supply, act.valve)
+    v1, v2 = chamber_volumes(y, act)
+    beta = act.bulk_modulus
+    f1 = beta / v1 * (q1 - act.area_a * velocity)
+    f2 = beta / v2 * (-q2 + act.area_b * velocity)
+    # ∂Q1/∂P1 and −∂Q2/∂P2, both ≤ 0: the orifice slope times K_v·w·|x|.
+    x_open = port_opening(x_mid, act.valve)
+    if x_open != 0.0:
+        dp1, dp2 = chamber_pressure_drops(x_open, p1, p2, act.supply)
+        kx = act.valve.flow_gain * act.valve.area_gradient * abs(x_open)
+        j1 = -beta / v1 * kx * orifice_root_slope(dp1)
+        j2 = -beta / v2 * kx * orifice_root_slope(dp2)
+    else:
+        j1 = j2 = 0.0
+    p1_new = clamp_pressure(p1 + dt * f1 / (1.0 - dt * j1), act)
+    p2_new = clamp_pressure(p2 + dt * f2 / (1.0 - dt * j2), act)
+    return x_new, p1_new, p2_new, actuator_force(p1_new, p2_new, velocity, act)

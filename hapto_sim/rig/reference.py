@@ -1,0 +1,96 @@
+"""An independent high-accuracy integration of the rig, for checking the MuJoCo simulation.
+
+The plant is the chamber-level model (3.1)–(3.8), (3.11) with the valve flows (3.2)/(3.3), the
+same equations and parameters the MuJoCo rig uses, but with the mechanics written out by hand
+and integrated by scipy's Radau (implicit, order 5) at tight tolerances; the control law is
+evaluated continuously instead of at 1 kHz. Frictionless: (3.9)'s stiction is a constraint, which
+an ODE solver does not handle.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from hapto_sim.hydraulics.cylinder import piston_acceleration, piston_position
+from hapto_sim.hydraulics.step import actuator_derivatives
+from hapto_sim.rig.sim import RigConfig
+
+#: A control law: (t, plant state (3.12), ẍ_s, F_l) → (u [V], F_m [N]).
+ControlLaw = Callable[[float, tuple[float, ...], float, float], tuple[float, float]]
+
+
+def environment_force(x_s: float, config: RigConfig) -> float:
+    """F_l [N] of (3.8), with the contact position of ``config``."""
+    k = config.params.env_stiffness
+    if config.contact_at is None:
+        return k * x_s
+    return k * (x_s - config.contact_at) if x_s > config.contact_at else 0.0
+
+
+def simulate_reference(
+    config: RigConfig,
+    law: ControlLaw,
+    operator_force: Callable[[float], float],
+    x0: tuple[float, ...],
+    duration: float,
+    *,
+    sample_times: np.ndarray | None = None,
+    rtol: float = 1e-9,
+    atol: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Integrate the closed loop; returns (t, states) with states of shape (len(t), 6) in the
+    layout of (3.12).
+
+    Args:
+        config: Rig parameters (friction is ignored).
+        law: The controller.
+        operator_force: F_h(t) [N].
+        x0: Initial plant state (3.12).
+        duration: Simulated time [s].
+        sample_times: Output times [s]; default every 1 ms.
+        rtol: Relative tolerance of Radau.
+        atol: Absolute tolerances; default scaled per state.
+    """
+    from scipy.integrate import solve_ivp
+
+    p = config.params
+    act = config.cylinder()
+    mid = p.supply_pressure + p.tank_pressure
+
+    def rhs(t: float, z: np.ndarray) -> list[float]:
+        xs, xs_dot, p1, p2, xsp, xm, xm_dot = z.tolist()
+        fl = environment_force(xs, config)
+        force = act.area_a * p1 - act.area_b * p2
+        xs_ddot = piston_acceleration(force, xs_dot, fl, 0.0, p.piston_mass, p.viscous_damping)
+        state = (xs, xs_dot, p1 - p2, xsp, xm, xm_dot)
+        u, f_m = law(t, state, xs_ddot, fl)
+        y = piston_position(xs, act)
+        dxsp, dp1, dp2 = actuator_derivatives(xsp, p1, p2, u, y, xs_dot, act)
+        f_h = operator_force(t)
+        xm_ddot = (f_h + f_m - p.master_damping * xm_dot - p.arm_stiffness * xm) / p.master_mass
+        return [xs_dot, xs_ddot, dp1, dp2, dxsp, xm_dot, xm_ddot]
+
+    xs, xs_dot, pl, xsp, xm, xm_dot = (float(v) for v in x0)
+    z0 = [xs, xs_dot, 0.5 * (mid + pl), 0.5 * (mid - pl), xsp, xm, xm_dot]
+    if sample_times is None:
+        sample_times = np.arange(0.0, duration + 5e-4, 1e-3)
+    if atol is None:
+        atol_arr = np.array([1e-9, 1e-8, 1.0, 1e-11, 1e-9, 1e-8, 1e-3])
+    else:
+        atol_arr = np.full(7, atol)
+    sol = solve_ivp(
+        rhs,
+        (0.0, float(sample_times[-1])),
+        z0,
+        method="Radau",
+        t_eval=sample_times,
+        rtol=rtol,
+        atol=atol_arr,
+    )
+    if not sol.success:
+        raise RuntimeError(f"reference integration failed: {sol.message}")
+    z = sol.y.T
+    states = np.column_stack([z[:, 0], z[:, 1], z[:, 2] - z[:, 3], z[:, 4], z[:, 5], z[:, 6]])
+    return sol.t, states
