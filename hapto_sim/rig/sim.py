@@ -112,6 +112,8 @@ class RigSim:
         self._fm = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_ACTUATOR, "master_force")
         self._fh = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_ACTUATOR, "operator_force")
         self._adr = self.hydraulics.act_adrs[0]
+        spring = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_TENDON, "environment_spring")
+        self._k_s = float(self.model.tendon_stiffness[spring])
         mujoco.mj_forward(self.model, self.data)
 
     @property
@@ -151,11 +153,27 @@ class RigSim:
         )
 
     def load_force(self) -> float:
-        """F_l [N], the environment spring's force on the rod (the rod-end force sensor)."""
-        return float(-self.data.qfrc_spring[0])
+        """F_l [N] at the current state: the environment spring's force on the rod (3.8), what
+        the rod-end force sensor reads. Computed from x_s, since MuJoCo's ``qfrc_spring`` after
+        a step still belongs to the state before it."""
+        x_s = float(self.data.qpos[0])
+        contact = self.config.contact_at
+        if contact is None:
+            return self._k_s * x_s
+        return self._k_s * (x_s - contact) if x_s > contact else 0.0
 
     def slave_acceleration(self) -> float:
-        """ẍ_s [m/s²] of the last step."""
+        """ẍ_s [m/s²] of the last step (the acceleration at the state before it)."""
+        return float(self.data.qacc[0])
+
+    def slave_acceleration_with(self, u: float) -> float:
+        """ẍ_s [m/s²] at the current state if the valve is driven with ``u`` [V] this step.
+
+        With ``actearly`` the piston already feels this step's pressure change, so the exact
+        acceleration depends on u; it does not depend on F_m or F_h. Costs one ``mj_forward``.
+        """
+        self.data.ctrl[self._valve] = u
+        mujoco.mj_forward(self.model, self.data)
         return float(self.data.qacc[0])
 
     def step(self, u: float, f_m: float, f_h: float) -> None:

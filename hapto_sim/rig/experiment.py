@@ -1,0 +1,336 @@
+"""Closed-loop runs of the bilateral rig: controller at 1 kHz, MuJoCo plant, full recording.
+
+This is what ``hapto-sim rig`` runs. One row is recorded per control step, with the arrays
+t, xs, xs_dot, PL, xsp, xm, xm_dot, u, Fm, Fh, Fl, V (V is the thesis' Lyapunov function of the
+controller, (5.17), (5.56) or (5.119), evaluated after the run).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from hapto_sim.control import (
+    BilateralController,
+    Condition,
+    LinearStability,
+    RigMeasurement,
+    conditions,
+    largest_increase,
+    linear_stability,
+    lyapunov,
+    lyapunov_definiteness,
+)
+from hapto_sim.control.bilateral import STATE_KEYS
+from hapto_sim.control.estimators import (
+    OperatorForceEstimator,
+    RegressionDifferentiator,
+    StiffnessEstimator,
+)
+from hapto_sim.exceptions import InvalidParameter, SimulationDiverged
+from hapto_sim.hydraulics import installed
+from hapto_sim.rig.inputs import OperatorInput
+from hapto_sim.rig.sim import RigConfig, RigSim
+
+RECORDED: tuple[str, ...] = (
+    "t", "xs", "xs_dot", "PL", "xsp", "xm", "xm_dot", "u", "Fm", "Fh", "Fl", "V",
+)  # fmt: skip
+
+#: Control period of the rig [s] (1 kHz, as the thesis' real-time controller).
+CONTROL_PERIOD = 1e-3
+
+#: Runs report errors after this settling time [s].
+SETTLING_TIME = 1.0
+
+
+@dataclass(frozen=True)
+class MeasurementOptions:
+    """Which signals the controller sees measured as in the experiments (Section 5.2.3.2);
+    exact simulation signals by default."""
+
+    estimate_fh: bool = False
+    """F_h estimated from x_m as in (5.13), instead of the true operator force."""
+    regress_velocity: bool = False
+    """ẋ_s and ẍ_s from a 20-point regression on x_s, instead of the simulation's."""
+    estimate_ks: bool = False
+    """k_s estimated online as F_l/x_s, instead of the nominal value."""
+
+
+@dataclass
+class RigResult:
+    """Everything one run produced."""
+
+    controller: BilateralController
+    config: RigConfig
+    operator_input: OperatorInput
+    measurement: MeasurementOptions
+    arrays: dict[str, np.ndarray]
+    equilibrium: dict[str, float]
+    conditions: list[Condition]
+    stability: LinearStability
+    realtime_factor: float
+    lyapunov_notes: list[str] = field(default_factory=list)
+
+    @property
+    def final_state(self) -> dict[str, float]:
+        return {k: float(self.arrays[k][-1]) for k in STATE_KEYS}
+
+    def _after_settling(self) -> np.ndarray:
+        return self.arrays["t"] >= SETTLING_TIME
+
+    @property
+    def position_scale(self) -> float:
+        """K_ps of the force mode; 1 for the displacement modes."""
+        return float(getattr(self.controller.gains, "K_ps", 1.0))
+
+    @property
+    def position_error(self) -> np.ndarray:
+        """K_ps·x_m − x_s [m]."""
+        return self.position_scale * self.arrays["xm"] - self.arrays["xs"]
+
+    @property
+    def force_error(self) -> np.ndarray | None:
+        """|F_m| − K_fs·F_l [N] (force mode only): the master force's magnitude against the
+        scaled interaction force (F_m opposes the hand, so its sign is negative)."""
+        k_fs = getattr(self.controller.gains, "K_fs", None)
+        if k_fs is None:
+            return None
+        return np.abs(self.arrays["Fm"]) - k_fs * self.arrays["Fl"]
+
+    def summary(self) -> dict[str, object]:
+        """The ``--json`` object of ``hapto-sim rig``."""
+        after = self._after_settling()
+        fe = self.force_error
+        inc = largest_increase(self.arrays["V"].tolist())
+        return {
+            "controller": self.controller.name,
+            "gains": _gain_dict(self.controller.gains),
+            "input": {
+                "kind": self.operator_input.kind,
+                "fh": self.operator_input.fh,
+                "freq": self.operator_input.freq,
+            },
+            "plant": {
+                "ks": self.config.params.env_stiffness,
+                "contact_at": self.config.contact_at,
+                "ps": self.config.params.supply_pressure,
+            },
+            "final_state": self.final_state,
+            "equilibrium": self.equilibrium,
+            "max_abs_position_error": float(np.max(np.abs(self.position_error[after]), initial=0)),
+            "max_abs_force_error": None
+            if fe is None
+            else float(np.max(np.abs(fe[after]), initial=0.0)),
+            "lyapunov_max_increase": inc.max_increase,
+            "lyapunov_max_relative_increase": inc.relative,
+            "lyapunov_notes": self.lyapunov_notes,
+            "conditions": [
+                {
+                    "name": c.name,
+                    "holds": c.holds,
+                    "value": c.value,
+                    "bound": c.bound,
+                    "detail": c.detail,
+                }
+                for c in self.conditions
+            ],
+            "linear_stability": {
+                "stable": self.stability.stable,
+                "max_real_eigenvalue": self.stability.max_real_eigenvalue,
+            },
+            "realtime_factor": self.realtime_factor,
+        }
+
+
+def _gain_dict(gains: object) -> dict[str, float]:
+    return {k: float(v) for k, v in vars(gains).items()}
+
+
+def _environment_force(x_s: float, config: RigConfig) -> float:
+    k = config.params.env_stiffness
+    if config.contact_at is None:
+        return k * x_s
+    return k * (x_s - config.contact_at) if x_s > config.contact_at else 0.0
+
+
+def static_equilibrium(
+    controller: BilateralController, f_h: float, config: RigConfig
+) -> dict[str, float]:
+    """Equilibrium of the closed loop for a constant F_h [N].
+
+    With the spring in contact throughout this is the thesis' closed form ((5.13), (5.52),
+    (5.112)–(5.115)). With a contact point the spring force is k_s·(x_s − c)⁺, which the
+    closed forms do not cover; the rest conditions u = 0, A·P_L = F_l(x_s),
+    k_h·x_m = F_h + F_m are then solved numerically (ẋ = 0, x_sp = 0).
+    """
+    k_s = config.params.env_stiffness
+    if config.contact_at is None:
+        return controller.equilibrium(f_h, k_s)
+    from scipy.optimize import root
+
+    p = controller.params
+    guess = controller.equilibrium(f_h, 0.0 if controller.name != "force" else k_s)
+    scale = np.array([1e-2, 1e-2, 1e6])
+
+    def residual(z: np.ndarray) -> list[float]:
+        xs, xm, pl = (z * scale).tolist()
+        fl = _environment_force(xs, config)
+        meas = RigMeasurement(0.0, xs, 0.0, 0.0, pl, 0.0, xm, 0.0, f_h, fl, k_s)
+        u, f_m = controller.law(meas)
+        return [u, (p.piston_area * pl - fl) / 1e3, p.arm_stiffness * xm - f_h - f_m]
+
+    z0 = np.array([guess["xs"], guess["xm"], guess["PL"]]) / scale
+    sol = root(residual, z0, method="hybr", tol=1e-14)
+    xs, xm, pl = (sol.x * scale).tolist()
+    return {"xs": xs, "xs_dot": 0.0, "PL": pl, "xsp": 0.0, "xm": xm, "xm_dot": 0.0}
+
+
+def run_rig(
+    controller: BilateralController,
+    config: RigConfig,
+    operator_input: OperatorInput,
+    *,
+    duration: float = 10.0,
+    x0: tuple[float, ...] | None = None,
+    measurement: MeasurementOptions = MeasurementOptions(),
+    progress: Callable[[float], None] | None = None,
+) -> RigResult:
+    """Run the closed loop for ``duration`` [s] from the plant state ``x0`` (3.12).
+
+    Args:
+        controller: The bilateral controller (its params must be the plant's).
+        config: The rig.
+        operator_input: F_h(t).
+        duration: Simulated time [s].
+        x0: Initial plant state (3.12); default all zero.
+        measurement: Which signals are measured as in the experiments.
+        progress: Called with the fraction done, about every simulated second.
+
+    Raises:
+        SimulationDiverged: the plant produced a non-finite state.
+    """
+    if not (math.isfinite(duration) and 0.0 < duration <= 3600.0):
+        raise InvalidParameter(f"duration must be in (0, 3600] s, got {duration}")
+    sim = RigSim(config)
+    try:
+        sim.set_state(x0 if x0 is not None else (0.0,) * 6)
+        steps_per_control = max(1, round(CONTROL_PERIOD / sim.timestep))
+        dt = steps_per_control * sim.timestep
+        n = int(round(duration / dt)) + 1
+        fh_of_t = operator_input.function()
+        k_nominal = config.params.env_stiffness
+        fh_est = _operator_force_estimator(controller) if measurement.estimate_fh else None
+        diff = RegressionDifferentiator(20, dt) if measurement.regress_velocity else None
+        ks_est = (
+            StiffnessEstimator(k_nominal, contact_position=config.contact_at or 0.0)
+            if measurement.estimate_ks
+            else None
+        )
+        law = controller.control
+        exact_acceleration = controller.name == "force" and diff is None
+        rows: list[tuple[float, ...]] = []
+        append = rows.append
+        every = max(1, int(round(1.0 / dt)))
+        wall0 = time.perf_counter()
+        with installed():
+            for k in range(n):
+                t = k * dt
+                xs, xs_dot, pl, xsp, xm, xm_dot = sim.state()
+                f_l = sim.load_force()
+                f_h = fh_of_t(t)
+                xs_ddot = sim.slave_acceleration()
+                if diff is not None:
+                    xs_dot_m, xs_ddot = diff.update(xs)
+                else:
+                    xs_dot_m = xs_dot
+                f_h_m = fh_est(xm) if fh_est is not None else f_h
+                k_s = ks_est.update(f_l, xs) if ks_est is not None else k_nominal
+                meas = RigMeasurement(
+                    t, xs, xs_dot_m, xs_ddot, pl, xsp, xm, xm_dot, f_h_m, f_l, k_s
+                )
+                u, f_m = law(meas)
+                if exact_acceleration:
+                    # The law's u does not use ẍ_s; F_m does, and must see this step's ẍ_s.
+                    meas = replace(meas, xs_ddot=sim.slave_acceleration_with(u))
+                    u, f_m = law(meas)
+                append((t, xs, xs_dot, pl, xsp, xm, xm_dot, u, f_m, f_h, f_l))
+                if not (math.isfinite(xs) and math.isfinite(pl) and math.isfinite(u + f_m)):
+                    raise SimulationDiverged(
+                        f"rig state became non-finite at t = {t:.4f} s "
+                        f"(xs={xs}, PL={pl}, u={u}, Fm={f_m})"
+                    )
+                if k < n - 1:
+                    for _ in range(steps_per_control):
+                        sim.step(u, f_m, f_h)
+                if progress is not None and k % every == 0:
+                    progress(k / (n - 1))
+        wall = time.perf_counter() - wall0
+    finally:
+        sim.close()
+    data = np.array(rows)
+    arrays = {name: data[:, i].copy() for i, name in enumerate(RECORDED[:-1])}
+    arrays["V"], notes = _lyapunov_along(controller, config, arrays, operator_input.constant)
+    f_final = fh_of_t((n - 1) * dt)
+    return RigResult(
+        controller=controller,
+        config=config,
+        operator_input=operator_input,
+        measurement=measurement,
+        arrays=arrays,
+        equilibrium=static_equilibrium(controller, f_final, config),
+        conditions=conditions(controller, k_nominal),
+        stability=linear_stability(controller, f_final, k_nominal),
+        realtime_factor=(n - 1) * dt / wall if wall > 0 else math.inf,
+        lyapunov_notes=notes,
+    )
+
+
+def _operator_force_estimator(controller: BilateralController) -> OperatorForceEstimator:
+    """F_h from x_m at steady state: (5.13) α·k_h·K_ps·x_m in force mode; in the displacement
+    modes k_h·x_m, from the free-motion equilibrium (5.52) x_m = F_h/k_h."""
+    if controller.name == "force":
+        return OperatorForceEstimator.for_force_mode(controller.gains, controller.params)
+    return OperatorForceEstimator(controller.params.arm_stiffness)
+
+
+def _lyapunov_along(
+    controller: BilateralController,
+    config: RigConfig,
+    arrays: dict[str, np.ndarray],
+    constant_input: bool,
+) -> tuple[np.ndarray, list[str]]:
+    """The thesis' V along the run, about the equilibrium of the current F_h, and plain notes
+    on where it is not a valid Lyapunov function of this run."""
+    k_s = config.params.env_stiffness
+    states = np.column_stack([arrays[k] for k in STATE_KEYS])
+    values = np.array(
+        [lyapunov(controller, row.tolist(), fh, k_s) for row, fh in zip(states, arrays["Fh"])]
+    )
+    notes: list[str] = []
+    label = {"force": "(5.17)", "free": "(5.56)", "combined": "(5.119)"}[controller.name]
+    definite = lyapunov_definiteness(controller, k_s)
+    if not definite.positive_definite:
+        notes.append(
+            f"{label} is not positive definite for these gains (smallest eigenvalue of its "
+            f"scaled quadratic form {definite.min_eigenvalue:.3g})"
+        )
+    if config.contact_at is not None:
+        notes.append(
+            f"{label} assumes F_l = k_s·x_s; with contact at {config.contact_at} m the plant "
+            "differs, so V is only indicative"
+        )
+    if controller.name == "free" and k_s != 0.0:
+        notes.append("(5.56) is derived for free motion (k_s = 0); this plant has k_s > 0")
+    if not constant_input:
+        notes.append("F_h varies: V is taken about the equilibrium of the current F_h")
+    inc = largest_increase(values.tolist())
+    if inc.max_increase > 0.0:
+        notes.append(
+            f"{label} increased along this run by up to {inc.max_increase:.3g} "
+            f"({inc.relative:.3g} of its largest value)"
+        )
+    return values, notes
