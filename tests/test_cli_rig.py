@@ -46,7 +46,7 @@ def test_displacement_modes_report_no_force_error(capsys: pytest.CaptureFixture[
 def test_failing_condition_warns_by_name(capsys: pytest.CaptureFixture[str]) -> None:
     """The thesis' own combined-mode gains violate (5.137); the run goes on with a warning."""
     s = _json(capsys, "--controller", "combined", "--duration", "1")
-    err = capsys.readouterr().err
+    assert "warning: stability condition (5.137) fails" in capsys.readouterr().err
     failing = {c["name"] for c in s["conditions"] if not c["holds"]}
     assert failing == {"(5.137)"}
     cond = next(c for c in s["conditions"] if c["name"] == "(5.137)")

@@ -89,7 +89,8 @@ class ValveParams:
     max_spool_travel: float | None = None
     """Spool travel limit [m]. Default k_sp·max_voltage (the steady spool at full input)."""
     overlap: float = 0.0
-    """Spool overlap (flow dead-band) [m]: no flow while |x_sp| ≤ overlap. 0 = critically centred."""
+    """Spool overlap (flow dead-band) [m]: no flow while |x_sp| ≤ overlap; 0 = critically
+    centred."""
 
     def __post_init__(self) -> None:
         _check_all_finite(self)

@@ -21,7 +21,7 @@ hydraulic spring–mass resonance whenever ω_h·dt < 2.
 
 from __future__ import annotations
 
-from hapto_sim.hydraulics.cylinder import chamber_volumes, pressure_derivatives, piston_force
+from hapto_sim.hydraulics.cylinder import chamber_volumes, piston_force, pressure_derivatives
 from hapto_sim.hydraulics.friction import stribeck_relief
 from hapto_sim.hydraulics.params import ActuatorParams
 from hapto_sim.hydraulics.valve import (

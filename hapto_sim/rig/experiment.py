@@ -308,7 +308,10 @@ def _lyapunov_along(
     k_s = config.params.env_stiffness
     states = np.column_stack([arrays[k] for k in STATE_KEYS])
     values = np.array(
-        [lyapunov(controller, row.tolist(), fh, k_s) for row, fh in zip(states, arrays["Fh"])]
+        [
+            lyapunov(controller, row.tolist(), fh, k_s)
+            for row, fh in zip(states, arrays["Fh"], strict=True)
+        ]
     )
     notes: list[str] = []
     label = {"force": "(5.17)", "free": "(5.56)", "combined": "(5.119)"}[controller.name]
