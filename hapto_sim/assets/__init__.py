@@ -1,0 +1,1 @@
+"""Reproducible asset generators (meshes written into ``models/``)."""

@@ -1,0 +1,321 @@
+"""Headless Chromium for browser tests: open a viser page, screenshot it, tell whether it is blank.
+
+Uses Debian's Chromium (``/usr/bin/chromium``, package ``chromium``) driven by Playwright's Python
+package; Playwright's own browser download is not used. Example::
+
+    require_browser()  # in a pytest test: skip, with the reason, if Chromium/Playwright is missing
+    with HeadlessBrowser(viewport=(640, 480)) as browser:
+        page = browser.open_viser(f"http://127.0.0.1:{server.get_port()}")
+        page.hide_overlays()  # GUI panel, notifications, axes gizmo: an empty scene is blank
+        shot = page.wait_until_not_blank()  # the first frame with meshes takes ~7 s here
+        assert not is_blank(shot)
+
+Chromium is launched with :data:`CHROMIUM_ARGS` and a fresh ``--user-data-dir`` that is deleted
+on exit. Software WebGL (SwiftShader) draws 2–18 frames per second; keep one tab rendering at
+a time.
+"""
+
+from __future__ import annotations
+
+import io
+import shutil
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from playwright.sync_api import Browser, BrowserContext, Page
+
+#: Debian's Chromium.
+CHROMIUM_PATH = Path("/usr/bin/chromium")
+
+#: Flags for a closed network and no GPU: software WebGL, no background connections.
+CHROMIUM_ARGS: tuple[str, ...] = (
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-component-update",
+    "--disable-sync",
+)
+
+_HIDE_OVERLAYS_CSS = (
+    "body * { visibility: hidden !important; } canvas { visibility: visible !important; }"
+)
+
+#: Default pixel standard deviation (0–255 grey levels) below which an image counts as blank.
+BLANK_STD_THRESHOLD = 2.0
+
+
+def browser_unavailable_reason(executable: Path = CHROMIUM_PATH) -> str | None:
+    """Why a headless browser cannot be started here, or ``None`` if it can."""
+    if not executable.exists():
+        return f"{executable} not found (apt-get install -y chromium)"
+    try:
+        import playwright.sync_api  # noqa: F401
+    except ImportError:
+        return "the playwright Python package is not installed (pip install playwright)"
+    return None
+
+
+def require_browser(executable: Path = CHROMIUM_PATH) -> None:
+    """Skip the calling pytest test when Chromium or Playwright is missing."""
+    reason = browser_unavailable_reason(executable)
+    if reason is not None:
+        import pytest
+
+        pytest.skip(reason)
+
+
+def image_from_png(png: bytes) -> np.ndarray:
+    """Decode PNG bytes to an ``(H, W, 3)`` uint8 array."""
+    from PIL import Image
+
+    with Image.open(io.BytesIO(png)) as img:
+        return np.asarray(img.convert("RGB"))
+
+
+def image_std(image: np.ndarray | bytes) -> float:
+    """Pixel standard deviation of an image (grey levels 0–255), PNG bytes or an array."""
+    arr = image_from_png(image) if isinstance(image, bytes) else np.asarray(image)
+    if arr.size == 0:
+        return 0.0
+    grey = arr[..., :3].astype(np.float64).mean(axis=-1) if arr.ndim == 3 else arr
+    return float(grey.std())
+
+
+def is_blank(image: np.ndarray | bytes, threshold: float = BLANK_STD_THRESHOLD) -> bool:
+    """Whether an image is (nearly) one flat colour: its pixel std is below ``threshold``."""
+    return image_std(image) < threshold
+
+
+def image_difference(a: np.ndarray | bytes, b: np.ndarray | bytes) -> float:
+    """Fraction of pixels (0–1) that differ by more than 16 grey levels between two images."""
+    arr_a = image_from_png(a) if isinstance(a, bytes) else np.asarray(a)
+    arr_b = image_from_png(b) if isinstance(b, bytes) else np.asarray(b)
+    if arr_a.shape != arr_b.shape:
+        return 1.0
+    diff = np.abs(arr_a.astype(np.int16) - arr_b.astype(np.int16)).max(axis=-1)
+    return float((diff > 16).mean())
+
+
+@dataclass
+class ViserPage:
+    """A loaded viser page in headless Chromium."""
+
+    page: Page
+
+    def canvas_box(self) -> dict[str, float]:
+        """The bounding box (x, y, width, height in CSS pixels) of the largest canvas."""
+        box = self.page.evaluate(
+            """() => {
+                let best = null;
+                for (const c of document.querySelectorAll('canvas')) {
+                    const r = c.getBoundingClientRect();
+                    if (!best || r.width * r.height > best.width * best.height) best = r;
+                }
+                return best && {x: best.x, y: best.y, width: best.width, height: best.height};
+            }"""
+        )
+        if not box or box["width"] <= 0 or box["height"] <= 0:
+            raise RuntimeError("the page has no visible canvas")
+        return box
+
+    def screenshot(self, path: str | Path | None = None) -> bytes:
+        """A PNG of the whole viewport."""
+        return self.page.screenshot(path=None if path is None else str(path))
+
+    def screenshot_canvas(self, path: str | Path | None = None) -> bytes:
+        """A PNG of the 3D canvas region (GUI panels overlapping it are included)."""
+        return self.page.screenshot(
+            path=None if path is None else str(path), clip=self.canvas_box()
+        )
+
+    def close(self) -> None:
+        """Close the tab (software WebGL in several tabs at once shares the CPU)."""
+        self.page.close()
+
+    def hide_overlays(self) -> None:
+        """Hide everything on the page but the canvases (GUI panel, notifications, axes gizmo).
+
+        A stylesheet, so it also hides overlays that appear later. Afterwards a screenshot of an
+        empty scene is one flat colour, and :func:`is_blank` tells an empty scene from a drawn
+        one.
+        """
+        self.page.add_style_tag(content=_HIDE_OVERLAYS_CSS)
+
+    def wait_frames(self, frames: int = 3) -> None:
+        """Wait until the browser has drawn ``frames`` more animation frames.
+
+        Software WebGL draws 2–18 frames per second here (the first frame, which compiles the
+        shaders, can take several seconds).
+        """
+        self.page.evaluate(
+            """(n) => new Promise((resolve) => {
+                let left = n;
+                const tick = () => {
+                    if (--left <= 0) resolve(true); else requestAnimationFrame(tick);
+                };
+                requestAnimationFrame(tick);
+            })""",
+            frames,
+        )
+
+    def wait_until(
+        self,
+        predicate: Callable[[], bool],
+        timeout_s: float = 20.0,
+        interval_s: float = 0.1,
+    ) -> bool:
+        """Poll ``predicate`` (Python side) until true or ``timeout_s``; return its last value."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            if predicate():
+                return True
+            if time.monotonic() > deadline:
+                return False
+            self.page.wait_for_timeout(interval_s * 1000.0)
+
+    def wait_until_not_blank(
+        self, timeout_s: float = 30.0, threshold: float = BLANK_STD_THRESHOLD
+    ) -> bytes:
+        """Screenshot the canvas until it is not blank; return the last PNG (maybe blank)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            shot = self.screenshot_canvas()
+            if not is_blank(shot, threshold) or time.monotonic() > deadline:
+                return shot
+            self.page.wait_for_timeout(250)
+
+    def wait_until_changed(
+        self, reference: bytes, timeout_s: float = 30.0, min_fraction: float = 1e-4
+    ) -> bytes:
+        """Screenshot the canvas until it differs from ``reference`` by more than
+        ``min_fraction`` of its pixels (see :func:`image_difference`); return the last PNG."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            shot = self.screenshot_canvas()
+            if image_difference(reference, shot) > min_fraction or time.monotonic() > deadline:
+                return shot
+            self.page.wait_for_timeout(250)
+
+
+class HeadlessBrowser:
+    """Debian's Chromium, headless, with a fresh user-data directory; a context manager.
+
+    Args:
+        executable: The Chromium binary.
+        viewport: Page size in CSS pixels (width, height).
+        timeout_s: Default timeout for page operations.
+        extra_args: More Chromium flags, after :data:`CHROMIUM_ARGS`.
+    """
+
+    def __init__(
+        self,
+        executable: Path = CHROMIUM_PATH,
+        *,
+        viewport: tuple[int, int] = (960, 640),
+        timeout_s: float = 30.0,
+        extra_args: tuple[str, ...] = (),
+    ) -> None:
+        self.executable = Path(executable)
+        self.viewport = viewport
+        self.timeout_s = timeout_s
+        self.extra_args = extra_args
+        self.console: list[str] = []
+        self._playwright: Any = None
+        self._context: BrowserContext | None = None
+        self._user_data_dir: str | None = None
+
+    def __enter__(self) -> HeadlessBrowser:
+        reason = browser_unavailable_reason(self.executable)
+        if reason is not None:
+            raise RuntimeError(reason)
+        from playwright.sync_api import sync_playwright
+
+        self._user_data_dir = tempfile.mkdtemp(prefix="hapto-chromium-")
+        self._playwright = sync_playwright().start()
+        try:
+            # A persistent context is the only way to give Chromium its own --user-data-dir
+            # through Playwright; the directory is new and removed on exit.
+            self._context = self._playwright.chromium.launch_persistent_context(
+                self._user_data_dir,
+                executable_path=str(self.executable),
+                headless=True,
+                args=list(CHROMIUM_ARGS + self.extra_args),
+                viewport={"width": self.viewport[0], "height": self.viewport[1]},
+                timeout=self.timeout_s * 1000.0,
+            )
+            self._context.set_default_timeout(self.timeout_s * 1000.0)
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def context(self) -> BrowserContext:
+        """The Playwright browser context (raises if the browser is not running)."""
+        if self._context is None:
+            raise RuntimeError("the browser is not running; use HeadlessBrowser as a context")
+        return self._context
+
+    @property
+    def browser(self) -> Browser | None:
+        """The Playwright ``Browser`` behind the context, if Playwright exposes one."""
+        return self.context.browser
+
+    def new_page(self) -> Page:
+        """A new tab whose console messages are collected in :attr:`console`."""
+        page = self.context.new_page()
+        page.on("console", lambda msg: self.console.append(f"{msg.type}: {msg.text}"))
+        page.on("pageerror", lambda err: self.console.append(f"pageerror: {err}"))
+        return page
+
+    def open(self, url: str) -> Page:
+        """Open ``url`` in a new tab and wait for its load event."""
+        page = self.new_page()
+        page.goto(url, wait_until="load")
+        return page
+
+    def open_viser(self, url: str) -> ViserPage:
+        """Open a viser client at ``url`` and wait until its 3D canvas is on the page and sized."""
+        page = self.open(url)
+        page.wait_for_selector("canvas", state="visible")
+        page.wait_for_function(
+            """() => [...document.querySelectorAll('canvas')]
+                .some((c) => c.width > 0 && c.height > 0)"""
+        )
+        return ViserPage(page)
+
+    def close(self) -> None:
+        """Close the browser, stop Playwright and delete the user-data directory."""
+        if self._context is not None:
+            try:
+                self._context.close()
+            finally:
+                self._context = None
+        if self._playwright is not None:
+            try:
+                self._playwright.stop()
+            finally:
+                self._playwright = None
+        if self._user_data_dir is not None:
+            shutil.rmtree(self._user_data_dir, ignore_errors=True)
+            self._user_data_dir = None
+
+
+@contextmanager
+def viser_page(url: str, **browser_options: Any) -> Iterator[ViserPage]:
+    """Open a viser client at ``url`` in a fresh headless Chromium; close it afterwards."""
+    with HeadlessBrowser(**browser_options) as browser:
+        yield browser.open_viser(url)

@@ -1,0 +1,388 @@
+"""Mirror a MuJoCo model's visual geoms into a viser scene.
+
+Every visual geom becomes a mesh node that is a child of a frame node for its body, placed at
+the geom's local pose (``geom_pos``/``geom_quat``) in that body. A simulation frame then costs one
+pose update per moving body (:meth:`MujocoSceneView.update`); bodies welded to the world are
+placed once. MuJoCo and viser both write quaternions as ``wxyz``, so ``data.xquat`` is passed
+through unchanged.
+
+Scene tree (names are viser node names)::
+
+    /world                       root frame (``root``)
+    /world/<body>                one frame per body that has at least one visual geom
+    /world/<body>/<geom>         one mesh per visual geom
+
+Geoms are skipped when their group is not in ``groups`` (MuJoCo's convention puts collision
+geoms in group 3), when their alpha is 0, or when their type has no surface to draw (SDF).
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+import trimesh
+import trimesh.creation
+import viser
+
+#: MuJoCo's default geom rgba; a geom with a material and this rgba takes the material's colour
+#: (the same rule as MuJoCo's own renderer).
+_DEFAULT_GEOM_RGBA = np.array([0.5, 0.5, 0.5, 1.0], dtype=np.float32)
+
+_GEOM_TYPE_NAMES: dict[int, str] = {
+    int(mujoco.mjtGeom.mjGEOM_PLANE): "plane",
+    int(mujoco.mjtGeom.mjGEOM_HFIELD): "hfield",
+    int(mujoco.mjtGeom.mjGEOM_SPHERE): "sphere",
+    int(mujoco.mjtGeom.mjGEOM_CAPSULE): "capsule",
+    int(mujoco.mjtGeom.mjGEOM_ELLIPSOID): "ellipsoid",
+    int(mujoco.mjtGeom.mjGEOM_CYLINDER): "cylinder",
+    int(mujoco.mjtGeom.mjGEOM_BOX): "box",
+    int(mujoco.mjtGeom.mjGEOM_MESH): "mesh",
+}
+
+#: Geom types drawn with flat shading (their faces meet at sharp edges).
+_FLAT_TYPES = frozenset(
+    {int(mujoco.mjtGeom.mjGEOM_BOX), int(mujoco.mjtGeom.mjGEOM_PLANE)},
+)
+
+
+def geom_rgba(model: mujoco.MjModel, geom_id: int) -> np.ndarray:
+    """The colour MuJoCo draws geom ``geom_id`` with, as float rgba in [0, 1].
+
+    The geom's own ``rgba`` wins unless the geom has a material and its rgba was left at
+    MuJoCo's default (0.5, 0.5, 0.5, 1); then the material's ``rgba`` is used.
+    """
+    rgba = np.asarray(model.geom_rgba[geom_id], dtype=np.float32)
+    matid = int(model.geom_matid[geom_id])
+    if matid >= 0 and np.array_equal(rgba, _DEFAULT_GEOM_RGBA):
+        rgba = np.asarray(model.mat_rgba[matid], dtype=np.float32)
+    return rgba.copy()
+
+
+def geom_trimesh(
+    model: mujoco.MjModel,
+    geom_id: int,
+    *,
+    plane_extent: float = 5.0,
+    sphere_subdivisions: int = 3,
+    cylinder_sections: int = 32,
+) -> trimesh.Trimesh | None:
+    """The surface of geom ``geom_id`` in the geom's own frame, or ``None`` if it has none.
+
+    Args:
+        model: The compiled model.
+        geom_id: Index of the geom.
+        plane_extent: Half-size used for a plane whose size is 0 (infinite in MuJoCo).
+        sphere_subdivisions: Icosphere subdivisions for spheres, ellipsoids and capsule caps.
+        cylinder_sections: Segments around the axis of cylinders and capsules.
+
+    Returns:
+        A triangle mesh (vertices in metres, geom frame), or ``None`` for geom types that are
+        not drawn (SDF).
+    """
+    gtype = int(model.geom_type[geom_id])
+    size = np.asarray(model.geom_size[geom_id], dtype=float)
+    if gtype == mujoco.mjtGeom.mjGEOM_PLANE:
+        hx = size[0] if size[0] > 0 else plane_extent
+        hy = size[1] if size[1] > 0 else plane_extent
+        vertices = np.array([[-hx, -hy, 0.0], [hx, -hy, 0.0], [hx, hy, 0.0], [-hx, hy, 0.0]])
+        faces = np.array([[0, 1, 2], [0, 2, 3]])
+        return trimesh.Trimesh(vertices, faces, process=False)
+    if gtype == mujoco.mjtGeom.mjGEOM_SPHERE:
+        return trimesh.creation.icosphere(subdivisions=sphere_subdivisions, radius=size[0])
+    if gtype == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
+        mesh = trimesh.creation.icosphere(subdivisions=sphere_subdivisions, radius=1.0)
+        mesh.apply_scale(size[:3])
+        return mesh
+    if gtype == mujoco.mjtGeom.mjGEOM_CAPSULE:
+        # MuJoCo: size = (radius, half-length of the cylindrical part), axis z.
+        return trimesh.creation.capsule(
+            height=2.0 * size[1], radius=size[0], count=[cylinder_sections, cylinder_sections]
+        )
+    if gtype == mujoco.mjtGeom.mjGEOM_CYLINDER:
+        return trimesh.creation.cylinder(
+            radius=size[0], height=2.0 * size[1], sections=cylinder_sections
+        )
+    if gtype == mujoco.mjtGeom.mjGEOM_BOX:
+        return trimesh.creation.box(extents=2.0 * size[:3])
+    if gtype == mujoco.mjtGeom.mjGEOM_MESH:
+        mesh_id = int(model.geom_dataid[geom_id])
+        if mesh_id < 0:
+            return None
+        vadr, vnum = int(model.mesh_vertadr[mesh_id]), int(model.mesh_vertnum[mesh_id])
+        fadr, fnum = int(model.mesh_faceadr[mesh_id]), int(model.mesh_facenum[mesh_id])
+        vertices = np.array(model.mesh_vert[vadr : vadr + vnum], dtype=float)
+        faces = np.array(model.mesh_face[fadr : fadr + fnum], dtype=np.int64)
+        return trimesh.Trimesh(vertices, faces, process=False)
+    if gtype == mujoco.mjtGeom.mjGEOM_HFIELD:
+        return _hfield_trimesh(model, int(model.geom_dataid[geom_id]))
+    return None
+
+
+def _hfield_trimesh(model: mujoco.MjModel, hfield_id: int) -> trimesh.Trimesh | None:
+    """The top surface of height field ``hfield_id`` (MuJoCo's layout: rows along y)."""
+    if hfield_id < 0:
+        return None
+    nrow, ncol = int(model.hfield_nrow[hfield_id]), int(model.hfield_ncol[hfield_id])
+    adr = int(model.hfield_adr[hfield_id])
+    rx, ry, elev, _base = (float(v) for v in model.hfield_size[hfield_id])
+    heights = np.asarray(model.hfield_data[adr : adr + nrow * ncol]).reshape(nrow, ncol)
+    xs = np.linspace(-rx, rx, ncol)
+    ys = np.linspace(-ry, ry, nrow)
+    gx, gy = np.meshgrid(xs, ys)
+    vertices = np.column_stack([gx.ravel(), gy.ravel(), elev * heights.ravel()])
+    idx = np.arange(nrow * ncol).reshape(nrow, ncol)
+    a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
+    c, d = idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
+    faces = np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
+    return trimesh.Trimesh(vertices, faces, process=False)
+
+
+def _node_part(name: str, fallback: str) -> str:
+    """A viser node-name component: the MuJoCo name with '/' and spaces replaced."""
+    return re.sub(r"[/\s]", "_", name) if name else fallback
+
+
+@dataclass(frozen=True)
+class GeomNode:
+    """A geom that was added to the scene.
+
+    Attributes:
+        geom_id: Index of the geom in the model.
+        body_id: Index of its body.
+        name: The viser node name of its mesh.
+        type_name: MuJoCo geom type ("box", "mesh", ...).
+        rgba: The colour it is drawn with (float rgba in [0, 1]).
+    """
+
+    geom_id: int
+    body_id: int
+    name: str
+    type_name: str
+    rgba: np.ndarray
+
+
+class MujocoSceneView:
+    """The visual geoms of a MuJoCo model in a viser scene, posed from an ``MjData``.
+
+    Args:
+        server: The viser server whose (shared) scene receives the nodes.
+        model: The compiled model. Geometry and colours are read once, here.
+        root: Name of the root frame node; everything is added beneath it.
+        groups: Geom groups to draw. MuJoCo convention: 0–2 visual, 3 collision.
+        data: Optional state for the first pose; by default the model's ``qpos0`` (via
+            ``mj_kinematics`` on a fresh ``MjData``).
+        plane_extent: Half-size of planes whose MuJoCo size is 0 (infinite).
+        sphere_subdivisions: Icosphere subdivisions for round geoms.
+        cylinder_sections: Segments around cylinders and capsules.
+        tolerance: A body's position [m] or quaternion component is sent again only once it
+            has moved by more than this since it was last sent.
+
+    Attributes:
+        body_nodes: Frame handle per body id that has visual geoms (static ones included).
+        geom_nodes: Mesh handle per drawn geom id.
+        geoms: Description per drawn geom id.
+        moving_body_ids: Bodies whose pose :meth:`update` sets, i.e. not welded to the world
+            (mocap bodies count as moving).
+        static_body_ids: Bodies welded to the world, posed once at construction.
+    """
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        model: mujoco.MjModel,
+        *,
+        root: str = "/world",
+        groups: Iterable[int] = (0, 1, 2),
+        data: mujoco.MjData | None = None,
+        plane_extent: float = 5.0,
+        sphere_subdivisions: int = 3,
+        cylinder_sections: int = 32,
+        tolerance: float = 1e-6,
+    ) -> None:
+        self.server = server
+        self.tolerance = float(tolerance)
+        self.model = model
+        self.root = root.rstrip("/") or "/world"
+        self.groups = frozenset(int(g) for g in groups)
+        self.body_nodes: dict[int, viser.FrameHandle] = {}
+        self.geom_nodes: dict[int, viser.MeshHandle] = {}
+        self.geoms: dict[int, GeomNode] = {}
+
+        if data is None:
+            data = mujoco.MjData(model)
+            mujoco.mj_kinematics(model, data)
+
+        geoms_by_body = self._visual_geoms_by_body()
+        body_names = self._body_node_names(geoms_by_body)
+        with server.atomic():
+            self.root_node = server.scene.add_frame(self.root, show_axes=False)
+            for body_id, geom_ids in geoms_by_body.items():
+                body_name = body_names[body_id]
+                self.body_nodes[body_id] = server.scene.add_frame(
+                    body_name,
+                    show_axes=False,
+                    position=np.array(data.xpos[body_id], dtype=float),
+                    wxyz=np.array(data.xquat[body_id], dtype=float),
+                )
+                used: set[str] = set()
+                for geom_id in geom_ids:
+                    mesh = geom_trimesh(
+                        model,
+                        geom_id,
+                        plane_extent=plane_extent,
+                        sphere_subdivisions=sphere_subdivisions,
+                        cylinder_sections=cylinder_sections,
+                    )
+                    if mesh is not None and len(mesh.faces) > 0:
+                        self._add_geom(body_name, body_id, geom_id, mesh, used)
+
+        weld = np.asarray(model.body_weldid)
+        ids = sorted(self.body_nodes)
+        self.moving_body_ids: tuple[int, ...] = tuple(b for b in ids if b != 0 and weld[b] != 0)
+        self.static_body_ids: tuple[int, ...] = tuple(b for b in ids if b == 0 or weld[b] == 0)
+        self._moving_index = np.array(self.moving_body_ids, dtype=np.intp)
+        self._moving_handles = [self.body_nodes[b] for b in self.moving_body_ids]
+        # The poses last sent, to skip unchanged bodies with one vectorised comparison (viser's
+        # own per-setter check costs ~25 µs a call).
+        self._sent_xpos = np.array(data.xpos[self._moving_index], dtype=float)
+        self._sent_xquat = np.array(data.xquat[self._moving_index], dtype=float)
+
+    # -- construction ------------------------------------------------------------------------
+
+    def _is_visual(self, geom_id: int) -> bool:
+        """Whether geom ``geom_id`` is drawn: in a shown group, not transparent, a drawable type."""
+        m = self.model
+        return (
+            int(m.geom_group[geom_id]) in self.groups
+            and int(m.geom_type[geom_id]) in _GEOM_TYPE_NAMES
+            and geom_rgba(m, geom_id)[3] > 0.0
+        )
+
+    def _visual_geoms_by_body(self) -> dict[int, list[int]]:
+        """Drawn geom ids per body id, in model order."""
+        out: dict[int, list[int]] = {}
+        for geom_id in range(self.model.ngeom):
+            if self._is_visual(geom_id):
+                out.setdefault(int(self.model.geom_bodyid[geom_id]), []).append(geom_id)
+        return out
+
+    def _body_node_names(self, geoms_by_body: dict[int, list[int]]) -> dict[int, str]:
+        """A unique node name per body: the body's name, or ``body<id>`` when unnamed."""
+        names: dict[int, str] = {}
+        used: set[str] = set()
+        for body_id in geoms_by_body:
+            part = _node_part(self.model.body(body_id).name, f"body{body_id}")
+            if part in used:
+                part = f"{part}_{body_id}"
+            used.add(part)
+            names[body_id] = f"{self.root}/{part}"
+        return names
+
+    def _add_geom(
+        self,
+        body_name: str,
+        body_id: int,
+        geom_id: int,
+        mesh: trimesh.Trimesh,
+        used: set[str],
+    ) -> None:
+        """Add geom ``geom_id``'s surface ``mesh`` as a mesh child of the frame ``body_name``.
+
+        ``used`` holds the node names already taken under that frame; the new one is added.
+        """
+        m = self.model
+        gtype = int(m.geom_type[geom_id])
+        part = _node_part(m.geom(geom_id).name, f"geom{geom_id}")
+        if part in used:
+            part = f"{part}_{geom_id}"
+        used.add(part)
+        name = f"{body_name}/{part}"
+        rgba = geom_rgba(m, geom_id)
+        opacity = float(rgba[3]) if rgba[3] < 1.0 else None
+        color = np.clip(np.round(rgba[:3] * 255.0), 0, 255).astype(np.uint8)
+        self.geom_nodes[geom_id] = self.server.scene.add_mesh_simple(
+            name,
+            vertices=np.asarray(mesh.vertices, dtype=np.float32),
+            faces=np.asarray(mesh.faces, dtype=np.uint32),
+            color=color,
+            opacity=opacity,
+            flat_shading=gtype in _FLAT_TYPES,
+            side="double"
+            if gtype in (mujoco.mjtGeom.mjGEOM_PLANE, mujoco.mjtGeom.mjGEOM_HFIELD)
+            else "front",
+            position=np.array(m.geom_pos[geom_id], dtype=float),
+            wxyz=np.array(m.geom_quat[geom_id], dtype=float),
+        )
+        self.geoms[geom_id] = GeomNode(
+            geom_id=geom_id,
+            body_id=body_id,
+            name=name,
+            type_name=_GEOM_TYPE_NAMES[gtype],
+            rgba=rgba,
+        )
+
+    # -- per frame ---------------------------------------------------------------------------
+
+    @property
+    def node_count(self) -> int:
+        """Scene nodes this view added: root frame, body frames and geom meshes."""
+        return 1 + len(self.body_nodes) + len(self.geom_nodes)
+
+    def body_node(self, body: int | str) -> viser.FrameHandle:
+        """The frame handle of a body, by id or name (``KeyError`` if it has no visual geoms)."""
+        body_id = self.model.body(body).id if isinstance(body, str) else int(body)
+        return self.body_nodes[body_id]
+
+    def update(self, data: mujoco.MjData) -> int:
+        """Set every moving body's frame to ``data.xpos``/``data.xquat``, as one atomic update.
+
+        ``data`` must hold current kinematics (after ``mj_step``, ``mj_forward`` or
+        ``mj_kinematics``). Only bodies that moved by more than :attr:`tolerance` since their
+        pose was last sent are touched, so a scene at rest costs a few microseconds.
+
+        Returns:
+            The number of bodies whose pose was sent.
+        """
+        if not self._moving_handles:
+            return 0
+        xpos = data.xpos[self._moving_index]
+        xquat = data.xquat[self._moving_index]
+        pos_changed = np.abs(xpos - self._sent_xpos).max(axis=1) > self.tolerance
+        quat_changed = np.abs(xquat - self._sent_xquat).max(axis=1) > self.tolerance
+        changed = np.flatnonzero(pos_changed | quat_changed)
+        if changed.size == 0:
+            return 0
+        with self.server.atomic():
+            for i in changed:
+                handle = self._moving_handles[i]
+                if pos_changed[i]:
+                    handle.position = xpos[i]
+                if quat_changed[i]:
+                    handle.wxyz = xquat[i]
+        self._sent_xpos[pos_changed] = xpos[pos_changed]
+        self._sent_xquat[quat_changed] = xquat[quat_changed]
+        return int(changed.size)
+
+    def set_visible(self, visible: bool) -> None:
+        """Show or hide the whole model."""
+        self.root_node.visible = visible
+
+    def remove(self) -> None:
+        """Remove every node this view added from the scene."""
+        with self.server.atomic():
+            for handle in self.geom_nodes.values():
+                handle.remove()
+            for handle in self.body_nodes.values():
+                handle.remove()
+            self.root_node.remove()
+        self.geom_nodes.clear()
+        self.body_nodes.clear()
+        self.geoms.clear()
+        self._moving_handles = []
+        self._moving_index = np.zeros(0, dtype=np.intp)
+        self._sent_xpos = np.zeros((0, 3))
+        self._sent_xquat = np.zeros((0, 4))
