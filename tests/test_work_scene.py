@@ -27,7 +27,7 @@ def test_work_scene_starts_clear_of_the_hardware(tool: str) -> None:
         assert list(d.qpos[:6]) == pytest.approx(READY_POSE)
         assert d.ncon == 0
         site = scene.tool_tip_site
-        assert m.site(site).name == f"{tool}/tool_tip"
+        assert m.site(site).name == f"{tool}_tool_tip"
         # In front of the string (x = 2.6 m), at work height.
         assert 2.1 < d.site_xpos[site][0] < 2.5
         assert 1.2 < d.site_xpos[site][2] < 1.8

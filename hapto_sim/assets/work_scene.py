@@ -11,7 +11,7 @@ joined with ``MjSpec.attach`` and saved with ``MjSpec.to_xml``. ``tests/test_wor
 checks that the committed files equal this generator's output.
 
 Names: the arm's and the live-line's are kept as they are; each tool's carry its prefix, e.g.
-``hook/tool_tip``. The ``home`` keyframe puts the arm in its ``ready`` pose (stick horizontal,
+``hook_tool_tip``. The ``home`` keyframe puts the arm in its ``ready`` pose (stick horizontal,
 the tool 0.15–0.3 m short of the insulator string).
 """
 
@@ -53,7 +53,7 @@ def build_spec(tool: str) -> mujoco.MjSpec:
         # they do not clash with the arm's, which the compile below would report.
         warnings.filterwarnings("ignore", message="Attaching a spec with an empty prefix")
         spec.attach(line, prefix="", frame=spec.worldbody.add_frame())
-        spec.attach(head, prefix=f"{tool}/", site=spec.site("tool_mount"))
+        spec.attach(head, prefix=f"{tool}_", site=spec.site("tool_mount"))
         model = spec.compile()
     qpos = list(model.qpos0)
     qpos[: len(READY_POSE)] = READY_POSE

@@ -67,13 +67,13 @@
         <joint type="slide" range="0 0.09" damping="2" frictionloss="8" axis="-1 0 0"/>
       </default>
     </default>
-    <default class="hook/main">
-      <default class="hook/hook">
+    <default class="hook_main">
+      <default class="hook_hook">
         <site group="4" rgba="0.1 0.9 0.1 1"/>
-        <default class="hook/visual">
+        <default class="hook_visual">
           <geom contype="0" conaffinity="0" group="2" density="0"/>
         </default>
-        <default class="hook/collision">
+        <default class="hook_collision">
           <geom group="3" friction="0.6" solref="0.004" solimp="0.99 0.999 0.0005" rgba="0.2 0.2 0.8 0.4" density="7850"/>
         </default>
       </default>
@@ -89,8 +89,8 @@
     <material name="liveline_wood" rgba="0.45 0.33 0.2 1"/>
     <material name="liveline_aluminium" rgba="0.75 0.76 0.78 1"/>
     <material name="liveline_zinc" specular="0.7" rgba="0.8 0.75 0.3 1"/>
-    <material name="hook/tool_steel" specular="0.6" shininess="0.6" rgba="0.55 0.56 0.6 1"/>
-    <material name="hook/tool_fitting" rgba="0.75 0.75 0.78 1"/>
+    <material name="hook_tool_steel" specular="0.6" shininess="0.6" rgba="0.55 0.56 0.6 1"/>
+    <material name="hook_tool_fitting" rgba="0.75 0.75 0.78 1"/>
     <mesh name="insulator_cap" content_type="model/stl" file="assets/insulator_cap.stl"/>
     <mesh name="insulator_shell" content_type="model/stl" file="assets/insulator_shell.stl"/>
     <mesh name="insulator_pin" content_type="model/stl" file="assets/insulator_pin.stl"/>
@@ -162,15 +162,15 @@
                     <site name="tool_mount" class="frame" pos="1.2 0 0"/>
                     <site name="hotstick_tip" class="frame" pos="1.2 0 0"/>
                     <frame pos="1.2 0 0">
-                      <body name="hook/hook" childclass="hook/hook">
-                        <geom class="hook/visual" size="0.02 0.02" pos="0.02 0 0" quat="0.707107 0 0.707107 0" type="cylinder" material="hook/tool_fitting"/>
-                        <geom class="hook/collision" size="0.02 0.02" pos="0.02 0 0" quat="0.707107 0 0.707107 0" type="cylinder" density="2700"/>
-                        <geom class="hook/visual" size="0.008 0.04" pos="0.08 0 0" quat="0.707107 0 -0.707107 0" type="capsule" material="hook/tool_steel"/>
-                        <geom class="hook/visual" size="0.005 0.015" pos="0.12 0 -0.015" type="capsule" material="hook/tool_steel"/>
-                        <geom class="hook/collision" size="0.008 0.04" pos="0.08 0 0" quat="0.707107 0 -0.707107 0" type="capsule"/>
-                        <geom name="hook/hook_finger" class="hook/collision" size="0.005 0.015" pos="0.12 0 -0.015" type="capsule"/>
-                        <site name="hook/mount"/>
-                        <site name="hook/tool_tip" pos="0.12 0 -0.025"/>
+                      <body name="hook_hook" childclass="hook_hook">
+                        <geom class="hook_visual" size="0.02 0.02" pos="0.02 0 0" quat="0.707107 0 0.707107 0" type="cylinder" material="hook_tool_fitting"/>
+                        <geom class="hook_collision" size="0.02 0.02" pos="0.02 0 0" quat="0.707107 0 0.707107 0" type="cylinder" density="2700"/>
+                        <geom class="hook_visual" size="0.008 0.04" pos="0.08 0 0" quat="0.707107 0 -0.707107 0" type="capsule" material="hook_tool_steel"/>
+                        <geom class="hook_visual" size="0.005 0.015" pos="0.12 0 -0.015" type="capsule" material="hook_tool_steel"/>
+                        <geom class="hook_collision" size="0.008 0.04" pos="0.08 0 0" quat="0.707107 0 -0.707107 0" type="capsule"/>
+                        <geom name="hook_hook_finger" class="hook_collision" size="0.005 0.015" pos="0.12 0 -0.015" type="capsule"/>
+                        <site name="hook_mount"/>
+                        <site name="hook_tool_tip" pos="0.12 0 -0.025"/>
                       </body>
                     </frame>
                   </body>

@@ -67,13 +67,13 @@
         <joint type="slide" range="0 0.09" damping="2" frictionloss="8" axis="-1 0 0"/>
       </default>
     </default>
-    <default class="socket_wrench/main">
-      <default class="socket_wrench/socket_wrench">
+    <default class="socket_wrench_main">
+      <default class="socket_wrench_socket_wrench">
         <site group="4" rgba="0.1 0.9 0.1 1"/>
-        <default class="socket_wrench/visual">
+        <default class="socket_wrench_visual">
           <geom contype="0" conaffinity="0" group="2" density="0"/>
         </default>
-        <default class="socket_wrench/collision">
+        <default class="socket_wrench_collision">
           <geom group="3" friction="0.6" solref="0.004" solimp="0.99 0.999 0.0005" rgba="0.2 0.2 0.8 0.4" density="7850"/>
         </default>
       </default>
@@ -89,8 +89,8 @@
     <material name="liveline_wood" rgba="0.45 0.33 0.2 1"/>
     <material name="liveline_aluminium" rgba="0.75 0.76 0.78 1"/>
     <material name="liveline_zinc" specular="0.7" rgba="0.8 0.75 0.3 1"/>
-    <material name="socket_wrench/tool_steel" specular="0.6" shininess="0.6" rgba="0.55 0.56 0.6 1"/>
-    <material name="socket_wrench/tool_fitting" rgba="0.75 0.75 0.78 1"/>
+    <material name="socket_wrench_tool_steel" specular="0.6" shininess="0.6" rgba="0.55 0.56 0.6 1"/>
+    <material name="socket_wrench_tool_fitting" rgba="0.75 0.75 0.78 1"/>
     <mesh name="insulator_cap" content_type="model/stl" file="assets/insulator_cap.stl"/>
     <mesh name="insulator_shell" content_type="model/stl" file="assets/insulator_shell.stl"/>
     <mesh name="insulator_pin" content_type="model/stl" file="assets/insulator_pin.stl"/>
@@ -162,27 +162,27 @@
                     <site name="tool_mount" class="frame" pos="1.2 0 0"/>
                     <site name="hotstick_tip" class="frame" pos="1.2 0 0"/>
                     <frame pos="1.2 0 0">
-                      <body name="socket_wrench/socket_wrench" childclass="socket_wrench/socket_wrench">
-                        <geom class="socket_wrench/visual" size="0.02 0.02" pos="0.02 0 0" quat="0.707107 0 0.707107 0" type="cylinder" material="socket_wrench/tool_fitting"/>
-                        <geom class="socket_wrench/collision" size="0.02 0.02" pos="0.02 0 0" quat="0.707107 0 0.707107 0" type="cylinder" density="2700"/>
-                        <geom class="socket_wrench/visual" size="0.01 0.009" pos="0.049 0 0" quat="0.707107 0 0.707107 0" type="cylinder" material="socket_wrench/tool_steel"/>
-                        <geom class="socket_wrench/visual" size="0.0175 0.002" pos="0.06 0 0" quat="0.707107 0 0.707107 0" type="cylinder" material="socket_wrench/tool_steel"/>
-                        <geom class="socket_wrench/collision" size="0.01 0.009" pos="0.049 0 0" quat="0.707107 0 0.707107 0" type="cylinder"/>
-                        <geom class="socket_wrench/collision" size="0.0175 0.002" pos="0.06 0 0" quat="0.707107 0 0.707107 0" type="cylinder"/>
-                        <geom class="socket_wrench/visual" size="0.0175 0.002 0.01107" pos="0.0775 0.01425 0" type="box" material="socket_wrench/tool_steel"/>
-                        <geom class="socket_wrench/visual" size="0.0175 0.002 0.01107" pos="0.0775 0.00713 0.01234" quat="0.866025 0.5 0 0" type="box" material="socket_wrench/tool_steel"/>
-                        <geom class="socket_wrench/visual" size="0.0175 0.002 0.01107" pos="0.0775 -0.00712 0.01234" quat="0.5 0.866025 0 0" type="box" material="socket_wrench/tool_steel"/>
-                        <geom class="socket_wrench/visual" size="0.0175 0.002 0.01107" pos="0.0775 -0.01425 0" quat="0 1 0 0" type="box" material="socket_wrench/tool_steel"/>
-                        <geom class="socket_wrench/visual" size="0.0175 0.002 0.01107" pos="0.0775 -0.00713 -0.01234" quat="-0.5 0.866025 0 0" type="box" material="socket_wrench/tool_steel"/>
-                        <geom class="socket_wrench/visual" size="0.0175 0.002 0.01107" pos="0.0775 0.00713 -0.01234" quat="-0.866025 0.5 0 0" type="box" material="socket_wrench/tool_steel"/>
-                        <geom class="socket_wrench/collision" size="0.0175 0.002 0.01107" pos="0.0775 0.01425 0" type="box"/>
-                        <geom class="socket_wrench/collision" size="0.0175 0.002 0.01107" pos="0.0775 0.00713 0.01234" quat="0.866025 0.5 0 0" type="box"/>
-                        <geom class="socket_wrench/collision" size="0.0175 0.002 0.01107" pos="0.0775 -0.00712 0.01234" quat="0.5 0.866025 0 0" type="box"/>
-                        <geom class="socket_wrench/collision" size="0.0175 0.002 0.01107" pos="0.0775 -0.01425 0" quat="0 1 0 0" type="box"/>
-                        <geom class="socket_wrench/collision" size="0.0175 0.002 0.01107" pos="0.0775 -0.00713 -0.01234" quat="-0.5 0.866025 0 0" type="box"/>
-                        <geom class="socket_wrench/collision" size="0.0175 0.002 0.01107" pos="0.0775 0.00713 -0.01234" quat="-0.866025 0.5 0 0" type="box"/>
-                        <site name="socket_wrench/mount"/>
-                        <site name="socket_wrench/tool_tip" pos="0.0915 0 0"/>
+                      <body name="socket_wrench_socket_wrench" childclass="socket_wrench_socket_wrench">
+                        <geom class="socket_wrench_visual" size="0.02 0.02" pos="0.02 0 0" quat="0.707107 0 0.707107 0" type="cylinder" material="socket_wrench_tool_fitting"/>
+                        <geom class="socket_wrench_collision" size="0.02 0.02" pos="0.02 0 0" quat="0.707107 0 0.707107 0" type="cylinder" density="2700"/>
+                        <geom class="socket_wrench_visual" size="0.01 0.009" pos="0.049 0 0" quat="0.707107 0 0.707107 0" type="cylinder" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_visual" size="0.0175 0.002" pos="0.06 0 0" quat="0.707107 0 0.707107 0" type="cylinder" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_collision" size="0.01 0.009" pos="0.049 0 0" quat="0.707107 0 0.707107 0" type="cylinder"/>
+                        <geom class="socket_wrench_collision" size="0.0175 0.002" pos="0.06 0 0" quat="0.707107 0 0.707107 0" type="cylinder"/>
+                        <geom class="socket_wrench_visual" size="0.0175 0.002 0.01107" pos="0.0775 0.01425 0" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_visual" size="0.0175 0.002 0.01107" pos="0.0775 0.00713 0.01234" quat="0.866025 0.5 0 0" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_visual" size="0.0175 0.002 0.01107" pos="0.0775 -0.00712 0.01234" quat="0.5 0.866025 0 0" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_visual" size="0.0175 0.002 0.01107" pos="0.0775 -0.01425 0" quat="0 1 0 0" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_visual" size="0.0175 0.002 0.01107" pos="0.0775 -0.00713 -0.01234" quat="-0.5 0.866025 0 0" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_visual" size="0.0175 0.002 0.01107" pos="0.0775 0.00713 -0.01234" quat="-0.866025 0.5 0 0" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_collision" size="0.0175 0.002 0.01107" pos="0.0775 0.01425 0" type="box"/>
+                        <geom class="socket_wrench_collision" size="0.0175 0.002 0.01107" pos="0.0775 0.00713 0.01234" quat="0.866025 0.5 0 0" type="box"/>
+                        <geom class="socket_wrench_collision" size="0.0175 0.002 0.01107" pos="0.0775 -0.00712 0.01234" quat="0.5 0.866025 0 0" type="box"/>
+                        <geom class="socket_wrench_collision" size="0.0175 0.002 0.01107" pos="0.0775 -0.01425 0" quat="0 1 0 0" type="box"/>
+                        <geom class="socket_wrench_collision" size="0.0175 0.002 0.01107" pos="0.0775 -0.00713 -0.01234" quat="-0.5 0.866025 0 0" type="box"/>
+                        <geom class="socket_wrench_collision" size="0.0175 0.002 0.01107" pos="0.0775 0.00713 -0.01234" quat="-0.866025 0.5 0 0" type="box"/>
+                        <site name="socket_wrench_mount"/>
+                        <site name="socket_wrench_tool_tip" pos="0.0915 0 0"/>
                       </body>
                     </frame>
                   </body>

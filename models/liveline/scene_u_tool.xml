@@ -67,13 +67,13 @@
         <joint type="slide" range="0 0.09" damping="2" frictionloss="8" axis="-1 0 0"/>
       </default>
     </default>
-    <default class="u_tool/main">
-      <default class="u_tool/u_tool">
+    <default class="u_tool_main">
+      <default class="u_tool_u_tool">
         <site group="4" rgba="0.1 0.9 0.1 1"/>
-        <default class="u_tool/visual">
+        <default class="u_tool_visual">
           <geom contype="0" conaffinity="0" group="2" density="0"/>
         </default>
-        <default class="u_tool/collision">
+        <default class="u_tool_collision">
           <geom group="3" friction="0.6" solref="0.004" solimp="0.99 0.999 0.0005" rgba="0.2 0.2 0.8 0.4" density="7850"/>
         </default>
       </default>
@@ -89,8 +89,8 @@
     <material name="liveline_wood" rgba="0.45 0.33 0.2 1"/>
     <material name="liveline_aluminium" rgba="0.75 0.76 0.78 1"/>
     <material name="liveline_zinc" specular="0.7" rgba="0.8 0.75 0.3 1"/>
-    <material name="u_tool/tool_steel" specular="0.6" shininess="0.6" rgba="0.55 0.56 0.6 1"/>
-    <material name="u_tool/tool_fitting" rgba="0.75 0.75 0.78 1"/>
+    <material name="u_tool_tool_steel" specular="0.6" shininess="0.6" rgba="0.55 0.56 0.6 1"/>
+    <material name="u_tool_tool_fitting" rgba="0.75 0.75 0.78 1"/>
     <mesh name="insulator_cap" content_type="model/stl" file="assets/insulator_cap.stl"/>
     <mesh name="insulator_shell" content_type="model/stl" file="assets/insulator_shell.stl"/>
     <mesh name="insulator_pin" content_type="model/stl" file="assets/insulator_pin.stl"/>
@@ -162,19 +162,19 @@
                     <site name="tool_mount" class="frame" pos="1.2 0 0"/>
                     <site name="hotstick_tip" class="frame" pos="1.2 0 0"/>
                     <frame pos="1.2 0 0">
-                      <body name="u_tool/u_tool" childclass="u_tool/u_tool">
-                        <geom class="u_tool/visual" size="0.02 0.02" pos="0.02 0 0" quat="0.707107 0 0.707107 0" type="cylinder" material="u_tool/tool_fitting"/>
-                        <geom class="u_tool/collision" size="0.02 0.02" pos="0.02 0 0" quat="0.707107 0 0.707107 0" type="cylinder" density="2700"/>
-                        <geom class="u_tool/visual" size="0.006 0.006 0.006" pos="0.046 0 0" type="box" material="u_tool/tool_steel"/>
-                        <geom class="u_tool/visual" size="0.006 0.048 0.006" pos="0.056 0 0" type="box" material="u_tool/tool_steel"/>
-                        <geom class="u_tool/visual" size="0.114 0.006 0.006" pos="0.176 0.042 0" type="box" material="u_tool/tool_steel"/>
-                        <geom class="u_tool/visual" size="0.114 0.006 0.006" pos="0.176 -0.042 0" type="box" material="u_tool/tool_steel"/>
-                        <geom class="u_tool/collision" size="0.006 0.006 0.006" pos="0.046 0 0" type="box"/>
-                        <geom class="u_tool/collision" size="0.006 0.048 0.006" pos="0.056 0 0" type="box"/>
-                        <geom name="u_tool/u_prong_left" class="u_tool/collision" size="0.114 0.006 0.006" pos="0.176 0.042 0" type="box"/>
-                        <geom name="u_tool/u_prong_right" class="u_tool/collision" size="0.114 0.006 0.006" pos="0.176 -0.042 0" type="box"/>
-                        <site name="u_tool/mount"/>
-                        <site name="u_tool/tool_tip" pos="0.25 0 0"/>
+                      <body name="u_tool_u_tool" childclass="u_tool_u_tool">
+                        <geom class="u_tool_visual" size="0.02 0.02" pos="0.02 0 0" quat="0.707107 0 0.707107 0" type="cylinder" material="u_tool_tool_fitting"/>
+                        <geom class="u_tool_collision" size="0.02 0.02" pos="0.02 0 0" quat="0.707107 0 0.707107 0" type="cylinder" density="2700"/>
+                        <geom class="u_tool_visual" size="0.006 0.006 0.006" pos="0.046 0 0" type="box" material="u_tool_tool_steel"/>
+                        <geom class="u_tool_visual" size="0.006 0.048 0.006" pos="0.056 0 0" type="box" material="u_tool_tool_steel"/>
+                        <geom class="u_tool_visual" size="0.114 0.006 0.006" pos="0.176 0.042 0" type="box" material="u_tool_tool_steel"/>
+                        <geom class="u_tool_visual" size="0.114 0.006 0.006" pos="0.176 -0.042 0" type="box" material="u_tool_tool_steel"/>
+                        <geom class="u_tool_collision" size="0.006 0.006 0.006" pos="0.046 0 0" type="box"/>
+                        <geom class="u_tool_collision" size="0.006 0.048 0.006" pos="0.056 0 0" type="box"/>
+                        <geom name="u_tool_u_prong_left" class="u_tool_collision" size="0.114 0.006 0.006" pos="0.176 0.042 0" type="box"/>
+                        <geom name="u_tool_u_prong_right" class="u_tool_collision" size="0.114 0.006 0.006" pos="0.176 -0.042 0" type="box"/>
+                        <site name="u_tool_mount"/>
+                        <site name="u_tool_tool_tip" pos="0.25 0 0"/>
                       </body>
                     </frame>
                   </body>
