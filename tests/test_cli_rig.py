@@ -15,13 +15,15 @@ from hapto_sim.cli import main
 STATE_KEYS = {"xs", "xs_dot", "PL", "xsp", "xm", "xm_dot"}
 
 
-def _json(capsys: pytest.CaptureFixture[str], *argv: str) -> dict:
+def _json(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[dict, str]:
+    """Run ``hapto-sim rig ... --json``; returns the JSON object and stderr."""
     assert main(["rig", *argv, "--json"]) == 0
-    return json.loads(capsys.readouterr().out)
+    captured = capsys.readouterr()
+    return json.loads(captured.out), captured.err
 
 
 def test_json_contract(capsys: pytest.CaptureFixture[str]) -> None:
-    s = _json(capsys, "--controller", "force", "--duration", "2")
+    s, _ = _json(capsys, "--controller", "force", "--duration", "2")
     for key in (
         "controller", "gains", "final_state", "equilibrium", "max_abs_position_error",
         "max_abs_force_error", "lyapunov_max_increase", "conditions", "linear_stability",
@@ -38,15 +40,15 @@ def test_json_contract(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_displacement_modes_report_no_force_error(capsys: pytest.CaptureFixture[str]) -> None:
-    s = _json(capsys, "--controller", "free", "--duration", "1.5")
+    s, _ = _json(capsys, "--controller", "free", "--duration", "1.5")
     assert s["max_abs_force_error"] is None
     assert s["equilibrium"]["xs"] == pytest.approx(0.04)
 
 
 def test_failing_condition_warns_by_name(capsys: pytest.CaptureFixture[str]) -> None:
     """The thesis' own combined-mode gains violate (5.137); the run goes on with a warning."""
-    s = _json(capsys, "--controller", "combined", "--duration", "1")
-    assert "warning: stability condition (5.137) fails" in capsys.readouterr().err
+    s, err = _json(capsys, "--controller", "combined", "--duration", "1")
+    assert "warning: stability condition (5.137) fails" in err
     failing = {c["name"] for c in s["conditions"] if not c["holds"]}
     assert failing == {"(5.137)"}
     cond = next(c for c in s["conditions"] if c["name"] == "(5.137)")

@@ -16,6 +16,7 @@ from hapto_sim.hydraulics import (
     callbacks,
     compile_model,
     installed,
+    kernel,
     rig_cylinder,
 )
 from hapto_sim.rig.params import RigParams
@@ -201,10 +202,27 @@ def test_without_stiction_the_same_input_moves_at_once() -> None:
     assert data.qvel[0] > 1e-4
 
 
-def test_nan_state_raises_a_named_error() -> None:
+@pytest.mark.parametrize("backend", ["python", "c"])
+def test_nan_state_raises_a_named_error(backend: str) -> None:
+    if backend == "c" and not kernel.available():
+        pytest.skip(f"compiled kernel unavailable: {kernel.load_error()}")
     model = _cylinder_model()
-    HydraulicActuators(model, {"valve": rig_cylinder(supply=SupplyParams())})
+    ha = HydraulicActuators(model, {"valve": rig_cylinder(supply=SupplyParams())})
     data = mujoco.MjData(model)
     data.act[1] = float("nan")
-    with installed(), pytest.raises(SimulationDiverged, match="'valve'"):
-        mujoco.mj_step(model, data)
+    # The C callback cannot raise inside mj_step; ha.step checks right after it.
+    with installed(backend=backend), pytest.raises(SimulationDiverged, match="'valve'"):
+        ha.step(data)
+
+
+def test_registered_models_are_freed_with_their_last_reference() -> None:
+    import gc
+    import weakref
+
+    model = _cylinder_model()
+    ha = HydraulicActuators(model, {"valve": rig_cylinder()})
+    ref = weakref.ref(model)
+    assert callbacks.handler_for(model) is ha
+    del model, ha
+    gc.collect()
+    assert ref() is None

@@ -76,18 +76,16 @@ def simulate(
             if valves == "random" and k % hold_steps == 0 and hyd_ids.size:
                 d.ctrl[hyd_ids] = rng.uniform(-10.0, 10.0, hyd_ids.size)
             try:
-                mujoco.mj_step(m, d)
+                if ha is not None:
+                    ha.step(d)
+                else:
+                    mujoco.mj_step(m, d)
             except SimulationDiverged:
                 nan = True
                 break
             if site is not None:
                 drift = max(drift, float(np.linalg.norm(d.site_xpos[site] - start)))
     wall = time.perf_counter() - wall0
-    if ha is not None and hasattr(ha, "check"):
-        try:
-            ha.check(d)
-        except SimulationDiverged:
-            nan = True
     nan = nan or not (
         np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)) and np.all(np.isfinite(d.act))
     )

@@ -26,18 +26,25 @@ derivatives (3.11), (3.5), (3.6), and MuJoCo integrates them; the models must th
 Friction (3.9): the static force F_S becomes the friction loss of the actuator's joint or tendon
 (written into the model here), and the actuator adds the Stribeck relief while sliding
 (:mod:`hapto_sim.hydraulics.friction`).
+
+Backends: :meth:`HydraulicActuators.act_dyn` is the Python reference; the compiled
+:mod:`hapto_sim.hydraulics.kernel` does the same in C when :func:`callbacks.installed` selects it
+(:meth:`HydraulicActuators.kernel_register`). The C callback cannot raise inside ``mj_step``: step
+with :meth:`HydraulicActuators.step` (or call :meth:`HydraulicActuators.check` after
+``mj_step``) so that a divergence raises :class:`SimulationDiverged` on both backends.
 """
 
 from __future__ import annotations
 
 import math
+import weakref
 from collections.abc import Mapping
 
 import mujoco
 import numpy as np
 
 from hapto_sim.exceptions import InvalidInput, SimulationDiverged
-from hapto_sim.hydraulics import callbacks
+from hapto_sim.hydraulics import callbacks, kernel
 from hapto_sim.hydraulics.cylinder import holding_pressures, piston_force, piston_position
 from hapto_sim.hydraulics.params import ActuatorParams
 from hapto_sim.hydraulics.step import actuator_derivatives, actuator_step, clamp_pressure
@@ -68,7 +75,9 @@ class HydraulicActuators:
     def __init__(self, model: mujoco.MjModel, params: Mapping[str, ActuatorParams]) -> None:
         if not params:
             raise InvalidInput("HydraulicActuators needs at least one actuator")
-        self.model = model
+        # Held weakly: the registry maps the model (weakly) to this object, so a strong reference
+        # back would keep every registered model alive for the life of the process.
+        self._model_ref = weakref.ref(model)
         self.names: tuple[str, ...] = tuple(params)
         self.params: tuple[ActuatorParams, ...] = tuple(params[n] for n in self.names)
         ids, adrs = [], []
@@ -101,8 +110,17 @@ class HydraulicActuators:
         self.actuator_ids: tuple[int, ...] = tuple(ids)
         self.act_adrs: tuple[int, ...] = tuple(adrs)
         self._last_id = max(ids)
+        self._pending = None
         self._apply_friction_loss()
         callbacks.register(model, self)
+
+    @property
+    def model(self) -> mujoco.MjModel:
+        """The model these actuators belong to."""
+        model = self._model_ref()
+        if model is None:
+            raise InvalidInput("the model of these hydraulic actuators no longer exists")
+        return model
 
     # ----------------------------------------------------------------------------- set-up
     def _apply_friction_loss(self) -> None:
@@ -258,6 +276,30 @@ class HydraulicActuators:
             f"hydraulic actuator {name!r}: non-finite state at t = {data.time:.6g} s ({detail})"
         )
 
+    def kernel_register(self) -> bool:
+        """Register with the compiled kernel's registry (called by :func:`callbacks.register`);
+        False if the kernel is unavailable."""
+        if not kernel.available():
+            return False
+        kernel.register(self)
+        self._pending = kernel.pending_flag()
+        return True
+
+    def check(self, data: mujoco.MjData) -> None:
+        """Raise :class:`SimulationDiverged` naming the actuator if the compiled callback met a
+        non-finite state or derivative since the last check (the Python callback raises inside
+        ``mj_step`` instead; then this is a no-op)."""
+        kernel.check(self.model, self.names)
+
+    def step(self, data: mujoco.MjData, nstep: int = 1) -> None:
+        """``mj_step`` ``nstep`` times, then :meth:`check` (see :func:`callbacks.step`)."""
+        mujoco.mj_step(self.model, data, nstep)
+        pending = self._pending
+        if pending is not None and pending.value:
+            self.check(data)
+
     def close(self) -> None:
-        """Unregister from the callback registry."""
-        callbacks.unregister(self.model)
+        """Unregister from the callback registry (a no-op once the model is gone)."""
+        model = self._model_ref()
+        if model is not None:
+            callbacks.unregister(model)

@@ -183,7 +183,7 @@ class RigSim:
         ctrl[self._valve] = u
         ctrl[self._fm] = f_m
         ctrl[self._fh] = f_h
-        mujoco.mj_step(self.model, self.data)
+        self.hydraulics.step(self.data)
 
     def close(self) -> None:
         self.hydraulics.close()

@@ -1,0 +1,41 @@
+"""Build of the optional compiled hydraulic callback (hapto_sim/hydraulics/_kernel.c).
+
+Everything else about the package is declared in pyproject.toml. The extension is plain C, loaded
+with ctypes (hapto_sim.hydraulics.kernel), and needs only the MuJoCo C headers, which the
+``mujoco`` wheel ships in ``mujoco/include``. It is optional: if it cannot be built the install
+still succeeds and hapto_sim runs its Python callbacks.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import sys
+
+from setuptools import Extension, setup
+
+
+def _mujoco_include() -> list[str]:
+    """The MuJoCo header directory of the installed ``mujoco`` package (not imported)."""
+    spec = importlib.util.find_spec("mujoco")
+    if spec is None or not spec.submodule_search_locations:
+        print("hapto_sim: mujoco not found at build time; _kernel will not build", file=sys.stderr)
+        return []
+    include = os.path.join(list(spec.submodule_search_locations)[0], "include")
+    return [include] if os.path.isdir(os.path.join(include, "mujoco")) else []
+
+
+_unix = os.name != "nt"
+kernel = Extension(
+    "hapto_sim.hydraulics._kernel",
+    sources=["hapto_sim/hydraulics/_kernel.c"],
+    include_dirs=_mujoco_include(),
+    # Bitwise agreement with the Python reference: no FMA contraction, no fast-math.
+    extra_compile_args=["-std=c99", "-O2", "-ffp-contract=off", "-fvisibility=hidden"]
+    if _unix
+    else ["/O2", "/fp:precise"],
+    libraries=["m"] if _unix else [],
+    optional=True,
+)
+
+setup(ext_modules=[kernel])
