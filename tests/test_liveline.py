@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from hapto_sim.assets import insulator_mesh
+from hapto_sim.assets.work_scene import TOOLS
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
 LIVELINE = MODELS / "liveline"
@@ -234,7 +235,14 @@ def test_liveline_attaches_from_another_folder() -> None:
     assert model.npair == 14 and model.neq == 1
 
 
-@pytest.mark.parametrize("scene", sorted(LIVELINE.glob("scene*.xml")), ids=lambda p: p.name)
+#: The structure-only scenes; the generated work scenes (scene_<tool>.xml, with the hydraulic arm)
+#: are stepped with their actuators in tests/test_scenes.py and tests/test_work_scene.py.
+STRUCTURE_SCENES = sorted(
+    p for p in LIVELINE.glob("scene*.xml") if p.stem.removeprefix("scene_") not in TOOLS
+)
+
+
+@pytest.mark.parametrize("scene", STRUCTURE_SCENES, ids=lambda p: p.name)
 def test_scene_steps_5s_with_random_mocap_motion(scene: Path) -> None:
     """Each scene steps 5 s (mocap bodies wander +-2 cm) with no warning, no NaN, string seated."""
     model = mujoco.MjModel.from_xml_path(str(scene))
