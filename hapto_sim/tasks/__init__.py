@@ -1,0 +1,95 @@
+"""Live-line tasks as data: task files (:class:`TaskSpec`), scripted operator, predicates.
+
+* :func:`load_task` / :func:`load_tasks` read and validate TOML task files (schema in
+  :mod:`hapto_sim.tasks.spec` and ``docs/task-files.md``);
+* :class:`ScriptedOperator` plays an ``[operator]`` script: the hand target in master
+  coordinates, button presses, clutch and phase tags, with seeded tremor and drift;
+* :func:`make_predicate` turns ``[[success]]`` / ``[[failure]]`` entries into evaluators on
+  MuJoCo model/data.
+"""
+
+from hapto_sim.tasks.operator import OperatorEvent, OperatorState, ScriptedOperator
+from hapto_sim.tasks.predicates import (
+    Predicate,
+    PredicateResult,
+    make_predicate,
+    make_predicates,
+    resolve_group,
+    verdict,
+)
+from hapto_sim.tasks.spec import (
+    BodyDisplacementSpec,
+    BodyDistanceSpec,
+    ClearanceSpec,
+    CollisionSpec,
+    FixtureKind,
+    FixtureSpec,
+    FixtureType,
+    ForbiddenEntrySpec,
+    GroupSpec,
+    Interpolation,
+    JointDisplacementSpec,
+    JointRotationSpec,
+    MappingSpec,
+    OperatorSpec,
+    PhaseEnd,
+    PhaseSpec,
+    PointRef,
+    PredicateSpec,
+    Role,
+    SiteNearSpec,
+    TaskFileError,
+    TaskSpec,
+    TimeoutSpec,
+    Tool,
+    ValveSaturationSpec,
+    WaypointSpec,
+    When,
+    geom_trimesh,
+    load_task,
+    load_tasks,
+    waypoint_phase,
+)
+
+__all__ = [
+    "BodyDisplacementSpec",
+    "BodyDistanceSpec",
+    "JointDisplacementSpec",
+    "JointRotationSpec",
+    "SiteNearSpec",
+    "TimeoutSpec",
+    "ValveSaturationSpec",
+    "ClearanceSpec",
+    "CollisionSpec",
+    "FixtureKind",
+    "FixtureSpec",
+    "FixtureType",
+    "ForbiddenEntrySpec",
+    "GroupSpec",
+    "Interpolation",
+    "MappingSpec",
+    "OperatorEvent",
+    "OperatorSpec",
+    "OperatorState",
+    "PhaseEnd",
+    "PhaseSpec",
+    "PointRef",
+    "Predicate",
+    "PredicateResult",
+    "PredicateSpec",
+    "Role",
+    "ScriptedOperator",
+    "TaskFileError",
+    "TaskSpec",
+    "Tool",
+    "WaypointSpec",
+    "When",
+    "geom_trimesh",
+    "load_task",
+    "load_tasks",
+    "make_predicate",
+    "make_predicates",
+    "resolve_group",
+    "verdict",
+    "waypoint_phase",
+]

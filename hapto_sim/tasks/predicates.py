@@ -1,0 +1,599 @@
+"""Success and failure predicates of a task, evaluated on MuJoCo model/data.
+
+:func:`make_predicate` turns a :class:`~hapto_sim.tasks.spec.PredicateSpec` into a
+:class:`Predicate`. Names (joints, bodies, sites, actuators, groups) are resolved to ids once,
+at construction; an unknown name raises :class:`TaskFileError` naming the task file and key.
+
+Protocol, for the runner: call :meth:`Predicate.update` after every control step (or at least
+whenever the state it judges changes) with the simulated time and an ``extra`` mapping; then read
+:meth:`Predicate.result`. ``extra`` may hold:
+
+* ``"phase"`` (str): the phase in progress. Success predicates with ``when = "end"`` and a
+  ``phase`` only update during that phase, so their result is the state at its end; failure
+  predicates with ``phases`` only count during those phases. Without ``"phase"`` every update
+  counts.
+* ``"valve_voltages"`` (array [V]): valve commands for ``valve_saturation`` (default: the listed
+  actuators' ``data.ctrl``).
+* ``"tool_tip"`` (3-vector [m, world]) and ``"regions"`` (mapping fixture name →
+  :class:`~hapto_sim.fixtures.Region` in world coordinates) for ``forbidden_entry``.
+* ``"timed_out"`` (bool) for ``timeout`` (default ``t >= timeout``).
+
+Initial values (for displacements) are taken at the first update that counts. Success
+predicates: ``holds`` is True when satisfied. Failure predicates: ``holds`` is True when the
+failure happened; :attr:`PredicateResult.passed` is the verdict either way.
+
+Per-step cost: state predicates read a few entries of ``data``; ``collision`` scans
+``data.contact`` with two boolean geom masks (no distance queries); ``clearance`` calls
+``mujoco.mj_geomDistance`` for every geom pair of its groups only every ``every`` seconds.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from hapto_sim.tasks.spec import (
+    BodyDisplacementSpec,
+    BodyDistanceSpec,
+    ClearanceSpec,
+    CollisionSpec,
+    FloatArray,
+    ForbiddenEntrySpec,
+    GroupSpec,
+    JointDisplacementSpec,
+    JointRotationSpec,
+    PredicateSpec,
+    Role,
+    SiteNearSpec,
+    TaskFileError,
+    TaskSpec,
+    TimeoutSpec,
+    ValveSaturationSpec,
+    When,
+    _suggest,
+)
+
+Extra = Mapping[str, Any] | None
+
+
+@dataclass(frozen=True)
+class PredicateResult:
+    """Outcome of one predicate."""
+
+    name: str
+    kind: str
+    role: Role
+    holds: bool
+    """Success: the condition is satisfied. Failure: the failure occurred."""
+    value: float
+    """The measured quantity (displacement, distance, fraction, ...) [SI / deg]."""
+    bound: float
+    """The threshold it is compared with."""
+    detail: str
+    """One human-readable line."""
+
+    @property
+    def passed(self) -> bool:
+        """True if this predicate does not make the task fail."""
+        return self.holds if self.role is Role.SUCCESS else not self.holds
+
+
+def _fail(spec: PredicateSpec, key: str, message: str) -> TaskFileError:
+    path, _, where = spec.origin.rpartition(": ")
+    return TaskFileError(path or None, f"{where}.{key}" if where else key, message)
+
+
+def _name_id(
+    model: mujoco.MjModel, obj: mujoco.mjtObj, name: str, spec: PredicateSpec, key: str
+) -> int:
+    i = mujoco.mj_name2id(model, obj, name)
+    if i < 0:
+        kind = obj.name.removeprefix("mjOBJ_").lower()
+        count = {
+            "joint": model.njnt,
+            "body": model.nbody,
+            "site": model.nsite,
+            "actuator": model.nu,
+            "geom": model.ngeom,
+        }[kind]
+        names = [mujoco.mj_id2name(model, obj, j) or "" for j in range(count)]
+        raise _fail(spec, key, f"no {kind} named {name!r} in the model{_suggest(name, names)}")
+    return i
+
+
+def resolve_group(model: mujoco.MjModel, group: GroupSpec) -> np.ndarray:
+    """Geom ids of a group: geoms of bodies named by it, or geoms named by it.
+
+    A pattern ``"name"`` matches a body (all its geoms) or a geom of that exact name; a pattern
+    ``"prefix*"`` matches every body and geom whose name starts with ``prefix``. Geoms that take
+    part in no collisions (``contype = conaffinity = 0``, e.g. visual meshes) are left out.
+
+    Raises:
+        ValueError: If a pattern matches nothing (message names the pattern).
+    """
+    bodies = [model.body(i).name for i in range(model.nbody)]
+    geoms = [model.geom(i).name for i in range(model.ngeom)]
+    body_of = model.geom_bodyid
+    selected = np.zeros(model.ngeom, dtype=bool)
+    for pat in group.patterns:
+        if pat.endswith("*"):
+            pre = pat[:-1]
+            b_hit = {i for i, n in enumerate(bodies) if n.startswith(pre)}
+            g_hit = {i for i, n in enumerate(geoms) if n and n.startswith(pre)}
+        else:
+            b_hit = {i for i, n in enumerate(bodies) if n == pat}
+            g_hit = {i for i, n in enumerate(geoms) if n == pat}
+        if not b_hit and not g_hit:
+            raise ValueError(
+                f"group {group.name!r}: pattern {pat!r} matches no body or geom"
+                f"{_suggest(pat.rstrip('*'), bodies + [g for g in geoms if g])}"
+            )
+        for g in range(model.ngeom):
+            if body_of[g] in b_hit or g in g_hit:
+                selected[g] = True
+    collides = (model.geom_contype != 0) | (model.geom_conaffinity != 0)
+    return np.flatnonzero(selected & collides)
+
+
+class Predicate(ABC):
+    """A success or failure condition observed over a run."""
+
+    def __init__(self, spec: PredicateSpec) -> None:
+        self.spec = spec
+        self._phase = spec.phase if spec.when is When.END else None
+        self._phases = frozenset(spec.phases)
+
+    def counts(self, extra: Extra) -> bool:
+        """True if an update with this ``extra`` is taken into account (phase filter)."""
+        if not extra or "phase" not in extra:
+            return True
+        phase = extra["phase"]
+        if self._phase is not None and phase != self._phase:
+            return False
+        return not self._phases or phase in self._phases
+
+    def update(self, data: mujoco.MjData, t: float, extra: Extra = None) -> None:
+        """Observe the state at time ``t`` [s] (see the module docstring for ``extra``)."""
+        if self.counts(extra):
+            self._observe(data, t, extra)
+
+    @abstractmethod
+    def _observe(self, data: mujoco.MjData, t: float, extra: Extra) -> None: ...
+
+    @abstractmethod
+    def result(self) -> PredicateResult:
+        """The verdict so far."""
+
+    def _result(self, holds: bool, value: float, bound: float, detail: str) -> PredicateResult:
+        s = self.spec
+        return PredicateResult(
+            s.name, s.kind, s.role, bool(holds), float(value), float(bound), detail
+        )
+
+
+class _Threshold(Predicate):
+    """State predicates: a value compared with a bound, at the end (last update) or any time."""
+
+    unit = "m"
+    scale = 1.0
+
+    def __init__(self, spec: PredicateSpec, bound: float, *, upper: bool = False) -> None:
+        super().__init__(spec)
+        self.bound = bound
+        self.upper = upper
+        """True: holds if value <= bound; else value >= bound (or <= for a negative bound)."""
+        self.value = math.nan
+        self.ever = False
+        self.best = math.nan
+
+    def _ok(self, v: float) -> bool:
+        if self.upper:
+            return v <= self.bound
+        return v >= self.bound if self.bound >= 0.0 else v <= self.bound
+
+    @abstractmethod
+    def measure(self, data: mujoco.MjData) -> float: ...
+
+    def _observe(self, data: mujoco.MjData, t: float, extra: Extra) -> None:
+        v = self.measure(data)
+        self.value = v
+        better = math.isnan(self.best) or (
+            (v < self.best) if (self.upper or self.bound < 0.0) else (v > self.best)
+        )
+        if better:
+            self.best = v
+        if self._ok(v):
+            self.ever = True
+
+    def result(self) -> PredicateResult:
+        if math.isnan(self.value):
+            return self._result(False, math.nan, self.bound, "never evaluated")
+        any_time = self.spec.when is When.ANY
+        v = self.best if any_time else self.value
+        holds = self.ever if any_time else self._ok(self.value)
+        op = "<=" if self.upper else (">=" if self.bound >= 0 else "<=")
+        when = "best" if any_time else "final"
+        detail = (
+            f"{self.spec.kind} {when} {v * self.scale:.4g} {self.unit} "
+            f"({op} {self.bound * self.scale:.4g} {self.unit} required)"
+        )
+        return self._result(holds, v * self.scale, self.bound * self.scale, detail)
+
+
+class JointDisplacement(_Threshold):
+    """Displacement of a slide [m] or hinge [rad] joint from its initial value."""
+
+    def __init__(self, spec: JointDisplacementSpec, model: mujoco.MjModel) -> None:
+        super().__init__(spec, spec.min)
+        j = _name_id(model, mujoco.mjtObj.mjOBJ_JOINT, spec.joint, spec, "joint")
+        jtype = model.jnt_type[j]
+        if jtype not in (int(mujoco.mjtJoint.mjJNT_SLIDE), int(mujoco.mjtJoint.mjJNT_HINGE)):
+            raise _fail(spec, "joint", f"expected a slide or hinge joint, {spec.joint!r} is not")
+        self.unit = "m" if jtype == int(mujoco.mjtJoint.mjJNT_SLIDE) else "rad"
+        self.adr = int(model.jnt_qposadr[j])
+        self.abs = spec.abs
+        self.q0: float | None = None
+
+    def measure(self, data: mujoco.MjData) -> float:
+        q = float(data.qpos[self.adr])
+        if self.q0 is None:
+            self.q0 = q
+        d = q - self.q0
+        return abs(d) if self.abs else d
+
+
+class JointRotation(JointDisplacement):
+    """Rotation of a hinge from its initial angle, bound in degrees."""
+
+    unit = "deg"
+    scale = 180.0 / math.pi
+
+    def __init__(self, spec: JointRotationSpec, model: mujoco.MjModel) -> None:
+        j = _name_id(model, mujoco.mjtObj.mjOBJ_JOINT, spec.joint, spec, "joint")
+        if model.jnt_type[j] != int(mujoco.mjtJoint.mjJNT_HINGE):
+            raise _fail(spec, "joint", f"expected a hinge joint, {spec.joint!r} is not")
+        proxy = JointDisplacementSpec(
+            **_common(spec), joint=spec.joint, min=math.radians(spec.min_deg), abs=spec.abs
+        )
+        super().__init__(proxy, model)
+        self.spec = spec
+        self.unit = "deg"
+
+
+def _common(spec: PredicateSpec) -> dict[str, Any]:
+    return {
+        "name": spec.name,
+        "kind": spec.kind,
+        "role": spec.role,
+        "when": spec.when,
+        "phase": spec.phase,
+        "phases": spec.phases,
+        "origin": spec.origin,
+    }
+
+
+class BodyDistance(_Threshold):
+    """Distance between a body origin and another body origin or a site [m], in [min, max]."""
+
+    def __init__(self, spec: BodyDistanceSpec, model: mujoco.MjModel) -> None:
+        upper = spec.min is None
+        super().__init__(spec, spec.max if upper else spec.min, upper=upper)  # type: ignore[arg-type]
+        self.lo, self.hi = spec.min, spec.max
+        self.a = _name_id(model, mujoco.mjtObj.mjOBJ_BODY, spec.body_a, spec, "body_a")
+        if spec.body_b is not None:
+            self.b = _name_id(model, mujoco.mjtObj.mjOBJ_BODY, spec.body_b, spec, "body_b")
+            self.site = False
+        else:
+            self.b = _name_id(model, mujoco.mjtObj.mjOBJ_SITE, str(spec.site), spec, "site")
+            self.site = True
+
+    def _ok(self, v: float) -> bool:
+        return (self.lo is None or v >= self.lo) and (self.hi is None or v <= self.hi)
+
+    def measure(self, data: mujoco.MjData) -> float:
+        pb = data.site_xpos[self.b] if self.site else data.xpos[self.b]
+        return float(np.linalg.norm(data.xpos[self.a] - pb))
+
+
+class BodyDisplacement(_Threshold):
+    """Displacement of a body origin from its initial position [m] (along ``axis`` if given)."""
+
+    def __init__(self, spec: BodyDisplacementSpec, model: mujoco.MjModel) -> None:
+        super().__init__(spec, spec.min)
+        self.body = _name_id(model, mujoco.mjtObj.mjOBJ_BODY, spec.body, spec, "body")
+        self.axis = None if spec.axis is None else np.array(spec.axis)
+        self.p0: FloatArray | None = None
+
+    def measure(self, data: mujoco.MjData) -> float:
+        p = data.xpos[self.body]
+        if self.p0 is None:
+            self.p0 = p.copy()
+        d = p - self.p0
+        return float(np.linalg.norm(d)) if self.axis is None else float(d @ self.axis)
+
+
+class SiteNear(_Threshold):
+    """Distance between two sites at most ``max`` [m]."""
+
+    def __init__(self, spec: SiteNearSpec, model: mujoco.MjModel) -> None:
+        super().__init__(spec, spec.max, upper=True)
+        self.a = _name_id(model, mujoco.mjtObj.mjOBJ_SITE, spec.site_a, spec, "site_a")
+        self.b = _name_id(model, mujoco.mjtObj.mjOBJ_SITE, spec.site_b, spec, "site_b")
+
+    def measure(self, data: mujoco.MjData) -> float:
+        return float(np.linalg.norm(data.site_xpos[self.a] - data.site_xpos[self.b]))
+
+
+def _group_geoms(model: mujoco.MjModel, spec: PredicateSpec, key: str, g: GroupSpec) -> np.ndarray:
+    try:
+        ids = resolve_group(model, g)
+    except ValueError as exc:
+        raise _fail(spec, key, str(exc)) from exc
+    if ids.size == 0:
+        raise _fail(spec, key, f"group {g.name!r} has no colliding geoms")
+    return ids
+
+
+class Collision(Predicate):
+    """Contact between the two groups deeper than ``min_depth`` [m], from ``data.contact``."""
+
+    def __init__(self, spec: CollisionSpec, model: mujoco.MjModel) -> None:
+        super().__init__(spec)
+        self.min_depth = spec.min_depth
+        self.in_a = np.zeros(model.ngeom, dtype=bool)
+        self.in_b = np.zeros(model.ngeom, dtype=bool)
+        self.in_a[_group_geoms(model, spec, "group_a", spec.group_a)] = True
+        self.in_b[_group_geoms(model, spec, "group_b", spec.group_b)] = True
+        self._a: list[bool] = self.in_a.tolist()
+        self._b: list[bool] = self.in_b.tolist()
+        self.model = model
+        self.depth = 0.0
+        self.count = 0
+        self.first: str | None = None
+
+    def _observe(self, data: mujoco.MjData, t: float, extra: Extra) -> None:
+        if data.ncon == 0:
+            return
+        con = data.contact
+        limit = -self.min_depth
+        dist = con.dist.tolist()
+        deep = [k for k, x in enumerate(dist) if x < limit]
+        if not deep:
+            return
+        geom = con.geom.tolist()
+        in_a, in_b = self._a, self._b
+        hit_k, hit_pen = -1, -math.inf
+        for k in deep:
+            g1, g2 = geom[k]
+            if ((in_a[g1] and in_b[g2]) or (in_b[g1] and in_a[g2])) and -dist[k] > hit_pen:
+                hit_k, hit_pen = k, -dist[k]
+        if hit_k < 0:
+            return
+        self.count += 1
+        self.depth = max(self.depth, hit_pen)
+        if self.first is None:
+            m = self.model
+            a, b = geom[hit_k]
+            na = m.geom(a).name or m.body(m.geom_bodyid[a]).name
+            nb = m.geom(b).name or m.body(m.geom_bodyid[b]).name
+            self.first = f"{na} vs {nb} at t = {t:.3f} s"
+
+    def result(self) -> PredicateResult:
+        s: CollisionSpec = self.spec  # type: ignore[assignment]
+        groups = f"{s.group_a.name!r} and {s.group_b.name!r}"
+        if self.first is None:
+            return self._result(False, 0.0, self.min_depth, f"no contact between {groups}")
+        detail = (
+            f"contact between {groups}: first {self.first}, max depth {self.depth * 1e3:.2f} mm,"
+            f" {self.count} step(s)"
+        )
+        return self._result(True, self.depth, self.min_depth, detail)
+
+
+class ForbiddenEntry(Predicate):
+    """Tool tip deeper than ``margin`` [m] inside a forbidden fixture region (world coords)."""
+
+    def __init__(self, spec: ForbiddenEntrySpec, model: mujoco.MjModel) -> None:
+        super().__init__(spec)
+        self.names = spec.fixtures
+        self.margin = spec.margin
+        self.site = (
+            None
+            if spec.site is None
+            else _name_id(model, mujoco.mjtObj.mjOBJ_SITE, spec.site, spec, "site")
+        )
+        self.depth = -math.inf
+        self.first: str | None = None
+
+    def _observe(self, data: mujoco.MjData, t: float, extra: Extra) -> None:
+        regions = (extra or {}).get("regions")
+        if not regions:
+            return
+        if self.site is not None:
+            tip = data.site_xpos[self.site]
+        else:
+            tip = (extra or {}).get("tool_tip")
+            if tip is None:
+                return
+        tip = np.asarray(tip, dtype=np.float64)
+        for name in self.names:
+            region = regions.get(name)
+            if region is None:
+                continue
+            depth = -float(region.signed_distance(tip))
+            if depth > self.depth:
+                self.depth = depth
+            if depth > self.margin and self.first is None:
+                self.first = f"{name!r} at t = {t:.3f} s"
+
+    def result(self) -> PredicateResult:
+        if self.first is None:
+            v = self.depth if math.isfinite(self.depth) else 0.0
+            return self._result(False, v, self.margin, "tool tip stayed out of forbidden regions")
+        detail = (
+            f"tool tip entered forbidden region {self.first}, max depth "
+            f"{self.depth * 1e3:.2f} mm (margin {self.margin * 1e3:.2f} mm)"
+        )
+        return self._result(True, self.depth, self.margin, detail)
+
+
+class ValveSaturation(Predicate):
+    """Fraction of updates with any valve at |u| >= ``threshold_v`` above ``max_fraction``."""
+
+    def __init__(self, spec: ValveSaturationSpec, model: mujoco.MjModel) -> None:
+        super().__init__(spec)
+        self.threshold = spec.threshold_v
+        self.max_fraction = spec.max_fraction
+        ids = [
+            _name_id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a, spec, f"actuators[{i}]")
+            for i, a in enumerate(spec.actuators)
+        ]
+        self.ids = np.array(ids if ids else range(model.nu), dtype=int)
+        self._all = not ids
+        self.samples = 0
+        self.saturated = 0
+
+    def _observe(self, data: mujoco.MjData, t: float, extra: Extra) -> None:
+        u = (extra or {}).get("valve_voltages")
+        if u is None:
+            u = data.ctrl if self._all else data.ctrl[self.ids]
+        else:
+            u = np.asarray(u)
+        self.samples += 1
+        if u.size and float(np.abs(u).max()) >= self.threshold:
+            self.saturated += 1
+
+    @property
+    def fraction(self) -> float:
+        """Saturated fraction of the updates so far [-]."""
+        return self.saturated / self.samples if self.samples else 0.0
+
+    def result(self) -> PredicateResult:
+        f = self.fraction
+        holds = f > self.max_fraction
+        detail = (
+            f"valves at |u| >= {self.threshold:g} V in {100 * f:.2f} % of {self.samples} samples"
+            f" (max {100 * self.max_fraction:.2f} %)"
+        )
+        return self._result(holds, f, self.max_fraction, detail)
+
+
+class Timeout(Predicate):
+    """The run reached the timeout [s]."""
+
+    def __init__(self, spec: TimeoutSpec, model: mujoco.MjModel) -> None:
+        super().__init__(spec)
+        self.timeout = spec.timeout
+        self.t = 0.0
+        self.timed_out = False
+
+    def _observe(self, data: mujoco.MjData, t: float, extra: Extra) -> None:
+        self.t = t
+        flag = (extra or {}).get("timed_out")
+        self.timed_out = bool(flag) if flag is not None else t >= self.timeout
+
+    def result(self) -> PredicateResult:
+        if self.timed_out:
+            return self._result(True, self.t, self.timeout, f"timed out at {self.t:.2f} s")
+        return self._result(
+            False, self.t, self.timeout, f"finished at {self.t:.2f} s (timeout {self.timeout:g} s)"
+        )
+
+
+class Clearance(Predicate):
+    """Minimum distance between two groups' geoms below ``min`` [m] (mj_geomDistance)."""
+
+    def __init__(self, spec: ClearanceSpec, model: mujoco.MjModel) -> None:
+        super().__init__(spec)
+        a = _group_geoms(model, spec, "group_a", spec.group_a)
+        b = _group_geoms(model, spec, "group_b", spec.group_b)
+        body = model.geom_bodyid
+        pairs = [(int(i), int(j)) for i in a for j in b if i != j and body[i] != body[j]]
+        if not pairs:
+            raise _fail(spec, "group_b", "the groups share all their geoms: no pair to measure")
+        self.pairs = pairs
+        self.model = model
+        self.bound = spec.min
+        self.every = spec.every
+        self.distmax = max(2.0 * spec.min, spec.min + 0.1)
+        self.next_t = -math.inf
+        self.value = math.inf
+        self.where: str | None = None
+        self.samples = 0
+
+    def _observe(self, data: mujoco.MjData, t: float, extra: Extra) -> None:
+        if t < self.next_t:
+            return
+        self.next_t = t + self.every
+        self.samples += 1
+        m, dmax = self.model, self.distmax
+        best, arg = math.inf, None
+        for i, j in self.pairs:
+            d = mujoco.mj_geomDistance(m, data, i, j, dmax, None)
+            if d < best:
+                best, arg = d, (i, j)
+        if best < self.value:
+            self.value = best
+            if arg is not None and best < dmax:
+                i, j = arg
+                ni = m.geom(i).name or m.body(m.geom_bodyid[i]).name
+                nj = m.geom(j).name or m.body(m.geom_bodyid[j]).name
+                self.where = f"{ni} to {nj} at t = {t:.3f} s"
+
+    def result(self) -> PredicateResult:
+        s: ClearanceSpec = self.spec  # type: ignore[assignment]
+        groups = f"{s.group_a.name!r} and {s.group_b.name!r}"
+        if self.samples == 0:
+            return self._result(False, math.inf, self.bound, "never evaluated")
+        if self.value >= self.distmax:
+            return self._result(
+                False, self.value, self.bound, f"clearance between {groups} >= {self.distmax:.3g} m"
+            )
+        holds = self.value < self.bound
+        detail = (
+            f"minimum clearance between {groups} {self.value * 1e3:.1f} mm "
+            f"({self.where}; min {self.bound * 1e3:.1f} mm)"
+        )
+        return self._result(holds, self.value, self.bound, detail)
+
+
+_CLASSES: Mapping[type, type[Predicate]] = {
+    JointDisplacementSpec: JointDisplacement,
+    JointRotationSpec: JointRotation,
+    BodyDistanceSpec: BodyDistance,
+    BodyDisplacementSpec: BodyDisplacement,
+    SiteNearSpec: SiteNear,
+    CollisionSpec: Collision,
+    ForbiddenEntrySpec: ForbiddenEntry,
+    ValveSaturationSpec: ValveSaturation,
+    TimeoutSpec: Timeout,
+    ClearanceSpec: Clearance,
+}
+
+
+def make_predicate(spec: PredicateSpec, model: mujoco.MjModel) -> Predicate:
+    """The evaluator of ``spec`` for ``model`` (names resolved to ids here).
+
+    Raises:
+        TaskFileError: If a name in the spec does not exist in the model.
+    """
+    cls = _CLASSES.get(type(spec))
+    if cls is None:
+        raise TypeError(f"no predicate for {type(spec).__name__}")
+    return cls(spec, model)  # type: ignore[call-arg]
+
+
+def make_predicates(task: TaskSpec, model: mujoco.MjModel) -> list[Predicate]:
+    """Evaluators of all success then failure predicates of ``task``."""
+    return [make_predicate(p, model) for p in task.predicates]
+
+
+def verdict(results: Sequence[PredicateResult]) -> bool:
+    """True if every success predicate holds and no failure predicate does."""
+    return all(r.passed for r in results)

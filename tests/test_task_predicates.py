@@ -1,0 +1,364 @@
+"""Success/failure predicates on a small inline MJCF scene."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from hapto_sim.fixtures import SphereRegion
+from hapto_sim.tasks import (
+    BodyDisplacementSpec,
+    BodyDistanceSpec,
+    ClearanceSpec,
+    CollisionSpec,
+    FixtureKind,
+    FixtureSpec,
+    FixtureType,
+    ForbiddenEntrySpec,
+    GroupSpec,
+    JointDisplacementSpec,
+    JointRotationSpec,
+    Role,
+    SiteNearSpec,
+    TaskFileError,
+    TimeoutSpec,
+    ValveSaturationSpec,
+    When,
+    geom_trimesh,
+    load_task,
+    make_predicate,
+    make_predicates,
+    resolve_group,
+    verdict,
+)
+
+XML = """
+<mujoco>
+  <option gravity="0 0 0"/>
+  <worldbody>
+    <site name="target" pos="0 0.5 1"/>
+    <body name="conductor_span" pos="0 0 1">
+      <geom name="conductor" type="capsule" fromto="-1 0 0 1 0 0" size="0.02"/>
+      <geom name="conductor_visual" type="sphere" size="0.05" contype="0" conaffinity="0"/>
+    </body>
+    <body name="pin" pos="0 0.5 1">
+      <joint name="pin_slide" type="slide" axis="0 1 0"/>
+      <geom type="box" size="0.01 0.03 0.01"/>
+    </body>
+    <body name="nut" pos="0.5 0.5 1">
+      <joint name="nut_turn" type="hinge" axis="1 0 0"/>
+      <geom type="cylinder" size="0.02 0.01" euler="0 90 0"/>
+    </body>
+    <body name="stick_link" pos="0 -0.3 1">
+      <joint name="stick_y" type="slide" axis="0 1 0"/>
+      <geom name="stick_geom" type="sphere" size="0.03"/>
+      <site name="tip"/>
+    </body>
+  </worldbody>
+  <actuator>
+    <motor name="valve_a" joint="stick_y" ctrlrange="-10 10"/>
+    <motor name="valve_b" joint="pin_slide" ctrlrange="-10 10"/>
+  </actuator>
+</mujoco>
+"""
+
+ORIGIN = "task.toml: success[0]"
+
+
+@pytest.fixture()
+def sim() -> tuple[mujoco.MjModel, mujoco.MjData]:
+    m = mujoco.MjModel.from_xml_string(XML)
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    return m, d
+
+
+def set_q(m: mujoco.MjModel, d: mujoco.MjData, joint: str, value: float) -> None:
+    d.qpos[m.joint(joint).qposadr[0]] = value
+    mujoco.mj_forward(m, d)
+
+
+def common(kind: str, role: Role = Role.SUCCESS, **kw: object) -> dict[str, object]:
+    return {"name": kind, "kind": kind, "role": role, "origin": ORIGIN, **kw}
+
+
+STICK = GroupSpec("stick", ("stick*",))
+ENERGISED = GroupSpec("energised", ("conductor",))
+
+
+def test_joint_displacement_signed_abs_and_when(sim) -> None:
+    m, d = sim
+    spec = JointDisplacementSpec(**common("joint_displacement"), joint="pin_slide", min=0.03)
+    neg = JointDisplacementSpec(**common("joint_displacement"), joint="pin_slide", min=-0.03)
+    absolute = JointDisplacementSpec(
+        **common("joint_displacement"), joint="pin_slide", min=0.03, abs=True
+    )
+    anytime = JointDisplacementSpec(
+        **common("joint_displacement", when=When.ANY), joint="pin_slide", min=0.03
+    )
+    preds = [make_predicate(s, m) for s in (spec, neg, absolute, anytime)]
+    for value in (0.0, 0.04, -0.05):
+        set_q(m, d, "pin_slide", value)
+        for p in preds:
+            p.update(d, 0.0)
+    end, negative, ab, any_ = (p.result() for p in preds)
+    assert not end.holds and end.value == pytest.approx(-0.05)  # final value counts
+    assert negative.holds  # moved at least 3 cm the negative way
+    assert ab.holds and ab.value == pytest.approx(0.05)
+    assert any_.holds and any_.value == pytest.approx(0.04)  # latched, best value
+    assert "0.03" in end.detail and end.passed is False
+
+
+def test_joint_rotation_in_degrees(sim) -> None:
+    m, d = sim
+    p = make_predicate(
+        JointRotationSpec(**common("joint_rotation"), joint="nut_turn", min_deg=90.0), m
+    )
+    p.update(d, 0.0)
+    set_q(m, d, "nut_turn", math.radians(100.0))
+    p.update(d, 1.0)
+    r = p.result()
+    assert r.holds and r.value == pytest.approx(100.0) and r.bound == pytest.approx(90.0)
+    set_q(m, d, "nut_turn", math.radians(45.0))
+    p.update(d, 2.0)
+    assert not p.result().holds
+    with pytest.raises(TaskFileError, match="expected a hinge joint"):
+        make_predicate(
+            JointRotationSpec(**common("joint_rotation"), joint="pin_slide", min_deg=9.0), m
+        )
+
+
+def test_body_distance_displacement_and_site_near(sim) -> None:
+    m, d = sim
+    far = make_predicate(
+        BodyDistanceSpec(**common("body_distance"), body_a="pin", body_b="nut", min=0.4), m
+    )
+    near_site = make_predicate(
+        BodyDistanceSpec(**common("body_distance"), body_a="pin", site="target", max=0.01), m
+    )
+    moved = make_predicate(
+        BodyDisplacementSpec(**common("body_displacement"), body="pin", axis=(0, 1, 0), min=0.02),
+        m,
+    )
+    sites = make_predicate(
+        SiteNearSpec(**common("site_near"), site_a="tip", site_b="target", max=0.05), m
+    )
+    for p in (far, near_site, moved, sites):
+        p.update(d, 0.0)
+    assert far.result().holds and far.result().value == pytest.approx(0.5)
+    assert near_site.result().holds
+    assert not moved.result().holds
+    assert not sites.result().holds and sites.result().value == pytest.approx(0.8)
+    set_q(m, d, "pin_slide", 0.03)
+    set_q(m, d, "stick_y", 0.78)
+    for p in (far, near_site, moved, sites):
+        p.update(d, 1.0)
+    assert moved.result().holds and moved.result().value == pytest.approx(0.03)
+    assert not near_site.result().holds
+    assert sites.result().holds and sites.result().value == pytest.approx(0.02)
+
+
+def test_collision_between_groups_from_contacts(sim) -> None:
+    m, d = sim
+    spec = CollisionSpec(
+        **common("collision", Role.FAILURE), group_a=STICK, group_b=ENERGISED, min_depth=0.001
+    )
+    p = make_predicate(spec, m)
+    mujoco.mj_step(m, d)  # contacts of the initial pose (none)
+    p.update(d, 0.0)
+    assert not p.result().holds and p.result().passed
+    set_q(m, d, "stick_y", 0.29)  # sphere (r 3 cm) 1 cm from the conductor axis: 4 cm deep
+    p.update(d, 1.0)
+    r = p.result()
+    assert r.holds and not r.passed
+    assert r.value == pytest.approx(0.04, abs=1e-6)
+    assert "stick_geom vs conductor" in r.detail or "conductor vs stick_geom" in r.detail
+    # a contact with another body (the pin) is not a collision between these groups
+    q = make_predicate(spec, m)
+    set_q(m, d, "stick_y", 0.0)
+    d.qpos[m.joint("pin_slide").qposadr[0]] = -0.8 + 0.02
+    mujoco.mj_forward(m, d)
+    assert d.ncon > 0
+    q.update(d, 2.0)
+    assert not q.result().holds
+
+
+def test_groups_skip_visual_geoms_and_report_unknown_names(sim) -> None:
+    m, _ = sim
+    ids = resolve_group(m, GroupSpec("energised", ("conductor_span",)))
+    assert [m.geom(i).name for i in ids] == ["conductor"]
+    bad = CollisionSpec(
+        **common("collision", Role.FAILURE),
+        group_a=GroupSpec("stick", ("stik_link",)),
+        group_b=ENERGISED,
+    )
+    with pytest.raises(TaskFileError) as info:
+        make_predicate(bad, m)
+    msg = str(info.value)
+    assert msg.startswith("task.toml: success[0].group_a: group 'stick': pattern 'stik_link'")
+    assert "did you mean 'stick_link'?" in msg
+
+
+def test_valve_saturation_fraction(sim) -> None:
+    m, d = sim
+    spec = ValveSaturationSpec(**common("valve_saturation", Role.FAILURE), max_fraction=0.2)
+    p = make_predicate(spec, m)
+    loose = make_predicate(
+        ValveSaturationSpec(
+            **common("valve_saturation", Role.FAILURE), max_fraction=0.5, actuators=("valve_b",)
+        ),
+        m,
+    )
+    for k in range(10):
+        d.ctrl[:] = [10.0 if k < 3 else 5.0, 0.0]
+        p.update(d, k * 1e-3)
+        loose.update(d, k * 1e-3)
+    r = p.result()
+    assert r.holds and r.value == pytest.approx(0.3)
+    assert not loose.result().holds and loose.result().value == 0.0  # valve_b never saturated
+    # voltages passed by the caller take precedence over data.ctrl
+    q = make_predicate(spec, m)
+    q.update(d, 0.0, {"valve_voltages": np.array([0.0, -9.95])})
+    assert q.result().value == 1.0
+
+
+def test_clearance_matches_geometry(sim) -> None:
+    m, d = sim
+    spec = ClearanceSpec(
+        **common("clearance", Role.FAILURE), group_a=STICK, group_b=ENERGISED, min=0.1, every=0.01
+    )
+    p = make_predicate(spec, m)
+    set_q(m, d, "stick_y", 0.3 - 0.1)  # centre 0.1 m from the axis: 0.1 - 0.03 - 0.02 = 0.05
+    p.update(d, 0.0)
+    r = p.result()
+    assert r.holds and r.value == pytest.approx(0.05, abs=1e-6)
+    ok = make_predicate(ClearanceSpec(**{**spec.__dict__, "min": 0.04}), m)
+    ok.update(d, 0.0)
+    assert not ok.result().holds
+    # sampled only every `every` seconds
+    set_q(m, d, "stick_y", 0.3 - 0.06)
+    p.update(d, 0.005)
+    assert p.result().value == pytest.approx(0.05, abs=1e-6)
+    p.update(d, 0.011)
+    assert p.result().value == pytest.approx(0.01, abs=1e-6)
+
+
+def test_forbidden_entry_timeout_and_phase_filter(sim) -> None:
+    m, d = sim
+    entry = make_predicate(
+        ForbiddenEntrySpec(
+            **common("forbidden_entry", Role.FAILURE), fixtures=("ball",), margin=0.005, site="tip"
+        ),
+        m,
+    )
+    regions = {"ball": SphereRegion((0.0, 0.0, 1.0), 0.1)}
+    set_q(m, d, "stick_y", 0.3 - 0.098)  # 2 mm inside
+    entry.update(d, 0.0, {"regions": regions})
+    assert not entry.result().holds
+    set_q(m, d, "stick_y", 0.3 - 0.09)  # 10 mm inside
+    entry.update(d, 0.1, {"regions": regions})
+    assert entry.result().holds and entry.result().value == pytest.approx(0.01)
+
+    timeout = make_predicate(TimeoutSpec(**common("timeout", Role.FAILURE), timeout=5.0), m)
+    timeout.update(d, 4.0)
+    assert not timeout.result().holds
+    timeout.update(d, 5.0)
+    assert timeout.result().holds
+
+    # an "end" success predicate of the task phase ignores later phases
+    spec = JointDisplacementSpec(
+        **common("joint_displacement", phase="task"), joint="pin_slide", min=0.03
+    )
+    p = make_predicate(spec, m)
+    set_q(m, d, "pin_slide", 0.0)
+    p.update(d, 0.0, {"phase": "approach"})
+    p.update(d, 1.0, {"phase": "task"})
+    set_q(m, d, "pin_slide", 0.04)
+    p.update(d, 2.0, {"phase": "task"})
+    set_q(m, d, "pin_slide", 0.0)
+    p.update(d, 3.0, {"phase": "return"})
+    assert p.result().holds
+
+
+def test_predicates_from_task_file(tmp_path: Path) -> None:
+    models = tmp_path / "models"
+    models.mkdir()
+    (models / "scene.xml").write_text(XML)
+    task_file = tmp_path / "task.toml"
+    task_file.write_text(
+        """\
+[task]
+name = "pull"
+scene = "scene.xml"
+tool = "hook"
+timeout = 10.0
+
+[groups]
+stick = ["stick*"]
+energised = ["conductor"]
+
+[[phases]]
+name = "task"
+
+[[success]]
+kind = "joint_displacement"
+joint = "pin_slid"
+min = 0.03
+
+[[failure]]
+kind = "collision"
+group_a = "stick"
+group_b = "energised"
+"""
+    )
+    task = load_task(task_file, models_dir=models)
+    m = mujoco.MjModel.from_xml_path(str(task.scene))
+    with pytest.raises(TaskFileError) as info:
+        make_predicates(task, m)
+    assert str(info.value) == (
+        f"{task_file}: success[0].joint: no joint named 'pin_slid' in the model "
+        "(did you mean 'pin_slide'?)"
+    )
+    task_file.write_text(task_file.read_text().replace('pin_slid"', 'pin_slide"'))
+    task = load_task(task_file, models_dir=models)
+    preds = make_predicates(task, m)
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    for p in preds:
+        p.update(d, 0.0, {"phase": "task"})
+    set_q(m, d, "pin_slide", 0.05)
+    for p in preds:
+        p.update(d, 1.0, {"phase": "task"})
+    results = [p.result() for p in preds]
+    assert [r.name for r in results] == ["joint_displacement_0", "collision_0"]
+    assert verdict(results)
+
+
+def test_mesh_region_from_a_model_geom() -> None:
+    xml = """
+    <mujoco>
+      <asset><mesh name="tet" vertex="0 0 0  0.1 0 0  0 0.1 0  0 0 0.1"/></asset>
+      <worldbody>
+        <body pos="1 2 3" euler="0 0 90">
+          <geom name="hull" type="mesh" mesh="tet"/>
+          <geom name="block" type="box" size="0.1 0.2 0.3" pos="0.5 0 0"/>
+        </body>
+      </worldbody>
+    </mujoco>
+    """
+    m = mujoco.MjModel.from_xml_string(xml)
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    block = FixtureSpec(name="b", type=FixtureType.FORBIDDEN, kind=FixtureKind.MESH, geom="block")
+    region = block.build(model=m, data=d).region  # type: ignore[attr-defined]
+    centre = d.geom_xpos[m.geom("block").id]
+    assert region.signed_distance(centre) == pytest.approx(-0.1, abs=1e-9)
+    assert region.signed_distance(centre + np.array([0.0, 0.0, 0.35])) == pytest.approx(0.05)
+    hull = geom_trimesh(m, d, "hull")
+    assert hull.is_watertight
+    assert hull.volume == pytest.approx(0.1**3 / 6.0)
+    assert np.allclose(centre, [1.0, 2.5, 3.0])  # world frame: body pose applied
