@@ -24,12 +24,13 @@ With e = θ_d − θ [rad], the control period dt [s] and the valve voltage u [V
   the dead-band within a few tens of ms, and low for large errors, so that a big move does not
   charge the integrator (no windup, no overshoot). The P action is
   K_p(e)·e = K_pL·e + (K_pS − K_pL)·e_p·tanh(e/e_p): its *slope* is scheduled, from K_pS at the
-  set point to K_pL far from it, so it is monotone in e for any positive K_pS, K_pL. A valve-driven
-  joint is a velocity-limited integrator, and the schedule used for it is K_pS ≫ K_pL: a stiff
-  loop near the set point (small moves, dead-band, stiction) and a gentle, early deceleration
-  from full valve speed on large moves, which a single gain cannot have at once — a gain high
-  enough for small moves enters its linear zone (|e| < U_max/K_p) too late to stop a large move
-  without overshoot. K_pS ≤ K_pL (a gain rising with |e|) is allowed too.
+  set point to K_pL far from it, so it is monotone in e for any positive K_pS, K_pL. For a
+  valve-driven joint (a velocity-limited integrator) K_pS > K_pL: the loop is stiffest near the
+  set point (small moves, dead-band, stiction), where K_pS is bounded by the loop's stability
+  margin, and gentler on large errors, so that the deceleration from full valve speed starts
+  earlier. K_pS ≤ K_pL (a gain rising with |e|) is allowed too. On the test joint
+  (benchmarks/npi_vs_pi.py) most of the gain over a PI comes from the integral schedule and the
+  reversal bleed; K_pS/K_pL is only 900/550 there.
 * **Dead-band compensation** (optional, U_db > 0): a valve with spool overlap x_o passes no flow
   below |u| = x_o/k_sp; adding U_db ≈ x_o/k_sp in the direction of the error, faded in smoothly
   (C¹) between |e| = e_th and 2·e_th, removes that dead zone for real errors and leaves the
@@ -38,12 +39,13 @@ With e = θ_d − θ [rad], the control period dt [s] and the valve voltage u [V
 * **Reversals.** While the integrator opposes the error (e·I < 0: the set point has reversed, or
   the joint has crossed it) it is bled with time constant τ_r as well as integrated. The stale
   integral from the previous direction then neither delays the reversal nor pushes the joint
-  past the set point.
+  past the set point. A τ_r of a few control periods makes this a soft integrator reset on a
+  sign change of the error (cf. the Clegg integrator).
 * **Anti-windup** against the ±10 V saturation: conditional integration and back-calculation
   (:func:`~hapto_sim.control.pi.antiwindup_update`), exactly as in the PI baseline.
 
-Cost: about 1–2 µs per joint per call (one ``math.tanh``, one ``math.exp``; no numpy), so six joints at 1 kHz take
-about 1 % of a core.
+Cost: about 1 µs per joint per call (one ``math.tanh``, one ``math.exp``, no numpy), so six
+joints at 1 kHz take under 1 % of a core.
 """
 
 from __future__ import annotations
@@ -59,6 +61,7 @@ from hapto_sim.control.pi import (
     check_positive,
 )
 from hapto_sim.exceptions import InvalidParameter
+
 
 def error_weight(e: float, width: float) -> float:
     """w(e; e0) = exp(−(e/e0)²) [-]: 1 at e = 0, → 0 for |e| ≫ e0 (``width`` = e0 [rad])."""

@@ -186,7 +186,5 @@ class PIController:
         v = self._kp * e + self._integral
         umax = self._umax
         u = umax if v > umax else (-umax if v < -umax else v)
-        self._integral = antiwindup_update(
-            self._integral, self._ki_dt * e, v, u, self._bc, umax
-        )
+        self._integral = antiwindup_update(self._integral, self._ki_dt * e, v, u, self._bc, umax)
         return ValveCommand(u, u != v)
