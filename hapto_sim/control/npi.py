@@ -29,8 +29,9 @@ With e = θ_d − θ [rad], the control period dt [s] and the valve voltage u [V
   set point (small moves, dead-band, stiction), where K_pS is bounded by the loop's stability
   margin, and gentler on large errors, so that the deceleration from full valve speed starts
   earlier. K_pS ≤ K_pL (a gain rising with |e|) is allowed too. On the test joint
-  (benchmarks/npi_vs_pi.py) most of the gain over a PI comes from the integral schedule and the
-  reversal bleed; K_pS/K_pL is only 900/550 there.
+  (benchmarks/npi_vs_pi.py, 900 → 550 V/rad) a fixed 900 V/rad limit-cycles at the raised pose
+  and a fixed 550 V/rad tracks worse; the reversal bleed and the dead-band compensation are
+  the other large contributions (the benchmark's ablation keys).
 * **Dead-band compensation** (optional, U_db > 0): a valve with spool overlap x_o passes no flow
   below |u| = x_o/k_sp; adding U_db ≈ x_o/k_sp in the direction of the error, faded in smoothly
   (C¹) between |e| = e_th and 2·e_th, removes that dead zone for real errors and leaves the
