@@ -664,6 +664,10 @@ class TaskSpec:
     success: tuple[PredicateSpec, ...] = ()
     failure: tuple[PredicateSpec, ...] = ()
     operator: OperatorSpec | None = None
+    initial_joints: Mapping[str, float] = field(default_factory=dict)
+    """``[initial] joints``: joint name → position [m or rad] at the start of the run, for the
+    live-line hardware (e.g. the cotter pin already out for an insert task). Names are checked
+    when the model is loaded."""
     steps: tuple[TaskSpec, ...] = ()
     """Sub-tasks of a composite task, run in order on one session."""
 
@@ -922,7 +926,9 @@ _TASK_KEYS = (
     "seed",
     "steps",
 )
-_TOP_KEYS = ("task", "mapping", "groups", "fixtures", "phases", "success", "failure", "operator")
+_TOP_KEYS = (
+    "task", "mapping", "groups", "initial", "fixtures", "phases", "success", "failure", "operator",
+)  # fmt: skip
 
 
 def _read_scene(ctx: _Ctx, t: _Table) -> tuple[str, Path]:
@@ -1569,6 +1575,7 @@ def _load(path: Path, models_dir: Path, stack: tuple[Path, ...]) -> TaskSpec:
     timeout = t.num("timeout", gt=0.0, unit=" [s]")
     mapping = _read_mapping(ctx, data["mapping"]) if top.has("mapping") else MappingSpec()
     groups = _read_groups(ctx, data["groups"]) if top.has("groups") else {}
+    initial = _read_initial(ctx, data["initial"]) if top.has("initial") else {}
 
     fixtures = tuple(_read_fixture(ctx, f, i) for i, f in enumerate(top.table_list("fixtures")))
     fixture_names = [f.name for f in fixtures]
@@ -1647,7 +1654,19 @@ def _load(path: Path, models_dir: Path, stack: tuple[Path, ...]) -> TaskSpec:
         success=success,
         failure=failure,
         operator=operator,
+        initial_joints=MappingProxyType(initial),
     )
+
+
+def _read_initial(ctx: _Ctx, data: object) -> dict[str, float]:
+    """``[initial]``: ``joints = { name = value, ... }``."""
+    t = _Table(ctx, data, "initial", ("joints",))
+    raw = t.d.get("joints", {})
+    if not isinstance(raw, dict):
+        t.fail("joints", f"expected a table of joint name = position, got {_got(raw)}")
+    return {
+        str(name): _check_num(ctx, f"initial.joints.{name}", value) for name, value in raw.items()
+    }
 
 
 def _check_captures(

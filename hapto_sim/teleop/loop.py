@@ -444,11 +444,7 @@ class TeleopLoop:
         # --- master side
         self.device = HapticDevice(cfg.device)
         self.clutch = ClutchedMapping(cfg.mapping, master_position=self.device.position)
-        self.fixtures = _as_fixture_set(fixtures)
-        """Fixtures in slave coordinates."""
-        self._has_admittance = any(f.mode is FixtureMode.ADMITTANCE for f in self.fixtures)
-        self._has_fixtures = len(self.fixtures) > 0
-        self._remap_fixtures()
+        self.set_fixtures(fixtures)
         self._rng = np.random.default_rng(cfg.seed)
         # --- initial state: the arm at the start tool tip, held by the oil columns
         home = model.key_qpos[0][self._qidx] if model.nkey else np.zeros(6)
@@ -481,6 +477,14 @@ class TeleopLoop:
             return name
         tips = [m.site(i).name for i in range(m.nsite) if m.site(i).name.endswith("_tool_tip")]
         return tips[0] if len(tips) == 1 else TOOL_MOUNT_SITE
+
+    def set_fixtures(self, fixtures: FixtureSet | Fixture | Iterable[Fixture] | None) -> None:
+        """Replace the active virtual fixtures (slave coordinates), e.g. at a phase change."""
+        self.fixtures = _as_fixture_set(fixtures)
+        """Fixtures in slave coordinates."""
+        self._has_admittance = any(f.mode is FixtureMode.ADMITTANCE for f in self.fixtures)
+        self._has_fixtures = len(self.fixtures) > 0
+        self._remap_fixtures()
 
     def _remap_fixtures(self) -> None:
         self._revision = self.clutch.revision

@@ -1,0 +1,113 @@
+"""``hapto-sim check``: run live-line tasks headless with their scripted operators."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from hapto_sim.tasks import load_tasks
+from hapto_sim.tasks.runner import TaskResult, run_task
+
+DESCRIPTION = """\
+Run each task (a task file, or every *.toml in a directory) headless: the task's scripted
+operator moves the simulated stylus, the virtual fixtures guide it, and the hydraulic arm does
+the work in MuJoCo at the task's control rate (1 kHz). A task completes when every success
+predicate holds and no failure predicate (collision with energised parts, forbidden-region
+entry, valve saturation, time-out) has occurred.
+
+exit codes: 0 all tasks completed, 1 a task failed, 2 bad input (e.g. a malformed task file).
+"""
+
+_COLUMNS = (
+    ("task", 28, "s"),
+    ("done", 5, "s"),
+    ("time s", 7, ".1f"),
+    ("dev mm", 7, ".2f"),
+    ("mdev mm", 7, ".2f"),
+    ("F N", 6, ".2f"),
+    ("coll", 5, "d"),
+    ("clear mm", 8, ".1f"),
+    ("sat %", 6, ".1f"),
+    ("wall s", 6, ".1f"),
+)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "check",
+        help="run live-line tasks headless with their scripted operators",
+        description=DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("paths", nargs="+", metavar="PATH", help="task files or directories")
+    p.add_argument("--json", action="store_true", help='print {"tasks": [...]} to stdout')
+    p.add_argument("--no-fixtures", action="store_true", help="run without the virtual fixtures")
+    p.add_argument("--seed", type=int, default=None, help="seed of the scripted operators")
+    p.add_argument("--out", default=None, metavar="DIR", help="write one session log per task")
+    p.set_defaults(func=run)
+
+
+def _row(r: TaskResult) -> str:
+    def mm(v: float | None) -> float | str:
+        return "-" if v is None else 1e3 * v
+
+    values = (
+        r.task,
+        "yes" if r.completed else "NO",
+        r.duration,
+        mm(r.max_path_deviation),
+        mm(r.max_master_deviation),
+        r.max_haptic_force,
+        r.collisions,
+        mm(r.min_clearance),
+        100.0 * r.valve_saturation_fraction,
+        r.wall_time,
+    )
+    cells = []
+    for (_, width, fmt), v in zip(_COLUMNS, values, strict=True):
+        cells.append(f"{v:>{width}}" if isinstance(v, str) else f"{v:>{width}{fmt}}")
+    return " ".join(cells)
+
+
+def run(args: argparse.Namespace) -> int:
+    tasks = load_tasks([Path(p) for p in args.paths])
+    tty = sys.stderr.isatty()
+    results: list[TaskResult] = []
+    if not args.json:
+        print(" ".join(f"{name:>{w}}" for name, w, _ in _COLUMNS))
+    for i, task in enumerate(tasks):
+        label = f"[{i + 1}/{len(tasks)}] {task.name}"
+
+        def progress(step: str, fraction: float, label: str = label) -> None:
+            if tty:
+                print(f"\r{label} {step} {100 * fraction:5.1f} %", end="", file=sys.stderr)
+
+        if not tty and not args.json:
+            print(f"{label} ...", file=sys.stderr)
+        result = run_task(
+            task,
+            fixtures=not args.no_fixtures,
+            seed=args.seed,
+            out_dir=args.out,
+            progress=progress,
+        )
+        if tty:
+            print("\r" + " " * 60 + "\r", end="", file=sys.stderr)
+        results.append(result)
+        if not args.json:
+            print(_row(result))
+            if not result.completed:
+                print(f"    failed: {result.failure_reason}")
+            if result.log:
+                print(f"    log: {result.log}")
+            for s in result.steps:
+                if s.log:
+                    print(f"    log: {s.log}")
+    if args.json:
+        print(json.dumps({"tasks": [r.as_dict() for r in results]}))
+    else:
+        ok = sum(r.completed for r in results)
+        print(f"{ok}/{len(results)} tasks completed")
+    return 0 if all(r.completed for r in results) else 1
