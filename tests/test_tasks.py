@@ -1,0 +1,137 @@
+"""Every task in tasks/ completes headless with its scripted operator, the fixtures help, and the
+session logs replay identically (`hapto-sim check`, `hapto-sim replay`)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from hapto_sim.cli import main
+from hapto_sim.paths import TASKS_DIR
+from hapto_sim.session_log import SessionLog
+
+TASK_FILES = sorted(TASKS_DIR.glob("*.toml"))
+
+
+def _check(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, dict]:
+    code = main(["check", *argv, "--json"])
+    return code, json.loads(capsys.readouterr().out)
+
+
+@pytest.fixture(scope="module")
+def with_and_without(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, dict, Path]:
+    """One `check tasks/` run with fixtures (writing logs) and one without."""
+    out = tmp_path_factory.mktemp("logs")
+    runs = []
+    for extra in (["--out", str(out)], ["--no-fixtures"]):
+        proc = subprocess.run(
+            [sys.executable, "-m", "hapto_sim.cli", "check", str(TASKS_DIR), "--json", *extra],
+            capture_output=True,
+            text=True,
+        )
+        assert proc.returncode in (0, 1), proc.stderr
+        runs.append({t["task"]: t for t in json.loads(proc.stdout)["tasks"]})
+    return runs[0], runs[1], out
+
+
+def test_there_is_a_task_for_each_thesis_task() -> None:
+    names = {p.stem for p in TASK_FILES}
+    assert "c_pull_upper_pin" in names
+
+
+def test_every_task_completes(with_and_without: tuple[dict, dict, Path]) -> None:
+    fixtures, _, _ = with_and_without
+    assert set(fixtures) == {p.stem for p in TASK_FILES}
+    failed = {k: v["failure_reason"] for k, v in fixtures.items() if not v["completed"]}
+    assert not failed
+
+
+def test_fixtures_reduce_the_path_deviation(with_and_without: tuple[dict, dict, Path]) -> None:
+    fixtures, without, _ = with_and_without
+    for name, run in fixtures.items():
+        if run["max_path_deviation"] is None:
+            continue
+        assert without[name]["max_path_deviation"] > run["max_path_deviation"], name
+        assert without[name]["fixtures"] is False and run["fixtures"] is True
+
+
+def test_json_entries_hold_the_score(with_and_without: tuple[dict, dict, Path]) -> None:
+    fixtures, _, _ = with_and_without
+    for run in fixtures.values():
+        for key in (
+            "task", "completed", "failure_reason", "duration", "phase_times",
+            "max_path_deviation", "max_master_deviation", "max_haptic_force", "collisions",
+            "min_clearance", "valve_saturation_fraction",
+        ):  # fmt: skip
+            assert key in run
+        assert run["valve_saturation_fraction"] <= 0.05
+        assert run["collisions"] == 0
+
+
+def test_logs_replay_identically(
+    with_and_without: tuple[dict, dict, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    _, _, out = with_and_without
+    log = out / "c_pull_upper_pin.hslog"
+    read = SessionLog.read(log)
+    assert read.complete and read.meta["task"] == "c_pull_upper_pin"
+    assert read.meta["mujoco_version"] and read.meta["hapto_sim_version"]
+    for channel in ("hand", "master", "fixture_force", "q_desired", "q", "valve", "pressures",
+                    "objects"):  # fmt: skip
+        assert channel in read.channels
+    png = tmp_path / "fig.png"
+    assert main(["replay", str(log), "--json", "--plot", str(png)]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result == {**result, "identical": True, "max_state_difference": 0.0}
+    assert png.stat().st_size > 50_000
+
+
+def test_a_killed_run_keeps_its_log(tmp_path: Path) -> None:
+    """Crash safety: SIGKILL mid-run loses at most the last second of the recording."""
+    task = TASKS_DIR / "c_pull_upper_pin.toml"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "hapto_sim.cli", "check", str(task), "--out", str(tmp_path)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    log = tmp_path / "c_pull_upper_pin.hslog"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        if log.exists() and log.stat().st_size > 2_000_000:
+            break
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    read = SessionLog.read(log)
+    assert read.truncated and read.summary is None
+    assert len(read.t) >= 1000
+    assert read.t[-1] > 1.0
+
+
+def test_malformed_task_file_is_exit_2_one_line(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    text = (TASKS_DIR / "c_pull_upper_pin.toml").read_text()
+    bad.write_text(text.replace("tolerance = 0.003", "tolerence = 0.003"))
+    proc = subprocess.run(
+        [sys.executable, "-m", "hapto_sim.cli", "check", str(bad)], capture_output=True, text=True
+    )
+    assert proc.returncode == 2
+    err = proc.stderr.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
+    assert "bad.toml" in err and "tolerence" in err and "did you mean 'tolerance'" in err
+
+
+def test_replay_of_a_missing_log_is_exit_2(tmp_path: Path) -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "hapto_sim.cli", "replay", str(tmp_path / "none.hslog")],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
