@@ -152,6 +152,8 @@ class HapticDevice:
         half = self.params.half_extents
         self._lower = self.rest_position - half
         self._upper = self.rest_position + half
+        self._lower_list: list[float] = self._lower.tolist()
+        self._upper_list: list[float] = self._upper.tolist()
         start = self.rest_position if position is None else as_vector3(position, "position")
         self.position = np.clip(np.array(start, dtype=np.float64), self._lower, self._upper)
         self.velocity = np.zeros(3)
@@ -190,12 +192,13 @@ class HapticDevice:
     def saturate(self, force: ArrayLike) -> FloatArray:
         """Scale ``force`` [N] down (direction kept) to the current :attr:`force_limit`."""
         f = np.array(force, dtype=np.float64).reshape(3)
-        if not np.all(np.isfinite(f)):
+        fx, fy, fz = f.tolist()
+        mag2 = fx * fx + fy * fy + fz * fz
+        if not math.isfinite(mag2):
             raise InvalidParameter(f"fixture force must be finite, got {f!r}")
-        mag = math.sqrt(float(f @ f))
         limit = self.force_limit
-        if mag > limit:
-            f *= limit / mag
+        if mag2 > limit * limit:
+            f *= limit / math.sqrt(mag2)
         return f
 
     # -- dynamics ---------------------------------------------------------------------------
@@ -254,27 +257,42 @@ class HapticDevice:
         step = self.params.control_period if dt is None else float(dt)
         if not step > 0.0 or not math.isfinite(step):
             raise InvalidParameter(f"dt must be finite and > 0, got {dt!r}")
-        h = np.asarray(hand_target, dtype=np.float64)
-        if h.shape != (3,) or not np.all(np.isfinite(h)):
+        # Plain floats: this runs at 1 kHz inside the teleoperation loop.
+        try:
+            hx, hy, hz = (float(v) for v in hand_target)  # type: ignore[union-attr]
+        except (TypeError, ValueError):
+            raise InvalidParameter(
+                f"hand_target must be a finite 3-vector, got {hand_target!r}"
+            ) from None
+        if not math.isfinite(hx + hy + hz):
             raise InvalidParameter(f"hand_target must be a finite 3-vector, got {hand_target!r}")
         f = self.saturate(fixture_force)
+        fx, fy, fz = f.tolist()
         p00, p01, p10, p11 = self._transition(step)
-        x_eq = h + f / self.params.stiffness
-        e = self.position - x_eq
-        v = self.velocity
-        new_e = p00 * e + p01 * v
-        self.velocity = p10 * e + p11 * v
-        x = x_eq + new_e
-        # Hard workspace clamp: clip and kill the outward velocity component.
-        low = x < self._lower
-        high = x > self._upper
-        if low.any() or high.any():
-            x = np.clip(x, self._lower, self._upper)
-            self.velocity[low & (self.velocity < 0.0)] = 0.0
-            self.velocity[high & (self.velocity > 0.0)] = 0.0
-        self.position = x
+        k = self.params.stiffness
+        x_eq = (hx + fx / k, hy + fy / k, hz + fz / k)
+        pos = self.position.tolist()
+        vel = self.velocity.tolist()
+        lower, upper = self._lower_list, self._upper_list
+        new_x, new_v = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
+        for i in range(3):
+            e = pos[i] - x_eq[i]
+            v = vel[i]
+            x = x_eq[i] + p00 * e + p01 * v
+            v = p10 * e + p11 * v
+            # Hard workspace clamp: clip and kill the outward velocity component.
+            if x < lower[i]:
+                x = lower[i]
+                v = v if v > 0.0 else 0.0
+            elif x > upper[i]:
+                x = upper[i]
+                v = v if v < 0.0 else 0.0
+            new_x[i], new_v[i] = x, v
+        self.position = np.array(new_x)
+        self.velocity = np.array(new_v)
         # I²t thermal state of the force limiter.
-        self.heat = max(0.0, self.heat + (float(f @ f) - self.params.continuous_force**2) * step)
+        heat = self.heat + (fx * fx + fy * fy + fz * fz - self.params.continuous_force**2) * step
+        self.heat = heat if heat > 0.0 else 0.0
         self.applied_force = f
         self.time += step
         return f
