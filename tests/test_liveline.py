@@ -10,7 +10,7 @@ so a blocked tool stalls instead of being forced through a contact.
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import mujoco
@@ -40,9 +40,11 @@ SITES = (
     "conductor_axis",
     "bolt_axis",
     "nut_center",
+    "nut_handle",
 )
 PIN_LENGTH = 0.08  # [m] cotter-key shank
 PITCH = 0.002  # [m/turn]
+LEVER = 0.06  # [m] nut crank: bolt axis to handle pin
 BALL_RADIUS = 0.017  # [m]
 TIMESTEP = float(os.environ.get("HAPTO_LIVELINE_DT", "1e-3"))  # [s]
 
@@ -54,7 +56,7 @@ def _warnings(data: mujoco.MjData) -> dict[str, int]:
 
 
 def _quat_about_minus_x(angle: float) -> np.ndarray:
-    """Quaternion of a rotation by `angle` [rad] about -x (the nut's loosening direction)."""
+    """Quaternion of a rotation by `angle` [rad] about -x (a roll of the stick)."""
     return np.array([np.cos(angle / 2), -np.sin(angle / 2), 0.0, 0.0])
 
 
@@ -142,6 +144,23 @@ class ToolRig:
             self.angle = a0 + turn * g
             self._aim(points[k] * (1 - f) + points[k + 1] * f, self.angle)
             mujoco.mj_step(self.model, self.data)
+
+    def follow(self, path: Callable[[float], np.ndarray], duration: float) -> float:
+        """Drive the tip along `path(s)` [m], s = 0..1 eased (cubic in/out), in `duration` [s].
+
+        The tool keeps its orientation (translation only). Returns the largest angle [rad]
+        between the tool's x axis (the stick) and world +x seen during the motion.
+        """
+        steps = max(1, int(round(duration / self.model.opt.timestep)))
+        carriage = self.model.body("carriage").id  # the head is fixed to it
+        tilt = 0.0
+        for i in range(1, steps + 1):
+            g = i / steps
+            self._aim(np.asarray(path(g * g * (3 - 2 * g)), float), self.angle)
+            mujoco.mj_step(self.model, self.data)
+            x_axis = self.data.xmat[carriage].reshape(3, 3)[:, 0]
+            tilt = max(tilt, float(np.arccos(np.clip(x_axis[0], -1.0, 1.0))))
+        return tilt
 
     def hold(self, duration: float) -> None:
         """Step `duration` [s] with the target still."""
@@ -393,50 +412,113 @@ def test_cotter_pin_locks_the_socket(joint: str) -> None:
 # --------------------------------------------------------------------------- nut
 
 
-def _wrench_at(offset: float) -> tuple[ToolRig, np.ndarray]:
+def _nut_angle(rig: ToolRig) -> float:
+    """Heading [rad] of the handle pin about the bolt, seen from above (pi at nut_turn = 0)."""
+    arm = rig.site("nut_handle") - rig.site("bolt_axis")
+    return float(np.arctan2(arm[1], arm[0]))
+
+
+def _crank_engaged(turn: float = 0.0) -> tuple[ToolRig, np.ndarray]:
+    """Nut set to `turn` [rad] (on its thread); the wrench's cup lowered 40 mm onto the handle pin.
+
+    Returns the rig and the bolt axis at the tool tip's height (the circle's centre).
+    """
     rig = ToolRig("socket_wrench")
-    center = rig.site("nut_center")
-    start = center + [-0.06, 0, 0]
-    rig.teleport(start)
-    rig.move([start, center + [offset, 0, 0]], 0.6)
+    rig.set_q("nut_turn", turn)
+    rig.set_q("nut_slide", PITCH * turn / (2 * np.pi))
+    handle = rig.site("nut_handle")
+    rig.teleport(handle + [0, 0, 0.04])
+    rig.move([handle + [0, 0, 0.04], handle], 0.5)
     rig.hold(0.1)
-    return rig, center + [offset, 0, 0]
+    center = rig.site("bolt_axis")
+    center[2] = handle[2]
+    return rig, center
 
 
-def test_wrench_full_turn_turns_and_advances_nut() -> None:
-    """After taking up the socket's ~2 deg play, 360 deg of wrench turn the nut >= 360 deg and
-    advance it by one pitch (2 mm); turning back returns it."""
-    rig, tip = _wrench_at(0.0)
-    rig.move([tip, tip], 0.2, turn=np.radians(5))  # take up the backlash
-    rig.hold(0.1)
-    turn0, slide0 = rig.q("nut_turn"), rig.q("nut_slide")
-    rig.move([tip, tip], 2.0, turn=2 * np.pi)
+def _circle(center: np.ndarray, start: float, sweep: float) -> Callable[[float], np.ndarray]:
+    """Horizontal circle of radius LEVER about `center` [m], from heading `start` by `sweep`."""
+    return lambda s: (
+        center + LEVER * np.array([np.cos(start + sweep * s), np.sin(start + sweep * s), 0.0])
+    )
+
+
+def test_nut_turns_about_a_vertical_bolt_with_its_crank() -> None:
+    """The bolt is vertical; the handle pin is LEVER from it, towards the arm (-x) at 0, and goes
+    round counter-clockwise (seen from above) as the nut loosens and rises on its thread."""
+    rig = ToolRig("socket_wrench")
+    for joint in ("nut_turn", "nut_slide"):
+        np.testing.assert_allclose(rig.data.joint(joint).xaxis, [0, 0, 1], atol=1e-12)
+    bolt, center = rig.site("bolt_axis"), rig.site("nut_center")
+    handle = rig.site("nut_handle")
+    np.testing.assert_allclose(center[:2], bolt[:2], atol=1e-12)
+    np.testing.assert_allclose(handle - bolt, [-LEVER, 0, 0], atol=1e-12)
+    assert 2.4 <= handle[0] <= 2.6 and 1.15 <= handle[2] <= 1.3
+    rig.set_q("nut_turn", np.pi / 2)
+    rig.set_q("nut_slide", PITCH / 4)
+    np.testing.assert_allclose(
+        rig.site("nut_handle") - handle, [LEVER, -LEVER, PITCH / 4], atol=1e-12
+    )
+
+
+def test_crank_full_circle_loosens_and_reverse_circle_tightens() -> None:
+    """Fig. 4.3(a): the tool tip goes once round the horizontal circle (centre bolt_axis, radius
+    LEVER) counter-clockwise, translation only: the nut turns >= 355 deg and rises one pitch
+    (+- 10 %); the same circle clockwise turns it back."""
+    rig, center = _crank_engaged()
+    start = _nut_angle(rig)
+    assert start == pytest.approx(np.pi)
+    tilt = rig.follow(_circle(center, start, 2 * np.pi), 3.0)
     rig.hold(0.2)
-    d_turn = rig.q("nut_turn") - turn0
-    d_slide = rig.q("nut_slide") - slide0
-    assert d_turn >= 2 * np.pi
-    assert d_turn < 2 * np.pi + np.radians(3)
-    assert d_slide == pytest.approx(PITCH * d_turn / (2 * np.pi), abs=1e-5)
-    assert d_slide == pytest.approx(PITCH, abs=1e-4)
-    # Turning back (tightening) by 360 deg returns the nut to within the socket's play.
-    rig.move([tip, tip], 2.0, turn=-2 * np.pi)
+    turn, slide = rig.q("nut_turn"), rig.q("nut_slide")
+    assert np.radians(355) <= turn <= np.radians(365)
+    assert slide == pytest.approx(PITCH, rel=0.1)
+    assert slide == pytest.approx(PITCH * turn / (2 * np.pi), abs=2e-5)
+    assert tilt < np.radians(1), "the stick stays horizontal along +x"
+    # Clockwise: tightens it back to within the cup's play.
+    tilt = rig.follow(_circle(center, start, -2 * np.pi), 3.0)
     rig.hold(0.2)
-    assert rig.q("nut_turn") == pytest.approx(turn0, abs=np.radians(5))
-    assert rig.q("nut_slide") == pytest.approx(PITCH * rig.q("nut_turn") / (2 * np.pi), abs=5e-5)
+    assert turn - rig.q("nut_turn") >= np.radians(355)
+    assert rig.q("nut_turn") == pytest.approx(0.0, abs=np.radians(5))
+    assert rig.q("nut_slide") == pytest.approx(PITCH * rig.q("nut_turn") / (2 * np.pi), abs=2e-5)
+    assert tilt < np.radians(1)
     rig.check_sane()
 
 
-def test_wrench_not_engaged_does_not_turn_nut() -> None:
-    """The wrench 40 mm short of the nut turns a full turn in the air: the nut stays put."""
-    rig, tip = _wrench_at(-0.04)
-    rig.move([tip, tip], 2.0, turn=2 * np.pi)
+@pytest.mark.parametrize("turn", [0.0, np.pi / 2], ids=["lever_to_arm", "lever_to_side"])
+def test_crank_pushed_and_pulled_along_the_lever_does_not_turn_nut(turn: float) -> None:
+    """Engaged, the tip moves 10 mm out and 10 mm in along the lever: the nut turns < 5 deg."""
+    rig, center = _crank_engaged(turn)
+    tip = rig.site("tool/tool_tip")
+    radial = tip - center
+    radial /= np.linalg.norm(radial)
+    rig.move([tip, tip + 0.01 * radial, tip - 0.01 * radial, tip], 1.5)
+    rig.hold(0.2)
+    assert abs(rig.q("nut_turn") - turn) < np.radians(5)
+    rig.check_sane()
+
+
+@pytest.mark.parametrize("miss", ["wrong_centre", "lifted_off"])
+def test_crank_circle_that_misses_the_handle_does_not_turn_nut(miss: str) -> None:
+    """A full circle about a centre 0.15 m towards the arm, or about the bolt with the cup lifted
+    35 mm off the pin: the nut turns < 5 deg."""
+    rig, center = _crank_engaged()
+    tip = rig.site("tool/tool_tip")
+    lift = np.array([0, 0, 0.035 if miss == "lifted_off" else 0.04])
+    rig.move([tip, tip + lift], 0.4)
+    if miss == "wrong_centre":
+        center = center + [-0.15, 0, 0]
+        rig.move([tip + lift, center + [-LEVER, 0, 0.04], center + [-LEVER, 0, 0]], 0.8)
+    else:
+        center = center + lift
+    rig.follow(_circle(center, np.pi, 2 * np.pi), 3.0)
     rig.hold(0.1)
-    assert abs(rig.q("nut_turn")) < 1e-6 and abs(rig.q("nut_slide")) < 1e-9
+    assert abs(rig.q("nut_turn")) < np.radians(5)
     rig.check_sane()
 
 
 def test_nut_holds_without_wrench() -> None:
-    """Loosened by hand to 3 turns, the nut stays there (frictionloss) while the line hangs."""
+    """Loosened by hand to 3 turns, the nut stays there (frictionloss) while the line hangs; its
+    weight sags the thread equality by a few micrometres at most."""
     model = mujoco.MjModel.from_xml_path(str(SCENE))
     data = mujoco.MjData(model)
     data.joint("nut_turn").qpos[0] = 6 * np.pi
@@ -444,4 +526,4 @@ def test_nut_holds_without_wrench() -> None:
     for _ in range(1000):
         mujoco.mj_step(model, data)
     assert data.joint("nut_turn").qpos[0] == pytest.approx(6 * np.pi, abs=1e-3)
-    assert data.joint("nut_slide").qpos[0] == pytest.approx(3 * PITCH, abs=1e-6)
+    assert data.joint("nut_slide").qpos[0] == pytest.approx(3 * PITCH, abs=1e-5)

@@ -109,3 +109,22 @@ def test_tool_steps_5s_with_random_mocap_motion(name: str) -> None:
     assert not _warnings(data)
     assert np.all(np.isfinite(data.qpos))
     np.testing.assert_allclose(data.body(head.name).xpos, data.mocap_pos[0], atol=0.01)
+
+
+def test_socket_wrench_cup_is_round_and_open_downward() -> None:
+    """The crank cup: seen from `tool_tip`, collision walls 8 mm away all round (+- 0.3 mm, a
+    12-sided bore for the 12 mm handle pin), the roof 19 mm above, and nothing below."""
+    model = mujoco.MjModel.from_xml_path(str(_tool_path("socket_wrench")))
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    tip = data.site("tool_tip").xpos.copy()
+    groups = np.array([0, 0, 0, 1, 0, 0], np.uint8)  # collision geoms only
+    geomid = np.zeros(1, np.int32)
+
+    def ray(direction: np.ndarray) -> float:
+        return mujoco.mj_ray(model, data, tip, direction, groups, 1, -1, geomid)
+
+    for angle in np.radians(np.arange(0.0, 360.0, 5.0)):
+        assert 0.008 <= ray(np.array([np.cos(angle), np.sin(angle), 0.0])) <= 0.0083
+    assert ray(np.array([0.0, 0.0, 1.0])) == pytest.approx(0.019)
+    assert ray(np.array([0.0, 0.0, -1.0])) == -1.0, "open downward"

@@ -1,8 +1,9 @@
 <!-- Live-line work station: a pole and crossarm, a 3-unit suspension string of ANSI C29.2 52-3
      cap-and-pin (bell) insulators, a yoke with a suspension clamp, a conductor stub, two cotter
-     keys, two separable ball-and-socket couplings and a nut on a clamp bolt (thesis Section 4.2,
-     Fig. 4.3/4.4). Structures only: include it from a scene in this folder (scene.xml), or load it
-     with MjSpec.from_file and MjSpec.attach it (mesh paths are relative to this folder).
+     keys, two separable ball-and-socket couplings and a nut with a crank lever on a vertical
+     bolt (thesis Section 4.2, Fig. 4.3/4.4). Structures only: include it from a scene in this
+     folder (scene.xml), or load it with MjSpec.from_file and MjSpec.attach it (mesh paths are
+     relative to this folder).
      World frame: the arm base stands at the origin; the string hangs at x = 2.6 m, y = 0; the
      conductor runs along y; tools approach along +x. Units: m, kg, s, rad. See README.md. -->
 <mujoco model="liveline">
@@ -28,7 +29,8 @@
       <default class="liveline_seat">
         <geom group="3" contype="0" conaffinity="0" rgba="0.2 0.6 0.2 0.4"/>
       </default>
-      <!-- Nut flats: oiled steel (mu = 0.2), priority 1 so this friction wins over a tool's. -->
+      <!-- Nut and crank: oiled steel (mu = 0.2), priority 1 so this friction wins over a
+           tool's (the handle pin turns inside the wrench's cup). -->
       <default class="liveline_nut">
         <geom group="3" contype="1" conaffinity="1" condim="3" priority="1"
               friction="0.2 0.005 0.0001" solref="0.004 1" solimp="0.99 0.999 0.0005"
@@ -186,7 +188,9 @@
           <site name="lower_socket_target" pos="0 0 -0.016"/>
           <site name="lower_pin_axis" pos="-0.067 -0.008 -0.020"/>
           <site name="conductor_axis" pos="0 0 -0.17"/>
-          <site name="bolt_axis" pos="-0.035 0 -0.15"/>
+          <!-- The nut's vertical bolt, at the height of `nut_handle` with the nut seated: the
+               centre of the nut's circle fixture. -->
+          <site name="bolt_axis" pos="-0.10 0 -0.102"/>
           <!-- Socket-eye (same collar/housing as an insulator cap). -->
           <geom class="liveline_visual" type="cylinder" size="0.028 0.0105" pos="0 0 0.0155"
                 material="liveline_steel"/>
@@ -197,15 +201,26 @@
           <geom class="liveline_collision" type="cylinder" size="0.028 0.0105" pos="0 0 0.0155"/>
           <geom class="liveline_collision" type="cylinder" size="0.052 0.0075" pos="0 0 -0.0025"/>
           <geom class="liveline_collision" type="cylinder" size="0.032 0.030" pos="0 0 -0.040"/>
-          <!-- Clevis tongue, clamp body (keeper over the conductor) and bolt. -->
+          <!-- Clevis tongue and clamp body (keeper over the conductor). -->
           <geom class="liveline_visual" type="box" size="0.008 0.025 0.0325" pos="0 0 -0.1075"
                 material="liveline_steel"/>
           <geom class="liveline_collision" type="box" size="0.008 0.025 0.0325" pos="0 0 -0.1075"/>
           <geom class="liveline_visual" type="box" size="0.035 0.07 0.03" pos="0 0 -0.17"
                 material="liveline_aluminium"/>
           <geom class="liveline_collision" type="box" size="0.035 0.07 0.03" pos="0 0 -0.17"/>
-          <geom class="liveline_visual" type="cylinder" size="0.008 0.025" pos="-0.06 0 -0.15"
-                quat="0.7071068 0 0.7071068 0" material="liveline_zinc"/>
+          <!-- Bracket on the clamp's arm-side face (10 mm plate, top = nut seat at z -0.137)
+               carrying a vertical M16 bolt 0.10 m in front of the string: head under the
+               plate, 37 mm of thread above the seat. -->
+          <geom class="liveline_visual" type="box" size="0.0435 0.022 0.005"
+                pos="-0.0785 0 -0.142" material="liveline_steel"/>
+          <geom class="liveline_collision" type="box" size="0.0435 0.022 0.005"
+                pos="-0.0785 0 -0.142"/>
+          <geom class="liveline_visual" type="cylinder" size="0.008 0.026" pos="-0.10 0 -0.126"
+                material="liveline_zinc"/>
+          <geom class="liveline_collision" type="cylinder" size="0.008 0.026"
+                pos="-0.10 0 -0.126"/>
+          <geom class="liveline_visual" type="cylinder" size="0.012 0.004" pos="-0.10 0 -0.151"
+                material="liveline_zinc"/>
           <!-- Conductor stub along y: 25 mm (e.g. 477 kcmil ACSR class), 4 m long. -->
           <geom class="liveline_visual" type="capsule" size="0.0125" fromto="0 -2 -0.17 0 2 -0.17"
                 material="liveline_aluminium"/>
@@ -253,26 +268,47 @@
                   fromto="-0.05129 -0.00651 0 -0.05129 0.00651 0"/>
           </body>
 
-          <!-- M16 nut (24 mm A/F, 13 mm thick) on the clamp bolt, axis -x (towards the arm).
-               nut_turn > 0 loosens (counter-clockwise seen from the arm); a right-hand 2 mm
-               thread couples nut_slide = 2 mm / (2 pi) * nut_turn (equality below). At 0 the
-               nut is seated on the clamp face. Breakaway torque = frictionloss 2 N m. -->
-          <body name="nut" pos="-0.0415 0 -0.15">
-            <!-- Armatures (0.2 kg m2, 5 kg) condition the thread equality: MuJoCo scales a
-                 joint equality's softness by the sum of both joints' inverse inertias, so a bare
-                 nut (2e-6 kg m2) would make the thread a weak spring (see README.md). -->
-            <joint name="nut_turn" type="hinge" axis="-1 0 0" range="0 94" frictionloss="2"
-                   damping="0.02" armature="0.2"/>
-            <joint name="nut_slide" type="slide" axis="-1 0 0" range="0 0.03" armature="5"/>
-            <inertial pos="0 0 0" mass="0.03" diaginertia="2.2e-6 1.5e-6 1.5e-6"/>
+          <!-- M16 nut (24 mm A/F, 13 mm thick) on the vertical bolt, with a crank lever fitted
+               to it: a box-end bar along -x (towards the arm, at nut_turn = 0) and a round
+               handle pin (r 6 mm) standing up 60 mm from the bolt axis. The socket wrench's cup
+               drops over the pin; moving the tool tip round the horizontal circle (centre
+               bolt_axis, radius 60 mm) turns the nut. nut_turn > 0 (counter-clockwise seen from
+               above) loosens; a right-hand 2 mm thread couples nut_slide = 2 mm / (2 pi) *
+               nut_turn (equality below), so the nut rises. At 0 the nut is seated on the
+               bracket. Breakaway torque = frictionloss 2 N m (33 N at the pin). -->
+          <body name="nut" pos="-0.10 0 -0.1305">
+            <!-- Armatures (0.01 kg m2, 5 kg) and a hard solimp condition the thread equality:
+                 MuJoCo scales a joint equality's softness by the sum of both joints' inverse
+                 inertias, so a bare nut (1e-4 kg m2) would make the thread a weak spring. The
+                 hinge's 0.01 kg m2 weighs 2.8 kg at the handle pin (see README.md). -->
+            <joint name="nut_turn" type="hinge" axis="0 0 1" range="0 94" frictionloss="2"
+                   damping="0.02" armature="0.01"/>
+            <joint name="nut_slide" type="slide" axis="0 0 1" range="0 0.03" armature="5"/>
+            <!-- Nut 30 g, bar 45 g, pin and boss 35 g. -->
+            <inertial pos="-0.03 0 0.008" mass="0.11" diaginertia="1e-5 8e-5 8e-5"/>
             <site name="nut_center"/>
-            <geom class="liveline_visual" type="mesh" mesh="hex_nut" material="liveline_zinc"/>
+            <site name="nut_handle" pos="-0.06 0 0.0285"/>
+            <geom class="liveline_visual" type="mesh" mesh="hex_nut" quat="0.7071068 0 -0.7071068 0"
+                  material="liveline_zinc"/>
+            <geom class="liveline_visual" type="cylinder" size="0.018 0.004" pos="0 0 0.0025"
+                  material="liveline_steel"/>
+            <geom class="liveline_visual" type="box" size="0.03 0.006 0.004" pos="-0.03 0 0.0025"
+                  material="liveline_steel"/>
+            <geom class="liveline_visual" type="cylinder" size="0.009 0.004" pos="-0.06 0 0.0025"
+                  material="liveline_steel"/>
+            <geom class="liveline_visual" type="capsule" size="0.006"
+                  fromto="-0.06 0 0.0045 -0.06 0 0.0335" material="liveline_zinc"/>
             <!-- The hexagon as the union of three boxes (corners on the hexagon's corners). -->
-            <geom class="liveline_nut" type="box" size="0.0065 0.012 0.0069282"/>
-            <geom class="liveline_nut" type="box" size="0.0065 0.012 0.0069282"
-                  quat="0.8660254 0.5 0 0"/>
-            <geom class="liveline_nut" type="box" size="0.0065 0.012 0.0069282"
-                  quat="0.5 0.8660254 0 0"/>
+            <geom class="liveline_nut" type="box" size="0.0069282 0.012 0.0065"/>
+            <geom class="liveline_nut" type="box" size="0.0069282 0.012 0.0065"
+                  quat="0.8660254 0 0 0.5"/>
+            <geom class="liveline_nut" type="box" size="0.0069282 0.012 0.0065"
+                  quat="0.5 0 0 0.8660254"/>
+            <!-- Lever bar, boss and handle pin (top 39.5 mm above the nut's centre). -->
+            <geom class="liveline_nut" type="box" size="0.03 0.006 0.004" pos="-0.03 0 0.0025"/>
+            <geom class="liveline_nut" type="cylinder" size="0.009 0.004" pos="-0.06 0 0.0025"/>
+            <geom class="liveline_nut" type="capsule" size="0.006"
+                  fromto="-0.06 0 0.0045 -0.06 0 0.0335"/>
           </body>
         </body>
       </body>
@@ -300,6 +336,6 @@
   <equality>
     <!-- Thread: nut_slide = (2e-3 / 2 pi) nut_turn  [m/rad]. -->
     <joint name="nut_thread" class="liveline" joint1="nut_slide" joint2="nut_turn"
-           polycoef="0 3.1830989e-4 0 0 0" solref="0.002 1" solimp="0.95 0.99 0.001"/>
+           polycoef="0 3.1830989e-4 0 0 0" solref="0.002 1" solimp="0.999 0.9999 0.001"/>
   </equality>
 </mujoco>

@@ -257,7 +257,11 @@
           <geom class="liveline_collision" size="0.008 0.025 0.0325" pos="0 0 -0.1075" type="box"/>
           <geom class="liveline_visual" size="0.035 0.07 0.03" pos="0 0 -0.17" type="box" material="liveline_aluminium"/>
           <geom class="liveline_collision" size="0.035 0.07 0.03" pos="0 0 -0.17" type="box"/>
-          <geom class="liveline_visual" size="0.008 0.025" pos="-0.06 0 -0.15" quat="0.707107 0 0.707107 0" type="cylinder" material="liveline_zinc"/>
+          <geom class="liveline_visual" size="0.0435 0.022 0.005" pos="-0.0785 0 -0.142" type="box" material="liveline_steel"/>
+          <geom class="liveline_collision" size="0.0435 0.022 0.005" pos="-0.0785 0 -0.142" type="box"/>
+          <geom class="liveline_visual" size="0.008 0.026" pos="-0.1 0 -0.126" type="cylinder" material="liveline_zinc"/>
+          <geom class="liveline_collision" size="0.008 0.026" pos="-0.1 0 -0.126" type="cylinder"/>
+          <geom class="liveline_visual" size="0.012 0.004" pos="-0.1 0 -0.151" type="cylinder" material="liveline_zinc"/>
           <geom class="liveline_visual" size="0.0125 2" pos="0 0 -0.17" quat="0.707107 0.707107 0 0" type="capsule" material="liveline_aluminium"/>
           <geom class="liveline_collision" size="0.0125 2" pos="0 0 -0.17" quat="0.707107 0.707107 0 0" type="capsule"/>
           <geom name="lower_rim_left" class="liveline_seat" size="0.01 0.034 0.006" pos="-0.0205 -0.006 0.01937" type="box"/>
@@ -270,7 +274,7 @@
           <site name="lower_socket_target" pos="0 0 -0.016"/>
           <site name="lower_pin_axis" pos="-0.067 -0.008 -0.02"/>
           <site name="conductor_axis" pos="0 0 -0.17"/>
-          <site name="bolt_axis" pos="-0.035 0 -0.15"/>
+          <site name="bolt_axis" pos="-0.1 0 -0.102"/>
           <body name="lower_pin" pos="0 -0.008 -0.02">
             <inertial pos="-0.03 0 0" mass="0.02" diaginertia="2e-06 2e-05 2e-05"/>
             <joint name="lower_pin_slide" class="liveline_cotter"/>
@@ -287,15 +291,23 @@
             <geom class="liveline_collision" size="0.003 0.00651" pos="-0.05129 0 0" quat="0.707107 0.707107 0 0" type="capsule"/>
             <site name="lower_pin_eye" pos="-0.067 0 0"/>
           </body>
-          <body name="nut" pos="-0.0415 0 -0.15">
-            <inertial pos="0 0 0" mass="0.03" diaginertia="2.2e-06 1.5e-06 1.5e-06"/>
-            <joint name="nut_turn" range="0 94" armature="0.2" damping="0.02" frictionloss="2" axis="-1 0 0"/>
-            <joint name="nut_slide" type="slide" range="0 0.03" armature="5" axis="-1 0 0"/>
-            <geom class="liveline_visual" type="mesh" material="liveline_zinc" mesh="hex_nut"/>
-            <geom class="liveline_nut" size="0.0065 0.012 0.0069282" type="box"/>
-            <geom class="liveline_nut" size="0.0065 0.012 0.0069282" quat="0.866025 0.5 0 0" type="box"/>
-            <geom class="liveline_nut" size="0.0065 0.012 0.0069282" quat="0.5 0.866025 0 0" type="box"/>
+          <body name="nut" pos="-0.1 0 -0.1305">
+            <inertial pos="-0.03 0 0.008" mass="0.11" diaginertia="1e-05 8e-05 8e-05"/>
+            <joint name="nut_turn" range="0 94" armature="0.01" damping="0.02" frictionloss="2"/>
+            <joint name="nut_slide" type="slide" range="0 0.03" armature="5"/>
+            <geom class="liveline_visual" quat="0.707107 0 -0.707107 0" type="mesh" material="liveline_zinc" mesh="hex_nut"/>
+            <geom class="liveline_visual" size="0.018 0.004" pos="0 0 0.0025" type="cylinder" material="liveline_steel"/>
+            <geom class="liveline_visual" size="0.03 0.006 0.004" pos="-0.03 0 0.0025" type="box" material="liveline_steel"/>
+            <geom class="liveline_visual" size="0.009 0.004" pos="-0.06 0 0.0025" type="cylinder" material="liveline_steel"/>
+            <geom class="liveline_visual" size="0.006 0.0145" pos="-0.06 0 0.019" quat="0 1 0 0" type="capsule" material="liveline_zinc"/>
+            <geom class="liveline_nut" size="0.0069282 0.012 0.0065" type="box"/>
+            <geom class="liveline_nut" size="0.0069282 0.012 0.0065" quat="0.866025 0 0 0.5" type="box"/>
+            <geom class="liveline_nut" size="0.0069282 0.012 0.0065" quat="0.5 0 0 0.866025" type="box"/>
+            <geom class="liveline_nut" size="0.03 0.006 0.004" pos="-0.03 0 0.0025" type="box"/>
+            <geom class="liveline_nut" size="0.009 0.004" pos="-0.06 0 0.0025" type="cylinder"/>
+            <geom class="liveline_nut" size="0.006 0.0145" pos="-0.06 0 0.019" quat="0 1 0 0" type="capsule"/>
             <site name="nut_center"/>
+            <site name="nut_handle" pos="-0.06 0 0.0285"/>
           </body>
         </body>
       </body>
@@ -335,7 +347,7 @@
   </tendon>
 
   <equality>
-    <joint name="nut_thread" class="liveline" joint1="nut_slide" joint2="nut_turn" polycoef="0 0.00031831 0 0 0" solref="0.002" solimp="0.95 0.99"/>
+    <joint name="nut_thread" class="liveline" joint1="nut_slide" joint2="nut_turn" polycoef="0 0.00031831 0 0 0" solref="0.002" solimp="0.999 0.9999"/>
   </equality>
 
   <actuator>

@@ -165,24 +165,36 @@
                       <body name="socket_wrench_socket_wrench" childclass="socket_wrench_socket_wrench">
                         <geom class="socket_wrench_visual" size="0.02 0.02" pos="0.02 0 0" quat="0.707107 0 0.707107 0" type="cylinder" material="socket_wrench_tool_fitting"/>
                         <geom class="socket_wrench_collision" size="0.02 0.02" pos="0.02 0 0" quat="0.707107 0 0.707107 0" type="cylinder" density="2700"/>
-                        <geom class="socket_wrench_visual" size="0.01 0.009" pos="0.049 0 0" quat="0.707107 0 0.707107 0" type="cylinder" material="socket_wrench_tool_steel"/>
-                        <geom class="socket_wrench_visual" size="0.0175 0.002" pos="0.06 0 0" quat="0.707107 0 0.707107 0" type="cylinder" material="socket_wrench_tool_steel"/>
-                        <geom class="socket_wrench_collision" size="0.01 0.009" pos="0.049 0 0" quat="0.707107 0 0.707107 0" type="cylinder"/>
-                        <geom class="socket_wrench_collision" size="0.0175 0.002" pos="0.06 0 0" quat="0.707107 0 0.707107 0" type="cylinder"/>
-                        <geom class="socket_wrench_visual" size="0.0175 0.002 0.01107" pos="0.0775 0.01425 0" type="box" material="socket_wrench_tool_steel"/>
-                        <geom class="socket_wrench_visual" size="0.0175 0.002 0.01107" pos="0.0775 0.00713 0.01234" quat="0.866025 0.5 0 0" type="box" material="socket_wrench_tool_steel"/>
-                        <geom class="socket_wrench_visual" size="0.0175 0.002 0.01107" pos="0.0775 -0.00712 0.01234" quat="0.5 0.866025 0 0" type="box" material="socket_wrench_tool_steel"/>
-                        <geom class="socket_wrench_visual" size="0.0175 0.002 0.01107" pos="0.0775 -0.01425 0" quat="0 1 0 0" type="box" material="socket_wrench_tool_steel"/>
-                        <geom class="socket_wrench_visual" size="0.0175 0.002 0.01107" pos="0.0775 -0.00713 -0.01234" quat="-0.5 0.866025 0 0" type="box" material="socket_wrench_tool_steel"/>
-                        <geom class="socket_wrench_visual" size="0.0175 0.002 0.01107" pos="0.0775 0.00713 -0.01234" quat="-0.866025 0.5 0 0" type="box" material="socket_wrench_tool_steel"/>
-                        <geom class="socket_wrench_collision" size="0.0175 0.002 0.01107" pos="0.0775 0.01425 0" type="box"/>
-                        <geom class="socket_wrench_collision" size="0.0175 0.002 0.01107" pos="0.0775 0.00713 0.01234" quat="0.866025 0.5 0 0" type="box"/>
-                        <geom class="socket_wrench_collision" size="0.0175 0.002 0.01107" pos="0.0775 -0.00712 0.01234" quat="0.5 0.866025 0 0" type="box"/>
-                        <geom class="socket_wrench_collision" size="0.0175 0.002 0.01107" pos="0.0775 -0.01425 0" quat="0 1 0 0" type="box"/>
-                        <geom class="socket_wrench_collision" size="0.0175 0.002 0.01107" pos="0.0775 -0.00713 -0.01234" quat="-0.5 0.866025 0 0" type="box"/>
-                        <geom class="socket_wrench_collision" size="0.0175 0.002 0.01107" pos="0.0775 0.00713 -0.01234" quat="-0.866025 0.5 0 0" type="box"/>
+                        <geom class="socket_wrench_visual" size="0.045 0.006 0.006" pos="0.085 0 -0.004" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_collision" size="0.045 0.006 0.006" pos="0.085 0 -0.004" type="box"/>
+                        <geom class="socket_wrench_visual" size="0.011 0.002" pos="0.13 0 -0.008" type="cylinder" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_collision" size="0.011 0.002" pos="0.13 0 -0.008" type="cylinder"/>
+                        <geom class="socket_wrench_visual" size="0.0015 0.0029 0.015" pos="0.13918 0.00246 -0.025" quat="0.991445 0 0 0.130526" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_visual" size="0.0015 0.0029 0.015" pos="0.13672 0.00672 -0.025" quat="0.92388 0 0 0.382683" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_visual" size="0.0015 0.0029 0.015" pos="0.13246 0.00918 -0.025" quat="0.793353 0 0 0.608761" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_visual" size="0.0015 0.0029 0.015" pos="0.12754 0.00918 -0.025" quat="0.608761 0 0 0.793353" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_visual" size="0.0015 0.0029 0.015" pos="0.12328 0.00672 -0.025" quat="0.382683 0 0 0.92388" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_visual" size="0.0015 0.0029 0.015" pos="0.12082 0.00246 -0.025" quat="0.130526 0 0 0.991445" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_visual" size="0.0015 0.0029 0.015" pos="0.12082 -0.00246 -0.025" quat="-0.130526 0 0 0.991445" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_visual" size="0.0015 0.0029 0.015" pos="0.12328 -0.00672 -0.025" quat="-0.382683 0 0 0.92388" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_visual" size="0.0015 0.0029 0.015" pos="0.12754 -0.00918 -0.025" quat="-0.608761 0 0 0.793353" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_visual" size="0.0015 0.0029 0.015" pos="0.13246 -0.00918 -0.025" quat="-0.793353 0 0 0.608761" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_visual" size="0.0015 0.0029 0.015" pos="0.13672 -0.00672 -0.025" quat="-0.92388 0 0 0.382683" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_visual" size="0.0015 0.0029 0.015" pos="0.13918 -0.00246 -0.025" quat="-0.991445 0 0 0.130526" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_collision" size="0.0015 0.0029 0.015" pos="0.13918 0.00246 -0.025" quat="0.991445 0 0 0.130526" type="box"/>
+                        <geom class="socket_wrench_collision" size="0.0015 0.0029 0.015" pos="0.13672 0.00672 -0.025" quat="0.92388 0 0 0.382683" type="box"/>
+                        <geom class="socket_wrench_collision" size="0.0015 0.0029 0.015" pos="0.13246 0.00918 -0.025" quat="0.793353 0 0 0.608761" type="box"/>
+                        <geom class="socket_wrench_collision" size="0.0015 0.0029 0.015" pos="0.12754 0.00918 -0.025" quat="0.608761 0 0 0.793353" type="box"/>
+                        <geom class="socket_wrench_collision" size="0.0015 0.0029 0.015" pos="0.12328 0.00672 -0.025" quat="0.382683 0 0 0.92388" type="box"/>
+                        <geom class="socket_wrench_collision" size="0.0015 0.0029 0.015" pos="0.12082 0.00246 -0.025" quat="0.130526 0 0 0.991445" type="box"/>
+                        <geom class="socket_wrench_collision" size="0.0015 0.0029 0.015" pos="0.12082 -0.00246 -0.025" quat="-0.130526 0 0 0.991445" type="box"/>
+                        <geom class="socket_wrench_collision" size="0.0015 0.0029 0.015" pos="0.12328 -0.00672 -0.025" quat="-0.382683 0 0 0.92388" type="box"/>
+                        <geom class="socket_wrench_collision" size="0.0015 0.0029 0.015" pos="0.12754 -0.00918 -0.025" quat="-0.608761 0 0 0.793353" type="box"/>
+                        <geom class="socket_wrench_collision" size="0.0015 0.0029 0.015" pos="0.13246 -0.00918 -0.025" quat="-0.793353 0 0 0.608761" type="box"/>
+                        <geom class="socket_wrench_collision" size="0.0015 0.0029 0.015" pos="0.13672 -0.00672 -0.025" quat="-0.92388 0 0 0.382683" type="box"/>
+                        <geom class="socket_wrench_collision" size="0.0015 0.0029 0.015" pos="0.13918 -0.00246 -0.025" quat="-0.991445 0 0 0.130526" type="box"/>
                         <site name="socket_wrench_mount"/>
-                        <site name="socket_wrench_tool_tip" pos="0.0915 0 0"/>
+                        <site name="socket_wrench_tool_tip" pos="0.13 0 -0.029"/>
                       </body>
                     </frame>
                   </body>
@@ -269,7 +281,11 @@
           <geom class="liveline_collision" size="0.008 0.025 0.0325" pos="0 0 -0.1075" type="box"/>
           <geom class="liveline_visual" size="0.035 0.07 0.03" pos="0 0 -0.17" type="box" material="liveline_aluminium"/>
           <geom class="liveline_collision" size="0.035 0.07 0.03" pos="0 0 -0.17" type="box"/>
-          <geom class="liveline_visual" size="0.008 0.025" pos="-0.06 0 -0.15" quat="0.707107 0 0.707107 0" type="cylinder" material="liveline_zinc"/>
+          <geom class="liveline_visual" size="0.0435 0.022 0.005" pos="-0.0785 0 -0.142" type="box" material="liveline_steel"/>
+          <geom class="liveline_collision" size="0.0435 0.022 0.005" pos="-0.0785 0 -0.142" type="box"/>
+          <geom class="liveline_visual" size="0.008 0.026" pos="-0.1 0 -0.126" type="cylinder" material="liveline_zinc"/>
+          <geom class="liveline_collision" size="0.008 0.026" pos="-0.1 0 -0.126" type="cylinder"/>
+          <geom class="liveline_visual" size="0.012 0.004" pos="-0.1 0 -0.151" type="cylinder" material="liveline_zinc"/>
           <geom class="liveline_visual" size="0.0125 2" pos="0 0 -0.17" quat="0.707107 0.707107 0 0" type="capsule" material="liveline_aluminium"/>
           <geom class="liveline_collision" size="0.0125 2" pos="0 0 -0.17" quat="0.707107 0.707107 0 0" type="capsule"/>
           <geom name="lower_rim_left" class="liveline_seat" size="0.01 0.034 0.006" pos="-0.0205 -0.006 0.01937" type="box"/>
@@ -282,7 +298,7 @@
           <site name="lower_socket_target" pos="0 0 -0.016"/>
           <site name="lower_pin_axis" pos="-0.067 -0.008 -0.02"/>
           <site name="conductor_axis" pos="0 0 -0.17"/>
-          <site name="bolt_axis" pos="-0.035 0 -0.15"/>
+          <site name="bolt_axis" pos="-0.1 0 -0.102"/>
           <body name="lower_pin" pos="0 -0.008 -0.02">
             <inertial pos="-0.03 0 0" mass="0.02" diaginertia="2e-06 2e-05 2e-05"/>
             <joint name="lower_pin_slide" class="liveline_cotter"/>
@@ -299,15 +315,23 @@
             <geom class="liveline_collision" size="0.003 0.00651" pos="-0.05129 0 0" quat="0.707107 0.707107 0 0" type="capsule"/>
             <site name="lower_pin_eye" pos="-0.067 0 0"/>
           </body>
-          <body name="nut" pos="-0.0415 0 -0.15">
-            <inertial pos="0 0 0" mass="0.03" diaginertia="2.2e-06 1.5e-06 1.5e-06"/>
-            <joint name="nut_turn" range="0 94" armature="0.2" damping="0.02" frictionloss="2" axis="-1 0 0"/>
-            <joint name="nut_slide" type="slide" range="0 0.03" armature="5" axis="-1 0 0"/>
-            <geom class="liveline_visual" type="mesh" material="liveline_zinc" mesh="hex_nut"/>
-            <geom class="liveline_nut" size="0.0065 0.012 0.0069282" type="box"/>
-            <geom class="liveline_nut" size="0.0065 0.012 0.0069282" quat="0.866025 0.5 0 0" type="box"/>
-            <geom class="liveline_nut" size="0.0065 0.012 0.0069282" quat="0.5 0.866025 0 0" type="box"/>
+          <body name="nut" pos="-0.1 0 -0.1305">
+            <inertial pos="-0.03 0 0.008" mass="0.11" diaginertia="1e-05 8e-05 8e-05"/>
+            <joint name="nut_turn" range="0 94" armature="0.01" damping="0.02" frictionloss="2"/>
+            <joint name="nut_slide" type="slide" range="0 0.03" armature="5"/>
+            <geom class="liveline_visual" quat="0.707107 0 -0.707107 0" type="mesh" material="liveline_zinc" mesh="hex_nut"/>
+            <geom class="liveline_visual" size="0.018 0.004" pos="0 0 0.0025" type="cylinder" material="liveline_steel"/>
+            <geom class="liveline_visual" size="0.03 0.006 0.004" pos="-0.03 0 0.0025" type="box" material="liveline_steel"/>
+            <geom class="liveline_visual" size="0.009 0.004" pos="-0.06 0 0.0025" type="cylinder" material="liveline_steel"/>
+            <geom class="liveline_visual" size="0.006 0.0145" pos="-0.06 0 0.019" quat="0 1 0 0" type="capsule" material="liveline_zinc"/>
+            <geom class="liveline_nut" size="0.0069282 0.012 0.0065" type="box"/>
+            <geom class="liveline_nut" size="0.0069282 0.012 0.0065" quat="0.866025 0 0 0.5" type="box"/>
+            <geom class="liveline_nut" size="0.0069282 0.012 0.0065" quat="0.5 0 0 0.866025" type="box"/>
+            <geom class="liveline_nut" size="0.03 0.006 0.004" pos="-0.03 0 0.0025" type="box"/>
+            <geom class="liveline_nut" size="0.009 0.004" pos="-0.06 0 0.0025" type="cylinder"/>
+            <geom class="liveline_nut" size="0.006 0.0145" pos="-0.06 0 0.019" quat="0 1 0 0" type="capsule"/>
             <site name="nut_center"/>
+            <site name="nut_handle" pos="-0.06 0 0.0285"/>
           </body>
         </body>
       </body>
@@ -347,7 +371,7 @@
   </tendon>
 
   <equality>
-    <joint name="nut_thread" class="liveline" joint1="nut_slide" joint2="nut_turn" polycoef="0 0.00031831 0 0 0" solref="0.002" solimp="0.95 0.99"/>
+    <joint name="nut_thread" class="liveline" joint1="nut_slide" joint2="nut_turn" polycoef="0 0.00031831 0 0 0" solref="0.002" solimp="0.999 0.9999"/>
   </equality>
 
   <actuator>

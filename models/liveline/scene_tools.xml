@@ -20,8 +20,8 @@
     <body name="u_tool_target" mocap="true" pos="2.2 0 1.336">
       <attach model="u_tool" body="u_tool" prefix="u_tool/"/>
     </body>
-    <!-- Wrench: socket 50 mm short of the nut, on its axis. -->
-    <body name="socket_wrench_target" mocap="true" pos="2.417 0 1.212">
+    <!-- Wrench: cup 150 mm beside (-y) and 40 mm above the nut lever's handle pin. -->
+    <body name="socket_wrench_target" mocap="true" pos="2.31 -0.15 1.329">
       <attach model="socket_wrench" body="socket_wrench" prefix="socket_wrench/"/>
     </body>
   </worldbody>

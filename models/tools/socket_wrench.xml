@@ -1,7 +1,10 @@
-<!-- Hot-stick socket wrench for a 24 mm A/F (M16) nut, thesis Section 4.2, Fig. 4.3(a). Attach to
-     the end of a hot stick with MjSpec.attach. Frame: origin = `mount` (the stick's end), stick
-     axis +x; the hexagonal socket opens towards +x and turns the nut by rolling about +x. Its
-     flats face +-y at zero roll, like the nut's at zero turn. Units: m, kg. See README.md. -->
+<!-- Hot-stick crank wrench for the nut's crank lever, thesis Section 4.2, Fig. 4.3(a): "loosen /
+     tighten a nut", a circle fixture in a horizontal plane. Attach to the end of a hot stick with
+     MjSpec.attach. Frame: origin = `mount` (the stick's end), stick axis +x, +z up with the stick
+     level. A round cup, open downward, hangs 0.13 m beyond the mount; lowered over the nut lever's
+     vertical handle pin, it turns the nut when the tool tip moves round the horizontal circle about
+     the bolt, by translation only (no roll). The pin turns freely inside the cup, so the tool keeps
+     its heading. Units: m, kg. See README.md. (File and body keep the name `socket_wrench`.) -->
 <mujoco model="socket_wrench">
   <default>
     <default class="socket_wrench">
@@ -25,48 +28,73 @@
   <worldbody>
     <body name="socket_wrench" childclass="socket_wrench">
       <site name="mount"/>
+      <!-- Splined fitting (aluminium). -->
       <geom class="visual" type="cylinder" size="0.02 0.02" pos="0.02 0 0"
             quat="0.7071068 0 0.7071068 0" material="tool_fitting"/>
       <geom class="collision" type="cylinder" size="0.02 0.02" pos="0.02 0 0"
             quat="0.7071068 0 0.7071068 0" density="2700"/>
-      <!-- Drive shaft and the socket's closed end. -->
-      <geom class="visual" type="cylinder" size="0.01 0.009" pos="0.049 0 0"
-            quat="0.7071068 0 0.7071068 0" material="tool_steel"/>
-      <geom class="visual" type="cylinder" size="0.0175 0.002" pos="0.06 0 0"
-            quat="0.7071068 0 0.7071068 0" material="tool_steel"/>
-      <geom class="collision" type="cylinder" size="0.01 0.009" pos="0.049 0 0"
-            quat="0.7071068 0 0.7071068 0"/>
-      <geom class="collision" type="cylinder" size="0.0175 0.002" pos="0.06 0 0"
-            quat="0.7071068 0 0.7071068 0"/>
-      <!-- Hexagonal socket, 35 mm deep: six 4 mm walls whose inner faces are 12.25 mm from the
-           axis (0.25 mm clearance on the nut's flats, about 2 deg of backlash). -->
-      <geom class="visual" type="box" size="0.0175 0.002 0.01107" pos="0.0775 0.01425 0"
+      <!-- 12 mm square arm out to the cup, its underside 10 mm below the stick's axis. -->
+      <geom class="visual" type="box" size="0.045 0.006 0.006" pos="0.085 0 -0.004"
             material="tool_steel"/>
-      <geom class="visual" type="box" size="0.0175 0.002 0.01107" pos="0.0775 0.00713 0.01234"
-            quat="0.8660254 0.5 0 0" material="tool_steel"/>
-      <geom class="visual" type="box" size="0.0175 0.002 0.01107" pos="0.0775 -0.00712 0.01234"
-            quat="0.5 0.8660254 0 0" material="tool_steel"/>
-      <geom class="visual" type="box" size="0.0175 0.002 0.01107" pos="0.0775 -0.01425 0"
-            quat="0 1 0 0" material="tool_steel"/>
-      <geom class="visual" type="box" size="0.0175 0.002 0.01107" pos="0.0775 -0.00713 -0.01234"
-            quat="-0.5 0.8660254 0 0" material="tool_steel"/>
-      <geom class="visual" type="box" size="0.0175 0.002 0.01107" pos="0.0775 0.00713 -0.01234"
-            quat="-0.8660254 0.5 0 0" material="tool_steel"/>
-      <geom class="collision" type="box" size="0.0175 0.002 0.01107" pos="0.0775 0.01425 0"/>
-      <geom class="collision" type="box" size="0.0175 0.002 0.01107" pos="0.0775 0.00713 0.01234"
-            quat="0.8660254 0.5 0 0"/>
-      <geom class="collision" type="box" size="0.0175 0.002 0.01107"
-            pos="0.0775 -0.00712 0.01234" quat="0.5 0.8660254 0 0"/>
-      <geom class="collision" type="box" size="0.0175 0.002 0.01107" pos="0.0775 -0.01425 0"
-            quat="0 1 0 0"/>
-      <geom class="collision" type="box" size="0.0175 0.002 0.01107"
-            pos="0.0775 -0.00713 -0.01234" quat="-0.5 0.8660254 0 0"/>
-      <geom class="collision" type="box" size="0.0175 0.002 0.01107"
-            pos="0.0775 0.00713 -0.01234" quat="-0.8660254 0.5 0 0"/>
-      <!-- Working point on the axis, 3.5 mm inside the mouth (x = 0.095): at the nut_center site
-           (centre of a 13 mm nut) the socket covers 10 mm of the nut and its mouth stays 3 mm off
-           the face the nut is seated on. -->
-      <site name="tool_tip" pos="0.0915 0 0"/>
+      <geom class="collision" type="box" size="0.045 0.006 0.006" pos="0.085 0 -0.004"/>
+      <!-- Cup roof (underside at z = -0.010). -->
+      <geom class="visual" type="cylinder" size="0.011 0.002" pos="0.13 0 -0.008"
+            material="tool_steel"/>
+      <geom class="collision" type="cylinder" size="0.011 0.002" pos="0.13 0 -0.008"/>
+      <!-- Cup wall, 30 mm deep (z -0.010 to -0.040): twelve 3 mm boxes whose inner faces are
+           8 mm from the cup's vertical axis (2 mm clearance round a 12 mm pin). -->
+      <geom class="visual" type="box" size="0.0015 0.0029 0.015" pos="0.13918 0.00246 -0.025"
+            quat="0.9914449 0 0 0.1305262" material="tool_steel"/>
+      <geom class="visual" type="box" size="0.0015 0.0029 0.015" pos="0.13672 0.00672 -0.025"
+            quat="0.9238795 0 0 0.3826834" material="tool_steel"/>
+      <geom class="visual" type="box" size="0.0015 0.0029 0.015" pos="0.13246 0.00918 -0.025"
+            quat="0.7933533 0 0 0.6087614" material="tool_steel"/>
+      <geom class="visual" type="box" size="0.0015 0.0029 0.015" pos="0.12754 0.00918 -0.025"
+            quat="0.6087614 0 0 0.7933533" material="tool_steel"/>
+      <geom class="visual" type="box" size="0.0015 0.0029 0.015" pos="0.12328 0.00672 -0.025"
+            quat="0.3826834 0 0 0.9238795" material="tool_steel"/>
+      <geom class="visual" type="box" size="0.0015 0.0029 0.015" pos="0.12082 0.00246 -0.025"
+            quat="0.1305262 0 0 0.9914449" material="tool_steel"/>
+      <geom class="visual" type="box" size="0.0015 0.0029 0.015" pos="0.12082 -0.00246 -0.025"
+            quat="-0.1305262 0 0 0.9914449" material="tool_steel"/>
+      <geom class="visual" type="box" size="0.0015 0.0029 0.015" pos="0.12328 -0.00672 -0.025"
+            quat="-0.3826834 0 0 0.9238795" material="tool_steel"/>
+      <geom class="visual" type="box" size="0.0015 0.0029 0.015" pos="0.12754 -0.00918 -0.025"
+            quat="-0.6087614 0 0 0.7933533" material="tool_steel"/>
+      <geom class="visual" type="box" size="0.0015 0.0029 0.015" pos="0.13246 -0.00918 -0.025"
+            quat="-0.7933533 0 0 0.6087614" material="tool_steel"/>
+      <geom class="visual" type="box" size="0.0015 0.0029 0.015" pos="0.13672 -0.00672 -0.025"
+            quat="-0.9238795 0 0 0.3826834" material="tool_steel"/>
+      <geom class="visual" type="box" size="0.0015 0.0029 0.015" pos="0.13918 -0.00246 -0.025"
+            quat="-0.9914449 0 0 0.1305262" material="tool_steel"/>
+      <geom class="collision" type="box" size="0.0015 0.0029 0.015" pos="0.13918 0.00246 -0.025"
+            quat="0.9914449 0 0 0.1305262"/>
+      <geom class="collision" type="box" size="0.0015 0.0029 0.015" pos="0.13672 0.00672 -0.025"
+            quat="0.9238795 0 0 0.3826834"/>
+      <geom class="collision" type="box" size="0.0015 0.0029 0.015" pos="0.13246 0.00918 -0.025"
+            quat="0.7933533 0 0 0.6087614"/>
+      <geom class="collision" type="box" size="0.0015 0.0029 0.015" pos="0.12754 0.00918 -0.025"
+            quat="0.6087614 0 0 0.7933533"/>
+      <geom class="collision" type="box" size="0.0015 0.0029 0.015" pos="0.12328 0.00672 -0.025"
+            quat="0.3826834 0 0 0.9238795"/>
+      <geom class="collision" type="box" size="0.0015 0.0029 0.015" pos="0.12082 0.00246 -0.025"
+            quat="0.1305262 0 0 0.9914449"/>
+      <geom class="collision" type="box" size="0.0015 0.0029 0.015" pos="0.12082 -0.00246 -0.025"
+            quat="-0.1305262 0 0 0.9914449"/>
+      <geom class="collision" type="box" size="0.0015 0.0029 0.015" pos="0.12328 -0.00672 -0.025"
+            quat="-0.3826834 0 0 0.9238795"/>
+      <geom class="collision" type="box" size="0.0015 0.0029 0.015" pos="0.12754 -0.00918 -0.025"
+            quat="-0.6087614 0 0 0.7933533"/>
+      <geom class="collision" type="box" size="0.0015 0.0029 0.015" pos="0.13246 -0.00918 -0.025"
+            quat="-0.7933533 0 0 0.6087614"/>
+      <geom class="collision" type="box" size="0.0015 0.0029 0.015" pos="0.13672 -0.00672 -0.025"
+            quat="-0.9238795 0 0 0.3826834"/>
+      <geom class="collision" type="box" size="0.0015 0.0029 0.015" pos="0.13918 -0.00246 -0.025"
+            quat="-0.9914449 0 0 0.1305262"/>
+      <!-- Working point on the cup's axis, 11 mm above its mouth: the centre of the 22 mm of
+           handle pin the cup covers when the pin's top is 8 mm below the roof. Put it at the
+           liveline `nut_handle` site. -->
+      <site name="tool_tip" pos="0.13 0 -0.029"/>
     </body>
   </worldbody>
 </mujoco>
