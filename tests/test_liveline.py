@@ -470,15 +470,16 @@ def test_crank_full_circle_loosens_and_reverse_circle_tightens() -> None:
     tilt = rig.follow(_circle(center, start, 2 * np.pi), 3.0)
     rig.hold(0.2)
     turn, slide = rig.q("nut_turn"), rig.q("nut_slide")
-    assert np.radians(355) <= turn <= np.radians(365)
+    # The pin has 6 mm of play in the cup: at the 60 mm lever the nut lags by up to ~6 deg.
+    assert np.radians(350) <= turn <= np.radians(365)
     assert slide == pytest.approx(PITCH, rel=0.1)
     assert slide == pytest.approx(PITCH * turn / (2 * np.pi), abs=2e-5)
     assert tilt < np.radians(1), "the stick stays horizontal along +x"
     # Clockwise: tightens it back to within the cup's play.
     tilt = rig.follow(_circle(center, start, -2 * np.pi), 3.0)
     rig.hold(0.2)
-    assert turn - rig.q("nut_turn") >= np.radians(355)
-    assert rig.q("nut_turn") == pytest.approx(0.0, abs=np.radians(5))
+    assert turn - rig.q("nut_turn") >= np.radians(345)
+    assert rig.q("nut_turn") == pytest.approx(0.0, abs=np.radians(12))
     assert rig.q("nut_slide") == pytest.approx(PITCH * rig.q("nut_turn") / (2 * np.pi), abs=2e-5)
     assert tilt < np.radians(1)
     rig.check_sane()

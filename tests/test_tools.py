@@ -112,8 +112,8 @@ def test_tool_steps_5s_with_random_mocap_motion(name: str) -> None:
 
 
 def test_socket_wrench_cup_is_round_and_open_downward() -> None:
-    """The crank cup: seen from `tool_tip`, collision walls 8 mm away all round (+- 0.3 mm, a
-    12-sided bore for the 12 mm handle pin), the roof 19 mm above, and nothing below."""
+    """The crank cup: seen from `tool_tip`, collision walls 12 mm away all round (12.0–12.43 mm,
+    a 12-sided bore for the 12 mm handle pin), the roof 19 mm above, and nothing below."""
     model = mujoco.MjModel.from_xml_path(str(_tool_path("socket_wrench")))
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
@@ -125,6 +125,6 @@ def test_socket_wrench_cup_is_round_and_open_downward() -> None:
         return mujoco.mj_ray(model, data, tip, direction, groups, 1, -1, geomid)
 
     for angle in np.radians(np.arange(0.0, 360.0, 5.0)):
-        assert 0.008 <= ray(np.array([np.cos(angle), np.sin(angle), 0.0])) <= 0.0083
+        assert 0.01199 <= ray(np.array([np.cos(angle), np.sin(angle), 0.0])) <= 0.01243
     assert ray(np.array([0.0, 0.0, 1.0])) == pytest.approx(0.019)
     assert ray(np.array([0.0, 0.0, -1.0])) == -1.0, "open downward"

@@ -387,7 +387,13 @@ class FixtureSpec:
         if k is FixtureKind.CIRCLE:
             if len(pts) != 2:
                 raise InvalidParameter(f"circle needs 2 points, got {len(pts)}")
-            return CirclePath.from_centre_and_point(pts[0], pts[1], self.normal)
+            # The circle lies in the plane through the perimeter point, where the tool works
+            # (e.g. a crank's handle); the centre is moved along the normal onto that plane, so
+            # it can be captured above an obstacle (the bolt's end).
+            n = np.asarray(self.normal, dtype=np.float64)
+            n = n / np.linalg.norm(n)
+            centre = pts[0] + float((pts[1] - pts[0]) @ n) * n
+            return CirclePath.from_centre_and_point(centre, pts[1], self.normal)
         return path_from_points(self.path_kind, pts)  # type: ignore[arg-type]
 
     def _region(self, pts: list[FloatArray], mesh: Any) -> Any:

@@ -167,32 +167,32 @@
                         <geom class="socket_wrench_collision" size="0.02 0.02" pos="0.02 0 0" quat="0.707107 0 0.707107 0" type="cylinder" density="2700"/>
                         <geom class="socket_wrench_visual" size="0.045 0.006 0.006" pos="0.085 0 -0.004" type="box" material="socket_wrench_tool_steel"/>
                         <geom class="socket_wrench_collision" size="0.045 0.006 0.006" pos="0.085 0 -0.004" type="box"/>
-                        <geom class="socket_wrench_visual" size="0.011 0.002" pos="0.13 0 -0.008" type="cylinder" material="socket_wrench_tool_steel"/>
-                        <geom class="socket_wrench_collision" size="0.011 0.002" pos="0.13 0 -0.008" type="cylinder"/>
-                        <geom class="socket_wrench_visual" size="0.0015 0.0029 0.015" pos="0.13918 0.00246 -0.025" quat="0.991445 0 0 0.130526" type="box" material="socket_wrench_tool_steel"/>
-                        <geom class="socket_wrench_visual" size="0.0015 0.0029 0.015" pos="0.13672 0.00672 -0.025" quat="0.92388 0 0 0.382683" type="box" material="socket_wrench_tool_steel"/>
-                        <geom class="socket_wrench_visual" size="0.0015 0.0029 0.015" pos="0.13246 0.00918 -0.025" quat="0.793353 0 0 0.608761" type="box" material="socket_wrench_tool_steel"/>
-                        <geom class="socket_wrench_visual" size="0.0015 0.0029 0.015" pos="0.12754 0.00918 -0.025" quat="0.608761 0 0 0.793353" type="box" material="socket_wrench_tool_steel"/>
-                        <geom class="socket_wrench_visual" size="0.0015 0.0029 0.015" pos="0.12328 0.00672 -0.025" quat="0.382683 0 0 0.92388" type="box" material="socket_wrench_tool_steel"/>
-                        <geom class="socket_wrench_visual" size="0.0015 0.0029 0.015" pos="0.12082 0.00246 -0.025" quat="0.130526 0 0 0.991445" type="box" material="socket_wrench_tool_steel"/>
-                        <geom class="socket_wrench_visual" size="0.0015 0.0029 0.015" pos="0.12082 -0.00246 -0.025" quat="-0.130526 0 0 0.991445" type="box" material="socket_wrench_tool_steel"/>
-                        <geom class="socket_wrench_visual" size="0.0015 0.0029 0.015" pos="0.12328 -0.00672 -0.025" quat="-0.382683 0 0 0.92388" type="box" material="socket_wrench_tool_steel"/>
-                        <geom class="socket_wrench_visual" size="0.0015 0.0029 0.015" pos="0.12754 -0.00918 -0.025" quat="-0.608761 0 0 0.793353" type="box" material="socket_wrench_tool_steel"/>
-                        <geom class="socket_wrench_visual" size="0.0015 0.0029 0.015" pos="0.13246 -0.00918 -0.025" quat="-0.793353 0 0 0.608761" type="box" material="socket_wrench_tool_steel"/>
-                        <geom class="socket_wrench_visual" size="0.0015 0.0029 0.015" pos="0.13672 -0.00672 -0.025" quat="-0.92388 0 0 0.382683" type="box" material="socket_wrench_tool_steel"/>
-                        <geom class="socket_wrench_visual" size="0.0015 0.0029 0.015" pos="0.13918 -0.00246 -0.025" quat="-0.991445 0 0 0.130526" type="box" material="socket_wrench_tool_steel"/>
-                        <geom class="socket_wrench_collision" size="0.0015 0.0029 0.015" pos="0.13918 0.00246 -0.025" quat="0.991445 0 0 0.130526" type="box"/>
-                        <geom class="socket_wrench_collision" size="0.0015 0.0029 0.015" pos="0.13672 0.00672 -0.025" quat="0.92388 0 0 0.382683" type="box"/>
-                        <geom class="socket_wrench_collision" size="0.0015 0.0029 0.015" pos="0.13246 0.00918 -0.025" quat="0.793353 0 0 0.608761" type="box"/>
-                        <geom class="socket_wrench_collision" size="0.0015 0.0029 0.015" pos="0.12754 0.00918 -0.025" quat="0.608761 0 0 0.793353" type="box"/>
-                        <geom class="socket_wrench_collision" size="0.0015 0.0029 0.015" pos="0.12328 0.00672 -0.025" quat="0.382683 0 0 0.92388" type="box"/>
-                        <geom class="socket_wrench_collision" size="0.0015 0.0029 0.015" pos="0.12082 0.00246 -0.025" quat="0.130526 0 0 0.991445" type="box"/>
-                        <geom class="socket_wrench_collision" size="0.0015 0.0029 0.015" pos="0.12082 -0.00246 -0.025" quat="-0.130526 0 0 0.991445" type="box"/>
-                        <geom class="socket_wrench_collision" size="0.0015 0.0029 0.015" pos="0.12328 -0.00672 -0.025" quat="-0.382683 0 0 0.92388" type="box"/>
-                        <geom class="socket_wrench_collision" size="0.0015 0.0029 0.015" pos="0.12754 -0.00918 -0.025" quat="-0.608761 0 0 0.793353" type="box"/>
-                        <geom class="socket_wrench_collision" size="0.0015 0.0029 0.015" pos="0.13246 -0.00918 -0.025" quat="-0.793353 0 0 0.608761" type="box"/>
-                        <geom class="socket_wrench_collision" size="0.0015 0.0029 0.015" pos="0.13672 -0.00672 -0.025" quat="-0.92388 0 0 0.382683" type="box"/>
-                        <geom class="socket_wrench_collision" size="0.0015 0.0029 0.015" pos="0.13918 -0.00246 -0.025" quat="-0.991445 0 0 0.130526" type="box"/>
+                        <geom class="socket_wrench_visual" size="0.015 0.002" pos="0.13 0 -0.008" type="cylinder" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_collision" size="0.015 0.002" pos="0.13 0 -0.008" type="cylinder"/>
+                        <geom class="socket_wrench_visual" size="0.0015 0.004 0.015" pos="0.14304 0.00349 -0.025" quat="0.991445 0 0 0.130526" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_visual" size="0.0015 0.004 0.015" pos="0.13955 0.00955 -0.025" quat="0.92388 0 0 0.382683" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_visual" size="0.0015 0.004 0.015" pos="0.13349 0.01304 -0.025" quat="0.793353 0 0 0.608761" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_visual" size="0.0015 0.004 0.015" pos="0.12651 0.01304 -0.025" quat="0.608761 0 0 0.793353" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_visual" size="0.0015 0.004 0.015" pos="0.12045 0.00955 -0.025" quat="0.382683 0 0 0.92388" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_visual" size="0.0015 0.004 0.015" pos="0.11696 0.00349 -0.025" quat="0.130526 0 0 0.991445" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_visual" size="0.0015 0.004 0.015" pos="0.11696 -0.00349 -0.025" quat="0.130526 0 0 -0.991445" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_visual" size="0.0015 0.004 0.015" pos="0.12045 -0.00955 -0.025" quat="0.382683 0 0 -0.92388" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_visual" size="0.0015 0.004 0.015" pos="0.12651 -0.01304 -0.025" quat="0.608761 0 0 -0.793353" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_visual" size="0.0015 0.004 0.015" pos="0.13349 -0.01304 -0.025" quat="0.793353 0 0 -0.608761" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_visual" size="0.0015 0.004 0.015" pos="0.13955 -0.00955 -0.025" quat="0.92388 0 0 -0.382683" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_visual" size="0.0015 0.004 0.015" pos="0.14304 -0.00349 -0.025" quat="0.991445 0 0 -0.130526" type="box" material="socket_wrench_tool_steel"/>
+                        <geom class="socket_wrench_collision" size="0.0015 0.004 0.015" pos="0.14304 0.00349 -0.025" quat="0.991445 0 0 0.130526" type="box"/>
+                        <geom class="socket_wrench_collision" size="0.0015 0.004 0.015" pos="0.13955 0.00955 -0.025" quat="0.92388 0 0 0.382683" type="box"/>
+                        <geom class="socket_wrench_collision" size="0.0015 0.004 0.015" pos="0.13349 0.01304 -0.025" quat="0.793353 0 0 0.608761" type="box"/>
+                        <geom class="socket_wrench_collision" size="0.0015 0.004 0.015" pos="0.12651 0.01304 -0.025" quat="0.608761 0 0 0.793353" type="box"/>
+                        <geom class="socket_wrench_collision" size="0.0015 0.004 0.015" pos="0.12045 0.00955 -0.025" quat="0.382683 0 0 0.92388" type="box"/>
+                        <geom class="socket_wrench_collision" size="0.0015 0.004 0.015" pos="0.11696 0.00349 -0.025" quat="0.130526 0 0 0.991445" type="box"/>
+                        <geom class="socket_wrench_collision" size="0.0015 0.004 0.015" pos="0.11696 -0.00349 -0.025" quat="0.130526 0 0 -0.991445" type="box"/>
+                        <geom class="socket_wrench_collision" size="0.0015 0.004 0.015" pos="0.12045 -0.00955 -0.025" quat="0.382683 0 0 -0.92388" type="box"/>
+                        <geom class="socket_wrench_collision" size="0.0015 0.004 0.015" pos="0.12651 -0.01304 -0.025" quat="0.608761 0 0 -0.793353" type="box"/>
+                        <geom class="socket_wrench_collision" size="0.0015 0.004 0.015" pos="0.13349 -0.01304 -0.025" quat="0.793353 0 0 -0.608761" type="box"/>
+                        <geom class="socket_wrench_collision" size="0.0015 0.004 0.015" pos="0.13955 -0.00955 -0.025" quat="0.92388 0 0 -0.382683" type="box"/>
+                        <geom class="socket_wrench_collision" size="0.0015 0.004 0.015" pos="0.14304 -0.00349 -0.025" quat="0.991445 0 0 -0.130526" type="box"/>
                         <site name="socket_wrench_mount"/>
                         <site name="socket_wrench_tool_tip" pos="0.13 0 -0.029"/>
                       </body>

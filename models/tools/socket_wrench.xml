@@ -38,59 +38,61 @@
             material="tool_steel"/>
       <geom class="collision" type="box" size="0.045 0.006 0.006" pos="0.085 0 -0.004"/>
       <!-- Cup roof (underside at z = -0.010). -->
-      <geom class="visual" type="cylinder" size="0.011 0.002" pos="0.13 0 -0.008"
+      <geom class="visual" type="cylinder" size="0.015 0.002" pos="0.13 0 -0.008"
             material="tool_steel"/>
-      <geom class="collision" type="cylinder" size="0.011 0.002" pos="0.13 0 -0.008"/>
+      <geom class="collision" type="cylinder" size="0.015 0.002" pos="0.13 0 -0.008"/>
       <!-- Cup wall, 30 mm deep (z -0.010 to -0.040): twelve 3 mm boxes whose inner faces are
-           8 mm from the cup's vertical axis (2 mm clearance round a 12 mm pin). -->
-      <geom class="visual" type="box" size="0.0015 0.0029 0.015" pos="0.13918 0.00246 -0.025"
+           12 mm from the cup's vertical axis (6 mm clearance round a 12 mm pin: room for the
+           arm's few-mm tracking error when the cup is lowered onto the pin; the nut lags the
+           tool by up to 6°). -->
+      <geom class="visual" type="box" size="0.0015 0.0040 0.015" pos="0.14304 0.00349 -0.025"
             quat="0.9914449 0 0 0.1305262" material="tool_steel"/>
-      <geom class="visual" type="box" size="0.0015 0.0029 0.015" pos="0.13672 0.00672 -0.025"
+      <geom class="visual" type="box" size="0.0015 0.0040 0.015" pos="0.13955 0.00955 -0.025"
             quat="0.9238795 0 0 0.3826834" material="tool_steel"/>
-      <geom class="visual" type="box" size="0.0015 0.0029 0.015" pos="0.13246 0.00918 -0.025"
+      <geom class="visual" type="box" size="0.0015 0.0040 0.015" pos="0.13349 0.01304 -0.025"
             quat="0.7933533 0 0 0.6087614" material="tool_steel"/>
-      <geom class="visual" type="box" size="0.0015 0.0029 0.015" pos="0.12754 0.00918 -0.025"
+      <geom class="visual" type="box" size="0.0015 0.0040 0.015" pos="0.12651 0.01304 -0.025"
             quat="0.6087614 0 0 0.7933533" material="tool_steel"/>
-      <geom class="visual" type="box" size="0.0015 0.0029 0.015" pos="0.12328 0.00672 -0.025"
+      <geom class="visual" type="box" size="0.0015 0.0040 0.015" pos="0.12045 0.00955 -0.025"
             quat="0.3826834 0 0 0.9238795" material="tool_steel"/>
-      <geom class="visual" type="box" size="0.0015 0.0029 0.015" pos="0.12082 0.00246 -0.025"
+      <geom class="visual" type="box" size="0.0015 0.0040 0.015" pos="0.11696 0.00349 -0.025"
             quat="0.1305262 0 0 0.9914449" material="tool_steel"/>
-      <geom class="visual" type="box" size="0.0015 0.0029 0.015" pos="0.12082 -0.00246 -0.025"
-            quat="-0.1305262 0 0 0.9914449" material="tool_steel"/>
-      <geom class="visual" type="box" size="0.0015 0.0029 0.015" pos="0.12328 -0.00672 -0.025"
-            quat="-0.3826834 0 0 0.9238795" material="tool_steel"/>
-      <geom class="visual" type="box" size="0.0015 0.0029 0.015" pos="0.12754 -0.00918 -0.025"
-            quat="-0.6087614 0 0 0.7933533" material="tool_steel"/>
-      <geom class="visual" type="box" size="0.0015 0.0029 0.015" pos="0.13246 -0.00918 -0.025"
-            quat="-0.7933533 0 0 0.6087614" material="tool_steel"/>
-      <geom class="visual" type="box" size="0.0015 0.0029 0.015" pos="0.13672 -0.00672 -0.025"
-            quat="-0.9238795 0 0 0.3826834" material="tool_steel"/>
-      <geom class="visual" type="box" size="0.0015 0.0029 0.015" pos="0.13918 -0.00246 -0.025"
-            quat="-0.9914449 0 0 0.1305262" material="tool_steel"/>
-      <geom class="collision" type="box" size="0.0015 0.0029 0.015" pos="0.13918 0.00246 -0.025"
+      <geom class="visual" type="box" size="0.0015 0.0040 0.015" pos="0.11696 -0.00349 -0.025"
+            quat="0.1305262 0 0 -0.9914449" material="tool_steel"/>
+      <geom class="visual" type="box" size="0.0015 0.0040 0.015" pos="0.12045 -0.00955 -0.025"
+            quat="0.3826834 0 0 -0.9238795" material="tool_steel"/>
+      <geom class="visual" type="box" size="0.0015 0.0040 0.015" pos="0.12651 -0.01304 -0.025"
+            quat="0.6087614 0 0 -0.7933533" material="tool_steel"/>
+      <geom class="visual" type="box" size="0.0015 0.0040 0.015" pos="0.13349 -0.01304 -0.025"
+            quat="0.7933533 0 0 -0.6087614" material="tool_steel"/>
+      <geom class="visual" type="box" size="0.0015 0.0040 0.015" pos="0.13955 -0.00955 -0.025"
+            quat="0.9238795 0 0 -0.3826834" material="tool_steel"/>
+      <geom class="visual" type="box" size="0.0015 0.0040 0.015" pos="0.14304 -0.00349 -0.025"
+            quat="0.9914449 0 0 -0.1305262" material="tool_steel"/>
+      <geom class="collision" type="box" size="0.0015 0.0040 0.015" pos="0.14304 0.00349 -0.025"
             quat="0.9914449 0 0 0.1305262"/>
-      <geom class="collision" type="box" size="0.0015 0.0029 0.015" pos="0.13672 0.00672 -0.025"
+      <geom class="collision" type="box" size="0.0015 0.0040 0.015" pos="0.13955 0.00955 -0.025"
             quat="0.9238795 0 0 0.3826834"/>
-      <geom class="collision" type="box" size="0.0015 0.0029 0.015" pos="0.13246 0.00918 -0.025"
+      <geom class="collision" type="box" size="0.0015 0.0040 0.015" pos="0.13349 0.01304 -0.025"
             quat="0.7933533 0 0 0.6087614"/>
-      <geom class="collision" type="box" size="0.0015 0.0029 0.015" pos="0.12754 0.00918 -0.025"
+      <geom class="collision" type="box" size="0.0015 0.0040 0.015" pos="0.12651 0.01304 -0.025"
             quat="0.6087614 0 0 0.7933533"/>
-      <geom class="collision" type="box" size="0.0015 0.0029 0.015" pos="0.12328 0.00672 -0.025"
+      <geom class="collision" type="box" size="0.0015 0.0040 0.015" pos="0.12045 0.00955 -0.025"
             quat="0.3826834 0 0 0.9238795"/>
-      <geom class="collision" type="box" size="0.0015 0.0029 0.015" pos="0.12082 0.00246 -0.025"
+      <geom class="collision" type="box" size="0.0015 0.0040 0.015" pos="0.11696 0.00349 -0.025"
             quat="0.1305262 0 0 0.9914449"/>
-      <geom class="collision" type="box" size="0.0015 0.0029 0.015" pos="0.12082 -0.00246 -0.025"
-            quat="-0.1305262 0 0 0.9914449"/>
-      <geom class="collision" type="box" size="0.0015 0.0029 0.015" pos="0.12328 -0.00672 -0.025"
-            quat="-0.3826834 0 0 0.9238795"/>
-      <geom class="collision" type="box" size="0.0015 0.0029 0.015" pos="0.12754 -0.00918 -0.025"
-            quat="-0.6087614 0 0 0.7933533"/>
-      <geom class="collision" type="box" size="0.0015 0.0029 0.015" pos="0.13246 -0.00918 -0.025"
-            quat="-0.7933533 0 0 0.6087614"/>
-      <geom class="collision" type="box" size="0.0015 0.0029 0.015" pos="0.13672 -0.00672 -0.025"
-            quat="-0.9238795 0 0 0.3826834"/>
-      <geom class="collision" type="box" size="0.0015 0.0029 0.015" pos="0.13918 -0.00246 -0.025"
-            quat="-0.9914449 0 0 0.1305262"/>
+      <geom class="collision" type="box" size="0.0015 0.0040 0.015" pos="0.11696 -0.00349 -0.025"
+            quat="0.1305262 0 0 -0.9914449"/>
+      <geom class="collision" type="box" size="0.0015 0.0040 0.015" pos="0.12045 -0.00955 -0.025"
+            quat="0.3826834 0 0 -0.9238795"/>
+      <geom class="collision" type="box" size="0.0015 0.0040 0.015" pos="0.12651 -0.01304 -0.025"
+            quat="0.6087614 0 0 -0.7933533"/>
+      <geom class="collision" type="box" size="0.0015 0.0040 0.015" pos="0.13349 -0.01304 -0.025"
+            quat="0.7933533 0 0 -0.6087614"/>
+      <geom class="collision" type="box" size="0.0015 0.0040 0.015" pos="0.13955 -0.00955 -0.025"
+            quat="0.9238795 0 0 -0.3826834"/>
+      <geom class="collision" type="box" size="0.0015 0.0040 0.015" pos="0.14304 -0.00349 -0.025"
+            quat="0.9914449 0 0 -0.1305262"/>
       <!-- Working point on the cup's axis, 11 mm above its mouth: the centre of the 22 mm of
            handle pin the cup covers when the pin's top is 8 mm below the roof. Put it at the
            liveline `nut_handle` site. -->

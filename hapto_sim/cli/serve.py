@@ -1,0 +1,78 @@
+"""``hapto-sim serve``: browser operator training (viser)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from hapto_sim.paths import TASKS_DIR
+
+DESCRIPTION = f"""\
+Serve operator training in the browser: the live-line scene with the hydraulic arm, simulated
+at its 1 kHz control rate in real time, a transform gizmo as the operator's hand, the simulated
+haptic device and its force, the task's virtual fixtures, a task panel (Start, Pause, Reset,
+instructions, status, timer, score, live plots), session logs and their replay.
+
+The page is served on 127.0.0.1 only unless --host names another interface. The first browser
+tab to connect controls the session; other tabs are read-only. Closing the controlling tab holds
+the arm (valves closed) and keeps the log. Tasks: {TASKS_DIR}/*.toml (and --task).
+Stop with Ctrl-C.
+"""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "serve",
+        help="browser operator training (viser)",
+        description=DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--task", metavar="FILE", help="task file to open first (default: free practice)"
+    )
+    p.add_argument("--host", default="127.0.0.1",
+                   help="interface to bind (127.0.0.1; others only when given)")  # fmt: skip
+    p.add_argument("--port", type=int, default=8080, help="TCP port (default 8080)")
+    p.add_argument("--log-dir", default="sessions",
+                   help="directory of the session logs (default ./sessions)")  # fmt: skip
+    p.add_argument("--no-record", action="store_true", help="do not write session logs")
+    p.add_argument("--light", action="store_true",
+                   help="no shadows or environment map (for software WebGL)")  # fmt: skip
+    p.add_argument("--duration", type=float, default=None,
+                   help="stop after this many seconds (default: until Ctrl-C)")  # fmt: skip
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from hapto_sim.exceptions import InvalidInput
+    from hapto_sim.ui.app import ServeApp
+
+    if not 0 <= args.port <= 65535:
+        raise InvalidInput(f"--port must be 0..65535, got {args.port}")
+    app = ServeApp(
+        args.task,
+        host=args.host,
+        port=args.port,
+        log_dir=args.log_dir,
+        record=not args.no_record,
+        light_graphics=args.light,
+    )
+    try:
+        app.start()
+    except OSError as exc:
+        raise InvalidInput(f"cannot listen on {args.host}:{args.port}: {exc}") from None
+    if args.host not in ("127.0.0.1", "localhost", "::1"):
+        print(f"hapto-sim serve: listening on {args.host}, reachable from other machines",
+              file=sys.stderr)  # fmt: skip
+    print(f"hapto-sim serve: open {app.url}  (logs in {app.log_dir}/, Ctrl-C to stop)")
+    try:
+        deadline = None if args.duration is None else time.monotonic() + args.duration
+        while deadline is None or time.monotonic() < deadline:
+            time.sleep(0.2)
+            if app.pacer is not None and app.pacer.error is not None:
+                print(f"hapto-sim serve: physics stopped: {app.pacer.error!r}", file=sys.stderr)
+                return 1
+    finally:
+        app.stop()
+    return 0

@@ -1,0 +1,150 @@
+"""A physics thread paced to the wall clock at a fixed control rate.
+
+:class:`Pacer` calls ``step()`` once per control period (1 kHz by default) in its own thread,
+independent of the UI. Each time it wakes up it runs every step that is due by the wall clock
+(at most ``max_batch`` at a time), then sleeps until the next one is due; so the simulated time
+follows the wall clock on average even though the OS wakes a sleeping thread only every
+~0.1–1 ms. If the machine cannot keep up, the pacer drops the backlog (it never tries to catch
+up more than ``max_batch`` steps) and runs as fast as it can; :attr:`Pacer.realtime_factor`
+then falls below 1 and the UI shows it.
+
+Measured here (2-core machine, the teleop loop's ~110 µs step): 1.00× real time with the viser
+server and a browser attached.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from contextlib import AbstractContextManager
+
+from hapto_sim.exceptions import InvalidParameter
+
+
+class Pacer:
+    """Run ``step()`` at ``rate`` [Hz] of wall-clock time in a daemon thread.
+
+    Args:
+        step: One control period of work; called from the pacer's thread only. An exception
+            stops the pacer and is kept in :attr:`error`.
+        rate: Control rate [Hz] (1000 for the 1 kHz teleop loop).
+        max_batch: Most steps run back to back before the pacer re-reads the clock and drops
+            the backlog (the "cannot keep up" case).
+        thread_context: Optional factory of a context manager entered in the pacer's thread
+            around all steps (e.g. the hydraulic callbacks).
+        window: Length of the sliding window [s] over which the real-time factor is measured.
+        name: Thread name.
+
+    Raises:
+        InvalidParameter: a non-positive rate or batch size.
+    """
+
+    def __init__(
+        self,
+        step: Callable[[], None],
+        *,
+        rate: float = 1000.0,
+        max_batch: int = 50,
+        thread_context: Callable[[], AbstractContextManager[object]] | None = None,
+        window: float = 1.0,
+        name: str = "hapto-physics",
+    ) -> None:
+        if not rate > 0.0:
+            raise InvalidParameter(f"Pacer rate must be > 0 Hz, got {rate!r}")
+        if max_batch < 1:
+            raise InvalidParameter(f"Pacer max_batch must be >= 1, got {max_batch!r}")
+        self._step = step
+        self.rate = float(rate)
+        self.period = 1.0 / self.rate
+        self.max_batch = int(max_batch)
+        self._context = thread_context
+        self._window = float(window)
+        self._name = name
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._samples: deque[tuple[float, int]] = deque()
+        self.steps = 0
+        """Steps run so far."""
+        self.dropped = 0
+        """Steps skipped because the machine could not keep up."""
+        self.error: BaseException | None = None
+        """The exception that stopped the thread, if any."""
+
+    # ---------------------------------------------------------------------------- control
+    def start(self) -> None:
+        """Start the thread (a second call does nothing while it runs)."""
+        if self._thread is not None and self._thread.is_alive():
+            return
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name=self._name, daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """Stop the thread and wait for it (at most ``timeout`` [s])."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+            self._thread = None
+
+    @property
+    def running(self) -> bool:
+        """Whether the thread is alive."""
+        return self._thread is not None and self._thread.is_alive()
+
+    # ---------------------------------------------------------------------------- measures
+    @property
+    def realtime_factor(self) -> float:
+        """Simulated seconds per wall-clock second over the last ``window`` (1.0 = real time;
+        0 before the first window has data)."""
+        samples = list(self._samples)
+        if len(samples) < 2:
+            return 0.0
+        (t0, n0), (t1, n1) = samples[0], samples[-1]
+        if t1 <= t0:
+            return 0.0
+        return (n1 - n0) * self.period / (t1 - t0)
+
+    @property
+    def step_rate(self) -> float:
+        """Steps per wall-clock second over the last ``window`` [Hz]."""
+        return self.realtime_factor * self.rate
+
+    # ---------------------------------------------------------------------------- thread
+    def _run(self) -> None:
+        ctx = self._context() if self._context is not None else contextlib.nullcontext()
+        try:
+            with ctx:
+                self._loop()
+        except BaseException as exc:  # kept for the UI and tests; the thread ends
+            self.error = exc
+
+    def _loop(self) -> None:
+        period = self.period
+        clock = time.perf_counter
+        start = clock()
+        done = 0  # steps run since ``start``
+        while not self._stop.is_set():
+            now = clock()
+            due = int((now - start) / period) - done
+            if due <= 0:
+                # Sleep until the next step is due (the OS rounds this up by ~0.1 ms).
+                wait = start + (done + 1) * period - now
+                time.sleep(max(wait, 0.0))
+                continue
+            if due > self.max_batch:  # cannot keep up: drop the backlog, run flat out
+                self.dropped += due - self.max_batch
+                done += due - self.max_batch
+                due = self.max_batch
+            for _ in range(due):
+                self._step()
+            done += due
+            self.steps += due
+            self._record(clock())
+
+    def _record(self, now: float) -> None:
+        self._samples.append((now, self.steps))
+        while len(self._samples) > 2 and now - self._samples[0][0] > self._window:
+            self._samples.popleft()

@@ -1,0 +1,125 @@
+"""The simulated haptic device in the scene: its stylus, its workspace and the haptic force.
+
+The operator's hand is a transform gizmo (added per client by the app); this view draws what the
+*device* does with it, in slave/world space through the fixed hand mapping (the mapping at the
+start of the session, master origin ↔ start tool tip, so the clutch does not move the drawing):
+
+* the stylus: a blue pen whose tip is the device position (stylus dynamics (3.1) plus the fixture
+  force, so it lags the gizmo and is pulled by the fixtures);
+* the device workspace (160 × 120 × 120 mm, scaled by the mapping) as a wireframe box;
+* the haptic force on the stylus as an arrow (``arrow_scale`` m per N in the scene) with a label
+  giving its magnitude in newtons.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import viser
+import viser.transforms as vtf
+from numpy.typing import ArrayLike, NDArray
+
+from hapto_sim.master import WorkspaceMapping
+
+FloatArray = NDArray[np.float64]
+
+#: Arrow length per newton of haptic force [m/N] (scene).
+ARROW_SCALE = 0.05
+
+
+class StylusView:
+    """Device stylus, workspace box and force arrow under ``root``.
+
+    Args:
+        server: The viser server (its shared scene).
+        mapping: Master → slave mapping used for the drawing (the session's start mapping).
+        workspace_half_extents: Half-extents of the device workspace [m], master coordinates.
+        root: Scene-node prefix.
+        arrow_scale: Arrow length per newton [m/N].
+    """
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        mapping: WorkspaceMapping,
+        workspace_half_extents: ArrayLike,
+        *,
+        root: str = "/device",
+        arrow_scale: float = ARROW_SCALE,
+    ) -> None:
+        self.server = server
+        self.mapping = mapping
+        self.root = root
+        self.arrow_scale = float(arrow_scale)
+        scene = server.scene
+        half = np.asarray(workspace_half_extents, dtype=float)
+        wxyz = vtf.SO3.from_matrix(np.asarray(mapping.rotation)).wxyz
+        with server.atomic():
+            self.workspace = scene.add_box(
+                f"{root}/workspace",
+                color=(90, 120, 200),
+                dimensions=tuple(2.0 * mapping.scale * half),
+                wireframe=True,
+                position=mapping.to_slave(np.zeros(3)),
+                wxyz=wxyz,
+            )
+            start = mapping.to_slave(np.zeros(3))
+            self.stylus = scene.add_frame(f"{root}/stylus", show_axes=False, position=start)
+            scene.add_icosphere(
+                f"{root}/stylus/tip", radius=0.015, color=(40, 90, 230), subdivisions=2
+            )
+            scene.add_cylinder(
+                f"{root}/stylus/pen",
+                radius=0.008,
+                height=0.16,
+                color=(60, 110, 240),
+                position=(0.0, 0.0, 0.08),
+            )
+            self.arrow = scene.add_arrows(
+                f"{root}/stylus/force",
+                points=np.zeros((1, 2, 3), dtype=np.float32),
+                colors=np.array([230, 40, 200], dtype=np.uint8),
+                shaft_radius=0.006,
+                head_radius=0.014,
+                head_length=0.03,
+            )
+            self.label = scene.add_label(
+                f"{root}/stylus/force_label", "|F| = 0.00 N", position=(0.0, 0.0, 0.2)
+            )
+        self.position: FloatArray = start
+        self.force_magnitude = 0.0
+        self._force = np.zeros(3)
+        self._sent = False
+
+    def update(self, master_position: ArrayLike, force: ArrayLike) -> bool:
+        """Place the stylus at the device position and draw the force [N], master coordinates.
+
+        Returns:
+            True if anything was sent (the stylus moved by > 1 µm or the force changed).
+        """
+        pos = self.mapping.to_slave(master_position)
+        f = np.asarray(force, dtype=float)
+        magnitude = float(np.linalg.norm(f))
+        if (
+            np.abs(pos - self.position).max() < 1e-6
+            and np.abs(f - self._force).max() < 1e-4
+            and self._sent
+        ):
+            return False
+        # The force direction in the scene: the mapping's rotation, length arrow_scale per N.
+        vec = np.asarray(self.mapping.rotation) @ f * self.arrow_scale
+        with self.server.atomic():
+            self.stylus.position = pos
+            self.arrow.points = np.array([[np.zeros(3), vec]], dtype=np.float32)
+            if abs(magnitude - self.force_magnitude) > 0.005:
+                self.label.text = f"|F| = {magnitude:.2f} N"
+        self.position = pos
+        self.force_magnitude = magnitude
+        self._force = f
+        self._sent = True
+        return True
+
+    def remove(self) -> None:
+        """Remove every node."""
+        with self.server.atomic():
+            for h in (self.arrow, self.label, self.stylus, self.workspace):
+                h.remove()

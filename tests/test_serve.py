@@ -1,0 +1,587 @@
+"""``hapto-sim serve``: the browser training app, its physics pacing, sessions, faults and replay.
+
+The browser test drives Debian's Chromium headless through Playwright (skipped with the reason
+when either is missing). A gizmo drag is simulated on the server's real message path: a
+``TransformControlsUpdateMessage`` from the browser's client id is dispatched through its
+websocket connection, so viser's ``on_update`` machinery and the app's handler run as for a drag.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import socket
+import time
+import urllib.request
+from collections.abc import Callable
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+import viser
+from viser import _messages
+
+from hapto_sim.exceptions import SimulationDiverged
+from hapto_sim.fixtures import (
+    BoxRegion,
+    CapsuleRegion,
+    CirclePath,
+    ForbiddenRegionFixture,
+    GuidanceFixture,
+    LinePath,
+    PolylinePath,
+    SphereRegion,
+    SpringParams,
+)
+from hapto_sim.hydraulics import installed
+from hapto_sim.session_log import SessionLog
+from hapto_sim.tasks import load_task
+from hapto_sim.ui.app import ServeApp
+from hapto_sim.ui.browser import ViserPage
+from hapto_sim.ui.fixture_view import FixtureState, FixtureView, fixture_state
+from hapto_sim.ui.pacer import Pacer
+from hapto_sim.ui.score import ScoreCard
+from hapto_sim.ui.session import SessionStatus, TrainingSession
+
+TASK_TOML = """\
+[task]
+name = "follow_line"
+title = "Follow a line"
+description = "Slide the hook along the guidance line, clear of the keep-out sphere."
+scene = "liveline/scene_hook.xml"
+tool = "hook"
+timeout = 120
+
+[mapping]
+scale = 5.0
+rotation = [[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+offset = [2.2, 0.0, 1.35]
+
+[[fixtures]]
+name = "line"
+type = "guidance"
+kind = "line"
+points = [[2.2, 0.0, 1.35], [2.2, 0.3, 1.35]]
+tolerance = 0.01
+
+[[fixtures]]
+name = "keep_out"
+type = "forbidden"
+kind = "sphere"
+points = [[2.45, 0.0, 1.2]]
+radius = 0.05
+
+[[fixtures]]
+name = "arc"
+type = "guidance"
+kind = "circle"
+points = [[2.2, 0.0, 1.2], [2.3, 0.0, 1.2]]
+
+[[phases]]
+name = "approach"
+instructions = "Bring the hook onto the line."
+fixtures = ["line", "keep_out"]
+until = "duration"
+duration = 0.5
+
+[[phases]]
+name = "slide"
+instructions = "Slide the hook along the line, then press Next phase."
+fixtures = ["line", "keep_out"]
+until = "operator"
+
+[[phases]]
+name = "circle"
+instructions = "Follow the circle, then press Next phase."
+fixtures = ["arc"]
+until = "operator"
+
+[[failure]]
+kind = "timeout"
+timeout = 120
+"""
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on (as of now)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def port_is_free(port: int) -> bool:
+    """Whether a listening socket can be bound to ``port`` on 127.0.0.1."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            sock.bind(("127.0.0.1", port))
+            sock.listen(1)
+        except OSError:
+            return False
+        return True
+
+
+def wait_for(predicate: Callable[[], bool], timeout: float = 15.0) -> bool:
+    """Poll ``predicate`` until true or ``timeout`` [s]."""
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.05)
+    return True
+
+
+@pytest.fixture
+def task_dir(tmp_path: Path) -> Path:
+    d = tmp_path / "tasks"
+    d.mkdir()
+    (d / "follow_line.toml").write_text(TASK_TOML)
+    return d
+
+
+def drag_gizmo(app: ServeApp, client: viser.ClientHandle, position: np.ndarray) -> None:
+    """Deliver a gizmo update from ``client`` through viser's incoming-message path."""
+    msg = _messages.TransformControlsUpdateMessage(
+        name="/hand",
+        wxyz=(1.0, 0.0, 0.0, 0.0),
+        position=tuple(float(v) for v in position),
+        owner=str(client.client_id),
+    )
+    conn = client._websock_connection
+    assert app.server is not None
+    fut = asyncio.run_coroutine_threadsafe(
+        conn._handle_incoming_message(client.client_id, msg), app.server.get_event_loop()
+    )
+    fut.result(5.0)
+
+
+def project_to_canvas(camera: viser.CameraHandle, point: np.ndarray, box: dict) -> np.ndarray:
+    """Page pixel (x, y) of a world point seen by a client's perspective camera."""
+    pos, look = np.asarray(camera.position), np.asarray(camera.look_at)
+    forward = (look - pos) / np.linalg.norm(look - pos)
+    right = np.cross(forward, np.asarray(camera.up_direction))
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    d = np.asarray(point) - pos
+    t = math.tan(camera.fov / 2.0)
+    ndc = np.array(
+        [(d @ right) / ((d @ forward) * t * camera.aspect), (d @ up) / ((d @ forward) * t)]
+    )
+    return np.array(
+        [box["x"] + (ndc[0] + 1) / 2 * box["width"], box["y"] + (1 - ndc[1]) / 2 * box["height"]]
+    )
+
+
+def mouse_drag_gizmo_axis(
+    page: ViserPage, camera: viser.CameraHandle, centre: np.ndarray, axis: np.ndarray
+) -> None:
+    """Drag the gizmo's translation arrow along ``axis`` by 0.1 m with the mouse."""
+    box = page.canvas_box()
+    grab = centre + 0.24 * axis  # on the arrow (the gizmo's scale is 0.3 m)
+    a = project_to_canvas(camera, grab, box)
+    b = project_to_canvas(camera, grab + 0.1 * axis, box)
+    mouse = page.page.mouse
+    mouse.move(*a)
+    page.wait_frames(2)
+    mouse.down()
+    for k in range(1, 11):
+        mouse.move(*(a + (b - a) * k / 10))
+        page.page.wait_for_timeout(30)
+    mouse.up()
+    page.wait_frames(2)
+
+
+# -- the physics pacer ------------------------------------------------------------------------
+
+
+def test_pacer_follows_the_wall_clock_at_1khz() -> None:
+    count = [0]
+
+    def step() -> None:
+        count[0] += 1
+
+    pacer = Pacer(step, rate=1000.0)
+    t0 = time.perf_counter()
+    pacer.start()
+    time.sleep(0.6)
+    pacer.stop()
+    wall = time.perf_counter() - t0
+    assert pacer.error is None
+    assert count[0] == pacer.steps
+    assert abs(pacer.steps - 1000.0 * wall) < 0.08 * 1000.0 * wall  # within 8 % of real time
+    assert pacer.realtime_factor == pytest.approx(1.0, abs=0.1)
+
+
+def test_pacer_that_cannot_keep_up_runs_flat_out_and_reports_it() -> None:
+    pacer = Pacer(lambda: time.sleep(0.002), rate=1000.0, max_batch=5)  # 2 ms per 1 ms step
+    pacer.start()
+    time.sleep(0.5)
+    pacer.stop()
+    assert 0.2 < pacer.realtime_factor < 0.7
+    assert pacer.dropped > 0
+
+
+# -- session, score, fixtures (headless) ------------------------------------------------------
+
+
+def test_score_has_five_parts_that_sum_to_the_total() -> None:
+    card = ScoreCard(60.0)
+    card.add_time(30.0)
+    for d in (0.01, 0.01):
+        card.add_deviation(d)
+    card.add_force(1.0)
+    card.add_collision()
+    card.add_clearance(0.025)
+    parts = {p.name: p for p in card.parts()}
+    assert list(parts) == ["time", "deviation", "force", "collisions", "clearance"]
+    assert parts["time"].points == pytest.approx(10.0)
+    assert parts["deviation"].points == pytest.approx(10.0)
+    assert parts["force"].points == pytest.approx(10.0)
+    assert parts["collisions"].points == pytest.approx(20.0 * (1 - 1 / 3))
+    assert parts["clearance"].points == pytest.approx(10.0)
+    assert card.total == pytest.approx(sum(p.points for p in parts.values()))
+    assert "| clearance |" in card.markdown()
+
+
+def test_fixture_colour_states_on_approach_and_violation() -> None:
+    line = GuidanceFixture(LinePath([0, 0, 0], [1, 0, 0]), spring=SpringParams(tolerance=0.01))
+    assert fixture_state(line, np.array([0.5, 0.005, 0])) is FixtureState.OK
+    assert fixture_state(line, np.array([0.5, 0.015, 0])) is FixtureState.APPROACH
+    assert fixture_state(line, np.array([0.5, 0.05, 0])) is FixtureState.VIOLATED
+    assert fixture_state(line, np.array([0.5, 0.05, 0]), active=False) is FixtureState.INACTIVE
+    ball = ForbiddenRegionFixture(SphereRegion([0, 0, 0], 0.1))
+    assert fixture_state(ball, np.array([0.2, 0, 0])) is FixtureState.OK
+    assert fixture_state(ball, np.array([0.115, 0, 0])) is FixtureState.APPROACH  # 15 mm away
+    assert fixture_state(ball, np.array([0.05, 0, 0])) is FixtureState.VIOLATED
+
+
+def test_fixture_view_draws_every_kind_and_recolours_on_change() -> None:
+    srv = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    try:
+        fixtures = {
+            "line": GuidanceFixture(LinePath([0, 0, 0], [1, 0, 0])),
+            "circle": GuidanceFixture(CirclePath([0, 0, 1], 0.2)),
+            "poly": GuidanceFixture(PolylinePath([[0, 0, 0], [0, 1, 0], [1, 1, 0]])),
+            "sphere": ForbiddenRegionFixture(SphereRegion([2, 0, 0], 0.1)),
+            "capsule": ForbiddenRegionFixture(CapsuleRegion([0, 2, 0], [0, 2, 1], 0.05)),
+            "box": ForbiddenRegionFixture(BoxRegion([3, 0, 0], [0.1, 0.2, 0.3])),
+        }
+        view = FixtureView(srv, fixtures)
+        assert set(view.nodes) == set(fixtures)
+        assert len(view.nodes["line"]) == 2  # centre line + tolerance tube
+        tube = view.nodes["circle"][1]
+        assert np.ptp(np.asarray(tube.vertices)[:, 0]) == pytest.approx(0.4, abs=0.02)
+        states = view.update(np.array([2.05, 0, 0]), active=list(fixtures))
+        assert states["sphere"] is FixtureState.VIOLATED
+        red = tuple(int(c) for c in view.nodes["sphere"][0].color)
+        states = view.update(np.array([2.5, 0, 0]), active=list(fixtures))
+        assert states["sphere"] is FixtureState.OK
+        assert tuple(int(c) for c in view.nodes["sphere"][0].color) != red
+        view.remove()
+    finally:
+        srv.stop()
+
+
+def test_session_holds_the_arm_when_paused_and_writes_a_readable_log(
+    task_dir: Path, tmp_path: Path
+) -> None:
+    task = load_task(task_dir / "follow_line.toml")
+    session = TrainingSession(task, log_dir=tmp_path / "logs")
+    try:
+        assert session.status == SessionStatus.IDLE and session.log_path is None
+        session.start()
+        assert session.status == SessionStatus.RUNNING
+        assert set(session.fixtures) == {"line", "keep_out", "arc"}
+        assert session.active_fixtures == ("line", "keep_out")
+        hyd = np.asarray(session.loop.hydraulics.actuator_ids)
+        with installed():
+            for k in range(700):
+                session.step([0.0, 0.0, 0.01 * min(k / 300, 1.0)], button=200 <= k < 250)
+            assert session.phase_name == "slide"  # the 0.5 s phase ended by its duration
+            assert session.active_fixtures == ("line", "keep_out")
+            assert len(session.loop.device.captured_points()) == 1  # the stylus button
+            assert np.any(session.data.ctrl[hyd] != 0.0)
+            session.pause("test")
+            assert session.status == SessionStatus.PAUSED
+            q, t = session.loop.joint_angles(), session.elapsed
+            for _ in range(300):
+                assert session.step([0.0, 0.05, 0.0]) is False  # the loop does not step
+            assert np.all(session.data.ctrl[hyd] == 0.0)  # valves closed
+            assert np.array_equal(session.loop.joint_angles(), q)  # held
+            assert session.elapsed == t  # the timers stop
+        # The paused log is readable (flushed) before it is closed.
+        assert session.log_path is not None
+        log = SessionLog.read(session.log_path)
+        assert len(log) == 700 and log.truncated
+        assert [e.kind for e in log.events_of("pause")] == ["pause"]
+        assert log.channels["state"].shape[0] == 700
+        assert log.events_of("capture")
+        with installed():
+            session.start()  # resume
+            session.step([0.0, 0.0, 0.01])
+            session.next_phase()
+            assert session.phase_name == "circle" and session.active_fixtures == ("arc",)
+            session.step([0.0, 0.0, 0.01])
+            session.next_phase()
+        assert session.status == SessionStatus.COMPLETED, session.reason
+        assert "Report: Follow a line" in session.report_markdown()
+        log = SessionLog.read(session.log_path)
+        assert log.complete and log.summary["completed"] is True
+        (score,) = log.events_of("score")
+        assert set(score.data["parts"]) == {"time", "deviation", "force", "collisions", "clearance"}
+    finally:
+        session.close()
+
+
+def test_a_simulation_error_ends_the_session_and_keeps_the_log(
+    task_dir: Path, tmp_path: Path
+) -> None:
+    app = ServeApp(task_dir / "follow_line.toml", port=free_port(), log_dir=tmp_path).start()
+    try:
+        app.start_session()
+        assert wait_for(lambda: app.session.steps > 200)
+
+        def diverge(*args: object, **kwargs: object) -> None:
+            raise SimulationDiverged("non-finite pressures")
+
+        with app.lock:
+            app.session.runner.step = diverge  # type: ignore[method-assign]
+        assert wait_for(lambda: app.session.status == SessionStatus.FAILED)
+        assert "SimulationDiverged" in app.session.reason
+        assert app.pacer is not None and app.pacer.running  # still serving
+        assert app.session.log_path is not None
+        log = SessionLog.read(app.session.log_path)
+        assert log.complete and "non-finite" in str(log.aborted or log.summary)
+        app.reset_session()
+        assert app.session.status == SessionStatus.IDLE
+    finally:
+        app.stop()
+
+
+def test_free_practice_runs_until_finished(tmp_path: Path) -> None:
+    session = TrainingSession(None, log_dir=tmp_path / "logs", record=False)
+    try:
+        assert session.title == "Free practice" and not session.fixtures
+        session.start()
+        with installed():
+            for _ in range(100):
+                assert session.step([0.0, 0.01, 0.0])
+        assert session.status == SessionStatus.RUNNING
+        session.next_phase()
+        assert session.status == SessionStatus.COMPLETED
+        assert session.log_path is None
+    finally:
+        session.close()
+
+
+# -- the server -------------------------------------------------------------------------------
+
+
+def test_cli_binds_loopback_by_default() -> None:
+    from hapto_sim.cli import build_parser
+
+    args = build_parser().parse_args(["serve"])
+    assert args.host == "127.0.0.1" and args.port == 8080 and args.log_dir == "sessions"
+    args = build_parser().parse_args(["serve", "--host", "0.0.0.0", "--port", "9000"])
+    assert args.host == "0.0.0.0" and args.port == 9000
+
+
+def test_server_serves_the_page_and_frees_its_port_on_stop(tmp_path: Path) -> None:
+    port = free_port()
+    app = ServeApp(port=port, log_dir=tmp_path / "logs").start()
+    try:
+        assert app.server is not None and app.server.get_host() == "127.0.0.1"
+        assert not port_is_free(port)
+        with urllib.request.urlopen(app.url, timeout=10) as response:
+            assert response.status == 200
+        assert wait_for(lambda: app.pacer is not None and app.pacer.realtime_factor > 0.5, 5)
+    finally:
+        app.stop()
+    assert port_is_free(port)
+
+
+def test_task_dropdown_switches_sessions_and_survives_a_bad_file(task_dir: Path) -> None:
+    (task_dir / "broken.toml").write_text("[task]\nname = 3\n")
+    app = ServeApp(port=free_port(), tasks_dir=task_dir, record=False).start()
+    try:
+        assert app.task_labels() == ["Free practice", "broken", "follow_line"]
+        assert app.session.title == "Free practice" and app.fixture_view is not None
+        assert not app.fixture_view.fixtures
+        view = app.scene_view
+        assert app.select_task(None, "broken") is False  # the current session stays
+        assert app.task_label == "Free practice"
+        assert app.select_task(None, "follow_line") is True
+        assert app.session.title == "Follow a line"
+        assert set(app.fixture_view.fixtures) == {"line", "keep_out", "arc"}
+        assert app.scene_view is view  # same scene: the geometry is not sent again
+        assert app.select_task(None, "Free practice") is True
+        assert not app.fixture_view.fixtures
+    finally:
+        app.stop()
+
+
+def test_replay_poses_the_scene_from_the_log(task_dir: Path, tmp_path: Path) -> None:
+    app = ServeApp(
+        task_dir / "follow_line.toml", port=free_port(), log_dir=tmp_path / "logs"
+    ).start()
+    try:
+        app.start_session()
+        app.input.set_hand(np.array([0.02, 0.02, 0.01]))
+        assert wait_for(lambda: app.session.elapsed > 1.0)
+        log_path = app.session.log_path
+        assert log_path is not None
+        app.reset_session()  # closes the log
+        assert app.session.status == SessionStatus.IDLE
+        replay = app.load_replay(None, log_path.name)
+        assert replay is not None and replay.duration > 0.9
+        log = SessionLog.read(log_path)
+        assert log.complete
+        assert app.scene_view is not None
+        nq = app.model.nq
+        # The tool head's body: it moves by centimetres (viser skips sub-0.01 mm changes).
+        body = int(app.model.site_bodyid[app.session.tip_site_id])
+        assert body in app.scene_view.moving_body_ids
+        positions = []
+        for frac in (0.0, 1.0):
+            t = replay.start + frac * replay.duration
+            app.seek_replay(None, t)
+            data = mujoco.MjData(app.model)
+            data.qpos[:] = log.channels["state"][replay.index_at(t), :nq]
+            mujoco.mj_kinematics(app.model, data)
+            node = app.scene_view.body_nodes[body]
+            np.testing.assert_allclose(node.position, data.xpos[body], atol=1e-5)
+            positions.append(np.array(node.position))
+        assert np.linalg.norm(positions[1] - positions[0]) > 0.01  # the scrubber moved it
+        app.stop_replay(None)
+        assert app.replay is None
+    finally:
+        app.stop()
+
+
+# -- the browser ------------------------------------------------------------------------------
+
+
+def test_browser_training_session(task_dir: Path, tmp_path: Path) -> None:
+    """Page, Start, stylus → arm, status, pose stream, screenshot; second tab read-only;
+    disconnect holds the arm and keeps the log; the promoted tab finishes with a report."""
+    from hapto_sim.ui.browser import HeadlessBrowser, is_blank, require_browser
+
+    require_browser()
+    app = ServeApp(
+        task_dir / "follow_line.toml",
+        port=free_port(),
+        log_dir=tmp_path / "logs",
+        tasks_dir=task_dir,
+        light_graphics=True,  # software WebGL: ~60 instead of ~1.5 frames/s
+    ).start()
+    try:
+        with HeadlessBrowser(viewport=(1200, 750)) as browser:
+            # -- the page loads; the first client controls
+            page = browser.new_page()
+            frames: list[float] = []
+            page.on(
+                "websocket",
+                lambda ws: ws.on("framereceived", lambda _: frames.append(time.perf_counter())),
+            )
+            page.goto(app.url, wait_until="load")
+            page.wait_for_selector("canvas", state="visible")
+            assert wait_for(lambda: len(app.panels) == 1)
+            first_id = app.controller_id
+            assert first_id is not None
+            page.get_by_text("You control this session").wait_for()
+            assert "idle" in page.inner_text("body")
+
+            # -- Start (by its role and exact name); the status on the page changes
+            page.get_by_role("button", name="Start", exact=True).click()
+            assert wait_for(lambda: app.session.status == SessionStatus.RUNNING)
+            page.get_by_text("Status: running").wait_for(timeout=10_000)
+
+            # -- a real mouse drag on the gizmo's +y arrow fires on_update: a new hand target
+            panel = app.panels[first_id]
+            client = panel.client
+            assert panel.gizmo is not None
+            centre = np.array(panel.gizmo.position)
+            seq0 = app.input.seq
+            mouse_drag_gizmo_axis(ViserPage(page), client.camera, centre, np.array([0, 1.0, 0]))
+            assert app.input.seq > seq0  # on_update events reached the app
+            moved = np.array(panel.gizmo.position) - centre
+            assert moved[1] == pytest.approx(0.1, abs=0.03) and abs(moved[0]) < 1e-6
+            hand = app.session.config.mapping.to_master(np.array(panel.gizmo.position))
+            np.testing.assert_allclose(app.input.hand, hand, atol=1e-9)
+
+            # -- moving the stylus (gizmo) moves the arm in MuJoCo
+            time.sleep(0.5)
+            with app.lock:
+                q0 = app.session.loop.joint_angles()
+                tip0 = app.session.data.site_xpos[app.session.tip_site_id].copy()
+            start = np.array(panel.gizmo.position)
+            n0, t0 = len(frames), time.perf_counter()
+            for k in range(45):  # 1.5 s of dragging at 30 Hz
+                s = (k + 1) / 45
+                drag_gizmo(app, client, start + np.array([0.0, 0.15 * s, 0.05 * math.sin(6 * s)]))
+                page.wait_for_timeout(1000 / 30)  # lets Playwright deliver the frame events
+            browser_rate = (len(frames) - n0) / (time.perf_counter() - t0)
+            server_rate = app.pose_rate
+            time.sleep(0.5)
+            with app.lock:
+                dq = np.abs(app.session.loop.joint_angles() - q0).max()
+                tip = app.session.data.site_xpos[app.session.tip_site_id].copy()
+            assert dq > 0.02
+            assert tip[1] - tip0[1] > 0.08  # the tool followed the hand along +y
+            # Pose stream: ≥ 30 updates/s sent, and ≥ 30 websocket frames/s received.
+            assert server_rate >= 30.0, server_rate
+            assert browser_rate >= 30.0, browser_rate
+            assert app.drag_to_physics.count > 0 and app.drag_to_physics.median() < 0.05
+            assert app.drag_to_pose.count > 0
+            assert "Drag → physics" in page.inner_text("body")  # the latency is shown
+            # Real time unless the machine is loaded; the factor is shown either way.
+            assert app.pacer is not None and app.pacer.realtime_factor > 0.3
+            assert "real-time factor" in page.inner_text("body")
+            shot = page.screenshot()
+            assert not is_blank(shot)
+
+            # -- a second tab is read-only
+            second = browser.open_viser(app.url)
+            assert wait_for(lambda: len(app.panels) == 2)
+            second.page.get_by_text("Session in use").wait_for()
+            second_id = next(i for i in app.panels if i != first_id)
+            assert app.controller_id == first_id
+            assert second.page.get_by_role("button", name="Pause", exact=True).is_disabled()
+            app.pause_session(second_id)  # its events are ignored
+            drag_gizmo(app, app.panels[second_id].client, start)
+            assert app.session.status == SessionStatus.RUNNING
+            assert app.panels[second_id].gizmo is None
+
+            # -- the controller disconnects: the arm is held and the log stays readable
+            page.close()
+            assert wait_for(lambda: app.session.status == SessionStatus.PAUSED)
+            assert app.session.reason == "controller disconnected"
+            hyd = np.asarray(app.session.loop.hydraulics.actuator_ids)
+            time.sleep(0.4)  # settling onto the oil columns
+            with app.lock:
+                assert np.all(app.session.data.ctrl[hyd] == 0.0)
+                q_held = app.session.loop.joint_angles()
+                steps = app.session.steps
+            time.sleep(0.3)
+            with app.lock:
+                assert app.session.steps == steps  # the teleop loop is paused
+                assert np.abs(app.session.loop.joint_angles() - q_held).max() < 2e-3
+            assert app.session.log_path is not None
+            log = SessionLog.read(app.session.log_path)
+            assert len(log) >= 1000 and log.events_of("pause")
+
+            # -- the second tab takes over, resumes and finishes: a report is shown
+            assert wait_for(lambda: app.controller_id == second_id)
+            second.page.get_by_text("You control this session").wait_for()
+            second.page.get_by_role("button", name="Start", exact=True).click()
+            assert wait_for(lambda: app.session.status == SessionStatus.RUNNING)
+            for _ in range(2):  # slide → circle → done
+                second.page.get_by_role("button", name="Next phase", exact=True).click()
+                second.page.wait_for_timeout(200)
+            assert wait_for(lambda: app.session.finished)
+            second.page.get_by_text("Report: Follow a line").wait_for(timeout=10_000)
+            assert SessionLog.read(app.session.log_path).complete
+            assert not [line for line in browser.console if line.startswith("pageerror")]
+    finally:
+        app.stop()
