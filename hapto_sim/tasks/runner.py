@@ -55,6 +55,9 @@ SETTLE_TIME = 1.0
 #: fixture first pulls the stylus onto its path, and that transient is the end of the approach.
 DEVIATION_SETTLE = 0.5
 
+#: Control steps between checks for a failure (which ends a scripted run early).
+FAILURE_POLL_STEPS = 10
+
 #: Log channels besides t: name → width (objects and state widths depend on the scene).
 _FIXED_CHANNELS: dict[str, int] = {
     "hand": 3,
@@ -113,6 +116,9 @@ class TaskResult:
         return out
 
 
+_ZERO1 = np.zeros(1)
+
+
 def _phase_fixture_names(task: TaskSpec) -> dict[str, tuple[str, ...]]:
     return {p.name: tuple(p.fixtures) for p in task.phases}
 
@@ -164,6 +170,9 @@ class TaskSession:
                     f"{task.scene_name} (joints: {', '.join(self.object_joints)})"
                 )
         self.initial_objects = {k: float(v) for k, v in init.items()}
+        self._object_qadr = np.array(
+            [model.jnt_qposadr[model.joint(n).id] for n in self.object_joints], dtype=int
+        )
         probe = mujoco.MjData(model)
         self._set_objects(probe, self.initial_objects)
         mujoco.mj_forward(model, probe)
@@ -185,6 +194,8 @@ class TaskSession:
         )
         self.loop = TeleopLoop(model, None, config=config)
         self.data = self.loop.data
+        ha = self.loop.hydraulics
+        self._pressure_idx = np.array([a + k for a in ha.act_adrs for k in (1, 2)], dtype=int)
         self._set_objects(self.data, self.initial_objects)
         mujoco.mj_forward(model, self.data)
         self.loop.hydraulics.hold_pose(self.data)
@@ -197,6 +208,11 @@ class TaskSession:
         self._phase_fixtures = _phase_fixture_names(task)
         self.predicates = make_predicates(task, model)
         self._forbidden = [f.name for f in task.fixtures if f.type is FixtureType.FORBIDDEN]
+        self._failure_predicates = [
+            p
+            for p, spec in zip(self.predicates, task.predicates, strict=True)
+            if spec.role is Role.FAILURE
+        ]
         # Phase state.
         self.phase_index = 0
         self.phase_started = 0.0
@@ -229,7 +245,13 @@ class TaskSession:
 
     def object_positions(self) -> dict[str, float]:
         """Current positions of the live-line hardware's joints [m or rad]."""
-        return {name: float(self.data.joint(name).qpos[0]) for name in self.object_joints}
+        values = self.data.qpos[self._object_qadr].tolist()
+        return dict(zip(self.object_joints, values, strict=True))
+
+    @property
+    def built_fixtures(self) -> dict[str, Fixture]:
+        """The task's fixtures built so far (slave coordinates), by name."""
+        return dict(self._built)
 
     def _open_log(self, meta: Mapping[str, object]) -> None:
         m = self.model
@@ -374,19 +396,23 @@ class TaskSession:
         }
         for p in self.predicates:
             p.update(d, t, extra)
-        if self.failed is None:
-            for p in self.predicates:
-                r = p.result()
-                if r.role is Role.FAILURE and r.holds:
-                    self.failed = r
-                    break
+        # Failures are latched by the predicates; looking every 10 ms is enough to stop a run.
+        if self.failed is None and self.steps % FAILURE_POLL_STEPS == 0:
+            self._poll_failures()
+
+    def _poll_failures(self) -> None:
+        for p in self._failure_predicates:
+            r = p.result()
+            if r.holds:
+                self.failed = r
+                return
 
     def _log_row(
         self, rec: StepRecord, t: float, hand: np.ndarray, button: bool, engaged: bool
     ) -> None:
         d = self.data
         assert self.log is not None
-        objects = [d.joint(n).qpos[0] for n in self.object_joints] or [0.0]
+        objects = d.qpos[self._object_qadr] if self._object_qadr.size else _ZERO1
         self.log.append(
             t,
             hand=hand,
@@ -402,7 +428,7 @@ class TaskSession:
             q=rec.q,
             valve=rec.valve,
             valve_saturated=rec.valve_saturated.astype(float),
-            pressures=self.loop.hydraulics.pressures(d).reshape(-1),
+            pressures=d.act[self._pressure_idx],
             objects=objects,
             state=np.concatenate([d.qpos, d.qvel, d.act]),
         )

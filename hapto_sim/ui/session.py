@@ -163,10 +163,7 @@ class TrainingSession:
     def fixtures(self) -> dict[str, Fixture]:
         """The task's fixtures built so far (captured ones appear when captured), slave
         coordinates, by name."""
-        built = getattr(self.runner, "built_fixtures", None)
-        if built is None:
-            built = self.runner._built  # no public accessor yet (asked the lead)
-        return dict(built)
+        return self.runner.built_fixtures
 
     @property
     def has_phases(self) -> bool:
