@@ -119,10 +119,10 @@ def _npi(kp: float, ki: float) -> NPIGains:
 #: NPI gains per actuator (module docstring for the reasoning).
 ARM_NPI_GAINS: Mapping[str, NPIGains] = {
     "base": _npi(90.0, 60.0),
-    "shoulder": _npi(170.0, 600.0),
-    "elbow": _npi(250.0, 900.0),
-    "wrist_pitch": _npi(150.0, 500.0),
-    "wrist_yaw": _npi(30.0, 20.0),
+    "shoulder": _npi(85.0, 300.0),
+    "elbow": _npi(125.0, 450.0),
+    "wrist_pitch": _npi(75.0, 250.0),
+    "wrist_yaw": _npi(12.0, 8.0),
     "tool_roll": _npi(40.0, 130.0),
 }
 
