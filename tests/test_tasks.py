@@ -42,8 +42,12 @@ def with_and_without(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, di
 
 
 def test_there_is_a_task_for_each_thesis_task() -> None:
+    """Fig. 4.3 (a)–(d) on both joints, and the full sequence."""
     names = {p.stem for p in TASK_FILES}
-    assert "c_pull_upper_pin" in names
+    for joint in ("upper", "lower"):
+        assert {f"c_pull_{joint}_pin", f"b_insert_{joint}_pin"} <= names
+        assert {f"d_disconnect_{joint}", f"d_reconnect_{joint}"} <= names
+    assert {"a_loosen_nut", "a_tighten_nut", "change_insulator"} <= names
 
 
 def test_every_task_completes(with_and_without: tuple[dict, dict, Path]) -> None:
