@@ -55,6 +55,7 @@ import math
 from dataclasses import dataclass
 
 from hapto_sim.control.pi import (
+    IntegratorState,
     ValveCommand,
     antiwindup_update,
     check_finite,
@@ -162,7 +163,7 @@ class NPIGains:
         return math.copysign(self.deadband_voltage * s, e) if s else 0.0
 
 
-class NPIController:
+class NPIController(IntegratorState):
     """Nonlinear PI position controller for one joint (the law in the module docstring).
 
     Args:
@@ -190,15 +191,6 @@ class NPIController:
         self._bc = min(1.0, self.dt / g.tracking_time)
         self._umax = g.max_voltage
         self._integral = 0.0
-
-    @property
-    def integral(self) -> float:
-        """Integrator state I [V]."""
-        return self._integral
-
-    def reset(self, integral: float = 0.0) -> None:
-        """Restart with the integrator at ``integral`` [V] (clipped to ±max_voltage)."""
-        self._integral = max(-self._umax, min(self._umax, float(integral)))
 
     def update(self, setpoint: float, measured: float) -> ValveCommand:
         """One control period.

@@ -122,6 +122,22 @@ def antiwindup_update(
     return integral
 
 
+class IntegratorState:
+    """The integrator shared by :class:`PIController` and the NPI controller."""
+
+    _integral: float
+    _umax: float
+
+    @property
+    def integral(self) -> float:
+        """Integrator state I [V]."""
+        return self._integral
+
+    def reset(self, integral: float = 0.0) -> None:
+        """Restart with the integrator at ``integral`` [V] (clipped to ±max_voltage)."""
+        self._integral = max(-self._umax, min(self._umax, float(integral)))
+
+
 @dataclass(frozen=True)
 class PIGains:
     """Gains of the fixed-gain PI joint controller."""
@@ -141,7 +157,7 @@ class PIGains:
         check_positive(self, "ki", allow_zero=True)
 
 
-class PIController:
+class PIController(IntegratorState):
     """Fixed-gain PI position controller for one joint, with anti-windup.
 
     Args:
@@ -162,15 +178,6 @@ class PIController:
         self._bc = min(1.0, self.dt / gains.tracking_time)
         self._umax = gains.max_voltage
         self._integral = 0.0
-
-    @property
-    def integral(self) -> float:
-        """Integrator state I [V]."""
-        return self._integral
-
-    def reset(self, integral: float = 0.0) -> None:
-        """Restart with the integrator at ``integral`` [V] (clipped to ±max_voltage)."""
-        self._integral = max(-self._umax, min(self._umax, float(integral)))
 
     def update(self, setpoint: float, measured: float) -> ValveCommand:
         """One control period.
