@@ -479,7 +479,7 @@ def test_documented_example_loads(tmp_path: Path, models: Path) -> None:
     doc = (Path(__file__).resolve().parent.parent / "docs" / "task-files.md").read_text()
     example = doc.split("## Example", 1)[1].split("```toml\n", 1)[1].split("```", 1)[0]
     (models / "liveline").mkdir()
-    (models / "liveline" / "scene_arm.xml").write_text("<mujoco/>")
+    (models / "liveline" / "scene_hook.xml").write_text("<mujoco/>")
     task = load(tmp_path, models, example, "c_pull_upper.toml")
     assert task.name == "c_pull_upper" and task.tool is Tool.HOOK
     assert [p.name for p in task.phases] == ["approach", "task", "return"]
