@@ -2,6 +2,7 @@
 
 from hapto_sim.hydraulics.adapter import ACT_DIM, HydraulicActuators
 from hapto_sim.hydraulics.callbacks import compile_model, installed, suspended
+from hapto_sim.hydraulics.config import load_actuator_params
 from hapto_sim.hydraulics.params import (
     ActuatorParams,
     FrictionParams,
@@ -19,6 +20,7 @@ __all__ = [
     "ValveParams",
     "compile_model",
     "installed",
+    "load_actuator_params",
     "rig_cylinder",
     "suspended",
 ]

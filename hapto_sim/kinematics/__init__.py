@@ -12,6 +12,7 @@ from hapto_sim.kinematics.arm_model import (
     load_pinocchio_model,
     motor_arm_spec,
 )
+from hapto_sim.kinematics.ik import IKParams, IKResult, StickIK
 
 __all__ = [
     "ARM_ACTUATORS",
@@ -22,6 +23,9 @@ __all__ = [
     "ARM_XML",
     "MOTOR_TORQUE_LIMITS",
     "ArmKinematics",
+    "IKParams",
+    "IKResult",
+    "StickIK",
     "load_pinocchio_model",
     "motor_arm_spec",
 ]
