@@ -139,3 +139,51 @@ def test_replay_of_a_missing_log_is_exit_2(tmp_path: Path) -> None:
         text=True,
     )
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
+
+
+def test_fixture_from_points_captured_with_the_stylus_button(tmp_path: Path) -> None:
+    """A line fixture captured with two button presses during the approach (Section 4.2)."""
+    from hapto_sim.fixtures import GuidanceFixture
+    from hapto_sim.tasks import load_task
+    from hapto_sim.tasks.runner import TaskSession, _operator
+
+    text = (TASKS_DIR / "c_pull_upper_pin.toml").read_text()
+    text = text.replace(
+        'kind = "sloped_line"\nsites = ["upper_pin_axis"]\nheading = 3.14159265          '
+        "# along -x, towards the arm\nlength = 0.10\nslope = 0.03                  "
+        '# "slightly sloped" [rad]\n',
+        'kind = "line"\ncapture = true\ncapture_phase = "approach"\n',
+    )
+    text = text.replace(
+        't = 3.0\nsite = "upper_pin_axis"\noffset = [-0.05, 0.0, 0.04]\n',
+        't = 3.0\nsite = "upper_pin_axis"\noffset = [-0.05, 0.0, 0.04]\nbutton = true\n',
+    )
+    text = text.replace(
+        't = 5.0\nsite = "upper_pin_axis"\noffset = [0.0, 0.0, 0.04]\n',
+        't = 5.0\nsite = "upper_pin_axis"\noffset = [0.0, 0.0, 0.04]\nbutton = true\n',
+    )
+    assert text.count("button = true") == 2 and "capture = true" in text
+    path = tmp_path / "capture.toml"
+    path.write_text(text)
+    task = load_task(path)
+    session = TaskSession(task)
+    op = _operator(session)
+    captured = []
+    try:
+        with session.loop:
+            for k in range(7600):  # into the task phase (t = 7.5 s)
+                t = k * 1e-3
+                state = op.state(t)
+                session.advance_to(state.phase, t)
+                before = len(session.loop.device.presses)
+                session.step(state.hand, state.button, state.clutch)
+                if len(session.loop.device.presses) > before:
+                    press = session.loop.device.presses[-1].position
+                    captured.append(session.loop.clutch.mapping.to_slave(press))
+        assert session.phase == "task" and len(captured) == 2
+        line = session.built_fixtures["pull_line"]
+        assert isinstance(line, GuidanceFixture)
+        for point in captured:  # both captured points lie on the built line
+            assert line.evaluate(point).distance < 1e-9
+    finally:
+        session.close()
