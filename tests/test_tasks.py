@@ -87,7 +87,7 @@ def test_logs_replay_identically(
     read = SessionLog.read(log)
     assert read.complete and read.meta["task"] == "c_pull_upper_pin"
     assert read.meta["mujoco_version"] and read.meta["hapto_sim_version"]
-    for channel in ("hand", "master", "fixture_force", "q_desired", "q", "valve", "pressures",
+    for channel in ("hand", "master", "master_velocity", "fixture_force", "q_desired", "q", "valve", "pressures",
                     "objects"):  # fmt: skip
         assert channel in read.channels
     png = tmp_path / "fig.png"
