@@ -87,8 +87,9 @@ def test_logs_replay_identically(
     read = SessionLog.read(log)
     assert read.complete and read.meta["task"] == "c_pull_upper_pin"
     assert read.meta["mujoco_version"] and read.meta["hapto_sim_version"]
-    for channel in ("hand", "master", "master_velocity", "fixture_force", "q_desired", "q", "valve", "pressures",
-                    "objects"):  # fmt: skip
+    channels = ("hand", "master", "master_velocity", "fixture_force", "q_desired", "q",
+                "valve", "pressures", "objects")  # fmt: skip
+    for channel in channels:
         assert channel in read.channels
     png = tmp_path / "fig.png"
     assert main(["replay", str(log), "--json", "--plot", str(png)]) == 0

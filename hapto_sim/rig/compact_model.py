@@ -16,16 +16,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+from hapto_sim.hydraulics.valve import sgn
 from hapto_sim.rig.params import RigParams
-
-
-def sgn(value: float) -> float:
-    """Signum with ``sgn(0) = 0``, as the thesis' ``sgn`` in (3.10), (3.13) and (5.1)."""
-    if value > 0.0:
-        return 1.0
-    if value < 0.0:
-        return -1.0
-    return 0.0
 
 
 def valve_sqrt(x_sp: float, p_load: float, params: RigParams, side: float | None = None) -> float:

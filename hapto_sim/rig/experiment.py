@@ -150,13 +150,6 @@ def _gain_dict(gains: object) -> dict[str, float]:
     return {k: float(v) for k, v in vars(gains).items()}
 
 
-def _environment_force(x_s: float, config: RigConfig) -> float:
-    k = config.params.env_stiffness
-    if config.contact_at is None:
-        return k * x_s
-    return k * (x_s - config.contact_at) if x_s > config.contact_at else 0.0
-
-
 def static_equilibrium(
     controller: BilateralController, f_h: float, config: RigConfig
 ) -> dict[str, float]:
@@ -178,7 +171,7 @@ def static_equilibrium(
 
     def residual(z: np.ndarray) -> list[float]:
         xs, xm, pl = (z * scale).tolist()
-        fl = _environment_force(xs, config)
+        fl = config.load_force(xs)
         meas = RigMeasurement(0.0, xs, 0.0, 0.0, pl, 0.0, xm, 0.0, f_h, fl, k_s)
         u, f_m = controller.law(meas)
         return [u, (p.piston_area * pl - fl) / 1e3, p.arm_stiffness * xm - f_h - f_m]

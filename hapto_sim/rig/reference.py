@@ -21,14 +21,6 @@ from hapto_sim.rig.sim import RigConfig
 ControlLaw = Callable[[float, tuple[float, ...], float, float], tuple[float, float]]
 
 
-def environment_force(x_s: float, config: RigConfig) -> float:
-    """F_l [N] of (3.8), with the contact position of ``config``."""
-    k = config.params.env_stiffness
-    if config.contact_at is None:
-        return k * x_s
-    return k * (x_s - config.contact_at) if x_s > config.contact_at else 0.0
-
-
 def simulate_reference(
     config: RigConfig,
     law: ControlLaw,
@@ -61,7 +53,7 @@ def simulate_reference(
 
     def rhs(t: float, z: np.ndarray) -> list[float]:
         xs, xs_dot, p1, p2, xsp, xm, xm_dot = z.tolist()
-        fl = environment_force(xs, config)
+        fl = config.load_force(xs)
         force = act.area_a * p1 - act.area_b * p2
         xs_ddot = piston_acceleration(force, xs_dot, fl, 0.0, p.piston_mass, p.viscous_damping)
         state = (xs, xs_dot, p1 - p2, xsp, xm, xm_dot)

@@ -61,6 +61,13 @@ class RigConfig:
         if not (0.0 < self.timestep <= 0.005):
             raise InvalidParameter(f"timestep must be in (0, 0.005] s, got {self.timestep}")
 
+    def load_force(self, x_s: float) -> float:
+        """F_l [N] of (3.8) at piston position ``x_s`` [m], with the contact position."""
+        k = self.params.env_stiffness
+        if self.contact_at is None:
+            return k * x_s
+        return k * (x_s - self.contact_at) if x_s > self.contact_at else 0.0
+
     def cylinder(self) -> ActuatorParams:
         """The hydraulic actuator parameters implied by :attr:`params`."""
         p = self.params
@@ -112,8 +119,6 @@ class RigSim:
         self._fm = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_ACTUATOR, "master_force")
         self._fh = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_ACTUATOR, "operator_force")
         self._adr = self.hydraulics.act_adrs[0]
-        spring = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_TENDON, "environment_spring")
-        self._k_s = float(self.model.tendon_stiffness[spring])
         mujoco.mj_forward(self.model, self.data)
 
     @property
@@ -156,11 +161,7 @@ class RigSim:
         """F_l [N] at the current state: the environment spring's force on the rod (3.8), what
         the rod-end force sensor reads. Computed from x_s, since MuJoCo's ``qfrc_spring`` after
         a step still belongs to the state before it."""
-        x_s = float(self.data.qpos[0])
-        contact = self.config.contact_at
-        if contact is None:
-            return self._k_s * x_s
-        return self._k_s * (x_s - contact) if x_s > contact else 0.0
+        return self.config.load_force(float(self.data.qpos[0]))
 
     def slave_acceleration(self) -> float:
         """ẍ_s [m/s²] of the last step (the acceleration at the state before it)."""

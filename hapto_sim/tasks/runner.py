@@ -674,9 +674,8 @@ def replay_log(
     task = load_task(task_file)
     if task.is_composite:
         raise InvalidInput(f"{path}: composite logs replay per step")
-    steps = [s for s in [task]]
     session = TaskSession(
-        steps[0],
+        task,
         fixtures=bool(meta["fixtures"]),
         seed=int(meta["seed"]),  # type: ignore[arg-type]
         initial_objects=meta["initial_objects"],  # type: ignore[arg-type]
