@@ -24,9 +24,9 @@ import time
 import numpy as np
 from _common import emit, pin_to_one_core
 
-from hapto_sim.fixtures import GuidanceFixture, LinePath
 from hapto_sim.hydraulics import callbacks
 from hapto_sim.teleop import TeleopConfig, TeleopLoop, compile_work_scene
+from hapto_sim.virtual_fixtures import GuidanceFixture, LinePath
 
 LINE_VECTOR = np.array([0.25, -0.15, 0.0])
 

@@ -15,7 +15,8 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from hapto_sim.exceptions import InvalidParameter
-from hapto_sim.fixtures import (
+from hapto_sim.master import WorkspaceMapping, quaternion_to_matrix
+from hapto_sim.virtual_fixtures import (
     BoxRegion,
     CapsuleRegion,
     FixtureMode,
@@ -24,7 +25,6 @@ from hapto_sim.fixtures import (
     SphereRegion,
     SpringParams,
 )
-from hapto_sim.master import WorkspaceMapping, quaternion_to_matrix
 
 SPRING = SpringParams(stiffness=600.0, tolerance=0.0, damping=0.5, max_force=2.0)
 K = SPRING.stiffness

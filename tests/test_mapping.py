@@ -8,8 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hapto_sim.exceptions import InvalidParameter
-from hapto_sim.fixtures import GuidanceFixture, LinePath, SpringParams
 from hapto_sim.master import ClutchedMapping, WorkspaceMapping, quaternion_to_matrix
+from hapto_sim.virtual_fixtures import GuidanceFixture, LinePath, SpringParams
 
 finite = st.floats(-2.0, 2.0, allow_nan=False, allow_infinity=False)
 vec = st.tuples(finite, finite, finite).map(np.array)

@@ -7,8 +7,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from hapto_sim.exceptions import InvalidParameter
-from hapto_sim.fixtures import GuidanceFixture, LinePath, SpringParams
 from hapto_sim.master import HapticDevice, HapticDeviceParams
+from hapto_sim.virtual_fixtures import GuidanceFixture, LinePath, SpringParams
 
 
 def test_defaults_are_table_3_1_and_data_sheet() -> None:

@@ -23,7 +23,16 @@ import viser
 from viser import _messages
 
 from hapto_sim.exceptions import SimulationDiverged
-from hapto_sim.fixtures import (
+from hapto_sim.hydraulics import installed
+from hapto_sim.session_log import SessionLog
+from hapto_sim.tasks import load_task
+from hapto_sim.ui.app import ServeApp
+from hapto_sim.ui.browser import ViserPage
+from hapto_sim.ui.fixture_view import FixtureState, FixtureView, fixture_state
+from hapto_sim.ui.pacer import Pacer
+from hapto_sim.ui.score import ScoreCard
+from hapto_sim.ui.session import SessionStatus, TrainingSession
+from hapto_sim.virtual_fixtures import (
     BoxRegion,
     CapsuleRegion,
     CirclePath,
@@ -34,15 +43,6 @@ from hapto_sim.fixtures import (
     SphereRegion,
     SpringParams,
 )
-from hapto_sim.hydraulics import installed
-from hapto_sim.session_log import SessionLog
-from hapto_sim.tasks import load_task
-from hapto_sim.ui.app import ServeApp
-from hapto_sim.ui.browser import ViserPage
-from hapto_sim.ui.fixture_view import FixtureState, FixtureView, fixture_state
-from hapto_sim.ui.pacer import Pacer
-from hapto_sim.ui.score import ScoreCard
-from hapto_sim.ui.session import SessionStatus, TrainingSession
 
 TASK_TOML = """\
 [task]

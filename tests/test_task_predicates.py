@@ -9,7 +9,6 @@ import mujoco
 import numpy as np
 import pytest
 
-from hapto_sim.fixtures import SphereRegion
 from hapto_sim.tasks import (
     BodyDisplacementSpec,
     BodyDistanceSpec,
@@ -35,6 +34,7 @@ from hapto_sim.tasks import (
     resolve_group,
     verdict,
 )
+from hapto_sim.virtual_fixtures import SphereRegion
 
 XML = """
 <mujoco>

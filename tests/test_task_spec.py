@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from hapto_sim.exceptions import InvalidInput
-from hapto_sim.fixtures import CirclePath, FixtureMode, GuidanceFixture, LinePath
 from hapto_sim.tasks import (
     FixtureKind,
     FixtureType,
@@ -23,6 +22,7 @@ from hapto_sim.tasks import (
     load_tasks,
 )
 from hapto_sim.tasks.spec import CollisionSpec, ForbiddenEntrySpec, TimeoutSpec
+from hapto_sim.virtual_fixtures import CirclePath, FixtureMode, GuidanceFixture, LinePath
 
 MINIMAL = """\
 [task]

@@ -144,9 +144,9 @@ def test_replay_of_a_missing_log_is_exit_2(tmp_path: Path) -> None:
 
 def test_fixture_from_points_captured_with_the_stylus_button(tmp_path: Path) -> None:
     """A line fixture captured with two button presses during the approach (Section 4.2)."""
-    from hapto_sim.fixtures import GuidanceFixture
     from hapto_sim.tasks import load_task
     from hapto_sim.tasks.runner import TaskSession, _operator
+    from hapto_sim.virtual_fixtures import GuidanceFixture
 
     text = (TASKS_DIR / "c_pull_upper_pin.toml").read_text()
     text = text.replace(

@@ -15,13 +15,6 @@ import numpy as np
 import pytest
 
 from hapto_sim.exceptions import InvalidParameter
-from hapto_sim.fixtures import (
-    FixtureMode,
-    ForbiddenRegionFixture,
-    GuidanceFixture,
-    LinePath,
-    SphereRegion,
-)
 from hapto_sim.kinematics import ArmKinematics
 from hapto_sim.master import HapticDeviceParams
 from hapto_sim.teleop import (
@@ -31,6 +24,13 @@ from hapto_sim.teleop import (
     TeleopRecording,
     compile_work_scene,
     replay,
+)
+from hapto_sim.virtual_fixtures import (
+    FixtureMode,
+    ForbiddenRegionFixture,
+    GuidanceFixture,
+    LinePath,
+    SphereRegion,
 )
 
 DT = 1e-3

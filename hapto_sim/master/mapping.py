@@ -10,7 +10,7 @@ position of the haptic device to generate a virtual fixture". The mapping is a s
 with a uniform scale s [-] (slave metres per master metre), a rotation R (3×3 or unit quaternion
 w, x, y, z, the MuJoCo/viser order) and an offset o [m]. The scale is uniform on purpose: circles,
 spheres and tolerance tubes then map onto circles, spheres and tubes, so a fixture can be moved
-between the two spaces exactly (see :meth:`hapto_sim.fixtures.base.Fixture.transformed`).
+between the two spaces exactly (see :meth:`hapto_sim.virtual_fixtures.base.Fixture.transformed`).
 
 :class:`ClutchedMapping` adds the clutch of a teleoperation console: while it is disengaged the
 master moves freely and the slave target is held; on re-engagement the offset is re-indexed so that

@@ -15,7 +15,7 @@ whenever the state it judges changes) with the simulated time and an ``extra`` m
 * ``"valve_voltages"`` (array [V]): valve commands for ``valve_saturation`` (default: the listed
   actuators' ``data.ctrl``).
 * ``"tool_tip"`` (3-vector [m, world]) and ``"regions"`` (mapping fixture name →
-  :class:`~hapto_sim.fixtures.Region` in world coordinates) for ``forbidden_entry``.
+  :class:`~hapto_sim.virtual_fixtures.Region` in world coordinates) for ``forbidden_entry``.
 * ``"timed_out"`` (bool) for ``timeout`` (default ``t >= timeout``).
 
 Initial values (for displacements) are taken at the first update that counts. Success

@@ -31,7 +31,6 @@ import mujoco
 import numpy as np
 
 from hapto_sim.exceptions import InvalidInput
-from hapto_sim.fixtures import Fixture, GuidanceFixture
 from hapto_sim.hydraulics import compile_model
 from hapto_sim.kinematics.arm_model import ARM_JOINTS
 from hapto_sim.session_log import SessionLog, SessionLogWriter
@@ -47,6 +46,7 @@ from hapto_sim.tasks.spec import (
     load_task,
 )
 from hapto_sim.teleop import StepRecord, TeleopConfig, TeleopLoop
+from hapto_sim.virtual_fixtures import Fixture, GuidanceFixture
 
 #: Seconds the scripted operator is given after its last waypoint to finish the last phase.
 SETTLE_TIME = 1.0

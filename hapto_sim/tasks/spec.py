@@ -74,7 +74,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hapto_sim.exceptions import InvalidInput, InvalidParameter
-from hapto_sim.fixtures import (
+from hapto_sim.master import WorkspaceMapping, as_rotation_matrix
+from hapto_sim.paths import MODELS_DIR
+from hapto_sim.virtual_fixtures import (
     BoxRegion,
     CapsuleRegion,
     CirclePath,
@@ -90,8 +92,6 @@ from hapto_sim.fixtures import (
     SpringParams,
     path_from_points,
 )
-from hapto_sim.master import WorkspaceMapping, as_rotation_matrix
-from hapto_sim.paths import MODELS_DIR
 
 FloatArray = NDArray[np.float64]
 Vec3 = tuple[float, float, float]
@@ -321,7 +321,8 @@ class FixtureSpec:
 
     @property
     def path_kind(self) -> PathKind | None:
-        """:class:`PathKind` for :class:`~hapto_sim.fixtures.FixtureBuilder` (guidance only)."""
+        """:class:`PathKind` for the :class:`~hapto_sim.virtual_fixtures.FixtureBuilder`
+        (guidance)."""
         return {
             FixtureKind.LINE: PathKind.LINE,
             FixtureKind.SLOPED_LINE: PathKind.LINE,

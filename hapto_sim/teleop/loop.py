@@ -13,8 +13,9 @@ One :meth:`TeleopLoop.step` is one control period:
    held, and on release the mapping is re-indexed so the target does not jump; the master-space
    fixtures are re-mapped then).
 4. **Admittance.** Admittance-type fixtures project the slave target onto their allowed set
-   (:meth:`~hapto_sim.fixtures.FixtureSet.constrain`): the slave command never enters a forbidden
-   admittance region and never leaves an admittance guidance tube. The command's speed is then
+   (:meth:`~hapto_sim.virtual_fixtures.FixtureSet.constrain`): the slave command never enters a
+   forbidden admittance region and never leaves an admittance guidance tube. The command's speed is
+   then
    limited (``TeleopConfig.max_command_speed``, re-projected after the limit), so it slides along
    a region's border instead of jumping across it.
 5. **Inverse kinematics** (:class:`~hapto_sim.kinematics.ik.StickIK`, warm-started from the
@@ -72,7 +73,6 @@ from numpy.typing import ArrayLike, NDArray
 from hapto_sim.assets.work_scene import TOOLS
 from hapto_sim.control.npi import NPIController, NPIGains
 from hapto_sim.exceptions import InvalidInput, InvalidParameter
-from hapto_sim.fixtures import Fixture, FixtureMode, FixtureSet
 from hapto_sim.hydraulics import HydraulicActuators, callbacks, compile_model
 from hapto_sim.hydraulics.config import load_actuator_params
 from hapto_sim.kinematics.arm_model import (
@@ -83,6 +83,7 @@ from hapto_sim.kinematics.arm_model import (
 from hapto_sim.kinematics.ik import TOOL_MOUNT_SITE, IKParams, StickIK
 from hapto_sim.master import ClutchedMapping, HapticDevice, HapticDeviceParams, WorkspaceMapping
 from hapto_sim.paths import MODELS_DIR
+from hapto_sim.virtual_fixtures import Fixture, FixtureMode, FixtureSet
 
 FloatArray = NDArray[np.float64]
 

@@ -28,7 +28,7 @@ import trimesh.creation
 import viser
 from numpy.typing import NDArray
 
-from hapto_sim.fixtures import (
+from hapto_sim.virtual_fixtures import (
     BoxRegion,
     CapsuleRegion,
     CirclePath,

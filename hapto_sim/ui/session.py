@@ -35,12 +35,12 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hapto_sim.fixtures import Fixture, ForbiddenRegionFixture, GuidanceFixture
 from hapto_sim.paths import MODELS_DIR
 from hapto_sim.tasks import MappingSpec, TaskSpec, Tool
 from hapto_sim.tasks.runner import TaskResult, TaskSession
 from hapto_sim.teleop import OPERATOR_BEHIND_ARM, StepRecord
 from hapto_sim.ui.score import ScoreCard
+from hapto_sim.virtual_fixtures import Fixture, ForbiddenRegionFixture, GuidanceFixture
 
 FloatArray = NDArray[np.float64]
 

@@ -14,7 +14,8 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from hapto_sim.exceptions import InvalidParameter
-from hapto_sim.fixtures import (
+from hapto_sim.master import HapticDevice, WorkspaceMapping
+from hapto_sim.virtual_fixtures import (
     CirclePath,
     FixtureBuilder,
     FixtureMode,
@@ -28,7 +29,6 @@ from hapto_sim.fixtures import (
     SpringParams,
     path_from_points,
 )
-from hapto_sim.master import HapticDevice, WorkspaceMapping
 
 SPRING = SpringParams(stiffness=400.0, tolerance=0.003, damping=0.8, max_force=2.5)
 K = SPRING.stiffness
