@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from _common import emit
+from _common import add_common_args, emit, pin_core
 
 from hapto_sim.paths import TASKS_DIR
 from hapto_sim.tasks import load_tasks
@@ -20,9 +20,10 @@ from hapto_sim.tasks.runner import run_task
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--json", action="store_true")
+    add_common_args(parser)
     parser.add_argument("--no-fixtures", action="store_true")
     args = parser.parse_args()
+    pin_core(args.core)
     tasks = load_tasks([TASKS_DIR])
     t0 = time.perf_counter()
     results = [run_task(t, fixtures=not args.no_fixtures) for t in tasks]

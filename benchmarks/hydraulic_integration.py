@@ -20,7 +20,7 @@ import time
 
 import mujoco
 import numpy as np
-from _common import emit, pin_to_one_core
+from _common import add_common_args, emit, pin_core
 
 from hapto_sim.hydraulics import HydraulicActuators, compile_model, installed, kernel
 from hapto_sim.rig.reference import simulate_reference
@@ -65,9 +65,9 @@ def run_variant(dt: float, rk4: bool, backend: str) -> tuple[np.ndarray, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--json", action="store_true")
+    add_common_args(parser)
     args = parser.parse_args()
-    pin_to_one_core()
+    pin_core(args.core)
     t, ref = simulate_reference(RigConfig(), law, lambda t: 0.0, (0.0,) * 6, DURATION)
     xs_ref, pl_ref = ref[:, 0], ref[:, 2]
     result: dict[str, object] = {}

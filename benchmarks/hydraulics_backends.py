@@ -2,29 +2,31 @@
 
 A chain of 6 joints (slide, hinge, slide, hinge, slide, hinge), each driven by a hydraulic
 actuator (a rig cylinder on the slides, a rotary vane on the hinges), is stepped on the Python
-callbacks, on the C kernel, and — for the baseline — with plain motors on the same chain, all in
-one run on one core. Prints one JSON line::
+callbacks, on the C kernel, and — for the baseline — with plain motors on the same chain driven by
+the forces the hydraulic actuators produced (so both chains pass through the same states and hit
+the same joint limits: like for like), all in one run on one core, in thread CPU time. Prints::
 
     {"python_us_per_step": ..., "c_us_per_step": ..., "c_checked_us_per_step": ...,
-     "motor_us_per_step": ..., "ratio_c": ..., "ratio_python": ..., ...}
+     "motor_us_per_step": ..., "callback_c_us": ..., "ratio_c": ..., "ratio_python": ..., ...}
 
 ``c_checked`` steps through :meth:`HydraulicActuators.step` (``mj_step`` plus the divergence
 check), as the project's step loops do. Each figure is the best of ``--repeats`` interleaved
 timings of ``--steps`` steps.
 
-Usage: ``python benchmarks/hydraulics_backends.py [--actuators 6] [--integrator implicitfast]``
+Usage: ``python benchmarks/hydraulics_backends.py [--json] [--core N] [--actuators 6]
+[--integrator implicitfast]``
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import time
+from collections.abc import Callable
 
 import mujoco
 import numpy as np
-from _common import pin_to_one_core
+from _common import add_common_args, emit, pin_core
 
 from hapto_sim.hydraulics import (
     ActuatorParams,
@@ -82,33 +84,29 @@ def chain_params(n: int) -> dict[str, ActuatorParams]:
     return {f"a{i}": (rig_cylinder() if i % 2 == 0 else VANE) for i in range(n)}
 
 
-def _time(
-    model: mujoco.MjModel, data: mujoco.MjData, steps: int, controls: np.ndarray, stepper=None
-) -> float:
-    ctrl = data.ctrl
-    rows = len(controls)
-    step = stepper or (lambda: mujoco.mj_step(model, data))
-    t0 = time.perf_counter()
+def _time(step: Callable[[int], None], steps: int) -> float:
+    """Thread CPU time per call of ``step(k)``, k = 0..steps-1 [µs]."""
+    t0 = time.thread_time()
     for k in range(steps):
-        ctrl[:] = controls[k % rows]
-        step()
-    return (time.perf_counter() - t0) / steps * 1e6
+        step(k)
+    return (time.thread_time() - t0) / steps * 1e6
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_common_args(ap)
     ap.add_argument("--actuators", type=int, default=6)
     ap.add_argument("--integrator", default="implicitfast", choices=["implicitfast", "RK4"])
     ap.add_argument("--steps", type=int, default=1000)
     ap.add_argument("--repeats", type=int, default=20)
     args = ap.parse_args()
-    core = pin_to_one_core()
+    core = pin_core(args.core)
     n = args.actuators
 
     hyd = compile_model(chain_xml(n, args.integrator, hydraulic=True))
     ha = HydraulicActuators(hyd, chain_params(n))
     mot = compile_model(chain_xml(n, args.integrator, hydraulic=False))
-    t = np.arange(1000) * 1e-3
+    t = np.arange(args.steps) * 1e-3
     controls = np.stack([2.0 * np.sin(2 * math.pi * (1 + i) * t) for i in range(n)], axis=1)
 
     def fresh() -> mujoco.MjData:
@@ -116,23 +114,46 @@ def main() -> None:
         ha.reset(d)
         return d
 
+    # Like-for-like baseline: the motor chain is driven by the forces the hydraulic actuators
+    # produced, step by step, so it moves through the same states (same joint-limit contacts).
+    d_rec = fresh()
+    forces = np.empty((args.steps, n))
+    with installed():
+        for k in range(args.steps):
+            d_rec.ctrl[:] = controls[k]
+            mujoco.mj_step(hyd, d_rec)
+            forces[k] = d_rec.actuator_force
     best: dict[str, float] = {}
-    d_py, d_c, d_chk, d_m = fresh(), fresh(), fresh(), mujoco.MjData(mot)
     for _ in range(args.repeats):
+        d_py, d_c, d_chk, d_m = fresh(), fresh(), fresh(), mujoco.MjData(mot)
+
+        def driven(m: mujoco.MjModel, d: mujoco.MjData, rows: np.ndarray) -> Callable[[int], None]:
+            ctrl = d.ctrl
+
+            def step(k: int) -> None:
+                ctrl[:] = rows[k]
+                mujoco.mj_step(m, d)
+
+            return step
+
+        def checked(k: int, d: mujoco.MjData = d_chk) -> None:
+            d.ctrl[:] = controls[k]
+            ha.step(d)
+
         with installed(backend="python"):
-            r = {"python": _time(hyd, d_py, args.steps, controls)}
+            r = {"python": _time(driven(hyd, d_py, controls), args.steps)}
         if kernel.available():
             with installed(backend="c"):
-                r["c"] = _time(hyd, d_c, args.steps, controls)
-                r["c_checked"] = _time(hyd, d_chk, args.steps, controls, lambda: ha.step(d_chk))
-        r["motor"] = _time(mot, d_m, args.steps, controls)
+                r["c"] = _time(driven(hyd, d_c, controls), args.steps)
+                r["c_checked"] = _time(checked, args.steps)
+        r["motor"] = _time(driven(mot, d_m, forces), args.steps)
         for key, value in r.items():
             best[key] = min(best.get(key, math.inf), value)
-
-    bad = [int(mujoco.mjtWarning.mjWARN_BADQACC), int(mujoco.mjtWarning.mjWARN_BADQVEL)]
-    for d in (d_py, d_c, d_chk, d_m):
-        if any(d.warning[w].number for w in bad) or not np.all(np.isfinite(d.act)):
-            raise SystemExit("benchmark model diverged")
+        bad = [int(mujoco.mjtWarning.mjWARN_BADQACC), int(mujoco.mjtWarning.mjWARN_BADQVEL)]
+        for d in (d_py, d_c, d_chk, d_m):
+            if any(d.warning[w].number for w in bad) or not np.all(np.isfinite(d.qpos)):
+                raise SystemExit("benchmark model diverged")
+        drift = float(np.max(np.abs(d_m.qpos - d_c.qpos))) if kernel.available() else math.nan
     motor = best["motor"]
     c = best.get("c", math.nan)
     out = {
@@ -140,15 +161,18 @@ def main() -> None:
         "c_us_per_step": round(c, 2),
         "c_checked_us_per_step": round(best.get("c_checked", math.nan), 2),
         "motor_us_per_step": round(motor, 2),
+        "callback_c_us": round(c - motor, 2),
         "ratio_c": round(c / motor, 2),
         "ratio_python": round(best["python"] / motor, 2),
+        "motor_replay_qpos_drift": drift,
         "actuators": n,
         "integrator": args.integrator,
         "kernel": kernel.available(),
         "realtime_factor_c": round(hyd.opt.timestep * 1e6 / c, 1),
         "core": core,
+        "clock": "thread_time",
     }
-    print(json.dumps(out))
+    emit(out, args.json)
 
 
 if __name__ == "__main__":

@@ -59,6 +59,7 @@ from dataclasses import asdict, dataclass, replace
 
 import mujoco
 import numpy as np
+from _common import add_common_args, pin_core
 
 from hapto_sim.control.npi import NPIController, NPIGains
 from hapto_sim.control.pi import JointController, PIController, PIGains
@@ -252,7 +253,7 @@ def evaluate(
 
 def benchmark() -> dict:
     """The comparison: NPI, the PI grid, the chosen PI. Keys as in the module docstring."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     joint = TestJoint()
     setpoint, moves = move_profile()
     npi = evaluate(joint, lambda: NPIController(NPI_GAINS, DT), setpoint, moves)
@@ -299,6 +300,7 @@ def benchmark() -> dict:
         "setpoint_rate": SETPOINT_RATE,
         "profile_seconds": len(setpoint) * DT,
         "wall_seconds": time.perf_counter() - t0,
+        "cpu_seconds": time.thread_time() - c0,
     }
 
 
@@ -341,10 +343,11 @@ def _table(res: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code (1 if the NPI does not beat the PI)."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--json", action="store_true", help="print one JSON line")
+    add_common_args(parser)
     args = parser.parse_args(argv)
+    pin_core(args.core)
     res = benchmark()
-    print(json.dumps(res) if args.json else _table(res))
+    print(json.dumps(res, allow_nan=False) if args.json else _table(res))
     ok = res["npi_rms"] < res["pi_rms"] and res["npi_ss"] <= res["pi_ss"]
     return 0 if ok else 1
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 
 import mujoco
-from _common import best_of, emit, pin_to_one_core
+from _common import add_common_args, best_of, emit, pin_core
 
 from hapto_sim.control import make_controller
 from hapto_sim.hydraulics import callbacks, compile_model, installed
@@ -38,10 +38,10 @@ def _motor_rig() -> tuple[mujoco.MjModel, mujoco.MjData]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--json", action="store_true")
+    add_common_args(parser)
     parser.add_argument("--duration", type=float, default=10.0)
     args = parser.parse_args()
-    core = pin_to_one_core()
+    core = pin_core(args.core)
 
     result: dict[str, object] = {"core": core}
     factors = []

@@ -6,11 +6,11 @@ Scene: ``models/liveline/scene_<tool>.xml`` (the arm with the hot stick and a to
 of the live-line structures; contacts on). A scripted hand moves the tool tip along a guidance
 line fixture (0.25 m ahead, 0.15 m aside, in 3 s, then holds), so every stage of the loop runs:
 haptic device (3.1), fixture force, clutched mapping, IK, six NPI controllers, hydraulic MuJoCo
-step, recording. Pinned to one core; the loop is rebuilt and re-run ``--repeats`` times and the
-fastest run counts (the least disturbed by other load on the machine).
+step, recording. Pinned to one core (the least-loaded, or ``--core``); the loop is rebuilt and
+re-run ``--repeats`` times and the fastest run counts (the least disturbed by other load).
 
 Prints {realtime_factor, us_per_step, ...}: ``realtime_factor`` = simulated / wall time of the
-whole loop (target >= 10 on one core); ``realtime_factor_cpu`` uses this process's CPU time
+whole loop (target >= 10 on one core); ``realtime_factor_cpu`` uses this thread's CPU time
 instead of wall time; the per-stage figures come from separate timing loops of each stage
 (same scene and state) and show where the time goes; the tracking figures are those of the
 timed run.
@@ -22,7 +22,7 @@ import argparse
 import time
 
 import numpy as np
-from _common import emit, pin_to_one_core
+from _common import add_common_args, emit, pin_core
 
 from hapto_sim.hydraulics import callbacks
 from hapto_sim.teleop import TeleopConfig, TeleopLoop, compile_work_scene
@@ -73,21 +73,21 @@ def stage_timings(loop: TeleopLoop, n: int = 2000) -> tuple[dict[str, float], st
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--json", action="store_true", help="print one JSON line")
+    add_common_args(parser)
     parser.add_argument("--seconds", type=float, default=5.0, help="simulated time [s]")
     parser.add_argument("--tool", default="hook", help="tool head: hook, u_tool, socket_wrench")
     parser.add_argument("--repeats", type=int, default=3, help="runs; the fastest counts")
     args = parser.parse_args()
-    core = pin_to_one_core()
+    core = pin_core(args.core)
     cfg = TeleopConfig()
     steps = int(round(args.seconds / cfg.control_period))
     hand = hand_path(cfg, steps)
     best_wall, best_cpu, rec, last = float("inf"), float("inf"), None, None
     for _ in range(max(1, args.repeats)):
         loop = make_loop(args.tool, cfg)
-        w0, c0 = time.perf_counter(), time.process_time()
+        w0, c0 = time.perf_counter(), time.thread_time()
         run = loop.run(hand)
-        wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+        wall, cpu = time.perf_counter() - w0, time.thread_time() - c0
         if wall < best_wall:
             best_wall, rec = wall, run
         best_cpu = min(best_cpu, cpu)

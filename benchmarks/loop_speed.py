@@ -1,0 +1,158 @@
+"""CPU cost of the 1 kHz teleoperation loop and of a headless check step, each interleaved
+against bare ``mj_step`` on the same live-line scene in one run.
+
+    python benchmarks/loop_speed.py [--json] [--core N] [--seconds 5] [--task b_insert_upper_pin]
+
+* **teleop**: :class:`~hapto_sim.teleop.TeleopLoop` on ``models/liveline/scene_hook.xml`` with a
+  guidance line fixture, the scripted hand of ``teleop_loop.py`` (along the line in 3 s, then
+  held), ``--seconds`` simulated.
+* **check**: one task of ``tasks/`` with its scripted operator, scoring and the session log (to a
+  temporary file), as ``hapto-sim check`` runs it.
+* **bare**: after every chunk of ``--chunk`` loop steps, the same number of plain ``mj_step``
+  calls (hydraulic callbacks installed, valve commands held) on a copy of the loop's state, so
+  both see the same states.
+
+All figures are thread CPU time (``time.thread_time``) per 1 ms control step; the chunks are
+interleaved so machine load hits both sides alike. Prints {bare_mj_step_us, teleop_step_us,
+check_step_us, teleop_rtf_cpu, check_rtf_cpu, overhead_ratio, ...}; targets: teleop_rtf_cpu >=
+50, check_rtf_cpu >= 30, overhead_ratio (teleop / bare on the teleop scene) <= 1.5.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from _common import add_common_args, emit, pin_core
+from teleop_loop import hand_path, make_loop
+
+from hapto_sim.hydraulics import callbacks
+from hapto_sim.paths import TASKS_DIR
+from hapto_sim.tasks import load_task
+from hapto_sim.tasks.runner import TaskSession, _operator
+from hapto_sim.teleop import TeleopConfig
+
+
+class Interleaved:
+    """Accumulates thread CPU time of loop chunks and of bare ``mj_step`` chunks."""
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, physics_steps: int) -> None:
+        self.model, self.data = model, data
+        self.scratch = mujoco.MjData(model)
+        self.physics_steps = physics_steps
+        self.loop_cpu = self.bare_cpu = 0.0
+        self.loop_steps = self.bare_steps = 0
+
+    def chunk(self, step: Callable[[int], None], start: int, n: int) -> None:
+        """Run ``step(k)`` for k in [start, start + n), then n bare control periods."""
+        c0 = time.thread_time()
+        for k in range(start, start + n):
+            step(k)
+        self.loop_cpu += time.thread_time() - c0
+        self.loop_steps += n
+        m, s = self.model, self.scratch
+        mujoco.mj_copyData(s, m, self.data)
+        mj_step = mujoco.mj_step
+        reps = n * self.physics_steps
+        c0 = time.thread_time()
+        for _ in range(reps):
+            mj_step(m, s)
+        self.bare_cpu += time.thread_time() - c0
+        self.bare_steps += n
+
+    @property
+    def loop_us(self) -> float:
+        return 1e6 * self.loop_cpu / max(self.loop_steps, 1)
+
+    @property
+    def bare_us(self) -> float:
+        return 1e6 * self.bare_cpu / max(self.bare_steps, 1)
+
+
+def measure_teleop(seconds: float, chunk: int) -> dict[str, object]:
+    cfg = TeleopConfig()
+    steps = int(round(seconds / cfg.control_period))
+    hand = hand_path(cfg, steps)
+    loop = make_loop("hook", cfg)
+    meter = Interleaved(loop.model, loop.data, loop.physics_steps)
+    step = loop.step
+    with loop:
+        for k0 in range(0, steps, chunk):
+            meter.chunk(lambda k: step(hand[k]), k0, min(chunk, steps - k0))
+    loop.close()
+    return {"teleop_step_us": meter.loop_us, "teleop_bare_us": meter.bare_us, "steps": steps}
+
+
+def measure_check(task_name: str, chunk: int) -> dict[str, object]:
+    task = load_task(TASKS_DIR / f"{task_name}.toml")
+    with tempfile.TemporaryDirectory() as tmp:
+        session = TaskSession(task, log_path=Path(tmp) / "bench.hslog")
+        op = _operator(session)
+        dt = 1.0 / task.control_rate
+        n = int(round(min(op.end_time + 1.0, task.timeout) / dt))
+        meter = Interleaved(session.model, session.data, session.loop.physics_steps)
+
+        def step(k: int) -> None:
+            t = k * dt
+            state = op.state(t)
+            session.advance_to(state.phase, t)
+            session.step(state.hand, state.button, state.clutch)
+
+        with session.loop:
+            for k0 in range(0, n, chunk):
+                meter.chunk(step, k0, min(chunk, n - k0))
+        result = session.finish()
+        session.close()
+    return {
+        "check_step_us": meter.loop_us,
+        "check_bare_us": meter.bare_us,
+        "check_task": task_name,
+        "check_steps": n,
+        "check_completed": result.completed,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    add_common_args(parser)
+    parser.add_argument("--seconds", type=float, default=5.0, help="simulated teleop time [s]")
+    parser.add_argument("--task", default="b_insert_upper_pin", help="task of tasks/ to check")
+    parser.add_argument("--chunk", type=int, default=100, help="steps per interleaved chunk")
+    args = parser.parse_args()
+    core = pin_core(args.core)
+    with callbacks.installed():
+        backend = callbacks.active_backend()
+    teleop = measure_teleop(args.seconds, args.chunk)
+    check = measure_check(args.task, args.chunk)
+    period_us = 1e3
+    bare = float(teleop["teleop_bare_us"])  # type: ignore[arg-type]
+    t_us = float(teleop["teleop_step_us"])  # type: ignore[arg-type]
+    c_us = float(check["check_step_us"])  # type: ignore[arg-type]
+    result: dict[str, object] = {
+        "bare_mj_step_us": round(bare, 2),
+        "teleop_step_us": round(t_us, 2),
+        "check_step_us": round(c_us, 2),
+        "teleop_rtf_cpu": round(period_us / t_us, 1),
+        "check_rtf_cpu": round(period_us / c_us, 1),
+        "overhead_ratio": round(t_us / bare, 2),
+        "check_bare_mj_step_us": round(float(check["check_bare_us"]), 2),  # type: ignore[arg-type]
+        "check_overhead_ratio": round(c_us / float(check["check_bare_us"]), 2),  # type: ignore[arg-type]
+        "check_task": check["check_task"],
+        "check_completed": check["check_completed"],
+        "teleop_steps": teleop["steps"],
+        "check_steps": check["check_steps"],
+        "backend": backend,
+        "core": core,
+        "targets": {"teleop_rtf_cpu": 50, "check_rtf_cpu": 30, "overhead_ratio": 1.5},
+    }
+    emit(result, args.json)
+
+
+if __name__ == "__main__":
+    np.seterr(all="ignore")
+    main()
