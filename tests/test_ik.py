@@ -130,14 +130,52 @@ def test_tool_offset_and_held_roll_match_mujoco(kin: ArmKinematics) -> None:
             assert np.linalg.norm(tip_fk(kin, res.q, HOOK_OFFSET) - p) < 1e-6
 
 
-def test_warm_started_tracking_takes_one_step(ik: StickIK) -> None:
-    """1 kHz tracking: 0.1 mm per call from the previous solution converges in one iteration."""
+def test_warm_started_tracking_takes_one_step(kin: ArmKinematics) -> None:
+    """1 kHz tracking: 0.1 mm per call from the previous solution converges in one Newton
+    iteration (closed form off)."""
+    ik = StickIK(kin, params=IKParams(closed_form=False))
     q = ik.solve([2.3, -0.2, 1.4], HOME).q
     p0 = np.array([2.3, -0.2, 1.4])
     for k in range(1, 500):
         res = ik.solve(p0 + 1e-4 * k * np.array([0.8, 0.6, 0.0]), q)
         assert res.reached and res.iterations == 1
         q = res.q
+
+
+def test_closed_form_agrees_with_newton(kin: ArmKinematics) -> None:
+    """The closed form (iterations = 0) finds the configuration exactly (1e-9 rad) and agrees
+    with Gauss–Newton (closed form off) to Newton's own tolerance (1e-8 m → 1e-7 rad)."""
+    fast = StickIK(kin, tip_offset=HOOK_OFFSET)
+    newton = StickIK(kin, tip_offset=HOOK_OFFSET, params=IKParams(closed_form=False))
+    assert fast._geometry is not None and newton._geometry is None
+    rng = np.random.default_rng(5)
+    used = 0
+    for _ in range(300):
+        x = fast._project(list(rng.uniform(fast.lower[:3], fast.upper[:3])))
+        roll = float(rng.uniform(-1.5, 1.5))
+        q_true = fast.full_configuration(x, roll=roll)
+        p = tip_fk(kin, q_true, HOOK_OFFSET)
+        a, b = fast.solve(p, HOME, roll=roll), newton.solve(p, HOME, roll=roll)
+        assert a.reached and b.reached
+        np.testing.assert_allclose(a.q, b.q, atol=1e-7)
+        np.testing.assert_allclose(a.q, q_true, atol=1e-6)
+        if a.iterations == 0:
+            used += 1
+            np.testing.assert_allclose(a.q, q_true, atol=1e-9)
+            assert np.linalg.norm(tip_fk(kin, a.q, HOOK_OFFSET) - p) < 1e-12
+    assert used > 200  # most of the feasible set is strictly inside the limits
+
+
+def test_closed_form_declines_at_limits_and_out_of_reach(ik: StickIK) -> None:
+    """Out of reach the closed form hands over to Newton (iterations > 0); a target that needs
+    θ2 + θ3 just beyond θ4's limit is clamped by Newton, flagged as wrist-limited."""
+    far = ik.solve([4.5, 0.0, 1.4], HOME)
+    assert not far.reached and far.iterations > 0
+    x = ik._project([0.2, 1.0, -2.6])  # θ2 + θ3 at θ4's upper limit
+    beyond = [x[0], x[1], x[2] - 0.01]
+    p = ik.tip_position(np.array([*beyond, -(beyond[1] + beyond[2]), 0.0, 0.0]))
+    res = ik.solve(p, HOME)
+    assert res.iterations > 0 and res.wrist_limited
 
 
 # -------------------------------------------------------------------------- limits, reach

@@ -46,11 +46,27 @@ instead of the nearer yaw limit. NaN is never returned; NaN/inf inputs raise
 a tool head's ``tool_tip`` is a fixed offset [m] in the ``tool_mount`` frame (e.g. the hook's
 (0.12, 0, −0.025), ``models/tools/hook.xml``), added to the Pinocchio model as a frame.
 
-**Cost** (warm-started 1 kHz tracking, one Gauss–Newton step plus the check; the tool-tip
-position and Jacobian of the previous solution are cached, so a warm start costs one forward
-kinematics pass): about 12–20 µs per call. The 3×3 (or at most 6×6 KKT) systems are solved in
-plain Python floats: numpy's per-call overhead (~13 µs for ``np.linalg.solve`` on 3×3) would
-dominate.
+**Closed form first.** With the rule, the joints after θ3 keep their orientation in the
+turret frame, so the tool tip is
+
+    p = P1 + Rz(θ1)·(s + R(θ2)·a + R(θ2 + θ3)·b + c + Rx(θ6)·e)
+
+(P1 the turret joint, s, a, b the shoulder, upper-arm and forearm vectors, c the wrist's fixed
+chain to the roll joint, e the tool tip in the roll frame, R(θ) the rotation about −y, all read
+from the model at q = 0). θ1 follows from the lateral offset d = (s + a + b + c + Rx·e)_y
+(θ1 = atan2(t_y, t_x) − atan2(d, √(ρ² − d²))), θ2 and θ3 from the planar two-link problem in the
+turret's x–z plane (elbow down relative to the upper arm, θ3 < 0, the only branch inside θ3's
+range). If that solution is inside every limit (θ2 + θ3 included) it is returned with
+``iterations = 0``; otherwise (out of reach, or a limit active) the Gauss–Newton solver below
+takes over from the warm start. At construction the closed form is checked against Pinocchio's
+forward kinematics at sample configurations and turned off (Newton only) if the model does not
+have this structure; tests/test_ik.py checks it against Newton to 1e-9 rad.
+
+**Cost**: the closed form about 2–3 µs per call in plain Python floats. Newton (warm-started
+1 kHz tracking, one Gauss–Newton step plus the check; the tool-tip position and Jacobian of the
+previous solution are cached, so a warm start costs one forward kinematics pass): about 12–20 µs
+per call. The 3×3 (or at most 6×6 KKT) systems are solved in plain Python floats: numpy's
+per-call overhead (~13 µs for ``np.linalg.solve`` on 3×3) would dominate.
 """
 
 from __future__ import annotations
@@ -90,9 +106,15 @@ class IKParams:
     point over the feasible set: the target is out of reach)."""
     limit_margin: float = 0.0
     """Joint limits are tightened by this much [rad] on each side (0 = the MJCF ranges)."""
+    closed_form: bool = True
+    """Try the closed-form solution first (module docstring); False: Gauss–Newton only."""
 
     def __post_init__(self) -> None:
+        if not isinstance(self.closed_form, bool):
+            raise InvalidParameter(f"IKParams.closed_form must be a bool, got {self.closed_form!r}")
         for f in fields(self):
+            if f.name == "closed_form":
+                continue
             value = getattr(self, f.name)
             if (
                 not isinstance(value, (int, float))
@@ -122,7 +144,8 @@ class IKResult(NamedTuple):
     error: float
     """|target − clamped_target| [m]."""
     iterations: int
-    """Gauss–Newton iterations used (0: the initial guess already reached the target)."""
+    """Gauss–Newton iterations used (0: the closed form, or the initial guess, reached the
+    target)."""
     wrist_limited: bool
     """True if the horizontal rule put θ4 at one of its limits (θ2 + θ3 constrained)."""
     joint_limited: bool
@@ -131,6 +154,13 @@ class IKResult(NamedTuple):
 
 _ACTIVE_EPS = 1e-12
 _LIMIT_EPS = 1e-9
+
+
+def _floats(v: ArrayLike, n: int) -> list[float]:
+    """``v`` as a list of ``n`` floats (a float64 array of shape (n,) takes the quick path)."""
+    if type(v) is np.ndarray and v.shape == (n,) and v.dtype == np.float64:
+        return v.tolist()
+    return np.asarray(v, dtype=float).reshape(n).tolist()
 
 
 def _slacks(x: list[float], b: tuple[float, ...]) -> tuple[float, ...]:
@@ -281,6 +311,94 @@ class StickIK:
         )
         if not (lo[4] <= 0.0 <= hi[4]):
             raise InvalidParameter("θ5 = 0 is outside the wrist yaw's range")
+        self._geometry: tuple[float, ...] | None = None
+        if self.params.closed_form:
+            self._geometry = self._closed_form_geometry()
+
+    # ---------------------------------------------------------------------------- closed form
+    def _closed_form_geometry(self) -> tuple[float, ...] | None:
+        """The constants of the closed form (module docstring), or None if the model does not
+        match it (checked against Pinocchio's forward kinematics at sample configurations)."""
+        model, data = self.model, self.data
+        pin.forwardKinematics(model, data, np.zeros(model.nq))
+        pin.updateFramePlacements(model, data)
+        if any(not np.allclose(data.oMi[j].rotation, np.eye(3)) for j in range(1, 7)):
+            return None
+        p1, p2, p3, p4, _, p6 = (np.array(data.oMi[j].translation) for j in range(1, 7))
+        tip = np.array(data.oMf[self._fid].translation)
+        s, a, b, c, e = p2 - p1, p3 - p2, p4 - p3, p6 - p4, tip - p6
+        big_a, big_b = math.hypot(a[0], a[2]), math.hypot(b[0], b[2])
+        if big_a <= 0.0 or big_b <= 0.0:
+            return None
+        geometry = (
+            *p1.tolist(),
+            s[0] + c[0] + e[0],
+            s[1] + a[1] + b[1] + c[1],
+            s[2] + c[2],
+            e[1],
+            e[2],
+            big_a,
+            big_b,
+            math.atan2(a[2], a[0]),
+            math.atan2(b[2], b[0]),
+        )
+        self._geometry = geometry
+        rng = np.random.default_rng(0)
+        checked = 0
+        for _ in range(200):
+            x = self._project(rng.uniform(self.lower[:3], self.upper[:3]).tolist())
+            slack = _slacks(x, self._bounds)
+            if min(slack) < 1e-3:  # near a limit: the closed form may rightly decline
+                continue
+            r = float(rng.uniform(self.lower[5], self.upper[5]))
+            t = self.tip_position(self.full_configuration(x, r))
+            sol = self._closed_form(*t.tolist(), r)
+            if sol is None or max(abs(sol[k] - x[k]) for k in range(3)) > 1e-9:
+                break
+            checked += 1
+            if checked == 8:
+                return geometry
+        self._geometry = None
+        return None
+
+    def _closed_form(self, tx: float, ty: float, tz: float, r: float) -> list[float] | None:
+        """θ1–θ3 [rad] putting the tool tip at t with θ6 = r, if that solution is inside every
+        limit (θ2 + θ3 included); None otherwise (out of reach, or a limit is in the way)."""
+        g = self._geometry
+        if g is None:
+            return None
+        p1x, p1y, p1z, kx, ky, kz, ey, ez, big_a, big_b, al_a, al_b = g
+        cr, sr = math.cos(r), math.sin(r)
+        d = ky + ey * cr - ez * sr  # lateral offset in the turret frame [m]
+        vx, vy = tx - p1x, ty - p1y
+        rho2 = vx * vx + vy * vy - d * d
+        if rho2 <= 0.0:
+            return None
+        ux = math.sqrt(rho2)
+        q1 = math.atan2(vy, vx) - math.atan2(d, ux)
+        wx = ux - kx
+        wz = tz - p1z - kz - ey * sr - ez * cr
+        cg = (wx * wx + wz * wz - big_a * big_a - big_b * big_b) / (2.0 * big_a * big_b)
+        if not -1.0 < cg < 1.0:
+            return None
+        gamma = -math.acos(cg)
+        q2 = math.atan2(wz, wx) - math.atan2(big_b * math.sin(gamma), big_a + big_b * cg) - al_a
+        q3 = gamma + al_a - al_b
+        if q2 > math.pi:
+            q2 -= 2.0 * math.pi
+        elif q2 <= -math.pi:
+            q2 += 2.0 * math.pi
+        lo, hi = self._lo, self._hi
+        sum23 = q2 + q3
+        b = self._bounds
+        if (
+            lo[0] < q1 < hi[0]
+            and lo[1] < q2 < hi[1]
+            and lo[2] < q3 < hi[2]
+            and -b[7] < sum23 < b[6]
+        ):
+            return [q1, q2, q3]
+        return None
 
     # ---------------------------------------------------------------------------- helpers
     @staticmethod
@@ -351,13 +469,13 @@ class StickIK:
         """
         isfinite = math.isfinite
         try:
-            tx, ty, tz = np.asarray(target, dtype=float).reshape(3).tolist()
+            tx, ty, tz = _floats(target, 3)
         except (TypeError, ValueError) as exc:
             raise InvalidParameter(f"IK target must be a 3-vector [m], got {target!r}") from exc
         if not (isfinite(tx) and isfinite(ty) and isfinite(tz)):
             raise InvalidParameter(f"IK target must be finite [m], got {target!r}")
         try:
-            q0 = np.asarray(q_init, dtype=float).reshape(6).tolist()
+            q0 = _floats(q_init, 6)
         except (TypeError, ValueError) as exc:
             raise InvalidParameter(f"q_init must be a 6-vector [rad], got {q_init!r}") from exc
         if not isfinite(q0[0] + q0[1] + q0[2] + q0[3] + q0[4] + q0[5]):
@@ -366,6 +484,20 @@ class StickIK:
         if not math.isfinite(r):
             raise InvalidParameter(f"roll must be finite, got {roll!r}")
         r = min(max(r, self._lo[5]), self._hi[5])
+        if self._geometry is not None:
+            x = self._closed_form(tx, ty, tz, r)
+            if x is not None:
+                self._last = None
+                slack = _slacks(x, self._bounds)
+                return IKResult(
+                    q=np.array([x[0], x[1], x[2], -(x[1] + x[2]), 0.0, r]),
+                    reached=True,
+                    clamped_target=np.array([tx, ty, tz]),
+                    error=0.0,
+                    iterations=0,
+                    wrist_limited=bool(min(slack[6], slack[7]) <= _LIMIT_EPS),
+                    joint_limited=bool(min(slack[:6]) <= _LIMIT_EPS),
+                )
         p = self.params
         tol2 = p.tolerance * p.tolerance
         lam2 = p.damping * p.damping
