@@ -259,3 +259,21 @@ def test_largest_increase():
         largest_increase([1.0])
     with pytest.raises(InvalidParameter):
         largest_increase([1.0, float("nan")])
+
+
+@pytest.mark.parametrize("name", ["force", "free", "combined"])
+def test_lyapunov_along_equals_the_per_row_function(name: str) -> None:
+    """The array post-pass (one expression over the run) equals lyapunov() row by row."""
+    from hapto_sim.control import lyapunov_along, make_controller
+
+    ks = 0.0 if name == "free" else 125e3
+    ctrl = make_controller(name, None, RigParams(env_stiffness=ks))
+    rng = np.random.default_rng(7)
+    scale = np.array([0.04, 0.05, 5e6, 1e-3, 0.04, 0.05])
+    states = rng.normal(size=(200, 6)) * scale
+    fh = rng.uniform(0.0, 0.8, 200)
+    fast = lyapunov_along(ctrl, states, fh, ks)
+    slow = np.array([lyapunov(ctrl, x.tolist(), f, ks) for x, f in zip(states, fh, strict=True)])
+    np.testing.assert_allclose(fast, slow, rtol=1e-10, atol=1e-12 * np.abs(slow).max())
+    with pytest.raises(InvalidParameter):
+        lyapunov_along(ctrl, states[:, :5], fh, ks)

@@ -6,9 +6,10 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from hapto_sim.tasks import load_tasks
-from hapto_sim.tasks.runner import TaskResult, run_task
+if TYPE_CHECKING:  # imported in run(): ``hapto-sim --help`` must not load the simulation
+    from hapto_sim.tasks.runner import TaskResult
 
 DESCRIPTION = """\
 Run each task (a task file, or every *.toml in a directory) headless: the task's scripted
@@ -72,6 +73,9 @@ def _row(r: TaskResult) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from hapto_sim.tasks import load_tasks
+    from hapto_sim.tasks.runner import run_task
+
     tasks = load_tasks([Path(p) for p in args.paths])
     tty = sys.stderr.isatty()
     results: list[TaskResult] = []

@@ -6,17 +6,16 @@ import argparse
 import json
 import math
 import sys
+from typing import TYPE_CHECKING
 
-import numpy as np
-
-from hapto_sim.control import CONTROLLERS, gains_from_overrides, linear_stability, make_controller
-from hapto_sim.control.bilateral import FORCE_MODE_INITIAL_STATE_5_40, force_state_to_plant
+# Only light modules at the top: every subcommand's parser is built for any `hapto-sim` call
+# (``--help`` included); the simulation's imports happen in run().
+from hapto_sim.control.bilateral_gains import GAINS_BY_MODE
 from hapto_sim.exceptions import InvalidInput, UnstableGains
-from hapto_sim.hydraulics import FrictionParams
-from hapto_sim.rig.experiment import RECORDED, MeasurementOptions, RigResult, run_rig
-from hapto_sim.rig.inputs import INPUT_KINDS, OperatorInput
-from hapto_sim.rig.params import RigParams
-from hapto_sim.rig.sim import RIG_FRICTION, STATE_NAMES, RigConfig
+from hapto_sim.rig.inputs import INPUT_KINDS
+
+if TYPE_CHECKING:
+    from hapto_sim.rig.experiment import RigResult
 
 DESCRIPTION = """\
 Simulate the thesis' 1-DOF bilateral test rig (Fig. 3.5): a servovalve-controlled cylinder
@@ -52,7 +51,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--controller", required=True, choices=list(CONTROLLERS), help="control law")
+    p.add_argument("--controller", required=True, choices=list(GAINS_BY_MODE), help="control law")
     p.add_argument(
         "--input", default="step", choices=INPUT_KINDS,
         help="operator force F_h(t): step holds fh; ramp rises to fh over 2 s; "
@@ -91,6 +90,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def parse_state(text: str) -> tuple[float, ...]:
     """Parse ``--x0``: six comma-separated finite numbers."""
+    from hapto_sim.rig.sim import STATE_NAMES
+
     parts = [s.strip() for s in text.split(",")]
     if len(parts) != 6:
         raise InvalidInput(
@@ -112,6 +113,16 @@ def _finite(name: str, value: float) -> float:
 
 
 def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from hapto_sim.control import gains_from_overrides, linear_stability, make_controller
+    from hapto_sim.control.bilateral import FORCE_MODE_INITIAL_STATE_5_40, force_state_to_plant
+    from hapto_sim.hydraulics import FrictionParams
+    from hapto_sim.rig.experiment import RECORDED, MeasurementOptions, run_rig
+    from hapto_sim.rig.inputs import OperatorInput
+    from hapto_sim.rig.params import RigParams
+    from hapto_sim.rig.sim import RIG_FRICTION, RigConfig
+
     name = args.controller
     ks = _finite("--ks", args.ks) if args.ks is not None else (0.0 if name == "free" else 125e3)
     params = RigParams(supply_pressure=_finite("--ps", args.ps), env_stiffness=ks)
@@ -175,6 +186,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _print_report(result: RigResult, s: dict, args: argparse.Namespace) -> None:
+    from hapto_sim.rig.sim import STATE_NAMES
+
     fs, eq = s["final_state"], s["equilibrium"]
     print(f"controller  {s['controller']}   gains {s['gains']}")
     print(f"{'state':8} {'final':>14} {'equilibrium':>14}")

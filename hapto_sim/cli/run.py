@@ -6,13 +6,12 @@ import argparse
 import json
 import math
 import time
-
-import mujoco
-import numpy as np
+from typing import TYPE_CHECKING
 
 from hapto_sim.exceptions import InvalidInput, SimulationDiverged
-from hapto_sim.hydraulics import installed
-from hapto_sim.scenes import Scene, load_scene
+
+if TYPE_CHECKING:  # imported where used: ``hapto-sim --help`` must not load MuJoCo
+    from hapto_sim.scenes import Scene
 
 DESCRIPTION = """\
 Run a MuJoCo scene of the project headless, with the hydraulic actuator model driving every
@@ -25,13 +24,8 @@ valve modes:
   random  seeded random valve voltages in [-10, 10] V, a new value every 0.1 s per valve
 """
 
-#: MuJoCo warnings that mean the state went non-finite or blew up.
-_DIVERGENCE_WARNINGS = (
-    mujoco.mjtWarning.mjWARN_BADQACC,
-    mujoco.mjtWarning.mjWARN_BADQPOS,
-    mujoco.mjtWarning.mjWARN_BADQVEL,
-    mujoco.mjtWarning.mjWARN_BADCTRL,
-)
+#: MuJoCo warnings (``mjtWarning`` names) that mean the state went non-finite or blew up.
+_DIVERGENCE_WARNINGS = ("mjWARN_BADQACC", "mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_BADCTRL")
 
 #: Hold time of one random valve voltage [s].
 RANDOM_HOLD = 0.1
@@ -57,6 +51,11 @@ def simulate(
     scene: Scene, duration: float, valves: str = "hold", seed: int = 0
 ) -> dict[str, object]:
     """Step ``scene`` for ``duration`` [s]; returns the ``--json`` summary."""
+    import mujoco
+    import numpy as np
+
+    from hapto_sim.hydraulics import installed
+
     if not (math.isfinite(duration) and duration > 0.0):
         raise InvalidInput(f"--duration must be > 0 s, got {duration}")
     m, d = scene.model, scene.data
@@ -89,7 +88,8 @@ def simulate(
     nan = nan or not (
         np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)) and np.all(np.isfinite(d.act))
     )
-    nan = nan or any(d.warning[w].number > 0 for w in _DIVERGENCE_WARNINGS)
+    bad = [int(getattr(mujoco.mjtWarning, w)) for w in _DIVERGENCE_WARNINGS]
+    nan = nan or any(d.warning[w].number > 0 for w in bad)
     return {
         "scene": str(scene.path),
         "duration": n * m.opt.timestep,
@@ -104,6 +104,8 @@ def simulate(
 
 
 def run(args: argparse.Namespace) -> int:
+    from hapto_sim.scenes import load_scene
+
     scene = load_scene(args.scene)
     try:
         summary = simulate(scene, args.duration, args.valves, args.seed)

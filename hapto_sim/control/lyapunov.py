@@ -197,6 +197,37 @@ def lyapunov(
     return _quad(lyapunov_matrix(controller, k), e)
 
 
+def lyapunov_along(
+    controller: BilateralController,
+    states: np.ndarray,
+    F_h: np.ndarray,
+    k_s: float | None = None,
+) -> np.ndarray:
+    """:func:`lyapunov` at every row of ``states`` (n, 6) (3.12), each about the equilibrium of
+    its own ``F_h`` (n,) [N], as one array expression.
+
+    The error states (5.14), (5.53), (5.116) are affine in the plant state and the equilibria
+    (5.13), (5.52), (5.113)–(5.115) proportional to F_h, so ``e = x·Lᵀ − F_h·b`` with ``L`` and
+    ``b`` read off :meth:`~hapto_sim.control.bilateral.BilateralController.error_state` at the
+    unit vectors; then V = Σ e·(P e) row by row. Equal to the per-row :func:`lyapunov` to
+    rounding (tests/test_lyapunov.py).
+    """
+    k = _k_s_of(controller, k_s)
+    x = np.asarray(states, dtype=float)
+    f = np.asarray(F_h, dtype=float).reshape(-1)
+    if x.ndim != 2 or x.shape[1] != 6 or x.shape[0] != f.shape[0]:
+        raise InvalidParameter(f"states must be (n, 6) and F_h (n,), got {x.shape}, {f.shape}")
+    zero = [0.0] * 6
+    offset = np.array(controller.error_state(zero, 0.0, k))
+    b = offset - np.array(controller.error_state(zero, 1.0, k))
+    eye = np.eye(6)
+    lin = np.column_stack([np.array(controller.error_state(eye[i].tolist(), 0.0, k)) - offset
+                           for i in range(6)])  # fmt: skip
+    e = x @ lin.T + offset - np.outer(f, b)
+    P = lyapunov_matrix(controller, k)
+    return np.einsum("ni,ij,nj->n", e, P, e)
+
+
 def force_mode_lyapunov(
     x: Sequence[float], gains: ForceModeGains, params: RigParams, F_h: float, k_s: float
 ) -> float:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -22,7 +22,7 @@ from hapto_sim.control import (
     conditions,
     largest_increase,
     linear_stability,
-    lyapunov,
+    lyapunov_along,
     lyapunov_definiteness,
 )
 from hapto_sim.control.bilateral import STATE_KEYS
@@ -248,7 +248,11 @@ def run_rig(
                 u, f_m = law(meas)
                 if exact_acceleration:
                     # The law's u does not use ẍ_s; F_m does, and must see this step's ẍ_s.
-                    meas = replace(meas, xs_ddot=sim.slave_acceleration_with(u))
+                    # (Built anew: dataclasses.replace costs ~10 µs, a sixth of the step.)
+                    xs_ddot = sim.slave_acceleration_with(u)
+                    meas = RigMeasurement(
+                        t, xs, xs_dot_m, xs_ddot, pl, xsp, xm, xm_dot, f_h_m, f_l, k_s
+                    )
                     u, f_m = law(meas)
                 append((t, xs, xs_dot, pl, xsp, xm, xm_dot, u, f_m, f_h, f_l))
                 if not (math.isfinite(xs) and math.isfinite(pl) and math.isfinite(u + f_m)):
@@ -300,12 +304,7 @@ def _lyapunov_along(
     on where it is not a valid Lyapunov function of this run."""
     k_s = config.params.env_stiffness
     states = np.column_stack([arrays[k] for k in STATE_KEYS])
-    values = np.array(
-        [
-            lyapunov(controller, row.tolist(), fh, k_s)
-            for row, fh in zip(states, arrays["Fh"], strict=True)
-        ]
-    )
+    values = lyapunov_along(controller, states, arrays["Fh"], k_s)
     notes: list[str] = []
     label = {"force": "(5.17)", "free": "(5.56)", "combined": "(5.119)"}[controller.name]
     definite = lyapunov_definiteness(controller, k_s)

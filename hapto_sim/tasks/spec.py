@@ -85,7 +85,6 @@ from hapto_sim.virtual_fixtures import (
     ForbiddenRegionFixture,
     GuidanceFixture,
     LinePath,
-    MeshRegion,
     PathKind,
     PolylinePath,
     SphereRegion,
@@ -417,6 +416,8 @@ class FixtureSpec:
             mesh = trimesh.load(self.file, force="mesh")
             if self.rotation is not None:
                 mesh.vertices = np.asarray(mesh.vertices) @ np.array(self.rotation).T
+        from hapto_sim.virtual_fixtures.mesh_region import MeshRegion  # needs trimesh: lazily
+
         return MeshRegion(mesh)
 
 

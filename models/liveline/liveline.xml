@@ -20,8 +20,10 @@
       <default class="liveline_visual">
         <geom group="2" contype="0" conaffinity="0" density="0"/>
       </default>
+      <!-- Hardware collides with the arm, the stick and the tools (contype 1), not with other
+           hardware (contype 2 & conaffinity 1 = 0): its parts touch through the <pair>s. -->
       <default class="liveline_collision">
-        <geom group="3" contype="1" conaffinity="1" condim="3" friction="0.6 0.005 0.0001"
+        <geom group="3" contype="2" conaffinity="1" condim="3" friction="0.6 0.005 0.0001"
               solref="0.004 1" solimp="0.99 0.999 0.0005" rgba="0.6 0.2 0.2 0.4"/>
       </default>
       <!-- Collision geoms that touch only through explicit <pair>s (the ball-and-socket seats
@@ -32,7 +34,7 @@
       <!-- Nut and crank: oiled steel (mu = 0.2), priority 1 so this friction wins over a
            tool's (the handle pin turns inside the wrench's cup). -->
       <default class="liveline_nut">
-        <geom group="3" contype="1" conaffinity="1" condim="3" priority="1"
+        <geom group="3" contype="2" conaffinity="1" condim="3" priority="1"
               friction="0.2 0.005 0.0001" solref="0.004 1" solimp="0.99 0.999 0.0005"
               rgba="0.6 0.2 0.2 0.4"/>
       </default>

@@ -49,13 +49,13 @@
         <geom contype="0" conaffinity="0" group="2" density="0"/>
       </default>
       <default class="liveline_collision">
-        <geom group="3" friction="0.6" solref="0.004" solimp="0.99 0.999 0.0005" rgba="0.6 0.2 0.2 0.4"/>
+        <geom contype="2" group="3" friction="0.6" solref="0.004" solimp="0.99 0.999 0.0005" rgba="0.6 0.2 0.2 0.4"/>
       </default>
       <default class="liveline_seat">
         <geom contype="0" conaffinity="0" group="3" rgba="0.2 0.6 0.2 0.4"/>
       </default>
       <default class="liveline_nut">
-        <geom group="3" priority="1" friction="0.2" solref="0.004" solimp="0.99 0.999 0.0005" rgba="0.6 0.2 0.2 0.4"/>
+        <geom contype="2" group="3" priority="1" friction="0.2" solref="0.004" solimp="0.99 0.999 0.0005" rgba="0.6 0.2 0.2 0.4"/>
       </default>
       <default class="liveline_lift">
         <joint type="slide" range="-0.1 0.045" damping="300" frictionloss="5"/>
