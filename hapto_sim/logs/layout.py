@@ -1,0 +1,236 @@
+"""The layout of a task session's log: its topics, their rates, and what is attached.
+
+Topics (MCAP channels, JSON with JSON Schemas):
+
+=============  ===============  =============================================================
+topic          rate             fields
+=============  ===============  =============================================================
+``/inputs``    every control    ``hand`` target [m, master coordinates], stylus ``button``,
+               step (1 kHz)     ``clutch_pressed`` (the stylus moves freely while pressed),
+                                ``phase`` (index of the phase the step ran in). Exact float64:
+                                with the key frames this is all a replay needs.
+``/master``    :data:`OBS_RATE` stylus ``position`` [m], ``velocity`` [m/s], haptic ``force``
+                                [N]
+``/slave``     :data:`OBS_RATE` slave ``target``, ``desired_tip``, tool ``tip`` [m];
+                                ``q_desired``, ``q`` [rad]; ``valve`` [V],
+                                ``valve_saturated``; chamber ``pressures`` p1, p2 per joint [Pa]
+``/hardware``  :data:`OBS_RATE` ``objects``: positions of the live-line hardware's joints
+                                [m or rad]
+``/keyframe``  every            the full MuJoCo integration state (:mod:`~hapto_sim.logs.
+               :data:`KEYFRAME_ keyframe`) and the engine's state, after the control step
+               INTERVAL`, and   ``step``
+               at the end
+``/events``    sparse           phase changes, captures, abort, score, ...
+=============  ===============  =============================================================
+
+The observation topics are rounded (:attr:`~hapto_sim.logs.topics.Field.decimals`: 0.1 µm,
+1 µrad, 10 µV, 1 Pa, ...) far below what a plot or a score can resolve; inputs and key frames
+are exact. With zstd this keeps a session under 6 MB per simulated minute
+(``benchmarks/log_size.py``).
+
+Attached: the task file (``task.toml``), the flattened model XML (``model.xml``, MuJoCo's
+``MjSpec.to_xml``) and the actuator parameters (``hydraulics.toml``); their SHA-256 digests are
+in the metadata (``attachments``), so a replay can say when the files on disk have changed.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import mujoco
+
+from hapto_sim.exceptions import InvalidInput
+from hapto_sim.logs.keyframe import capture
+from hapto_sim.logs.topics import Field, Topic
+from hapto_sim.logs.writer import SessionLogWriter, sha256
+
+#: Rate of the observation topics ``/master``, ``/slave``, ``/hardware`` [Hz].
+OBS_RATE = 100.0
+#: Simulated time between key frames [s].
+KEYFRAME_INTERVAL = 1.0
+
+INPUTS = Topic(
+    {
+        "hand": Field(3, unit="m", description="hand target, master coordinates"),
+        "button": Field(kind="boolean", description="stylus button pressed"),
+        "clutch_pressed": Field(kind="boolean", description="clutch pressed: stylus moves freely"),
+        "phase": Field(kind="integer", description="index of the task phase the step ran in"),
+    },
+    description="operator inputs, every control step (exact; what a replay feeds back)",
+)
+MASTER = Topic(
+    {
+        "position": Field(3, unit="m", description="stylus position", decimals=7),
+        "velocity": Field(3, unit="m/s", description="stylus velocity", decimals=6),
+        "force": Field(3, unit="N", description="haptic force on the hand", decimals=5),
+    },
+    description=f"haptic master, {OBS_RATE:g} Hz",
+)
+SLAVE = Topic(
+    {
+        "target": Field(3, unit="m", description="slave tool-tip command", decimals=7),
+        "desired_tip": Field(3, unit="m", description="desired tool tip (after IK)", decimals=7),
+        "tip": Field(3, unit="m", description="tool tip", decimals=7),
+        "q_desired": Field(6, unit="rad", description="joint set-points", decimals=6),
+        "q": Field(6, unit="rad", description="joint angles", decimals=6),
+        "valve": Field(6, unit="V", description="valve signals", decimals=5),
+        "valve_saturated": Field(6, kind="boolean", description="valve at its ±10 V limit"),
+        "pressures": Field(12, unit="Pa", description="chamber pressures p1, p2 per joint",
+                           decimals=0),
+    },
+    description=f"hydraulic slave arm, {OBS_RATE:g} Hz",
+)
+
+
+def hardware_topic(object_joints: list[str]) -> Topic:
+    """``/hardware`` for a scene with these live-line joints (one value when it has none)."""
+    names = ", ".join(object_joints) or "none"
+    return Topic(
+        {
+            "objects": Field(
+                max(1, len(object_joints)),
+                unit="m or rad",
+                description=f"live-line hardware joints ({names})",
+                decimals=7,
+            )
+        },
+        description=f"live-line hardware, {OBS_RATE:g} Hz",
+    )
+
+
+def session_topics(object_joints: list[str]) -> dict[str, Topic]:
+    """The topics of a task session's log (module docstring)."""
+    return {"inputs": INPUTS, "master": MASTER, "slave": SLAVE, "hardware": hardware_topic(object_joints)}
+
+
+def model_attachments(
+    task_file: str | os.PathLike[str] | None, scene: str | os.PathLike[str], hydraulics: str | os.PathLike[str] | None
+) -> dict[str, tuple[str, bytes]]:
+    """The files a session log carries: task file, flattened scene XML, actuator parameters.
+
+    Raises:
+        InvalidInput: a file cannot be read or the scene does not parse.
+    """
+    out: dict[str, tuple[str, bytes]] = {}
+    try:
+        if task_file is not None and Path(task_file).is_file():
+            out["task.toml"] = ("application/toml", Path(task_file).read_bytes())
+        xml = mujoco.MjSpec.from_file(str(scene)).to_xml()
+        out["model.xml"] = ("application/xml", xml.encode())
+        if hydraulics is not None:
+            out["hydraulics.toml"] = ("application/toml", Path(hydraulics).read_bytes())
+    except (OSError, ValueError) as exc:
+        raise InvalidInput(f"cannot attach the session's files ({exc})") from None
+    return out
+
+
+class SessionRecorder:
+    """Writes a task session's log at the rates of this layout.
+
+    Per control step the engine calls :meth:`step` with the inputs of the step and two
+    callables, evaluated only when their topic is due, so a step costs one ``/inputs`` message
+    most of the time.
+
+    Args:
+        path: The ``.mcap`` file (replaced if it exists).
+        model, data: The simulation (for key frames).
+        control_rate: Control steps per second [Hz].
+        object_joints: The live-line hardware's joints (width of ``/hardware``).
+        meta: The run's metadata (task, seed, ...).
+        attachments: Name → (media type, bytes), see :func:`model_attachments`; their digests
+            go into ``meta["attachments"]``.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        control_rate: float,
+        object_joints: list[str],
+        meta: Mapping[str, Any],
+        attachments: Mapping[str, tuple[str, bytes]] | None = None,
+    ) -> None:
+        if not control_rate > 0:
+            raise InvalidInput(f"control_rate must be > 0 [Hz], got {control_rate!r}")
+        files = dict(attachments or {})
+        meta = {
+            **meta,
+            "layout": "hapto_sim.task_session",
+            "control_rate": float(control_rate),
+            "obs_rate": OBS_RATE,
+            "keyframe_interval": KEYFRAME_INTERVAL,
+            "object_joints": list(object_joints),
+            "attachments": {name: sha256(b) for name, (_, b) in files.items()},
+        }
+        self.model = model
+        self.data = data
+        self.obs_every = max(1, round(control_rate / OBS_RATE))
+        """Control steps per observation message."""
+        self.keyframe_every = max(1, round(control_rate * KEYFRAME_INTERVAL))
+        """Control steps per key frame."""
+        self.writer = SessionLogWriter(
+            path, session_topics(object_joints), meta, attachments=files, overwrite=True
+        )
+        self._last_keyframe = -1
+        self._last: tuple[int, float] | None = None
+
+    def step(
+        self,
+        k: int,
+        t: float,
+        *,
+        hand: Any,
+        button: bool,
+        clutch_pressed: bool,
+        phase: int,
+        observe: Callable[[], Mapping[str, Mapping[str, Any]]],
+        engine: Callable[[], Mapping[str, Any]] | None = None,
+    ) -> None:
+        """Record control step ``k`` that started at ``t`` [s]: its inputs; when due, the
+        observations ``observe()`` (topic → fields, at ``t``) and a key frame of the state after
+        the step (at ``t`` + one control period) with ``engine()``'s state."""
+        w = self.writer
+        w.append(t, "inputs", hand=hand, button=button, clutch_pressed=clutch_pressed, phase=phase)
+        if k % self.obs_every == 0:
+            for topic, values in observe().items():
+                w.append(t, topic, values)
+        self._last = (k, t)
+        if (k + 1) % self.keyframe_every == 0:
+            self.keyframe(engine)
+
+    def keyframe(self, engine: Callable[[], Mapping[str, Any]] | None = None) -> None:
+        """A key frame of the current state, after the last recorded step (once per step)."""
+        if self._last is None or self._last[0] == self._last_keyframe:
+            return
+        k, _ = self._last
+        self.writer.keyframe(
+            float(self.data.time),
+            capture(self.model, self.data),
+            step=k,
+            engine=None if engine is None else engine(),
+        )
+        self._last_keyframe = k
+
+    def event(self, t: float, kind: str, data: Any = None) -> None:
+        """Record an event (phase change, capture, ...)."""
+        self.writer.event(t, kind, data)
+
+    def close(
+        self,
+        summary: Mapping[str, Any] | None = None,
+        *,
+        aborted: str | None = None,
+        engine: Callable[[], Mapping[str, Any]] | None = None,
+    ) -> None:
+        """A final key frame, then the summary record and MCAP's footer."""
+        if self.writer.closed:
+            return
+        try:
+            self.keyframe(engine)
+        finally:
+            self.writer.close(summary, aborted=aborted)

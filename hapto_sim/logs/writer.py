@@ -1,0 +1,465 @@
+"""Writing a session log: an MCAP file of JSON messages with JSON Schemas, zstd-compressed.
+
+A run writes::
+
+    topics = {"inputs": Topic({"hand": Field(3, unit="m"), "button": Field(kind="boolean")})}
+    with SessionLogWriter("run.mcap", topics, meta={"task": "c_pull_upper_pin", "seed": 7},
+                          attachments={"task.toml": Path(task_file).read_bytes()}) as log:
+        for k in range(n_steps):
+            log.append(k * dt, "inputs", hand=x, button=pressed)
+            if k % 1000 == 0:
+                log.keyframe(k * dt, model, data)
+            if phase_changed:
+                log.event(k * dt, "phase", {"phase": "approach"})
+        log.close({"completed": True})
+
+File contents (see ``docs/session-log.md``):
+
+* MCAP header, then a metadata record ``hapto_sim.session``: the caller's ``meta`` (one entry per
+  key, each value JSON text), the software versions, the log format version and the wall-clock
+  start [ns since the Unix epoch], with a CRC-32 over the entries (MCAP metadata has none).
+* Attachments (the task file, the model XML, ...), each with MCAP's CRC-32.
+* Chunks (zstd, CRC-32 of the uncompressed records) of messages on the channels ``/<topic>``,
+  ``/events`` and ``/keyframe``, all ``json`` with a ``jsonschema`` schema. A message's
+  ``log_time`` is the wall-clock start plus the simulated time, so Foxglove shows the session on
+  the clock it ran; the simulated time is also the message's ``t`` [s].
+* At :meth:`SessionLogWriter.close`, a metadata record ``hapto_sim.summary`` (the run's result,
+  message counts) and MCAP's summary section and footer.
+
+Crash safety: a chunk is closed and handed to the kernel when it reaches ``chunk_size`` bytes, or
+when it spans ``flush_interval`` of simulated time, or when ``flush_interval`` of wall-clock time
+has passed since the last flush (checked on every call). A killed process keeps every complete
+chunk, so it loses at most the last ``flush_interval`` (default 1 s); with ``fsync=True`` the
+same holds for a power cut.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import io
+import json
+import math
+import os
+import platform
+import sys
+import time
+import zlib
+from collections.abc import Mapping
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import mcap
+import mujoco
+import numpy as np
+from mcap.writer import CompressionType, IndexType, Writer
+
+from hapto_sim.exceptions import InvalidInput
+from hapto_sim.logs.topics import (
+    RESERVED_TOPICS,
+    Field,
+    Topic,
+    TopicEncoder,
+    check_topic_name,
+    json_schema,
+    to_json,
+)
+
+#: Log format written here, (major, minor); a reader refuses another major version.
+FORMAT_VERSION = (2, 0)
+#: Name of the metadata record with the run's metadata.
+META_RECORD = "hapto_sim.session"
+#: Name of the metadata record written by :meth:`SessionLogWriter.close`.
+SUMMARY_RECORD = "hapto_sim.summary"
+#: Metadata entry holding the CRC-32 of the other entries.
+CRC_KEY = "_crc32"
+#: Meta keys the writer fills in itself; a caller may not set them.
+AUTO_META_KEYS = (
+    "format_version",
+    "start_time",
+    "start_time_ns",
+    "hapto_sim_version",
+    "mujoco_version",
+    "mcap_version",
+    "python_version",
+    "numpy_version",
+    "platform",
+)
+EVENTS_SCHEMA: dict[str, Any] = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": "hapto_sim.events",
+    "description": "sparse events: phase changes, captures, clutch, abort, ...",
+    "type": "object",
+    "properties": {
+        "t": {"type": "number", "description": "simulated time [s]"},
+        "kind": {"type": "string", "description": "what happened, e.g. phase, capture"},
+        "data": {"description": "details (any JSON value)"},
+    },
+    "required": ["t", "kind", "data"],
+}
+
+
+def metadata_crc(entries: Mapping[str, str]) -> str:
+    """CRC-32 (8 hex digits) of metadata entries, over ``key=value\\n`` in sorted key order."""
+    crc = 0
+    for key in sorted(k for k in entries if k != CRC_KEY):
+        crc = zlib.crc32(f"{key}={entries[key]}\n".encode(), crc)
+    return f"{crc:08x}"
+
+
+def _sealed(entries: dict[str, str]) -> dict[str, str]:
+    entries[CRC_KEY] = metadata_crc(entries)
+    return entries
+
+
+def _software_meta(start_ns: int) -> dict[str, Any]:
+    import hapto_sim
+
+    return {
+        "format_version": f"{FORMAT_VERSION[0]}.{FORMAT_VERSION[1]}",
+        "start_time": _dt.datetime.fromtimestamp(start_ns / 1e9, _dt.UTC).isoformat(),
+        "start_time_ns": start_ns,
+        "hapto_sim_version": hapto_sim.__version__,
+        "mujoco_version": mujoco.__version__,
+        "mcap_version": getattr(mcap, "__version__", "unknown"),
+        "python_version": platform.python_version(),
+        "numpy_version": np.__version__,
+        "platform": f"{sys.platform}-{platform.machine()}",
+    }
+
+
+def keyframe_topic(sizes: Mapping[str, int]) -> Topic:
+    """The ``/keyframe`` topic for state components of these sizes: one array field per
+    integration-state component (the ``engine`` object beside them is free-form JSON)."""
+    return Topic(
+        {
+            name: Field(n, description=f"MuJoCo mjSTATE_{name.upper()}", allow_nonfinite=True)
+            for name, n in sizes.items()
+        },
+        description="full MuJoCo integration state (mjSTATE_INTEGRATION) and the engine's state",
+    )
+
+
+def _keyframe_schema(sizes: Mapping[str, int]) -> dict[str, Any]:
+    schema = json_schema("keyframe", keyframe_topic(sizes))
+    schema["properties"]["engine"] = {
+        "type": ["object", "null"],
+        "description": "state of the session engine beyond MuJoCo (controllers, phase, ...)",
+    }
+    schema["properties"]["step"] = {"type": "integer", "description": "control step index"}
+    schema["required"] += ["step", "engine"]
+    return schema
+
+
+Attachment = bytes | str | tuple[str, bytes | str]
+"""An attachment's content (text is stored as UTF-8), optionally with its media type."""
+
+
+class SessionLogWriter:
+    """Append-only writer of a session log (module docstring); use it as a context manager.
+
+    Not thread-safe: call it from the control loop only.
+
+    Args:
+        path: File to create (suffix ``.mcap``).
+        topics: Topic name → :class:`Topic` (channels ``/<name>``); ``events`` and ``keyframe``
+            are the writer's own.
+        meta: JSON-serialisable run metadata (task, seed, ...). The writer adds
+            :data:`AUTO_META_KEYS`.
+        attachments: Name → content, or (media type, content), e.g. the task file and the
+            model XML, so the log is self-contained.
+        chunk_size: Close a chunk at this many uncompressed bytes [B].
+        flush_interval: Longest span of simulated time in one chunk, and longest wall-clock
+            time between flushes [s].
+        fsync: Also ``os.fsync`` after every flush (survives power loss).
+        overwrite: Replace an existing file instead of refusing.
+
+    Raises:
+        InvalidInput: bad topics, non-JSON or reserved meta, or the file exists.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        topics: Mapping[str, Topic],
+        meta: Mapping[str, Any] | None = None,
+        *,
+        attachments: Mapping[str, Attachment] | None = None,
+        chunk_size: int = 256 * 1024,
+        flush_interval: float = 1.0,
+        fsync: bool = False,
+        overwrite: bool = False,
+    ) -> None:
+        self.path = Path(path)
+        if not isinstance(topics, Mapping) or not topics:
+            raise InvalidInput("topics must be a non-empty mapping name -> Topic")
+        for name, topic in topics.items():
+            check_topic_name(name)
+            if name in RESERVED_TOPICS:
+                raise InvalidInput(f"topic name {name!r} is reserved ({RESERVED_TOPICS})")
+            if not isinstance(topic, Topic):
+                raise InvalidInput(f"topic {name!r} must be a Topic, got {topic!r}")
+        if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1024:
+            raise InvalidInput(f"chunk_size must be an int >= 1024 [B], got {chunk_size!r}")
+        if not (isinstance(flush_interval, (int, float)) and 0 < flush_interval < math.inf):
+            raise InvalidInput(f"flush_interval must be > 0 [s], got {flush_interval!r}")
+        meta = dict(meta or {})
+        clash = sorted(set(meta) & set(AUTO_META_KEYS))
+        if clash:
+            raise InvalidInput(f"{self.path}: meta keys {clash} are filled in by the writer")
+        self.start_ns = time.time_ns()
+        self.meta: dict[str, Any] = {**meta, **_software_meta(self.start_ns)}
+        entries = {}
+        for key, value in self.meta.items():
+            if not isinstance(key, str) or not key or key == CRC_KEY:
+                raise InvalidInput(f"{self.path}: meta key {key!r} must be a non-empty string")
+            entries[key] = to_json(value, f"{self.path}: meta[{key!r}]")
+        files = self._attachments(attachments or {})
+        self.topics = dict(topics)
+        self._encoders = {name: TopicEncoder(name, t) for name, t in topics.items()}
+        self._flush_interval = float(flush_interval)
+        self._fsync = bool(fsync)
+        self._last_t: dict[str, float] = {}
+        self.counts: dict[str, int] = {}
+        """Messages written per topic."""
+        self.n_chunks = 0
+        self.closed = False
+
+        try:
+            raw = open(self.path, "wb" if overwrite else "xb", buffering=0)
+        except FileExistsError:
+            raise InvalidInput(
+                f"{self.path}: file exists (pass overwrite=True to replace it)"
+            ) from None
+        except OSError as exc:
+            raise InvalidInput(f"{self.path}: cannot create the log ({exc.strerror})") from None
+        self._raw = raw
+        self._stream = io.BufferedWriter(raw, buffer_size=1 << 16)
+        # No message indexes: 16 uncompressed bytes per message, and readers (Foxglove, mcap)
+        # find messages through the chunk indexes.
+        self._mcap = Writer(
+            self._stream,
+            chunk_size=chunk_size,
+            compression=CompressionType.ZSTD,
+            index_types=IndexType.CHUNK | IndexType.ATTACHMENT | IndexType.METADATA,
+        )
+        import hapto_sim
+
+        self._mcap.start(profile="", library=f"hapto_sim {hapto_sim.__version__}")
+        self._mcap.add_metadata(META_RECORD, _sealed(entries))
+        for name, (media_type, data) in files.items():
+            self._mcap.add_attachment(self.start_ns, self.start_ns, name, media_type, data)
+        self._channels: dict[str, int] = {}
+        for name, topic in topics.items():
+            self._channel(name, json_schema(name, topic))
+        self._channel("events", EVENTS_SCHEMA)
+        self._keyframe_sizes: dict[str, int] | None = None
+        self._stream.flush()
+        self._sync()
+        self._chunk_t0: float | None = None
+        self._last_flush = time.monotonic()
+
+    def _attachments(self, attachments: Mapping[str, Attachment]) -> dict[str, tuple[str, bytes]]:
+        out: dict[str, tuple[str, bytes]] = {}
+        for name, value in attachments.items():
+            media_type = "application/octet-stream"
+            if isinstance(value, tuple):
+                media_type, value = value
+            if isinstance(value, str):
+                value = value.encode("utf-8")
+                media_type = media_type if isinstance(attachments[name], tuple) else "text/plain"
+            if not isinstance(name, str) or not name or not isinstance(value, bytes):
+                raise InvalidInput(f"{self.path}: attachment {name!r} must be named bytes or text")
+            out[name] = (media_type, value)
+        return out
+
+    def _channel(self, name: str, schema: Mapping[str, Any]) -> int:
+        sid = self._mcap.register_schema(
+            name=str(schema["title"]),
+            encoding="jsonschema",
+            data=json.dumps(schema, separators=(",", ":")).encode(),
+        )
+        cid = self._mcap.register_channel(topic=f"/{name}", message_encoding="json", schema_id=sid)
+        self._channels[name] = cid
+        self.counts[name] = 0
+        return cid
+
+    # -- recording ---------------------------------------------------------------------------
+
+    def _time(self, t: Any, topic: str) -> float:
+        if self.closed:
+            raise InvalidInput(f"{self.path}: writing to a closed session log")
+        try:
+            t = float(t)
+        except (TypeError, ValueError):
+            raise InvalidInput(f"{self.path}: time must be a number [s], got {t!r}") from None
+        t = round(t, 9)  # the resolution of MCAP's log_time [ns]
+        last = self._last_t.get(topic, -math.inf)
+        strict = topic != "events"
+        if not math.isfinite(t) or t < 0 or (t <= last if strict else t < last):
+            raise InvalidInput(
+                f"{self.path}: /{topic} time must be finite, >= 0 and increasing, got t={t!r} "
+                f"after {last!r}"
+            )
+        return t
+
+    def _write(self, topic: str, t: float, payload: bytes) -> None:
+        ns = self.start_ns + int(round(t * 1e9))
+        cid = self._channels[topic]
+        self._mcap.add_message(cid, ns, payload, ns, self.counts[topic])
+        self.counts[topic] += 1
+        self._last_t[topic] = t
+        if self._chunk_t0 is None:
+            self._chunk_t0 = t
+        if (
+            t - self._chunk_t0 >= self._flush_interval
+            or time.monotonic() - self._last_flush >= self._flush_interval
+        ):
+            self.flush()
+
+    def append(
+        self, t: float, topic: str, values: Mapping[str, Any] | None = None, /, **fields: Any
+    ) -> None:
+        """Record one message of ``topic`` at simulated time ``t`` [s].
+
+        Args:
+            t: Simulated time [s]; finite, >= 0, strictly increasing per topic; stored rounded
+                to 1 ns.
+            topic: A declared topic.
+            values: The field values as a dict (alternative to keyword arguments).
+            **fields: One value per declared field: shape ``(width,)``, or a scalar for width 1.
+
+        Raises:
+            InvalidInput: unknown topic, missing/unknown/wrong-width/non-finite fields, bad time.
+                Nothing is recorded then.
+        """
+        enc = self._encoders.get(topic)
+        if enc is None:
+            raise InvalidInput(f"{self.path}: unknown topic {topic!r} (declared: {list(self.topics)})")
+        if values is not None:
+            if fields:
+                raise InvalidInput("pass field values either as a dict or as keywords, not both")
+            fields = dict(values)
+        t = self._time(t, topic)
+        payload = enc.encode(t, fields)
+        self._write(topic, t, payload)
+
+    def event(self, t: float, kind: str, data: Any = None) -> None:
+        """Record a sparse event (phase change, capture, clutch, ...) on ``/events``.
+
+        Raises:
+            InvalidInput: bad time, empty kind or non-JSON data.
+        """
+        t = self._time(t, "events")
+        if not isinstance(kind, str) or not kind:
+            raise InvalidInput(f"{self.path}: event kind must be a non-empty string, got {kind!r}")
+        text = to_json({"t": t, "kind": kind, "data": data}, f"{self.path}: event {kind!r}")
+        self._write("events", t, text.encode())
+
+    def keyframe(
+        self,
+        t: float,
+        state: Mapping[str, np.ndarray],
+        *,
+        step: int,
+        engine: Mapping[str, Any] | None = None,
+    ) -> None:
+        """Record a key frame on ``/keyframe``: the MuJoCo state by component (from
+        :func:`hapto_sim.logs.keyframe.capture`) and the engine's own state.
+
+        Args:
+            t: Simulated time [s] of the state (after control step ``step``).
+            state: Component name → values; every key frame of a log has the same components.
+            step: Index of the control step the state follows.
+            engine: JSON state of whatever drives MuJoCo (controllers, phase, ...), or None.
+
+        Raises:
+            InvalidInput: other components than the first key frame's, or non-JSON engine state.
+        """
+        sizes = {str(k): int(np.size(v)) for k, v in state.items()}
+        if self._keyframe_sizes is None:
+            if not sizes or min(sizes.values()) < 1:
+                raise InvalidInput(f"{self.path}: a key frame needs non-empty components")
+            self._channel("keyframe", _keyframe_schema(sizes))
+            self._keyframe_sizes = sizes
+        elif sizes != self._keyframe_sizes:
+            raise InvalidInput(
+                f"{self.path}: key frame components {sizes} differ from the first key frame's "
+                f"{self._keyframe_sizes}"
+            )
+        t = self._time(t, "keyframe")
+        msg: dict[str, Any] = {"t": t, "step": int(step)}
+        for name, values in state.items():
+            a = np.asarray(values, dtype=float).ravel()
+            if np.isfinite(a).all():
+                msg[name] = a.tolist()
+            else:
+                msg[name] = [x if math.isfinite(x) else None for x in a.tolist()]
+        msg["engine"] = None if engine is None else dict(engine)
+        self._write("keyframe", t, to_json(msg, f"{self.path}: key frame").encode())
+
+    def flush(self) -> None:
+        """Close the open chunk and hand it to the kernel now (and ``fsync`` if configured)."""
+        if self.closed:
+            return
+        if self._chunk_t0 is not None:
+            self._mcap.flush()
+            self.n_chunks += 1
+        self._stream.flush()
+        self._sync()
+        self._chunk_t0 = None
+        self._last_flush = time.monotonic()
+
+    def close(
+        self, summary: Mapping[str, Any] | None = None, *, aborted: str | None = None
+    ) -> None:
+        """Write the summary record, MCAP's index and footer; a second call does nothing.
+
+        Args:
+            summary: JSON-serialisable result of the run, or None.
+            aborted: Why the run ended early (set by ``__exit__`` on an exception), or None.
+
+        Raises:
+            InvalidInput: ``summary`` is not strict JSON (the log then stays open).
+        """
+        if self.closed:
+            return
+        entries = {
+            "summary": to_json(summary, f"{self.path}: summary"),
+            "aborted": to_json(aborted, f"{self.path}: aborted"),
+            "counts": to_json(self.counts, "counts"),
+            "end_time": json.dumps(_dt.datetime.now(_dt.UTC).isoformat()),
+        }
+        try:
+            self.flush()
+            self._mcap.add_metadata(SUMMARY_RECORD, _sealed(entries))
+            self._mcap.finish()
+            self._stream.flush()
+            self._sync()
+        finally:
+            self.closed = True
+            self._stream.close()
+
+    def __enter__(self) -> SessionLogWriter:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        if exc_type is None:
+            self.close()
+        elif not self.closed:
+            self.close(aborted=f"{exc_type.__name__}: {exc}")
+
+    def _sync(self) -> None:
+        if self._fsync:
+            os.fsync(self._raw.fileno())
+
+
+def sha256(data: bytes) -> str:
+    """Hex SHA-256 of ``data`` (how logs name the versions of their attachments)."""
+    return hashlib.sha256(data).hexdigest()
