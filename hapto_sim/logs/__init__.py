@@ -11,7 +11,15 @@
 The format is described in ``docs/session-log.md``.
 """
 
-from hapto_sim.logs.reader import Event, KeyFrame, LogMessage, LogStream, SessionLog, TopicData, read_log
+from hapto_sim.logs.reader import (
+    Event,
+    KeyFrame,
+    LogMessage,
+    LogStream,
+    SessionLog,
+    TopicData,
+    read_log,
+)
 from hapto_sim.logs.topics import Field, Topic
 from hapto_sim.logs.writer import AUTO_META_KEYS, FORMAT_VERSION, SessionLogWriter
 

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 import os
 from collections.abc import Mapping
 from pathlib import Path
@@ -60,7 +59,7 @@ def export_csv(log: str | os.PathLike[str], topic: str, out: str | os.PathLike[s
                 w.writerow(header)
                 for msg in stream.messages({topic}):
                     row: list[Any] = [repr(msg.t)]
-                    for name, f in spec.fields.items():
+                    for name in spec.fields:
                         v = msg.data.get(name)
                         vals = v if isinstance(v, list) else [v]
                         row += ["" if x is None else _cell(x) for x in vals]
@@ -119,8 +118,14 @@ class DemoWriter:
             shape = (0,) if width is None else (0, width)
             chunks = (_BLOCK,) if width is None else (_BLOCK, width)
             return group.create_dataset(
-                name, shape=shape, maxshape=(None, *shape[1:]), dtype=dtype, chunks=chunks,
-                compression="gzip", compression_opts=4, shuffle=True,
+                name,
+                shape=shape,
+                maxshape=(None, *shape[1:]),
+                dtype=dtype,
+                chunks=chunks,
+                compression="gzip",
+                compression_opts=4,
+                shuffle=True,
             )
 
         self._sets: dict[str, Any] = {
@@ -246,11 +251,23 @@ def convert_hslog(src: str | os.PathLike[str], out: str | os.PathLike[str]) -> i
                 phase=int(ch["phase"][k, 0]),
             )
             if k % obs_every == 0:
-                w.append(t, "master", position=ch["master"][k],
-                         velocity=ch["master_velocity"][k], force=ch["fixture_force"][k])
-                w.append(t, "slave", {name: ch[_OLD_SLAVE.get(name, name)][k].astype(
-                    bool if SLAVE.fields[name].kind == "boolean" else float)
-                    for name in SLAVE.fields})
+                w.append(
+                    t,
+                    "master",
+                    position=ch["master"][k],
+                    velocity=ch["master_velocity"][k],
+                    force=ch["fixture_force"][k],
+                )
+                w.append(
+                    t,
+                    "slave",
+                    {
+                        name: ch[_OLD_SLAVE.get(name, name)][k].astype(
+                            bool if SLAVE.fields[name].kind == "boolean" else float
+                        )
+                        for name in SLAVE.fields
+                    },
+                )
                 w.append(t, "hardware", objects=ch["objects"][k, :width])
             if (k + 1) % kf_every == 0 or k == n - 1:
                 s = ch["state"][k]
@@ -267,8 +284,12 @@ def convert_hslog(src: str | os.PathLike[str], out: str | os.PathLike[str]) -> i
     return n
 
 
-_AUTO_OLD = ("start_time", "hapto_sim_version", "mujoco_version", "python_version",
-             "numpy_version", "platform")
+_AUTO_OLD = (
+    "start_time",
+    "hapto_sim_version",
+    "mujoco_version",
+    "python_version",
+    "numpy_version",
+    "platform",
+)
 _OLD_SLAVE = {"target": "slave_target"}
-
-

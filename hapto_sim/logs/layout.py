@@ -78,8 +78,9 @@ SLAVE = Topic(
         "q": Field(6, unit="rad", description="joint angles", decimals=6),
         "valve": Field(6, unit="V", description="valve signals", decimals=5),
         "valve_saturated": Field(6, kind="boolean", description="valve at its ±10 V limit"),
-        "pressures": Field(12, unit="Pa", description="chamber pressures p1, p2 per joint",
-                           decimals=0),
+        "pressures": Field(
+            12, unit="Pa", description="chamber pressures p1, p2 per joint", decimals=0
+        ),
     },
     description=f"hydraulic slave arm, {OBS_RATE:g} Hz",
 )
@@ -103,11 +104,39 @@ def hardware_topic(object_joints: list[str]) -> Topic:
 
 def session_topics(object_joints: list[str]) -> dict[str, Topic]:
     """The topics of a task session's log (module docstring)."""
-    return {"inputs": INPUTS, "master": MASTER, "slave": SLAVE, "hardware": hardware_topic(object_joints)}
+    return {
+        "inputs": INPUTS,
+        "master": MASTER,
+        "slave": SLAVE,
+        "hardware": hardware_topic(object_joints),
+    }
+
+
+def observations(
+    rec: Any, *, master_velocity: Any, pressures: Any, objects: Any
+) -> dict[str, dict[str, Any]]:
+    """The observation topics' fields from a :class:`~hapto_sim.teleop.StepRecord` and the
+    stylus velocity [m/s], chamber pressures [Pa] and hardware joints [m or rad]."""
+    return {
+        "master": {"position": rec.master, "velocity": master_velocity, "force": rec.force},
+        "slave": {
+            "target": rec.slave_target,
+            "desired_tip": rec.desired_tip,
+            "tip": rec.tip,
+            "q_desired": rec.q_desired,
+            "q": rec.q,
+            "valve": rec.valve,
+            "valve_saturated": rec.valve_saturated,
+            "pressures": pressures,
+        },
+        "hardware": {"objects": objects},
+    }
 
 
 def model_attachments(
-    task_file: str | os.PathLike[str] | None, scene: str | os.PathLike[str], hydraulics: str | os.PathLike[str] | None
+    task_file: str | os.PathLike[str] | None,
+    scene: str | os.PathLike[str],
+    hydraulics: str | os.PathLike[str] | None,
 ) -> dict[str, tuple[str, bytes]]:
     """The files a session log carries: task file, flattened scene XML, actuator parameters.
 
@@ -169,6 +198,7 @@ class SessionRecorder:
         }
         self.model = model
         self.data = data
+        self.control_period = 1.0 / float(control_rate)
         self.obs_every = max(1, round(control_rate / OBS_RATE))
         """Control steps per observation message."""
         self.keyframe_every = max(1, round(control_rate * KEYFRAME_INTERVAL))
@@ -207,9 +237,9 @@ class SessionRecorder:
         """A key frame of the current state, after the last recorded step (once per step)."""
         if self._last is None or self._last[0] == self._last_keyframe:
             return
-        k, _ = self._last
+        k, t = self._last
         self.writer.keyframe(
-            float(self.data.time),
+            t + self.control_period,
             capture(self.model, self.data),
             step=k,
             engine=None if engine is None else engine(),

@@ -53,7 +53,15 @@ MAGIC = b"\x89MCAP0\r\n"
 MAX_RECORD = 256 << 20
 #: Largest uncompressed chunk the reader inflates [B].
 MAX_CHUNK = 256 << 20
-_PARSE_ERRORS = (struct.error, ValueError, McapError, IndexError, KeyError, OverflowError, TypeError)
+_PARSE_ERRORS = (
+    struct.error,
+    ValueError,
+    McapError,
+    IndexError,
+    KeyError,
+    OverflowError,
+    TypeError,
+)
 
 
 class _Damage(Exception):
@@ -216,6 +224,11 @@ class LogStream:
         self.close()
 
     @property
+    def file_position(self) -> int:
+        """Bytes of the file read so far [B]."""
+        return self._file.tell()
+
+    @property
     def complete(self) -> bool:
         """The footer and the summary record were read and nothing was damaged."""
         return self._footer and self.damage is None and self.counts is not None
@@ -344,15 +357,14 @@ class LogStream:
         parsed = json.loads(schema.data)
         if name == "keyframe":
             props = parsed["properties"]
-            self.keyframe_components = tuple(
-                k for k in props if k not in ("t", "step", "engine")
-            )
+            self.keyframe_components = tuple(k for k in props if k not in ("t", "step", "engine"))
             self._channels[ch.id] = (name, "keyframe")
             return
         try:
             self.topics[name] = topic_from_schema(parsed)
-        except InvalidInput as exc:
-            raise ValueError(f"channel /{name}: {exc}") from None
+        except InvalidInput:
+            self._channels[ch.id] = (name, "foreign")  # not one of ours: skipped
+            return
         self._channels[ch.id] = (name, "topic")
 
     def _message(self, body: bytes, length: int) -> None:
@@ -382,8 +394,11 @@ class LogStream:
             try:
                 rec = self._next()
             except _Damage as d:
-                if d.offset == 0:
-                    raise self._fail(d.reason) from None
+                if d.offset == 0 or not self.meta:
+                    where = (
+                        "" if d.offset == 0 else f" at byte {d.offset}, before the session metadata"
+                    )
+                    raise self._fail(f"{d.reason}{where}") from None
                 self._record_damage(d)
                 break
             if rec is None:
@@ -420,9 +435,8 @@ class LogStream:
         self.truncated = not self._footer
         upto = "nothing" if self.last_t is None else f"up to t={self.last_t:.3f} s"
         where = "torn at" if d.torn else "damaged at"
-        self.damage = (
-            f"{self.path}: {where} byte {d.offset} ({d.reason}); read {upto}"
-            + (" (the last complete chunk)" if self.last_t is not None else "")
+        self.damage = f"{self.path}: {where} byte {d.offset} ({d.reason}); read {upto}" + (
+            " (the last complete chunk)" if self.last_t is not None else ""
         )
 
     # -- messages -------------------------------------------------------------------------------

@@ -57,7 +57,9 @@ class Field:
             or not isinstance(self.decimals, int)
             or not -10 <= self.decimals <= 17
         ):
-            raise InvalidInput(f"Field.decimals must be None or an int in -10..17, got {self.decimals!r}")
+            raise InvalidInput(
+                f"Field.decimals must be None or an int in -10..17, got {self.decimals!r}"
+            )
         w = self.width
         if isinstance(w, bool) or not isinstance(w, (int, np.integer)) or not 1 <= w <= MAX_WIDTH:
             raise InvalidInput(f"Field.width must be an int in 1..{MAX_WIDTH}, got {w!r}")

@@ -57,8 +57,8 @@ from mcap.writer import CompressionType, IndexType, Writer
 
 from hapto_sim.exceptions import InvalidInput
 from hapto_sim.logs.topics import (
+    JSON_SCHEMA_DIALECT,
     RESERVED_TOPICS,
-    Field,
     Topic,
     TopicEncoder,
     check_topic_name,
@@ -129,27 +129,33 @@ def _software_meta(start_ns: int) -> dict[str, Any]:
     }
 
 
-def keyframe_topic(sizes: Mapping[str, int]) -> Topic:
-    """The ``/keyframe`` topic for state components of these sizes: one array field per
-    integration-state component (the ``engine`` object beside them is free-form JSON)."""
-    return Topic(
-        {
-            name: Field(n, description=f"MuJoCo mjSTATE_{name.upper()}", allow_nonfinite=True)
-            for name, n in sizes.items()
-        },
-        description="full MuJoCo integration state (mjSTATE_INTEGRATION) and the engine's state",
-    )
-
-
 def _keyframe_schema(sizes: Mapping[str, int]) -> dict[str, Any]:
-    schema = json_schema("keyframe", keyframe_topic(sizes))
-    schema["properties"]["engine"] = {
+    """The ``/keyframe`` schema: one array per integration-state component (NaN as null), the
+    step index and the engine's free-form state."""
+    props: dict[str, Any] = {
+        "t": {"type": "number", "description": "simulated time of the state [s]"},
+        "step": {"type": "integer", "description": "control step the state follows"},
+    }
+    for name, n in sizes.items():
+        props[name] = {
+            "type": "array",
+            "items": {"type": ["number", "null"]},
+            "minItems": n,
+            "maxItems": n,
+            "description": f"MuJoCo mjSTATE_{name.upper()}",
+        }
+    props["engine"] = {
         "type": ["object", "null"],
         "description": "state of the session engine beyond MuJoCo (controllers, phase, ...)",
     }
-    schema["properties"]["step"] = {"type": "integer", "description": "control step index"}
-    schema["required"] += ["step", "engine"]
-    return schema
+    return {
+        "$schema": JSON_SCHEMA_DIALECT,
+        "title": "hapto_sim.keyframe",
+        "description": "full MuJoCo integration state (mjSTATE_INTEGRATION) and the engine's",
+        "type": "object",
+        "properties": props,
+        "required": list(props),
+    }
 
 
 Attachment = bytes | str | tuple[str, bytes | str]
@@ -336,7 +342,9 @@ class SessionLogWriter:
         """
         enc = self._encoders.get(topic)
         if enc is None:
-            raise InvalidInput(f"{self.path}: unknown topic {topic!r} (declared: {list(self.topics)})")
+            raise InvalidInput(
+                f"{self.path}: unknown topic {topic!r} (declared: {list(self.topics)})"
+            )
         if values is not None:
             if fields:
                 raise InvalidInput("pass field values either as a dict or as keywords, not both")

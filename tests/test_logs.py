@@ -1,0 +1,395 @@
+"""hapto_sim.logs: MCAP session logs round trip, open in the mcap library, survive SIGKILL,
+truncation and byte flips, bound what they allocate, and restore the MuJoCo state exactly."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import struct
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from mcap.reader import make_reader
+
+from hapto_sim.exceptions import InvalidInput
+from hapto_sim.hydraulics import compile_model
+from hapto_sim.logs import Field, LogStream, SessionLogWriter, Topic, read_log
+from hapto_sim.logs import keyframe as kf
+from hapto_sim.logs.reader import MAGIC
+from hapto_sim.paths import MODELS_DIR
+
+TOPICS = {
+    "inputs": Topic(
+        {
+            "hand": Field(3, unit="m", description="hand target"),
+            "button": Field(kind="boolean"),
+            "phase": Field(kind="integer"),
+        },
+        description="every step",
+    ),
+    "slave": Topic(
+        {
+            "q": Field(6, unit="rad", decimals=6),
+            "pressure": Field(unit="Pa", decimals=0),
+            "obj": Field(2, allow_nonfinite=True),
+        }
+    ),
+}
+META = {"task": "c_pull_upper_pin", "seed": 7, "gains": [1.5, 2.0], "nested": {"a": None}}
+
+
+def _write(path: Path, n: int = 3000, *, close: bool = True, **kw: object) -> SessionLogWriter:
+    rng = np.random.default_rng(0)
+    w = SessionLogWriter(path, TOPICS, META, attachments={"task.toml": "a = 1\n"}, **kw)
+    for k in range(n):
+        t = k * 1e-3
+        w.append(t, "inputs", hand=rng.standard_normal(3), button=k % 7 == 0, phase=k // 1000)
+        if k % 10 == 0:
+            obj = [np.nan, 1.0] if k == 20 else [0.5, 1.0]
+            w.append(t, "slave", q=rng.standard_normal(6), pressure=1e7 + k, obj=obj)
+        if k % 1000 == 999:
+            w.keyframe(t, {"qpos": np.arange(3.0) + k, "act": [0.1 * k]}, step=k, engine={"k": k})
+        if k == 1500:
+            w.event(t, "phase", {"phase": "task"})
+    if close:
+        w.close({"completed": True, "score": 87.5})
+    return w
+
+
+def _inputs(n: int) -> np.ndarray:
+    rng = np.random.default_rng(0)
+    rows = []
+    for k in range(n):
+        rows.append(rng.standard_normal(3))
+        if k % 10 == 0:
+            rng.standard_normal(6)
+    return np.array(rows)
+
+
+def test_round_trip(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    _write(path)
+    log = read_log(path)
+    assert log.complete and not log.truncated and log.damage is None
+    assert {k: log.meta[k] for k in META} == META
+    assert log.meta["format_version"] == "2.0" and log.meta["mujoco_version"] == mujoco.__version__
+    assert log.attachments == {"task.toml": b"a = 1\n"}
+    assert log.summary == {"completed": True, "score": 87.5}
+    inputs = log["inputs"]
+    assert len(inputs) == 3000
+    np.testing.assert_array_equal(inputs["hand"], _inputs(3000))  # exact float64
+    np.testing.assert_array_equal(inputs.t, np.round(np.arange(3000) * 1e-3, 9))  # 1 ns
+    assert inputs["button"][:, 0].tolist() == [float(k % 7 == 0) for k in range(3000)]
+    slave = log["slave"]
+    assert len(slave) == 300 and slave["q"].shape == (300, 6)
+    assert np.all(np.abs(slave["q"] - np.round(slave["q"], 6)) == 0)  # stored rounded
+    assert np.isnan(slave["obj"][2, 0]) and slave["obj"][3, 0] == 0.5
+    assert [e.kind for e in log.events] == ["phase"] and log.events[0].t == 1.5
+    assert [k.step for k in log.keyframes] == [999, 1999, 2999]
+    np.testing.assert_array_equal(log.keyframes[1].mujoco["qpos"], [1999.0, 2000.0, 2001.0])
+    assert log.keyframes[2].engine == {"k": 2999}
+
+
+def test_mcap_library_reads_channels_schemas_and_messages(tmp_path: Path) -> None:
+    """The mcap package's own seeking reader lists the channels with their JSON Schemas, and
+    every message validates against its channel's schema."""
+    import jsonschema
+
+    path = tmp_path / "run.mcap"
+    _write(path)
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None
+        channels = {c.topic: c for c in summary.channels.values()}
+        assert set(channels) == {"/inputs", "/slave", "/events", "/keyframe"}
+        schemas = {}
+        for topic, ch in channels.items():
+            schema = summary.schemas[ch.schema_id]
+            assert ch.message_encoding == "json" and schema.encoding == "jsonschema"
+            schemas[topic] = json.loads(schema.data)
+            jsonschema.Draft202012Validator.check_schema(schemas[topic])
+        assert schemas["/inputs"]["properties"]["hand"]["maxItems"] == 3
+        assert schemas["/slave"]["properties"]["q"]["unit"] == "rad"
+        counts: dict[str, int] = {}
+        for _schema, channel, message in reader.iter_messages():
+            body = json.loads(message.data)
+            jsonschema.validate(body, schemas[channel.topic])
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+        assert counts == {"/inputs": 3000, "/slave": 300, "/events": 1, "/keyframe": 3}
+        assert [m.name for m in reader.iter_metadata()] == [
+            "hapto_sim.session",
+            "hapto_sim.summary",
+        ]
+        assert [a.name for a in reader.iter_attachments()] == ["task.toml"]
+
+
+def test_sigkill_keeps_every_complete_chunk(tmp_path: Path) -> None:
+    """A writer killed mid-run leaves a log that reads up to its last complete chunk."""
+    path = tmp_path / "killed.mcap"
+    script = textwrap.dedent(
+        f"""
+        import sys, time
+        from hapto_sim.logs import Field, SessionLogWriter, Topic
+        w = SessionLogWriter({str(path)!r}, {{"inputs": Topic({{"x": Field(3)}})}},
+                             {{"task": "k"}}, flush_interval=0.05)
+        k = 0
+        while True:
+            w.append(k * 1e-3, "inputs", x=[k, 2.0 * k, 3.0 * k])
+            if k == 200:
+                print("ready", flush=True)
+            k += 1
+            time.sleep(0.0002)
+        """
+    )
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, env=env)
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == b"ready"
+        time.sleep(0.5)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    log = read_log(path)
+    assert log.truncated and not log.complete
+    assert log.damage is not None and "killed.mcap" in log.damage and "up to t=" in log.damage
+    x = log["inputs"]["x"]
+    assert len(x) > 200
+    np.testing.assert_array_equal(x[:, 1], 2.0 * np.arange(len(x)))
+
+
+def test_chunks_flush_on_the_wall_clock(tmp_path: Path) -> None:
+    """A slow session's messages reach the file within flush_interval of wall-clock time,
+    though its chunk is far from full: a concurrent reader sees them."""
+    path = tmp_path / "slow.mcap"
+    w = SessionLogWriter(path, TOPICS, flush_interval=0.1)
+    w.append(0.0, "inputs", hand=[1.0, 2.0, 3.0], button=False, phase=0)
+    assert "inputs" not in read_log(path).topics  # still in the open chunk
+    time.sleep(0.15)
+    w.append(0.001, "inputs", hand=[1.0, 2.0, 3.0], button=False, phase=0)
+    log = read_log(path)
+    assert len(log["inputs"]) == 2 and log.truncated
+    w.close()
+
+
+def test_chunks_flush_on_simulated_time(tmp_path: Path) -> None:
+    path = tmp_path / "sim.mcap"
+    w = SessionLogWriter(path, TOPICS, flush_interval=0.5)
+    for k in range(1100):
+        w.append(k * 1e-3, "inputs", hand=[0.0, 0.0, 0.0], button=False, phase=0)
+    assert w.n_chunks == 2  # at t = 0.5 and about 1.0, long before a wall-clock second
+    w.close()
+
+
+_ORIGINAL: dict[str, object] = {}
+
+
+def _original(tmp_path_factory: pytest.TempPathFactory) -> tuple[bytes, np.ndarray]:
+    if not _ORIGINAL:
+        path = tmp_path_factory.mktemp("orig") / "orig.mcap"
+        _write(path, 3000, chunk_size=4096)
+        _ORIGINAL["bytes"] = path.read_bytes()
+        _ORIGINAL["hand"] = read_log(path)["inputs"]["hand"]
+    return _ORIGINAL["bytes"], _ORIGINAL["hand"]  # type: ignore[return-value]
+
+
+@settings(
+    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    cut=st.floats(0.0, 1.0),
+    flips=st.lists(st.tuples(st.floats(0, 1), st.integers(1, 255)), max_size=3),
+)
+def test_truncation_and_byte_flips_give_a_clear_error_or_a_prefix(
+    tmp_path_factory: pytest.TempPathFactory, cut: float, flips: list[tuple[float, int]]
+) -> None:
+    """Any truncation plus up to three flipped bytes: either InvalidInput naming the file, or a
+    log whose messages are exactly a prefix of the original's (damage reported when short)."""
+    data, hand = _original(tmp_path_factory)
+    buf = bytearray(data[: int(cut * len(data))])
+    for where, xor in flips:
+        if buf:
+            buf[min(int(where * len(buf)), len(buf) - 1)] ^= xor
+    path = tmp_path_factory.mktemp("bad") / "bad.mcap"
+    path.write_bytes(bytes(buf))
+    try:
+        log = read_log(path)
+    except InvalidInput as exc:
+        assert "bad.mcap" in str(exc)
+        return
+    got = log["inputs"]["hand"] if "inputs" in log.topics else np.zeros((0, 3))
+    np.testing.assert_array_equal(got, hand[: len(got)])
+    if len(got) < len(hand):
+        assert log.damage is not None or log.truncated
+        assert not log.complete
+
+
+def test_record_lengths_are_bounded_before_allocation(tmp_path: Path) -> None:
+    """A record claiming 2^60 bytes, and one claiming more than the file holds, are refused
+    without allocating; so is a chunk claiming a 1 TB inflated size."""
+    good = tmp_path / "good.mcap"
+    _write(good, 200)
+    data = good.read_bytes()
+    # First record after the magic is the header; put a giant length on the second record.
+    hlen = struct.unpack_from("<Q", data, len(MAGIC) + 1)[0]
+    second = len(MAGIC) + 9 + hlen
+    for length in (1 << 60, len(data)):
+        bad = bytearray(data)
+        struct.pack_into("<Q", bad, second + 1, length)
+        p = tmp_path / "huge.mcap"
+        p.write_bytes(bytes(bad))
+        with pytest.raises(InvalidInput, match=r"huge\.mcap: .*(declares|implausible)"):
+            read_log(p)
+    # A chunk's uncompressed size (8 bytes after its start and end times) set to 1 TB.
+    pos, chunk_at = len(MAGIC), None
+    while pos < len(data):
+        op, n = struct.unpack_from("<BQ", data, pos)
+        if op == 0x06:
+            chunk_at = pos
+            break
+        pos += 9 + n
+    assert chunk_at is not None
+    bad = bytearray(data)
+    struct.pack_into("<Q", bad, chunk_at + 9 + 16, 1 << 40)
+    p = tmp_path / "inflate.mcap"
+    p.write_bytes(bytes(bad))
+    log = read_log(p)
+    assert log.damage is not None and "uncompressed bytes" in log.damage
+
+
+@pytest.mark.parametrize("what", ["dir", "fifo", "devzero", "empty", "text", "missing"])
+def test_not_a_log_is_one_clear_error(tmp_path: Path, what: str) -> None:
+    path = tmp_path / "x.mcap"
+    if what == "dir":
+        path.mkdir()
+    elif what == "fifo":
+        os.mkfifo(path)
+    elif what == "devzero":
+        path = Path("/dev/zero")
+    elif what == "empty":
+        path.write_bytes(b"")
+    elif what == "text":
+        path.write_text("hello\n" * 100)
+    with pytest.raises(InvalidInput, match=str(path.name)):
+        read_log(path)
+
+
+def test_other_major_version_and_foreign_mcap_are_refused(tmp_path: Path) -> None:
+    from mcap.writer import Writer
+
+    path = tmp_path / "foreign.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema("s", "jsonschema", b"{}")
+        cid = w.register_channel("/x", "json", sid)
+        w.add_message(cid, 0, b"{}", 0)
+        w.finish()
+    with pytest.raises(InvalidInput, match="not a hapto_sim session log"):
+        read_log(path)
+
+
+def test_damaged_metadata_is_caught_by_its_crc(tmp_path: Path) -> None:
+    path = tmp_path / "m.mcap"
+    _write(path, 10)
+    data = bytearray(path.read_bytes())
+    i = data.index(b'"c_pull_upper_pin"')
+    data[i + 1] ^= 0x01  # still valid JSON, different task name
+    path.write_bytes(bytes(data))
+    with pytest.raises(InvalidInput, match=r"m\.mcap: .*CRC"):
+        read_log(path)
+
+
+def test_stream_reads_a_long_log_chunk_by_chunk(tmp_path: Path) -> None:
+    """LogStream yields messages before the whole file is parsed (bounded memory)."""
+    path = tmp_path / "long.mcap"
+    _write(path, 5000, chunk_size=4096)
+    with LogStream(path) as s:
+        assert s.meta["seed"] == 7 and set(s.topics) == {"inputs", "slave"}
+        first = next(s.messages({"inputs"}))
+        assert first.topic == "inputs" and first.t == 0.0
+        assert s.n_messages == 1 and s.file_position < s.size / 4
+
+
+def test_writer_refuses_bad_input(tmp_path: Path) -> None:
+    p = tmp_path / "w.mcap"
+    w = SessionLogWriter(p, TOPICS)
+    with pytest.raises(InvalidInput, match="missing fields"):
+        w.append(0.0, "inputs", hand=[1, 2, 3], button=True)
+    with pytest.raises(InvalidInput, match="unknown fields"):
+        w.append(0.0, "inputs", hand=[1, 2, 3], button=True, phase=0, extra=1)
+    with pytest.raises(InvalidInput, match="'hand' needs 3 number"):
+        w.append(0.0, "inputs", hand=[1, 2], button=True, phase=0)
+    with pytest.raises(InvalidInput, match=r"non-finite values in \['hand'\]"):
+        w.append(0.0, "inputs", hand=[1, np.inf, 3], button=True, phase=0)
+    with pytest.raises(InvalidInput, match="'phase' needs 1 integer"):
+        w.append(0.0, "inputs", hand=[1, 2, 3], button=True, phase=0.5)
+    with pytest.raises(InvalidInput, match="unknown topic"):
+        w.append(0.0, "nope", x=1)
+    w.append(0.0, "inputs", hand=[1, 2, 3], button=True, phase=0)
+    with pytest.raises(InvalidInput, match="increasing"):
+        w.append(0.0, "inputs", hand=[1, 2, 3], button=True, phase=0)
+    with pytest.raises(InvalidInput, match="not strict JSON"):
+        w.event(0.1, "bad", {"x": float("nan")})
+    with pytest.raises(InvalidInput, match="not strict JSON"):
+        w.close({"score": float("nan")})
+    w.close()
+    with pytest.raises(InvalidInput, match="closed"):
+        w.append(1.0, "inputs", hand=[1, 2, 3], button=True, phase=0)
+    assert read_log(p).complete and len(read_log(p)["inputs"]) == 1
+    with pytest.raises(InvalidInput, match="file exists"):
+        SessionLogWriter(p, TOPICS)
+    with pytest.raises(InvalidInput, match="reserved"):
+        SessionLogWriter(tmp_path / "r.mcap", {"events": TOPICS["inputs"]})
+    with pytest.raises(InvalidInput, match="filled in by the writer"):
+        SessionLogWriter(tmp_path / "r.mcap", TOPICS, {"mujoco_version": "1"})
+    with pytest.raises(InvalidInput, match="not strict JSON"):
+        SessionLogWriter(tmp_path / "r.mcap", TOPICS, {"x": float("inf")})
+    assert not (tmp_path / "r.mcap").exists()
+
+
+def test_exception_in_the_run_closes_the_log_with_the_reason(tmp_path: Path) -> None:
+    p = tmp_path / "a.mcap"
+    with pytest.raises(RuntimeError), SessionLogWriter(p, TOPICS) as w:
+        w.append(0.0, "inputs", hand=[1, 2, 3], button=True, phase=0)
+        raise RuntimeError("diverged")
+    log = read_log(p)
+    assert log.complete and log.aborted == "RuntimeError: diverged"
+
+
+def test_keyframe_restores_the_state_bit_for_bit() -> None:
+    """Capture the integration state mid-run, restore it into fresh MjData: stepping both
+    with the same controls stays identical (warm start and act included)."""
+    from hapto_sim.teleop import TeleopLoop
+
+    model = compile_model(MODELS_DIR / "liveline" / "scene_hook.xml")
+    loop = TeleopLoop(model, None)
+    hand = np.zeros(3)
+    with loop:
+        for k in range(300):
+            hand[0] = 0.02 * np.sin(k * 0.01)
+            loop.step(hand)
+        frame = kf.capture(model, loop.data)
+        ctrl_steps = []
+        for _ in range(50):
+            mujoco.mj_step(model, loop.data)
+            ctrl_steps.append(kf.capture(model, loop.data))
+        other = mujoco.MjData(model)
+        kf.restore(model, other, frame)
+        assert set(frame) >= {"time", "qpos", "qvel", "act", "warmstart", "ctrl"}
+        for expected in ctrl_steps:
+            mujoco.mj_step(model, other)
+            got = kf.capture(model, other)
+            for name in expected:
+                np.testing.assert_array_equal(got[name], expected[name])
+    with pytest.raises(InvalidInput, match="'qpos' has 2 values"):
+        kf.restore(model, other, {**frame, "qpos": np.zeros(2)})
