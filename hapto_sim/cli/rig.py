@@ -11,11 +11,18 @@ from typing import TYPE_CHECKING
 # Only light modules at the top: every subcommand's parser is built for any `hapto-sim` call
 # (``--help`` included); the simulation's imports happen in run().
 from hapto_sim.control.bilateral_gains import GAINS_BY_MODE
-from hapto_sim.exceptions import InvalidInput, UnstableGains
+from hapto_sim.exceptions import InvalidInput, InvalidParameter, UnstableGains
 from hapto_sim.rig.inputs import INPUT_KINDS
 
 if TYPE_CHECKING:
     from hapto_sim.rig.experiment import RigResult
+    from hapto_sim.teleop.link import LinkParams
+    from hapto_sim.teleop.passivity import PassivityParams
+
+#: ``--passivity`` choices (hapto_sim.teleop.passivity.PASSIVITY_METHODS, which imports the
+#: arm; tests/test_bilateral_link.py checks they agree) and the default wave impedance.
+PASSIVITY_CHOICES: tuple[str, ...] = ("none", "tdpa", "wave")
+DEFAULT_WAVE_IMPEDANCE = 5.0
 
 DESCRIPTION = """\
 Simulate the thesis' 1-DOF bilateral test rig (Fig. 3.5): a servovalve-controlled cylinder
@@ -40,6 +47,12 @@ examples:
   hapto-sim rig --controller combined --ks 0 --json
   hapto-sim rig --controller combined --contact-at 0.02 --ks 180e3 --ps 6.9e6 --plot c.png
   hapto-sim rig --controller free --gain K_p3=80 --allow-unstable
+  hapto-sim rig --controller combined --delay 0.25 --loss 0.05 --burst 3 --passivity tdpa --json
+
+master and slave over a link (docs/teleoperation-link.md): any of --delay, --jitter, --loss or
+--passivity runs the controller's master and slave halves on either side of a seeded link model
+(one-way delay, jitter, Gilbert-Elliott bursty loss, reordering, sample-and-hold); the JSON then
+has the link statistics, the channel's energy balance and whether the run stayed stable.
 """
 
 
@@ -85,7 +98,48 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--allow-unstable", action="store_true",
         help="run even if the linearised equilibrium is unstable",
     )  # fmt: skip
+    link = p.add_argument_group("link between master and slave")
+    link.add_argument("--delay", type=float, default=None, metavar="S", help="one-way delay [s]")
+    link.add_argument("--jitter", type=float, default=0.0, metavar="S", help="jitter σ [s] (0)")
+    link.add_argument("--loss", type=float, default=0.0, help="mean packet loss fraction (0)")
+    link.add_argument(
+        "--burst", type=float, default=1.0, metavar="N",
+        help="mean loss-burst length [packets], Gilbert-Elliott (1: isolated losses)",
+    )  # fmt: skip
+    link.add_argument(
+        "--passivity", default=None, choices=PASSIVITY_CHOICES,
+        help="passivity method on the channel: tdpa (time-domain passivity, energy reference) "
+        "or wave (wave variables); none observes only (default none)",
+    )  # fmt: skip
+    link.add_argument(
+        "--wave-impedance", type=float, default=DEFAULT_WAVE_IMPEDANCE, metavar="B",
+        help=f"wave impedance b [N s/m] ({DEFAULT_WAVE_IMPEDANCE:g})",
+    )  # fmt: skip
+    link.add_argument("--link-seed", type=int, default=0, help="seed of the link model (0)")
     p.set_defaults(func=run)
+
+
+def link_from_args(args: argparse.Namespace) -> tuple[LinkParams | None, PassivityParams]:
+    """The link and passivity method the ``--delay … --passivity`` options ask for; no link
+    when none of them is given."""
+    from hapto_sim.teleop.link import LinkParams
+    from hapto_sim.teleop.passivity import PassivityParams
+
+    try:
+        passivity = PassivityParams(
+            method=args.passivity or "none", wave_impedance=args.wave_impedance
+        )
+        if args.delay is None and not args.jitter and not args.loss and args.passivity is None:
+            return None, passivity
+        return LinkParams(
+            delay=args.delay or 0.0,
+            jitter=args.jitter,
+            loss=args.loss,
+            burst=args.burst,
+            seed=args.link_seed,
+        ), passivity
+    except InvalidParameter as exc:
+        raise InvalidInput(str(exc)) from None
 
 
 def parse_state(text: str) -> tuple[float, ...]:
@@ -122,6 +176,7 @@ def run(args: argparse.Namespace) -> int:
     from hapto_sim.rig.inputs import OperatorInput
     from hapto_sim.rig.params import RigParams
     from hapto_sim.rig.sim import RIG_FRICTION, RigConfig
+    from hapto_sim.teleop.link import Link
 
     name = args.controller
     ks = _finite("--ks", args.ks) if args.ks is not None else (0.0 if name == "free" else 125e3)
@@ -141,6 +196,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         x0 = (0.0,) * 6
 
+    link_params, passivity = link_from_args(args)
     stability = linear_stability(controller, operator_input.fh, ks)
     if not stability.stable:
         msg = (
@@ -165,6 +221,8 @@ def run(args: argparse.Namespace) -> int:
         x0=x0,
         measurement=MeasurementOptions(args.estimate_fh, args.regress_velocity, args.estimate_ks),
         progress=progress,
+        link=None if link_params is None else Link(link_params),
+        passivity=passivity,
     )
     if show_progress:
         print(file=sys.stderr)
@@ -179,7 +237,7 @@ def run(args: argparse.Namespace) -> int:
         plot_rig(result, args.plot)
     summary = result.summary()
     if args.json:
-        print(json.dumps(summary))
+        print(json.dumps(summary, allow_nan=False))
     else:
         _print_report(result, summary, args)
     return 0
@@ -206,7 +264,31 @@ def _print_report(result: RigResult, s: dict, args: argparse.Namespace) -> None:
         f"linearised equilibrium: {'stable' if ls['stable'] else 'UNSTABLE'} "
         f"(max Re λ = {ls['max_real_eigenvalue']:.4g} 1/s)"
     )
+    if s["link"] is not None:
+        _print_link(s)
     print(f"real-time factor {s['realtime_factor']:.1f}x")
     for flag, what in ((args.out, "arrays"), (args.plot, "plot")):
         if flag:
             print(f"wrote {what} to {flag}")
+
+
+def _print_link(s: dict) -> None:
+    for direction in ("master_to_slave", "slave_to_master"):
+        d = s["link"][direction]
+        print(
+            f"link {direction.replace('_', ' '):16} sent {d['sent']}  received {d['received']}  "
+            f"lost {d['lost']}  out of order {d['out_of_order']}  delay mean "
+            f"{1e3 * d['delay_mean']:.3f} / p95 {1e3 * d['delay_p95']:.3f} / max "
+            f"{1e3 * d['delay_max']:.3f} ms"
+        )
+    p = s["passivity"]
+    print(
+        f"passivity {p['method']}: energy in {p['energy_in']:.4g} J, out {p['energy_out']:.4g} J, "
+        f"largest generated {p['max_energy_generated']:.3g} J, dissipated {p['dissipated']:.4g} J"
+    )
+    drift = s["position_drift"]
+    print(
+        f"{'stable' if s['stable'] else 'NOT STABLE'}"
+        + (f" (left the rig's bounds at t = {s['diverged_at']:.3f} s)" if s["diverged_at"] else "")
+        + ("" if drift is None else f"; position drift {1e3 * drift:.3f} mm")
+    )

@@ -11,6 +11,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -36,6 +37,11 @@ from hapto_sim.hydraulics import installed
 from hapto_sim.rig.inputs import OperatorInput
 from hapto_sim.rig.sim import RigConfig, RigSim
 
+if TYPE_CHECKING:  # imported when a link is used: hapto_sim.teleop pulls in the arm
+    from hapto_sim.teleop.bilateral_link import LinkedBilateral
+    from hapto_sim.teleop.link import Link
+    from hapto_sim.teleop.passivity import PassivityParams
+
 RECORDED: tuple[str, ...] = (
     "t", "xs", "xs_dot", "PL", "xsp", "xm", "xm_dot", "u", "Fm", "Fh", "Fl", "V",
 )  # fmt: skip
@@ -45,6 +51,18 @@ CONTROL_PERIOD = 1e-3
 
 #: Runs report errors after this settling time [s].
 SETTLING_TIME = 1.0
+
+#: A run is :attr:`RigResult.stable` if its position error moved by less than this over the
+#: last second [m] (beyond the input's own trend).
+SETTLED_BAND = 1e-3
+
+#: Bounds a run over a link is stopped at (it is then unstable): |x_s| and |x_m| [m].
+POSITION_BOUND = 0.2
+
+
+def within_bounds(xs: float, xm: float) -> bool:
+    """The piston and the stylus are within :data:`POSITION_BOUND` of their origins."""
+    return abs(xs) <= POSITION_BOUND and abs(xm) <= POSITION_BOUND
 
 
 @dataclass(frozen=True)
@@ -74,6 +92,10 @@ class RigResult:
     stability: LinearStability
     realtime_factor: float
     lyapunov_notes: list[str] = field(default_factory=list)
+    linked: LinkedBilateral | None = None
+    """The master and slave halves across the link, if the run had one."""
+    diverged_at: float | None = None
+    """Time [s] at which a run over a link left the rig's bounds and was stopped."""
 
     @property
     def final_state(self) -> dict[str, float]:
@@ -143,7 +165,41 @@ class RigResult:
                 "max_real_eigenvalue": self.stability.max_real_eigenvalue,
             },
             "realtime_factor": self.realtime_factor,
+            "link": None if self.linked is None else self.linked.link.stats(),
+            "passivity": None if self.linked is None else self.linked.report(),
+            "stable": self.stable,
+            "diverged_at": self.diverged_at,
+            "position_drift": self.position_drift,
         }
+
+    @property
+    def stable(self) -> bool:
+        """The rig's energy and states stayed bounded and settled: the run finished inside the
+        rig's bounds (:func:`within_bounds`) and over its last second the position error
+        K_ps·x_m − x_s moved by less than :data:`SETTLED_BAND` beyond what the operator's
+        input moved the equilibrium's (for a constant input: it is at rest)."""
+        if self.diverged_at is not None:
+            return False
+        t = self.arrays["t"]
+        last = t >= t[-1] - 1.0
+        e = self.position_error[last]
+        if self.operator_input.constant:
+            band = float(np.ptp(e)) if e.size else 0.0
+        else:  # compare with the error's own motion in the run without oscillation: its trend
+            band = float(np.ptp(e - np.polyval(np.polyfit(t[last], e, 2), t[last])))
+        return band < SETTLED_BAND
+
+    @property
+    def position_drift(self) -> float | None:
+        """|K_ps·x_m − x_s| over the last second, less the equilibrium's own offset (Remark 1)
+        [m], for a constant input (else None): the master–slave position drift a link and its
+        passivity controller leave."""
+        if not self.operator_input.constant or self.diverged_at is not None:
+            return None
+        last = self.arrays["t"] >= self.arrays["t"][-1] - 1.0
+        eq = self.equilibrium
+        offset = self.position_scale * eq["xm"] - eq["xs"]
+        return float(abs(np.mean(self.position_error[last]) - offset))
 
 
 def _gain_dict(gains: object) -> dict[str, float]:
@@ -191,6 +247,8 @@ def run_rig(
     x0: tuple[float, ...] | None = None,
     measurement: MeasurementOptions = MeasurementOptions(),
     progress: Callable[[float], None] | None = None,
+    link: Link | None = None,
+    passivity: PassivityParams | None = None,
 ) -> RigResult:
     """Run the closed loop for ``duration`` [s] from the plant state ``x0`` (3.12).
 
@@ -202,9 +260,14 @@ def run_rig(
         x0: Initial plant state (3.12); default all zero.
         measurement: Which signals are measured as in the experiments.
         progress: Called with the fraction done, about every simulated second.
+        link: Master and slave across this link (:mod:`hapto_sim.teleop.bilateral_link`);
+            ``None``: one controller on the common state, as the thesis.
+        passivity: The link's passivity method (only with ``link``; default ``none``).
 
     Raises:
-        SimulationDiverged: the plant produced a non-finite state.
+        SimulationDiverged: the plant produced a non-finite state (without a link; over a link
+            the run stops there, or where it leaves :func:`within_bounds`, and reports
+            ``diverged_at``).
     """
     if not (math.isfinite(duration) and 0.0 < duration <= 3600.0):
         raise InvalidParameter(f"duration must be in (0, 3600] s, got {duration}")
@@ -225,6 +288,16 @@ def run_rig(
         )
         law = controller.control
         exact_acceleration = controller.name == "force" and diff is None
+        x_start = x0 if x0 is not None else (0.0,) * 6
+        linked = None
+        if link is not None:
+            from hapto_sim.teleop.bilateral_link import LinkedBilateral
+            from hapto_sim.teleop.passivity import PassivityParams
+
+            method = passivity if passivity is not None else PassivityParams()
+            linked = LinkedBilateral(controller, link, method, dt, xm0=float(x_start[4]))
+        accel = sim.slave_acceleration_with if exact_acceleration else None
+        diverged_at = None
         rows: list[tuple[float, ...]] = []
         append = rows.append
         every = max(1, int(round(1.0 / dt)))
@@ -245,15 +318,21 @@ def run_rig(
                 meas = RigMeasurement(
                     t, xs, xs_dot_m, xs_ddot, pl, xsp, xm, xm_dot, f_h_m, f_l, k_s
                 )
-                u, f_m = law(meas)
-                if exact_acceleration:
-                    # The law's u does not use ẍ_s; F_m does, and must see this step's ẍ_s.
-                    # (Built anew: dataclasses.replace costs ~10 µs, a sixth of the step.)
-                    xs_ddot = sim.slave_acceleration_with(u)
-                    meas = RigMeasurement(
-                        t, xs, xs_dot_m, xs_ddot, pl, xsp, xm, xm_dot, f_h_m, f_l, k_s
-                    )
+                if linked is not None:
+                    if not (within_bounds(xs, xm) and math.isfinite(pl)):
+                        diverged_at = t
+                        break
+                    u, f_m = linked.step(meas, accel)
+                else:
                     u, f_m = law(meas)
+                    if exact_acceleration:
+                        # The law's u does not use ẍ_s; F_m does, and must see this step's ẍ_s.
+                        # (Built anew: dataclasses.replace costs ~10 µs, a sixth of the step.)
+                        xs_ddot = sim.slave_acceleration_with(u)
+                        meas = RigMeasurement(
+                            t, xs, xs_dot_m, xs_ddot, pl, xsp, xm, xm_dot, f_h_m, f_l, k_s
+                        )
+                        u, f_m = law(meas)
                 append((t, xs, xs_dot, pl, xsp, xm, xm_dot, u, f_m, f_h, f_l))
                 if not (math.isfinite(xs) and math.isfinite(pl) and math.isfinite(u + f_m)):
                     raise SimulationDiverged(
@@ -261,8 +340,14 @@ def run_rig(
                         f"(xs={xs}, PL={pl}, u={u}, Fm={f_m})"
                     )
                 if k < n - 1:
-                    for _ in range(steps_per_control):
-                        sim.step(u, f_m, f_h)
+                    try:
+                        for _ in range(steps_per_control):
+                            sim.step(u, f_m, f_h)
+                    except SimulationDiverged:
+                        if linked is None:
+                            raise
+                        diverged_at = t
+                        break
                 if progress is not None and k % every == 0:
                     progress(k / (n - 1))
         wall = time.perf_counter() - wall0
@@ -271,7 +356,7 @@ def run_rig(
     data = np.array(rows)
     arrays = {name: data[:, i].copy() for i, name in enumerate(RECORDED[:-1])}
     arrays["V"], notes = _lyapunov_along(controller, config, arrays, operator_input.constant)
-    f_final = fh_of_t((n - 1) * dt)
+    f_final = fh_of_t(float(arrays["t"][-1]))
     return RigResult(
         controller=controller,
         config=config,
@@ -281,8 +366,10 @@ def run_rig(
         equilibrium=static_equilibrium(controller, f_final, config),
         conditions=conditions(controller, k_nominal),
         stability=linear_stability(controller, f_final, k_nominal),
-        realtime_factor=(n - 1) * dt / wall if wall > 0 else math.inf,
+        realtime_factor=(len(rows) - 1) * dt / wall if wall > 0 else math.inf,
         lyapunov_notes=notes,
+        linked=linked,
+        diverged_at=diverged_at,
     )
 
 

@@ -1,0 +1,189 @@
+"""A Chapter 5 bilateral controller split into its master and slave halves across a :class:`Link`.
+
+The thesis computes both laws on one state, as if master and slave were one PC; on its rig
+they were two PCs on a LAN (Section 3.1). Here each side computes its half from its own fresh
+sensors and what it last received (sample-and-hold), in the position-forward, force-back
+architecture:
+
+- **master → slave** (:class:`MasterPacket`): x_m, ẋ_m, F_h, the master's wave and its
+  cumulative input energy. The slave drives its valve with the law's ``u`` ((5.1), (5.42),
+  (5.100)) evaluated on its own x_s, P_L, x_sp, k_s and the received command: the position
+  x_c [m] (x_m as received, or as passed by the passivity method) and F_h.
+- **slave → master** (:class:`SlavePacket`): x_s, P_L, F_l, the feedback force F_s [N] — the
+  slave-side part of F_m ((5.2), (5.43), (5.101)) evaluated with x_m := x_c — its wave and its
+  cumulative input energy. The master applies ``F_m = F_c + F_local``, where F_c is the channel's
+  force (F_s as received, or as passed by the passivity method) and F_local the law's terms in
+  the master's own ẋ_m and F_h (in the force mode ``−(K_ps m_m/τ − k_d)·ẋ_m − F_h``; none in the
+  displacement modes).
+
+Both laws are affine in the fields this split separates, so with an identity link and
+``--passivity none`` the halves add up to the thesis' laws on the common state, step for step
+(tests/test_bilateral_link.py). The channel two-port between (F_c, v_m) and (F_s, v_c) is
+watched by :class:`~hapto_sim.teleop.passivity.TimeDomainPassivity`'s observers in every mode,
+and guarded by its controllers (``tdpa``) or replaced by wave variables (``wave``).
+
+Order within one control period k (all sides sample at t_k): the master sends its packet; the
+slave receives what has arrived by t_k, computes u and F_s and sends; the master receives what
+has arrived by t_k and computes F_m. A zero delay therefore means the same period, a delay of
+one period means the next. The master's wave and energy computed in period k travel in the
+packet of period k + 1.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import numpy as np
+
+from hapto_sim.control import BilateralController, RigMeasurement
+from hapto_sim.teleop.link import Link
+from hapto_sim.teleop.passivity import PassivityParams, TimeDomainPassivity, WaveTransform
+
+Meas = RigMeasurement
+
+
+class MasterPacket(NamedTuple):
+    """Master → slave, once per control period (SI units)."""
+
+    t: float
+    """Master time stamp [s]."""
+    xm: float
+    """Haptic position x_m [m]."""
+    xm_dot: float
+    """Haptic velocity ẋ_m [m/s]."""
+    fh: float
+    """Operator force F_h [N] (true or estimated, as the master has it)."""
+    wave: float
+    """Master wave u [√W] (``wave`` only; else 0)."""
+    energy_in: float
+    """Cumulative energy into the channel at the master port [J]."""
+
+
+class SlavePacket(NamedTuple):
+    """Slave → master, once per control period (SI units)."""
+
+    t: float
+    """Slave time stamp [s]."""
+    xs: float
+    """Piston position x_s [m]."""
+    pl: float
+    """Load pressure P_L [Pa]."""
+    fl: float
+    """Interaction force F_l from the rod-end sensor [N]."""
+    feedback: float
+    """Feedback force F_s [N]: the slave-side part of F_m."""
+    wave: float
+    """Slave wave w [√W] (``wave`` only; else 0)."""
+    energy_in: float
+    """Cumulative energy into the channel at the slave port [J]."""
+
+
+class LinkedBilateral:
+    """Master and slave halves of ``controller`` across ``link`` (see the module docstring).
+
+    Args:
+        controller: One of the three Chapter 5 controllers.
+        link: The link (its channels' statistics fill the ``link`` JSON).
+        passivity: Passivity method.
+        dt: Control period [s].
+        xm0: The master position both sides start from [m] (the slave's command until the
+            first packet arrives).
+    """
+
+    def __init__(
+        self,
+        controller: BilateralController,
+        link: Link,
+        passivity: PassivityParams,
+        dt: float,
+        xm0: float = 0.0,
+    ) -> None:
+        self.controller = controller
+        self.link = link
+        self.passivity = passivity
+        self.dt = dt
+        self.energy = TimeDomainPassivity(dt, enabled=passivity.method == "tdpa")
+        self.wave = WaveTransform(passivity.wave_impedance) if passivity.method == "wave" else None
+        self._method = passivity.method
+        self._law = controller.law
+        self._xm_prev = xm0
+        self._xc = xm0
+        self._wave_u = 0.0
+        self._commands: list[float] = []
+
+    @property
+    def commands(self) -> np.ndarray:
+        """x_c [m] the slave used, one per period."""
+        return np.array(self._commands)
+
+    def step(
+        self,
+        m: RigMeasurement,
+        acceleration_with: Callable[[float], float] | None = None,
+    ) -> tuple[float, float]:
+        """One control period: ``(u [V] at the slave, F_m [N] at the master)``.
+
+        Args:
+            m: Both sides' fresh sensors at t_k (each side only reads its own fields).
+            acceleration_with: ẍ_s [m/s²] at the current state for a valve voltage (the force
+                mode's exact acceleration, see :func:`hapto_sim.rig.experiment.run_rig`).
+        """
+        t, dt, law, pc = m.t, self.dt, self._law, self.energy
+        fwd, bwd = self.link.forward, self.link.backward
+        # --- master sends
+        fwd.send(t, MasterPacket(t, m.xm, m.xm_dot, m.Fh, self._wave_u, pc.master.energy_in))
+        # --- slave
+        got = fwd.receive(t)
+        if got is not None:
+            target, fh_remote, wave_u = got.xm, got.fh, got.wave
+            pc.receive_at_slave(got.energy_in)
+        else:
+            target, fh_remote, wave_u = self._xc, 0.0, 0.0
+        xs, xs_dot, xs_ddot, pl, xsp, fl, k_s = m.xs, m.xs_dot, m.xs_ddot, m.PL, m.xsp, m.Fl, m.k_s
+        xc_prev, wave_w = self._xc, 0.0
+        if self._method == "none":
+            xc = target
+            u = law(Meas(t, xs, xs_dot, xs_ddot, pl, xsp, xc, 0.0, fh_remote, fl, k_s))[0]
+            if acceleration_with is not None:
+                xs_ddot = acceleration_with(u)
+            f_s = law(Meas(t, xs, xs_dot, xs_ddot, pl, xsp, xc, 0.0, 0.0, fl, k_s))[1]
+            pc.slave_velocity(f_s, (xc - xc_prev) / dt)
+        else:
+            if acceleration_with is not None:  # force mode: u does not depend on x_c
+                u = law(Meas(t, xs, xs_dot, xs_ddot, pl, xsp, xc_prev, 0.0, fh_remote, fl, k_s))[0]
+                xs_ddot = acceleration_with(u)
+            f_s = law(Meas(t, xs, xs_dot, xs_ddot, pl, xsp, xc_prev, 0.0, 0.0, fl, k_s))[1]
+            if self.wave is None:
+                # straight to the master's position, as far as the energy reference allows
+                v_c = pc.slave_velocity(f_s, (target - xc_prev) / dt)
+            else:
+                v_c, wave_w = self.wave.slave(wave_u, f_s)
+                pc.slave_velocity(f_s, v_c)
+            xc = xc_prev + v_c * dt
+            if acceleration_with is None:
+                u = law(Meas(t, xs, xs_dot, xs_ddot, pl, xsp, xc, 0.0, fh_remote, fl, k_s))[0]
+        self._xc = xc
+        self._commands.append(xc)
+        bwd.send(t, SlavePacket(t, m.xs, m.PL, m.Fl, f_s, wave_w, pc.slave.energy_in))
+        # --- master
+        back = bwd.receive(t)
+        if back is not None:
+            f_remote, wave_w_remote = back.feedback, back.wave
+            pc.receive_at_master(back.energy_in)
+        else:
+            f_remote, wave_w_remote = 0.0, 0.0
+        v_m = (m.xm - self._xm_prev) / dt
+        self._xm_prev = m.xm
+        if self.wave is None:
+            f_c = pc.master_force(f_remote, v_m)
+        else:
+            f_c, self._wave_u = self.wave.master(wave_w_remote, v_m)
+            pc.master_force(f_c, v_m)
+        f_m = f_c + law(Meas(t, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, m.xm_dot, m.Fh, 0.0, k_s))[1]
+        pc.end_sample()
+        return u, f_m
+
+    def report(self) -> dict[str, object]:
+        """The ``passivity`` JSON object."""
+        return self.energy.report(self._method)
