@@ -102,11 +102,25 @@ def test_tdpa_keeps_combined_mode_stable_at_500_ms_round_trip_with_bursty_loss(
     assert plain["position_drift"] is None
 
 
-def test_wave_variables_keep_the_channel_passive_under_delay() -> None:
-    r = _run("combined", 10.0, Link(LinkParams(delay=0.25)), "wave", wave_impedance=5.0)
+@pytest.mark.parametrize("delay", [0.0, 0.005, 0.25])
+def test_wave_variables_keep_the_channel_passive_under_delay(delay: float) -> None:
+    r = _run("combined", 10.0, Link(LinkParams(delay=delay)), "wave", wave_impedance=5.0)
     assert r.stable
     assert r.linked.report()["max_energy_generated"] <= 1e-9
     assert r.position_drift < 5e-3
+
+
+def test_unfiltered_sampled_wave_channel_rings_at_short_delay() -> None:
+    """Without the wave filter the sampled channel's reflections (a pole at z = −1) grow."""
+    r = _run("combined", 5.0, Link(LinkParams(delay=0.0)), "wave", wave_cutoff=None)
+    assert not r.stable and r.diverged_at is not None
+
+
+def test_wave_variables_stay_passive_with_loss() -> None:
+    """A lost wave is replaced by the null wave, not held: the channel still creates nothing."""
+    link = Link(LinkParams(delay=0.05, loss=0.05, burst=3.0))
+    r = _run("combined", 5.0, link, "wave")
+    assert r.stable and r.linked.report()["max_energy_generated"] <= 1e-9
 
 
 def test_seeded_linked_runs_are_identical() -> None:

@@ -104,7 +104,11 @@ class LinkedBilateral:
         self.passivity = passivity
         self.dt = dt
         self.energy = TimeDomainPassivity(dt, enabled=passivity.method == "tdpa")
-        self.wave = WaveTransform(passivity.wave_impedance) if passivity.method == "wave" else None
+        self.wave = (
+            WaveTransform(passivity.wave_impedance, dt, passivity.wave_cutoff)
+            if passivity.method == "wave"
+            else None
+        )
         self._method = passivity.method
         self._law = controller.law
         self._xm_prev = xm0
@@ -136,7 +140,9 @@ class LinkedBilateral:
         # --- slave
         got = fwd.receive(t)
         if got is not None:
-            target, fh_remote, wave_u = got.xm, got.fh, got.wave
+            # a wave is used once: a period without a new one gets 0 (the null wave keeps the
+            # channel passive; holding it would replay its energy)
+            target, fh_remote, wave_u = got.xm, got.fh, got.wave if fwd.fresh else 0.0
             pc.receive_at_slave(got.energy_in)
         else:
             target, fh_remote, wave_u = self._xc, 0.0, 0.0
@@ -169,7 +175,7 @@ class LinkedBilateral:
         # --- master
         back = bwd.receive(t)
         if back is not None:
-            f_remote, wave_w_remote = back.feedback, back.wave
+            f_remote, wave_w_remote = back.feedback, back.wave if bwd.fresh else 0.0
             pc.receive_at_master(back.energy_in)
         else:
             f_remote, wave_w_remote = 0.0, 0.0

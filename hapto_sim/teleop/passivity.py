@@ -46,6 +46,11 @@ class PassivityParams:
     """``none`` (observer only), ``tdpa`` or ``wave``."""
     wave_impedance: float = 5.0
     """Wave impedance b [N·s/m] of ``wave``."""
+    wave_cutoff: float | None = 5.0
+    """Cut-off [Hz] of the first-order low-pass filters on the received waves (``None``: no
+    filter). A sampled wave channel with a one-period loop delay reflects waves at the Nyquist
+    frequency (a pole at z = −1); the filter, whose gain is at most 1, damps the reflections
+    without making the channel active (Niemeyer & Slotine)."""
 
     def __post_init__(self) -> None:
         if self.method not in PASSIVITY_METHODS:
@@ -185,17 +190,23 @@ class WaveTransform:
     creating it.
     """
 
-    def __init__(self, impedance: float) -> None:
+    def __init__(self, impedance: float, dt: float = 1e-3, cutoff: float | None = None) -> None:
         if not (math.isfinite(impedance) and impedance > 0.0):
             raise InvalidParameter(f"wave impedance must be > 0 N·s/m, got {impedance}")
         self.b = impedance
         self._r = math.sqrt(2.0 * impedance)
+        self._a = 1.0 if cutoff is None else 1.0 - math.exp(-2.0 * math.pi * cutoff * dt)
+        self._w = 0.0
+        self._u = 0.0
 
     def master(self, w: float, v_m: float) -> tuple[float, float]:
         """``(F_c [N], u)``: force on the master and the wave to send."""
+        self._w += self._a * (w - self._w)
+        w = self._w
         return self._r * w - self.b * v_m, self._r * v_m - w
 
     def slave(self, u: float, f_s: float) -> tuple[float, float]:
         """``(v_c [m/s], w)``: command velocity and the wave to send back."""
-        v_c = (self._r * u + f_s) / self.b
+        self._u += self._a * (u - self._u)
+        v_c = (self._r * self._u + f_s) / self.b
         return v_c, (self.b * v_c + f_s) / self._r
