@@ -393,3 +393,45 @@ def test_keyframe_restores_the_state_bit_for_bit() -> None:
                 np.testing.assert_array_equal(got[name], expected[name])
     with pytest.raises(InvalidInput, match="'qpos' has 2 values"):
         kf.restore(model, other, {**frame, "qpos": np.zeros(2)})
+
+
+def test_engine_state_and_keyframe_resume_a_teleop_loop_bit_for_bit() -> None:
+    """Snapshot a TeleopLoop mid-run (device, clutch, IK, NPI, fixtures, noise generator) with
+    its MuJoCo key frame; a freshly built loop restored from the JSON continues exactly as the
+    original did, through clutch and button use."""
+    from hapto_sim.logs.engine_state import restore as restore_engine
+    from hapto_sim.logs.engine_state import snapshot
+    from hapto_sim.teleop import TeleopConfig, TeleopLoop
+    from hapto_sim.virtual_fixtures import GuidanceFixture, LinePath
+
+    model = compile_model(MODELS_DIR / "liveline" / "scene_hook.xml")
+
+    def make() -> TeleopLoop:
+        cfg = TeleopConfig(seed=3, sensor_noise=1e-5)
+        start = np.array(cfg.start_tip)
+        line = GuidanceFixture(LinePath(start, start + np.array([0.25, -0.15, 0.0])))
+        return TeleopLoop(model, line, config=cfg)
+
+    def drive(loop: TeleopLoop, ks: range) -> list[np.ndarray]:
+        out = []
+        for k in ks:
+            hand = np.array([0.03 * np.sin(k * 2e-3), 0.02 * np.sin(k * 1.3e-3), 0.0])
+            rec = loop.step(hand, button=k % 400 < 20, clutch=1000 < k < 1100)
+            out.append(np.concatenate([rec.tip, rec.force, rec.valve]))
+        return out
+
+    a, b = make(), make()
+    with a:
+        drive(a, range(900))
+        text = json.dumps(snapshot(a, skip=lambda p: p.endswith(".records")), allow_nan=False)
+        frame = kf.capture(model, a.data)
+        expected = drive(a, range(900, 1800))
+    with b:
+        restore_engine(b, json.loads(text))
+        kf.restore(model, b.data, frame)
+        got = drive(b, range(900, 1800))
+    np.testing.assert_array_equal(np.array(got), np.array(expected))
+    c = make()
+    with c:  # without the engine state the same key frame does not continue the run
+        kf.restore(model, c.data, frame)
+        assert not np.array_equal(np.array(drive(c, range(900, 1800))), np.array(expected))

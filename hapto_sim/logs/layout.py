@@ -35,15 +35,18 @@ in the metadata (``attachments``), so a replay can say when the files on disk ha
 
 from __future__ import annotations
 
+import math
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import mujoco
+import numpy as np
 
 from hapto_sim.exceptions import InvalidInput
 from hapto_sim.logs.keyframe import capture
+from hapto_sim.logs.reader import KeyFrame, LogStream
 from hapto_sim.logs.topics import Field, Topic
 from hapto_sim.logs.writer import SessionLogWriter, sha256
 
@@ -264,3 +267,89 @@ class SessionRecorder:
             self.keyframe(engine)
         finally:
             self.writer.close(summary, aborted=aborted)
+
+
+class StepInputs(NamedTuple):
+    """The recorded inputs of one control step (a ``/inputs`` message)."""
+
+    t: float
+    """Start of the step [s]."""
+    hand: np.ndarray
+    """Hand target [m, master coordinates]."""
+    button: bool
+    clutch_pressed: bool
+    phase: int
+    """Index of the phase the step ran in."""
+
+
+def replay_items(stream: LogStream) -> Iterator[StepInputs | KeyFrame]:
+    """The inputs of every recorded step and the key frames, in recorded order (a key frame
+    follows the inputs of the step it was taken after). Streams.
+
+    Raises:
+        InvalidInput: the log is not a task session's (no ``/inputs`` of this layout), or a
+            message is malformed.
+    """
+    spec = stream.topics.get("inputs")
+    if spec is None or set(spec.fields) != set(INPUTS.fields):
+        raise InvalidInput(f"{stream.path}: not a task session log (no /inputs channel)")
+    for msg in stream.messages({"inputs", "keyframe"}):
+        d = msg.data
+        if msg.topic == "keyframe":
+            yield KeyFrame.from_message(d, stream.keyframe_components)
+            continue
+        try:
+            hand = np.array(d["hand"], dtype=float)
+            if hand.shape != (3,):
+                raise ValueError("hand is not 3 numbers")
+            yield StepInputs(
+                msg.t, hand, bool(d["button"]), bool(d["clutch_pressed"]), int(d["phase"])
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InvalidInput(f"{stream.path}: malformed /inputs at t={msg.t} ({exc})") from None
+
+
+def state_difference(model: mujoco.MjModel, data: mujoco.MjData, frame: KeyFrame) -> float:
+    """Largest |difference| between ``data``'s state and a key frame's, over the components
+    the key frame holds [mixed units]; 0.0 means bit-identical (NaN where it is NaN)."""
+    now = capture(model, data)
+    worst = 0.0
+    for name, recorded in frame.mujoco.items():
+        mine = now.get(name)
+        if mine is None or mine.shape != recorded.shape:
+            return math.inf
+        same = (mine == recorded) | (np.isnan(mine) & np.isnan(recorded))
+        if not same.all():
+            diff = np.abs(mine - recorded)[~same]
+            worst = max(worst, float(np.where(np.isnan(diff), math.inf, diff).max()))
+    return worst
+
+
+def task_from_log(
+    meta: Mapping[str, Any], attachments: Mapping[str, bytes], where: Path
+) -> tuple[Path, str | None]:
+    """The task file to replay a log with, and a note when it is not the file on disk.
+
+    The log's own copy (``task.toml``) is used when the file named in the log is gone or differs
+    from it; it is written to ``where`` under the original file name (the task's scene and
+    steps are resolved as usual, relative to the models folder).
+
+    Raises:
+        InvalidInput: the log names no task file and carries none.
+    """
+    name = meta.get("task_file")
+    copy = attachments.get("task.toml")
+    if not isinstance(name, str) or not name:
+        raise InvalidInput("the log names no task file")
+    path = Path(name)
+    on_disk = path.read_bytes() if path.is_file() else None
+    if copy is None:
+        if on_disk is None:
+            raise InvalidInput(f"its task file {path} is missing and the log carries no copy")
+        return path, None
+    if on_disk == copy:
+        return path, None
+    target = where / path.name
+    target.write_bytes(copy)
+    why = "is gone" if on_disk is None else "has changed since the run"
+    return target, f"task file {path} {why}: replaying the copy in the log"

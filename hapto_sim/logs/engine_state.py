@@ -1,0 +1,238 @@
+"""The Python side of a key frame: the mutable state of a session engine as strict JSON.
+
+MuJoCo's state is only part of a run: the haptic device, the clutched mapping, the IK's warm
+start, the NPI integrators, the noise generator, the phase machine and the predicates hold the
+rest. :func:`snapshot` walks an engine's objects (their ``__dict__``, lists, tuples, dicts,
+numpy arrays and generators) and writes every value as JSON; :func:`restore` writes those values
+back into a freshly built engine for the same task and seed, in place where it can (arrays keep
+their identity, so aliases stay aliases). Objects of other libraries (MuJoCo's model and data,
+Pinocchio, trimesh, coal), functions and classes are taken as configuration and skipped: the
+fresh engine already has them. Objects created during the run are rebuilt from their class
+(looked up only inside :mod:`hapto_sim`) and their recorded attributes.
+
+The encoding is tagged JSON: ``{"$a": dtype, "s": shape, "v": [...]}`` for arrays, ``{"$f":
+"nan"}`` for non-finite floats, ``{"$t": [...]}`` tuples, ``{"$o": "module:Class", "v": {...}}``
+objects, ``{"$rng": state}`` numpy generators, ``{"$skip": 1}`` skipped values.
+"""
+
+from __future__ import annotations
+
+import enum
+import importlib
+import math
+import types
+import weakref
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from hapto_sim.exceptions import InvalidInput
+
+#: Largest number of values a snapshot may hold (guards against walking a mesh) [-].
+MAX_VALUES = 200_000
+_PACKAGE = "hapto_sim."
+
+
+class EngineStateError(InvalidInput):
+    """A snapshot does not fit the engine it is restored into."""
+
+
+def _class_name(cls: type) -> str:
+    return f"{cls.__module__}:{cls.__qualname__}"
+
+
+def _lookup(name: str) -> type:
+    module, _, qual = name.partition(":")
+    if not module.startswith(_PACKAGE) and module != "hapto_sim":
+        raise EngineStateError(f"engine state names a class outside hapto_sim: {name!r}")
+    try:
+        obj: Any = importlib.import_module(module)
+        for part in qual.split("."):
+            obj = getattr(obj, part)
+    except (ImportError, AttributeError):
+        raise EngineStateError(f"engine state names an unknown class {name!r}") from None
+    if not isinstance(obj, type):
+        raise EngineStateError(f"engine state names {name!r}, which is not a class")
+    return obj
+
+
+def _float(x: float) -> Any:
+    if math.isfinite(x):
+        return x
+    return {"$f": "nan" if math.isnan(x) else ("inf" if x > 0 else "-inf")}
+
+
+def _unfloat(v: Any) -> float:
+    if isinstance(v, dict):
+        return float(v["$f"])
+    return float(v)
+
+
+def _own(obj: object) -> bool:
+    mod = type(obj).__module__ or ""
+    return mod == "hapto_sim" or mod.startswith(_PACKAGE)
+
+
+class _Walker:
+    def __init__(self, skip: Callable[[str], bool]) -> None:
+        self.skip = skip
+        self.seen: set[int] = set()
+        self.values = 0
+
+    def enc(self, v: Any, path: str) -> Any:
+        if self.skip(path):
+            return {"$skip": 1}
+        if v is None or isinstance(v, (bool, str)):
+            return v
+        if isinstance(v, enum.Enum):
+            return {"$skip": 1}  # enums are constants
+        if isinstance(v, int):
+            return v
+        if isinstance(v, float):
+            return _float(v)
+        if isinstance(v, np.ndarray):
+            if v.dtype.kind not in "biuf":
+                return {"$skip": 1}
+            self._count(v.size, path)
+            flat = v.ravel().tolist()
+            if v.dtype.kind == "f" and not np.isfinite(v).all():
+                flat = [_float(x) for x in flat]
+            return {"$a": v.dtype.str, "s": list(v.shape), "v": flat}
+        if isinstance(v, np.generic):
+            return self.enc(v.item(), path)
+        if isinstance(v, np.random.Generator):
+            return {"$rng": v.bit_generator.state}
+        if (
+            isinstance(
+                v, (types.FunctionType, types.MethodType, types.ModuleType, type, weakref.ref)
+            )
+            or callable(v)
+            and not hasattr(v, "__dict__")
+        ):
+            return {"$skip": 1}
+        if id(v) in self.seen:
+            return {"$skip": 1}
+        if isinstance(v, (list, tuple, dict)):
+            self.seen.add(id(v))
+            self._count(len(v), path)
+            if isinstance(v, dict):
+                if not all(isinstance(k, str) for k in v):
+                    return {"$skip": 1}
+                return {"$d": {k: self.enc(x, f"{path}.{k}") for k, x in v.items()}}
+            items = [self.enc(x, f"{path}[{i}]") for i, x in enumerate(v)]
+            if isinstance(v, list):
+                return {"$l": items}
+            if type(v) is not tuple:
+                if not _own(v):
+                    return {"$skip": 1}
+                return {"$nt": _class_name(type(v)), "v": items}
+            return {"$t": items}
+        if not _own(v) or not hasattr(v, "__dict__"):
+            return {"$skip": 1}
+        self.seen.add(id(v))
+        attrs = {k: self.enc(x, f"{path}.{k}") for k, x in vars(v).items()}
+        return {"$o": _class_name(type(v)), "v": attrs}
+
+    def _count(self, n: int, path: str) -> None:
+        self.values += n
+        if self.values > MAX_VALUES:
+            raise InvalidInput(
+                f"engine state is larger than {MAX_VALUES} values (at {path}); skip that part"
+            )
+
+
+def snapshot(root: object, *, skip: Callable[[str], bool] | None = None) -> dict[str, Any]:
+    """The mutable state of ``root`` (an engine object) as strict-JSON-ready data.
+
+    Args:
+        root: The object to walk.
+        skip: Called with each attribute path (``"loop.device.position"``); True leaves it out.
+
+    Raises:
+        InvalidInput: the state holds more than :data:`MAX_VALUES` values.
+    """
+    out = _Walker(skip or (lambda _p: False)).enc(root, "root")
+    if "$o" not in out:
+        raise InvalidInput(f"cannot snapshot a {type(root).__name__}")
+    return out
+
+
+def restore(root: object, state: dict[str, Any]) -> None:
+    """Write a :func:`snapshot` back into ``root``, a fresh engine of the same kind.
+
+    Raises:
+        EngineStateError: the snapshot does not fit ``root`` (other classes, shapes, ...).
+    """
+    _dec(root, state, "root")
+
+
+def _dec(fresh: Any, e: Any, path: str) -> Any:
+    try:
+        return _decode(fresh, e, path)
+    except EngineStateError:
+        raise
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
+        raise EngineStateError(f"engine state at {path} does not fit ({exc})") from None
+
+
+def _decode(fresh: Any, e: Any, path: str) -> Any:
+    if e is None or isinstance(e, (bool, str, int, float)):
+        return e
+    if not isinstance(e, dict):
+        raise EngineStateError(f"engine state at {path}: unexpected {type(e).__name__}")
+    if "$skip" in e:
+        return fresh
+    if "$f" in e:
+        return _unfloat(e)
+    if "$a" in e:
+        dtype = np.dtype(e["$a"])
+        flat = [_unfloat(x) for x in e["v"]] if dtype.kind == "f" else e["v"]
+        arr = np.array(flat, dtype=dtype).reshape(e["s"])
+        if isinstance(fresh, np.ndarray) and fresh.shape == arr.shape and fresh.dtype == dtype:
+            if fresh.flags.writeable:
+                fresh[...] = arr
+                return fresh
+        return arr
+    if "$rng" in e:
+        gen = fresh if isinstance(fresh, np.random.Generator) else np.random.default_rng()
+        gen.bit_generator.state = e["$rng"]
+        return gen
+    if "$l" in e:
+        items = e["$l"]
+        old = fresh if isinstance(fresh, list) else []
+        new = [
+            _dec(old[i] if i < len(old) else None, x, f"{path}[{i}]") for i, x in enumerate(items)
+        ]
+        if isinstance(fresh, list):
+            fresh[:] = new
+            return fresh
+        return new
+    if "$t" in e or "$nt" in e:
+        items = e.get("$t", e.get("v"))
+        old = fresh if isinstance(fresh, tuple) else ()
+        new = [
+            _dec(old[i] if i < len(old) else None, x, f"{path}[{i}]") for i, x in enumerate(items)
+        ]
+        if "$t" in e:
+            return tuple(new)
+        cls = _lookup(e["$nt"])
+        return cls(*new)
+    if "$d" in e:
+        items = e["$d"]
+        old = fresh if isinstance(fresh, dict) else {}
+        new = {k: _dec(old.get(k), x, f"{path}.{k}") for k, x in items.items()}
+        if isinstance(fresh, dict):
+            for k in [k for k in fresh if k not in new]:
+                del fresh[k]
+            fresh.update(new)
+            return fresh
+        return new
+    if "$o" in e:
+        cls = _lookup(e["$o"])
+        obj = fresh if type(fresh) is cls else cls.__new__(cls)
+        for k, x in e["v"].items():
+            current = vars(obj).get(k)
+            object.__setattr__(obj, k, _dec(current, x, f"{path}.{k}"))
+        return obj
+    raise EngineStateError(f"engine state at {path}: unknown tag {sorted(e)[:3]}")
