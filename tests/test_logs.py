@@ -435,3 +435,58 @@ def test_engine_state_and_keyframe_resume_a_teleop_loop_bit_for_bit() -> None:
     with c:  # without the engine state the same key frame does not continue the run
         kf.restore(model, c.data, frame)
         assert not np.array_equal(np.array(drive(c, range(900, 1800))), np.array(expected))
+
+
+def test_task_session_layout_replay_items_and_task_copy(tmp_path: Path) -> None:
+    """A recorder log yields each step's inputs and the key frames in recorded order; the
+    state difference to a key frame is 0 exactly when the state is the same; the task file
+    travels in the log and is used when the one on disk changed."""
+    from hapto_sim.logs.layout import (
+        KEYFRAME_INTERVAL,
+        SessionRecorder,
+        StepInputs,
+        replay_items,
+        state_difference,
+        task_from_log,
+    )
+    from hapto_sim.logs.reader import KeyFrame
+
+    model = compile_model(MODELS_DIR / "liveline" / "scene_hook.xml")
+    data = mujoco.MjData(model)
+    task = tmp_path / "t.toml"
+    task.write_text("name = 'x'\n")
+    path = tmp_path / "s.mcap"
+    rec = SessionRecorder(
+        path, model=model, data=data, control_rate=1000.0, object_joints=["a"],
+        meta={"task_file": str(task)},
+        attachments={"task.toml": ("application/toml", task.read_bytes())},
+    )  # fmt: skip
+    n = 2500
+    for k in range(n):
+        mujoco.mj_step(model, data)
+        rec.step(k, k * 1e-3, hand=[k, 0.0, 1.0], button=k == 7, clutch_pressed=k > 2000,
+                 phase=k // 1000, observe=lambda: {"hardware": {"objects": [0.0]}})  # fmt: skip
+    rec.close({"done": True})
+    with LogStream(path) as s:
+        items = list(replay_items(s))
+        meta, attachments = s.meta, s.attachments
+    steps = [i for i in items if isinstance(i, StepInputs)]
+    frames = [(j, i) for j, i in enumerate(items) if isinstance(i, KeyFrame)]
+    assert len(steps) == n and steps[7].button and steps[2001].clutch_pressed
+    assert [f.step for _, f in frames] == [999, 1999, n - 1] and KEYFRAME_INTERVAL == 1.0
+    # Each key frame comes right after the inputs of the step it follows.
+    assert [j - sum(isinstance(i, KeyFrame) for i in items[:j]) for j, _ in frames] == [
+        1000, 2000, n]  # fmt: skip
+    last = frames[-1][1]
+    assert state_difference(model, data, last) == 0.0
+    data.qvel[3] += 1e-9
+    assert state_difference(model, data, last) == pytest.approx(1e-9)
+    assert meta["attachments"]["task.toml"] == __import__("hashlib").sha256(
+        task.read_bytes()).hexdigest()  # fmt: skip
+    assert task_from_log(meta, attachments, tmp_path / "copy") == (task, None)
+    task.write_text("name = 'changed'\n")
+    (tmp_path / "copy").mkdir()
+    used, note = task_from_log(meta, attachments, tmp_path / "copy")
+    assert used.read_text() == "name = 'x'\n" and "has changed since the run" in str(note)
+    task.unlink()
+    assert "is gone" in str(task_from_log(meta, attachments, tmp_path / "copy")[1])

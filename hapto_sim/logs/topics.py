@@ -226,10 +226,11 @@ class TopicEncoder:
     def _value(self, fname: str, f: Field, v: Any) -> Any:
         try:
             if f.width == 1:
-                if isinstance(v, np.ndarray):
-                    if v.size != 1:
-                        raise ValueError(f"shape {v.shape}")
-                    v = v.reshape(()).item()
+                if isinstance(v, (np.ndarray, list, tuple)):
+                    a = np.asarray(v)
+                    if a.size != 1:
+                        raise ValueError(f"shape {a.shape}")
+                    v = a.reshape(()).item()
                 if f.kind == "boolean":
                     return bool(v)
                 if f.kind == "integer":
