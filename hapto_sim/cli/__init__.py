@@ -19,7 +19,7 @@ from hapto_sim import __version__
 from hapto_sim.exceptions import HaptoSimError
 
 #: Subcommand modules, in the order ``--help`` lists them.
-COMMAND_MODULES: tuple[str, ...] = ("rig", "run", "check", "replay", "export", "serve")
+COMMAND_MODULES: tuple[str, ...] = ("rig", "run", "check", "replay", "export", "serve", "slave")
 
 EXIT_OK = 0
 EXIT_CHECK_FAILED = 1

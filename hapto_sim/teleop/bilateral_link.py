@@ -34,8 +34,6 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import NamedTuple
 
-import numpy as np
-
 from hapto_sim.control import BilateralController, RigMeasurement
 from hapto_sim.teleop.link import Link
 from hapto_sim.teleop.passivity import PassivityParams, TimeDomainPassivity, WaveTransform
@@ -79,75 +77,107 @@ class SlavePacket(NamedTuple):
     """Cumulative energy into the channel at the slave port [J]."""
 
 
-class LinkedBilateral:
-    """Master and slave halves of ``controller`` across ``link`` (see the module docstring).
+class MasterHalf:
+    """The master side's half of ``controller``: what it sends, and F_m from what it receives.
 
     Args:
         controller: One of the three Chapter 5 controllers.
-        link: The link (its channels' statistics fill the ``link`` JSON).
         passivity: Passivity method.
         dt: Control period [s].
-        xm0: The master position both sides start from [m] (the slave's command until the
-            first packet arrives).
+        xm0: The master's start position [m].
+        energy: The channel's energy bookkeeping (shared with the slave half in one process);
+            ``None`` makes its own.
     """
 
     def __init__(
         self,
         controller: BilateralController,
-        link: Link,
         passivity: PassivityParams,
         dt: float,
         xm0: float = 0.0,
+        energy: TimeDomainPassivity | None = None,
     ) -> None:
-        self.controller = controller
-        self.link = link
-        self.passivity = passivity
         self.dt = dt
-        self.energy = TimeDomainPassivity(dt, enabled=passivity.method == "tdpa")
-        self.wave = (
-            WaveTransform(passivity.wave_impedance, dt, passivity.wave_cutoff)
-            if passivity.method == "wave"
-            else None
-        )
+        self.energy = energy or TimeDomainPassivity(dt, enabled=passivity.method == "tdpa")
+        self.wave = _wave(passivity, dt)
+        self._law = controller.law
+        self._k_s = controller.params.env_stiffness
+        self._xm_prev = xm0
+        self._wave_u = 0.0
+
+    def packet(self, t: float, xm: float, xm_dot: float, fh: float) -> MasterPacket:
+        """The packet to send at time ``t`` [s] with the master's sensors (SI)."""
+        return MasterPacket(t, xm, xm_dot, fh, self._wave_u, self.energy.master.energy_in)
+
+    def force(
+        self, back: SlavePacket | None, fresh: bool, xm: float, xm_dot: float, fh: float
+    ) -> float:
+        """F_m [N] for this period from the newest slave packet (``fresh``: not seen before)."""
+        pc = self.energy
+        if back is not None:
+            f_remote, wave_w = back.feedback, back.wave if fresh else 0.0
+            pc.receive_at_master(back.energy_in)
+        else:
+            f_remote, wave_w = 0.0, 0.0
+        v_m = (xm - self._xm_prev) / self.dt
+        self._xm_prev = xm
+        if self.wave is None:
+            f_c = pc.master_force(f_remote, v_m)
+        else:
+            f_c, self._wave_u = self.wave.master(wave_w, v_m)
+            pc.master_force(f_c, v_m)
+        local = Meas(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, xm_dot, fh, 0.0, self._k_s)
+        return f_c + self._law(local)[1]
+
+
+class SlaveHalf:
+    """The slave side's half of ``controller``: u and the packet to send back from its own
+    sensors and the newest master packet. Arguments as :class:`MasterHalf`."""
+
+    def __init__(
+        self,
+        controller: BilateralController,
+        passivity: PassivityParams,
+        dt: float,
+        xm0: float = 0.0,
+        energy: TimeDomainPassivity | None = None,
+    ) -> None:
+        self.dt = dt
+        self.energy = energy or TimeDomainPassivity(dt, enabled=passivity.method == "tdpa")
+        self.wave = _wave(passivity, dt)
         self._method = passivity.method
         self._law = controller.law
-        self._xm_prev = xm0
-        self._xc = xm0
-        self._wave_u = 0.0
-        self._commands: list[float] = []
-
-    @property
-    def commands(self) -> np.ndarray:
-        """x_c [m] the slave used, one per period."""
-        return np.array(self._commands)
+        self.command = xm0
+        """x_c [m]: the master position the slave is commanded to now."""
 
     def step(
         self,
+        t: float,
+        got: MasterPacket | None,
+        fresh: bool,
         m: RigMeasurement,
         acceleration_with: Callable[[float], float] | None = None,
-    ) -> tuple[float, float]:
-        """One control period: ``(u [V] at the slave, F_m [N] at the master)``.
+    ) -> tuple[float, SlavePacket]:
+        """``(u [V], packet to send)`` for this period.
 
         Args:
-            m: Both sides' fresh sensors at t_k (each side only reads its own fields).
+            t: Time [s].
+            got: The newest master packet (held), or None before the first.
+            fresh: ``got`` arrived since the last period.
+            m: The slave's sensors (its master fields are not read).
             acceleration_with: ẍ_s [m/s²] at the current state for a valve voltage (the force
                 mode's exact acceleration, see :func:`hapto_sim.rig.experiment.run_rig`).
         """
-        t, dt, law, pc = m.t, self.dt, self._law, self.energy
-        fwd, bwd = self.link.forward, self.link.backward
-        # --- master sends
-        fwd.send(t, MasterPacket(t, m.xm, m.xm_dot, m.Fh, self._wave_u, pc.master.energy_in))
-        # --- slave
-        got = fwd.receive(t)
+        dt, law, pc = self.dt, self._law, self.energy
         if got is not None:
             # a wave is used once: a period without a new one gets 0 (the null wave keeps the
             # channel passive; holding it would replay its energy)
-            target, fh_remote, wave_u = got.xm, got.fh, got.wave if fwd.fresh else 0.0
+            target, fh_remote, wave_u = got.xm, got.fh, got.wave if fresh else 0.0
             pc.receive_at_slave(got.energy_in)
         else:
-            target, fh_remote, wave_u = self._xc, 0.0, 0.0
+            target, fh_remote, wave_u = self.command, 0.0, 0.0
         xs, xs_dot, xs_ddot, pl, xsp, fl, k_s = m.xs, m.xs_dot, m.xs_ddot, m.PL, m.xsp, m.Fl, m.k_s
-        xc_prev, wave_w = self._xc, 0.0
+        xc_prev, wave_w = self.command, 0.0
         if self._method == "none":
             xc = target
             u = law(Meas(t, xs, xs_dot, xs_ddot, pl, xsp, xc, 0.0, fh_remote, fl, k_s))[0]
@@ -169,27 +199,65 @@ class LinkedBilateral:
             xc = xc_prev + v_c * dt
             if acceleration_with is None:
                 u = law(Meas(t, xs, xs_dot, xs_ddot, pl, xsp, xc, 0.0, fh_remote, fl, k_s))[0]
-        self._xc = xc
-        self._commands.append(xc)
-        bwd.send(t, SlavePacket(t, m.xs, m.PL, m.Fl, f_s, wave_w, pc.slave.energy_in))
-        # --- master
+        self.command = xc
+        return u, SlavePacket(t, xs, pl, fl, f_s, wave_w, pc.slave.energy_in)
+
+
+def _wave(passivity: PassivityParams, dt: float) -> WaveTransform | None:
+    if passivity.method != "wave":
+        return None
+    return WaveTransform(passivity.wave_impedance, dt, passivity.wave_cutoff)
+
+
+class LinkedBilateral:
+    """Master and slave halves of ``controller`` across ``link`` in one process (see the module
+    docstring), sharing one energy bookkeeping so that the channel's balance is exact.
+
+    Args:
+        controller: One of the three Chapter 5 controllers.
+        link: The link (its channels' statistics fill the ``link`` JSON).
+        passivity: Passivity method.
+        dt: Control period [s].
+        xm0: The master position both sides start from [m] (the slave's command until the
+            first packet arrives).
+    """
+
+    def __init__(
+        self,
+        controller: BilateralController,
+        link: Link,
+        passivity: PassivityParams,
+        dt: float,
+        xm0: float = 0.0,
+    ) -> None:
+        self.controller = controller
+        self.link = link
+        self.passivity = passivity
+        self.energy = TimeDomainPassivity(dt, enabled=passivity.method == "tdpa")
+        self.master = MasterHalf(controller, passivity, dt, xm0, self.energy)
+        self.slave = SlaveHalf(controller, passivity, dt, xm0, self.energy)
+
+    def step(
+        self,
+        m: RigMeasurement,
+        acceleration_with: Callable[[float], float] | None = None,
+    ) -> tuple[float, float]:
+        """One control period: ``(u [V] at the slave, F_m [N] at the master)``.
+
+        Args:
+            m: Both sides' fresh sensors at t_k (each side only reads its own fields).
+            acceleration_with: See :meth:`SlaveHalf.step`.
+        """
+        t, fwd, bwd = m.t, self.link.forward, self.link.backward
+        fwd.send(t, self.master.packet(t, m.xm, m.xm_dot, m.Fh))
+        got = fwd.receive(t)
+        u, back = self.slave.step(t, got, fwd.fresh, m, acceleration_with)
+        bwd.send(t, back)
         back = bwd.receive(t)
-        if back is not None:
-            f_remote, wave_w_remote = back.feedback, back.wave if bwd.fresh else 0.0
-            pc.receive_at_master(back.energy_in)
-        else:
-            f_remote, wave_w_remote = 0.0, 0.0
-        v_m = (m.xm - self._xm_prev) / dt
-        self._xm_prev = m.xm
-        if self.wave is None:
-            f_c = pc.master_force(f_remote, v_m)
-        else:
-            f_c, self._wave_u = self.wave.master(wave_w_remote, v_m)
-            pc.master_force(f_c, v_m)
-        f_m = f_c + law(Meas(t, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, m.xm_dot, m.Fh, 0.0, k_s))[1]
-        pc.end_sample()
+        f_m = self.master.force(back, bwd.fresh, m.xm, m.xm_dot, m.Fh)
+        self.energy.end_sample()
         return u, f_m
 
     def report(self) -> dict[str, object]:
         """The ``passivity`` JSON object."""
-        return self.energy.report(self._method)
+        return self.energy.report(self.passivity.method)
