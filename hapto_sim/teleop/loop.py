@@ -18,6 +18,10 @@ One :meth:`TeleopLoop.step` is one control period:
    then
    limited (``TeleopConfig.max_command_speed``, re-projected after the limit), so it slides along
    a region's border instead of jumping across it.
+   With :attr:`TeleopConfig.link` the command then crosses the link model to the slave PC
+   (:mod:`hapto_sim.teleop.link`: delay, jitter, bursty loss, sample-and-hold) and the measured
+   tool tip comes back the same way; the fixtures stay on the master side, as the thesis
+   computes them. Without a link (the default) nothing of this runs.
 5. **Inverse kinematics** (:class:`~hapto_sim.kinematics.ik.StickIK`, warm-started from the
    previous solution): θ1–θ3 from the tool-tip target, θ4 = −(θ2 + θ3) (stick horizontal), θ5 = 0,
    θ6 held (Section 3.1). An unreachable target is clamped to the nearest reachable point; the
@@ -83,6 +87,7 @@ from hapto_sim.kinematics.arm_model import (
 from hapto_sim.kinematics.ik import TOOL_MOUNT_SITE, IKParams, StickIK
 from hapto_sim.master import ClutchedMapping, HapticDevice, HapticDeviceParams, WorkspaceMapping
 from hapto_sim.paths import MODELS_DIR
+from hapto_sim.teleop.link import Link, LinkParams
 from hapto_sim.virtual_fixtures import Fixture, FixtureMode, FixtureSet
 
 FloatArray = NDArray[np.float64]
@@ -187,6 +192,10 @@ class TeleopConfig:
     """Inverse-kinematics settings."""
     device: HapticDeviceParams = field(default_factory=HapticDeviceParams)
     """Haptic device and operator-arm parameters (3.1)."""
+    link: LinkParams | None = None
+    """The link between the master PC and the slave PC (:mod:`hapto_sim.teleop.link`): the
+    slave command crosses it forward, the measured tool tip backward. ``None``: master and
+    slave in one loop, no link (the default, at no cost)."""
 
     def __post_init__(self) -> None:
         name = "TeleopConfig"
@@ -216,6 +225,8 @@ class TeleopConfig:
             raise InvalidParameter(f"{name}.ik must be IKParams")
         if not isinstance(self.device, HapticDeviceParams):
             raise InvalidParameter(f"{name}.device must be HapticDeviceParams")
+        if self.link is not None and not isinstance(self.link, LinkParams):
+            raise InvalidParameter(f"{name}.link must be LinkParams or None")
 
     @property
     def mapping(self) -> WorkspaceMapping:
@@ -462,6 +473,12 @@ class TeleopLoop:
         self.hydraulics.hold_pose(self.data)
         self._q_ik = start.q.copy()
         self._command: list[float] = start.clamped_target.tolist()
+        self.link: Link | None = None if cfg.link is None else Link(cfg.link)
+        """The master–slave link, if configured; its statistics are ``link.stats()``."""
+        self._slave_command = start.clamped_target
+        self.slave_tip_at_master: FloatArray | None = None
+        """The tool tip as the master last received it over the link [m] (None: no link, or
+        nothing arrived yet)."""
         self._max_command_step = (
             None if cfg.max_command_speed is None else cfg.max_command_speed * cfg.control_period
         )
@@ -597,6 +614,13 @@ class TeleopLoop:
                     command = self.fixtures.constrain(command)
                 rate_limited = True
         self._command = command.tolist()
+        link = self.link
+        if link is not None:  # the slave PC gets the command over the link (held when late)
+            link.forward.send(t, command)
+            got = link.forward.receive(t)
+            if got is not None:
+                self._slave_command = got
+            command = self._slave_command
         sol = self.ik.solve(command, self._q_ik, roll=cfg.roll)
         q_d = sol.q
         self._q_ik = q_d
@@ -618,6 +642,9 @@ class TeleopLoop:
             with callbacks.installed():
                 self.hydraulics.step(d, self.physics_steps)
         tip = d.site_xpos[self._tip_sid].copy()
+        if link is not None:
+            link.backward.send(t, tip)
+            self.slave_tip_at_master = link.backward.receive(t)
         desired = command if sol.reached else sol.clamped_target
         rec = StepRecord(
             time=t,
