@@ -15,12 +15,12 @@ from hapto_sim.tasks import (
     ClearanceSpec,
     CollisionSpec,
     FixtureKind,
-    FixtureSpec,
     FixtureType,
     ForbiddenEntrySpec,
     GroupSpec,
     JointDisplacementSpec,
     JointRotationSpec,
+    MeshRegionSpec,
     Role,
     SiteNearSpec,
     TaskFileError,
@@ -353,7 +353,8 @@ def test_mesh_region_from_a_model_geom() -> None:
     m = mujoco.MjModel.from_xml_string(xml)
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)
-    block = FixtureSpec(name="b", type=FixtureType.FORBIDDEN, kind=FixtureKind.MESH, geom="block")
+    block = MeshRegionSpec(name="b", geom="block")
+    assert block.type is FixtureType.FORBIDDEN and block.kind is FixtureKind.MESH
     region = block.build(model=m, data=d).region  # type: ignore[attr-defined]
     centre = d.geom_xpos[m.geom("block").id]
     assert region.signed_distance(centre) == pytest.approx(-0.1, abs=1e-9)

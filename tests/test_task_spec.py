@@ -264,12 +264,12 @@ BAD: list[tuple[str, str, str]] = [
     (
         "wrong type",
         MINIMAL + FIXTURE + "stiffness = 'abc'\n",
-        "fixtures[0].stiffness: expected a number, got 'abc'",
+        "fixtures[0].stiffness: expected a number [N/m], got 'abc'",
     ),
     (
         "bool is not a number",
         MINIMAL.replace("30.0", "true"),
-        "task.timeout: expected a number, got true",
+        "task.timeout: expected a number [s], got true",
     ),
     (
         "missing field",
@@ -306,7 +306,7 @@ BAD: list[tuple[str, str, str]] = [
     (
         "negative tolerance",
         MINIMAL + FIXTURE + "tolerance = -0.001\n",
-        "fixtures[0].tolerance: expected a number >= 0, got -0.001",
+        "fixtures[0].tolerance: expected a number in [0, 0.5] [m], got -0.001",
     ),
     (
         "wrong point count",

@@ -1,13 +1,16 @@
 """Live-line tasks as data: task files (:class:`TaskSpec`), scripted operator, predicates.
 
 * :func:`load_task` / :func:`load_tasks` read and validate TOML task files (schema in
-  :mod:`hapto_sim.tasks.spec` and ``docs/task-files.md``);
+  :mod:`hapto_sim.tasks.spec`, pydantic models, and ``docs/task-files.md``; the file boundary
+  in :mod:`hapto_sim.tasks.loader`);
 * :class:`ScriptedOperator` plays an ``[operator]`` script: the hand target in master
   coordinates, button presses, clutch and phase tags, with seeded tremor and drift;
 * :func:`make_predicate` turns ``[[success]]`` / ``[[failure]]`` entries into evaluators on
   MuJoCo model/data.
 """
 
+from hapto_sim.tasks.loader import load_task, load_tasks
+from hapto_sim.tasks.meshes import geom_trimesh
 from hapto_sim.tasks.operator import OperatorEvent, OperatorState, ScriptedOperator
 from hapto_sim.tasks.predicates import (
     Predicate,
@@ -18,26 +21,42 @@ from hapto_sim.tasks.predicates import (
     verdict,
 )
 from hapto_sim.tasks.spec import (
+    FIXTURE_KINDS,
+    PREDICATE_KINDS,
+    BallAndSocketSpec,
     BodyDisplacementSpec,
     BodyDistanceSpec,
+    BoxRegionSpec,
+    CapsuleRegionSpec,
+    CircleSpec,
     ClearanceSpec,
     CollisionSpec,
+    FailureSpec,
     FixtureKind,
     FixtureSpec,
     FixtureType,
     ForbiddenEntrySpec,
+    ForbiddenSpec,
     GroupSpec,
+    GuidanceSpec,
+    HorizontalLineSpec,
     Interpolation,
     JointDisplacementSpec,
     JointRotationSpec,
+    LineSpec,
     MappingSpec,
+    MeshRegionSpec,
     OperatorSpec,
     PhaseEnd,
     PhaseSpec,
     PointRef,
+    PolylineSpec,
     PredicateSpec,
     Role,
     SiteNearSpec,
+    SlopedLineSpec,
+    SphereRegionSpec,
+    SuccessSpec,
     TaskFileError,
     TaskSpec,
     TimeoutSpec,
@@ -45,13 +64,26 @@ from hapto_sim.tasks.spec import (
     ValveSaturationSpec,
     WaypointSpec,
     When,
-    geom_trimesh,
-    load_task,
-    load_tasks,
     waypoint_phase,
 )
 
 __all__ = [
+    "FIXTURE_KINDS",
+    "PREDICATE_KINDS",
+    "BallAndSocketSpec",
+    "BoxRegionSpec",
+    "CapsuleRegionSpec",
+    "CircleSpec",
+    "FailureSpec",
+    "ForbiddenSpec",
+    "GuidanceSpec",
+    "HorizontalLineSpec",
+    "LineSpec",
+    "MeshRegionSpec",
+    "PolylineSpec",
+    "SlopedLineSpec",
+    "SphereRegionSpec",
+    "SuccessSpec",
     "BodyDisplacementSpec",
     "BodyDistanceSpec",
     "JointDisplacementSpec",

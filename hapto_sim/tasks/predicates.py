@@ -38,6 +38,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from hapto_sim.tasks.fields import suggest as _suggest
 from hapto_sim.tasks.spec import (
     BodyDisplacementSpec,
     BodyDistanceSpec,
@@ -56,7 +57,6 @@ from hapto_sim.tasks.spec import (
     TimeoutSpec,
     ValveSaturationSpec,
     When,
-    _suggest,
 )
 
 Extra = Mapping[str, Any] | None
@@ -258,7 +258,7 @@ class JointRotation(JointDisplacement):
         j = _name_id(model, mujoco.mjtObj.mjOBJ_JOINT, spec.joint, spec, "joint")
         if model.jnt_type[j] != int(mujoco.mjtJoint.mjJNT_HINGE):
             raise _fail(spec, "joint", f"expected a hinge joint, {spec.joint!r} is not")
-        proxy = JointDisplacementSpec(
+        proxy = JointDisplacementSpec.model_construct(
             **_common(spec), joint=spec.joint, min=math.radians(spec.min_deg), abs=spec.abs
         )
         super().__init__(proxy, model)

@@ -34,6 +34,7 @@ from hapto_sim.exceptions import InvalidInput
 from hapto_sim.hydraulics import compile_model
 from hapto_sim.kinematics.arm_model import ARM_JOINTS
 from hapto_sim.session_log import SessionLog, SessionLogWriter
+from hapto_sim.tasks.loader import load_task
 from hapto_sim.tasks.operator import ScriptedOperator
 from hapto_sim.tasks.predicates import PredicateResult, make_predicates, verdict
 from hapto_sim.tasks.spec import (
@@ -43,7 +44,6 @@ from hapto_sim.tasks.spec import (
     PhaseEnd,
     Role,
     TaskSpec,
-    load_task,
 )
 from hapto_sim.teleop import StepRecord, TeleopConfig, TeleopLoop
 from hapto_sim.virtual_fixtures import Fixture, GuidanceFixture
