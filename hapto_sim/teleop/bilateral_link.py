@@ -77,15 +77,15 @@ class SlavePacket(NamedTuple):
     """Cumulative energy into the channel at the slave port [J]."""
 
 
-class MasterHalf:
-    """The master side's half of ``controller``: what it sends, and F_m from what it receives.
+class _Half:
+    """What both halves hold.
 
     Args:
         controller: One of the three Chapter 5 controllers.
         passivity: Passivity method.
         dt: Control period [s].
         xm0: The master's start position [m].
-        energy: The channel's energy bookkeeping (shared with the slave half in one process);
+        energy: The channel's energy bookkeeping (shared by both halves in one process);
             ``None`` makes its own.
     """
 
@@ -99,11 +99,23 @@ class MasterHalf:
     ) -> None:
         self.dt = dt
         self.energy = energy or TimeDomainPassivity(dt, enabled=passivity.method == "tdpa")
-        self.wave = _wave(passivity, dt)
+        self.wave = (
+            WaveTransform(passivity.wave_impedance, dt, passivity.wave_cutoff)
+            if passivity.method == "wave"
+            else None
+        )
+        self._method = passivity.method
         self._law = controller.law
         self._k_s = controller.params.env_stiffness
-        self._xm_prev = xm0
-        self._wave_u = 0.0
+        self._xm_prev = xm0  # master: x_m of the last period
+        self._wave_u = 0.0  # master: the wave to send next
+        self.command = xm0
+        """Slave: x_c [m], the master position the slave is commanded to now."""
+
+
+class MasterHalf(_Half):
+    """The master side's half of ``controller``: what it sends, and F_m from what it receives
+    (arguments as :class:`_Half`)."""
 
     def packet(self, t: float, xm: float, xm_dot: float, fh: float) -> MasterPacket:
         """The packet to send at time ``t`` [s] with the master's sensors (SI)."""
@@ -130,25 +142,9 @@ class MasterHalf:
         return f_c + self._law(local)[1]
 
 
-class SlaveHalf:
+class SlaveHalf(_Half):
     """The slave side's half of ``controller``: u and the packet to send back from its own
-    sensors and the newest master packet. Arguments as :class:`MasterHalf`."""
-
-    def __init__(
-        self,
-        controller: BilateralController,
-        passivity: PassivityParams,
-        dt: float,
-        xm0: float = 0.0,
-        energy: TimeDomainPassivity | None = None,
-    ) -> None:
-        self.dt = dt
-        self.energy = energy or TimeDomainPassivity(dt, enabled=passivity.method == "tdpa")
-        self.wave = _wave(passivity, dt)
-        self._method = passivity.method
-        self._law = controller.law
-        self.command = xm0
-        """x_c [m]: the master position the slave is commanded to now."""
+    sensors and the newest master packet (arguments as :class:`_Half`)."""
 
     def step(
         self,
@@ -201,12 +197,6 @@ class SlaveHalf:
                 u = law(Meas(t, xs, xs_dot, xs_ddot, pl, xsp, xc, 0.0, fh_remote, fl, k_s))[0]
         self.command = xc
         return u, SlavePacket(t, xs, pl, fl, f_s, wave_w, pc.slave.energy_in)
-
-
-def _wave(passivity: PassivityParams, dt: float) -> WaveTransform | None:
-    if passivity.method != "wave":
-        return None
-    return WaveTransform(passivity.wave_impedance, dt, passivity.wave_cutoff)
 
 
 class LinkedBilateral:

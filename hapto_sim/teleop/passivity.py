@@ -128,16 +128,7 @@ class TimeDomainPassivity:
         E_in,s(n − T) − E_out,m(n), the force is scaled down to spend exactly the budget
         (F_c' = F_c − α·v_m with α ≥ 0, a series damper), never reversed or amplified.
         """
-        dt = self.dt
-        out = f_c * v_m * dt
-        if out > 0.0 and self.enabled:
-            budget = self.reference_at_master - self.master.energy_out
-            if out > budget:
-                budget = max(budget, 0.0)
-                f_c *= budget / out
-                out = budget
-        self.master.observe(-out / dt, dt)
-        return f_c
+        return f_c * self._pass(self.master, self.reference_at_master, f_c * v_m * self.dt)
 
     def slave_velocity(self, f_s: float, v_c: float) -> float:
         """Slave PC: the command velocity [m/s] to deliver instead of ``v_c`` against the
@@ -147,16 +138,21 @@ class TimeDomainPassivity:
         E_in,m(n − T) − E_out,s(n), the velocity is scaled down to spend exactly the budget
         (v_c' = v_c − β·F_s, β ≥ 0, a parallel damper).
         """
-        dt = self.dt
-        out = -f_s * v_c * dt
+        return v_c * self._pass(self.slave, self.reference_at_slave, -f_s * v_c * self.dt)
+
+    def _pass(self, port: PortObserver, reference: float, out: float) -> float:
+        """Book ``out`` [J] leaving the channel at ``port`` this sample, limited to the budget
+        ``reference − port.energy_out``; returns the factor (in [0, 1]) the port's output
+        variable is scaled by."""
+        scale = 1.0
         if out > 0.0 and self.enabled:
-            budget = self.reference_at_slave - self.slave.energy_out
+            budget = reference - port.energy_out
             if out > budget:
                 budget = max(budget, 0.0)
-                v_c *= budget / out
+                scale = budget / out
                 out = budget
-        self.slave.observe(-out / dt, dt)
-        return v_c
+        port.observe(-out / self.dt, self.dt)
+        return scale
 
     def report(self, method: str) -> dict[str, object]:
         """The ``passivity`` JSON object: both ports' energies [J], the largest energy the
