@@ -255,3 +255,83 @@ def test_degenerate_capsule_is_a_sphere() -> None:
     cap = CapsuleRegion((0, 0, 0), (0, 0, 0), 0.01)
     for p in ((0.02, 0, 0), (0, 0.003, 0.004), (0, 0, 0)):
         assert cap.signed_distance(p) == pytest.approx(float(np.linalg.norm(p)) - 0.01)
+
+
+# -- pseudo-normal inside test, bounds, broad phase ----------------------------------------------
+def test_mesh_inside_matches_winding_number_on_concave_insulator_parts() -> None:
+    """The pseudo-normal inside test agrees with the generalised winding number (the reference)
+    on the concave insulator meshes (sheds, cap, pin), near and far from the surface."""
+    from hapto_sim.assets.insulator_mesh import meshes
+
+    rng = np.random.default_rng(11)
+    for name in ("insulator_shell", "insulator_cap", "insulator_pin", "cotter_eye"):
+        mesh = meshes()[name]
+        assert not mesh.is_convex
+        region = MeshRegion(mesh)
+        lo, hi = mesh.bounds
+        pts = rng.uniform(lo - 0.01, hi + 0.01, size=(400, 3))
+        # Points near the surface too (the concave folds are where a face-sign test fails).
+        surf, _ = trimesh.sample.sample_surface(mesh, 200, seed=3)
+        pts = np.vstack([pts, surf + rng.normal(scale=2e-4, size=surf.shape)])
+        for p in pts:
+            ref = region.winding_number(p) > 0.5
+            assert region.inside(p) == ref, (name, p)
+            assert (region.signed_distance(p) < 0.0) == ref
+
+
+@pytest.mark.parametrize(
+    "region",
+    [
+        SphereRegion((0.01, -0.02, 0.03), 0.02),
+        CapsuleRegion((0.0, 0.0, 0.0), (0.03, -0.02, 0.01), 0.01),
+        BoxRegion((0.01, 0.0, 0.0), (0.02, 0.01, 0.005), quaternion_to_matrix((0.9, 0.1, 0.3, 0.2))),
+        ICO_REGION,
+    ],
+    ids=["sphere", "capsule", "box", "mesh"],
+)
+def test_bounds_hold_the_region(region: object) -> None:
+    lo, hi = region.bounds()  # type: ignore[attr-defined]
+    rng = np.random.default_rng(2)
+    pts = rng.uniform(lo - 0.02, hi + 0.02, size=(3000, 3))
+    inside = np.array([region.contains(p) for p in pts])  # type: ignore[attr-defined]
+    assert inside.any()
+    assert np.all((pts[inside] >= lo) & (pts[inside] <= hi))
+
+
+def test_broad_phase_agrees_with_full_evaluation() -> None:
+    """FixtureSet.force_at (broad phase) equals evaluate()'s force and violation, and
+    constrain() equals the projection of every admittance fixture without the broad phase."""
+    from hapto_sim.virtual_fixtures import FixtureSet, GuidanceFixture, LinePath
+
+    rng = np.random.default_rng(4)
+    fixtures = [GuidanceFixture(LinePath((-0.05, 0.0, 0.0), (0.05, 0.0, 0.0)))]
+    for k in range(16):
+        c = rng.uniform(-0.05, 0.05, 3)
+        kind = k % 4
+        region = (
+            SphereRegion(c, 0.008)
+            if kind == 0
+            else CapsuleRegion(c, c + rng.uniform(-0.02, 0.02, 3), 0.005)
+            if kind == 1
+            else BoxRegion(c, (0.006, 0.004, 0.008), quaternion_to_matrix(rng.normal(size=4)))
+            if kind == 2
+            else MeshRegion(trimesh.creation.icosphere(1, 0.01).apply_translation(c))
+        )
+        mode = FixtureMode.ADMITTANCE if k % 3 == 0 else FixtureMode.IMPEDANCE
+        fixtures.append(ForbiddenRegionFixture(region, SPRING, mode))
+    fs = FixtureSet(fixtures, max_force=3.0)
+    admittance = [f for f in fixtures[1:] if f.mode is FixtureMode.ADMITTANCE]
+    for _ in range(400):
+        p = rng.uniform(-0.06, 0.06, 3)
+        v = rng.normal(scale=0.1, size=3)
+        full = fs.evaluate(p, v)
+        force, violated = fs.force_at(p, v)
+        np.testing.assert_allclose(force, full.force, rtol=1e-14, atol=1e-15)
+        assert violated == full.violated
+        q = p.copy()  # the reference projection: every admittance region, no broad phase
+        for _ in range(fs.max_passes):
+            for f in admittance:
+                q = f.project(q)
+            if all(f.is_allowed(q) for f in admittance):
+                break
+        np.testing.assert_array_equal(fs.constrain(p), q)

@@ -582,8 +582,7 @@ class TeleopLoop:
                 self._remap_fixtures()
         # Fixture force at the stylus (Fig. 4.2), fed back through the device's saturation.
         if self._has_fixtures:
-            fix = self.master_fixtures.evaluate(dev.position, dev.velocity)
-            f_req, violated = fix.force, fix.violated
+            f_req, violated = self.master_fixtures.force_at(dev.position, dev.velocity)
         else:
             f_req, violated = _ZERO3, False
         f_app = dev.step(hand, f_req)
