@@ -7,9 +7,10 @@
 * ``mesh_near_us``: the same mesh, points inside its bounding box, within ±1 cm of the surface
   (coal's BVH nearest point and the pseudo-normal inside test run every query);
 * ``insulator_near_us``: the concave insulator shell (1 152 faces), points near its surface;
-* ``primitives_16_us``: 16 primitive forbidden regions (spheres, capsules, boxes; 2–3.5 cm) spread
-  over a 0.16 × 0.12 × 0.12 m master workspace, the point moving through it (on average about
-  one to two regions' boxes hold the point, as when working between keep-out zones): the whole set's query.
+* ``primitives_16_us``: 16 primitive forbidden regions (spheres, capsules, boxes; 2–3.5 cm)
+  spread over a 0.16 × 0.12 × 0.12 m master workspace, the point moving through it (on average
+  about 0.6 of the regions' boxes hold the point, ``primitives_near_per_query``): the whole
+  set's query.
 
 Targets: mesh_far_us <= 5, mesh_near_us <= 20 (up to 5 000 faces), primitives_16_us <= 10.
 """
@@ -84,10 +85,7 @@ def main() -> None:
     near_share = float(
         np.mean(
             [
-                sum(
-                    bool(np.all(p >= r.bounds()[0]) and np.all(p <= r.bounds()[1]))
-                    for r in prims
-                )
+                sum(bool(np.all(p >= r.bounds()[0]) and np.all(p <= r.bounds()[1])) for r in prims)
                 for p in path
             ]
         )

@@ -13,7 +13,9 @@ against bare ``mj_step`` on the same live-line scene in one run.
   both see the same states.
 
 All figures are thread CPU time (``time.thread_time``) per 1 ms control step; the chunks are
-interleaved so machine load hits both sides alike. Prints {bare_mj_step_us, teleop_step_us,
+interleaved so machine load hits both sides alike. The ``*_us`` figures are medians over the
+chunks and ``overhead_ratio`` the median of the per-chunk ratios (robust to a loaded machine);
+``*_mean_us`` are the plain means. Prints {bare_mj_step_us, teleop_step_us,
 check_step_us, teleop_rtf_cpu, check_rtf_cpu, overhead_ratio, ...}; targets: teleop_rtf_cpu >=
 50, check_rtf_cpu >= 30, overhead_ratio (teleop / bare on the teleop scene) <= 1.5.
 """
@@ -47,13 +49,16 @@ class Interleaved:
         self.physics_steps = physics_steps
         self.loop_cpu = self.bare_cpu = 0.0
         self.loop_steps = self.bare_steps = 0
+        self.loop_chunks: list[float] = []
+        self.bare_chunks: list[float] = []
 
     def chunk(self, step: Callable[[int], None], start: int, n: int) -> None:
         """Run ``step(k)`` for k in [start, start + n), then n bare control periods."""
         c0 = time.thread_time()
         for k in range(start, start + n):
             step(k)
-        self.loop_cpu += time.thread_time() - c0
+        dt_loop = time.thread_time() - c0
+        self.loop_cpu += dt_loop
         self.loop_steps += n
         m, s = self.model, self.scratch
         mujoco.mj_copyData(s, m, self.data)
@@ -62,16 +67,30 @@ class Interleaved:
         c0 = time.thread_time()
         for _ in range(reps):
             mj_step(m, s)
-        self.bare_cpu += time.thread_time() - c0
+        dt_bare = time.thread_time() - c0
+        self.bare_cpu += dt_bare
         self.bare_steps += n
+        self.loop_chunks.append(1e6 * dt_loop / n)
+        self.bare_chunks.append(1e6 * dt_bare / n)
 
     @property
     def loop_us(self) -> float:
-        return 1e6 * self.loop_cpu / max(self.loop_steps, 1)
+        """Median over the chunks of the loop's CPU time per step [µs]."""
+        return float(np.median(self.loop_chunks))
 
     @property
     def bare_us(self) -> float:
-        return 1e6 * self.bare_cpu / max(self.bare_steps, 1)
+        """Median over the chunks of bare mj_step's CPU time per control period [µs]."""
+        return float(np.median(self.bare_chunks))
+
+    @property
+    def ratio(self) -> float:
+        """Median over the chunks of loop / bare (each pair measured back to back)."""
+        return float(np.median(np.array(self.loop_chunks) / np.array(self.bare_chunks)))
+
+    @property
+    def loop_mean_us(self) -> float:
+        return 1e6 * self.loop_cpu / max(self.loop_steps, 1)
 
 
 def measure_teleop(seconds: float, chunk: int) -> dict[str, object]:
@@ -85,7 +104,13 @@ def measure_teleop(seconds: float, chunk: int) -> dict[str, object]:
         for k0 in range(0, steps, chunk):
             meter.chunk(lambda k: step(hand[k]), k0, min(chunk, steps - k0))
     loop.close()
-    return {"teleop_step_us": meter.loop_us, "teleop_bare_us": meter.bare_us, "steps": steps}
+    return {
+        "teleop_step_us": meter.loop_us,
+        "teleop_bare_us": meter.bare_us,
+        "teleop_ratio": meter.ratio,
+        "teleop_mean_us": meter.loop_mean_us,
+        "steps": steps,
+    }
 
 
 def measure_check(task_name: str, chunk: int) -> dict[str, object]:
@@ -111,6 +136,8 @@ def measure_check(task_name: str, chunk: int) -> dict[str, object]:
     return {
         "check_step_us": meter.loop_us,
         "check_bare_us": meter.bare_us,
+        "check_ratio": meter.ratio,
+        "check_mean_us": meter.loop_mean_us,
         "check_task": task_name,
         "check_steps": n,
         "check_completed": result.completed,
@@ -139,9 +166,11 @@ def main() -> None:
         "check_step_us": round(c_us, 2),
         "teleop_rtf_cpu": round(period_us / t_us, 1),
         "check_rtf_cpu": round(period_us / c_us, 1),
-        "overhead_ratio": round(t_us / bare, 2),
+        "overhead_ratio": round(float(teleop["teleop_ratio"]), 2),  # type: ignore[arg-type]
+        "teleop_mean_us": round(float(teleop["teleop_mean_us"]), 2),  # type: ignore[arg-type]
+        "check_mean_us": round(float(check["check_mean_us"]), 2),  # type: ignore[arg-type]
         "check_bare_mj_step_us": round(float(check["check_bare_us"]), 2),  # type: ignore[arg-type]
-        "check_overhead_ratio": round(c_us / float(check["check_bare_us"]), 2),  # type: ignore[arg-type]
+        "check_overhead_ratio": round(float(check["check_ratio"]), 2),  # type: ignore[arg-type]
         "check_task": check["check_task"],
         "check_completed": check["check_completed"],
         "teleop_steps": teleop["steps"],

@@ -284,7 +284,7 @@ def test_mesh_inside_matches_winding_number_on_concave_insulator_parts() -> None
     [
         SphereRegion((0.01, -0.02, 0.03), 0.02),
         CapsuleRegion((0.0, 0.0, 0.0), (0.03, -0.02, 0.01), 0.01),
-        BoxRegion((0.01, 0.0, 0.0), (0.02, 0.01, 0.005), quaternion_to_matrix((0.9, 0.1, 0.3, 0.2))),
+        BoxRegion((0.01, 0.0, 0.0), (0.02, 0.01, 0.005), quaternion_to_matrix((9, 1, 3, 2))),
         ICO_REGION,
     ],
     ids=["sphere", "capsule", "box", "mesh"],

@@ -372,6 +372,14 @@ class TeleopRecording:
 
 
 # ------------------------------------------------------------------------------------ loop
+def _as_slice(indices: NDArray[np.int_]) -> slice | None:
+    """``slice(a, a + n)`` if ``indices`` are a, a + 1, …, else None."""
+    a = int(indices[0])
+    if np.array_equal(indices, np.arange(a, a + len(indices))):
+        return slice(a, a + len(indices))
+    return None
+
+
 def _as_fixture_set(fixtures: FixtureSet | Fixture | Iterable[Fixture] | None) -> FixtureSet:
     if fixtures is None:
         return FixtureSet()
@@ -442,6 +450,10 @@ class TeleopLoop:
         if missing:
             raise InvalidInput(f"no NPI gains for actuators {missing}")
         self.controllers = tuple(NPIController(gains[n], cfg.control_period) for n in ARM_ACTUATORS)
+        self._updates = tuple(c.update for c in self.controllers)
+        # Contiguous joints / actuators (the arm's, in order): slices, cheaper than fancy indexing.
+        self._q_slice = _as_slice(self._qidx)
+        self._ctrl_slice = _as_slice(self._act_ids)
         # --- tool tip
         self.tool_tip_site = self._pick_tip_site(tool_tip_site)
         self._tip_sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, self.tool_tip_site)
@@ -624,15 +636,20 @@ class TeleopLoop:
         q_d = sol.q
         self._q_ik = q_d
         # Joint control (NPI per joint) on the measured angles.
-        q = d.qpos[self._qidx]  # a copy (fancy indexing)
+        qs = self._q_slice
+        q = d.qpos[qs].copy() if qs is not None else d.qpos[self._qidx]
         if cfg.sensor_noise > 0.0:
             q += self._rng.normal(0.0, cfg.sensor_noise, 6)
-        cmds = [
-            c.update(sp, m)
-            for c, sp, m in zip(self.controllers, q_d.tolist(), q.tolist(), strict=True)
-        ]
-        volts = [c[0] for c in cmds]
-        d.ctrl[self._act_ids] = volts
+        volts, sats = [], []
+        for update, sp, m in zip(self._updates, q_d.tolist(), q.tolist(), strict=True):
+            u, sat = update(sp, m)
+            volts.append(u)
+            sats.append(sat)
+        cs = self._ctrl_slice
+        if cs is not None:
+            d.ctrl[cs] = volts
+        else:
+            d.ctrl[self._act_ids] = volts
         # Hydraulics: one control period of MuJoCo steps. site_xpos afterwards holds the tool
         # tip at the start of the last step, i.e. at the measured state for physics_steps = 1.
         if self._contexts or callbacks.is_installed():
@@ -667,7 +684,7 @@ class TeleopLoop:
             q=q,
             joint_error=q_d - q,
             valve=np.array(volts),
-            valve_saturated=np.array([c[1] for c in cmds]),
+            valve_saturated=np.array(sats),
         )
         self.records.append(rec)
         return rec
