@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from hapto_sim.cli import main
-from hapto_sim.cli.rig import PASSIVITY_CHOICES
+from hapto_sim.cli.rig import DEFAULT_TDPA_DAMPING, DEFAULT_WAVE_IMPEDANCE, PASSIVITY_CHOICES
 from hapto_sim.control import make_controller
 from hapto_sim.control.bilateral import FORCE_MODE_INITIAL_STATE_5_40, force_state_to_plant
 from hapto_sim.rig.experiment import run_rig
@@ -100,6 +100,18 @@ def test_tdpa_keeps_combined_mode_stable_at_500_ms_round_trip_with_bursty_loss(
     assert plain["passivity"]["method"] == "none"
     assert plain["passivity"]["max_energy_generated"] > 1e-3
     assert plain["position_drift"] is None
+
+
+def test_tdpa_drift_stays_under_5_mm_over_60_s_at_500_ms_round_trip() -> None:
+    """The issue's target: combined mode, 500 ms round trip, 5 % loss in bursts of 3."""
+    link = LinkParams(delay=0.25, loss=0.05, burst=3.0)
+    r = _run("combined", 60.0, Link(link), "tdpa")
+    assert r.stable and r.linked.report()["max_energy_generated"] <= 1e-9
+    assert r.position_drift < 5e-3
+    # without the master's damping injection the energy does not suffice and the command
+    # stays behind (measured 11.8 mm)
+    plain = _run("combined", 10.0, Link(link), "tdpa", tdpa_damping=0.0)
+    assert plain.stable and plain.position_drift > 5e-3
 
 
 @pytest.mark.parametrize("delay", [0.0, 0.005, 0.25])
@@ -193,4 +205,5 @@ def test_wave_transform_power_and_static_force_reflection() -> None:
 
 def test_cli_choices_are_the_passivity_methods() -> None:
     assert PASSIVITY_CHOICES == PASSIVITY_METHODS
-    assert PassivityParams().wave_impedance == 5.0
+    assert PassivityParams().wave_impedance == DEFAULT_WAVE_IMPEDANCE
+    assert PassivityParams().tdpa_damping == DEFAULT_TDPA_DAMPING

@@ -23,6 +23,7 @@ if TYPE_CHECKING:
 #: arm; tests/test_bilateral_link.py checks they agree) and the default wave impedance.
 PASSIVITY_CHOICES: tuple[str, ...] = ("none", "tdpa", "wave")
 DEFAULT_WAVE_IMPEDANCE = 5.0
+DEFAULT_TDPA_DAMPING = 4.0
 
 DESCRIPTION = """\
 Simulate the thesis' 1-DOF bilateral test rig (Fig. 3.5): a servovalve-controlled cylinder
@@ -115,6 +116,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--wave-impedance", type=float, default=DEFAULT_WAVE_IMPEDANCE, metavar="B",
         help=f"wave impedance b [N s/m] ({DEFAULT_WAVE_IMPEDANCE:g})",
     )  # fmt: skip
+    link.add_argument(
+        "--tdpa-damping", type=float, default=DEFAULT_TDPA_DAMPING, metavar="B",
+        help="damping the tdpa master adds at its port [N s/m]; its energy funds the slave's "
+        f"command (default {DEFAULT_TDPA_DAMPING:g}; 0: plain TDPA)",
+    )  # fmt: skip
     link.add_argument("--link-seed", type=int, default=0, help="seed of the link model (0)")
     p.set_defaults(func=run)
 
@@ -127,7 +133,9 @@ def link_from_args(args: argparse.Namespace) -> tuple[LinkParams | None, Passivi
 
     try:
         passivity = PassivityParams(
-            method=args.passivity or "none", wave_impedance=args.wave_impedance
+            method=args.passivity or "none",
+            wave_impedance=args.wave_impedance,
+            tdpa_damping=args.tdpa_damping,
         )
         if args.delay is None and not args.jitter and not args.loss and args.passivity is None:
             return None, passivity

@@ -107,6 +107,7 @@ class _Half:
         self._method = passivity.method
         self._law = controller.law
         self._k_s = controller.params.env_stiffness
+        self._damping = passivity.tdpa_damping if passivity.method == "tdpa" else 0.0
         self._xm_prev = xm0  # master: x_m of the last period
         self._wave_u = 0.0  # master: the wave to send next
         self.command = xm0
@@ -134,7 +135,7 @@ class MasterHalf(_Half):
         v_m = (xm - self._xm_prev) / self.dt
         self._xm_prev = xm
         if self.wave is None:
-            f_c = pc.master_force(f_remote, v_m)
+            f_c = pc.master_force(f_remote - self._damping * v_m, v_m)
         else:
             f_c, self._wave_u = self.wave.master(wave_w, v_m)
             pc.master_force(f_c, v_m)

@@ -46,6 +46,11 @@ class PassivityParams:
     """``none`` (observer only), ``tdpa`` or ``wave``."""
     wave_impedance: float = 5.0
     """Wave impedance b [N·s/m] of ``wave``."""
+    tdpa_damping: float = 4.0
+    """Damping b_d [N·s/m] the ``tdpa`` master adds at its port (F_c − b_d·v_m, on top of the
+    arm's k_d = 2 N·s/m): the energy the operator spends against it enters the channel and
+    funds the slave's command, which otherwise cannot follow a master that moved before the
+    feedback arrived (position drift). 0 gives plain energy-reference TDPA."""
     wave_cutoff: float | None = 5.0
     """Cut-off [Hz] of the first-order low-pass filters on the received waves (``None``: no
     filter). A sampled wave channel with a one-period loop delay reflects waves at the Nyquist
@@ -57,6 +62,10 @@ class PassivityParams:
             raise InvalidParameter(
                 f"unknown passivity method {self.method!r}; expected one of "
                 f"{', '.join(PASSIVITY_METHODS)}"
+            )
+        if not (math.isfinite(self.tdpa_damping) and 0.0 <= self.tdpa_damping <= 1e3):
+            raise InvalidParameter(
+                f"TDPA damping must be in [0, 1000] N·s/m, got {self.tdpa_damping}"
             )
         if not (math.isfinite(self.wave_impedance) and 0.0 < self.wave_impedance <= 1e6):
             raise InvalidParameter(
