@@ -18,6 +18,8 @@ measured (bisection on the simulation) and estimated from the linearised loop wi
 delays (:func:`hapto_sim.teleop.delay_stability.critical_round_trip`).
 
 Runs last :data:`DURATION` simulated seconds. ``--quick`` uses a coarse grid and no bisection.
+``--plot PNG`` draws the results (``--from JSON`` re-plots a saved ``--json`` line instead of
+running).
 """
 
 from __future__ import annotations
@@ -127,11 +129,58 @@ def measured_limit(name: str, steps: int) -> float | None:
     return None
 
 
+def plot(result: dict, path: str) -> None:
+    """Largest stable round trip per controller and method, and force-tracking RMS and drift
+    against the round trip."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(result["controllers"])
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+    width = 0.25
+    for j, method in enumerate(PASSIVITY_METHODS):
+        vals = [result["controllers"][n][method]["largest_stable_round_trip"] for n in names]
+        axes[0].bar(np.arange(len(names)) + (j - 1) * width, vals, width, label=method)
+    axes[0].set_xticks(range(len(names)), names)
+    axes[0].set_ylabel("largest stable round trip [s]")
+    axes[0].set_title(f"stability, {100 * LOSS:.0f} % loss in bursts of {BURST:g}")
+    axes[0].legend()
+    points = [round(rt * 1e3) for rt in TRACKING_POINTS]
+    for n in names:
+        for method, style in zip(PASSIVITY_METHODS, ("-", "--", ":"), strict=True):
+            tr = result["controllers"][n][method]["tracking"]
+            rms = [
+                tr[f"{p}ms"]["force_tracking_rms"] if tr[f"{p}ms"]["stable"] else np.nan
+                for p in points
+            ]
+            drift = [tr[f"{p}ms"]["position_drift"] for p in points]
+            drift = [np.nan if d is None else 1e3 * d for d in drift]
+            axes[1].plot(points, rms, style, marker="o", label=f"{n} {method}")
+            axes[2].plot(points, drift, style, marker="o", label=f"{n} {method}")
+    axes[1].set_yscale("log")
+    axes[1].set_ylabel("force-tracking RMS vs no link [N]")
+    axes[2].set_ylabel("position drift [mm]")
+    for ax in axes[1:]:
+        ax.set_xscale("log")
+        ax.set_xlabel("round trip [ms]")
+    axes[2].legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
 def main() -> int:
     parser = add_common_args(argparse.ArgumentParser(description=__doc__.split("\n")[0]))
     parser.add_argument("--quick", action="store_true", help="coarse grid, no bisection")
     parser.add_argument("--controller", choices=CONTROLLER_NAMES, action="append")
+    parser.add_argument("--plot", default=None, metavar="PNG", help="draw the results")
+    parser.add_argument("--from", dest="source", default=None, metavar="JSON", help="re-plot")
     args = parser.parse_args()
+    if args.source is not None:
+        with open(args.source) as f:
+            plot(json.load(f), args.plot or "delay_sweep.png")
+        return 0
     core = pin_core(args.core)
     grid, steps = (QUICK_GRID, 0) if args.quick else (GRID, 4)
     names = args.controller or list(CONTROLLER_NAMES)
@@ -158,6 +207,8 @@ def main() -> int:
     result["controllers"] = controllers
     result["cpu_s"] = time.thread_time() - c0
     result["wall_s"] = time.perf_counter() - w0
+    if args.plot:
+        plot(result, args.plot)
     if args.json:
         print(json.dumps(result, allow_nan=False))
     else:
