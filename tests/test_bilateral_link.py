@@ -207,3 +207,21 @@ def test_cli_choices_are_the_passivity_methods() -> None:
     assert PASSIVITY_CHOICES == PASSIVITY_METHODS
     assert PassivityParams().wave_impedance == DEFAULT_WAVE_IMPEDANCE
     assert PassivityParams().tdpa_damping == DEFAULT_TDPA_DAMPING
+
+
+@pytest.mark.parametrize(
+    ("name", "kind"), [("free", "sine"), ("combined", "sine"), ("force", "sine")]
+)
+def test_thesis_runs_without_a_link_are_stable(name: str, kind: str) -> None:
+    """`stable` on the inputs of Fig. 5.5 (1 Hz back-and-forth): a steady oscillation that
+    follows the input is not an instability."""
+    ks = 0.0 if name == "free" else 125e3
+    params = RigParams(env_stiffness=ks)
+    r = run_rig(
+        make_controller(name, None, params),
+        RigConfig(params=params),
+        OperatorInput(kind, 0.8, 1.0),
+        duration=6.0,
+    )
+    assert r.stable and r.position_drift is None
+    assert r.summary()["link"] is None and r.summary()["passivity"] is None

@@ -52,8 +52,8 @@ CONTROL_PERIOD = 1e-3
 #: Runs report errors after this settling time [s].
 SETTLING_TIME = 1.0
 
-#: A run is :attr:`RigResult.stable` if its position error moved by less than this over the
-#: last second [m] (beyond the input's own trend).
+#: A run with a constant input is :attr:`RigResult.stable` if its position error moved by less
+#: than this over the last second [m].
 SETTLED_BAND = 1e-3
 
 #: Bounds a run over a link is stopped at (it is then unstable): |x_s| and |x_m| [m].
@@ -174,20 +174,32 @@ class RigResult:
 
     @property
     def stable(self) -> bool:
-        """The rig's energy and states stayed bounded and settled: the run finished inside the
-        rig's bounds (:func:`within_bounds`) and over its last second the position error
-        K_ps·x_m − x_s moved by less than :data:`SETTLED_BAND` beyond what the operator's
-        input moved the equilibrium's (for a constant input: it is at rest)."""
+        """The rig's energy and states stayed bounded and did not grow: the run finished inside
+        the rig's bounds (:func:`within_bounds`) and
+
+        - for a constant input (step, ramp): over its last second the position error
+          K_ps·x_m − x_s moved by less than :data:`SETTLED_BAND` (it came to rest);
+        - for the sine: the error's peak-to-peak over the last input period is at most 10 %
+          above that of the period before, or under :data:`SETTLED_BAND` (no growing
+          oscillation; with fewer than two periods after the settling time, the two halves of
+          what follows it).
+        """
         if self.diverged_at is not None:
             return False
-        t = self.arrays["t"]
-        last = t >= t[-1] - 1.0
-        e = self.position_error[last]
+        t, e = self.arrays["t"], self.position_error
+        end = float(t[-1])
         if self.operator_input.constant:
-            band = float(np.ptp(e)) if e.size else 0.0
-        else:  # compare with the error's own motion in the run without oscillation: its trend
-            band = float(np.ptp(e - np.polyval(np.polyfit(t[last], e, 2), t[last])))
-        return band < SETTLED_BAND
+            last = e[t >= end - 1.0]
+            return bool(last.size) and float(np.ptp(last)) < SETTLED_BAND
+        span = min(1.0 / self.operator_input.freq, 0.5 * (end - SETTLING_TIME))
+        if span <= 0.0:
+            return True
+        last = e[t >= end - span]
+        prev = e[(t >= end - 2.0 * span) & (t < end - span)]
+        if not (last.size and prev.size):
+            return True
+        band = float(np.ptp(last))
+        return band < SETTLED_BAND or band <= 1.1 * float(np.ptp(prev))
 
     @property
     def position_drift(self) -> float | None:
