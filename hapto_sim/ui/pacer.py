@@ -8,6 +8,19 @@ follows the wall clock on average even though the OS wakes a sleeping thread onl
 up more than ``max_batch`` steps) and runs as fast as it can; :attr:`Pacer.realtime_factor`
 then falls below 1 and the UI shows it.
 
+**Idle.** ``step()`` may return ``False`` for "nothing to simulate" (no session running, or it
+is paused): the pacer then sleeps ``idle_period`` (20 ms) instead of waking every millisecond,
+and starts its clock afresh when work resumes (no catch-up burst). An idle server thus costs
+almost no CPU.
+
+**Batching.** Waking a thread costs tens of µs of CPU. The pacer sleeps until at least
+``wake_period`` (default 4 ms, four steps at 1 kHz) of steps are due and runs them back to back,
+so the simulated time still follows the wall clock (to within ``wake_period``; the UI draws at
+60 Hz, every 16 ms) at a quarter of the wake-ups.
+
+:attr:`Pacer.cpu_fraction` is the thread's own CPU time (``time.thread_time``) per wall-clock
+second over the last ``window``: the share of a core the physics takes.
+
 Measured here (2-core machine, the teleop loop's ~110 µs step): 1.00× real time with the viser
 server and a browser attached.
 """
@@ -44,13 +57,15 @@ class Pacer:
 
     def __init__(
         self,
-        step: Callable[[], None],
+        step: Callable[[], bool | None],
         *,
         rate: float = 1000.0,
         max_batch: int = 50,
         thread_context: Callable[[], AbstractContextManager[object]] | None = None,
         window: float = 1.0,
         name: str = "hapto-physics",
+        wake_period: float = 0.004,
+        idle_period: float = 0.02,
     ) -> None:
         if not rate > 0.0:
             raise InvalidParameter(f"Pacer rate must be > 0 Hz, got {rate!r}")
@@ -63,9 +78,13 @@ class Pacer:
         self._context = thread_context
         self._window = float(window)
         self._name = name
+        if not (0.0 <= wake_period < 1.0) or not (0.0 < idle_period < 1.0):
+            raise InvalidParameter("Pacer wake_period must be in [0, 1) s, idle_period in (0, 1) s")
+        self.wake_period = float(wake_period)
+        self.idle_period = float(idle_period)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._samples: deque[tuple[float, int]] = deque()
+        self._samples: deque[tuple[float, int, float]] = deque()
         self.steps = 0
         """Steps run so far."""
         self.dropped = 0
@@ -102,10 +121,20 @@ class Pacer:
         samples = list(self._samples)
         if len(samples) < 2:
             return 0.0
-        (t0, n0), (t1, n1) = samples[0], samples[-1]
+        (t0, n0, _), (t1, n1, _) = samples[0], samples[-1]
         if t1 <= t0:
             return 0.0
         return (n1 - n0) * self.period / (t1 - t0)
+
+    @property
+    def cpu_fraction(self) -> float:
+        """The physics thread's CPU time per wall-clock second over the last ``window`` (a
+        share of one core; 0 before the first window has data)."""
+        samples = list(self._samples)
+        if len(samples) < 2:
+            return 0.0
+        (t0, _, c0), (t1, _, c1) = samples[0], samples[-1]
+        return (c1 - c0) / (t1 - t0) if t1 > t0 else 0.0
 
     @property
     def step_rate(self) -> float:
@@ -124,27 +153,36 @@ class Pacer:
     def _loop(self) -> None:
         period = self.period
         clock = time.perf_counter
+        batch = max(1, int(round(self.wake_period / period)))
         start = clock()
         done = 0  # steps run since ``start``
         while not self._stop.is_set():
             now = clock()
             due = int((now - start) / period) - done
-            if due <= 0:
-                # Sleep until the next step is due (the OS rounds this up by ~0.1 ms).
-                wait = start + (done + 1) * period - now
+            if due < batch:
+                # Sleep until a batch is due (the OS rounds this up by ~0.1 ms).
+                wait = start + (done + batch) * period - now
                 time.sleep(max(wait, 0.0))
                 continue
             if due > self.max_batch:  # cannot keep up: drop the backlog, run flat out
                 self.dropped += due - self.max_batch
                 done += due - self.max_batch
                 due = self.max_batch
+            ran = 0
             for _ in range(due):
-                self._step()
+                if self._step() is False:  # idle: nothing to simulate
+                    break
+                ran += 1
+            self.steps += ran
+            if ran < due:
+                self._record(clock())
+                self._stop.wait(self.idle_period)
+                start, done = clock(), 0  # resume on a fresh clock: no catch-up burst
+                continue
             done += due
-            self.steps += due
             self._record(clock())
 
     def _record(self, now: float) -> None:
-        self._samples.append((now, self.steps))
+        self._samples.append((now, self.steps, time.thread_time()))
         while len(self._samples) > 2 and now - self._samples[0][0] > self._window:
             self._samples.popleft()

@@ -1,0 +1,71 @@
+"""The physics pacer's idle mode, batching and CPU measure (hapto_sim.ui.pacer)."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from hapto_sim.exceptions import InvalidParameter
+from hapto_sim.ui.pacer import Pacer
+
+
+def test_idle_steps_sleep_instead_of_waking_every_millisecond() -> None:
+    calls = [0]
+
+    def idle() -> bool:
+        calls[0] += 1
+        return False
+
+    pacer = Pacer(idle, rate=1000.0, idle_period=0.02)
+    pacer.start()
+    time.sleep(0.5)
+    pacer.stop()
+    assert pacer.error is None
+    assert pacer.steps == 0
+    # About one call per idle period (0.5 s / 20 ms = 25), not one per millisecond (500).
+    assert 5 <= calls[0] <= 60
+    assert pacer.cpu_fraction < 0.05
+
+
+def test_work_resumes_on_a_fresh_clock_without_a_catch_up_burst() -> None:
+    state = {"busy": False, "calls": 0}
+
+    def step() -> bool:
+        state["calls"] += 1
+        return state["busy"]
+
+    pacer = Pacer(step, rate=1000.0)
+    pacer.start()
+    time.sleep(0.3)  # idle
+    state["busy"] = True
+    t0 = time.perf_counter()
+    time.sleep(0.5)
+    wall = time.perf_counter() - t0
+    pacer.stop()
+    # Only the busy half counts, at the wall clock's rate (no burst for the idle 0.3 s).
+    assert pacer.steps == pytest.approx(1000.0 * wall, rel=0.15)
+
+
+def test_batches_keep_real_time_and_measure_cpu() -> None:
+    def work() -> None:
+        t = time.thread_time()
+        while time.thread_time() - t < 2e-4:  # 0.2 ms of CPU per 1 ms step
+            pass
+
+    pacer = Pacer(work, rate=1000.0, wake_period=0.004)
+    pacer.start()
+    t0 = time.perf_counter()
+    time.sleep(1.2)
+    wall = time.perf_counter() - t0
+    pacer.stop()
+    assert pacer.steps == pytest.approx(1000.0 * wall, rel=0.1)
+    # The thread's CPU share is at least the work's 20 % (relative to what this machine gave).
+    assert pacer.cpu_fraction == pytest.approx(0.2 * pacer.realtime_factor, abs=0.1)
+
+
+def test_bad_periods_raise() -> None:
+    with pytest.raises(InvalidParameter):
+        Pacer(lambda: None, idle_period=0.0)
+    with pytest.raises(InvalidParameter):
+        Pacer(lambda: None, wake_period=-1.0)
