@@ -44,10 +44,6 @@ def build_spec(tool: str) -> mujoco.MjSpec:
         raise ValueError(f"unknown tool {tool!r}; expected one of {TOOLS}")
     spec = mujoco.MjSpec.from_file(str(MODELS_DIR / "arm" / "scene.xml"))
     spec.modelname = f"liveline_work_{tool}"
-    # Sleeping (MuJoCo's island sleep): the live-line hardware at rest stops being simulated
-    # until something touches it, which takes its contacts out of the solver (the step costs
-    # ~11 instead of ~17 µs while the tool works elsewhere; docs/performance.md).
-    spec.option.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
     for key in list(spec.keys):
         spec.delete(key)
     line = mujoco.MjSpec.from_file(str(MODELS_DIR / "liveline" / "liveline.xml"))

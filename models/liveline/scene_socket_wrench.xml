@@ -2,9 +2,7 @@
 <mujoco model="liveline_work_socket_wrench">
   <compiler angle="radian"/>
 
-  <option timestep="0.001" integrator="implicitfast">
-    <flag sleep="enable"/>
-  </option>
+  <option timestep="0.001" integrator="implicitfast"/>
 
   <size nkey="1"/>
 
