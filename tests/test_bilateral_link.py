@@ -11,7 +11,12 @@ import numpy as np
 import pytest
 
 from hapto_sim.cli import main
-from hapto_sim.cli.rig import DEFAULT_TDPA_DAMPING, DEFAULT_WAVE_IMPEDANCE, PASSIVITY_CHOICES
+from hapto_sim.cli.rig import (
+    DEFAULT_TDPA_DAMPING,
+    DEFAULT_WAVE_DRIFT_STIFFNESS,
+    DEFAULT_WAVE_IMPEDANCE,
+    PASSIVITY_CHOICES,
+)
 from hapto_sim.control import make_controller
 from hapto_sim.control.bilateral import FORCE_MODE_INITIAL_STATE_5_40, force_state_to_plant
 from hapto_sim.rig.experiment import run_rig
@@ -129,10 +134,14 @@ def test_unfiltered_sampled_wave_channel_rings_at_short_delay() -> None:
 
 
 def test_wave_variables_stay_passive_with_loss() -> None:
-    """A lost wave is replaced by the null wave, not held: the channel still creates nothing."""
-    link = Link(LinkParams(delay=0.05, loss=0.05, burst=3.0))
-    r = _run("combined", 5.0, link, "wave")
+    """A lost wave is replaced by the null wave, not held: the channel still creates nothing;
+    the drift spring pulls the command back (without it: 7.5 mm at 500 ms round trip)."""
+    link = LinkParams(delay=0.25, loss=0.05, burst=3.0)
+    r = _run("combined", 15.0, Link(link), "wave")
     assert r.stable and r.linked.report()["max_energy_generated"] <= 1e-9
+    assert r.position_drift < 5e-3
+    pure = _run("combined", 15.0, Link(link), "wave", wave_drift_stiffness=0.0)
+    assert pure.stable and pure.position_drift > r.position_drift + 2e-3
 
 
 def test_seeded_linked_runs_are_identical() -> None:
@@ -207,6 +216,7 @@ def test_cli_choices_are_the_passivity_methods() -> None:
     assert PASSIVITY_CHOICES == PASSIVITY_METHODS
     assert PassivityParams().wave_impedance == DEFAULT_WAVE_IMPEDANCE
     assert PassivityParams().tdpa_damping == DEFAULT_TDPA_DAMPING
+    assert PassivityParams().wave_drift_stiffness == DEFAULT_WAVE_DRIFT_STIFFNESS
 
 
 @pytest.mark.parametrize(

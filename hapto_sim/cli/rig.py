@@ -24,6 +24,7 @@ if TYPE_CHECKING:
 PASSIVITY_CHOICES: tuple[str, ...] = ("none", "tdpa", "wave")
 DEFAULT_WAVE_IMPEDANCE = 5.0
 DEFAULT_TDPA_DAMPING = 4.0
+DEFAULT_WAVE_DRIFT_STIFFNESS = 20.0
 
 DESCRIPTION = """\
 Simulate the thesis' 1-DOF bilateral test rig (Fig. 3.5): a servovalve-controlled cylinder
@@ -121,6 +122,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="damping the tdpa master adds at its port [N s/m]; its energy funds the slave's "
         f"command (default {DEFAULT_TDPA_DAMPING:g}; 0: plain TDPA)",
     )  # fmt: skip
+    link.add_argument(
+        "--wave-drift-stiffness", type=float, default=DEFAULT_WAVE_DRIFT_STIFFNESS, metavar="K",
+        help="stiffness of the wave slave's drift spring [N/m] "
+        f"(default {DEFAULT_WAVE_DRIFT_STIFFNESS:g}; 0: pure wave variables)",
+    )  # fmt: skip
     link.add_argument("--link-seed", type=int, default=0, help="seed of the link model (0)")
     p.set_defaults(func=run)
 
@@ -136,6 +142,7 @@ def link_from_args(args: argparse.Namespace) -> tuple[LinkParams | None, Passivi
             method=args.passivity or "none",
             wave_impedance=args.wave_impedance,
             tdpa_damping=args.tdpa_damping,
+            wave_drift_stiffness=args.wave_drift_stiffness,
         )
         if args.delay is None and not args.jitter and not args.loss and args.passivity is None:
             return None, passivity

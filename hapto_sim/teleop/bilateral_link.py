@@ -108,6 +108,11 @@ class _Half:
         self._law = controller.law
         self._k_s = controller.params.env_stiffness
         self._damping = passivity.tdpa_damping if passivity.method == "tdpa" else 0.0
+        # the force mode's slave does not use x_c: no drift to pull back
+        uses_command = controller.name != "force"
+        self._drift_stiffness = (
+            passivity.wave_drift_stiffness if passivity.method == "wave" and uses_command else 0.0
+        )
         self._xm_prev = xm0  # master: x_m of the last period
         self._wave_u = 0.0  # master: the wave to send next
         self.command = xm0
@@ -191,6 +196,9 @@ class SlaveHalf(_Half):
                 # straight to the master's position, as far as the energy reference allows
                 v_c = pc.slave_velocity(f_s, (target - xc_prev) / dt)
             else:
+                # drift spring: pulls the command toward the received master position; it is
+                # part of the slave's feedback force, so the wave identity still holds
+                f_s += self._drift_stiffness * (target - xc_prev)
                 v_c, wave_w = self.wave.slave(wave_u, f_s)
                 pc.slave_velocity(f_s, v_c)
             xc = xc_prev + v_c * dt

@@ -51,6 +51,11 @@ class PassivityParams:
     arm's k_d = 2 N·s/m): the energy the operator spends against it enters the channel and
     funds the slave's command, which otherwise cannot follow a master that moved before the
     feedback arrived (position drift). 0 gives plain energy-reference TDPA."""
+    wave_drift_stiffness: float = 20.0
+    """Stiffness k_c [N/m] of the ``wave`` slave's drift spring, k_c·(x_m received − x_c), added
+    to its feedback force (displacement modes): it pulls the command back to the master's
+    position when lost waves (replaced by the null wave) have let it drift. The master feels
+    it with the rest of the feedback. 0: pure wave variables."""
     wave_cutoff: float | None = 5.0
     """Cut-off [Hz] of the first-order low-pass filters on the received waves (``None``: no
     filter). A sampled wave channel with a one-period loop delay reflects waves at the Nyquist
@@ -66,6 +71,12 @@ class PassivityParams:
         if not (math.isfinite(self.tdpa_damping) and 0.0 <= self.tdpa_damping <= 1e3):
             raise InvalidParameter(
                 f"TDPA damping must be in [0, 1000] N·s/m, got {self.tdpa_damping}"
+            )
+        if not (
+            math.isfinite(self.wave_drift_stiffness) and 0.0 <= self.wave_drift_stiffness <= 1e6
+        ):
+            raise InvalidParameter(
+                f"wave drift stiffness must be in [0, 1e6] N/m, got {self.wave_drift_stiffness}"
             )
         if not (math.isfinite(self.wave_impedance) and 0.0 < self.wave_impedance <= 1e6):
             raise InvalidParameter(
