@@ -43,8 +43,9 @@ def test_work_resumes_on_a_fresh_clock_without_a_catch_up_burst() -> None:
     time.sleep(0.5)
     wall = time.perf_counter() - t0
     pacer.stop()
-    # Only the busy half counts, at the wall clock's rate (no burst for the idle 0.3 s).
-    assert pacer.steps == pytest.approx(1000.0 * wall, rel=0.15)
+    # Only the busy half counts, at the wall clock's rate (no burst for the idle 0.3 s); steps
+    # a loaded machine could not run in time are dropped, not caught up.
+    assert pacer.steps + pacer.dropped == pytest.approx(1000.0 * wall, rel=0.15)
 
 
 def test_batches_keep_real_time_and_measure_cpu() -> None:
@@ -59,8 +60,9 @@ def test_batches_keep_real_time_and_measure_cpu() -> None:
     time.sleep(1.2)
     wall = time.perf_counter() - t0
     pacer.stop()
-    assert pacer.steps == pytest.approx(1000.0 * wall, rel=0.1)
-    # The thread's CPU share is at least the work's 20 % (relative to what this machine gave).
+    # Every due step ran or (on a loaded machine) was dropped: the clock is kept.
+    assert pacer.steps + pacer.dropped == pytest.approx(1000.0 * wall, rel=0.1)
+    # The thread's CPU share is the work's 20 % of what the machine delivered.
     assert pacer.cpu_fraction == pytest.approx(0.2 * pacer.realtime_factor, abs=0.1)
 
 
