@@ -485,3 +485,110 @@ def test_documented_example_loads(tmp_path: Path, models: Path) -> None:
     assert [p.name for p in task.phases] == ["approach", "task", "return"]
     assert task.operator is not None and task.operator.waypoints[2].phase == "task"
     assert task.mapping.master_anchor == (0.0, -0.04, 0.0)
+
+
+# -- shared pieces: include and sweep ----------------------------------------------------------
+FRAGMENT = """\
+[mapping]
+scale = 5.0
+rotation = [[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+
+[groups]
+arm = ["turret_link", "hotstick_link"]
+energised = ["string"]
+
+[[fixtures]]
+name = "keepout"
+type = "forbidden"
+kind = "capsule"
+points = [[2.6, -1.0, 1.192], [2.6, 1.0, 1.192]]
+radius = 0.05
+
+[[failure]]
+kind = "collision"
+group_a = "arm"
+group_b = "energised"
+
+[[failure]]
+kind = "timeout"
+"""
+
+
+def test_include_merges_tables_and_arrays(tmp_path: Path, models: Path) -> None:
+    (tmp_path / "shared").mkdir()
+    (tmp_path / "shared" / "common.toml").write_text(FRAGMENT)
+    text = (
+        'include = ["shared/common.toml"]\n'
+        + MINIMAL
+        + "[mapping]\noffset = [2.3, 0.0, 1.8]\n"
+        + "[[fixtures]]\nname = 'keepout'\nradius = 0.08\n"  # adjusts the shared fixture
+        + FIXTURE
+        + "[[failure]]\nkind = 'forbidden_entry'\n"
+    )
+    task = load(tmp_path, models, text)
+    assert task.mapping.scale == 5.0 and task.mapping.offset == (2.3, 0.0, 1.8)
+    assert task.mapping.rotation[0] == (0.0, 1.0, 0.0)
+    assert set(task.groups) == {"arm", "energised"}
+    assert [f.name for f in task.fixtures] == ["keepout", "pull_line"]
+    assert task.fixtures[0].radius == 0.08  # type: ignore[attr-defined]
+    assert [p.kind for p in task.failure] == ["collision", "timeout", "forbidden_entry"]
+    assert task.failure[2].fixtures == ("keepout",)  # type: ignore[attr-defined]
+
+
+def test_errors_in_included_content_name_the_fragment(tmp_path: Path, models: Path) -> None:
+    (tmp_path / "shared").mkdir()
+    bad = tmp_path / "shared" / "common.toml"
+    bad.write_text(FRAGMENT.replace("radius = 0.05", "radius = -1.0"))
+    path = write(tmp_path, 'include = ["shared/common.toml"]\n' + MINIMAL)
+    with pytest.raises(TaskFileError) as info:
+        load_task(path, models_dir=models)
+    assert str(info.value) == (
+        f"{path}: fixtures[0].radius (from {bad.resolve()}): expected a number in (0, 10] [m], "
+        "got -1.0"
+    )
+    bad.write_text("[task]\nname = 'x'\n")
+    with pytest.raises(TaskFileError, match="a fragment cannot have 'task'"):
+        load_task(path, models_dir=models)
+    missing = write(tmp_path, 'include = ["nope.toml"]\n' + MINIMAL, "m.toml")
+    with pytest.raises(TaskFileError, match=r"include\[0\]: expected a fragment file, 'nope.toml'"):
+        load_task(missing, models_dir=models)
+
+
+def test_sweep_turns_a_site_offset_about_the_site(tmp_path: Path, models: Path) -> None:
+    text = (
+        MINIMAL
+        + "[operator]\n[[operator.waypoints]]\nt = 0.0\nmaster = [0, 0, 0]\n"
+        + "[[operator.waypoints]]\nt = 1.0\nsite = 'bolt'\noffset = [-0.06, 0.0, 0.01]\n"
+        + "sweep = { turn_deg = 90.0, duration = 1.0, every = 0.25 }\n"
+        + "[[operator.waypoints]]\nt = 3.0\nmaster = [0, 0, 0]\n"
+    )
+    task = load(tmp_path, models, text)
+    assert task.operator is not None
+    wps = task.operator.waypoints
+    assert [w.t for w in wps] == [0.0, 1.0, 1.25, 1.5, 1.75, 2.0, 3.0]
+    last = wps[5].point
+    assert last is not None and last.site == "bolt"
+    assert np.allclose(last.offset, [0.0, -0.06, 0.01])  # a quarter turn counter-clockwise
+    assert np.allclose(wps[3].point.offset, [-0.06 / math.sqrt(2), -0.06 / math.sqrt(2), 0.01])  # type: ignore[union-attr]
+    early = text.replace("t = 3.0", "t = 1.5")
+    with pytest.raises(
+        TaskFileError,
+        match=r"waypoints\[2\].t: expected times increasing, got 1.5 "
+        r"after 2 \(a sweep's end\)",
+    ):
+        load(tmp_path, models, early)
+    uneven = text.replace("duration = 1.0", "duration = 1.1")
+    with pytest.raises(TaskFileError, match="sweep.duration: expected duration a whole multiple"):
+        load(tmp_path, models, uneven)
+
+
+def test_shipped_tasks_share_the_liveline_fragment() -> None:
+    tasks_dir = Path(__file__).resolve().parent.parent / "tasks"
+    for f in sorted(tasks_dir.glob("[a-d]_*.toml")):
+        text = f.read_text()
+        assert 'include = ["shared/liveline.toml"]' in text, f
+        assert "[groups]" not in text and "[[failure]]" not in text, f
+    for name in ("a_loosen_nut", "a_tighten_nut"):
+        task = load_task(tasks_dir / f"{name}.toml")
+        assert task.operator is not None and len(task.operator.waypoints) == 50
+        assert "sweep" in (tasks_dir / f"{name}.toml").read_text()

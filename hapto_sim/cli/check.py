@@ -47,6 +47,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-fixtures", action="store_true", help="run without the virtual fixtures")
     p.add_argument("--seed", type=int, default=None, help="seed of the scripted operators")
     p.add_argument("--out", default=None, metavar="DIR", help="write one session log per task")
+    p.add_argument(
+        "--validate",
+        action="store_true",
+        help="only load and validate the task files (exit 0 if all are valid, 2 if not)",
+    )
     p.set_defaults(func=run)
 
 
@@ -77,6 +82,10 @@ def run(args: argparse.Namespace) -> int:
     from hapto_sim.tasks.runner import run_task
 
     tasks = load_tasks([Path(p) for p in args.paths])
+    if args.validate:
+        names = ", ".join(t.name for t in tasks)
+        print(f"{len(tasks)} valid task file(s): {names}")
+        return 0
     tty = sys.stderr.isatty()
     results: list[TaskResult] = []
     if not args.json:

@@ -43,7 +43,8 @@ def got(value: object) -> str:
         s = str(value)
         return s if len(s) <= 24 else f"an integer of {len(s.lstrip('-'))} digits"
     if isinstance(value, float):
-        return repr(value)
+        r = repr(value)
+        return r if len(r) <= 10 else f"{value:.6g}"
     if isinstance(value, str):
         return repr(value) if len(value) <= 60 else f"a string of {len(value)} characters"
     if isinstance(value, (list, tuple)):

@@ -26,6 +26,7 @@ from pydantic import ValidationError
 
 from hapto_sim.paths import MODELS_DIR
 from hapto_sim.tasks.fields import got, suggest
+from hapto_sim.tasks.includes import Provenance, apply_includes
 from hapto_sim.tasks.spec import (
     FAILURE_KINDS,
     FIXTURE_KINDS,
@@ -205,8 +206,11 @@ def _tag_options(section: str, discriminator: str, tags: list[str]) -> list[str]
     return list(SUCCESS_KINDS if section == "success" else FAILURE_KINDS)
 
 
-def task_file_error(path: Path, exc: ValidationError) -> TaskFileError:
-    """The first error of a validation as one :class:`TaskFileError` line."""
+def task_file_error(
+    path: Path, exc: ValidationError, provenance: Provenance | None = None
+) -> TaskFileError:
+    """The first error of a validation as one :class:`TaskFileError` line (naming the fragment
+    the content came from, if it was included)."""
     err = exc.errors(include_url=False)[0]
     keys, tags = _strip_tags(err["loc"])
     kind = err["type"]
@@ -257,7 +261,11 @@ def task_file_error(path: Path, exc: ValidationError) -> TaskFileError:
         message = f"expected a string, got {got(value)}"
     else:
         message = str(err["msg"]).replace("\n", " ")
-    return TaskFileError(path, _key_path(keys) or None, message)
+    key = _key_path(keys) or None
+    src = None if provenance is None else provenance.source(keys)
+    if src is not None:
+        key = f"{key} (from {src})"
+    return TaskFileError(path, key, message)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -305,11 +313,11 @@ class _Loader:
         if key in self.done:
             return self.done[key]
         ctx = FileContext(path, self.models_dir, self.roots)
-        data = parse_toml(path, read_text(path))
+        data, provenance = apply_includes(ctx, parse_toml(path, read_text(path)), _fragment)
         try:
             doc = TaskFile.model_validate(data, context=ctx)
         except ValidationError as exc:
-            raise task_file_error(path, exc) from None
+            raise task_file_error(path, exc, provenance) from None
         spec = self._composite(ctx, doc, (*stack, key)) if doc.task.steps else _simple(path, doc)
         self.done[key] = spec
         return spec
@@ -354,6 +362,10 @@ class _Loader:
             seed=t.seed,
             steps=tuple(steps),
         )
+
+
+def _fragment(path: Path) -> dict[str, Any]:
+    return parse_toml(path, read_text(path, what="fragment file"))
 
 
 def _simple(path: Path, doc: TaskFile) -> TaskSpec:

@@ -41,6 +41,7 @@ from hapto_sim.tasks.fields import (
     IDENT_RE,
     MAX_DURATION,
     MAX_NAME,
+    Direction,
     Duration,
     Flag,
     Ident,
@@ -229,6 +230,54 @@ class PhaseSpec(SpecModel):
 # ---------------------------------------------------------------------------------------------
 # Operator
 # ---------------------------------------------------------------------------------------------
+MAX_WAYPOINTS = 100_000
+"""Most waypoints of a script (after expanding sweeps)."""
+
+
+class SweepSpec(SpecModel):
+    """A ``sweep`` of a ``site`` waypoint: its offset turned about the site, in equal steps.
+
+    The waypoint at ``t`` is the start; one waypoint follows every ``every`` [s] until
+    ``t + duration``, with the offset rotated by ``turn_deg · k / n`` about ``axis`` (through
+    the site). A nut's handle turned along its circle is one waypoint with a sweep.
+    """
+
+    turn_deg: number(-3600.0, 3600.0, unit="deg")  # type: ignore[valid-type]
+    """Total rotation [deg], counter-clockwise about ``axis`` (negative: clockwise)."""
+    duration: Duration  # type: ignore[valid-type]
+    """[s] from the waypoint's ``t`` to the end of the sweep."""
+    every: number(1e-3, 10.0, unit="s") = 0.25  # type: ignore[valid-type]
+    """Time between generated waypoints [s]; ``duration`` must be a whole multiple."""
+    axis: Direction = (0.0, 0.0, 1.0)
+    """Rotation axis in world axes (default vertical: a horizontal circle)."""
+
+    @model_validator(mode="after")
+    def _steps(self) -> SweepSpec:
+        n = self.duration / self.every
+        if abs(n - round(n)) > 1e-6 * max(1.0, n):
+            fail(f"expected duration a whole multiple of every ({self.every:g} s)", "duration")
+        if round(n) > MAX_WAYPOINTS:
+            fail(f"expected at most {MAX_WAYPOINTS} steps, got {round(n)}", "every")
+        return self
+
+    @property
+    def steps(self) -> int:
+        """Number of generated waypoints."""
+        return round(self.duration / self.every)
+
+    def offsets(self, offset: Sequence[float]) -> list[tuple[float, float, float]]:
+        """The rotated offsets of the generated waypoints (Rodrigues' rotation formula)."""
+        k = np.asarray(self.axis, dtype=np.float64)
+        k = k / np.linalg.norm(k)
+        v = np.asarray(offset, dtype=np.float64)
+        out = []
+        for i in range(1, self.steps + 1):
+            a = math.radians(self.turn_deg) * i / self.steps
+            r = v * math.cos(a) + np.cross(k, v) * math.sin(a) + k * (k @ v) * (1 - math.cos(a))
+            out.append((float(r[0]), float(r[1]), float(r[2])))
+        return out
+
+
 class WaypointSpec(SpecModel):
     """One scripted-operator waypoint: a time and exactly one of a slave position (literal or
     site + offset) or a master position."""
@@ -250,6 +299,8 @@ class WaypointSpec(SpecModel):
     """Press the stylus button at ``t`` (point capture)."""
     clutch: Flag | None = None
     """Clutch engaged (True) or open (False) from ``t`` on; ``None``: unchanged."""
+    sweep: SweepSpec | None = None
+    """Turn the offset about the site from ``t`` on (:class:`SweepSpec`)."""
 
     @model_validator(mode="after")
     def _point(self) -> WaypointSpec:
@@ -263,6 +314,8 @@ class WaypointSpec(SpecModel):
             )
         if self.offset is not None and self.site is None:
             fail("only used with 'site'", "offset")
+        if self.sweep is not None and (self.site is None or self.offset is None):
+            fail("a sweep turns a 'site' waypoint's 'offset' about the site", "sweep")
         if self.position is not None:
             point = PointRef(position=self.position)
         elif self.site is not None:
@@ -270,6 +323,23 @@ class WaypointSpec(SpecModel):
         else:
             return self
         return self.model_copy(update={"point": point})
+
+    @property
+    def end(self) -> float:
+        """Time [s] of the waypoint, or of the end of its sweep."""
+        return self.t + (self.sweep.duration if self.sweep is not None else 0.0)
+
+    def expanded(self) -> list[WaypointSpec]:
+        """This waypoint, followed by the waypoints its sweep generates."""
+        if self.sweep is None or self.offset is None:
+            return [self]
+        first = self.model_copy(update={"sweep": None})
+        times = [self.t + self.sweep.every * i for i in range(1, self.sweep.steps + 1)]
+        times[-1] = self.end
+        return [first] + [
+            WaypointSpec(t=t, point=PointRef(site=self.site, offset=o))
+            for t, o in zip(times, self.sweep.offsets(self.offset), strict=True)
+        ]
 
     @property
     def position_key(self) -> str:
@@ -284,7 +354,7 @@ Frequency = number(0.0, 100.0, unit="Hz", lo_open=True)
 class OperatorSpec(SpecModel):
     """The scripted operator of the headless checks."""
 
-    waypoints: tuple[WaypointSpec, ...] = Field(min_length=1, max_length=100_000)
+    waypoints: tuple[WaypointSpec, ...] = Field(min_length=1, max_length=MAX_WAYPOINTS)
     interpolation: choice(Interpolation) = Interpolation.MINJERK  # type: ignore[valid-type]
     tremor_amplitude: number(0.0, 0.01, unit="m") = 0.0  # type: ignore[valid-type]
     """Physiological tremor, RMS per axis [m, master]."""
@@ -326,9 +396,24 @@ class OperatorSpec(SpecModel):
         last = -math.inf
         for i, w in enumerate(self.waypoints):
             if w.t <= last:
-                fail(f"expected times increasing, got {w.t:g} after {last:g}", "waypoints", i, "t")
-            last = w.t
+                what = "" if i == 0 or self.waypoints[i - 1].sweep is None else " (a sweep's end)"
+                fail(
+                    f"expected times increasing, got {w.t:g} after {last:g}{what}",
+                    "waypoints",
+                    i,
+                    "t",
+                )
+            last = w.end
+        if last > MAX_DURATION:
+            fail(f"expected the script to end by {MAX_DURATION:g} s, got {last:g}", "waypoints")
         return self
+
+    def expanded(self) -> OperatorSpec:
+        """The script with its sweeps expanded into plain waypoints."""
+        waypoints = tuple(x for w in self.waypoints for x in w.expanded())
+        if len(waypoints) > MAX_WAYPOINTS:
+            fail(f"expected at most {MAX_WAYPOINTS} waypoints, got {len(waypoints)}", "waypoints")
+        return self.model_copy(update={"waypoints": waypoints})
 
 
 def waypoint_phase(op: OperatorSpec, t: float) -> str | None:
@@ -426,7 +511,7 @@ class TaskTable(SpecModel):
     scene_path: Path | None = None
     """:attr:`scene` resolved (set when read from a file)."""
     tool: choice(Tool) | None = None  # type: ignore[valid-type]
-    timeout: number(0.0, MAX_STEPS * MAX_DURATION, unit="s", lo_open=True) | None = None  # type: ignore[valid-type]
+    timeout: Duration | None = None  # type: ignore[valid-type]
     control_rate: number(10.0, 10_000.0, unit="Hz") = 1000.0  # type: ignore[valid-type]
     seed: integer(0, 2**32 - 1) = 0  # type: ignore[valid-type]
     steps: names(MAX_STEPS) | None = None  # type: ignore[valid-type]
@@ -448,11 +533,6 @@ class TaskTable(SpecModel):
             for key, what in wanted.items():
                 if getattr(self, key) is None:
                     fail(f"missing required key {key!r} ({what}) in [task]", key)
-            if self.timeout > MAX_DURATION:  # type: ignore[operator]
-                fail(
-                    f"expected a number in (0, {MAX_DURATION:g}] [s], got {self.timeout:g}",
-                    "timeout",
-                )
         ctx = file_context(info)
         if ctx is None or self.scene is None:
             return self
@@ -538,6 +618,10 @@ class TaskFile(SpecModel):
     success: tuple[AnySuccess, ...] = ()
     failure: tuple[AnyFailure, ...] = ()
     operator: OperatorSpec | None = None
+
+    @classmethod
+    def file_keys(cls) -> list[str]:
+        return [*super().file_keys(), "include"]  # merged away by the loader
 
     @model_validator(mode="before")
     @classmethod
@@ -701,7 +785,7 @@ class TaskFile(SpecModel):
                     *key,
                     w.position_key,
                 )
-        op = op.model_copy(update={"waypoints": tuple(waypoints)})
+        op = op.model_copy(update={"waypoints": tuple(waypoints)}).expanded()
         for p in self.phases:
             need = [
                 (f.name, f.n_points) for f in fixtures if f.capture and f.capture_phase == p.name
@@ -785,6 +869,7 @@ __all__ = [  # the schema's public names, re-exported from its modules
     "Tool",
     "ValveSaturationSpec",
     "Vec3",
+    "SweepSpec",
     "WaypointSpec",
     "When",
     "geom_trimesh",
