@@ -228,6 +228,30 @@ def test_numbers_out_of_physical_range_name_the_range(
     refused(p, models, fragment)
 
 
+@pytest.mark.parametrize(
+    "text",
+    [
+        MINIMAL + "seed = " + "9" * 400 + "\n",
+        MINIMAL + "seed = " + "[" * 5000 + "]" * 5000 + "\n",
+        MINIMAL + FIXTURE + "tolerance = 1e300\n",
+        MINIMAL + "control_rate = 1e-6\n",
+        MINIMAL + OPERATOR.replace("[operator]", "[operator]\ntremor_amplitude = 1000.0"),
+        MINIMAL + OPERATOR.replace("[operator]", "[operator]\ntremor_frequency = 1e9"),
+        MINIMAL
+        + "[[failure]]\nkind = 'valve_saturation'\nmax_fraction = 0.1\nthreshold_v = 1e300\n",
+    ],
+    ids=["400 digits", "5000 deep", "tolerance", "control_rate", "1 km", "1 GHz", "threshold_v"],
+)
+def test_cli_exit_2_and_one_line_for_each_example(
+    tmp_path: Path, text: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    p = tmp_path / "task.toml"
+    p.write_text(text.replace('"scene.xml"', '"liveline/scene_hook.xml"'))
+    assert main(["check", "--validate", str(p)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and str(p) in err, err
+
+
 # -- mesh files ------------------------------------------------------------------------------
 MESH = """
 [[fixtures]]
@@ -368,6 +392,13 @@ def test_roots_confine_scene_mesh_and_steps(tmp_path: Path) -> None:
         roots=roots,
     )
     refused(outside / "step.toml", models, "task file outside the allowed", roots=roots)
+    (outside / "frag.toml").write_text("[mapping]\nscale = 2.0\n")
+    include = tasks / "include.toml"
+    include.write_text('include = ["../../outside/frag.toml"]\n' + MINIMAL)
+    refused(
+        include, models, "include[0]: fragment '../../outside/frag.toml' is outside", roots=roots
+    )
+    assert load_task(include, models_dir=models).mapping.scale == 2.0
 
 
 # -- fuzz ------------------------------------------------------------------------------------

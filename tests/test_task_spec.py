@@ -592,3 +592,53 @@ def test_shipped_tasks_share_the_liveline_fragment() -> None:
         task = load_task(tasks_dir / f"{name}.toml")
         assert task.operator is not None and len(task.operator.waypoints) == 50
         assert "sweep" in (tasks_dir / f"{name}.toml").read_text()
+
+
+# -- the registries ----------------------------------------------------------------------------
+def test_every_registered_kind_is_complete() -> None:
+    """A kind is one model in its registry, with a builder or an evaluator, and a docs row."""
+    from hapto_sim.tasks import FIXTURE_KINDS, PREDICATE_KINDS
+    from hapto_sim.tasks.predicates import EVALUATORS
+
+    doc = (Path(__file__).resolve().parent.parent / "docs" / "task-files.md").read_text()
+    assert set(FIXTURE_KINDS) == set(FixtureKind)
+    for kind, model in FIXTURE_KINDS.items():
+        assert model.kind_value() == kind.value
+        assert f"| `{kind.value}` |" in doc, kind
+        own = {"_fixture", "path", "region"} & set(vars(model))
+        assert own or any(
+            {"_fixture", "path", "region"} & set(vars(b)) for b in model.__mro__[1:-1]
+        )
+    for kind, model in PREDICATE_KINDS.items():
+        assert model.kind_value() == kind and model in EVALUATORS, kind
+        assert f"| `{kind}` |" in doc, kind
+
+
+@pytest.mark.parametrize("kind", sorted(k.value for k in FixtureKind))
+def test_every_fixture_kind_loads_and_builds(tmp_path: Path, models: Path, kind: str) -> None:
+    """One minimal entry per kind (from the registry's point counts) validates and builds."""
+    import trimesh
+
+    from hapto_sim.tasks import FIXTURE_KINDS
+    from hapto_sim.tasks.spec import GUIDANCE_KINDS
+
+    model = FIXTURE_KINDS[FixtureKind(kind)]
+    ftype = "guidance" if FixtureKind(kind) in GUIDANCE_KINDS else "forbidden"
+    n = model.POINT_COUNTS[0]
+    lines = ['name = "f"', f'type = "{ftype}"', f'kind = "{kind}"']
+    if n:
+        pts = [[0.1 * i, 0.05 * (i % 2), 1.0 + 0.1 * (i // 2)] for i in range(n)]
+        lines.append(f"points = {pts}")
+    extra = {
+        "sphere": "radius = 0.1",
+        "capsule": "radius = 0.1",
+        "box": "half_extents = [0.1, 0.1, 0.1]",
+    }
+    if kind in extra:
+        lines.append(extra[kind])
+    if kind == "mesh":
+        trimesh.creation.icosphere(radius=0.1).export(models / "ball.stl")
+        lines.append('file = "ball.stl"')
+    task = load(tmp_path, models, MINIMAL + "[[fixtures]]\n" + "\n".join(lines) + "\n")
+    built = task.fixtures[0].build()
+    assert built.name == "f"

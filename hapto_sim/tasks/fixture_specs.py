@@ -257,6 +257,11 @@ class FixtureSpec(SpecModel):
         Raises:
             InvalidParameter: On a wrong number of points or degenerate geometry.
         """
+        pts = self.resolve_points(resolve_site) if points is None else list(points)
+        return self._fixture(pts, mesh=mesh, model=model, data=data)
+
+    def _fixture(self, pts: list[FloatArray], *, mesh: Any, model: Any, data: Any) -> Fixture:
+        """The fixture through ``pts`` [m, world] (per kind family)."""
         raise NotImplementedError
 
 
@@ -270,16 +275,7 @@ class GuidanceSpec(FixtureSpec):
     def path_kind(self) -> PathKind | None:
         return self.PATH_KIND
 
-    def build(
-        self,
-        points: Sequence[FloatArray] | None = None,
-        *,
-        resolve_site: ResolveSite | None = None,
-        mesh: Any = None,
-        model: Any = None,
-        data: Any = None,
-    ) -> Fixture:
-        pts = self.resolve_points(resolve_site) if points is None else list(points)
+    def _fixture(self, pts: list[FloatArray], *, mesh: Any, model: Any, data: Any) -> Fixture:
         return GuidanceFixture(
             path=self.path(pts), spring=self.spring, mode=self.mode, name=self.name
         )
@@ -404,16 +400,7 @@ class ForbiddenSpec(FixtureSpec):
 
     type: Literal[FixtureType.FORBIDDEN] = FixtureType.FORBIDDEN
 
-    def build(
-        self,
-        points: Sequence[FloatArray] | None = None,
-        *,
-        resolve_site: ResolveSite | None = None,
-        mesh: Any = None,
-        model: Any = None,
-        data: Any = None,
-    ) -> Fixture:
-        pts = self.resolve_points(resolve_site) if points is None else list(points)
+    def _fixture(self, pts: list[FloatArray], *, mesh: Any, model: Any, data: Any) -> Fixture:
         need = self.POINT_COUNTS[0]
         if need and len(pts) != need:
             raise InvalidParameter(f"{self.kind_value()} needs {need} point(s), got {len(pts)}")

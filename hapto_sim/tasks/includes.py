@@ -2,8 +2,8 @@
 
 A *fragment* is a TOML file with any of a task file's tables except ``[task]`` (the operator's
 mapping, the link groups, the standard failure predicates, a keep-out fixture, ...). A task file
-lists fragments in a top-level ``include`` array (paths relative to its own directory); they are
-merged in order, then the task file's own content on top:
+lists fragments in a top-level ``include`` array (paths relative to its own directory, else to
+the project's ``tasks/``); they are merged in order, then the task file's own content on top:
 
 * tables (``[mapping]``, ``[groups]``, ``[initial]``, ``[operator]``) merge key by key, the later
   source winning (``[initial] joints`` too);
@@ -18,7 +18,7 @@ the fragment too (``tasks/a.toml: failure[1].min (from tasks/shared/liveline.tom
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -106,6 +106,7 @@ def apply_includes(
     ctx: FileContext,
     data: dict[str, Any],
     read: Callable[[Path], dict[str, Any]],
+    search: Sequence[Path] = (),
 ) -> tuple[dict[str, Any], Provenance]:
     """``data`` with its ``include`` fragments merged in (see the module docstring).
 
@@ -113,6 +114,8 @@ def apply_includes(
         ctx: The task file's context (its path and the allowed roots).
         data: The task file's parsed TOML.
         read: Reads and parses a fragment (bounded like a task file).
+        search: Directories tried after the task file's own (the project's ``tasks/``, so that
+            a copy of a task file elsewhere, e.g. a session log's, still finds its fragments).
 
     Raises:
         TaskFileError: On a bad ``include`` value, a missing or confined-out fragment, or a
@@ -133,7 +136,8 @@ def apply_includes(
     doc: dict[str, Any] = {}
     for i, name in enumerate(raw):
         key = f"include[{i}]"
-        path = (ctx.path.parent / name).resolve()
+        found = [(d / name).resolve() for d in (ctx.path.parent, *search)]
+        path = next((p for p in found if p.is_file()), found[0])
         if not ctx.allows(path):
             raise TaskFileError(
                 ctx.path, key, f"fragment {name!r} is outside the allowed directories"

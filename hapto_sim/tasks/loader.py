@@ -24,7 +24,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from hapto_sim.paths import MODELS_DIR
+from hapto_sim.paths import MODELS_DIR, TASKS_DIR
 from hapto_sim.tasks.fields import got, suggest
 from hapto_sim.tasks.includes import Provenance, apply_includes
 from hapto_sim.tasks.spec import (
@@ -313,7 +313,9 @@ class _Loader:
         if key in self.done:
             return self.done[key]
         ctx = FileContext(path, self.models_dir, self.roots)
-        data, provenance = apply_includes(ctx, parse_toml(path, read_text(path)), _fragment)
+        data, provenance = apply_includes(
+            ctx, parse_toml(path, read_text(path)), _fragment, (TASKS_DIR,)
+        )
         try:
             doc = TaskFile.model_validate(data, context=ctx)
         except ValidationError as exc:

@@ -563,7 +563,7 @@ class Clearance(Predicate):
         return self._result(holds, self.value, self.bound, detail)
 
 
-_CLASSES: Mapping[type, type[Predicate]] = {
+EVALUATORS: Mapping[type, type[Predicate]] = {
     JointDisplacementSpec: JointDisplacement,
     JointRotationSpec: JointRotation,
     BodyDistanceSpec: BodyDistance,
@@ -583,7 +583,7 @@ def make_predicate(spec: PredicateSpec, model: mujoco.MjModel) -> Predicate:
     Raises:
         TaskFileError: If a name in the spec does not exist in the model.
     """
-    cls = _CLASSES.get(type(spec))
+    cls = EVALUATORS.get(type(spec))
     if cls is None:
         raise TypeError(f"no predicate for {type(spec).__name__}")
     return cls(spec, model)  # type: ignore[call-arg]

@@ -1,12 +1,15 @@
 """Live-line task files: the schema, as pydantic models (Sections 4.2–4.3, Fig. 4.3).
 
 A task is data: one TOML file loaded (by :mod:`hapto_sim.tasks.loader`) into a frozen
-:class:`TaskSpec`. The schema is declared here with pydantic v2 models: one model per fixture
-kind and per predicate kind, chosen by the file's ``type`` and ``kind`` (discriminated unions),
-with a registry of each (:data:`FIXTURE_KINDS`, :data:`PREDICATE_KINDS`). Every number has a
-physical range (:mod:`hapto_sim.tasks.fields`). The reference, with an example, is
-``docs/task-files.md``; a malformed file raises :class:`TaskFileError` with one line naming the
-file, the key path and what was expected::
+:class:`TaskSpec`. The schema is a set of pydantic v2 models: one model per fixture kind
+(:mod:`~hapto_sim.tasks.fixture_specs`) and per predicate kind
+(:mod:`~hapto_sim.tasks.predicate_specs`), chosen by the file's ``type`` and ``kind``
+(discriminated unions), with a registry of each (:data:`FIXTURE_KINDS`, :data:`PREDICATE_KINDS`);
+this module holds the mapping, phases, operator script, the ``[task]`` table, the whole file
+(:class:`TaskFile`, with the references between sections) and :class:`TaskSpec`, and re-exports
+the rest. Every number has a physical range (:mod:`hapto_sim.tasks.fields`). The reference,
+with an example, is ``docs/task-files.md``; a malformed file raises :class:`TaskFileError` with
+one line naming the file, the key path and what was expected::
 
     tasks/c_pull.toml: fixtures[1].tolerence: unknown key 'tolerence' (did you mean 'tolerance'?)
     tasks/c_pull.toml: phases[2].fixtures[0]: undefined fixture 'pul_line' (defined: 'pull_line')
