@@ -490,3 +490,41 @@ def test_task_session_layout_replay_items_and_task_copy(tmp_path: Path) -> None:
     assert used.read_text() == "name = 'x'\n" and "has changed since the run" in str(note)
     task.unlink()
     assert "is gone" in str(task_from_log(meta, attachments, tmp_path / "copy")[1])
+
+
+def test_tool_poses_are_foxglove_poses_in_frame(tmp_path: Path) -> None:
+    """The recorder's /tool_poses channel carries Foxglove's PosesInFrame schema (its 3D panel
+    draws it) at 20 Hz, and every message validates against it; our reader skips it."""
+    from types import SimpleNamespace
+
+    import jsonschema
+
+    from hapto_sim.logs.layout import SessionRecorder, observations
+
+    model = compile_model(MODELS_DIR / "liveline" / "scene_hook.xml")
+    data = mujoco.MjData(model)
+    rec = SimpleNamespace(
+        master=np.zeros(3), force=np.zeros(3), slave_target=np.array([1.0, 2.0, 3.0]),
+        desired_tip=np.ones(3), tip=np.array([0.5, 0.25, 2.0]), q_desired=np.zeros(6),
+        q=np.zeros(6), valve=np.zeros(6), valve_saturated=np.zeros(6, bool),
+    )  # fmt: skip
+    path = tmp_path / "p.mcap"
+    r = SessionRecorder(path, model=model, data=data, control_rate=1000.0,
+                        object_joints=[], meta={})  # fmt: skip
+    obs = observations(rec, master_velocity=np.zeros(3), pressures=np.zeros(12), objects=[0.0])
+    for k in range(1000):
+        r.step(k, k * 1e-3, hand=np.zeros(3), button=False, clutch_pressed=False, phase=0,
+               observe=lambda: obs)  # fmt: skip
+    r.close()
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        msgs = list(reader.iter_messages(topics=["/tool_poses"]))
+    assert len(msgs) == 20
+    schema = json.loads(msgs[0][0].data)
+    assert msgs[0][0].name == "foxglove.PosesInFrame" and msgs[0][0].encoding == "jsonschema"
+    for _, _, m in msgs:
+        body = json.loads(m.data)
+        jsonschema.validate(body, schema)
+        assert body["frame_id"] == "world"
+        assert body["poses"][0]["position"] == {"x": 0.5, "y": 0.25, "z": 2.0}
+    assert "tool_poses" not in read_log(path).topics

@@ -2,26 +2,21 @@
 
 Topics (MCAP channels, JSON with JSON Schemas):
 
-=============  ===============  =============================================================
-topic          rate             fields
-=============  ===============  =============================================================
-``/inputs``    every control    ``hand`` target [m, master coordinates], stylus ``button``,
-               step (1 kHz)     ``clutch_pressed`` (the stylus moves freely while pressed),
-                                ``phase`` (index of the phase the step ran in). Exact float64:
-                                with the key frames this is all a replay needs.
-``/master``    :data:`OBS_RATE` stylus ``position`` [m], ``velocity`` [m/s], haptic ``force``
-                                [N]
-``/slave``     :data:`OBS_RATE` slave ``target``, ``desired_tip``, tool ``tip`` [m];
-                                ``q_desired``, ``q`` [rad]; ``valve`` [V],
-                                ``valve_saturated``; chamber ``pressures`` p1, p2 per joint [Pa]
-``/hardware``  :data:`OBS_RATE` ``objects``: positions of the live-line hardware's joints
-                                [m or rad]
-``/keyframe``  every            the full MuJoCo integration state (:mod:`~hapto_sim.logs.
-               :data:`KEYFRAME_ keyframe`) and the engine's state, after the control step
-               INTERVAL`, and   ``step``
-               at the end
-``/events``    sparse           phase changes, captures, abort, score, ...
-=============  ===============  =============================================================
+* ``/inputs``, every control step (1 kHz): ``hand`` target [m, master coordinates], stylus
+  ``button``, ``clutch_pressed`` (the stylus moves freely while pressed), ``phase`` (index of
+  the phase the step ran in). Exact float64: with the key frames, all a replay needs.
+* ``/master``, :data:`OBS_RATE`: stylus ``position`` [m], ``velocity`` [m/s], haptic ``force``
+  [N].
+* ``/slave``, :data:`OBS_RATE`: slave ``target``, ``desired_tip``, tool ``tip`` [m];
+  ``q_desired``, ``q`` [rad]; ``valve`` [V], ``valve_saturated``; chamber ``pressures`` p1, p2
+  per joint [Pa].
+* ``/hardware``, :data:`OBS_RATE`: ``objects``, the live-line hardware's joints [m or rad].
+* ``/keyframe``, every :data:`KEYFRAME_INTERVAL` and after the last step: the full MuJoCo
+  integration state (:mod:`hapto_sim.logs.keyframe`) and the engine's state
+  (:mod:`hapto_sim.logs.engine_state`) after control step ``step``.
+* ``/events``, sparse: phase changes, captures, failures, abort, ...
+* ``/tool_poses``, :data:`POSES_RATE`: tool tip, desired tip and slave target as Foxglove's
+  ``foxglove.PosesInFrame`` (0.1 mm), for its 3D panel.
 
 The observation topics are rounded (:attr:`~hapto_sim.logs.topics.Field.decimals`: 0.1 µm,
 1 µrad, 10 µV, 1 Pa, ...) far below what a plot or a score can resolve; inputs and key frames
@@ -54,6 +49,50 @@ from hapto_sim.logs.writer import SessionLogWriter, sha256
 OBS_RATE = 100.0
 #: Simulated time between key frames [s].
 KEYFRAME_INTERVAL = 1.0
+#: Rate of ``/tool_poses`` (Foxglove's 3D panel) [Hz].
+POSES_RATE = 20.0
+
+#: Foxglove's ``foxglove.PosesInFrame`` JSON Schema (the 3D panel draws it as arrows).
+POSES_IN_FRAME_SCHEMA: dict[str, Any] = {
+    "title": "foxglove.PosesInFrame",
+    "description": "tool tip, desired tool tip and slave target, world frame",
+    "type": "object",
+    "properties": {
+        "timestamp": {
+            "type": "object",
+            "title": "time",
+            "properties": {
+                "sec": {"type": "integer", "minimum": 0},
+                "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
+            },
+        },
+        "frame_id": {"type": "string"},
+        "poses": {
+            "type": "array",
+            "items": {
+                "title": "foxglove.Pose",
+                "type": "object",
+                "properties": {
+                    "position": {
+                        "title": "foxglove.Vector3",
+                        "type": "object",
+                        "properties": {c: {"type": "number"} for c in "xyz"},
+                        "required": list("xyz"),
+                    },
+                    "orientation": {
+                        "title": "foxglove.Quaternion",
+                        "type": "object",
+                        "properties": {c: {"type": "number"} for c in "xyzw"},
+                        "required": list("xyzw"),
+                    },
+                },
+                "required": ["position", "orientation"],
+            },
+        },
+    },
+    "required": ["timestamp", "frame_id", "poses"],
+}
+_IDENTITY = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
 
 INPUTS = Topic(
     {
@@ -206,9 +245,12 @@ class SessionRecorder:
         """Control steps per observation message."""
         self.keyframe_every = max(1, round(control_rate * KEYFRAME_INTERVAL))
         """Control steps per key frame."""
+        self.poses_every = self.obs_every * max(1, round(OBS_RATE / POSES_RATE))
+        """Control steps per ``/tool_poses`` message."""
         self.writer = SessionLogWriter(
             path, session_topics(object_joints), meta, attachments=files, overwrite=True
         )
+        self.writer.add_channel("tool_poses", POSES_IN_FRAME_SCHEMA)
         self._last_keyframe = -1
         self._last: tuple[int, float] | None = None
 
@@ -230,11 +272,31 @@ class SessionRecorder:
         w = self.writer
         w.append(t, "inputs", hand=hand, button=button, clutch_pressed=clutch_pressed, phase=phase)
         if k % self.obs_every == 0:
-            for topic, values in observe().items():
+            obs = observe()
+            for topic, values in obs.items():
                 w.append(t, topic, values)
+            if k % self.poses_every == 0 and "slave" in obs:
+                self._poses(t, obs["slave"])
         self._last = (k, t)
         if (k + 1) % self.keyframe_every == 0:
             self.keyframe(engine)
+
+    def _poses(self, t: float, slave: Mapping[str, Any]) -> None:
+        ns = self.writer.start_ns + int(round(t * 1e9))
+        poses = [
+            {
+                "position": dict(zip("xyz", np.round(np.asarray(slave[k], float), 4).tolist(),
+                                     strict=True)),
+                "orientation": _IDENTITY,
+            }
+            for k in ("tip", "desired_tip", "target")
+        ]  # fmt: skip
+        msg = {
+            "timestamp": {"sec": ns // 10**9, "nsec": ns % 10**9},
+            "frame_id": "world",
+            "poses": poses,
+        }
+        self.writer.write(t, "tool_poses", msg)
 
     def keyframe(self, engine: Callable[[], Mapping[str, Any]] | None = None) -> None:
         """A key frame of the current state, after the last recorded step (once per step)."""

@@ -260,6 +260,7 @@ class SessionLogWriter:
         for name, topic in topics.items():
             self._channel(name, json_schema(name, topic))
         self._channel("events", EVENTS_SCHEMA)
+        self._free: set[str] = set()
         self._keyframe_sizes: dict[str, int] | None = None
         self._stream.flush()
         self._sync()
@@ -352,6 +353,33 @@ class SessionLogWriter:
         t = self._time(t, topic)
         payload = enc.encode(t, fields)
         self._write(topic, t, payload)
+
+    def add_channel(self, name: str, schema: Mapping[str, Any]) -> None:
+        """Declare a channel ``/<name>`` of JSON messages with a schema of the caller's, e.g. one
+        of Foxglove's well-known schemas (``"title": "foxglove.PosesInFrame"``), which its 3D
+        panel draws. Write to it with :meth:`write`; readers of this package skip it.
+
+        Raises:
+            InvalidInput: the name is taken or the schema has no ``title``.
+        """
+        check_topic_name(name)
+        if name in self._channels or name in RESERVED_TOPICS:
+            raise InvalidInput(f"{self.path}: channel /{name} exists or is reserved")
+        if not isinstance(schema.get("title"), str):
+            raise InvalidInput(f"{self.path}: the schema of /{name} needs a title")
+        self._channel(name, schema)
+        self._free.add(name)
+
+    def write(self, t: float, name: str, message: Mapping[str, Any]) -> None:
+        """Write one message, as given, to a channel declared with :meth:`add_channel`.
+
+        Raises:
+            InvalidInput: undeclared channel, bad time or non-JSON message.
+        """
+        if name not in self._free:
+            raise InvalidInput(f"{self.path}: /{name} was not declared with add_channel()")
+        t = self._time(t, name)
+        self._write(name, t, to_json(message, f"{self.path}: /{name} message").encode())
 
     def event(self, t: float, kind: str, data: Any = None) -> None:
         """Record a sparse event (phase change, capture, clutch, ...) on ``/events``.
