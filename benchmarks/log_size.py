@@ -34,6 +34,7 @@ from _common import emit
 
 from hapto_sim.logs import AUTO_META_KEYS, LogStream, SessionLogWriter, read_log
 from hapto_sim.logs.layout import SessionRecorder, observations
+from hapto_sim.logs.writer import KEYFRAME_FIELDS
 from hapto_sim.teleop import TeleopLoop, compile_work_scene
 
 
@@ -149,7 +150,7 @@ def ten_minutes(one: Path, tmp: Path, seconds: float) -> dict[str, float]:
                 if m.topic == "events":
                     w.event(t, d["kind"], d["data"])
                 elif m.topic == "keyframe":
-                    state = {k: v for k, v in d.items() if k not in ("t", "step", "engine")}
+                    state = {k: v for k, v in d.items() if k not in KEYFRAME_FIELDS}
                     w.keyframe(t, state, step=d["step"] + i * 10**6, engine=d["engine"])
                 else:
                     d.pop("t")

@@ -293,3 +293,31 @@ _AUTO_OLD = (
     "platform",
 )
 _OLD_SLAVE = {"target": "slave_target"}
+
+
+#: Topics whose fields become ``obs/<topic>_<field>`` in the HDF5 export.
+OBS_TOPICS = ("master", "slave", "hardware")
+
+
+def demo_obs_widths(object_joints: list[str]) -> dict[str, int]:
+    """Name → width of the HDF5 demo's observations for a scene with these hardware joints."""
+    topics = session_topics(object_joints)
+    widths = {
+        f"{name}_{field}": f.width
+        for name in OBS_TOPICS
+        for field, f in topics[name].fields.items()
+    }
+    widths["phase"] = 1
+    return widths
+
+
+def demo_obs(observations: Mapping[str, Mapping[str, Any]], phase: int) -> dict[str, Any]:
+    """The HDF5 demo's observations of one step from the layout's
+    :func:`~hapto_sim.logs.layout.observations` and the phase index."""
+    out: dict[str, Any] = {
+        f"{name}_{field}": value
+        for name in OBS_TOPICS
+        for field, value in observations[name].items()
+    }
+    out["phase"] = phase
+    return out

@@ -298,7 +298,9 @@ class SessionRecorder:
         }
         self.writer.write(t, "tool_poses", msg)
 
-    def keyframe(self, engine: Callable[[], Mapping[str, Any]] | None = None) -> None:
+    def keyframe(
+        self, engine: Callable[[], Mapping[str, Any]] | None = None, *, final: bool = False
+    ) -> None:
         """A key frame of the current state, after the last recorded step (once per step)."""
         if self._last is None or self._last[0] == self._last_keyframe:
             return
@@ -308,6 +310,7 @@ class SessionRecorder:
             capture(self.model, self.data),
             step=k,
             engine=None if engine is None else engine(),
+            final=final,
         )
         self._last_keyframe = k
 
@@ -326,7 +329,7 @@ class SessionRecorder:
         if self.writer.closed:
             return
         try:
-            self.keyframe(engine)
+            self.keyframe(engine, final=True)
         finally:
             self.writer.close(summary, aborted=aborted)
 

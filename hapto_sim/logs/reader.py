@@ -43,6 +43,7 @@ from hapto_sim.logs.topics import Topic, TopicColumns, topic_from_schema
 from hapto_sim.logs.writer import (
     CRC_KEY,
     FORMAT_VERSION,
+    KEYFRAME_FIELDS,
     META_RECORD,
     SUMMARY_RECORD,
     metadata_crc,
@@ -120,6 +121,8 @@ class KeyFrame:
     """Integration-state component → values (see :mod:`hapto_sim.logs.keyframe`)."""
     engine: Any
     """The engine's own state (JSON), or None."""
+    final: bool = False
+    """The state as the run ended (after it was closed), not between two steps."""
 
     @classmethod
     def from_message(cls, data: dict[str, Any], components: tuple[str, ...]) -> KeyFrame:
@@ -133,7 +136,13 @@ class KeyFrame:
                 n: np.array([math.nan if x is None else float(x) for x in data[n]])
                 for n in components
             }
-            return cls(float(data["t"]), int(data["step"]), state, data.get("engine"))
+            return cls(
+                float(data["t"]),
+                int(data["step"]),
+                state,
+                data.get("engine"),
+                bool(data.get("final", False)),
+            )
         except (KeyError, TypeError, ValueError) as exc:
             raise InvalidInput(f"malformed key frame ({exc})") from None
 
@@ -357,7 +366,7 @@ class LogStream:
         parsed = json.loads(schema.data)
         if name == "keyframe":
             props = parsed["properties"]
-            self.keyframe_components = tuple(k for k in props if k not in ("t", "step", "engine"))
+            self.keyframe_components = tuple(k for k in props if k not in KEYFRAME_FIELDS)
             self._channels[ch.id] = (name, "keyframe")
             return
         try:

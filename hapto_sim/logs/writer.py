@@ -72,6 +72,8 @@ FORMAT_VERSION = (2, 0)
 META_RECORD = "hapto_sim.session"
 #: Name of the metadata record written by :meth:`SessionLogWriter.close`.
 SUMMARY_RECORD = "hapto_sim.summary"
+#: Fields of a ``/keyframe`` message besides the MuJoCo state components.
+KEYFRAME_FIELDS = ("t", "step", "final", "engine")
 #: Metadata entry holding the CRC-32 of the other entries.
 CRC_KEY = "_crc32"
 #: Meta keys the writer fills in itself; a caller may not set them.
@@ -144,6 +146,10 @@ def _keyframe_schema(sizes: Mapping[str, int]) -> dict[str, Any]:
             "maxItems": n,
             "description": f"MuJoCo mjSTATE_{name.upper()}",
         }
+    props["final"] = {
+        "type": "boolean",
+        "description": "the state as the run ended (after it closed), not between two steps",
+    }
     props["engine"] = {
         "type": ["object", "null"],
         "description": "state of the session engine beyond MuJoCo (controllers, phase, ...)",
@@ -400,6 +406,7 @@ class SessionLogWriter:
         *,
         step: int,
         engine: Mapping[str, Any] | None = None,
+        final: bool = False,
     ) -> None:
         """Record a key frame on ``/keyframe``: the MuJoCo state by component (from
         :func:`hapto_sim.logs.keyframe.capture`) and the engine's own state.
@@ -409,6 +416,7 @@ class SessionLogWriter:
             state: Component name → values; every key frame of a log has the same components.
             step: Index of the control step the state follows.
             engine: JSON state of whatever drives MuJoCo (controllers, phase, ...), or None.
+            final: The state as the run ended (after it was closed), not between two steps.
 
         Raises:
             InvalidInput: other components than the first key frame's, or non-JSON engine state.
@@ -425,7 +433,7 @@ class SessionLogWriter:
                 f"{self._keyframe_sizes}"
             )
         t = self._time(t, "keyframe")
-        msg: dict[str, Any] = {"t": t, "step": int(step)}
+        msg: dict[str, Any] = {"t": t, "step": int(step), "final": bool(final)}
         for name, values in state.items():
             a = np.asarray(values, dtype=float).ravel()
             if np.isfinite(a).all():
