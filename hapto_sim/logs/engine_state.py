@@ -12,7 +12,9 @@ fresh engine already has them. Objects created during the run are rebuilt from t
 
 The encoding is tagged JSON: ``{"$a": dtype, "s": shape, "v": [...]}`` for arrays, ``{"$f":
 "nan"}`` for non-finite floats, ``{"$t": [...]}`` tuples, ``{"$o": "module:Class", "v": {...}}``
-objects, ``{"$rng": state}`` numpy generators, ``{"$skip": 1}`` skipped values.
+objects, ``{"$rng": state}`` numpy generators, ``{"$skip": 1}`` skipped values; containers and
+objects carry an ``"id"``, and a second reference to one is ``{"$ref": id}`` (shared objects
+stay shared).
 """
 
 from __future__ import annotations
@@ -77,8 +79,15 @@ def _own(obj: object) -> bool:
 class _Walker:
     def __init__(self, skip: Callable[[str], bool]) -> None:
         self.skip = skip
-        self.seen: set[int] = set()
+        self.seen: dict[int, int] = {}  # id(obj) -> reference number
+        self.keep: list[object] = []  # keeps the walked objects alive (ids stay unique)
         self.values = 0
+
+    def _ref(self, v: object) -> int:
+        n = len(self.seen)
+        self.seen[id(v)] = n
+        self.keep.append(v)
+        return n
 
     def enc(self, v: Any, path: str) -> Any:
         if self.skip(path):
@@ -111,28 +120,29 @@ class _Walker:
             and not hasattr(v, "__dict__")
         ):
             return {"$skip": 1}
-        if id(v) in self.seen:
-            return {"$skip": 1}
+        if id(v) in self.seen:  # a second reference to an object: the same object again
+            return {"$ref": self.seen[id(v)]}
         if isinstance(v, (list, tuple, dict)):
-            self.seen.add(id(v))
             self._count(len(v), path)
             if isinstance(v, dict):
                 if not all(isinstance(k, str) for k in v):
                     return {"$skip": 1}
-                return {"$d": {k: self.enc(x, f"{path}.{k}") for k, x in v.items()}}
+                n = self._ref(v)
+                return {"$d": {k: self.enc(x, f"{path}.{k}") for k, x in v.items()}, "id": n}
+            if isinstance(v, tuple) and type(v) is not tuple and not _own(v):
+                return {"$skip": 1}
+            n = self._ref(v)
             items = [self.enc(x, f"{path}[{i}]") for i, x in enumerate(v)]
             if isinstance(v, list):
-                return {"$l": items}
+                return {"$l": items, "id": n}
             if type(v) is not tuple:
-                if not _own(v):
-                    return {"$skip": 1}
-                return {"$nt": _class_name(type(v)), "v": items}
-            return {"$t": items}
+                return {"$nt": _class_name(type(v)), "v": items, "id": n}
+            return {"$t": items, "id": n}
         if not _own(v) or not hasattr(v, "__dict__"):
             return {"$skip": 1}
-        self.seen.add(id(v))
+        n = self._ref(v)
         attrs = {k: self.enc(x, f"{path}.{k}") for k, x in vars(v).items()}
-        return {"$o": _class_name(type(v)), "v": attrs}
+        return {"$o": _class_name(type(v)), "v": attrs, "id": n}
 
     def _count(self, n: int, path: str) -> None:
         self.values += n
@@ -164,25 +174,42 @@ def restore(root: object, state: dict[str, Any]) -> None:
     Raises:
         EngineStateError: the snapshot does not fit ``root`` (other classes, shapes, ...).
     """
-    _dec(root, state, "root")
+    _Restorer().dec(root, state, "root")
 
 
-def _dec(fresh: Any, e: Any, path: str) -> Any:
-    try:
-        return _decode(fresh, e, path)
-    except EngineStateError:
-        raise
-    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
-        raise EngineStateError(f"engine state at {path} does not fit ({exc})") from None
+class _Restorer:
+    def __init__(self) -> None:
+        self.memo: dict[int, Any] = {}
+
+    def dec(self, fresh: Any, e: Any, path: str) -> Any:
+        try:
+            out = _decode(self, fresh, e, path)
+        except EngineStateError:
+            raise
+        except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
+            raise EngineStateError(f"engine state at {path} does not fit ({exc})") from None
+        if isinstance(e, dict) and "id" in e and isinstance(e["id"], int):
+            self.memo.setdefault(e["id"], out)
+        return out
+
+    def early(self, e: dict[str, Any], obj: object) -> None:
+        """Register a container before its contents are decoded (they may refer to it)."""
+        if isinstance(e.get("id"), int):
+            self.memo[e["id"]] = obj
 
 
-def _decode(fresh: Any, e: Any, path: str) -> Any:
+def _decode(r: _Restorer, fresh: Any, e: Any, path: str) -> Any:  # noqa: C901
+    _dec = r.dec
     if e is None or isinstance(e, (bool, str, int, float)):
         return e
     if not isinstance(e, dict):
         raise EngineStateError(f"engine state at {path}: unexpected {type(e).__name__}")
     if "$skip" in e:
         return fresh
+    if "$ref" in e:
+        if e["$ref"] not in r.memo:
+            raise EngineStateError(f"engine state at {path}: dangling reference")
+        return r.memo[e["$ref"]]
     if "$f" in e:
         return _unfloat(e)
     if "$a" in e:
@@ -200,14 +227,13 @@ def _decode(fresh: Any, e: Any, path: str) -> Any:
         return gen
     if "$l" in e:
         items = e["$l"]
-        old = fresh if isinstance(fresh, list) else []
-        new = [
+        target: list[Any] = fresh if isinstance(fresh, list) else []
+        r.early(e, target)
+        old = list(target)
+        target[:] = [
             _dec(old[i] if i < len(old) else None, x, f"{path}[{i}]") for i, x in enumerate(items)
         ]
-        if isinstance(fresh, list):
-            fresh[:] = new
-            return fresh
-        return new
+        return target
     if "$t" in e or "$nt" in e:
         items = e.get("$t", e.get("v"))
         old = fresh if isinstance(fresh, tuple) else ()
@@ -220,17 +246,16 @@ def _decode(fresh: Any, e: Any, path: str) -> Any:
         return cls(*new)
     if "$d" in e:
         items = e["$d"]
-        old = fresh if isinstance(fresh, dict) else {}
-        new = {k: _dec(old.get(k), x, f"{path}.{k}") for k, x in items.items()}
-        if isinstance(fresh, dict):
-            for k in [k for k in fresh if k not in new]:
-                del fresh[k]
-            fresh.update(new)
-            return fresh
-        return new
+        table: dict[str, Any] = fresh if isinstance(fresh, dict) else {}
+        r.early(e, table)
+        old_items = dict(table)
+        table.clear()
+        table.update({k: _dec(old_items.get(k), x, f"{path}.{k}") for k, x in items.items()})
+        return table
     if "$o" in e:
         cls = _lookup(e["$o"])
         obj = fresh if type(fresh) is cls else cls.__new__(cls)
+        r.early(e, obj)
         for k, x in e["v"].items():
             current = vars(obj).get(k)
             object.__setattr__(obj, k, _dec(current, x, f"{path}.{k}"))

@@ -31,7 +31,8 @@ COMPONENTS: tuple[tuple[str, int], ...] = tuple(
         key=lambda c: c[1],
     )
 )
-_INTEGRATION = int(mujoco.mjtState.mjSTATE_INTEGRATION.value)
+INTEGRATION = int(mujoco.mjtState.mjSTATE_INTEGRATION.value)
+"""MuJoCo's ``mjSTATE_INTEGRATION``: everything ``mj_step`` reads from ``MjData``."""
 
 
 def component_sizes(model: mujoco.MjModel) -> dict[str, int]:
@@ -40,10 +41,17 @@ def component_sizes(model: mujoco.MjModel) -> dict[str, int]:
     return {k: v for k, v in sizes.items() if v}
 
 
+def flat_state(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+    """The integration state as one vector (``mj_getState``; components in :data:`COMPONENTS`
+    order, as :func:`capture` splits them)."""
+    full = np.empty(mujoco.mj_stateSize(model, INTEGRATION))
+    mujoco.mj_getState(model, data, full, INTEGRATION)
+    return full
+
+
 def capture(model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, np.ndarray]:
     """The integration state of ``data`` by component (copies)."""
-    full = np.empty(mujoco.mj_stateSize(model, _INTEGRATION))
-    mujoco.mj_getState(model, data, full, _INTEGRATION)
+    full = flat_state(model, data)
     out: dict[str, np.ndarray] = {}
     i = 0
     for name, bit in COMPONENTS:
@@ -76,4 +84,4 @@ def restore(
     if unknown:
         raise InvalidInput(f"key frame has components {unknown} the model does not have")
     full = np.concatenate(parts) if parts else np.zeros(0)
-    mujoco.mj_setState(model, data, full, _INTEGRATION)
+    mujoco.mj_setState(model, data, full, INTEGRATION)
