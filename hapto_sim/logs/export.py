@@ -186,7 +186,9 @@ class DemoWriter:
 def convert_hslog(src: str | os.PathLike[str], out: str | os.PathLike[str]) -> int:
     """Convert a format-1 ``.hslog`` task-session log into this layout's MCAP.
 
-    The old ``clutch`` channel meant *engaged*; it becomes ``clutch_pressed``. Old logs hold
+    The ``clutch`` channel of format 1.0 meant *engaged*; it becomes ``clutch_pressed``
+    (format 1.1 logs have ``clutch_pressed`` already). Observation channels a log lacks are left
+    out. Old logs hold
     qpos, qvel and act per row but not the rest of MuJoCo's integration state, so their key
     frames (one per :data:`~hapto_sim.logs.layout.KEYFRAME_INTERVAL` and the last row) carry
     those three components only: enough to compare a replay, not to resume from. Returns the
@@ -200,8 +202,10 @@ def convert_hslog(src: str | os.PathLike[str], out: str | os.PathLike[str]) -> i
 
     old = read_hslog(src)
     ch = old.channels
-    need = ("hand", "button", "clutch", "phase", "state")
+    need = ("hand", "button", "phase", "state")
     missing = [c for c in need if c not in ch]
+    if "clutch_pressed" not in ch and "clutch" not in ch:
+        missing.append("clutch_pressed")
     if missing or "state_layout" not in old.meta:
         raise InvalidInput(f"{src}: not a task-session log (no {missing or 'state_layout'})")
     meta = {k: v for k, v in old.meta.items() if k not in _AUTO_OLD}
@@ -234,6 +238,13 @@ def convert_hslog(src: str | os.PathLike[str], out: str | os.PathLike[str]) -> i
     n = len(old.t)
     topics = session_topics(joints)
     width = topics["hardware"].fields["objects"].width
+    obs = all(c in ch for c in _OLD_OBS)
+    if not obs:
+        topics = {"inputs": topics["inputs"]}
+        meta["note"] = "the format-1 log had no observation channels"
+    pressed = (
+        ch["clutch_pressed"][:, 0] > 0.5 if "clutch_pressed" in ch else ch["clutch"][:, 0] < 0.5
+    )
     with SessionLogWriter(out, topics, meta, attachments=files, overwrite=True) as w:
         events = iter(old.events)
         nxt = next(events, None)
@@ -247,10 +258,10 @@ def convert_hslog(src: str | os.PathLike[str], out: str | os.PathLike[str]) -> i
                 "inputs",
                 hand=ch["hand"][k],
                 button=bool(ch["button"][k, 0]),
-                clutch_pressed=not bool(ch["clutch"][k, 0]),
+                clutch_pressed=bool(pressed[k]),
                 phase=int(ch["phase"][k, 0]),
             )
-            if k % obs_every == 0:
+            if obs and k % obs_every == 0:
                 w.append(
                     t,
                     "master",
@@ -271,11 +282,8 @@ def convert_hslog(src: str | os.PathLike[str], out: str | os.PathLike[str]) -> i
                 w.append(t, "hardware", objects=ch["objects"][k, :width])
             if (k + 1) % kf_every == 0 or k == n - 1:
                 s = ch["state"][k]
-                w.keyframe(
-                    t + (1.0 / rate),
-                    {"qpos": s[:nq], "qvel": s[nq : nq + nv], "act": s[nq + nv :]},
-                    step=k,
-                )
+                parts = {"qpos": s[:nq], "qvel": s[nq : nq + nv], "act": s[nq + nv :]}
+                w.keyframe(t + (1.0 / rate), {n: v for n, v in parts.items() if v.size}, step=k)
         while nxt is not None:
             w.event(max(nxt.t, 0.0), nxt.kind, nxt.data)
             nxt = next(events, None)
@@ -293,6 +301,8 @@ _AUTO_OLD = (
     "platform",
 )
 _OLD_SLAVE = {"target": "slave_target"}
+_OLD_OBS = ("master", "master_velocity", "fixture_force", "slave_target", "desired_tip", "tip",
+            "q_desired", "q", "valve", "valve_saturated", "pressures", "objects")  # fmt: skip
 
 
 #: Topics whose fields become ``obs/<topic>_<field>`` in the HDF5 export.
