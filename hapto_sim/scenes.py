@@ -20,6 +20,7 @@ from hapto_sim.hydraulics import ActuatorParams, HydraulicActuators, compile_mod
 from hapto_sim.hydraulics.adapter import ACT_DIM
 from hapto_sim.hydraulics.config import load_actuator_params
 from hapto_sim.paths import MODELS_DIR
+from hapto_sim.validation import regular_file
 
 #: Sites that mark a tool tip, most specific first.
 TOOL_TIP_SITES: tuple[str, ...] = ("tool_tip", "tool_mount")
@@ -106,7 +107,7 @@ def load_scene(path: str | Path) -> Scene:
     Raises:
         InvalidInput: the file is missing, does not compile, or lacks hydraulic parameters.
     """
-    path = Path(path)
+    path = regular_file(path, "scene file")
     model = compile_model(path)
     names = hydraulic_actuator_names(model)
     params = find_actuator_params(path, names)

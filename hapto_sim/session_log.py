@@ -73,6 +73,11 @@ from typing import Any, Literal
 import numpy as np
 
 from hapto_sim.exceptions import InvalidInput
+from hapto_sim.validation import (
+    bounded_decompress,
+    loads_strict_json,
+    read_file_bytes,
+)
 
 #: File signature (PNG-style: a non-ASCII byte, then CR LF, ^Z and LF catch text-mode mangling).
 SIGNATURE = b"\x89HSL\r\n\x1a\n"
@@ -93,6 +98,14 @@ _RECORD = struct.Struct("<4sBBHII")  # magic, kind, flags, reserved, length, crc
 _CHUNK = struct.Struct("<QII")  # first_row, n_rows, reserved
 #: Largest payload a reader accepts [bytes]; guards against allocating for a garbage length.
 MAX_PAYLOAD = 1 << 30
+#: Largest record once decompressed [bytes] (the writer's chunks of 1000 rows of 121 columns
+#: are under 1 MB): a crafted record cannot make the reader allocate more.
+MAX_RECORD_BYTES = 64 << 20
+#: Largest session log file a reader opens [bytes], and largest table it assembles [bytes].
+MAX_LOG_BYTES = 4 << 30
+#: Widest channel and most columns (time included) a reader accepts [-].
+MAX_CHANNEL_WIDTH = 4096
+MAX_COLUMNS = 1 << 16
 
 #: Meta keys the writer fills in itself; a caller may not set them.
 AUTO_META_KEYS = (
@@ -198,21 +211,42 @@ def _software_meta() -> dict[str, str]:
     }
 
 
-def _check_standard_meta(meta: Mapping[str, Any], path: Path) -> None:
+#: Range of ``meta["seed"]`` [-] (numpy's seed words).
+MAX_SEED = 2**32 - 1
+#: Range of ``meta["timestep"]`` [s].
+MAX_TIMESTEP = 1.0
+
+
+def check_standard_meta(meta: Mapping[str, Any], path: Path | str) -> None:
+    """Check the standard meta keys when present: ``task``, ``scene``, ``tool`` strings,
+    ``seed`` an int in [0, 2³² − 1], ``timestep`` in (0, 1] s. Shared by the writer and the
+    readers (any log format).
+
+    Raises:
+        InvalidInput: naming the file and the key.
+    """
     for key in ("task", "scene", "tool"):
         if key in meta and meta[key] is not None and not isinstance(meta[key], str):
             raise InvalidInput(f"{path}: meta[{key!r}] must be a string, got {meta[key]!r}")
     seed = meta.get("seed")
-    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))):
-        raise InvalidInput(f"{path}: meta['seed'] must be an int, got {seed!r}")
+    if seed is not None and (
+        isinstance(seed, bool)
+        or not isinstance(seed, (int, np.integer))
+        or not 0 <= int(seed) <= MAX_SEED
+    ):
+        raise InvalidInput(
+            f"{path}: meta['seed'] must be an int in [0, {MAX_SEED}], got {str(seed)[:40]!r}"
+        )
     dt = meta.get("timestep")
     if dt is not None and (
         isinstance(dt, bool)
         or not isinstance(dt, (int, float, np.floating))
-        or not math.isfinite(dt)
-        or dt <= 0
+        or not (math.isfinite(dt) and 0.0 < dt <= MAX_TIMESTEP)
     ):
-        raise InvalidInput(f"{path}: meta['timestep'] must be a positive number [s], got {dt!r}")
+        raise InvalidInput(
+            f"{path}: meta['timestep'] must be a positive number [s] up to {MAX_TIMESTEP:g}, "
+            f"got {dt!r}"
+        )
 
 
 class SessionLogWriter:
@@ -263,7 +297,7 @@ class SessionLogWriter:
         clash = sorted(set(meta) & set(AUTO_META_KEYS))
         if clash:
             raise InvalidInput(f"{self.path}: meta keys {clash} are filled in by the writer")
-        _check_standard_meta(meta, self.path)
+        check_standard_meta(meta, self.path)
         self.meta: dict[str, Any] = {**meta, **_software_meta()}
         header = {
             "meta": self.meta,
@@ -556,6 +590,13 @@ class SessionLog:
     """Records skipped with ``on_corrupt="skip"``."""
     unknown_records: int = 0
     """Valid records of kinds this reader does not know (skipped)."""
+    gaps: list[tuple[int, int]] = field(default_factory=list)
+    """(first missing row, number of rows) of each run of rows lost in skipped records."""
+
+    @property
+    def contiguous_rows(self) -> int:
+        """Rows readable from the start without a gap (what a salvaged replay can use)."""
+        return self.gaps[0][0] if self.gaps else len(self)
 
     @property
     def complete(self) -> bool:
@@ -639,18 +680,15 @@ class _Reader:
         return None
 
     def _json(self, payload: bytes, what: str, index: int) -> Any:
-        try:
-            return json.loads(bytes(payload).decode("utf-8"))
-        except (UnicodeDecodeError, ValueError) as exc:
-            raise self._fail(f"{what} record #{index} is not valid JSON ({exc})") from None
+        return loads_strict_json(payload, f"{self.path}: {what} record #{index}")
 
     def read(self) -> SessionLog:
         try:
-            self.data = self.path.read_bytes()
-        except FileNotFoundError:
-            raise self._fail("no such file") from None
-        except IsADirectoryError:
-            raise self._fail("is a directory, not a session log") from None
+            self.data = read_file_bytes(self.path, max_bytes=MAX_LOG_BYTES, what="session log")
+        except InvalidInput as exc:
+            if "not found" in str(exc):
+                raise self._fail("no such file") from None
+            raise
         self.view = memoryview(self.data)
         if len(self.data) < _PREAMBLE.size or not self.data.startswith(SIGNATURE):
             raise self._fail("not a hapto_sim session log (bad or missing file signature)")
@@ -668,6 +706,7 @@ class _Reader:
         chunks: list[np.ndarray] = []
         events: list[Event] = []
         corrupt: list[CorruptRecord] = []
+        gaps: list[tuple[int, int]] = []
         unknown = 0
         n_rows = 0
         n_cols = 0
@@ -695,10 +734,9 @@ class _Reader:
             if footer is not None:
                 raise self._fail(f"record #{index} at byte {pos} follows the footer")
             if flags & FLAG_ZLIB:
-                try:
-                    payload = memoryview(zlib.decompress(payload))
-                except zlib.error as exc:
-                    raise self._fail(f"record #{index}: bad zlib payload ({exc})") from None
+                payload = memoryview(
+                    bounded_decompress(payload, MAX_RECORD_BYTES, f"{self.path}: record #{index}")
+                )
             if header is None:
                 if kind != KIND_HEADER:
                     raise self._fail(f"first record is {chr(kind)!r}, expected the header 'H'")
@@ -717,6 +755,13 @@ class _Reader:
                     raise self._fail(
                         f"data chunk #{index} at byte {pos} starts at row {first}, expected "
                         f"{n_rows}"
+                    )
+                if first > n_rows:
+                    gaps.append((n_rows, first - n_rows))
+                if 8 * (first + n) * n_cols > MAX_LOG_BYTES:
+                    raise self._fail(
+                        f"data chunk #{index} at byte {pos}: rows up to {first + n} of {n_cols} "
+                        f"float64 exceed the {MAX_LOG_BYTES}-byte table limit"
                     )
                 rows = np.frombuffer(payload, dtype="<f8", offset=_CHUNK.size)
                 chunks.append(rows.reshape(n, n_cols))
@@ -741,6 +786,9 @@ class _Reader:
             raise self._fail("file ends before the header record")
 
         table = np.concatenate(chunks) if chunks else np.zeros((0, n_cols), dtype="<f8")
+        self._check_table(table, specs)
+        meta = header.get("meta", {})
+        check_standard_meta(meta, self.path)
         if not corrupt and footer is not None:
             if footer.get("n_rows") != len(table) or footer.get("n_events") != len(events):
                 raise self._fail(
@@ -755,7 +803,7 @@ class _Reader:
         return SessionLog(
             path=self.path,
             format_version=(major, minor),
-            meta=header.get("meta", {}),
+            meta=meta,
             channel_specs=specs,
             table=table,
             t=table[:, 0],
@@ -767,7 +815,29 @@ class _Reader:
             tail_bytes=tail_bytes,
             corrupt=corrupt,
             unknown_records=unknown,
+            gaps=gaps,
         )
+
+    def _check_table(self, table: np.ndarray, specs: dict[str, ChannelSpec]) -> None:
+        """The time column finite and strictly increasing, and channels not declared
+        ``allow_nonfinite`` finite, as the writer guarantees."""
+        t = table[:, 0]
+        bad = ~np.isfinite(t)
+        if len(t) > 1:
+            bad[1:] |= ~(t[1:] > t[:-1])
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise self._fail(
+                f"row {k}: the time column must be finite and strictly increasing, got "
+                f"t = {t[k]!r}" + (f" after {t[k - 1]!r}" if k else "")
+            )
+        col = 1
+        for name, spec in specs.items():
+            block = table[:, col : col + spec.width]
+            col += spec.width
+            if not spec.allow_nonfinite and not np.isfinite(block).all():
+                k = int(np.argmax(~np.isfinite(block).all(axis=1)))
+                raise self._fail(f"row {k}: channel {name!r} has non-finite values")
 
     def _parse_header(self, header: Any) -> tuple[dict[str, ChannelSpec], int]:
         if not isinstance(header, dict) or not isinstance(header.get("channels"), list):
@@ -777,12 +847,24 @@ class _Reader:
         specs: dict[str, ChannelSpec] = {}
         try:
             for ch in header["channels"]:
-                specs[str(ch["name"])] = ChannelSpec(
-                    int(ch["width"]),
+                name, width = ch["name"], ch["width"]
+                if not isinstance(name, str) or not name.isidentifier() or name == "t":
+                    raise ValueError(f"bad channel name {str(name)[:40]!r}")
+                if name in specs:
+                    raise ValueError(f"channel {name!r} declared twice")
+                if isinstance(width, bool) or not isinstance(width, int):
+                    raise ValueError(f"channel {name!r}: width must be an int")
+                if not 1 <= width <= MAX_CHANNEL_WIDTH:
+                    raise ValueError(f"channel {name!r}: width not in [1, {MAX_CHANNEL_WIDTH}]")
+                specs[name] = ChannelSpec(
+                    width,
                     unit=str(ch.get("unit", "")),
                     description=str(ch.get("description", "")),
                     allow_nonfinite=bool(ch.get("allow_nonfinite", False)),
                 )
         except (TypeError, KeyError, ValueError, InvalidInput) as exc:
             raise self._fail(f"header has a malformed channel declaration ({exc})") from None
-        return specs, 1 + sum(s.width for s in specs.values())
+        n_cols = 1 + sum(s.width for s in specs.values())
+        if n_cols > MAX_COLUMNS:
+            raise self._fail(f"header declares {n_cols} columns, more than {MAX_COLUMNS}")
+        return specs, n_cols

@@ -82,8 +82,8 @@ def test_unstable_gains_are_refused_unless_allowed(capsys: pytest.CaptureFixture
         (["--controller", "force", "--x0", "1,2,3"], "--x0"),
         (["--controller", "force", "--x0", "a,b,c,d,e,f"], "--x0"),
         (["--controller", "force", "--x0", "0,0,nan,0,0,0"], "--x0"),
-        (["--controller", "force", "--ps", "-5"], "supply_pressure"),
-        (["--controller", "force", "--contact-at", "0.5"], "stroke"),
+        (["--controller", "force", "--ps", "-5"], "--ps"),
+        (["--controller", "force", "--contact-at", "0.5"], "--contact-at"),
         (["--controller", "force", "--duration", "0"], "duration"),
     ],
 )

@@ -8,6 +8,9 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from hapto_sim.cli.options import add_seed
+from hapto_sim.validation import writable_dir
+
 if TYPE_CHECKING:  # imported in run(): ``hapto-sim --help`` must not load the simulation
     from hapto_sim.tasks.runner import TaskResult
 
@@ -18,7 +21,11 @@ the work in MuJoCo at the task's control rate (1 kHz). A task completes when eve
 predicate holds and no failure predicate (collision with energised parts, forbidden-region
 entry, valve saturation, time-out) has occurred.
 
-exit codes: 0 all tasks completed, 1 a task failed, 2 bad input (e.g. a malformed task file).
+A run whose physics diverges (MuJoCo's instability warnings, an actuator out of its stroke,
+speed or pressure bounds) fails with one line naming the actuator or joint and the time.
+
+exit codes: 0 all tasks completed, 1 a task failed or diverged, 2 bad input (e.g. a malformed
+task file, an unwritable --out directory).
 """
 
 _COLUMNS = (
@@ -45,8 +52,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("paths", nargs="+", metavar="PATH", help="task files or directories")
     p.add_argument("--json", action="store_true", help='print {"tasks": [...]} to stdout')
     p.add_argument("--no-fixtures", action="store_true", help="run without the virtual fixtures")
-    p.add_argument("--seed", type=int, default=None, help="seed of the scripted operators")
-    p.add_argument("--out", default=None, metavar="DIR", help="write one session log per task")
+    add_seed(p, None, "seed of the scripted operators (default: each task's)")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="write one session log per task (a writable directory)")  # fmt: skip
     p.add_argument(
         "--validate",
         action="store_true",
@@ -81,6 +89,8 @@ def run(args: argparse.Namespace) -> int:
     from hapto_sim.tasks import load_tasks
     from hapto_sim.tasks.runner import run_task
 
+    if args.out is not None:
+        writable_dir(args.out, "--out directory")
     tasks = load_tasks([Path(p) for p in args.paths])
     if args.validate:
         names = ", ".join(t.name for t in tasks)
@@ -119,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
                 if s.log:
                     print(f"    log: {s.log}")
     if args.json:
-        print(json.dumps({"tasks": [r.as_dict() for r in results]}))
+        print(json.dumps({"tasks": [r.as_dict() for r in results]}, allow_nan=False))
     else:
         ok = sum(r.completed for r in results)
         print(f"{ok}/{len(results)} tasks completed")

@@ -4,15 +4,23 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from typing import TYPE_CHECKING
 
 # Only light modules at the top: every subcommand's parser is built for any `hapto-sim` call
 # (``--help`` included); the simulation's imports happen in run().
+from hapto_sim.cli.options import (
+    PLOT_SUFFIXES,
+    PROGRESS_AFTER,
+    add_duration,
+    checked_duration,
+    number,
+    progress_printer,
+)
 from hapto_sim.control.bilateral_gains import GAINS_BY_MODE
 from hapto_sim.exceptions import InvalidInput, InvalidParameter, UnstableGains
 from hapto_sim.rig.inputs import INPUT_KINDS
+from hapto_sim.validation import check_number, output_file, write_error
 
 if TYPE_CHECKING:
     from hapto_sim.rig.experiment import RigResult
@@ -33,8 +41,15 @@ controllers of Chapter 5, at a 1 kHz control rate in MuJoCo with the hydraulic a
 
 Before running, the stability conditions of the controller are evaluated with the gains and
 plant given, and the closed loop is linearised at its equilibrium on both sides of x_sp = 0.
-A failing condition is a warning; a locally unstable equilibrium is refused (exit 2) unless
---allow-unstable is given.
+A failing condition is a warning; an equilibrium that is not asymptotically stable is refused
+(exit 2) unless --allow-unstable is given. The verdict's tolerance is stated and relative: a real
+part within ±1e-9·max|λ| of zero is zero, so the equilibrium is "marginal", not stable.
+
+Every step is watched for divergence (MuJoCo's instability warnings; the piston inside its
+stroke, its speed and the chamber pressures in bounds): a run that diverges fails with one
+line naming the actuator or joint and the time (exit 1), with or without --allow-unstable.
+
+exit codes: 0 ran, 1 the simulation diverged, 2 bad input or refused gains.
 """
 
 EPILOG = """\
@@ -72,33 +87,41 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="operator force F_h(t): step holds fh; ramp rises to fh over 2 s; "
         "sine is fh(1-cos 2 pi f t)/2 (default: step)",
     )  # fmt: skip
-    p.add_argument("--fh", type=float, default=0.4, help="operator force amplitude [N] (0.4)")
-    p.add_argument("--freq", type=float, default=0.13, help="sine frequency [Hz] (0.13)")
-    p.add_argument("--ks", type=float, default=None, help="environment stiffness k_s [N/m]")
+    p.add_argument("--fh", type=number(-MAX_FH, MAX_FH, "N"), default=0.4,
+                   help=f"operator force amplitude [N] (0.4; |fh| <= {MAX_FH:g})")  # fmt: skip
+    p.add_argument("--freq", type=number(0.0, MAX_FREQ, "Hz", lo_open=True), default=0.13,
+                   help=f"sine frequency [Hz] (0.13; at most {MAX_FREQ:g})")  # fmt: skip
+    p.add_argument("--ks", type=number(0.0, MAX_KS, "N/m"), default=None,
+                   help=f"environment stiffness k_s [N/m] (0..{MAX_KS:g})")  # fmt: skip
     p.add_argument(
-        "--contact-at", type=float, default=None, metavar="M",
-        help="free motion until x_s = M [m], then the spring; default: in contact throughout",
+        "--contact-at", type=number(-STROKE_HALF, STROKE_HALF, "m", lo_open=True, hi_open=True),
+        default=None, metavar="M",
+        help="free motion until x_s = M [m] (inside the ±0.1 m stroke), then the spring; "
+        "default: in contact throughout",
     )  # fmt: skip
-    p.add_argument("--ps", type=float, default=17.2e6, help="supply pressure P_s [Pa] (17.2e6)")
+    p.add_argument("--ps", type=number(MIN_PS, MAX_PS, "Pa"), default=17.2e6,
+                   help=f"supply pressure P_s [Pa] (17.2e6; {MIN_PS:g}..{MAX_PS:g})")  # fmt: skip
     p.add_argument(
         "--gain", action="append", default=[], metavar="NAME=VALUE",
         help="override a gain, e.g. --gain k_p=27.6e-11 (repeatable)",
     )  # fmt: skip
     p.add_argument(
         "--x0", default=None, metavar="xs,xs_dot,PL,xsp,xm,xm_dot",
-        help="initial plant state (3.12) in SI units",
+        help="initial plant state (3.12) in SI units, each within its range (see below)",
     )  # fmt: skip
-    p.add_argument("--duration", type=float, default=10.0, help="simulated time [s] (10)")
+    add_duration(p, 10.0, "simulated time")
     p.add_argument("--friction", action="store_true", help="Tustin friction F_S=1000, F_C=500 N")
     p.add_argument("--estimate-fh", action="store_true", help="F_h estimated from x_m, (5.13)")
     p.add_argument("--regress-velocity", action="store_true", help="20-point regression on x_s")
     p.add_argument("--estimate-ks", action="store_true", help="k_s estimated online as F_l/x_s")
     p.add_argument("--out", default=None, metavar="run.npz", help="write the recorded arrays")
-    p.add_argument("--plot", default=None, metavar="fig.png", help="write a Fig. 5.2-style plot")
+    p.add_argument("--plot", default=None, metavar="fig.png",
+                   help="write a Fig. 5.2-style plot (.png, .pdf or .svg)")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print one JSON object to stdout")
     p.add_argument(
         "--allow-unstable", action="store_true",
-        help="run even if the linearised equilibrium is unstable",
+        help="run even if the linearised equilibrium is not asymptotically stable (a run "
+        "that then diverges still fails, exit 1)",
     )  # fmt: skip
     link = p.add_argument_group("link between master and slave")
     link.add_argument("--delay", type=float, default=None, metavar="S", help="one-way delay [s]")
@@ -157,8 +180,34 @@ def link_from_args(args: argparse.Namespace) -> tuple[LinkParams | None, Passivi
         raise InvalidInput(str(exc)) from None
 
 
-def parse_state(text: str) -> tuple[float, ...]:
-    """Parse ``--x0``: six comma-separated finite numbers."""
+#: Ranges of the rig's options and of the six components of ``--x0`` (3.12), from the rig's
+#: geometry (Fig. 3.5, models/rig/rig.xml) and the valve (Table 3.1).
+MAX_FH = 100.0  # [N], |F_h|: a hand on a haptic stylus
+MAX_FREQ = 50.0  # [Hz]: a hand moves well below this; 1 kHz control resolves it
+MAX_KS = 1e10  # [N/m]: stiffer than steel on steel at the rig's scale
+MIN_PS, MAX_PS = 1e5, 1e8  # [Pa]: 1 to 1000 bar
+STROKE_HALF = 0.1  # [m]: the slave cylinder's stroke is ±0.1 m (slave_joint range)
+MASTER_HALF = 0.5  # [m]: the master's travel (master_joint range)
+MAX_SPEED = 10.0  # [m/s]: piston and stylus
+SPOOL_TRAVEL = 2.79e-4  # [m]: k_sp·10 V, the spool's travel (Table 3.1)
+
+
+def _state_ranges(ps: float) -> tuple[tuple[float, float, str], ...]:
+    head = 1.2 * ps  # |P_L| <= p_max - p_min with p_max = 1.2 P_s, p_min = P_r = 0
+    return (
+        (-STROKE_HALF, STROKE_HALF, "m"),
+        (-MAX_SPEED, MAX_SPEED, "m/s"),
+        (-head, head, "Pa"),
+        (-SPOOL_TRAVEL, SPOOL_TRAVEL, "m"),
+        (-MASTER_HALF, MASTER_HALF, "m"),
+        (-MAX_SPEED, MAX_SPEED, "m/s"),
+    )
+
+
+def parse_state(text: str, ps: float = 17.2e6) -> tuple[float, ...]:
+    """Parse ``--x0``: six comma-separated numbers, each in its physical range: x_s inside the
+    ±0.1 m stroke, speeds ≤ 10 m/s, |P_L| ≤ 1.2·P_s, |x_sp| ≤ the spool travel, x_m inside the
+    master's ±0.5 m."""
     from hapto_sim.rig.sim import STATE_NAMES
 
     parts = [s.strip() for s in text.split(",")]
@@ -166,19 +215,10 @@ def parse_state(text: str) -> tuple[float, ...]:
         raise InvalidInput(
             f"--x0 needs 6 comma-separated values {','.join(STATE_NAMES)}, got {len(parts)}"
         )
-    try:
-        values = tuple(float(s) for s in parts)
-    except ValueError:
-        raise InvalidInput(f"--x0: cannot parse {text!r} as numbers") from None
-    if not all(math.isfinite(v) for v in values):
-        raise InvalidInput(f"--x0 values must be finite, got {text!r}")
-    return values
-
-
-def _finite(name: str, value: float) -> float:
-    if not math.isfinite(value):
-        raise InvalidInput(f"{name} must be finite, got {value}")
-    return value
+    values = []
+    for name, part, (lo, hi, unit) in zip(STATE_NAMES, parts, _state_ranges(ps), strict=True):
+        values.append(check_number(f"--x0 {name}", part, lo, hi, unit))
+    return tuple(values)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -194,8 +234,11 @@ def run(args: argparse.Namespace) -> int:
     from hapto_sim.teleop.link import Link
 
     name = args.controller
-    ks = _finite("--ks", args.ks) if args.ks is not None else (0.0 if name == "free" else 125e3)
-    params = RigParams(supply_pressure=_finite("--ps", args.ps), env_stiffness=ks)
+    duration = checked_duration(args)
+    out = output_file(args.out, (".npz",), "--out arrays") if args.out else None
+    plot = output_file(args.plot, PLOT_SUFFIXES, "--plot figure") if args.plot else None
+    ks = args.ks if args.ks is not None else (0.0 if name == "free" else 125e3)
+    params = RigParams(supply_pressure=args.ps, env_stiffness=ks)
     gains = gains_from_overrides(name, args.gain)
     controller = make_controller(name, gains, params)
     config = RigConfig(
@@ -203,9 +246,9 @@ def run(args: argparse.Namespace) -> int:
         contact_at=args.contact_at,
         friction=RIG_FRICTION if args.friction else FrictionParams(),
     )
-    operator_input = OperatorInput(args.input, _finite("--fh", args.fh), args.freq)
+    operator_input = OperatorInput(args.input, args.fh, args.freq)
     if args.x0 is not None:
-        x0 = parse_state(args.x0)
+        x0 = parse_state(args.x0, args.ps)
     elif name == "force" and args.input == "step":
         x0 = tuple(force_state_to_plant(FORCE_MODE_INITIAL_STATE_5_40, controller.gains.K_ps))
     else:
@@ -214,42 +257,41 @@ def run(args: argparse.Namespace) -> int:
     link_params, passivity = link_from_args(args)
     stability = linear_stability(controller, operator_input.fh, ks)
     if not stability.stable:
-        msg = (
-            f"the gains give a locally unstable equilibrium (largest real eigenvalue "
-            f"{stability.max_real_eigenvalue:.4g} 1/s)"
-        )
+        msg = f"the gains give a {stability.describe()}"
         if not args.allow_unstable:
             raise UnstableGains(msg + "; pass --allow-unstable to run anyway")
         print(f"warning: {msg}", file=sys.stderr)
 
-    show_progress = not args.json and sys.stderr.isatty() and args.duration > 30
-    progress = (
-        (lambda f: print(f"\r  {100 * f:5.1f} %", end="", file=sys.stderr))
-        if show_progress
-        else None
-    )
+    progress = progress_printer("  rig", not args.json and duration > PROGRESS_AFTER)
     result = run_rig(
         controller,
         config,
         operator_input,
-        duration=args.duration,
+        duration=duration,
         x0=x0,
         measurement=MeasurementOptions(args.estimate_fh, args.regress_velocity, args.estimate_ks),
         progress=progress,
         link=None if link_params is None else Link(link_params),
         passivity=passivity,
     )
-    if show_progress:
-        print(file=sys.stderr)
+    if progress is not None:
+        progress(1.0)
     for c in result.conditions:
         if not c.holds:
             print(f"warning: stability condition {c.name} fails: {c.detail}", file=sys.stderr)
-    if args.out:
-        np.savez(args.out, **{k: result.arrays[k] for k in RECORDED})
-    if args.plot:
+    if out is not None:
+        try:
+            with open(out, "wb") as f:
+                np.savez(f, **{k: result.arrays[k] for k in RECORDED})
+        except OSError as exc:
+            raise write_error(out, "--out arrays", exc) from None
+    if plot is not None:
         from hapto_sim.rig.plot import plot_rig
 
-        plot_rig(result, args.plot)
+        try:
+            plot_rig(result, plot)
+        except OSError as exc:
+            raise write_error(plot, "--plot figure", exc) from None
     summary = result.summary()
     if args.json:
         print(json.dumps(summary, allow_nan=False))
@@ -276,8 +318,8 @@ def _print_report(result: RigResult, s: dict, args: argparse.Namespace) -> None:
         print(f"  {'ok  ' if c['holds'] else 'FAIL'} {c['name']:<12} {c['detail']}")
     ls = s["linear_stability"]
     print(
-        f"linearised equilibrium: {'stable' if ls['stable'] else 'UNSTABLE'} "
-        f"(max Re λ = {ls['max_real_eigenvalue']:.4g} 1/s)"
+        f"linearised equilibrium: {ls['verdict'] if ls['stable'] else ls['verdict'].upper()} "
+        f"(max Re λ = {ls['max_real_eigenvalue']:.4g} 1/s, tolerance ±{ls['tolerance']:.2g} 1/s)"
     )
     if s["link"] is not None:
         _print_link(s)

@@ -6,9 +6,18 @@ import argparse
 import json
 import math
 import time
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
-from hapto_sim.exceptions import InvalidInput, SimulationDiverged
+from hapto_sim.cli.options import (
+    MAX_DURATION,
+    PROGRESS_AFTER,
+    add_duration,
+    add_seed,
+    checked_duration,
+    progress_printer,
+)
+from hapto_sim.exceptions import InvalidInput
 
 if TYPE_CHECKING:  # imported where used: ``hapto-sim --help`` must not load MuJoCo
     from hapto_sim.scenes import Scene
@@ -22,10 +31,14 @@ valve modes:
   hold    every valve closed, starting from the pressures that hold the pose (hydraulic lock)
   zero    every valve closed, starting from zero actuator force (the arm settles onto its oil)
   random  seeded random valve voltages in [-10, 10] V, a new value every 0.1 s per valve
-"""
 
-#: MuJoCo warnings (``mjtWarning`` names) that mean the state went non-finite or blew up.
-_DIVERGENCE_WARNINGS = ("mjWARN_BADQACC", "mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_BADCTRL")
+Every step is checked for divergence (MuJoCo's instability warnings, and each hydraulic
+actuator's stroke, speed and pressures): a diverged run fails with one line naming the joint or
+actuator and the time (exit 1). --duration is capped at --max-duration (default 3600 s); runs
+longer than 30 s print progress on stderr.
+
+exit codes: 0 ran, 1 the simulation diverged, 2 bad input.
+"""
 
 #: Hold time of one random valve voltage [s].
 RANDOM_HOLD = 0.1
@@ -39,25 +52,40 @@ def register(sub: argparse._SubParsersAction) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("scene", metavar="SCENE.xml", help="MJCF scene file")
-    p.add_argument("--duration", type=float, default=5.0, help="simulated time [s] (5)")
+    add_duration(p, 5.0, "simulated time")
     p.add_argument("--valves", choices=("hold", "random", "zero"), default="hold",
                    help="valve inputs (default: hold)")  # fmt: skip
-    p.add_argument("--seed", type=int, default=0, help="seed of the random valve inputs (0)")
+    add_seed(p, 0, "seed of the random valve inputs (0)")
     p.add_argument("--json", action="store_true", help="print one JSON object to stdout")
     p.set_defaults(func=run)
 
 
 def simulate(
-    scene: Scene, duration: float, valves: str = "hold", seed: int = 0
+    scene: Scene,
+    duration: float,
+    valves: str = "hold",
+    seed: int = 0,
+    *,
+    max_duration: float = MAX_DURATION,
+    progress: Callable[[float], None] | None = None,
 ) -> dict[str, object]:
-    """Step ``scene`` for ``duration`` [s]; returns the ``--json`` summary."""
+    """Step ``scene`` for ``duration`` [s] (at most ``max_duration``); returns the ``--json``
+    summary.
+
+    Raises:
+        InvalidInput: a duration out of range, or a seed outside 0..2³²−1.
+        SimulationDiverged: MuJoCo flagged an instability or an actuator left its bounds.
+    """
     import mujoco
     import numpy as np
 
+    from hapto_sim.divergence import DivergenceGuard
     from hapto_sim.hydraulics import installed
 
-    if not (math.isfinite(duration) and duration > 0.0):
-        raise InvalidInput(f"--duration must be > 0 s, got {duration}")
+    if not (math.isfinite(duration) and 0.0 < duration <= max_duration):
+        raise InvalidInput(f"--duration must be in (0, {max_duration:g}] s, got {duration}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
+        raise InvalidInput(f"--seed must be an integer in [0, {2**32 - 1}], got {seed!r}")
     m, d = scene.model, scene.data
     scene.reset(hold=valves != "zero")
     ha = scene.hydraulics
@@ -68,28 +96,28 @@ def simulate(
     site = scene.tool_tip_site
     start = d.site_xpos[site].copy() if site is not None else None
     drift = 0.0
-    nan = False
+    guard = ha.guard(d) if ha is not None else DivergenceGuard(m, d)
+    every = max(1, int(round(1.0 / m.opt.timestep)))
     wall0 = time.perf_counter()
     with installed():
         for k in range(n):
             if valves == "random" and k % hold_steps == 0 and hyd_ids.size:
                 d.ctrl[hyd_ids] = rng.uniform(-10.0, 10.0, hyd_ids.size)
-            try:
-                if ha is not None:
-                    ha.step(d)
-                else:
-                    mujoco.mj_step(m, d)
-            except SimulationDiverged:
-                nan = True
-                break
+            if ha is not None:
+                ha.step(d)  # checks the guard
+            else:
+                mujoco.mj_step(m, d)
+                guard.check()
             if site is not None:
                 drift = max(drift, float(np.linalg.norm(d.site_xpos[site] - start)))
+            if progress is not None and k % every == 0:
+                progress(k / n)
     wall = time.perf_counter() - wall0
-    nan = nan or not (
+    if progress is not None:
+        progress(1.0)
+    nan = not (
         np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)) and np.all(np.isfinite(d.act))
     )
-    bad = [int(getattr(mujoco.mjtWarning, w)) for w in _DIVERGENCE_WARNINGS]
-    nan = nan or any(d.warning[w].number > 0 for w in bad)
     return {
         "scene": str(scene.path),
         "duration": n * m.opt.timestep,
@@ -106,13 +134,22 @@ def simulate(
 def run(args: argparse.Namespace) -> int:
     from hapto_sim.scenes import load_scene
 
+    duration = checked_duration(args)
     scene = load_scene(args.scene)
+    progress = progress_printer("  run", not args.json and duration > PROGRESS_AFTER)
     try:
-        summary = simulate(scene, args.duration, args.valves, args.seed)
+        summary = simulate(
+            scene,
+            duration,
+            args.valves,
+            args.seed,
+            max_duration=args.max_duration,
+            progress=progress,
+        )
     finally:
         scene.close()
     if args.json:
-        print(json.dumps(summary))
+        print(json.dumps(summary, allow_nan=False))
     else:
         print(f"scene              {summary['scene']}")
         print(f"hydraulic actuators {', '.join(summary['hydraulic_actuators']) or 'none'}")

@@ -41,7 +41,11 @@ EQUALITY_RTOL: float = 1e-4
 prints K_p4 to 5 significant digits (rounding error ≤ 3.3e-5 relative)."""
 
 EIGENVALUE_TOL: float = 1e-9
-"""``stable`` requires every eigenvalue's real part < -EIGENVALUE_TOL · max|λ| (relative)."""
+"""Relative tolerance of the linear-stability verdict: a real part within ±EIGENVALUE_TOL·max|λ|
+of zero counts as zero. ``stable`` needs every Re λ < −tol·max|λ|; ``unstable`` means some
+Re λ > +tol·max|λ|; in between the linearisation is ``marginal`` (an eigenvalue on the imaginary
+axis to within the finite-difference error, e.g. a valve that can pass no flow at the
+equilibrium), which is not asymptotic stability either."""
 
 STATE_SCALES: tuple[float, ...] = (1e-2, 1e-1, 1e6, 1e-4, 1e-2, 1e-1)
 """Typical magnitudes [m, m/s, Pa, m, m, m/s] for finite-difference steps and balancing."""
@@ -209,7 +213,12 @@ class LinearStability:
         eigenvalues_pos: Eigenvalues with sgn(x_sp) = +1 [1/s].
         eigenvalues_neg: Eigenvalues with sgn(x_sp) = -1 [1/s].
         equilibrium: The plant state (3.12) linearised about.
-        tol: Relative tolerance used for ``stable``.
+        tol: Relative tolerance used for ``stable`` (:data:`EIGENVALUE_TOL`).
+        threshold: ``tol``·max|λ| [1/s]: real parts within ± this are zero.
+        verdict: ``"stable"``, ``"marginal"`` (largest Re λ zero within ``threshold``) or
+            ``"unstable"``.
+        note: Why, when the plant explains it (e.g. the equilibrium's load pressure is beyond
+            what the supply can give), else ``""``.
     """
 
     stable: bool
@@ -218,6 +227,23 @@ class LinearStability:
     eigenvalues_neg: tuple[complex, ...]
     equilibrium: tuple[float, ...]
     tol: float
+    threshold: float = 0.0
+    verdict: str = "stable"
+    note: str = ""
+
+    def describe(self) -> str:
+        """One sentence: the verdict, the largest real part and the stated tolerance."""
+        lam = f"largest Re λ = {self.max_real_eigenvalue:.4g} 1/s"
+        tol = f"tolerance ±{self.threshold:.2g} 1/s = {self.tol:g}·max|λ|"
+        if self.verdict == "stable":
+            text = f"locally stable equilibrium ({lam} < −{self.threshold:.2g} 1/s, {tol})"
+        elif self.verdict == "marginal":
+            text = (
+                f"marginal equilibrium, not asymptotically stable ({lam} is zero within the {tol})"
+            )
+        else:
+            text = f"locally unstable equilibrium ({lam} > {self.threshold:.2g} 1/s, {tol})"
+        return text + (f"; {self.note}" if self.note else "")
 
 
 def closed_loop_jacobian(
@@ -286,8 +312,26 @@ def linear_stability(
     allv = np.concatenate(eigs)
     mag = float(np.max(np.abs(allv)))
     max_re = float(np.max(allv.real))
+    threshold = tol * mag
+    if max_re < -threshold:
+        verdict = "stable"
+    elif max_re <= threshold:
+        verdict = "marginal"
+    else:
+        verdict = "unstable"
+    note = ""
+    p = controller.params
+    head = p.supply_pressure - p.tank_pressure
+    if verdict != "stable" and abs(x0[2]) >= head:
+        note = (
+            f"the equilibrium needs |P_L| = {abs(x0[2]):.4g} Pa, at or beyond the supply's "
+            f"P_s - P_r = {head:.4g} Pa, so the valve passes no flow there"
+        )
     return LinearStability(
-        stable=bool(max_re < -tol * mag),
+        stable=verdict == "stable",
+        threshold=threshold,
+        verdict=verdict,
+        note=note,
         max_real_eigenvalue=max_re,
         eigenvalues_pos=tuple(complex(v) for v in sorted(eigs[0], key=lambda z: z.real)),
         eigenvalues_neg=tuple(complex(v) for v in sorted(eigs[1], key=lambda z: z.real)),

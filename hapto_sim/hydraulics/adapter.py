@@ -43,6 +43,7 @@ from collections.abc import Mapping
 import mujoco
 import numpy as np
 
+from hapto_sim.divergence import DivergenceGuard
 from hapto_sim.exceptions import InvalidInput, SimulationDiverged
 from hapto_sim.hydraulics import callbacks, kernel
 from hapto_sim.hydraulics.cylinder import holding_pressures, piston_force, piston_position
@@ -111,6 +112,7 @@ class HydraulicActuators:
         self.act_adrs: tuple[int, ...] = tuple(adrs)
         self._last_id = max(ids)
         self._pending = None
+        self._guard: DivergenceGuard | None = None
         self._apply_friction_loss()
         callbacks.register(model, self)
 
@@ -291,12 +293,33 @@ class HydraulicActuators:
         ``mj_step`` instead; then this is a no-op)."""
         kernel.check(self.model, self.names)
 
+    def guard(self, data: mujoco.MjData) -> DivergenceGuard:
+        """The :class:`~hapto_sim.divergence.DivergenceGuard` of ``data`` with this model's
+        hydraulic stroke, speed and pressure bounds (built once per ``data``)."""
+        g = self._guard
+        if g is None or g.data is not data:
+            g = self._guard = DivergenceGuard(
+                self.model,
+                data,
+                list(zip(self.actuator_ids, self.act_adrs, self.params, strict=True)),
+            )
+        return g
+
     def step(self, data: mujoco.MjData, nstep: int = 1) -> None:
-        """``mj_step`` ``nstep`` times, then :meth:`check` (see :func:`callbacks.step`)."""
+        """``mj_step`` ``nstep`` times, then :meth:`check` (see :func:`callbacks.step`) and the
+        divergence guard (MuJoCo's instability warnings, stroke, speed and pressure bounds).
+
+        Raises:
+            SimulationDiverged: naming the actuator or joint and the time.
+        """
         mujoco.mj_step(self.model, data, nstep)
         pending = self._pending
         if pending is not None and pending.value:
             self.check(data)
+        g = self._guard
+        if g is None or g.data is not data:
+            g = self.guard(data)
+        g.check()
 
     def close(self) -> None:
         """Unregister from the callback registry (a no-op once the model is gone)."""

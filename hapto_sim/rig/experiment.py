@@ -162,7 +162,10 @@ class RigResult:
             ],
             "linear_stability": {
                 "stable": self.stability.stable,
+                "verdict": self.stability.verdict,
                 "max_real_eigenvalue": self.stability.max_real_eigenvalue,
+                "relative_tolerance": self.stability.tol,
+                "tolerance": self.stability.threshold,
             },
             "realtime_factor": self.realtime_factor,
             "link": None if self.linked is None else self.linked.link.stats(),

@@ -46,6 +46,7 @@ from hapto_sim.tasks.spec import (
     TaskSpec,
 )
 from hapto_sim.teleop import StepRecord, TeleopConfig, TeleopLoop
+from hapto_sim.validation import check_number
 from hapto_sim.virtual_fixtures import Fixture, GuidanceFixture
 
 #: Seconds the scripted operator is given after its last waypoint to finish the last phase.
@@ -654,35 +655,115 @@ class ReplayResult:
     """The replayed ``state`` rows (qpos, qvel, act), shape (steps, nq + nv + na)."""
 
 
+#: Channels a replay reads, with their widths (``state`` is checked against the model).
+_REPLAY_CHANNELS: dict[str, int] = {"hand": 3, "button": 1, "clutch": 1, "phase": 1}
+
+
+def _replay_task(path: Path | str, meta: Mapping[str, object]) -> TaskSpec:
+    """The task a log was recorded with, from its validated header."""
+    for key in ("task_file", "seed", "fixtures", "initial_objects"):
+        if key not in meta:
+            raise InvalidInput(f"{path}: not a task session log (no {key!r} in its header)")
+    if not isinstance(meta["fixtures"], bool):
+        raise InvalidInput(f"{path}: meta['fixtures'] must be true or false")
+    objects = meta["initial_objects"]
+    if not isinstance(objects, dict) or not all(
+        isinstance(k, str) and isinstance(v, (int, float)) and not isinstance(v, bool)
+        for k, v in objects.items()
+    ):
+        raise InvalidInput(f"{path}: meta['initial_objects'] must map joint names to numbers")
+    for k, v in objects.items():
+        check_number(f"{path}: meta['initial_objects'][{k!r}]", v, -1e3, 1e3, "m or rad")
+    if meta.get("free_practice") is True:
+        # Free practice has no task file of its own; its task is built by the trainer.
+        from hapto_sim.ui.session import free_practice_task
+
+        return free_practice_task()
+    if not isinstance(meta["task_file"], str) or not meta["task_file"]:
+        raise InvalidInput(f"{path}: meta['task_file'] must be a path string")
+    task_file = Path(meta["task_file"])
+    if not task_file.is_file():
+        raise InvalidInput(f"{path}: its task file {task_file} is missing")
+    return load_task(task_file)
+
+
+def _replay_inputs(
+    path: Path | str, log: SessionLog, n_phases: int, state_width: int
+) -> dict[str, np.ndarray]:
+    """The input channels of ``log`` after checking their widths and values."""
+    ch = log.channels
+    for name, width in (*_REPLAY_CHANNELS.items(), ("state", state_width)):
+        if name not in ch:
+            raise InvalidInput(f"{path}: not a task session log (no {name!r} channel)")
+        if ch[name].shape[1] != width:
+            raise InvalidInput(
+                f"{path}: channel {name!r} has width {ch[name].shape[1]}, the task's model "
+                f"needs {width}"
+            )
+    phase = ch["phase"][:, 0]
+    if not (np.all(phase == np.round(phase)) and np.all((phase >= 0) & (phase <= n_phases))):
+        k = int(np.argmax(~((phase == np.round(phase)) & (phase >= 0) & (phase <= n_phases))))
+        raise InvalidInput(
+            f"{path}: row {k}: phase {phase[k]!r} is not a phase index in [0, {n_phases}]"
+        )
+    for name in ("button", "clutch"):
+        v = ch[name][:, 0]
+        if not np.all((v == 0.0) | (v == 1.0)):
+            k = int(np.argmax(~((v == 0.0) | (v == 1.0))))
+            raise InvalidInput(f"{path}: row {k}: {name} must be 0 or 1, got {v[k]!r}")
+    hand = ch["hand"]
+    if not np.all(np.abs(hand) <= MAX_HAND):
+        k = int(np.argmax(~np.all(np.abs(hand) <= MAX_HAND, axis=1)))
+        raise InvalidInput(
+            f"{path}: row {k}: hand target {hand[k].tolist()} is outside ±{MAX_HAND} m"
+        )
+    return ch
+
+
+#: Largest |hand target| component a replayed log may hold [m] (a stylus' workspace is
+#: tens of centimetres).
+MAX_HAND = 10.0
+
+
 def replay_log(
-    path: str | Path, *, progress: Callable[[float], None] | None = None
+    path: str | Path,
+    *,
+    progress: Callable[[float], None] | None = None,
+    salvage: bool = False,
 ) -> ReplayResult:
     """Re-simulate a session log from its inputs (hand target, button, clutch, phase) and
     compare the states with the recorded ones.
 
+    Args:
+        path: The log.
+        progress: Called with the fraction done.
+        salvage: Read a corrupted log by skipping its damaged records, and replay the rows
+            readable from the start up to the first lost one (:attr:`SessionLog.contiguous_rows`).
+
     Raises:
-        InvalidInput: the file is not a session log, or its task file cannot be loaded.
+        InvalidInput: the file is not a session log, its header or inputs are malformed, or its
+            task file cannot be loaded.
+        SimulationDiverged: the replayed physics diverged.
     """
-    log = SessionLog.read(path)
+    log = SessionLog.read(path, on_corrupt="skip" if salvage else "raise")
     meta = log.meta
-    for key in ("task_file", "seed", "fixtures", "initial_objects"):
-        if key not in meta:
-            raise InvalidInput(f"{path}: not a task session log (no {key!r} in its header)")
-    task_file = Path(str(meta["task_file"]))
-    if not task_file.is_file():
-        raise InvalidInput(f"{path}: its task file {task_file} is missing")
-    task = load_task(task_file)
+    task = _replay_task(path, meta)
     if task.is_composite:
         raise InvalidInput(f"{path}: composite logs replay per step")
     session = TaskSession(
         task,
         fixtures=bool(meta["fixtures"]),
-        seed=int(meta["seed"]),  # type: ignore[arg-type]
+        seed=int(meta["seed"]),  # type: ignore[call-overload]
         initial_objects=meta["initial_objects"],  # type: ignore[arg-type]
     )
-    ch = log.channels
-    n = len(log.t)
+    m = session.model
     phases = [p.name for p in task.phases]
+    try:
+        ch = _replay_inputs(path, log, len(phases), m.nq + m.nv + m.na)
+    except Exception:
+        session.close()
+        raise
+    n = log.contiguous_rows if salvage else len(log.t)
     out = np.empty((n, ch["state"].shape[1]))
     d = session.data
     try:
@@ -699,9 +780,10 @@ def replay_log(
                     progress(k / max(n, 1))
     finally:
         session.close()
-    diff = float(np.max(np.abs(out - ch["state"]))) if n else 0.0
+    recorded = ch["state"][:n]
+    diff = float(np.max(np.abs(out - recorded))) if n else 0.0
     return ReplayResult(
-        identical=bool(np.array_equal(out, ch["state"])),
+        identical=bool(np.array_equal(out, recorded)),
         max_state_difference=diff,
         steps=n,
         log=log,
