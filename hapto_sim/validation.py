@@ -274,3 +274,46 @@ def bounded_decompress(payload: bytes | memoryview, max_bytes: int, what: str) -
     if len(out) > max_bytes:
         raise InvalidInput(f"{what} decompresses to more than {max_bytes} bytes")
     return out
+
+
+#: Longest wait for resolving a ``--host`` name [s].
+RESOLVE_TIMEOUT: float = 5.0
+
+
+def check_bindable(host: str, port: int, *, timeout: float = RESOLVE_TIMEOUT) -> None:
+    """Fail fast unless a TCP server can listen on ``host``:``port`` on this machine.
+
+    The name is resolved in a helper thread given ``timeout`` seconds, then every address it
+    resolves to is bound (and released) at once, so an address this machine does not have, a
+    port in use or a name that does not resolve is refused before a server starts.
+
+    Raises:
+        InvalidInput: the port is out of range, the name does not resolve in time, or no
+            resolved address can be bound.
+    """
+    import concurrent.futures
+    import socket
+
+    check_int("--port", port, 0, 65535)
+    if not isinstance(host, str) or not host or len(host) > 253:
+        raise InvalidInput(f"--host must be an interface address or name, got {host!r}")
+    pool = concurrent.futures.ThreadPoolExecutor(max_workers=1)
+    try:
+        future = pool.submit(socket.getaddrinfo, host, port, 0, socket.SOCK_STREAM)
+        infos = future.result(timeout=timeout)
+    except concurrent.futures.TimeoutError:
+        raise InvalidInput(f"--host {host}: name did not resolve within {timeout:g} s") from None
+    except (OSError, UnicodeError) as exc:
+        raise InvalidInput(f"--host {host}: cannot resolve ({exc})") from None
+    finally:
+        pool.shutdown(wait=False)
+    errors = []
+    for family, type_, proto, _, addr in infos:
+        try:
+            with socket.socket(family, type_, proto) as s:
+                s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                s.bind(addr)
+            return
+        except OSError as exc:
+            errors.append(f"{addr[0]}: {exc.strerror or exc}")
+    raise InvalidInput(f"cannot listen on {host}:{port} ({'; '.join(errors) or 'no address'})")

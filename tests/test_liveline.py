@@ -227,8 +227,8 @@ def test_sites_and_work_area() -> None:
     model = mujoco.MjModel.from_xml_path(str(SCENE))
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
-    for name in SITES:
-        assert model.site(name).id >= 0
+    names = {model.site(i).name for i in range(model.nsite)}
+    assert set(SITES) <= names, sorted(set(SITES) - names)
     for name in ("upper_pin_axis", "upper_socket_target", "lower_socket_target", "nut_center"):
         x, _, z = data.site(name).xpos
         assert 2.2 <= x <= 3.0 and 1.2 <= z <= 1.85, name

@@ -75,8 +75,9 @@ def test_all_tools_attach_to_one_scene() -> None:
     data.mocap_pos[0] += [0.1, 0.0, 0.0]
     mujoco.mj_forward(model, data)
     np.testing.assert_allclose(data.site("hook/mount").xpos, [1.1, 0.5, 1.0], atol=1e-12)
+    names = {model.site(i).name for i in range(model.nsite)}
     for name in TOOLS:
-        assert model.site(f"{name}/tool_tip").id >= 0
+        assert f"{name}/tool_tip" in names
 
 
 @pytest.mark.parametrize("name", TOOLS)

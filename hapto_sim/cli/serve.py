@@ -6,7 +6,12 @@ import argparse
 import sys
 import time
 
+from hapto_sim.cli.options import integer, number
 from hapto_sim.paths import TASKS_DIR
+from hapto_sim.validation import check_bindable, regular_file, writable_dir
+
+#: Longest --duration of a server [s] (30 days).
+MAX_SERVE_DURATION = 30 * 86400.0
 
 DESCRIPTION = f"""\
 Serve operator training in the browser: the live-line scene with the hydraulic arm, simulated
@@ -14,10 +19,14 @@ at its 1 kHz control rate in real time, a transform gizmo as the operator's hand
 haptic device and its force, the task's virtual fixtures, a task panel (Start, Pause, Reset,
 instructions, status, timer, score, live plots), session logs and their replay.
 
-The page is served on 127.0.0.1 only unless --host names another interface. The first browser
-tab to connect controls the session; other tabs are read-only. Closing the controlling tab holds
-the arm (valves closed) and keeps the log. Tasks: {TASKS_DIR}/*.toml (and --task).
-Stop with Ctrl-C.
+The page is served on 127.0.0.1 only unless --host names another interface; bind beyond
+loopback on trusted networks only (docs/security.md). The first browser tab to connect controls
+the session; other tabs are read-only. Closing the controlling tab holds the arm (valves closed)
+and keeps the log. Tasks: {TASKS_DIR}/*.toml (and --task). A browser picks tasks and logs by
+name from lists the server builds at start-up; it cannot name a path.
+
+Checked at start-up (exit 2 with one line): the --host address exists on this machine and the
+port is free, --log-dir is writable, --task is a regular task file. Stop with Ctrl-C.
 """
 
 
@@ -33,14 +42,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--host", default="127.0.0.1",
                    help="interface to bind (127.0.0.1; others only when given)")  # fmt: skip
-    p.add_argument("--port", type=int, default=8080, help="TCP port (default 8080)")
+    p.add_argument("--port", type=integer(0, 65535), default=8080,
+                   help="TCP port (default 8080; 0 picks a free one)")  # fmt: skip
     p.add_argument("--log-dir", default="sessions",
                    help="directory of the session logs (default ./sessions)")  # fmt: skip
     p.add_argument("--no-record", action="store_true", help="do not write session logs")
     p.add_argument("--light", action="store_true",
                    help="no shadows or environment map (for software WebGL)")  # fmt: skip
-    p.add_argument("--duration", type=float, default=None,
-                   help="stop after this many seconds (default: until Ctrl-C)")  # fmt: skip
+    p.add_argument("--duration", type=number(0.0, MAX_SERVE_DURATION, "s", lo_open=True),
+                   default=None,
+                   help="stop after this many seconds of wall time (default: until Ctrl-C; "
+                   f"at most {MAX_SERVE_DURATION:g})")  # fmt: skip
     p.set_defaults(func=run)
 
 
@@ -48,8 +60,11 @@ def run(args: argparse.Namespace) -> int:
     from hapto_sim.exceptions import InvalidInput
     from hapto_sim.ui.app import ServeApp
 
-    if not 0 <= args.port <= 65535:
-        raise InvalidInput(f"--port must be 0..65535, got {args.port}")
+    check_bindable(args.host, args.port)
+    if not args.no_record:
+        writable_dir(args.log_dir, "--log-dir")
+    if args.task is not None:
+        regular_file(args.task, "task file")
     app = ServeApp(
         args.task,
         host=args.host,

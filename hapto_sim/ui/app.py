@@ -46,6 +46,7 @@ import numpy as np
 import viser
 from numpy.typing import NDArray
 
+from hapto_sim.allow_list import AllowList
 from hapto_sim.exceptions import HaptoSimError
 from hapto_sim.hydraulics import callbacks
 from hapto_sim.paths import TASKS_DIR
@@ -55,12 +56,15 @@ from hapto_sim.ui.latency import HandInput, LatencyMeter
 from hapto_sim.ui.mujoco_scene import MujocoSceneView
 from hapto_sim.ui.pacer import Pacer
 from hapto_sim.ui.panel import ClientPanel
-from hapto_sim.ui.replay import LogReplay, list_logs
+from hapto_sim.ui.replay import LogReplay
 from hapto_sim.ui.session import FREE_PRACTICE_SCENE, TrainingSession
 from hapto_sim.ui.stylus_view import StylusView
 
 FloatArray = NDArray[np.float64]
 _log = logging.getLogger(__name__)
+
+#: Session log files a client may pick for replay, in the log directory.
+LOG_PATTERNS = ("*.hslog", "*.mcap")
 
 #: Dropdown label of free practice.
 FREE_PRACTICE = "Free practice"
@@ -133,8 +137,14 @@ class ServeApp:
         self.lock = threading.RLock()
         """Guards the session (physics thread, GUI callbacks)."""
         self._view_lock = threading.RLock()
-        self._tasks: dict[str, Path] = {}
         self._extra_task: Path | None = Path(task).resolve() if task is not None else None
+        # Confinement: what a client can choose is looked up by key in lists built here.
+        self.task_files = AllowList(
+            [self.tasks_dir], "*.toml", files=[task] if task is not None else [], what="task file"
+        )
+        self.log_files = AllowList(
+            [self.log_dir], LOG_PATTERNS, what="session log", key="name", newest_first=True
+        )
         self.task_spec: TaskSpec | None = load_task(task) if task is not None else None
         self.task_label = self._label_for(self.task_spec)
         self.session = self._new_session()
@@ -173,18 +183,11 @@ class ServeApp:
 
     def task_labels(self) -> list[str]:
         """Dropdown labels: free practice, then ``tasks_dir/*.toml`` (and the ``--task`` file)."""
-        found: dict[str, Path] = {}
-        if self.tasks_dir.is_dir():
-            for p in sorted(self.tasks_dir.glob("*.toml")):
-                found[p.stem] = p.resolve()
-        if self._extra_task is not None:
-            found.setdefault(self._extra_task.stem, self._extra_task)
-        self._tasks = found
-        return [FREE_PRACTICE, *found]
+        return [FREE_PRACTICE, *self.task_files.refresh()]
 
     def log_labels(self) -> list[str]:
         """Replay dropdown labels: the log files' names, newest first."""
-        return [p.name for p in list_logs(self.log_dir)]
+        return self.log_files.refresh()
 
     def _new_session(self) -> TrainingSession:
         return TrainingSession(self.task_spec, log_dir=self.log_dir, record=self.record)
@@ -384,7 +387,7 @@ class ServeApp:
             return False
         try:
             self.task_labels()  # refresh the label → file table
-            spec = None if label == FREE_PRACTICE else load_task(self._tasks[label])
+            spec = None if label == FREE_PRACTICE else load_task(self.task_files.resolve(label))
             self._replace_session(spec)
         except (HaptoSimError, KeyError) as exc:
             panel = self.panels.get(client_id) if client_id is not None else None
@@ -431,13 +434,12 @@ class ServeApp:
         """Load log ``name`` (in the log directory) for replay; the session is held."""
         if client_id is not None and self._refuse(client_id):
             return None
-        path = self.log_dir / name
         try:
-            replay = LogReplay(path, self.model)
+            replay = LogReplay(self.log_files.resolve(name), self.model)
         except (HaptoSimError, OSError) as exc:
             for panel in self.panels.values():
                 if panel.controller:
-                    panel.replay_info.content = f"Cannot replay `{name}`: {exc}"
+                    panel.replay_info.content = f"Cannot replay `{str(name)[:80]}`: {exc}"
             return None
         self.hold("replaying a log")
         with self._view_lock:

@@ -20,14 +20,6 @@ from hapto_sim.kinematics.arm_model import ArmKinematics
 from hapto_sim.session_log import SessionLog
 
 
-def list_logs(log_dir: str | Path) -> list[Path]:
-    """Session logs (``*.hslog``) in ``log_dir``, newest first (empty if it does not exist)."""
-    d = Path(log_dir)
-    if not d.is_dir():
-        return []
-    return sorted(d.glob("*.hslog"), key=lambda p: p.stat().st_mtime, reverse=True)
-
-
 class LogReplay:
     """A session log bound to a model for posing.
 
