@@ -89,6 +89,8 @@ class AllowList:
             InvalidInput: ``key`` is not one of :attr:`keys`, or its file has since left the
                 allow-list (replaced by a symlink outside the roots, or by a non-regular file).
         """
+        if isinstance(key, str) and key not in self._table:
+            self.refresh()  # a file added since the last listing (a new session log)
         if not isinstance(key, str) or key not in self._table:
             shown = key[:60] if isinstance(key, str) else type(key).__name__
             raise InvalidInput(f"no {self.what} named {shown!r} is offered")
