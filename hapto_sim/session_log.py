@@ -100,7 +100,7 @@ _CHUNK = struct.Struct("<QII")  # first_row, n_rows, reserved
 MAX_PAYLOAD = 1 << 30
 #: Largest record once decompressed [bytes] (the writer's chunks of 1000 rows of 121 columns
 #: are under 1 MB): a crafted record cannot make the reader allocate more.
-MAX_RECORD_BYTES = 64 << 20
+MAX_RECORD_BYTES = 16 << 20
 #: Largest session log file a reader opens [bytes], and largest table it assembles [bytes].
 MAX_LOG_BYTES = 4 << 30
 #: Widest channel and most columns (time included) a reader accepts [-].
@@ -724,7 +724,8 @@ class _Reader:
                     raise self._fail(
                         f"record #{index} at byte {pos} is corrupt ({rec}); "
                         f"valid records follow at byte {nxt}. "
-                        "Read with on_corrupt='skip' to recover the rest"
+                        "Read with on_corrupt='skip' (hapto-sim replay --salvage) to recover "
+                        "the rest"
                     )
                 corrupt.append(CorruptRecord(index, pos, nxt - pos, rec))
                 pos = nxt

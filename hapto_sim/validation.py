@@ -141,14 +141,14 @@ def read_file_bytes(
             )
         with os.fdopen(fd, "rb", closefd=True) as f:
             fd = -1
-            data = f.read(max_bytes + 1)
+            data = f.read(min(st.st_size, max_bytes) + 1)  # allocates what the file holds
     except OSError as exc:
         raise InvalidInput(f"{p}: cannot read the {what} ({exc.strerror or exc})") from None
     finally:
         if fd >= 0:
             os.close(fd)
-    if len(data) > max_bytes:
-        raise InvalidInput(f"{p}: larger than the {max_bytes}-byte limit of a {what}")
+    if len(data) > max_bytes or len(data) > st.st_size:
+        raise InvalidInput(f"{p}: the {what} grew while being read; try again")
     return data
 
 

@@ -1,0 +1,384 @@
+"""Regression tests of issue 16's examples: each hostile input gives exit 2 (or 1 for a diverged
+simulation) with one clear line, never a traceback, a hang or a bogus result."""
+
+from __future__ import annotations
+
+import json
+import os
+import struct
+import subprocess
+import sys
+import time
+import tracemalloc
+import zlib
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from hapto_sim.cli import main
+from hapto_sim.divergence import DivergenceGuard
+from hapto_sim.exceptions import InvalidInput, SimulationDiverged
+from hapto_sim.paths import MODELS_DIR, TASKS_DIR
+from hapto_sim.session_log import (
+    _CHUNK,
+    _PREAMBLE,
+    _RECORD,
+    FORMAT_MAJOR,
+    FORMAT_MINOR,
+    KIND_DATA,
+    KIND_FOOTER,
+    KIND_HEADER,
+    MAX_RECORD_BYTES,
+    RECORD_MAGIC,
+    SIGNATURE,
+    SessionLog,
+)
+
+RIG_SCENE = str(MODELS_DIR / "rig" / "scene.xml")
+TASK = TASKS_DIR / "b_insert_upper_pin.toml"
+
+
+def _cli(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+    code = main(list(argv))
+    out = capsys.readouterr()
+    return code, out.out, out.err.strip()
+
+
+def _one_line(err: str) -> None:
+    assert err and len(err.splitlines()) == 1, err
+    assert "Traceback" not in err and "internal error" not in err, err
+
+
+# ------------------------------------------------------------------------ crafted session logs
+def _record(kind: int, payload: bytes, flags: int = 0) -> bytes:
+    head = _RECORD.pack(RECORD_MAGIC, kind, flags, 0, len(payload), 0)
+    crc = zlib.crc32(payload, zlib.crc32(head[4:12]))
+    return head[:12] + struct.pack("<I", crc) + payload
+
+
+def craft_log(
+    path: Path,
+    header: str | bytes,
+    table: np.ndarray,
+    *,
+    footer: bool = True,
+    chunk_rows: int = 1000,
+) -> Path:
+    """A session log written byte by byte (no writer-side validation): ``header`` is the raw
+    JSON text of the header record, ``table`` the rows (time column first)."""
+    body = [_PREAMBLE.pack(SIGNATURE, FORMAT_MAJOR, FORMAT_MINOR, 0)]
+    body.append(_record(KIND_HEADER, header if isinstance(header, bytes) else header.encode()))
+    table = np.ascontiguousarray(table, dtype="<f8")
+    for first in range(0, len(table), chunk_rows):
+        rows = table[first : first + chunk_rows]
+        body.append(_record(KIND_DATA, _CHUNK.pack(first, len(rows), 0) + rows.tobytes()))
+    if footer:
+        foot = {"summary": None, "aborted": None, "n_rows": len(table), "n_events": 0,
+                "n_chunks": 0, "end_time": ""}  # fmt: skip
+        body.append(_record(KIND_FOOTER, json.dumps(foot).encode()))
+    path.write_bytes(b"".join(body))
+    return path
+
+
+@pytest.fixture(scope="module")
+def task_log(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict, np.ndarray]:
+    """A real 0.3 s task session log: (path, header dict, table)."""
+    from hapto_sim.tasks import load_task
+    from hapto_sim.tasks.runner import TaskSession
+
+    path = tmp_path_factory.mktemp("logs") / "run.hslog"
+    session = TaskSession(load_task(TASK), log_path=path)
+    with session.loop:
+        for _ in range(300):
+            session.step(np.zeros(3))
+    session.close()  # the log's footer: aborted "closed"
+    raw = path.read_bytes()
+    _, _, _, _, length, _ = _RECORD.unpack_from(raw, _PREAMBLE.size)
+    start = _PREAMBLE.size + _RECORD.size
+    header = json.loads(raw[start : start + length])
+    return path, header, SessionLog.read(path).table.copy()
+
+
+def _column(header: dict, name: str) -> int:
+    col = 1
+    for ch in header["channels"]:
+        if ch["name"] == name:
+            return col
+        col += ch["width"]
+    raise KeyError(name)
+
+
+def test_real_task_log_replays_identically(
+    task_log: tuple[Path, dict, np.ndarray], capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, out, _ = _cli(capsys, "replay", str(task_log[0]), "--json")
+    assert code == 0 and json.loads(out)["identical"] is True
+
+
+@pytest.mark.parametrize(
+    ("what", "message"),
+    [
+        ("seed_text", "meta['seed']"),
+        ("seed_nan", "not valid strict JSON"),
+        ("seed_negative", "meta['seed']"),
+        ("seed_400_digits", "meta['seed']"),
+        ("phase_nan", "phase"),
+        ("phase_out_of_range", "phase"),
+        ("missing_channel", "no 'hand' channel"),
+        ("time_nan", "time column"),
+        ("time_backwards", "time column"),
+        ("button_2", "button must be 0 or 1"),
+        ("fixtures_text", "meta['fixtures']"),
+        ("width_huge", "malformed channel"),
+        ("not_utf8", "not valid strict JSON"),
+    ],
+)
+def test_crafted_log_headers_and_channels_are_bad_input(
+    what: str,
+    message: str,
+    task_log: tuple[Path, dict, np.ndarray],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    _, header, table = task_log
+    header = json.loads(json.dumps(header))
+    table = table.copy()
+    meta = header["meta"]
+    text = None
+    if what == "seed_text":
+        meta["seed"] = "seven"
+    elif what == "seed_nan":
+        text = json.dumps(header).replace(f'"seed": {meta["seed"]}', '"seed": NaN')
+        assert "NaN" in text
+    elif what == "seed_negative":
+        meta["seed"] = -1
+    elif what == "seed_400_digits":
+        meta["seed"] = int("9" * 400)
+    elif what == "phase_nan":
+        table[5, _column(header, "phase")] = np.nan
+        for ch in header["channels"]:
+            if ch["name"] == "phase":
+                ch["allow_nonfinite"] = True
+    elif what == "phase_out_of_range":
+        table[5, _column(header, "phase")] = 99.0
+    elif what == "missing_channel":
+        col = _column(header, "hand")
+        header["channels"] = [c for c in header["channels"] if c["name"] != "hand"]
+        table = np.delete(table, np.s_[col : col + 3], axis=1)
+    elif what == "time_nan":
+        table[7, 0] = np.nan
+    elif what == "time_backwards":
+        table[7, 0] = table[3, 0]
+    elif what == "button_2":
+        table[9, _column(header, "button")] = 2.0
+    elif what == "fixtures_text":
+        meta["fixtures"] = "yes"
+    elif what == "width_huge":
+        header["channels"][0]["width"] = 10**12
+    elif what == "not_utf8":
+        text = b"\xff\xfe" + json.dumps(header).encode()
+    path = craft_log(tmp_path / "crafted.hslog", text if text is not None else json.dumps(header),
+                     table)  # fmt: skip
+    code, _, err = _cli(capsys, "replay", str(path))
+    assert code == 2, err
+    _one_line(err)
+    assert message in err, err
+
+
+def test_a_611_kB_record_cannot_allocate_600_MB(tmp_path: Path) -> None:
+    """A zlib bomb in a data record: refused while decompressing, memory stays bounded."""
+    bomb = zlib.compress(bytes(600_000_000), 9)
+    assert len(bomb) < 700_000
+    header = json.dumps({"meta": {}, "channels": [{"name": "x", "width": 1}]})
+    body = _PREAMBLE.pack(SIGNATURE, FORMAT_MAJOR, FORMAT_MINOR, 0)
+    body += _record(KIND_HEADER, header.encode()) + _record(KIND_DATA, bomb, flags=1)
+    path = tmp_path / "bomb.hslog"
+    path.write_bytes(body)
+    tracemalloc.start()
+    try:
+        with pytest.raises(InvalidInput, match="decompresses to more than"):
+            SessionLog.read(path)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 3 * MAX_RECORD_BYTES, peak  # decompression stops at the limit, not 600 MB
+
+
+@pytest.mark.parametrize("kind", ["fifo", "devzero", "dir"])
+def test_replay_refuses_non_regular_files_at_once(
+    kind: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    if kind == "fifo":
+        path = tmp_path / "log.hslog"
+        os.mkfifo(path)
+    elif kind == "devzero":
+        path = Path("/dev/zero")
+    else:
+        path = tmp_path
+    t0 = time.monotonic()
+    code, _, err = _cli(capsys, "replay", str(path))
+    assert code == 2 and time.monotonic() - t0 < 5.0
+    _one_line(err)
+
+
+def test_replay_salvage_recovers_a_log_corrupted_mid_file(
+    task_log: tuple[Path, dict, np.ndarray], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    _, header, table = task_log
+    path = craft_log(tmp_path / "c.hslog", json.dumps(header), table, chunk_rows=100)
+    raw = bytearray(path.read_bytes())
+    # Damage the third data chunk (rows 200..299): one flipped byte in its payload.
+    first_data = raw.index(RECORD_MAGIC, _PREAMBLE.size + 1)
+    third = first_data
+    for _ in range(2):
+        third = raw.index(RECORD_MAGIC + bytes([KIND_DATA]), third + 1)
+    raw[third + _RECORD.size + 40] ^= 0xFF
+    path.write_bytes(bytes(raw))
+    code, _, err = _cli(capsys, "replay", str(path))
+    assert code == 2 and "is corrupt" in err and "--salvage" in err
+    _one_line(err)
+    code, out, err = _cli(capsys, "replay", str(path), "--salvage", "--json")
+    summary = json.loads(out)
+    assert code == 0, err
+    assert summary["identical"] is True and summary["steps"] == 200
+    assert summary["skipped_records"] == 1
+
+
+def test_free_practice_logs_replay(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from hapto_sim.hydraulics import installed
+    from hapto_sim.ui.session import TrainingSession
+
+    session = TrainingSession(None, log_dir=tmp_path)
+    try:
+        session.start()
+        with installed():
+            for k in range(200):
+                session.step([0.0, 1e-4 * k, 0.0])
+        session.finish()
+        path = session.log_path
+    finally:
+        session.close("done")
+    assert path is not None
+    code, out, err = _cli(capsys, "replay", str(path), "--json")
+    assert code == 0, err
+    assert json.loads(out)["identical"] is True
+
+
+# ------------------------------------------------------------------------ divergence
+def test_rig_ks_1e9_allow_unstable_exits_1_naming_the_divergence() -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "hapto_sim.cli", "rig", "--controller", "force", "--ks", "1e9",
+         "--allow-unstable", "--json"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert proc.returncode == 1
+    assert proc.stdout == ""  # no result is reported
+    lines = [ln for ln in proc.stderr.splitlines() if not ln.startswith("warning:")]
+    assert len(lines) == 1, proc.stderr
+    assert "simulation diverged" in lines[0] and "'valve'" in lines[0] and "t = " in lines[0]
+    assert "Traceback" not in proc.stderr and "WARNING: Nan" not in proc.stderr
+
+
+def test_mujoco_warnings_are_caught_naming_the_joint() -> None:
+    """A bad acceleration: MuJoCo resets the state to zero and carries on; the guard does not."""
+    xml = """<mujoco><worldbody><body><joint name="slider" type="slide"/>
+             <geom size=".1" mass="1"/></body></worldbody></mujoco>"""
+    m = mujoco.MjModel.from_xml_string(xml)
+    d = mujoco.MjData(m)
+    guard = DivergenceGuard(m, d)
+    mujoco.mj_step(m, d)
+    guard.check()  # a healthy step passes
+    d.qfrc_applied[0] = 1e300
+    mujoco.set_mju_user_warning(lambda message: None)
+    mujoco.mj_step(m, d)  # MuJoCo resets the state and carries on
+    with pytest.raises(SimulationDiverged, match=r"acceleration at joint 'slider' by t = "):
+        guard.check()
+
+
+def test_the_guard_costs_little() -> None:
+    """Bounded overhead: a guard check is cheaper than the bare step it follows (relative, in
+    this run's CPU time)."""
+    from hapto_sim.scenes import load_scene
+
+    scene = load_scene(MODELS_DIR / "arm" / "scene.xml")
+    try:
+        m, d = scene.model, scene.data
+        guard = scene.hydraulics.guard(d)
+        n = 2000
+        t0 = time.thread_time()
+        for _ in range(n):
+            mujoco.mj_step(m, d)
+        step = time.thread_time() - t0
+        t0 = time.thread_time()
+        for _ in range(n):
+            guard.check()
+        check = time.thread_time() - t0
+    finally:
+        scene.close()
+    assert check < 0.5 * step, (check, step)
+
+
+# ------------------------------------------------------------------------ CLI arguments
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["run", RIG_SCENE, "--seed", "-1"],
+        ["run", RIG_SCENE, "--duration", "1e9"],
+        ["run", RIG_SCENE, "--duration", "1e308"],
+        ["run", RIG_SCENE, "--duration", "nan"],
+        ["run", RIG_SCENE, "--duration", "4000"],  # above the 3600 s cap
+        ["run", "/dev/zero"],
+        ["rig", "--controller", "force", "--x0", "0.5,0,0,0,0,0"],  # outside the ±0.1 m stroke
+        ["rig", "--controller", "force", "--duration", "inf"],
+        ["rig", "--controller", "force", "--fh", "1e300"],
+        ["rig", "--controller", "force", "--freq", "1e9"],
+        ["rig", "--controller", "force", "--out", "/dev/full"],
+        ["rig", "--controller", "force", "--out", "run.txt"],
+        ["rig", "--controller", "force", "--plot", "fig.bmp"],
+        ["rig", "--controller", "force", "--plot", "/nonexistent/fig.png"],
+        ["rig", "--controller", "force", "--plot", "/proc/fig.png"],
+        ["check", str(TASK), "--seed", "-1"],
+        ["check", str(TASK), "--out", "/proc/hapto_sim_out"],
+        ["check", "/dev/zero"],
+        ["replay", "/dev/null", "--plot", "x.gif"],
+        ["serve", "--duration", "nan"],
+        ["serve", "--port", "-1"],
+    ],
+)
+def test_bad_arguments_exit_2_with_one_line(
+    argv: list[str], capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, out, err = _cli(capsys, *argv)
+    assert code == 2, (out, err)
+    _one_line(err)
+
+
+def test_out_path_printed_is_the_path_written(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "run.npz"
+    code, text, err = _cli(capsys, "rig", "--controller", "force", "--duration", "0.2",
+                           "--out", str(out))  # fmt: skip
+    assert code == 0, err
+    assert f"wrote arrays to {out}" in text and out.is_file()
+    assert not (tmp_path / "run.npz.npz").exists()
+
+
+def test_ps_1e6_refusal_does_not_contradict_itself(capsys: pytest.CaptureFixture[str]) -> None:
+    code, _, err = _cli(capsys, "rig", "--controller", "force", "--ps", "1e6")
+    assert code == 2
+    _one_line(err)
+    # -4.4e-15 1/s is zero within the stated, relative tolerance: marginal, not "unstable".
+    assert "marginal" in err and "unstable equilibrium" not in err
+    assert "tolerance" in err and "1e-09·max|λ|" in err
+    assert "P_s - P_r" in err  # the reason: the supply cannot give the load pressure
+
+
+def test_long_runs_print_progress(capsys: pytest.CaptureFixture[str]) -> None:
+    code, _, err = _cli(capsys, "run", str(MODELS_DIR / "arm" / "scene.xml"), "--duration", "40",
+                        "--json")  # fmt: skip
+    assert code == 0
+    code, _, err = _cli(capsys, "run", str(MODELS_DIR / "arm" / "scene.xml"), "--duration", "40")
+    assert code == 0 and "run" in err and "100.0 %" in err
