@@ -97,9 +97,16 @@ def test_crafted_websocket_messages_read_nothing_outside_the_allow_list(tmp_path
     (outside / "bait.hslog").write_bytes(b"\x89HSL\r\n\x1a\n" + bytes(8))
     (tasks / "planted.toml").symlink_to(outside / "bait.toml")
     (logs / "planted.hslog").symlink_to(outside / "bait.hslog")
+    # A task file in the task directory whose scene lies outside the allowed roots.
+    (outside / "bait.xml").write_text("<mujoco/>")
+    escape = TASK_TOML.replace("follow_line", "escape").replace(
+        'scene = "liveline/scene_hook.xml"', f'scene = "{outside / "bait.xml"}"'
+    )
+    assert str(outside) in escape
+    (tasks / "escape.toml").write_text(escape)
     app = ServeApp(port=free_port(), tasks_dir=tasks, log_dir=logs, record=False).start()
     try:
-        assert app.task_labels() == ["Free practice", "follow_line"]
+        assert app.task_labels() == ["Free practice", "escape", "follow_line"]
         assert app.log_labels() == []
         url = f"ws://127.0.0.1:{app.port}"
         with connect(url, subprotocols=[f"viser-v{viser.__version__}"], open_timeout=10) as ws:
@@ -115,6 +122,7 @@ def test_crafted_websocket_messages_read_nothing_outside_the_allow_list(tmp_path
                 str(outside / "bait.toml"),
                 "../outside/bait",
                 "planted",
+                "escape",  # offered, but its scene is outside the roots: refused
                 "/etc/passwd",
                 "/nonexistent/probe.toml",
                 "\x00",

@@ -49,7 +49,7 @@ from numpy.typing import NDArray
 from hapto_sim.allow_list import AllowList
 from hapto_sim.exceptions import HaptoSimError
 from hapto_sim.hydraulics import callbacks
-from hapto_sim.paths import TASKS_DIR
+from hapto_sim.paths import MODELS_DIR, TASKS_DIR
 from hapto_sim.tasks import TaskSpec, load_task
 from hapto_sim.ui.fixture_view import FixtureView
 from hapto_sim.ui.latency import HandInput, LatencyMeter
@@ -145,7 +145,15 @@ class ServeApp:
         self.log_files = AllowList(
             [self.log_dir], LOG_PATTERNS, what="session log", key="name", newest_first=True
         )
-        self.task_spec: TaskSpec | None = load_task(task) if task is not None else None
+        # A task may reference scenes, meshes, fragments and steps only inside these roots.
+        self.task_roots: tuple[Path, ...] = (
+            self.tasks_dir,
+            MODELS_DIR,
+            *(() if self._extra_task is None else (self._extra_task.parent,)),
+        )
+        self.task_spec: TaskSpec | None = (
+            load_task(task, roots=self.task_roots) if task is not None else None
+        )
         self.task_label = self._label_for(self.task_spec)
         self.session = self._new_session()
         self._scene_key = ""
@@ -387,7 +395,11 @@ class ServeApp:
             return False
         try:
             self.task_labels()  # refresh the label → file table
-            spec = None if label == FREE_PRACTICE else load_task(self.task_files.resolve(label))
+            spec = (
+                None
+                if label == FREE_PRACTICE
+                else load_task(self.task_files.resolve(label), roots=self.task_roots)
+            )
             self._replace_session(spec)
         except (HaptoSimError, KeyError) as exc:
             panel = self.panels.get(client_id) if client_id is not None else None
