@@ -259,7 +259,10 @@ class HapticDevice:
             raise InvalidParameter(f"dt must be finite and > 0, got {dt!r}")
         # Plain floats: this runs at 1 kHz inside the teleoperation loop.
         try:
-            hx, hy, hz = (float(v) for v in hand_target)  # type: ignore[union-attr]
+            if type(hand_target) is np.ndarray and hand_target.shape == (3,):
+                hx, hy, hz = hand_target.tolist()  # the loop's case: no per-element float()
+            else:
+                hx, hy, hz = (float(v) for v in hand_target)  # type: ignore[union-attr]
         except (TypeError, ValueError):
             raise InvalidParameter(
                 f"hand_target must be a finite 3-vector, got {hand_target!r}"

@@ -13,10 +13,10 @@ is paused): the pacer then sleeps ``idle_period`` (20 ms) instead of waking ever
 and starts its clock afresh when work resumes (no catch-up burst). An idle server thus costs
 almost no CPU.
 
-**Batching.** Waking a thread costs tens of µs of CPU. The pacer sleeps until at least
-``wake_period`` (default 4 ms, four steps at 1 kHz) of steps are due and runs them back to back,
-so the simulated time still follows the wall clock (to within ``wake_period``; the UI draws at
-60 Hz, every 16 ms) at a quarter of the wake-ups.
+**Batching** (optional, ``wake_period`` > 0): waking a thread costs tens of µs of CPU; the
+pacer can sleep until ``wake_period`` of steps are due and run them back to back. It is off by
+default: back-to-back steps hold the session lock longer, and the UI thread then sends fewer
+pose updates (tests/test_serve.py asks for 30 per second).
 
 :attr:`Pacer.cpu_fraction` is the thread's own CPU time (``time.thread_time``) per wall-clock
 second over the last ``window``: the share of a core the physics takes.
@@ -64,7 +64,7 @@ class Pacer:
         thread_context: Callable[[], AbstractContextManager[object]] | None = None,
         window: float = 1.0,
         name: str = "hapto-physics",
-        wake_period: float = 0.004,
+        wake_period: float = 0.0,
         idle_period: float = 0.02,
     ) -> None:
         if not rate > 0.0:
