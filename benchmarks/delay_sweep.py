@@ -33,8 +33,12 @@ import numpy as np
 from _common import add_common_args, pin_core
 
 from hapto_sim.control import make_controller
-from hapto_sim.control.bilateral import FORCE_MODE_INITIAL_STATE_5_40, force_state_to_plant
-from hapto_sim.rig.experiment import RigResult, run_rig
+from hapto_sim.rig.experiment import (
+    RigResult,
+    default_initial_state,
+    default_stiffness,
+    run_rig,
+)
 from hapto_sim.rig.inputs import OperatorInput
 from hapto_sim.rig.params import RigParams
 from hapto_sim.rig.sim import RigConfig
@@ -54,24 +58,19 @@ FH = 0.4
 def _run(
     name: str, round_trip: float | None, method: str = "none", loss: float = LOSS
 ) -> RigResult:
-    ks = 0.0 if name == "free" else 125e3
-    params = RigParams(env_stiffness=ks)
-    x0 = (
-        tuple(force_state_to_plant(FORCE_MODE_INITIAL_STATE_5_40, 1.0))
-        if name == "force"
-        else (0.0,) * 6
-    )
+    params = RigParams(env_stiffness=default_stiffness(name))
+    controller = make_controller(name, None, params)
     link = (
         None
         if round_trip is None
         else Link(LinkParams(delay=round_trip / 2, loss=loss, burst=BURST if loss else 1.0))
     )
     return run_rig(
-        make_controller(name, None, params),
+        controller,
         RigConfig(params=params),
         OperatorInput("step", FH),
         duration=DURATION,
-        x0=x0,
+        x0=default_initial_state(controller, "step"),
         link=link,
         passivity=PassivityParams(method),
     )
@@ -194,7 +193,7 @@ def main() -> int:
             print(f"{name} / {method} ...", file=sys.stderr, flush=True)
             entry[method] = stability_limit(name, method, grid, steps)
             entry[method]["tracking"] = tracking(name, method, baseline)
-        ks = 0.0 if name == "free" else 125e3
+        ks = default_stiffness(name)
         controller = make_controller(name, None, RigParams(env_stiffness=ks))
         entry["loss_of_stability_without_passivity"] = {
             "measured_round_trip": measured_limit(name, steps),

@@ -41,6 +41,7 @@ import time
 
 from hapto_sim.control import make_controller
 from hapto_sim.exceptions import HaptoSimError
+from hapto_sim.rig.experiment import default_stiffness
 from hapto_sim.rig.params import RigParams
 from hapto_sim.teleop.bilateral_link import MasterHalf, SlavePacket
 from hapto_sim.teleop.passivity import PassivityParams
@@ -122,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         address = parse_address(args.connect)
-        ks = 0.0 if args.controller == "free" else 125e3
+        ks = default_stiffness(args.controller)
         params = RigParams(env_stiffness=ks)
         controller = make_controller(args.controller, None, params)
         master = MasterHalf(controller, PassivityParams(args.passivity), PERIOD)

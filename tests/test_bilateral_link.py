@@ -18,8 +18,7 @@ from hapto_sim.cli.rig import (
     PASSIVITY_CHOICES,
 )
 from hapto_sim.control import make_controller
-from hapto_sim.control.bilateral import FORCE_MODE_INITIAL_STATE_5_40, force_state_to_plant
-from hapto_sim.rig.experiment import run_rig
+from hapto_sim.rig.experiment import default_initial_state, default_stiffness, run_rig
 from hapto_sim.rig.inputs import OperatorInput
 from hapto_sim.rig.params import RigParams
 from hapto_sim.rig.sim import RigConfig
@@ -34,19 +33,15 @@ from hapto_sim.teleop.passivity import (
 
 
 def _run(name: str, duration: float, link: Link | None = None, method: str = "none", **kw):
-    ks = 0.0 if name == "free" else 125e3
-    params = RigParams(env_stiffness=ks)
-    x0 = (
-        tuple(force_state_to_plant(FORCE_MODE_INITIAL_STATE_5_40, 1.0))
-        if name == "force"
-        else (0.0,) * 6
-    )
+    params = RigParams(env_stiffness=default_stiffness(name))
+    controller = make_controller(name, None, params)
+    kind = kw.pop("kind", "step")
     return run_rig(
-        make_controller(name, None, params),
+        controller,
         RigConfig(params=params),
-        OperatorInput(kw.pop("kind", "step"), 0.4),
+        OperatorInput(kind, 0.4),
         duration=duration,
-        x0=x0,
+        x0=default_initial_state(controller, kind),
         link=link,
         passivity=PassivityParams(method, **kw),
     )
@@ -225,7 +220,7 @@ def test_cli_choices_are_the_passivity_methods() -> None:
 def test_thesis_runs_without_a_link_are_stable(name: str, kind: str) -> None:
     """`stable` on the inputs of Fig. 5.5 (1 Hz back-and-forth): a steady oscillation that
     follows the input is not an instability."""
-    ks = 0.0 if name == "free" else 125e3
+    ks = default_stiffness(name)
     params = RigParams(env_stiffness=ks)
     r = run_rig(
         make_controller(name, None, params),

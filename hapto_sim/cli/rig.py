@@ -225,9 +225,14 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from hapto_sim.control import gains_from_overrides, linear_stability, make_controller
-    from hapto_sim.control.bilateral import FORCE_MODE_INITIAL_STATE_5_40, force_state_to_plant
     from hapto_sim.hydraulics import FrictionParams
-    from hapto_sim.rig.experiment import RECORDED, MeasurementOptions, run_rig
+    from hapto_sim.rig.experiment import (
+        RECORDED,
+        MeasurementOptions,
+        default_initial_state,
+        default_stiffness,
+        run_rig,
+    )
     from hapto_sim.rig.inputs import OperatorInput
     from hapto_sim.rig.params import RigParams
     from hapto_sim.rig.sim import RIG_FRICTION, RigConfig
@@ -237,7 +242,7 @@ def run(args: argparse.Namespace) -> int:
     duration = checked_duration(args)
     out = output_file(args.out, (".npz",), "--out arrays") if args.out else None
     plot = output_file(args.plot, PLOT_SUFFIXES, "--plot figure") if args.plot else None
-    ks = args.ks if args.ks is not None else (0.0 if name == "free" else 125e3)
+    ks = args.ks if args.ks is not None else default_stiffness(name)
     params = RigParams(supply_pressure=args.ps, env_stiffness=ks)
     gains = gains_from_overrides(name, args.gain)
     controller = make_controller(name, gains, params)
@@ -249,10 +254,8 @@ def run(args: argparse.Namespace) -> int:
     operator_input = OperatorInput(args.input, args.fh, args.freq)
     if args.x0 is not None:
         x0 = parse_state(args.x0, args.ps)
-    elif name == "force" and args.input == "step":
-        x0 = tuple(force_state_to_plant(FORCE_MODE_INITIAL_STATE_5_40, controller.gains.K_ps))
     else:
-        x0 = (0.0,) * 6
+        x0 = default_initial_state(controller, args.input)
 
     link_params, passivity = link_from_args(args)
     stability = linear_stability(controller, operator_input.fh, ks)

@@ -60,6 +60,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from hapto_sim.control import make_controller
     from hapto_sim.exceptions import InvalidParameter
+    from hapto_sim.rig.experiment import default_stiffness
     from hapto_sim.rig.params import RigParams
     from hapto_sim.rig.sim import RigConfig
     from hapto_sim.teleop.passivity import PassivityParams
@@ -80,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     except InvalidParameter as exc:
         raise InvalidInput(str(exc)) from None
     address = parse_address(args.listen, any_port=True)
-    ks = 0.0 if args.controller == "free" else 125e3
+    ks = default_stiffness(args.controller)
     params = RigParams(env_stiffness=ks)
     controller = make_controller(args.controller, None, params)
 

@@ -60,6 +60,23 @@ SETTLED_BAND = 1e-3
 POSITION_BOUND = 0.2
 
 
+def default_stiffness(controller_name: str) -> float:
+    """k_s [N/m] of the thesis' runs of a controller: 0 for ``free`` (free motion, Section 5.3),
+    else the rig's spring, 125 kN/m (Table 3.1)."""
+    return 0.0 if controller_name == "free" else 125e3
+
+
+def default_initial_state(controller: BilateralController, input_kind: str) -> tuple[float, ...]:
+    """x0 (3.12) of the thesis' runs: (5.40) for the force mode's step (Fig. 5.1), else zero."""
+    if controller.name == "force" and input_kind == "step":
+        from hapto_sim.control.bilateral import FORCE_MODE_INITIAL_STATE_5_40, force_state_to_plant
+
+        return tuple(
+            force_state_to_plant(FORCE_MODE_INITIAL_STATE_5_40, controller.gains.K_ps)  # type: ignore[attr-defined]
+        )
+    return (0.0,) * 6
+
+
 def within_bounds(xs: float, xm: float) -> bool:
     """The piston and the stylus are within :data:`POSITION_BOUND` of their origins."""
     return abs(xs) <= POSITION_BOUND and abs(xm) <= POSITION_BOUND
