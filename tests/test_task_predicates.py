@@ -363,3 +363,26 @@ def test_mesh_region_from_a_model_geom() -> None:
     assert hull.is_watertight
     assert hull.volume == pytest.approx(0.1**3 / 6.0)
     assert np.allclose(centre, [1.0, 2.5, 3.0])  # world frame: body pose applied
+
+
+def test_forbidden_entry_broad_phase_keeps_the_exact_closest_approach(sim) -> None:
+    """Skipping regions whose bounding box is farther than the closest approach so far leaves
+    the reported depth exactly the brute-force maximum of −signed distance."""
+    from hapto_sim.virtual_fixtures import BoxRegion, CapsuleRegion
+
+    m, _ = sim
+    entry = make_predicate(
+        ForbiddenEntrySpec(**common("forbidden_entry", Role.FAILURE), fixtures=("a", "b", "c")),
+        m,
+    )
+    regions = {
+        "a": SphereRegion((0.3, 0.0, 1.0), 0.05),
+        "b": CapsuleRegion((-0.3, 0.2, 1.0), (-0.1, 0.3, 1.1), 0.03),
+        "c": BoxRegion((0.0, -0.3, 0.9), (0.05, 0.02, 0.04)),
+    }
+    rng = np.random.default_rng(3)
+    best = -math.inf
+    for k, tip in enumerate(rng.uniform((-0.5, -0.5, 0.7), (0.5, 0.5, 1.3), size=(400, 3))):
+        entry.update(None, 0.001 * k, {"regions": regions, "tool_tip": tip})  # type: ignore[arg-type]
+        best = max(best, *(-r.signed_distance(tip) for r in regions.values()))
+        assert entry.depth == best

@@ -410,6 +410,7 @@ class ForbiddenEntry(Predicate):
         )
         self.depth = -math.inf
         self.first: str | None = None
+        self._boxes: dict[str, tuple[Any, ...]] = {}
 
     def _observe(self, data: mujoco.MjData, t: float, extra: Extra) -> None:
         regions = (extra or {}).get("regions")
@@ -422,9 +423,24 @@ class ForbiddenEntry(Predicate):
             if tip is None:
                 return
         tip = np.asarray(tip, dtype=np.float64)
+        x, y, z = tip.tolist()
         for name in self.names:
             region = regions.get(name)
             if region is None:
+                continue
+            # Broad phase: the distance to the region's bounding box bounds the distance to the
+            # region from below, so a box farther than the closest approach so far cannot
+            # change the result (exact, not an approximation).
+            box = self._boxes.get(name)
+            if box is None or box[0] is not region:
+                lo, hi = region.bounds()
+                box = self._boxes[name] = (region, *lo.tolist(), *hi.tolist())
+            _, x0, y0, z0, x1, y1, z1 = box
+            dx = x0 - x if x < x0 else (x - x1 if x > x1 else 0.0)
+            dy = y0 - y if y < y0 else (y - y1 if y > y1 else 0.0)
+            dz = z0 - z if z < z0 else (z - z1 if z > z1 else 0.0)
+            outside2 = dx * dx + dy * dy + dz * dz
+            if outside2 > 0.0 and -math.sqrt(outside2) < self.depth:
                 continue
             depth = -float(region.signed_distance(tip))
             if depth > self.depth:
