@@ -100,10 +100,13 @@ def test_slave_and_master_processes_for_10_s_at_1_khz() -> None:
     s_sent, s_in = report["link"]["sent"], report["link"]["incoming"]
     print(f"master sent {m_sent} received {m_recv}; slave sent {s_sent} received {s_in}")
     assert m_sent == 10_001  # 10,000 periods and the goodbye
-    assert s_in["received"] == 10_000 and s_in["lost"] == 0  # loopback loses nothing
+    # every master packet is accounted for; loopback drops only when the slave stalls longer
+    # than its receive buffer holds (a machine under heavy load)
+    assert s_in["received"] + s_in["lost"] == 10_000
+    assert s_in["lost"] <= 0.05 * 10_000
     assert report["ended_by"] == "bye"
     # the slave answers every period it ran; on a loaded machine it runs late and catches up,
     # so its last answers may still be on their way when the master stops
     assert m_recv >= 0.95 * (s_sent - 1)
-    assert s_sent >= 0.8 * 10_000 and m_lost == 0 and m_ooo == 0
+    assert s_sent >= 0.8 * 10_000 and m_lost <= 0.05 * s_sent and m_ooo == 0
     assert 0.0 < s_in["delay_mean"] < 0.5

@@ -32,6 +32,9 @@ from hapto_sim.teleop.protocol import (
 #: Largest datagram we read [bytes].
 MAX_DATAGRAM = 512
 
+#: Receive buffer asked for [bytes].
+RECEIVE_BUFFER = 1 << 20
+
 
 def parse_address(text: str, *, any_port: bool = False) -> tuple[str, int]:
     """``HOST:PORT`` → (host, port); with ``any_port`` port 0 (any free port) is allowed.
@@ -74,6 +77,10 @@ class UdpPeer:
         except OSError as exc:
             self.sock.close()
             raise InvalidInput(f"cannot listen on {bind}: {exc.strerror}") from None
+        try:  # room for a stalled second of packets (the kernel may cap it at rmem_max)
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER)
+        except OSError:
+            pass
         self.sock.setblocking(False)
         self.peer = peer
         self.sent = ChannelStats()
