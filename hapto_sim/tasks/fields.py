@@ -1,6 +1,7 @@
 """Field types of task files: numbers in physical ranges, vectors, names, choices, flags.
 
-Each type is an ``Annotated`` pydantic type whose validator raises a
+Each is an ``Annotated`` pydantic type (``Ident``, ``Position``, ...) or a validator for one
+(``Annotated[float, number(0.0, 0.5, unit="m")]``); the validators raise a
 :class:`~pydantic_core.PydanticCustomError` of type ``task_file`` carrying one message in the
 project's words ("expected a number in (0, 3600] [s], got 1e+300") and, in ``sub``, the key
 path below the current location (e.g. the index of a bad vector element).
@@ -105,17 +106,17 @@ def check_number(
 
 def number(
     lo: float, hi: float, *, unit: str = "", lo_open: bool = False, hi_open: bool = False
-) -> Any:
-    """A float field in ``[lo, hi]`` (``lo_open``/``hi_open``: exclusive ends) of ``unit``."""
+) -> PlainValidator:
+    """Validator of a float in ``[lo, hi]`` (``lo_open``/``hi_open``: exclusive ends) of ``unit``."""
 
     def check(v: object) -> float:
         return check_number(v, lo, hi, unit=unit, lo_open=lo_open, hi_open=hi_open)
 
-    return Annotated[float, PlainValidator(check)]
+    return PlainValidator(check)
 
 
-def integer(lo: int, hi: int) -> Any:
-    """An integer field in ``[lo, hi]``."""
+def integer(lo: int, hi: int) -> PlainValidator:
+    """Validator of an integer in ``[lo, hi]`` (no bools, no huge integers)."""
 
     def check(v: object) -> int:
         if not isinstance(v, int) or isinstance(v, bool):
@@ -124,7 +125,7 @@ def integer(lo: int, hi: int) -> Any:
             fail(f"expected an integer in [{lo}, {hi}], got {got(v)}")
         return v
 
-    return Annotated[int, PlainValidator(check)]
+    return PlainValidator(check)
 
 
 def _shape(n: int) -> str:
@@ -152,13 +153,15 @@ def check_vector(
     return out
 
 
-def vector(n: int, lo: float, hi: float, *, unit: str = "", nonzero: bool = False) -> Any:
-    """A tuple of ``n`` floats, each in ``[lo, hi]``."""
+def vector(
+    n: int, lo: float, hi: float, *, unit: str = "", nonzero: bool = False
+) -> PlainValidator:
+    """Validator of ``n`` floats (an array, stored as a tuple), each in ``[lo, hi]``."""
 
     def check(v: object) -> tuple[float, ...]:
         return check_vector(v, n, lo, hi, unit=unit, nonzero=nonzero)
 
-    return Annotated[tuple[float, ...], PlainValidator(check)]
+    return PlainValidator(check)
 
 
 def _check_ident(v: object) -> str:
@@ -201,8 +204,8 @@ Flag = Annotated[bool, PlainValidator(_check_flag)]
 """``true`` or ``false`` (no 0/1, no strings)."""
 
 
-def choice(enum: type[StrEnum]) -> Any:
-    """A string field taking one of ``enum``'s values (stored as the enum member)."""
+def choice(enum: type[StrEnum]) -> PlainValidator:
+    """Validator of a string taking one of ``enum``'s values (stored as the enum member)."""
     values = [e.value for e in enum]
 
     def check(v: object) -> StrEnum:
@@ -213,11 +216,11 @@ def choice(enum: type[StrEnum]) -> Any:
             fail(f"expected one of {choices(values)}, got {got(v)}{hint}")
         return enum(v)
 
-    return Annotated[enum, PlainValidator(check)]
+    return PlainValidator(check)
 
 
-def names(max_items: int, item: Any = Name) -> Any:
-    """An array of at most ``max_items`` names (stored as a tuple)."""
+def names(max_items: int) -> WrapValidator:
+    """Validator of an array of at most ``max_items`` names (stored as a tuple)."""
 
     def check(v: Any, handler: Any) -> tuple[str, ...]:
         if not isinstance(v, (list, tuple)):
@@ -226,7 +229,7 @@ def names(max_items: int, item: Any = Name) -> Any:
             fail(f"expected at most {max_items} entries, got {len(v)}")
         return tuple(handler(list(v)))
 
-    return Annotated[tuple[item, ...], WrapValidator(check)]
+    return WrapValidator(check)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -239,11 +242,11 @@ MASTER = 1.0
 MAX_DURATION = 3600.0
 """Longest task, phase or time-out [s] (a composite task: the sum of its steps)."""
 
-Position = vector(3, -WORLD, WORLD, unit="m")
-MasterPosition = vector(3, -MASTER, MASTER, unit="m")
-Direction = vector(3, -1e3, 1e3, nonzero=True)
-Length = number(0.0, 10.0, unit="m", lo_open=True)
+Position = Annotated[tuple[float, ...], vector(3, -WORLD, WORLD, unit="m")]
+MasterPosition = Annotated[tuple[float, ...], vector(3, -MASTER, MASTER, unit="m")]
+Direction = Annotated[tuple[float, ...], vector(3, -1e3, 1e3, nonzero=True)]
+Length = Annotated[float, number(0.0, 10.0, unit="m", lo_open=True)]
 """A size on the work site (radius, half extent, segment) [m]."""
-Distance = number(0.0, WORLD, unit="m")
-Angle = number(-4 * math.pi, 4 * math.pi, unit="rad")
-Duration = number(0.0, MAX_DURATION, unit="s", lo_open=True)
+Distance = Annotated[float, number(0.0, WORLD, unit="m")]
+Angle = Annotated[float, number(-4 * math.pi, 4 * math.pi, unit="rad")]
+Duration = Annotated[float, number(0.0, MAX_DURATION, unit="s", lo_open=True)]

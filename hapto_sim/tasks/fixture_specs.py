@@ -92,11 +92,11 @@ class FixtureKind(StrEnum):
 # ---------------------------------------------------------------------------------------------
 # Fixtures: one model per kind
 # ---------------------------------------------------------------------------------------------
-Stiffness = number(0.0, 1e5, unit="N/m")
-Tolerance = number(0.0, 0.5, unit="m")
-Damping = number(0.0, 1e4, unit="N·s/m")
-MaxForce = number(0.0, 100.0, unit="N", lo_open=True)
-Ramp = number(0.0, 0.5, unit="m", lo_open=True)
+Stiffness = Annotated[float, number(0.0, 1e5, unit="N/m")]
+Tolerance = Annotated[float, number(0.0, 0.5, unit="m")]
+Damping = Annotated[float, number(0.0, 1e4, unit="N·s/m")]
+MaxForce = Annotated[float, number(0.0, 100.0, unit="N", lo_open=True)]
+Ramp = Annotated[float, number(0.0, 0.5, unit="m", lo_open=True)]
 SPRING_KEYS = ("stiffness", "tolerance", "damping", "max_force", "damping_ramp")
 MAX_POINTS = 100
 
@@ -112,18 +112,18 @@ class FixtureSpec(SpecModel):
     type: FixtureType
     kind: FixtureKind
     name: Ident
-    mode: choice(FixtureMode) = FixtureMode.IMPEDANCE  # type: ignore[valid-type]
+    mode: Annotated[FixtureMode, choice(FixtureMode)] = FixtureMode.IMPEDANCE
     literal_points: tuple[Position, ...] | None = Field(None, alias="points")
-    sites: names(MAX_POINTS) | None = None  # type: ignore[valid-type]
+    sites: Annotated[tuple[Name, ...], names(MAX_POINTS)] | None = None
     offsets: tuple[Position, ...] | None = None
     capture: Flag = False
     """True: the points come from stylus-button presses during :attr:`capture_phase`."""
     capture_phase: Ident | None = None
-    stiffness: Stiffness | None = None  # type: ignore[valid-type]
-    tolerance: Tolerance | None = None  # type: ignore[valid-type]
-    damping: Damping | None = None  # type: ignore[valid-type]
-    max_force: MaxForce | None = None  # type: ignore[valid-type]
-    damping_ramp: Ramp | None = None  # type: ignore[valid-type]
+    stiffness: Stiffness | None = None
+    tolerance: Tolerance | None = None
+    damping: Damping | None = None
+    max_force: MaxForce | None = None
+    damping_ramp: Ramp | None = None
 
     POINT_COUNTS: ClassVar[tuple[int, ...]] = (2,)
     """Literal/site point counts the kind accepts (the first: what a capture takes)."""
@@ -295,9 +295,9 @@ class HorizontalLineSpec(GuidanceSpec):
     """Horizontal line: two points, or one start point + ``heading`` [rad] + ``length`` [m]."""
 
     kind: Literal[FixtureKind.HORIZONTAL_LINE] = FixtureKind.HORIZONTAL_LINE
-    heading: Angle | None = None  # type: ignore[valid-type]
+    heading: Angle | None = None
     """Heading [rad] about z from +x (single start point)."""
-    length: Length | None = None  # type: ignore[valid-type]
+    length: Length | None = None
     """Length [m] (single start point)."""
     POINT_COUNTS: ClassVar[tuple[int, ...]] = (2, 1)
     ONE_POINT_KEYS: ClassVar[tuple[str, ...]] = ("heading", "length")
@@ -309,11 +309,14 @@ class HorizontalLineSpec(GuidanceSpec):
         return super().path(pts)
 
 
+Slope = Annotated[float, number(-math.pi / 2 + 1e-6, math.pi / 2 - 1e-6, unit="rad")]
+
+
 class SlopedLineSpec(HorizontalLineSpec):
     """Sloped line: two points, or one start point + ``heading``, ``length``, ``slope`` [rad]."""
 
     kind: Literal[FixtureKind.SLOPED_LINE] = FixtureKind.SLOPED_LINE  # type: ignore[assignment]
-    slope: number(-math.pi / 2 + 1e-6, math.pi / 2 - 1e-6, unit="rad") | None = None  # type: ignore[valid-type]
+    slope: Slope | None = None
     """Elevation angle [rad] (> 0 rising)."""
     ONE_POINT_KEYS: ClassVar[tuple[str, ...]] = ("heading", "length", "slope")
     PATH_KIND: ClassVar[PathKind] = PathKind.LINE
@@ -349,7 +352,7 @@ class PolylineSpec(GuidanceSpec):
     """Polyline through 2 or more points (a capture takes ``n_points``)."""
 
     kind: Literal[FixtureKind.POLYLINE] = FixtureKind.POLYLINE
-    captured_points: integer(2, MAX_POINTS) | None = Field(None, alias="n_points")  # type: ignore[valid-type]
+    captured_points: Annotated[int, integer(2, MAX_POINTS)] | None = Field(None, alias="n_points")
     PATH_KIND: ClassVar[PathKind] = PathKind.POLYLINE
 
     def _count(self, source: str, pts: tuple[PointRef, ...]) -> int:
@@ -368,11 +371,11 @@ class BallAndSocketSpec(GuidanceSpec):
     """Ball-and-socket path: five points, or one start point + segment lengths [m]."""
 
     kind: Literal[FixtureKind.BALL_AND_SOCKET] = FixtureKind.BALL_AND_SOCKET
-    heading: Angle | None = None  # type: ignore[valid-type]
-    approach: Length | None = None  # type: ignore[valid-type]
-    lift: Length | None = None  # type: ignore[valid-type]
-    away: Length | None = None  # type: ignore[valid-type]
-    drop: Length | None = None  # type: ignore[valid-type]
+    heading: Angle | None = None
+    approach: Length | None = None
+    lift: Length | None = None
+    away: Length | None = None
+    drop: Length | None = None
     POINT_COUNTS: ClassVar[tuple[int, ...]] = (5, 1)
     ONE_POINT_KEYS: ClassVar[tuple[str, ...]] = ("approach", "lift", "away", "drop")
     PATH_KIND: ClassVar[PathKind] = PathKind.BALL_AND_SOCKET
@@ -420,7 +423,7 @@ class SphereRegionSpec(ForbiddenSpec):
     """Sphere: centre point and ``radius`` [m]."""
 
     kind: Literal[FixtureKind.SPHERE] = FixtureKind.SPHERE
-    radius: Length  # type: ignore[valid-type]
+    radius: Length
     POINT_COUNTS: ClassVar[tuple[int, ...]] = (1,)
 
     def region(self, pts: list[FloatArray], *, mesh: Any, model: Any, data: Any) -> Any:
@@ -431,7 +434,7 @@ class CapsuleRegionSpec(ForbiddenSpec):
     """Capsule: two axis end points and ``radius`` [m] (e.g. a conductor)."""
 
     kind: Literal[FixtureKind.CAPSULE] = FixtureKind.CAPSULE
-    radius: Length  # type: ignore[valid-type]
+    radius: Length
 
     def region(self, pts: list[FloatArray], *, mesh: Any, model: Any, data: Any) -> Any:
         return CapsuleRegion(pts[0], pts[1], float(self.radius))
@@ -441,7 +444,7 @@ class BoxRegionSpec(ForbiddenSpec):
     """Box: centre point, ``half_extents`` [m] and optional ``rotation``."""
 
     kind: Literal[FixtureKind.BOX] = FixtureKind.BOX
-    half_extents: vector(3, 0.0, 10.0, unit="m")  # type: ignore[valid-type]
+    half_extents: Annotated[tuple[float, ...], vector(3, 0.0, 10.0, unit="m")]
     rotation: Rotation | None = None
     """Box axes in world axes, 3×3 (a file may give a quaternion)."""
     POINT_COUNTS: ClassVar[tuple[int, ...]] = (1,)

@@ -82,12 +82,12 @@ class PredicateSpec(SpecModel):
     name: Ident = ""
     """Unique among the task's predicates (default ``<kind>_<index>``)."""
     role: Role = Role.SUCCESS
-    when: choice(When) = When.END  # type: ignore[valid-type]
+    when: Annotated[When, choice(When)] = When.END
     """Success: at the end of :attr:`phase`, or at any time. Failure: always ``any``."""
     phase: Ident | None = None
     """Success with ``when = "end"``: the phase at whose end it is judged (``None``: the end of
     the run)."""
-    phases: names(MAX_POINTS, Ident) = ()  # type: ignore[valid-type]
+    phases: Annotated[tuple[Ident, ...], names(MAX_POINTS)] = ()
     """Failure: only counted during these phases (empty: always)."""
     origin: str = ""
     """``file: key`` of the entry, for error messages."""
@@ -119,10 +119,10 @@ class FailureSpec(PredicateSpec):
 
     INTERNAL: ClassVar[frozenset[str]] = frozenset({"role", "origin", "when", "phase"})
     role: Role = Role.FAILURE
-    when: choice(When) = When.ANY  # type: ignore[valid-type]
+    when: Annotated[When, choice(When)] = When.ANY
 
 
-JointMotion = number(-100.0, 100.0, unit="m or rad")
+JointMotion = Annotated[float, number(-100.0, 100.0, unit="m or rad")]
 
 
 class JointDisplacementSpec(SuccessSpec):
@@ -130,7 +130,7 @@ class JointDisplacementSpec(SuccessSpec):
 
     kind: Literal["joint_displacement"] = "joint_displacement"
     joint: Name
-    min: JointMotion  # type: ignore[valid-type]
+    min: JointMotion
     """A negative value asks for motion in the negative direction (``d <= min``)."""
     abs: Flag = False
     """Use |d| instead of the signed displacement."""
@@ -141,7 +141,7 @@ class JointRotationSpec(SuccessSpec):
 
     kind: Literal["joint_rotation"] = "joint_rotation"
     joint: Name
-    min_deg: number(-36000.0, 36000.0, unit="deg")  # type: ignore[valid-type]
+    min_deg: Annotated[float, number(-36000.0, 36000.0, unit="deg")]
     abs: Flag = False
 
 
@@ -152,8 +152,8 @@ class BodyDistanceSpec(SuccessSpec):
     body_a: Name
     body_b: Name | None = None
     site: Name | None = None
-    min: Distance | None = None  # type: ignore[valid-type]
-    max: number(0.0, 100.0, unit="m", lo_open=True) | None = None  # type: ignore[valid-type]
+    min: Distance | None = None
+    max: Annotated[float, number(0.0, 100.0, unit="m", lo_open=True)] | None = None
 
     @model_validator(mode="after")
     def _bounds(self) -> BodyDistanceSpec:
@@ -176,7 +176,7 @@ class BodyDisplacementSpec(SuccessSpec):
     body: Name
     axis: Direction | None = None
     """Unit direction in world axes (``"x"``, ``"y"``, ``"z"`` or a vector, normalised)."""
-    min: number(-100.0, 100.0, unit="m")  # type: ignore[valid-type]
+    min: Annotated[float, number(-100.0, 100.0, unit="m")]
 
     @field_validator("axis", mode="before")
     @classmethod
@@ -202,7 +202,7 @@ class SiteNearSpec(SuccessSpec):
     kind: Literal["site_near"] = "site_near"
     site_a: Name
     site_b: Name
-    max: number(0.0, 100.0, unit="m", lo_open=True)  # type: ignore[valid-type]
+    max: Annotated[float, number(0.0, 100.0, unit="m", lo_open=True)]
 
 
 class CollisionSpec(FailureSpec):
@@ -211,16 +211,16 @@ class CollisionSpec(FailureSpec):
     kind: Literal["collision"] = "collision"
     group_a: GroupRef
     group_b: GroupRef
-    min_depth: number(0.0, 1.0, unit="m") = 0.0  # type: ignore[valid-type]
+    min_depth: Annotated[float, number(0.0, 1.0, unit="m")] = 0.0
 
 
 class ForbiddenEntrySpec(FailureSpec):
     """The tool tip inside a forbidden fixture region by more than ``margin`` [m]."""
 
     kind: Literal["forbidden_entry"] = "forbidden_entry"
-    fixtures: names(MAX_POINTS, Ident) | None = None  # type: ignore[valid-type]
+    fixtures: Annotated[tuple[Ident, ...], names(MAX_POINTS)] | None = None
     """Forbidden fixtures checked (default: all of them)."""
-    margin: number(0.0, 1.0, unit="m") = 0.0  # type: ignore[valid-type]
+    margin: Annotated[float, number(0.0, 1.0, unit="m")] = 0.0
     site: Name | None = None
     """Tool-tip site (``None``: the caller passes ``extra["tool_tip"]``)."""
 
@@ -229,10 +229,10 @@ class ValveSaturationSpec(FailureSpec):
     """Fraction of samples with any valve at |u| >= ``threshold_v`` exceeds ``max_fraction``."""
 
     kind: Literal["valve_saturation"] = "valve_saturation"
-    max_fraction: number(0.0, 1.0)  # type: ignore[valid-type]
-    threshold_v: number(0.0, 10.0, unit="V", lo_open=True) = 9.9  # type: ignore[valid-type]
+    max_fraction: Annotated[float, number(0.0, 1.0)]
+    threshold_v: Annotated[float, number(0.0, 10.0, unit="V", lo_open=True)] = 9.9
     """The servo-valve command saturates at ±10 V."""
-    actuators: names(64) = ()  # type: ignore[valid-type]
+    actuators: Annotated[tuple[Name, ...], names(64)] = ()
     """Actuators read from ``data.ctrl`` (empty: all, unless ``extra["valve_voltages"]``)."""
 
 
@@ -240,7 +240,7 @@ class TimeoutSpec(FailureSpec):
     """The run reached ``timeout`` [s] (default: the task's timeout)."""
 
     kind: Literal["timeout"] = "timeout"
-    timeout: Duration | None = None  # type: ignore[valid-type]
+    timeout: Duration | None = None
 
 
 class ClearanceSpec(FailureSpec):
@@ -249,8 +249,8 @@ class ClearanceSpec(FailureSpec):
     kind: Literal["clearance"] = "clearance"
     group_a: GroupRef
     group_b: GroupRef
-    min: number(0.0, 10.0, unit="m", lo_open=True)  # type: ignore[valid-type]
-    every: number(1e-4, 10.0, unit="s") = 0.01  # type: ignore[valid-type]
+    min: Annotated[float, number(0.0, 10.0, unit="m", lo_open=True)]
+    every: Annotated[float, number(1e-4, 10.0, unit="s")] = 0.01
     """Sampling interval [s] (mj_geomDistance over all geom pairs is not free)."""
 
 

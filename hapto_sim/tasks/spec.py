@@ -28,7 +28,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Annotated, Any, ClassVar
 
 import numpy as np
 from pydantic import (
@@ -153,7 +153,7 @@ class Interpolation(StrEnum):
 class MappingSpec(SpecModel):
     """Master → slave workspace mapping ``p_s = o + s · R · p_m`` (Fig. 4.1)."""
 
-    scale: number(0.0, 100.0, lo_open=True) = 1.0  # type: ignore[valid-type]
+    scale: Annotated[float, number(0.0, 100.0, lo_open=True)] = 1.0
     """s [-], slave metres per master metre."""
     rotation: Rotation = IDENTITY
     """R, 3×3 (master axes in slave axes); a file may give a quaternion [w, x, y, z]."""
@@ -209,10 +209,10 @@ class PhaseSpec(SpecModel):
     name: Ident
     instructions: Text = ""
     """Shown to trainees."""
-    fixtures: names(MAX_POINTS, Ident) = ()  # type: ignore[valid-type]
+    fixtures: Annotated[tuple[Ident, ...], names(MAX_POINTS)] = ()
     """Fixtures active during the phase."""
-    until: choice(PhaseEnd) = PhaseEnd.OPERATOR  # type: ignore[valid-type]
-    duration: Duration | None = None  # type: ignore[valid-type]
+    until: Annotated[PhaseEnd, choice(PhaseEnd)] = PhaseEnd.OPERATOR
+    duration: Duration | None = None
     """[s], for ``until = "duration"``."""
     predicate: Ident | None = None
     """Success predicate name, for ``until = "predicate"``."""
@@ -245,11 +245,11 @@ class SweepSpec(SpecModel):
     the site). A nut's handle turned along its circle is one waypoint with a sweep.
     """
 
-    turn_deg: number(-3600.0, 3600.0, unit="deg")  # type: ignore[valid-type]
+    turn_deg: Annotated[float, number(-3600.0, 3600.0, unit="deg")]
     """Total rotation [deg], counter-clockwise about ``axis`` (negative: clockwise)."""
-    duration: Duration  # type: ignore[valid-type]
+    duration: Duration
     """[s] from the waypoint's ``t`` to the end of the sweep."""
-    every: number(1e-3, 10.0, unit="s") = 0.25  # type: ignore[valid-type]
+    every: Annotated[float, number(1e-3, 10.0, unit="s")] = 0.25
     """Time between generated waypoints [s]; ``duration`` must be a whole multiple."""
     axis: Direction = (0.0, 0.0, 1.0)
     """Rotation axis in world axes (default vertical: a horizontal circle)."""
@@ -286,7 +286,7 @@ class WaypointSpec(SpecModel):
     site + offset) or a master position."""
 
     INTERNAL: ClassVar[frozenset[str]] = frozenset({"point"})
-    t: number(0.0, MAX_DURATION, unit="s")  # type: ignore[valid-type]
+    t: Annotated[float, number(0.0, MAX_DURATION, unit="s")]
     """Time [s]."""
     position: Position | None = None
     site: Name | None = None
@@ -350,24 +350,20 @@ class WaypointSpec(SpecModel):
         return "position" if self.position is not None else ("site" if self.site else "master")
 
 
-Frequency = number(0.0, 100.0, unit="Hz", lo_open=True)
-"""Tremor frequency [Hz] (physiological tremor is 8–12 Hz)."""
-
-
 class OperatorSpec(SpecModel):
     """The scripted operator of the headless checks."""
 
     waypoints: tuple[WaypointSpec, ...] = Field(min_length=1, max_length=MAX_WAYPOINTS)
-    interpolation: choice(Interpolation) = Interpolation.MINJERK  # type: ignore[valid-type]
-    tremor_amplitude: number(0.0, 0.01, unit="m") = 0.0  # type: ignore[valid-type]
+    interpolation: Annotated[Interpolation, choice(Interpolation)] = Interpolation.MINJERK
+    tremor_amplitude: Annotated[float, number(0.0, 0.01, unit="m")] = 0.0
     """Physiological tremor, RMS per axis [m, master]."""
     tremor_frequency: tuple[float, float] = (8.0, 12.0)
     """Tremor band [Hz] (8–12 Hz physiological); equal ends: one frequency."""
-    drift_amplitude: number(0.0, 0.05, unit="m") = 0.0  # type: ignore[valid-type]
+    drift_amplitude: Annotated[float, number(0.0, 0.05, unit="m")] = 0.0
     """Slow drift (Ornstein–Uhlenbeck), stationary RMS per axis [m, master]."""
-    drift_time_constant: number(0.0, 600.0, unit="s", lo_open=True) = 2.0  # type: ignore[valid-type]
+    drift_time_constant: Annotated[float, number(0.0, 600.0, unit="s", lo_open=True)] = 2.0
     """Drift correlation time [s]."""
-    button_hold: number(0.0, 10.0, unit="s", lo_open=True) = 0.05  # type: ignore[valid-type]
+    button_hold: Annotated[float, number(0.0, 10.0, unit="s", lo_open=True)] = 0.05
     """How long a button press is held down [s]."""
 
     @field_validator("tremor_frequency", mode="before")
@@ -513,11 +509,11 @@ class TaskTable(SpecModel):
     """MJCF file relative to models/ (required unless composite)."""
     scene_path: Path | None = None
     """:attr:`scene` resolved (set when read from a file)."""
-    tool: choice(Tool) | None = None  # type: ignore[valid-type]
-    timeout: Duration | None = None  # type: ignore[valid-type]
-    control_rate: number(10.0, 10_000.0, unit="Hz") = 1000.0  # type: ignore[valid-type]
-    seed: integer(0, 2**32 - 1) = 0  # type: ignore[valid-type]
-    steps: names(MAX_STEPS) | None = None  # type: ignore[valid-type]
+    tool: Annotated[Tool, choice(Tool)] | None = None
+    timeout: Duration | None = None
+    control_rate: Annotated[float, number(10.0, 10_000.0, unit="Hz")] = 1000.0
+    seed: Annotated[int, integer(0, 2**32 - 1)] = 0
+    steps: Annotated[tuple[Name, ...], names(MAX_STEPS)] | None = None
     """Composite task: its steps (task files or names, relative to this file's directory)."""
 
     @model_validator(mode="after")
