@@ -107,7 +107,7 @@ def check_number(
 def number(
     lo: float, hi: float, *, unit: str = "", lo_open: bool = False, hi_open: bool = False
 ) -> PlainValidator:
-    """Validator of a float in ``[lo, hi]`` (``lo_open``/``hi_open``: exclusive ends) of ``unit``."""
+    """Validator of a float in ``[lo, hi]`` of ``unit`` (``lo_open``, ``hi_open``: open ends)."""
 
     def check(v: object) -> float:
         return check_number(v, lo, hi, unit=unit, lo_open=lo_open, hi_open=hi_open)
