@@ -66,7 +66,7 @@ def chain_xml(n: int, integrator: str, hydraulic: bool) -> str:
         )
     if hydraulic:
         acts = "".join(
-            f'<general name="a{i}" joint="j{i}" dyntype="user" actdim="4" gaintype="fixed" '
+            f'<general name="a{i}" joint="j{i}" dyntype="user" actdim="6" gaintype="fixed" '
             f'gainprm="1" biastype="none" ctrllimited="true" ctrlrange="-10 10" '
             f'actearly="{actearly}"/>'
             for i in range(n)

@@ -10,7 +10,13 @@ import mujoco
 import numpy as np
 import pytest
 
-from hapto_sim.hydraulics import FrictionParams, HydraulicActuators, compile_model, installed
+from hapto_sim.hydraulics import (
+    ACT_DIM,
+    FrictionParams,
+    HydraulicActuators,
+    compile_model,
+    installed,
+)
 from hapto_sim.hydraulics.config import load_actuator_params
 from hapto_sim.kinematics import (
     ARM_ACTUATORS,
@@ -86,7 +92,7 @@ def test_required_joints_sites_sensors_actuators(model: mujoco.MjModel) -> None:
     assert tuple(model.actuator(i).name for i in range(model.nu)) == ARM_ACTUATORS
     for i, name in enumerate(ARM_ACTUATORS):
         assert model.actuator_dyntype[i] == mujoco.mjtDyn.mjDYN_USER
-        assert model.actuator_actnum[i] == 4
+        assert model.actuator_actnum[i] == ACT_DIM
         assert model.actuator_gaintype[i] == mujoco.mjtGain.mjGAIN_FIXED
         assert model.actuator_gainprm[i, 0] == 1.0
         assert model.actuator_biastype[i] == mujoco.mjtBias.mjBIAS_NONE

@@ -19,6 +19,11 @@ from hapto_sim.hydraulics import (
     kernel,
     rig_cylinder,
 )
+from hapto_sim.hydraulics.stiction_probe import (
+    PROBE_FRICTION,
+    breakaway_force,
+    creep_velocity,
+)
 from hapto_sim.rig.params import RigParams
 from hapto_sim.rig.sim import RIG_DIR, RigConfig, RigSim
 
@@ -30,7 +35,7 @@ ONE_CYLINDER = """
       <geom type="box" size="0.05 0.02 0.02" mass="12.3"/></body>
   </worldbody>
   <actuator>
-    <general name="valve" joint="x" dyntype="user" actdim="4" gaintype="fixed" gainprm="1"
+    <general name="valve" joint="x" dyntype="user" actdim="6" gaintype="fixed" gainprm="1"
       biastype="none" ctrllimited="true" ctrlrange="-10 10" actearly="{actearly}"/>
   </actuator>
 </mujoco>
@@ -93,11 +98,11 @@ def test_valve_drives_the_piston() -> None:
 def test_unregistered_model_keeps_its_activations() -> None:
     model = _cylinder_model()
     data = mujoco.MjData(model)
-    data.act[:] = [1e-5, 9e6, 8e6, 633.0]
+    data.act[:] = [1e-5, 9e6, 8e6, 0.0, 0.0, 633.0]
     with installed():
         for _ in range(10):
             mujoco.mj_step(model, data)
-    np.testing.assert_array_equal(data.act, [1e-5, 9e6, 8e6, 633.0])
+    np.testing.assert_array_equal(data.act, [1e-5, 9e6, 8e6, 0.0, 0.0, 633.0])
 
 
 def test_two_models_interleaved_match_each_alone() -> None:
@@ -170,12 +175,30 @@ def test_bad_declarations_are_named() -> None:
         compile_model(RIG_DIR / "missing.xml")
 
 
+@pytest.mark.parametrize("ratio", [0.25, 0.5, 0.9])
+def test_stiction_holds_without_creep(ratio: float) -> None:
+    """(3.9): below F_S the piston stays put, creeping under 1 µm/s (a soft friction-loss
+    constraint crept at 20–73 µm/s here)."""
+    assert abs(creep_velocity(ratio)) <= 1e-6
+
+
+def test_breakaway_is_at_the_static_force() -> None:
+    """The piston breaks away within 2 % of F_S, and not before."""
+    assert breakaway_force() / PROBE_FRICTION.static == pytest.approx(1.0, abs=0.02)
+    # A slipping piston feels (3.9): with F_C = F_S, half the ramp rate gives the same point.
+    flat = FrictionParams(coulomb=800.0, static=800.0, stribeck_velocity=0.005)
+    assert breakaway_force(flat, rate=100.0) / 800.0 == pytest.approx(1.0, abs=0.02)
+
+
 def test_stiction_holds_the_piston_until_breakaway() -> None:
-    """(3.9): at rest the piston stays put until the hydraulic force reaches F_S."""
+    """Opening the valve a little against a rigid oil column: the piston starts to move only
+    once the actuator force reaches F_S; the stick stiffness follows the effective mass."""
     friction = FrictionParams(coulomb=500.0, static=1000.0, stribeck_velocity=0.005)
     model = _cylinder_model()
     ha = HydraulicActuators(model, {"valve": rig_cylinder(friction=friction)})
-    assert model.dof_frictionloss[0] == 1000.0
+    assert ha.effective_masses()[0] == pytest.approx(12.3)
+    assert ha.params[0].friction.stick_stiffness == pytest.approx(12.3 * (0.4 / 1e-3) ** 2)
+    assert model.dof_frictionloss[0] == 0.0
     data = mujoco.MjData(model)
     ha.reset(data)
     breakaway = None
@@ -184,9 +207,13 @@ def test_stiction_holds_the_piston_until_breakaway() -> None:
             data.ctrl[0] = 0.02 if k < 1000 else 0.0  # a small opening against the oil spring
             mujoco.mj_step(model, data)
             if breakaway is None and abs(data.qvel[0]) > 1e-3:
-                breakaway = data.actuator_force[0]
+                breakaway = ha.hydraulic_forces(data)[0]
     assert breakaway is not None
-    assert breakaway == pytest.approx(1000.0, rel=0.15)
+    assert breakaway == pytest.approx(1000.0, rel=0.05)
+    # Friction is part of the applied force: hydraulic minus friction.
+    np.testing.assert_allclose(
+        ha.forces(data), ha.hydraulic_forces(data) - ha.friction_forces(data)
+    )
 
 
 def test_without_stiction_the_same_input_moves_at_once() -> None:

@@ -50,6 +50,7 @@ VANE = ActuatorParams(
     origin=-1.0,
     rotary=True,
     friction=FrictionParams(coulomb=5.0, static=10.0, stribeck_velocity=0.05),
+    valve=ValveParams(natural_frequency=2 * math.pi * 60.0, damping_ratio=0.7),
 )
 #: A single-rod cylinder with an overlapped valve and friction.
 SINGLE_ROD = ActuatorParams(
@@ -77,6 +78,7 @@ def actuator_params(draw: st.DrawFn) -> ActuatorParams:
     supply_pressure = draw(st.floats(1e6, 3e7))
     spool_gain = draw(st.floats(1e-6, 1e-4))
     friction_c = draw(st.floats(0.0, 1e3))
+    second_order = draw(st.booleans())
     return ActuatorParams(
         area_a=area_a,
         area_b=area_a * draw(st.floats(0.3, 1.0)),
@@ -96,12 +98,14 @@ def actuator_params(draw: st.DrawFn) -> ActuatorParams:
             spool_gain=spool_gain,
             time_constant=draw(st.floats(1e-3, 0.1)),
             overlap=draw(st.sampled_from([0.0, 0.05, 0.3])) * spool_gain * 10.0,
+            natural_frequency=draw(st.floats(50.0, 2000.0)) if second_order else None,
+            damping_ratio=draw(st.floats(0.1, 0.95)),
         ),
         friction=FrictionParams(
             coulomb=friction_c,
             static=friction_c + draw(st.sampled_from([0.0, 1.0, 500.0])),
             stribeck_velocity=draw(st.floats(1e-3, 0.1)),
-        ),
+        ).resolved(mass=draw(st.floats(0.1, 100.0)), dt=1e-3),
     )
 
 
@@ -112,6 +116,8 @@ STATE = {
     "u": st.one_of(st.floats(-20.0, 20.0), st.just(float("nan"))),
     "y": st.floats(-0.5, 1.5),
     "velocity": st.one_of(st.floats(-3.0, 3.0), st.just(0.0)),
+    "z": st.floats(-1e-3, 1e-3),
+    "v_sp": st.floats(-1.0, 1.0),
 }
 
 
@@ -125,10 +131,12 @@ def test_step_matches_python_bitwise(
     u: float,
     y: float,
     velocity: float,
+    z: float,
+    v_sp: float,
     dt: float,
 ) -> None:
-    ref = actuator_step(x_sp, p1, p2, u, y, velocity, dt, p)
-    got = kernel.actuator_step(p, x_sp, p1, p2, u, y, velocity, dt)
+    ref = actuator_step(x_sp, p1, p2, u, y, velocity, dt, p, z, v_sp)
+    got = kernel.actuator_step(p, x_sp, p1, p2, u, y, velocity, dt, z, v_sp)
     assert all(math.isfinite(v) for v in got)
     assert _bits(got) == _bits(ref), (got, ref)
 
@@ -136,10 +144,18 @@ def test_step_matches_python_bitwise(
 @settings(max_examples=400, deadline=None)
 @given(p=actuator_params(), **STATE)
 def test_derivatives_match_python_bitwise(
-    p: ActuatorParams, x_sp: float, p1: float, p2: float, u: float, y: float, velocity: float
+    p: ActuatorParams,
+    x_sp: float,
+    p1: float,
+    p2: float,
+    u: float,
+    y: float,
+    velocity: float,
+    z: float,
+    v_sp: float,
 ) -> None:
-    ref = actuator_derivatives(x_sp, p1, p2, u, y, velocity, p)
-    got = kernel.actuator_derivatives(p, x_sp, p1, p2, u, y, velocity)
+    ref = actuator_derivatives(x_sp, p1, p2, u, y, velocity, p, z, v_sp)
+    got = kernel.actuator_derivatives(p, x_sp, p1, p2, u, y, velocity, z, v_sp)
     assert _bits(got) == _bits(ref), (got, ref)
 
 
@@ -168,7 +184,7 @@ def chain_xml(n: int, integrator: str) -> str:
             f"{body}</body>"
         )
     acts = "".join(
-        f'<general name="a{i}" joint="j{i}" dyntype="user" actdim="4" gaintype="fixed" '
+        f'<general name="a{i}" joint="j{i}" dyntype="user" actdim="6" gaintype="fixed" '
         f'gainprm="1" biastype="none" ctrllimited="true" ctrlrange="-10 10" actearly="{actearly}"/>'
         for i in range(n)
     )
@@ -260,7 +276,7 @@ def test_interleaved_models_match_each_alone_on_c() -> None:
 def test_unregistered_model_keeps_its_activations_on_c() -> None:
     model = compile_model(chain_xml(6, "implicitfast"))  # no HydraulicActuators
     data = mujoco.MjData(model)
-    start = np.tile([1e-5, 9e6, 8e6, 0.0], 6) + np.arange(24) * 1e-3
+    start = np.tile([1e-5, 9e6, 8e6, 0.0, 0.0, 0.0], 6) + np.arange(36) * 1e-3
     data.act[:] = start
     data.ctrl[:] = 3.0
     _, ha = chain()  # another model registered, so the kernel is busy
@@ -424,7 +440,7 @@ def test_divergence_names_the_actuator(backend: str) -> None:
     if backend == "c":
         # Nothing non-finite was written into act_dot; the other actuators advanced.
         assert np.all(np.isfinite(data.act_dot))
-        np.testing.assert_array_equal(data.act_dot[adr : adr + 4], 0.0)
+        np.testing.assert_array_equal(data.act_dot[adr : adr + 6], 0.0)
         assert data.act[ha.act_adrs[0]] != 0.0
         ha.check(data)  # the record was consumed
 
@@ -441,7 +457,7 @@ def test_non_finite_derivative_is_recorded_not_written() -> None:
     for a in ha.actuator_ids:  # as MuJoCo calls it: the work happens on the last
         callback(model._address, data._address, a)
     assert np.all(np.isfinite(data.act_dot))
-    np.testing.assert_array_equal(data.act_dot[ha.act_adrs[4] : ha.act_adrs[4] + 4], 0.0)
+    np.testing.assert_array_equal(data.act_dot[ha.act_adrs[4] : ha.act_adrs[4] + 6], 0.0)
     with pytest.raises(SimulationDiverged, match="'a4'.*act_dot"):
         callbacks.check(model, data)
     callbacks.check(model, data)  # consumed
@@ -465,7 +481,7 @@ def test_registry_grows_and_shrinks_over_many_models() -> None:
         with installed(backend="c"):
             for m in models:
                 d = mujoco.MjData(m)
-                d.act[:] = [0.0, 8.6e6, 8.6e6, 0.0]
+                d.act[:] = [0.0, 8.6e6, 8.6e6, 0.0, 0.0, 0.0]
                 d.ctrl[0] = 5.0
                 mujoco.mj_step(m, d)
                 assert d.act[0] > 0.0  # the spool moved

@@ -16,7 +16,13 @@ from hapto_sim.hydraulics.cylinder import (
     piston_force,
     pressure_derivatives,
 )
-from hapto_sim.hydraulics.friction import sliding_friction, stribeck_relief, tustin_friction
+from hapto_sim.hydraulics.friction import (
+    bristle_rate,
+    bristle_step,
+    sliding_friction,
+    stribeck_curve,
+    tustin_friction,
+)
 from hapto_sim.hydraulics.params import rig_cylinder
 from hapto_sim.hydraulics.step import actuator_derivatives, actuator_step
 from hapto_sim.hydraulics.valve import (
@@ -26,6 +32,7 @@ from hapto_sim.hydraulics.valve import (
     orifice_root_slope,
     port_opening,
     spool_step,
+    spool_step_second_order,
     valve_flows,
 )
 
@@ -143,7 +150,8 @@ def test_actuator_step_is_bounded(
     x_sp: float, p1: float, p2: float, u: float, y: float, vel: float, dt: float, single_rod: bool
 ) -> None:
     act = SINGLE_ROD if single_rod else RIG
-    x_n, p1_n, p2_n, f = actuator_step(x_sp, p1, p2, u, y, vel, dt, act)
+    x_n, p1_n, p2_n, f, z_n, vs_n = actuator_step(x_sp, p1, p2, u, y, vel, dt, act)
+    assert z_n == vs_n == 0.0  # frictionless, first-order valve
     for value in (x_n, p1_n, p2_n, f):
         assert math.isfinite(value)
     assert abs(x_n) <= act.valve.spool_travel_limit
@@ -164,7 +172,7 @@ def test_actuator_step_converges_to_the_derivatives() -> None:
 
 def test_closed_valve_traps_oil() -> None:
     """x_sp = 0, piston at rest: pressures do not change (hydraulic lock)."""
-    x, p1, p2, _ = actuator_step(0.0, 12e6, 3e6, 0.0, 0.1, 0.0, 1e-3, SINGLE_ROD)
+    x, p1, p2, *_ = actuator_step(0.0, 12e6, 3e6, 0.0, 0.1, 0.0, 1e-3, SINGLE_ROD)
     assert (x, p1, p2) == (0.0, 12e6, 3e6)
     # Pushing the piston in compresses chamber 1 and expands chamber 2.
     dp1, dp2 = pressure_derivatives(0.0, 0.0, 0.1, -0.01, SINGLE_ROD)
@@ -191,12 +199,82 @@ def test_tustin_friction_3_9() -> None:
     assert sliding_friction(0.005, FRICTION) == pytest.approx(500 + 500 / math.e)
 
 
-@given(v=st.floats(-1.0, 1.0))
-def test_friction_loss_plus_relief_is_tustin(v: float) -> None:
-    """F_S (friction loss) minus the Stribeck relief equals (3.9) while sliding."""
-    if v == 0.0:
-        assert stribeck_relief(v, FRICTION) == 0.0
-        return
-    total = math.copysign(FRICTION.static, v) - stribeck_relief(v, FRICTION)
-    assert total == pytest.approx(sliding_friction(v, FRICTION), rel=1e-9, abs=1e-9)
-    assert abs(stribeck_relief(v, FRICTION)) <= FRICTION.static - FRICTION.coulomb
+STUCK = FRICTION.resolved(mass=12.3, dt=1e-3)
+
+
+def test_resolved_stick_parameters() -> None:
+    """σ0 = m·(0.4/dt)², σ1 = 2·0.7·sqrt(σ0·m); explicit values are kept; frictionless stays."""
+    assert STUCK.stick_stiffness == pytest.approx(12.3 * 400.0**2)
+    assert STUCK.stick_damping == pytest.approx(1.4 * math.sqrt(STUCK.stick_stiffness * 12.3))
+    assert FrictionParams().resolved(1.0, 1e-3) == FrictionParams()
+    fixed = FrictionParams(static=10.0, stick_stiffness=5.0, stick_damping=1.0)
+    assert fixed.resolved(1.0, 1e-3) is fixed
+    with pytest.raises(InvalidParameter):
+        FrictionParams(static=10.0, stick_stiffness=-1.0)
+
+
+@given(v=st.floats(-1.0, 1.0), z=st.floats(-1e-3, 1e-3))
+def test_bristle_is_bounded_by_the_stribeck_curve(v: float, z: float) -> None:
+    """The bristle never exceeds g(ẋ)/σ0, and sliding steadily it gives (3.9) exactly."""
+    z_new, force = bristle_step(z, v, 1e-3, STUCK)
+    z_max = stribeck_curve(v, STUCK) / STUCK.stick_stiffness
+    assert abs(z_new) <= z_max * (1 + 1e-12)
+    clamped = abs(z_new) == z_max
+    if clamped:
+        assert abs(force) == pytest.approx(stribeck_curve(v, STUCK))
+    else:
+        assert force == pytest.approx(STUCK.stick_stiffness * z_new + STUCK.stick_damping * v)
+    if v != 0.0:
+        z_steady = math.copysign(z_max, v)
+        assert bristle_step(z_steady, v, 1e-3, STUCK)[1] == pytest.approx(
+            sliding_friction(v, STUCK), rel=1e-12
+        )
+        assert bristle_rate(z_steady, v, STUCK) == pytest.approx(0.0, abs=1e-15)
+
+
+def test_bristle_sticks_then_slips() -> None:
+    """Stick: z follows the displacement (F = σ0·z + σ1·ẋ); past F_S/σ0 it slips."""
+    z, f = bristle_step(0.0, 1e-4, 1e-3, STUCK)
+    assert z == pytest.approx(1e-7)
+    assert f == pytest.approx(STUCK.stick_stiffness * 1e-7 + STUCK.stick_damping * 1e-4)
+    at_breakaway = STUCK.static / STUCK.stick_stiffness
+    z, f = bristle_step(at_breakaway, 1e-4, 1e-3, STUCK)
+    assert z < at_breakaway and f == pytest.approx(STUCK.stick_stiffness * z)
+    assert bristle_step(0.0, 0.3, 1e-3, FrictionParams()) == (0.0, 0.0)
+
+
+def test_second_order_spool_is_exact_and_settles() -> None:
+    """The second-order spool matches a fine RK4 of ẍ = ω²(k_sp·u − x) − 2ζω·ẋ and settles at
+    k_sp·u; the first-order default is unchanged."""
+    valve = ValveParams(natural_frequency=2 * math.pi * 80.0, damping_ratio=0.6)
+    x, v = 0.0, 0.0
+    for _ in range(5):
+        x, v = spool_step_second_order(x, v, 3.0, 1e-3, valve)
+    # Fine RK4 reference.
+    w, zeta, target = valve.natural_frequency, 0.6, valve.spool_gain * 3.0
+    xr, vr, h = 0.0, 0.0, 1e-6
+
+    def f(a: float, b: float) -> tuple[float, float]:
+        return b, w * w * (target - a) - 2 * zeta * w * b
+
+    for _ in range(5000):
+        k1 = f(xr, vr)
+        k2 = f(xr + h / 2 * k1[0], vr + h / 2 * k1[1])
+        k3 = f(xr + h / 2 * k2[0], vr + h / 2 * k2[1])
+        k4 = f(xr + h * k3[0], vr + h * k3[1])
+        xr += h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+        vr += h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+    assert x == pytest.approx(xr, rel=1e-8)
+    assert v == pytest.approx(vr, rel=1e-6)
+    for _ in range(200):
+        x, v = spool_step_second_order(x, v, 3.0, 1e-3, valve)
+    assert x == pytest.approx(target, rel=1e-9)
+    # Driven to the stop, it stays within its travel with zero velocity there.
+    for _ in range(50):
+        x, v = spool_step_second_order(x, v, 1e3, 1e-3, valve)
+    assert abs(x) <= valve.spool_travel_limit
+    with pytest.raises(InvalidParameter):
+        ValveParams(natural_frequency=100.0, damping_ratio=1.2)
+    act = rig_cylinder(valve=valve)
+    d = actuator_derivatives(1e-5, 9e6, 8e6, 3.0, 0.1, 0.0, act, 0.0, 2e-3)
+    assert d[0] == 2e-3  # ẋ_sp is the spool velocity state

@@ -216,25 +216,35 @@ def test_printed_k_p4_leaves_an_indefinite_residual():
 # ---------------------------------------------------------------- along runs
 
 
-def _v_along_run(ctrl, x0, k_s, t_end=10.0, n=2001):
+def _run(ctrl, x0, k_s, t_end=10.0, n=2001):
+    """Closed loop by DOP853 (explicit): unlike Radau, whose Newton iterations hold the spool at
+    sgn(0) = 0 for about 0.5 s from a start with x_sp = 0, it follows the switching law."""
     sol = solve_ivp(
         lambda t, x: closed_loop_dynamics(ctrl, x, F_H, k_s),
         (0.0, t_end),
         list(x0),
-        method="Radau",
+        method="DOP853",
         rtol=1e-10,
         atol=1e-12 * SCALES,
         dense_output=True,
     )
     assert sol.success
     ts = np.linspace(0.0, t_end, n)
-    xs = sol.sol(ts)
+    return ts, sol.sol(ts)
+
+
+def _v_along_run(ctrl, x0, k_s, t_end=10.0, n=2001):
+    _, xs = _run(ctrl, x0, k_s, t_end, n)
     return np.array([lyapunov(ctrl, xs[:, k], F_H, k_s) for k in range(n)])
 
 
 def test_5_17_non_increasing_from_5_40():
     c = ForceModeController()
-    v = _v_along_run(c, force_state_to_plant(FORCE_MODE_INITIAL_STATE_5_40, 1.0), K_S)
+    x0 = force_state_to_plant(FORCE_MODE_INITIAL_STATE_5_40, 1.0)
+    ts, xs = _run(c, x0, K_S)
+    # The trajectory is not stuck at sgn(0): the spool leaves zero within 5 ms.
+    assert abs(xs[3, np.searchsorted(ts, 5e-3)]) > 1e-6
+    v = np.array([lyapunov(c, xs[:, k], F_H, K_S) for k in range(len(ts))])
     inc = largest_increase(v)
     assert inc.max_increase <= 0.0
     assert v[-1] < 1e-4 * v[0]

@@ -65,7 +65,7 @@ def test_missing_hydraulic_parameters_are_named(tmp_path: Path) -> None:
     xml = tmp_path / "scene.xml"
     xml.write_text(
         "<mujoco><worldbody><body><joint name='j' type='hinge'/><geom size='.1'/></body>"
-        "</worldbody><actuator><general name='mystery' joint='j' dyntype='user' actdim='4' "
+        "</worldbody><actuator><general name='mystery' joint='j' dyntype='user' actdim='6' "
         "gaintype='fixed' gainprm='1' biastype='none' actearly='true'/></actuator></mujoco>"
     )
     model = mujoco.MjModel.from_xml_path(str(xml))

@@ -178,3 +178,23 @@ def test_free_controller_in_contact_is_linearised_at_its_real_equilibrium():
     ls = linear_stability(FreeMotionController(), F_H, K_S)
     assert ls.equilibrium[2] > 1e6  # P_L carries the spring force
     assert ls.stable
+
+
+def test_contact_point_is_linearised_at_the_real_rest_point():
+    """`rig --contact-at 0.02 --ks 180e3`: the spring engages at 20 mm, so the rest point is
+    P_L = 4.385 MPa (λ_max = -1.881 /s), not the spring-from-zero point (8.77 MPa, -1.233 /s)."""
+    from hapto_sim.rig.experiment import contact_stability, static_equilibrium
+    from hapto_sim.rig.params import RigParams
+    from hapto_sim.rig.sim import RigConfig
+
+    config = RigConfig(params=RigParams(env_stiffness=180e3), contact_at=0.02)
+    ctrl = CombinedController(params=config.params)
+    ls = contact_stability(ctrl, F_H, config)
+    eq = static_equilibrium(ctrl, F_H, config)
+    assert ls.equilibrium[2] == pytest.approx(eq["PL"]) == pytest.approx(4.385e6, rel=1e-3)
+    assert ls.max_real_eigenvalue == pytest.approx(-1.881, rel=1e-3)
+    spring_from_zero = linear_stability(ctrl, F_H, 180e3)
+    assert spring_from_zero.equilibrium[2] == pytest.approx(8.77e6, rel=1e-3)
+    # Before the contact the linearisation is the free-motion one.
+    far = RigConfig(params=config.params, contact_at=0.09)
+    assert contact_stability(ctrl, F_H, far).equilibrium[2] == pytest.approx(0.0, abs=1.0)

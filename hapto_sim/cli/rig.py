@@ -224,11 +224,12 @@ def parse_state(text: str, ps: float = 17.2e6) -> tuple[float, ...]:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from hapto_sim.control import gains_from_overrides, linear_stability, make_controller
+    from hapto_sim.control import gains_from_overrides, make_controller
     from hapto_sim.hydraulics import FrictionParams
     from hapto_sim.rig.experiment import (
         RECORDED,
         MeasurementOptions,
+        contact_stability,
         default_initial_state,
         default_stiffness,
         run_rig,
@@ -258,7 +259,7 @@ def run(args: argparse.Namespace) -> int:
         x0 = default_initial_state(controller, args.input)
 
     link_params, passivity = link_from_args(args)
-    stability = linear_stability(controller, operator_input.fh, ks)
+    stability = contact_stability(controller, operator_input.fh, config)
     if not stability.stable:
         msg = f"the gains give a {stability.describe()}"
         if not args.allow_unstable:

@@ -18,6 +18,7 @@ full quadratic forms (5.56) and (5.119) can be positive definite without them (s
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -282,6 +283,7 @@ def linear_stability(
     F_h: float,
     k_s: float | None = None,
     tol: float = EIGENVALUE_TOL,
+    equilibrium: Mapping[str, float] | None = None,
 ) -> LinearStability:
     """Local stability of the controller's equilibrium (linearisation, both switching sides).
 
@@ -295,14 +297,18 @@ def linear_stability(
         F_h: Constant operator force [N].
         k_s: Plant stiffness [N/m]; ``None`` uses ``params.env_stiffness`` (0 for "free").
         tol: ``stable`` requires ``Re λ < -tol · max|λ|`` for every eigenvalue.
+        equilibrium: The plant state (3.12) to linearise about, by name; ``None`` uses the
+            controller's closed form (the spring in contact from x_s = 0). With a contact point
+            c the spring force k_s·(x_s − c) has the same Jacobian as k_s·x_s, but its rest
+            point differs: pass the real one (``rig.experiment.static_equilibrium``), and
+            k_s = 0 if it lies before the contact.
     """
     if isinstance(controller, FreeMotionController):
         k = 0.0 if k_s is None else k_s
-        eq = controller.equilibrium(F_h, k)
     else:
         k = controller.params.env_stiffness if k_s is None else k_s
-        eq = controller.equilibrium(F_h, k)
-    x0 = equilibrium_vector(eq)
+    eq = controller.equilibrium(F_h, k) if equilibrium is None else equilibrium
+    x0 = equilibrium_vector(dict(eq))
     s = np.asarray(STATE_SCALES)
     eigs = []
     for side in (1.0, -1.0):

@@ -4,7 +4,7 @@
  *   hapto_sim/hydraulics/step.py    actuator_step, actuator_derivatives   (3.2)-(3.11)
  *   hapto_sim/hydraulics/valve.py   spool_step, port_opening, valve_flows, orifice_root(_slope)
  *   hapto_sim/hydraulics/cylinder.py  piston_position, chamber_volumes
- *   hapto_sim/hydraulics/friction.py  stribeck_relief
+ *   hapto_sim/hydraulics/friction.py  stribeck_curve, bristle_step, bristle_rate
  *   hapto_sim/hydraulics/adapter.py HydraulicActuators.act_dyn (dispatch and act_dot layout)
  * so that both paths give bitwise identical trajectories (compile with -ffp-contract=off, never
  * -ffast-math). Any change to the Python reference must be mirrored here; the tests in
@@ -54,6 +54,10 @@ enum {
   P_FRICTION_STATIC,   /* F_S [N] */
   P_FRICTION_COULOMB,  /* F_C [N] */
   P_STRIBECK_VELOCITY, /* xdot_sv [m/s] */
+  P_STICK_STIFFNESS,   /* sigma0 [N/m]; 0 when frictionless */
+  P_STICK_DAMPING,     /* sigma1 [N s/m] */
+  P_VALVE_OMEGA,       /* omega_v [rad/s] of a second-order spool; 0 = first-order lag (3.11) */
+  P_VALVE_ZETA,        /* zeta_v [-] */
   P_MIN_VOLUME_FRACTION, /* cylinder._MIN_VOLUME_FRACTION [-] */
   P_LAMINAR_PRESSURE,  /* valve.LAMINAR_PRESSURE [Pa] */
   P_COUNT
@@ -155,20 +159,89 @@ static double clamp_pressure(double pressure, const double* p) {
   return pressure > hi ? hi : pressure;
 }
 
-static double stribeck_relief(double velocity, const double* p) {
-  if (velocity == 0.0 || p[P_FRICTION_STATIC] == p[P_FRICTION_COULOMB]) return 0.0;
+static double stribeck_curve(double velocity, const double* p) {
   double r = velocity / p[P_STRIBECK_VELOCITY];
-  return copysign((p[P_FRICTION_STATIC] - p[P_FRICTION_COULOMB]) * -expm1(-r * r), velocity);
+  return p[P_FRICTION_COULOMB] + (p[P_FRICTION_STATIC] - p[P_FRICTION_COULOMB]) * exp(-r * r);
 }
 
-static double actuator_force(double p1, double p2, double velocity, const double* p) {
-  return (p[P_AREA_A] * p1 - p[P_AREA_B] * p2) + stribeck_relief(velocity, p);
+/* friction.bristle_step: out = (z', F_fr'). */
+static void bristle_step(double z, double velocity, double dt, const double* p, double* z_out,
+                         double* f_out) {
+  if (p[P_FRICTION_STATIC] == 0.0) {
+    *z_out = 0.0;
+    *f_out = 0.0;
+    return;
+  }
+  double k = p[P_STICK_STIFFNESS];
+  double z_max = stribeck_curve(velocity, p) / k;
+  double z_new = z + dt * velocity;
+  if (z_new > z_max) {
+    *z_out = z_max;
+    *f_out = k * z_max;
+  } else if (z_new < -z_max) {
+    *z_out = -z_max;
+    *f_out = -k * z_max;
+  } else {
+    *z_out = z_new;
+    *f_out = k * z_new + p[P_STICK_DAMPING] * velocity;
+  }
 }
 
-/* step.actuator_step: state = (x_sp, P1, P2); out = (x_sp', P1', P2', force'). */
-static void actuator_step(const double* p, double x_sp, double p1, double p2, double u, double y,
+/* friction.bristle_rate */
+static double bristle_rate(double z, double velocity, const double* p) {
+  if (p[P_FRICTION_STATIC] == 0.0) return 0.0;
+  double k = p[P_STICK_STIFFNESS];
+  double z_max = stribeck_curve(velocity, p) / k;
+  if (fabs(z) < z_max || z * velocity <= 0.0) return velocity;
+  double rate = fabs(velocity) / z_max;
+  double cap = p[P_STICK_DAMPING] != 0.0 ? k / p[P_STICK_DAMPING] : rate;
+  if (rate > cap) rate = cap;
+  return -copysign(rate * (fabs(z) - z_max), z);
+}
+
+/* valve.spool_step_second_order: out = (x_sp', v_sp'). */
+static void spool_step_second_order(double x_sp, double v_sp, double u, double dt,
+                                    const double* p, double* x_out, double* v_out) {
+  double w = p[P_VALVE_OMEGA];
+  double zeta = p[P_VALVE_ZETA];
+  double target = p[P_SPOOL_GAIN] * saturate(u, p[P_MAX_VOLTAGE]);
+  double sigma = zeta * w;
+  double wd = w * sqrt(1.0 - zeta * zeta);
+  double e0 = x_sp - target;
+  double decay = exp(-sigma * dt);
+  double c = cos(wd * dt);
+  double s = sin(wd * dt);
+  double e = decay * (e0 * c + (v_sp + sigma * e0) / wd * s);
+  double v = decay * (v_sp * c - (w * w * e0 + sigma * v_sp) / wd * s);
+  double x_new = target + e;
+  double limit = p[P_SPOOL_LIMIT];
+  if (x_new > limit || x_new < -limit) {
+    *x_out = saturate(x_new, limit);
+    *v_out = 0.0;
+  } else {
+    *x_out = x_new;
+    *v_out = v;
+  }
+}
+
+/* valve.spool_acceleration */
+static double spool_acceleration(double x_sp, double v_sp, double u, const double* p) {
+  double w = p[P_VALVE_OMEGA];
+  double target = p[P_SPOOL_GAIN] * saturate(u, p[P_MAX_VOLTAGE]);
+  return w * w * (target - x_sp) - 2.0 * p[P_VALVE_ZETA] * w * v_sp;
+}
+
+/* step.actuator_step: state = (x_sp, P1, P2, z, v_sp); out = (x_sp', P1', P2', force', z', v_sp'). */
+static void actuator_step(const double* p, const double* state, double u, double y,
                           double velocity, double dt, double* out) {
-  double x_new = spool_step(x_sp, u, dt, p);
+  double x_sp = state[0], p1 = state[1], p2 = state[2], z = state[3], v_sp = state[4];
+  double x_new, v_new;
+  if (p[P_VALVE_OMEGA] == 0.0) {
+    x_new = spool_step(x_sp, u, dt, p);
+    v_new = 0.0;
+  } else {
+    spool_step_second_order(x_sp, v_sp, u, dt, p, &x_new, &v_new);
+  }
   double x_mid = 0.5 * (x_sp + x_new);
   double q1, q2, v1, v2, j1, j2;
   valve_flows(x_mid, p1, p2, p, &q1, &q2);
@@ -189,34 +262,47 @@ static void actuator_step(const double* p, double x_sp, double p1, double p2, do
   }
   double p1_new = clamp_pressure(p1 + dt * f1 / (1.0 - dt * j1), p);
   double p2_new = clamp_pressure(p2 + dt * f2 / (1.0 - dt * j2), p);
+  double z_new, friction;
+  bristle_step(z, velocity, dt, p, &z_new, &friction);
   out[0] = x_new;
   out[1] = p1_new;
   out[2] = p2_new;
-  out[3] = actuator_force(p1_new, p2_new, velocity, p);
+  out[3] = (p[P_AREA_A] * p1_new - p[P_AREA_B] * p2_new) - friction;
+  out[4] = z_new;
+  out[5] = v_new;
 }
 
-/* step.actuator_derivatives: out = (xdot_sp, P1dot, P2dot). */
-static void actuator_derivatives(const double* p, double x_sp, double p1, double p2, double u,
-                                 double y, double velocity, double* out) {
+/* step.actuator_derivatives: state = (x_sp, P1, P2, z, v_sp);
+ * out = (xdot_sp, P1dot, P2dot, zdot, v_sp dot). */
+static void actuator_derivatives(const double* p, const double* state, double u, double y,
+                                 double velocity, double* out) {
+  double x_sp = state[0], p1 = state[1], p2 = state[2], z = state[3], v_sp = state[4];
   double q1, q2, v1, v2;
   valve_flows(x_sp, p1, p2, p, &q1, &q2);
   chamber_volumes(y, p, &v1, &v2);
   double beta = p[P_BULK_MODULUS];
-  out[0] = spool_derivative(x_sp, u, p);
   out[1] = beta / v1 * (q1 - p[P_AREA_A] * velocity);
   out[2] = beta / v2 * (-q2 + p[P_AREA_B] * velocity);
+  out[3] = bristle_rate(z, velocity, p);
+  if (p[P_VALVE_OMEGA] == 0.0) {
+    out[0] = spool_derivative(x_sp, u, p);
+    out[4] = 0.0;
+  } else {
+    out[0] = v_sp;
+    out[4] = spool_acceleration(x_sp, v_sp, u, p);
+  }
 }
 
 /* Test entry points: one actuator, as step.actuator_step / actuator_derivatives.
- * state = (x_sp, P1, P2); y is the piston position (already clamped), not the length. */
+ * state = (x_sp, P1, P2, z, v_sp); y is the piston position (already clamped), not the length. */
 HAPTO_API void hapto_actuator_step(const double* params, const double* state, double u, double y,
                                    double velocity, double dt, double* out) {
-  actuator_step(params, state[0], state[1], state[2], u, y, velocity, dt, out);
+  actuator_step(params, state, u, y, velocity, dt, out);
 }
 
 HAPTO_API void hapto_actuator_derivatives(const double* params, const double* state, double u,
                                           double y, double velocity, double* out) {
-  actuator_derivatives(params, state[0], state[1], state[2], u, y, velocity, out);
+  actuator_derivatives(params, state, u, y, velocity, out);
 }
 
 /* ------------------------------------------------------------------------------ registry */
@@ -233,7 +319,7 @@ typedef struct {
   int fail_index;       /* position in ids */
   double fail_time;     /* d->time [s] */
   const mjData* fail_data;
-  double fail_values[6]; /* length, velocity, x_sp, P1, P2, F (input) or the 4 derivatives */
+  double fail_values[6]; /* length, velocity, x_sp, P1, P2, F (input) or 4 derivatives, x_sp, v */
 } Entry;
 
 static Entry* g_entries = NULL;
@@ -393,31 +479,39 @@ HAPTO_API mjtNum hapto_act_dyn(const mjModel* m, const mjData* d, int id) {
     int i = e->ids[k];
     int a = e->adrs[k];
     const double* p = e->params + (size_t)k * P_COUNT;
-    double x_sp = act[a], p1 = act[a + 1], p2 = act[a + 2], force = act[a + 3];
+    /* activation layout (adapter.ACT_*): x_sp, P1, P2, z, v_sp, force (MuJoCo's force input is
+     * the last activation) */
+    double x_sp = act[a], p1 = act[a + 1], p2 = act[a + 2], z = act[a + 3];
+    double v_sp = act[a + 4], force = act[a + 5];
     double v = velocity[i];
-    double d0, d1, d2, d3;
-    if (!isfinite(length[i] + v + x_sp + p1 + p2)) {
+    double d0, d1, d2, d3, d4, d5;
+    if (!isfinite(length[i] + v + x_sp + p1 + p2 + z + v_sp)) {
       double values[6] = {length[i], v, x_sp, p1, p2, force};
       record(e, d, HAPTO_FAIL_INPUT, k, values);
       continue;
     }
     double y = piston_position(length[i], p);
+    double state[5] = {x_sp, p1, p2, z, v_sp};
     if (single_stage) {
-      double out[4];
-      actuator_step(p, x_sp, p1, p2, ctrl[i], y, v, dt, out);
+      double out[6];
+      actuator_step(p, state, ctrl[i], y, v, dt, out);
       d0 = (out[0] - x_sp) / dt;
       d1 = (out[1] - p1) / dt;
       d2 = (out[2] - p2) / dt;
       d3 = (out[3] - force) / dt;
+      d4 = (out[4] - z) / dt;
+      d5 = (out[5] - v_sp) / dt;
     } else {
-      double out[3];
-      actuator_derivatives(p, x_sp, p1, p2, ctrl[i], y, v, out);
+      double out[5];
+      actuator_derivatives(p, state, ctrl[i], y, v, out);
       d0 = out[0];
       d1 = out[1];
       d2 = out[2];
-      d3 = p[P_AREA_A] * d1 - p[P_AREA_B] * d2;
+      d4 = out[3];
+      d5 = out[4];
+      d3 = p[P_AREA_A] * d1 - p[P_AREA_B] * d2 - p[P_STICK_STIFFNESS] * d4;
     }
-    if (!isfinite(d0 + d1 + d2 + d3)) {
+    if (!isfinite(d0 + d1 + d2 + d3 + d4 + d5)) {
       double values[6] = {d0, d1, d2, d3, x_sp, v};
       record(e, d, HAPTO_FAIL_OUTPUT, k, values);
       continue;
@@ -425,7 +519,9 @@ HAPTO_API mjtNum hapto_act_dyn(const mjModel* m, const mjData* d, int id) {
     act_dot[a] = d0;
     act_dot[a + 1] = d1;
     act_dot[a + 2] = d2;
-    act_dot[a + 3] = d3;
+    act_dot[a + 3] = d4;
+    act_dot[a + 4] = d5;
+    act_dot[a + 5] = d3;
   }
   return 0;
 }

@@ -3,11 +3,13 @@
 An MJCF hydraulic actuator is declared with this default class (models use exactly it)::
 
     <default class="hydraulic">
-      <general dyntype="user" actdim="4" gaintype="fixed" gainprm="1" biastype="none"
+      <general dyntype="user" actdim="6" gaintype="fixed" gainprm="1" biastype="none"
                ctrllimited="true" ctrlrange="-10 10" actearly="true"/>
     </default>
 
-Its activation is ``[x_sp, P1, P2, F]`` (spool [m], chamber pressures [Pa], force [N] or [N·m]),
+Its activation is ``[x_sp, P1, P2, F, z, ẋ_sp]`` (spool [m], chamber pressures [Pa], force [N]
+or [N·m], friction bristle [m] or [rad], spool velocity [m/s] of the optional second-order
+valve),
 its ctrl the valve voltage u [V], and its transmission (a joint, or a pin-to-pin tendon for a
 cylinder) gives the piston position and velocity. MuJoCo's actuator force is ``gain·act[3]``:
 the force lives in the activation, so no bias callback (one Python call per actuator per step)
@@ -23,9 +25,10 @@ the same step already feel the new force. This needs a single-stage integrator (
 derivatives (3.11), (3.5), (3.6), and MuJoCo integrates them; the models must then set
 ``actearly="false"`` (checked).
 
-Friction (3.9): the static force F_S becomes the friction loss of the actuator's joint or tendon
-(written into the model here), and the actuator adds the Stribeck relief while sliding
-(:mod:`hapto_sim.hydraulics.friction`).
+Friction (3.9) is part of the actuator force: a stick–slip bristle that holds the piston still
+below F_S without creep and follows (3.9) while sliding (:mod:`hapto_sim.hydraulics.friction`).
+Its stiffness is chosen here from each actuator's smallest effective mass over sampled poses
+(:meth:`FrictionParams.resolved <hapto_sim.hydraulics.params.FrictionParams.resolved>`).
 
 Backends: :meth:`HydraulicActuators.act_dyn` is the Python reference; the compiled
 :mod:`hapto_sim.hydraulics.kernel` does the same in C when :func:`callbacks.installed` selects it
@@ -39,6 +42,7 @@ from __future__ import annotations
 import math
 import weakref
 from collections.abc import Mapping
+from dataclasses import replace
 
 import mujoco
 import numpy as np
@@ -51,8 +55,8 @@ from hapto_sim.hydraulics.params import ActuatorParams
 from hapto_sim.hydraulics.step import actuator_derivatives, actuator_step, clamp_pressure
 
 #: Activation layout of a hydraulic actuator.
-ACT_SPOOL, ACT_P1, ACT_P2, ACT_FORCE = 0, 1, 2, 3
-ACT_DIM = 4
+ACT_SPOOL, ACT_P1, ACT_P2, ACT_BRISTLE, ACT_SPOOL_VELOCITY, ACT_FORCE = 0, 1, 2, 3, 4, 5
+ACT_DIM = 6
 
 _SINGLE_STAGE = {
     int(mujoco.mjtIntegrator.mjINT_EULER),
@@ -80,10 +84,10 @@ class HydraulicActuators:
         # back would keep every registered model alive for the life of the process.
         self._model_ref = weakref.ref(model)
         self.names: tuple[str, ...] = tuple(params)
-        self.params: tuple[ActuatorParams, ...] = tuple(params[n] for n in self.names)
+        given = tuple(params[n] for n in self.names)
         ids, adrs = [], []
         rk4 = model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
-        for name, p in zip(self.names, self.params, strict=True):
+        for name, p in zip(self.names, given, strict=True):
             if not isinstance(p, ActuatorParams):
                 raise InvalidInput(f"actuator {name!r}: parameters must be ActuatorParams")
             i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
@@ -97,7 +101,7 @@ class HydraulicActuators:
                 or model.actuator_biastype[i] != mujoco.mjtBias.mjBIAS_NONE
             ):
                 raise InvalidInput(
-                    f"actuator {name!r} is not declared hydraulic (dyntype='user' actdim='4' "
+                    f"actuator {name!r} is not declared hydraulic (dyntype='user' actdim='6' "
                     "gaintype='fixed' gainprm='1' biastype='none')"
                 )
             if bool(model.actuator_actearly[i]) == rk4:
@@ -113,7 +117,7 @@ class HydraulicActuators:
         self._last_id = max(ids)
         self._pending = None
         self._guard: DivergenceGuard | None = None
-        self._apply_friction_loss()
+        self.params: tuple[ActuatorParams, ...] = self._resolve_friction(given)
         callbacks.register(model, self)
 
     @property
@@ -125,34 +129,68 @@ class HydraulicActuators:
         return model
 
     # ----------------------------------------------------------------------------- set-up
-    def _apply_friction_loss(self) -> None:
-        """F_S → friction loss of the transmission's joint or tendon, made stiff.
-
-        MuJoCo's default soft-constraint parameters let a friction loss creep at several mm/s
-        against a hydraulic spring; a time constant of two steps and an impedance of 0.999
-        hold the piston to tens of µm below breakaway (tests/test_hydraulics_adapter.py).
-        """
+    def effective_masses(self, data: mujoco.MjData | None = None) -> np.ndarray:
+        """Effective mass of each actuator along its transmission, 1/(J·M⁻¹·Jᵀ) [kg] or
+        [kg·m²], at ``data``'s pose (default: the model's ``qpos0``)."""
         m = self.model
-        solref = (2.0 * m.opt.timestep, 1.0)
-        solimp = (0.999, 0.9999, 0.001, 0.5, 2.0)
-        for name, i, p in zip(self.names, self.actuator_ids, self.params, strict=True):
-            if p.friction.static == 0.0:
-                continue
-            trn = int(m.actuator_trntype[i])
-            target = m.actuator_trnid[i, 0]
-            if trn in (int(mujoco.mjtTrn.mjTRN_JOINT), int(mujoco.mjtTrn.mjTRN_JOINTINPARENT)):
-                dof = m.jnt_dofadr[target]
-                m.dof_frictionloss[dof] = p.friction.static
-                m.dof_solref[dof] = solref
-                m.dof_solimp[dof] = solimp
-            elif trn == int(mujoco.mjtTrn.mjTRN_TENDON):
-                m.tendon_frictionloss[target] = p.friction.static
-                m.tendon_solref_fri[target] = solref
-                m.tendon_solimp_fri[target] = solimp
-            else:
-                raise InvalidInput(
-                    f"actuator {name!r}: friction needs a joint or tendon transmission"
-                )
+        if data is None:
+            data = mujoco.MjData(m)
+            mujoco.mj_forward(m, data)
+        moment = np.zeros((m.nu, m.nv))
+        mujoco.mju_sparse2dense(
+            moment,
+            data.actuator_moment,
+            data.moment_rownnz,
+            data.moment_rowadr,
+            data.moment_colind,
+        )
+        out = []
+        for i in self.actuator_ids:
+            j = moment[i].copy()
+            minv_j = np.zeros(m.nv)
+            mujoco.mj_solveM(m, data, minv_j.reshape(1, -1), j.reshape(1, -1))
+            out.append(1.0 / float(j @ minv_j) if j @ minv_j > 0.0 else math.inf)
+        return np.array(out)
+
+    def _sample_poses(self, count: int = 32) -> list[np.ndarray]:
+        """``qpos0``, every keyframe, and ``count`` seeded random poses within the limited
+        hinge and slide joints' ranges (other joints at ``qpos0``)."""
+        m = self.model
+        poses = [m.qpos0.copy()] + [m.key_qpos[k].copy() for k in range(m.nkey)]
+        rng = np.random.default_rng(0)
+        scalar = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+        for _ in range(count):
+            q = m.qpos0.copy()
+            for j in range(m.njnt):
+                if int(m.jnt_type[j]) in scalar and m.jnt_limited[j]:
+                    lo, hi = m.jnt_range[j]
+                    q[m.jnt_qposadr[j]] = rng.uniform(lo, hi)
+            poses.append(q)
+        return poses
+
+    def _resolve_friction(self, given: tuple[ActuatorParams, ...]) -> tuple[ActuatorParams, ...]:
+        """Fill in each actuator's stick stiffness and damping from its smallest effective mass
+        over :meth:`_sample_poses` (a transmission's moment arm, and so its effective mass,
+        can change a hundredfold over the range; the stick state must be stable at the
+        lightest)."""
+        if all(p.friction.is_resolved for p in given):
+            return given
+        m = self.model
+        data = mujoco.MjData(m)
+        masses = np.full(len(given), math.inf)
+        for q in self._sample_poses():
+            data.qpos[:] = q
+            mujoco.mj_forward(m, data)
+            masses = np.minimum(masses, self.effective_masses(data))
+        dt = m.opt.timestep
+        out = []
+        for name, p, mass in zip(self.names, given, masses, strict=True):
+            if not p.friction.is_resolved:
+                if not math.isfinite(mass):
+                    raise InvalidInput(f"actuator {name!r}: friction needs a moving transmission")
+                p = replace(p, friction=p.friction.resolved(float(mass), dt))
+            out.append(p)
+        return tuple(out)
 
     def index(self, name: str) -> int:
         """Position of actuator ``name`` in :attr:`names`."""
@@ -162,16 +200,29 @@ class HydraulicActuators:
             raise InvalidInput(f"no hydraulic actuator named {name!r}") from None
 
     def set_state(
-        self, data: mujoco.MjData, name: str, *, spool: float = 0.0, p1: float, p2: float
+        self,
+        data: mujoco.MjData,
+        name: str,
+        *,
+        spool: float = 0.0,
+        p1: float,
+        p2: float,
+        bristle: float = 0.0,
     ) -> None:
-        """Set one actuator's spool [m] and chamber pressures [Pa] (and its force to match)."""
+        """Set one actuator's spool [m], chamber pressures [Pa] and friction bristle [m] (and
+        its force to match; the spool at rest)."""
         k = self.index(name)
         p = self.params[k]
         a = self.act_adrs[k]
         data.act[a + ACT_SPOOL] = spool
         data.act[a + ACT_P1] = clamp_pressure(p1, p)
         data.act[a + ACT_P2] = clamp_pressure(p2, p)
-        data.act[a + ACT_FORCE] = piston_force(data.act[a + ACT_P1], data.act[a + ACT_P2], p)
+        data.act[a + ACT_BRISTLE] = bristle
+        data.act[a + ACT_SPOOL_VELOCITY] = 0.0
+        stick = p.friction.stick_stiffness if p.friction.static > 0.0 else 0.0
+        data.act[a + ACT_FORCE] = (
+            piston_force(data.act[a + ACT_P1], data.act[a + ACT_P2], p) - stick * bristle
+        )
 
     def set_forces(self, data: mujoco.MjData, forces: Mapping[str, float]) -> None:
         """Closed valves holding the given actuator forces [N]: spool at null and the chamber
@@ -226,8 +277,27 @@ class HydraulicActuators:
         return self._column(data, ACT_P1) - self._column(data, ACT_P2)
 
     def forces(self, data: mujoco.MjData) -> np.ndarray:
-        """Actuator forces [N] or torques [N·m] as MuJoCo applies them."""
+        """Actuator forces [N] or torques [N·m] as MuJoCo applies them (hydraulic minus
+        friction)."""
         return self._column(data, ACT_FORCE)
+
+    def hydraulic_forces(self, data: mujoco.MjData) -> np.ndarray:
+        """Hydraulic forces A1·P1 − A2·P2 [N] or [N·m] (before friction)."""
+        return np.array(
+            [
+                piston_force(data.act[a + ACT_P1], data.act[a + ACT_P2], p)
+                for a, p in zip(self.act_adrs, self.params, strict=True)
+            ]
+        )
+
+    def friction_forces(self, data: mujoco.MjData) -> np.ndarray:
+        """Friction each actuator applied in the last step, F_fr [N] or [N·m] (resisting
+        motion: positive along positive velocity)."""
+        return self.hydraulic_forces(data) - self.forces(data)
+
+    def bristles(self, data: mujoco.MjData) -> np.ndarray:
+        """Friction bristle deflections z [m] or [rad]."""
+        return self._column(data, ACT_BRISTLE)
 
     def piston_positions(self, data: mujoco.MjData) -> np.ndarray:
         """Piston positions y in [0, stroke] [m] or [rad]."""
@@ -251,26 +321,33 @@ class HydraulicActuators:
         dt = model.opt.timestep
         single_stage = model.opt.integrator in _SINGLE_STAGE
         for i, a, p in zip(self.actuator_ids, self.act_adrs, self.params, strict=True):
-            x_sp, p1, p2, force = act[a], act[a + 1], act[a + 2], act[a + 3]
+            x_sp, p1, p2, z, v_sp, force = act[a : a + ACT_DIM]
             v = velocity[i]
-            if not math.isfinite(length[i] + v + x_sp + p1 + p2):
-                self._diverged(data, i, f"length={length[i]}, velocity={v}, act={act[a : a + 4]}")
+            if not math.isfinite(length[i] + v + x_sp + p1 + p2 + z + v_sp):
+                self._diverged(data, i, f"length={length[i]}, velocity={v}, act={act[a : a + 6]}")
             y = piston_position(length[i], p)
             if single_stage:
-                x_n, p1_n, p2_n, f_n = actuator_step(x_sp, p1, p2, ctrl[i], y, v, dt, p)
+                x_n, p1_n, p2_n, f_n, z_n, vs_n = actuator_step(
+                    x_sp, p1, p2, ctrl[i], y, v, dt, p, z, v_sp
+                )
                 d0 = (x_n - x_sp) / dt
                 d1 = (p1_n - p1) / dt
                 d2 = (p2_n - p2) / dt
                 d3 = (f_n - force) / dt
+                d4 = (z_n - z) / dt
+                d5 = (vs_n - v_sp) / dt
             else:
-                d0, d1, d2 = actuator_derivatives(x_sp, p1, p2, ctrl[i], y, v, p)
-                d3 = p.area_a * d1 - p.area_b * d2
-            if not math.isfinite(d0 + d1 + d2 + d3):
+                d0, d1, d2, d4, d5 = actuator_derivatives(x_sp, p1, p2, ctrl[i], y, v, p, z, v_sp)
+                stick = p.friction.stick_stiffness if p.friction.static > 0.0 else 0.0
+                d3 = p.area_a * d1 - p.area_b * d2 - stick * d4
+            if not math.isfinite(d0 + d1 + d2 + d3 + d4 + d5):
                 self._diverged(data, i, f"x_sp={x_sp}, P1={p1}, P2={p2}, velocity={v}")
             act_dot[a] = d0
             act_dot[a + 1] = d1
             act_dot[a + 2] = d2
-            act_dot[a + 3] = d3
+            act_dot[a + 3] = d4
+            act_dot[a + 4] = d5
+            act_dot[a + 5] = d3
 
     def _diverged(self, data: mujoco.MjData, actuator_id: int, detail: str) -> None:
         name = self.names[self.actuator_ids.index(actuator_id)]

@@ -1,10 +1,9 @@
 """ctypes loader of the compiled hydraulic callback (``_kernel.c``), the fast path.
 
 The C library implements exactly the math of :func:`hapto_sim.hydraulics.step.actuator_step` and
-:func:`~hapto_sim.hydraulics.step.actuator_derivatives` and the dispatch of
-:meth:`HydraulicActuators.act_dyn <hapto_sim.hydraulics.adapter.HydraulicActuators.act_dyn>`, in
-the same operation order, so both paths produce identical trajectories
-(tests/test_hydraulics_kernel.py). The Python path stays the reference.
+:func:`~hapto_sim.hydraulics.step.actuator_derivatives` and the dispatch of the adapter's
+``HydraulicActuators.act_dyn``, in the same operation order, so both paths produce identical
+trajectories (tests/test_hydraulics_kernel.py). The Python path stays the reference.
 
 The library keeps its own registry keyed by the ``mjModel*`` address; :mod:`callbacks` keeps it in
 step with the Python registry (:func:`register` / :func:`unregister`) and installs
@@ -26,7 +25,7 @@ import warnings
 import weakref
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import mujoco
 
@@ -35,8 +34,19 @@ from hapto_sim.hydraulics.cylinder import _MIN_VOLUME_FRACTION
 from hapto_sim.hydraulics.params import ActuatorParams
 from hapto_sim.hydraulics.valve import LAMINAR_PRESSURE
 
-if TYPE_CHECKING:
-    from hapto_sim.hydraulics.adapter import HydraulicActuators
+
+class RegisteredActuators(Protocol):
+    """What :func:`register` reads from a handler (e.g.
+    :class:`~hapto_sim.hydraulics.adapter.HydraulicActuators`), so this module needs no import
+    of the adapter."""
+
+    @property
+    def model(self) -> mujoco.MjModel: ...
+
+    actuator_ids: tuple[int, ...]
+    act_adrs: tuple[int, ...]
+    params: tuple[ActuatorParams, ...]
+
 
 #: Order of the packed per-actuator parameters (the ``P_*`` enum of _kernel.c).
 PARAM_NAMES: tuple[str, ...] = (
@@ -61,6 +71,10 @@ PARAM_NAMES: tuple[str, ...] = (
     "friction_static",
     "friction_coulomb",
     "stribeck_velocity",
+    "stick_stiffness",
+    "stick_damping",
+    "valve_natural_frequency",
+    "valve_damping_ratio",
     "min_volume_fraction",
     "laminar_pressure",
 )
@@ -186,8 +200,17 @@ def _require() -> ctypes.CDLL:
 
 def pack(params: ActuatorParams) -> list[float]:
     """One actuator's parameters in :data:`PARAM_NAMES` order (derived values computed by the
-    same properties the Python path uses, so they are bitwise equal)."""
+    same properties the Python path uses, so they are bitwise equal). A first-order valve packs
+    ω_v = 0; frictionless parameters pack σ0 = σ1 = 0.
+
+    Raises:
+        ValueError: the friction has F_S > 0 but no stick stiffness/damping yet
+            (:meth:`FrictionParams.resolved`).
+    """
     v, s, f = params.valve, params.supply, params.friction
+    if not f.is_resolved:
+        raise ValueError("pack: friction stick stiffness and damping are not resolved")
+    frictionless = f.static == 0.0
     return [
         v.spool_gain,
         v.time_constant,
@@ -210,6 +233,10 @@ def pack(params: ActuatorParams) -> list[float]:
         f.static,
         f.coulomb,
         f.stribeck_velocity,
+        0.0 if frictionless else f.stick_stiffness,  # type: ignore[list-item]
+        0.0 if frictionless else f.stick_damping,  # type: ignore[list-item]
+        0.0 if v.natural_frequency is None else v.natural_frequency,
+        v.damping_ratio,
         _MIN_VOLUME_FRACTION,
         LAMINAR_PRESSURE,
     ]
@@ -261,8 +288,8 @@ def _forget(address: int) -> None:
         _lib.hapto_unregister(address)
 
 
-def register(handler: HydraulicActuators, mode: int = MODE_AUTO) -> None:
-    """Register a :class:`HydraulicActuators` (its model, ids, addresses and parameters)."""
+def register(handler: RegisteredActuators, mode: int = MODE_AUTO) -> None:
+    """Register a handler's model, actuator ids, activation addresses and parameters."""
     register_arrays(handler.model, handler.actuator_ids, handler.act_adrs, handler.params, mode)
 
 
@@ -345,15 +372,18 @@ def actuator_step(
     y: float,
     velocity: float,
     dt: float,
-) -> tuple[float, float, float, float]:
-    """The C :func:`hapto_sim.hydraulics.step.actuator_step` (for tests): (x_sp', P1', P2', F')."""
+    z: float = 0.0,
+    v_sp: float = 0.0,
+) -> tuple[float, float, float, float, float, float]:
+    """The C :func:`hapto_sim.hydraulics.step.actuator_step` (for tests):
+    (x_sp', P1', P2', F', z', ẋ_sp')."""
     lib = _require()
     flat = pack(params) if isinstance(params, ActuatorParams) else list(params)
     p = (ctypes.c_double * len(PARAM_NAMES))(*flat)
-    state = (ctypes.c_double * 3)(x_sp, p1, p2)
-    out = (ctypes.c_double * 4)()
+    state = (ctypes.c_double * 5)(x_sp, p1, p2, z, v_sp)
+    out = (ctypes.c_double * 6)()
     lib.hapto_actuator_step(p, state, u, y, velocity, dt, out)
-    return out[0], out[1], out[2], out[3]
+    return out[0], out[1], out[2], out[3], out[4], out[5]
 
 
 def actuator_derivatives(
@@ -364,15 +394,17 @@ def actuator_derivatives(
     u: float,
     y: float,
     velocity: float,
-) -> tuple[float, float, float]:
+    z: float = 0.0,
+    v_sp: float = 0.0,
+) -> tuple[float, float, float, float, float]:
     """The C :func:`hapto_sim.hydraulics.step.actuator_derivatives` (for tests)."""
     lib = _require()
     flat = pack(params) if isinstance(params, ActuatorParams) else list(params)
     p = (ctypes.c_double * len(PARAM_NAMES))(*flat)
-    state = (ctypes.c_double * 3)(x_sp, p1, p2)
-    out = (ctypes.c_double * 3)()
+    state = (ctypes.c_double * 5)(x_sp, p1, p2, z, v_sp)
+    out = (ctypes.c_double * 5)()
     lib.hapto_actuator_derivatives(p, state, u, y, velocity, out)
-    return out[0], out[1], out[2]
+    return out[0], out[1], out[2], out[3], out[4]
 
 
 __all__ = [

@@ -6,9 +6,15 @@ Symbols follow the thesis, Chapter 3 (SPEC.md §1). Pressures are gauge pressure
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 
 from hapto_sim.exceptions import InvalidParameter
+
+#: ω·dt of the stick resonance sqrt(σ0/m) when σ0 is chosen automatically [-]
+#: (:meth:`FrictionParams.resolved`): well inside the explicit step's stability limit of 2.
+STICK_OMEGA_DT = 0.4
+#: Damping ratio of the stick resonance when σ1 is chosen automatically [-].
+STICK_DAMPING_RATIO = 0.7
 
 
 def _check(owner: object, name: str, *, positive: bool = False, nonnegative: bool = False) -> None:
@@ -91,6 +97,11 @@ class ValveParams:
     overlap: float = 0.0
     """Spool overlap (flow dead-band) [m]: no flow while |x_sp| ≤ overlap; 0 = critically
     centred."""
+    natural_frequency: float | None = None
+    """ω_v of a second-order spool (thesis Section 6.2) [rad/s]:
+    ẍ_sp = ω_v²·(k_sp·u − x_sp) − 2ζ_v·ω_v·ẋ_sp. None (default): the first-order lag (3.11)."""
+    damping_ratio: float = 0.7
+    """ζ_v of the second-order spool [-], in (0, 1); unused by the first-order lag."""
 
     def __post_init__(self) -> None:
         _check_all_finite(self)
@@ -104,6 +115,12 @@ class ValveParams:
         ):
             _check(self, name, positive=True)
         _check(self, "overlap", nonnegative=True)
+        if self.natural_frequency is not None:
+            _check(self, "natural_frequency", positive=True)
+        if not 0.0 < self.damping_ratio < 1.0:
+            raise InvalidParameter(
+                f"ValveParams.damping_ratio must be in (0, 1), got {self.damping_ratio!r}"
+            )
         if self.max_spool_travel is not None:
             _check(self, "max_spool_travel", positive=True)
         if self.overlap >= self.spool_travel_limit:
@@ -125,7 +142,8 @@ class ValveParams:
 
 @dataclass(frozen=True)
 class FrictionParams:
-    """Tustin friction (3.9) on the piston (or vane): F_C, F_S, ẋ_sv.
+    """Tustin friction (3.9) on the piston (or vane): F_C, F_S, ẋ_sv, and the stiffness and
+    damping of the stick state that holds the piston below F_S (:mod:`~.friction`).
 
     The default is frictionless, as in the thesis' control design ((3.13) drops F_fr). The rig's
     measured values (Section 5.4.3.2) are F_S ≈ 1000 N, F_C ≈ 500 N.
@@ -137,16 +155,48 @@ class FrictionParams:
     """F_S, breakaway force [N] (or [N·m]); F_S ≥ F_C."""
     stribeck_velocity: float = 0.01
     """ẋ_sv [m/s] (or [rad/s])."""
+    stick_stiffness: float | None = None
+    """σ0, stiffness of the stick state [N/m] (or [N·m/rad]). None: chosen by the MuJoCo
+    adapter from the actuator's effective mass (:meth:`resolved`)."""
+    stick_damping: float | None = None
+    """σ1, damping of the stick state [N·s/m] (or [N·m·s/rad]). None: chosen with σ0."""
 
     def __post_init__(self) -> None:
         _check_all_finite(self)
         _check(self, "coulomb", nonnegative=True)
         _check(self, "static", nonnegative=True)
         _check(self, "stribeck_velocity", positive=True)
+        if self.stick_stiffness is not None:
+            _check(self, "stick_stiffness", positive=True)
+        if self.stick_damping is not None:
+            _check(self, "stick_damping", nonnegative=True)
         if self.static < self.coulomb:
             raise InvalidParameter(
                 f"FrictionParams.static ({self.static}) must be >= coulomb ({self.coulomb})"
             )
+
+    @property
+    def is_resolved(self) -> bool:
+        """Frictionless, or σ0 and σ1 are both set (what the step functions need)."""
+        return self.static == 0.0 or (
+            self.stick_stiffness is not None and self.stick_damping is not None
+        )
+
+    def resolved(self, mass: float, dt: float) -> FrictionParams:
+        """These parameters with σ0 and σ1 filled in where None, for an actuator of effective
+        mass ``mass`` [kg] (or inertia [kg·m²]) stepped at ``dt`` [s]: σ0 = m·(ω_s)² with
+        ω_s·dt = :data:`STICK_OMEGA_DT`, σ1 = 2·:data:`STICK_DAMPING_RATIO`·sqrt(σ0·m)."""
+        if self.static == 0.0 or self.is_resolved:
+            return self
+        if not (math.isfinite(mass) and mass > 0.0 and dt > 0.0):
+            raise InvalidParameter(f"FrictionParams.resolved: bad mass {mass!r} or dt {dt!r}")
+        k = self.stick_stiffness
+        if k is None:
+            k = mass * (STICK_OMEGA_DT / dt) ** 2
+        c = self.stick_damping
+        if c is None:
+            c = 2.0 * STICK_DAMPING_RATIO * math.sqrt(k * mass)
+        return replace(self, stick_stiffness=k, stick_damping=c)
 
 
 @dataclass(frozen=True)

@@ -44,6 +44,38 @@ def spool_step(x_sp: float, u: float, dt: float, valve: ValveParams) -> float:
     return saturate(x_new, valve.spool_travel_limit)
 
 
+def spool_step_second_order(
+    x_sp: float, v_sp: float, u: float, dt: float, valve: ValveParams
+) -> tuple[float, float]:
+    """Spool position and velocity after ``dt`` [s] of the second-order spool
+    ẍ_sp = ω_v²·(k_sp·u − x_sp) − 2ζ_v·ω_v·ẋ_sp with ``u`` [V] held (thesis Section 6.2): the
+    exact underdamped solution, then clamped to the spool travel (the velocity is zeroed at the
+    stop). Returns (x_sp' [m], ẋ_sp' [m/s])."""
+    w = valve.natural_frequency
+    zeta = valve.damping_ratio
+    target = valve.spool_gain * saturate(u, valve.max_voltage)
+    sigma = zeta * w  # type: ignore[operator]
+    wd = w * math.sqrt(1.0 - zeta * zeta)  # type: ignore[operator]
+    e0 = x_sp - target
+    decay = math.exp(-sigma * dt)
+    c = math.cos(wd * dt)
+    s = math.sin(wd * dt)
+    e = decay * (e0 * c + (v_sp + sigma * e0) / wd * s)
+    v = decay * (v_sp * c - (w * w * e0 + sigma * v_sp) / wd * s)  # type: ignore[operator]
+    x_new = target + e
+    limit = valve.spool_travel_limit
+    if x_new > limit or x_new < -limit:
+        return saturate(x_new, limit), 0.0
+    return x_new, v
+
+
+def spool_acceleration(x_sp: float, v_sp: float, u: float, valve: ValveParams) -> float:
+    """ẍ_sp of the second-order spool [m/s²]: ω_v²·(k_sp·u − x_sp) − 2ζ_v·ω_v·ẋ_sp."""
+    w = valve.natural_frequency
+    target = valve.spool_gain * saturate(u, valve.max_voltage)
+    return w * w * (target - x_sp) - 2.0 * valve.damping_ratio * w * v_sp  # type: ignore[operator]
+
+
 def port_opening(x_sp: float, valve: ValveParams) -> float:
     """Effective port opening [m]: the spool travel beyond the overlap (flow dead-band), signed."""
     x = saturate(x_sp, valve.spool_travel_limit)

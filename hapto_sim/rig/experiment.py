@@ -270,6 +270,20 @@ def static_equilibrium(
     return {"xs": xs, "xs_dot": 0.0, "PL": pl, "xsp": 0.0, "xm": xm, "xm_dot": 0.0}
 
 
+def contact_stability(
+    controller: BilateralController, f_h: float, config: RigConfig
+) -> LinearStability:
+    """:func:`~hapto_sim.control.linear_stability` at the real rest point of ``config``: with a
+    contact point the equilibrium of :func:`static_equilibrium`, linearised with the spring's
+    stiffness if it lies in contact and without it if it lies before."""
+    k_s = config.params.env_stiffness
+    if config.contact_at is None:
+        return linear_stability(controller, f_h, k_s)
+    eq = static_equilibrium(controller, f_h, config)
+    k = k_s if eq["xs"] > config.contact_at else 0.0
+    return linear_stability(controller, f_h, k, equilibrium=eq)
+
+
 def run_rig(
     controller: BilateralController,
     config: RigConfig,
@@ -397,7 +411,7 @@ def run_rig(
         arrays=arrays,
         equilibrium=static_equilibrium(controller, f_final, config),
         conditions=conditions(controller, k_nominal),
-        stability=linear_stability(controller, f_final, k_nominal),
+        stability=contact_stability(controller, f_final, config),
         realtime_factor=(len(rows) - 1) * dt / wall if wall > 0 else math.inf,
         lyapunov_notes=notes,
         linked=linked,

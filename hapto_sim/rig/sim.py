@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import mujoco
 import numpy as np
@@ -50,6 +51,10 @@ class RigConfig:
     """Piston friction (3.9); frictionless by default, as in the control design."""
     timestep: float = 1e-3
     """Physics time step [s]."""
+    integrator: Literal["semi-implicit", "rk4"] = "semi-implicit"
+    """"semi-implicit": the project's hydraulic step with MuJoCo's implicitfast (the default,
+    cheapest); "rk4": MuJoCo's RK4 over the true derivatives, about 1800× more accurate at 1 ms
+    and 1.7× the cost (docs/hydraulics.md), for where accuracy matters."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.params, RigParams):
@@ -57,6 +62,10 @@ class RigConfig:
         if self.contact_at is not None and not (-0.1 < self.contact_at < 0.1):
             raise InvalidParameter(
                 f"contact position {self.contact_at} m is outside the rig's stroke (±0.1 m)"
+            )
+        if self.integrator not in ("semi-implicit", "rk4"):
+            raise InvalidParameter(
+                f"integrator must be 'semi-implicit' or 'rk4', got {self.integrator!r}"
             )
         if not (0.0 < self.timestep <= 0.005):
             raise InvalidParameter(f"timestep must be in (0, 0.005] s, got {self.timestep}")
@@ -99,6 +108,9 @@ class RigSim:
 
         def edit(spec: mujoco.MjSpec) -> None:
             spec.option.timestep = config.timestep
+            if config.integrator == "rk4":
+                spec.option.integrator = mujoco.mjtIntegrator.mjINT_RK4
+                spec.actuator("valve").actearly = False
             slave = spec.joint("slave_joint")
             slave.damping[0] = p.viscous_damping
             spec.body("slave_piston").mass = p.piston_mass

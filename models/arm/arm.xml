@@ -46,9 +46,9 @@
       </default>
     </default>
     <!-- Every joint is driven by the hydraulic actuator model (hapto_sim.hydraulics.adapter):
-         activation [x_sp, P1, P2, F], ctrl = valve voltage [V], force = act[3]. -->
+         activation [x_sp, P1, P2, z, ẋ_sp, F], ctrl = valve voltage [V], force = act[5]. -->
     <default class="hydraulic">
-      <general dyntype="user" actdim="4" gaintype="fixed" gainprm="1" biastype="none"
+      <general dyntype="user" actdim="6" gaintype="fixed" gainprm="1" biastype="none"
                ctrllimited="true" ctrlrange="-10 10" actearly="true"/>
     </default>
   </default>

@@ -40,7 +40,7 @@
       </default>
     </default>
     <default class="hydraulic">
-      <general ctrlrange="-10 10" ctrllimited="true" dyntype="user" actearly="true" actdim="4"/>
+      <general ctrlrange="-10 10" ctrllimited="true" dyntype="user" actearly="true" actdim="6"/>
     </default>
     <default class="liveline">
       <site size="0.006 0.005 0.005" group="4" rgba="1 0.3 0.1 1"/>
@@ -375,12 +375,12 @@
   </equality>
 
   <actuator>
-    <general name="base" class="hydraulic" joint="base_joint" actdim="4"/>
-    <general name="shoulder" class="hydraulic" tendon="shoulder_cylinder" actdim="4"/>
-    <general name="elbow" class="hydraulic" tendon="elbow_cylinder" actdim="4"/>
-    <general name="wrist_pitch" class="hydraulic" tendon="wrist_pitch_cylinder" actdim="4"/>
-    <general name="wrist_yaw" class="hydraulic" joint="wrist_yaw_joint" actdim="4"/>
-    <general name="tool_roll" class="hydraulic" joint="tool_roll_joint" actdim="4"/>
+    <general name="base" class="hydraulic" joint="base_joint" actdim="6"/>
+    <general name="shoulder" class="hydraulic" tendon="shoulder_cylinder" actdim="6"/>
+    <general name="elbow" class="hydraulic" tendon="elbow_cylinder" actdim="6"/>
+    <general name="wrist_pitch" class="hydraulic" tendon="wrist_pitch_cylinder" actdim="6"/>
+    <general name="wrist_yaw" class="hydraulic" joint="wrist_yaw_joint" actdim="6"/>
+    <general name="tool_roll" class="hydraulic" joint="tool_roll_joint" actdim="6"/>
   </actuator>
 
   <sensor>

@@ -13,7 +13,7 @@
         <geom group="2" contype="0" conaffinity="0" density="0"/>
       </default>
       <default class="hydraulic">
-        <general dyntype="user" actdim="4" gaintype="fixed" gainprm="1" biastype="none"
+        <general dyntype="user" actdim="6" gaintype="fixed" gainprm="1" biastype="none"
                  ctrllimited="true" ctrlrange="-10 10" actearly="true"/>
       </default>
       <default class="force_input">
@@ -46,7 +46,7 @@
   </worldbody>
 
   <actuator>
-    <!-- u [V]: the servovalve; activation [x_sp, P1, P2, F] (hapto_sim.hydraulics.adapter). -->
+    <!-- u [V]: the servovalve; activation [x_sp, P1, P2, z, ẋ_sp, F] (hapto_sim.hydraulics.adapter). -->
     <general name="valve" class="hydraulic" joint="slave_joint"/>
     <!-- F_m [N]: the master device's actuators; F_h [N]: the operator's hand. -->
     <motor name="master_force" class="force_input" joint="master_joint"/>

@@ -27,7 +27,7 @@
       </default>
     </default>
     <default class="hydraulic">
-      <general dyntype="user" actdim="4" gaintype="fixed" gainprm="1" biastype="none"
+      <general dyntype="user" actdim="6" gaintype="fixed" gainprm="1" biastype="none"
                ctrllimited="true" ctrlrange="-10 10" actearly="true"/>
     </default>
   </default>
