@@ -165,6 +165,40 @@ def test_admittance_region_is_never_entered_by_the_slave_command() -> None:
     assert np.linalg.norm(rec.tip_error, axis=1)[500:].max() < 0.025
 
 
+def test_admittance_guidance_moves_the_slave_at_a_speed_proportional_to_the_force() -> None:
+    """The thesis' admittance guidance (Section 2.2): the stylus is held at the slave command;
+    the hand's force F_h = k_h·(h − r) drives the command along the line at K_a·(t·F_h), the
+    force across the line moves nothing, and the command stays on the line."""
+    gain = 0.02
+    guide = GuidanceFixture(LINE, mode=FixtureMode.ADMITTANCE, admittance_gain=gain)
+    loop = make_loop(guide)
+    t_slave = LINE_VECTOR / np.linalg.norm(LINE_VECTOR)
+    along = MAPPING.to_master(START + t_slave) - MAPPING.to_master(START)
+    along /= np.linalg.norm(along)
+    across = np.cross(along, (0.0, 0.0, 1.0))
+    rest = loop.device.position.copy()
+    hands = np.concatenate(
+        [
+            np.tile(rest + 0.006 * across, (300, 1)),  # across the line only
+            np.tile(rest + 0.004 * along + 0.003 * across, (400, 1)),
+            np.tile(rest + 0.008 * along, (400, 1)),
+        ]
+    )
+    rec = loop.run(hands)
+    loop.close()
+    cmd = rec.desired_tip
+    assert max(float(np.linalg.norm(p - LINE.closest(p)[0])) for p in cmd) < 1e-9
+    np.testing.assert_allclose(cmd[299], cmd[0], atol=1e-12)  # across: no motion
+    k_h = loop.device.params.stiffness
+    f_h = k_h * (rec.hand[1:] - rec.master[:-1])  # the hand force of each step
+    f_along = (f_h @ MAPPING.rotation.T) @ t_slave
+    speed = (np.diff(cmd, axis=0) @ t_slave) / DT
+    moving = slice(310, None)
+    np.testing.assert_allclose(speed[moving], gain * f_along[moving], rtol=1e-6, atol=1e-9)
+    assert speed[-100:].mean() > 1.5 * speed[400:700].mean() > 0.0
+    assert np.all(rec.force[350:] @ along < 0.0)  # the held stylus pushes back on the hand
+
+
 # ------------------------------------------------------------------------------- records
 def test_records_have_the_documented_arrays_and_flags(line_run: TeleopRecording) -> None:
     rec = line_run

@@ -221,11 +221,11 @@ def test_damping_opposes_outward_motion_and_is_unilateral() -> None:
     assert np.all(inward_fast == 0.0)  # never pulls outward
 
 
-# -- admittance type ------------------------------------------------------------------------
+# -- projection type ------------------------------------------------------------------------
 @FAST
 @given(name=path_names, p=points)
-def test_admittance_projects_into_tube(name: str, p: np.ndarray) -> None:
-    f = fixture(name, FixtureMode.ADMITTANCE)
+def test_projection_projects_into_tube(name: str, p: np.ndarray) -> None:
+    f = fixture(name, FixtureMode.PROJECTION)
     q = f.constrain(p)
     d = ref_distance(PATHS[name], p)
     assert ref_distance(PATHS[name], q) <= TOL + 1e-9
@@ -237,6 +237,47 @@ def test_admittance_projects_into_tube(name: str, p: np.ndarray) -> None:
     out = f.evaluate(p)
     assert np.all(out.force == 0.0)
     assert out.violated == (d > TOL)
+
+
+# -- admittance type (the thesis' form) ------------------------------------------------------
+@FAST
+@given(
+    name=path_names,
+    p=points,
+    force=st.lists(st.floats(-20.0, 20.0), min_size=3, max_size=3).map(np.array),
+    scale=st.floats(0.1, 5.0),
+)
+def test_admittance_velocity_is_proportional_to_the_force_along_the_path(
+    name: str, p: np.ndarray, force: np.ndarray, scale: float
+) -> None:
+    """Section 2.2: v = K_a·(t·F)·t; the force across the path moves nothing; twice the force,
+    twice the speed; no haptic force."""
+    f = fixture(name, FixtureMode.ADMITTANCE)
+    _, progress = PATHS[name].closest(p)
+    t = f.tangent(progress)
+    assert float(np.linalg.norm(t)) == pytest.approx(1.0, abs=1e-9)
+    v = f.admittance_velocity(p, force)
+    np.testing.assert_allclose(v, f.admittance_gain * float(t @ force) * t, atol=1e-12)
+    np.testing.assert_allclose(f.admittance_velocity(p, scale * force), scale * v, atol=1e-12)
+    across = force - float(t @ force) * t
+    np.testing.assert_allclose(f.admittance_velocity(p, across), 0.0, atol=1e-9)
+    assert np.all(f.evaluate(p).force == 0.0)
+    # The command stays on the path.
+    q = f.admittance_step(p, force, 1e-3)
+    assert ref_distance(PATHS[name], q) <= 1e-9
+    assert ref_distance(PATHS[name], f.constrain(p)) <= 1e-9
+
+
+def test_admittance_step_moves_along_a_line_at_the_commanded_speed() -> None:
+    f = GuidanceFixture(
+        LinePath((0, 0, 0), (0.1, 0, 0)), SPRING, "admittance", admittance_gain=0.01
+    )
+    q = np.array([0.02, 0.0, 0.0])
+    for _ in range(100):  # 2 N along +x and 5 N across for 0.1 s: 0.01·2·0.1 = 2 mm
+        q = f.admittance_step(q, (2.0, 5.0, -3.0), 1e-3)
+    np.testing.assert_allclose(q, [0.022, 0.0, 0.0], atol=1e-12)
+    with pytest.raises(InvalidParameter):
+        GuidanceFixture(LinePath((0, 0, 0), (0.1, 0, 0)), SPRING, admittance_gain=0.0)
 
 
 def test_impedance_constrain_is_identity() -> None:
@@ -392,7 +433,7 @@ def test_fixture_set_sums_and_saturates() -> None:
 @FAST
 @given(p=points)
 def test_fixture_set_admittance_respects_tube_and_region(p: np.ndarray) -> None:
-    tube = GuidanceFixture(LINE, SpringParams(tolerance=0.02), FixtureMode.ADMITTANCE)
+    tube = GuidanceFixture(LINE, SpringParams(tolerance=0.02), FixtureMode.PROJECTION)
     ball = ForbiddenRegionFixture(SphereRegion((0.0, 0.03, 0.0), 0.015), mode="admittance")
     impedance_only = GuidanceFixture(CIRCLE, SPRING)
     fs = FixtureSet([ball, tube, impedance_only])

@@ -36,6 +36,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hapto_sim import table_3_1 as t31
 from hapto_sim.exceptions import InvalidParameter
 from hapto_sim.master.mapping import as_vector3
 
@@ -46,11 +47,11 @@ FloatArray = NDArray[np.float64]
 class HapticDeviceParams:
     """Nominal PHANTOM Desktop figures and the operator-arm model of (3.1), Table 3.1."""
 
-    mass: float = 0.545
+    mass: float = t31.MASTER_MASS
     """m_m, stylus + arm inertia [kg], Table 3.1."""
-    damping: float = 2.0
+    damping: float = t31.MASTER_DAMPING
     """k_d, stylus + arm viscous coefficient [N·s/m], Table 3.1."""
-    stiffness: float = 10.0
+    stiffness: float = t31.ARM_STIFFNESS
     """k_h, stylus + arm stiffness [N/m], Table 3.1."""
     workspace_width: float = 0.160
     """Workspace extent along x [m] (data sheet: > 160 mm W)."""
@@ -237,6 +238,12 @@ class HapticDevice:
             np.asarray(hand_target, dtype=np.float64)
             + np.asarray(fixture_force, dtype=np.float64) / self.params.stiffness
         )
+
+    def hand_force(self, hand_target: ArrayLike) -> FloatArray:
+        """F_h = k_h·(h − r) of (3.1) [N]: the force the operator's hand applies to the stylus
+        at its current position r when it would put it at ``hand_target`` h [m]."""
+        h = np.asarray(hand_target, dtype=np.float64)
+        return self.params.stiffness * (h - self.position)
 
     def step(
         self,

@@ -513,7 +513,9 @@ class TeleopLoop:
         """Replace the active virtual fixtures (slave coordinates), e.g. at a phase change."""
         self.fixtures = _as_fixture_set(fixtures)
         """Fixtures in slave coordinates."""
-        self._has_admittance = any(f.mode is FixtureMode.ADMITTANCE for f in self.fixtures)
+        self._has_admittance = any(f.mode is not FixtureMode.IMPEDANCE for f in self.fixtures)
+        guides = self.fixtures.force_guides
+        self._force_guide = guides[0] if guides else None
         self._has_fixtures = len(self.fixtures) > 0
         self._remap_fixtures()
 
@@ -597,6 +599,13 @@ class TeleopLoop:
             f_req, violated = self.master_fixtures.force_at(dev.position, dev.velocity)
         else:
             f_req, violated = _ZERO3, False
+        guide = self._force_guide
+        if guide is not None:
+            # Admittance guidance (Section 2.2): the stylus is held at the slave command by the
+            # fixture's spring, and the operator's force drives the slave along the path.
+            f_hand = dev.hand_force(hand)
+            held = self.clutch.mapping.to_master(self._command)
+            f_req = f_req + guide.spring.stiffness * (held - dev.position)
         f_app = dev.step(hand, f_req)
         if violated:
             ax, ay, az = f_app.tolist()
@@ -605,7 +614,11 @@ class TeleopLoop:
         else:
             saturated = False
         # Mapping, admittance projection, command rate limit, IK.
-        target = self.clutch.slave_target(dev.position)
+        if guide is not None:
+            f_slave = self.clutch.mapping.rotation @ f_hand
+            target = guide.admittance_step(self._command, f_slave, cfg.control_period)
+        else:
+            target = self.clutch.slave_target(dev.position)
         if self._has_admittance:
             goal = self.fixtures.constrain(target)
             admittance = goal.tolist() != target.tolist()
