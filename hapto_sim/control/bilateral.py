@@ -29,9 +29,9 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 from hapto_sim.control.bilateral_gains import CombinedGains, ForceModeGains, FreeMotionGains
+from hapto_sim.control.compact_model import compact_dynamics, piston_acceleration, sgn
+from hapto_sim.control.rig_params import RigParams
 from hapto_sim.exceptions import InvalidInput, InvalidParameter
-from hapto_sim.rig.compact_model import compact_dynamics, piston_acceleration, sgn
-from hapto_sim.rig.params import RigParams
 
 STATE_KEYS: tuple[str, ...] = ("xs", "xs_dot", "PL", "xsp", "xm", "xm_dot")
 """Names of the plant states (3.12), in order, as used in the equilibrium dicts."""

@@ -16,8 +16,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+from hapto_sim.control.rig_params import RigParams
 from hapto_sim.hydraulics.valve import sgn
-from hapto_sim.rig.params import RigParams
 
 
 def valve_sqrt(x_sp: float, p_load: float, params: RigParams, side: float | None = None) -> float:

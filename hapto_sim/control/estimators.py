@@ -21,8 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from hapto_sim.control.bilateral_gains import ForceModeGains
+from hapto_sim.control.rig_params import RigParams
 from hapto_sim.exceptions import InvalidParameter
-from hapto_sim.rig.params import RigParams
 
 
 @dataclass(frozen=True)

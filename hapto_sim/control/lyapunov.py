@@ -29,8 +29,8 @@ from hapto_sim.control.bilateral import (
     closed_loop_dynamics,
 )
 from hapto_sim.control.bilateral_gains import CombinedGains, ForceModeGains, FreeMotionGains
+from hapto_sim.control.rig_params import RigParams
 from hapto_sim.exceptions import InvalidParameter
-from hapto_sim.rig.params import RigParams
 
 DEFAULT_ERROR_SCALES: tuple[float, ...] = (1e-2, 1e-1, 1e6, 1e-4, 1e-2, 1e-1)
 """Typical magnitudes of the error states [m, m/s, Pa, m, m, m/s] used to balance P before

@@ -1,10 +1,16 @@
-"""Parameters of the thesis' 1-DOF bilateral test rig (Fig. 3.5), Table 3.1 by default."""
+"""Parameters of the thesis' 1-DOF bilateral test rig (Fig. 3.5), Table 3.1 by default.
+
+They belong to ``control/`` because the Chapter 5 designs are made on them (and the compact
+model (3.13)); ``rig/`` builds its MuJoCo rig from them. ``hapto_sim.rig.params`` re-exports
+:class:`RigParams`.
+"""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
 
+from hapto_sim import table_3_1 as t31
 from hapto_sim.exceptions import InvalidParameter
 
 
@@ -12,35 +18,35 @@ from hapto_sim.exceptions import InvalidParameter
 class RigParams:
     """Plant parameters of (3.1)–(3.13). Defaults are Table 3.1 (SPEC.md §1)."""
 
-    supply_pressure: float = 17.2e6
+    supply_pressure: float = t31.SUPPLY_PRESSURE
     """P_s [Pa]."""
     tank_pressure: float = 0.0
     """P_r [Pa]."""
-    piston_mass: float = 12.3
+    piston_mass: float = t31.PISTON_MASS
     """m_s, piston and rod [kg]."""
-    viscous_damping: float = 250.0
+    viscous_damping: float = t31.VISCOUS_DAMPING
     """d [N·s/m]."""
-    piston_area: float = 6.33e-4
+    piston_area: float = t31.PISTON_AREA
     """A [m²]."""
-    compliance: float = 2e-13
+    compliance: float = t31.COMPLIANCE
     """C [m⁵/N]."""
-    discharge_coefficient: float = 0.6
+    discharge_coefficient: float = t31.DISCHARGE_COEFFICIENT
     """c_d [-]."""
-    fluid_density: float = 847.15
+    fluid_density: float = t31.FLUID_DENSITY
     """ρ [kg/m³]."""
-    area_gradient: float = 0.02075
+    area_gradient: float = t31.AREA_GRADIENT
     """w [m²/m]."""
-    spool_gain: float = 2.79e-5
+    spool_gain: float = t31.SPOOL_GAIN
     """k_sp [m/V]."""
-    valve_time_constant: float = 0.03
+    valve_time_constant: float = t31.VALVE_TIME_CONSTANT
     """τ [s]."""
-    env_stiffness: float = 125e3
+    env_stiffness: float = t31.ENV_STIFFNESS
     """k_s [N/m]; 0 for free motion."""
-    master_mass: float = 0.545
+    master_mass: float = t31.MASTER_MASS
     """m_m, haptic device plus operator's arm [kg]."""
-    master_damping: float = 2.0
+    master_damping: float = t31.MASTER_DAMPING
     """k_d [N·s/m]."""
-    arm_stiffness: float = 10.0
+    arm_stiffness: float = t31.ARM_STIFFNESS
     """k_h [N/m]."""
 
     def __post_init__(self) -> None:

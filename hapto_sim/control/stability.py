@@ -35,7 +35,7 @@ from hapto_sim.control.bilateral_gains import (
     FreeMotionGains,
     alpha_from_force_scaling,
 )
-from hapto_sim.rig.params import RigParams
+from hapto_sim.control.rig_params import RigParams
 
 EQUALITY_RTOL: float = 1e-4
 """Default relative tolerance of the equality conditions (5.97), (5.138), (5.38). The thesis

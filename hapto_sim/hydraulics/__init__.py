@@ -4,6 +4,7 @@ from hapto_sim.hydraulics.adapter import ACT_DIM, HydraulicActuators
 from hapto_sim.hydraulics.callbacks import compile_model, installed, suspended
 from hapto_sim.hydraulics.config import load_actuator_params
 from hapto_sim.hydraulics.params import (
+    RIG_FRICTION,
     ActuatorParams,
     FrictionParams,
     SupplyParams,
@@ -16,6 +17,7 @@ __all__ = [
     "ActuatorParams",
     "FrictionParams",
     "HydraulicActuators",
+    "RIG_FRICTION",
     "SupplyParams",
     "ValveParams",
     "compile_model",

@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields, replace
 
+from hapto_sim import table_3_1 as t31
 from hapto_sim.exceptions import InvalidParameter
 
 #: ω·dt of the stick resonance sqrt(σ0/m) when σ0 is chosen automatically [-]
@@ -39,7 +40,7 @@ def _check_all_finite(owner: object) -> None:
 class SupplyParams:
     """Hydraulic power supply: pump, relief valve and tank."""
 
-    supply_pressure: float = 17.2e6
+    supply_pressure: float = t31.SUPPLY_PRESSURE
     """P_s [Pa], Table 3.1 (2500 psi)."""
     tank_pressure: float = 0.0
     """P_r [Pa]; 0 unless set (SPEC.md §1)."""
@@ -80,15 +81,15 @@ class SupplyParams:
 class ValveParams:
     """Critically centred, matched and symmetric servovalve, (3.2)–(3.4), (3.10), (3.11)."""
 
-    discharge_coefficient: float = 0.6
+    discharge_coefficient: float = t31.DISCHARGE_COEFFICIENT
     """c_d [-], Table 3.1."""
-    fluid_density: float = 847.15
+    fluid_density: float = t31.FLUID_DENSITY
     """ρ [kg/m³], Table 3.1."""
-    area_gradient: float = 0.02075
+    area_gradient: float = t31.AREA_GRADIENT
     """w, orifice area gradient [m²/m], Table 3.1."""
-    spool_gain: float = 2.79e-5
+    spool_gain: float = t31.SPOOL_GAIN
     """k_sp [m/V], Table 3.1."""
-    time_constant: float = 0.03
+    time_constant: float = t31.VALVE_TIME_CONSTANT
     """τ [s], Table 3.1."""
     max_voltage: float = 10.0
     """Valve input saturation |u| ≤ max_voltage [V]."""
@@ -209,9 +210,9 @@ class ActuatorParams:
     transmission length (a joint coordinate, or a pin-to-pin tendon length).
     """
 
-    area_a: float = 6.33e-4
+    area_a: float = t31.PISTON_AREA
     """A (chamber 1, cap side) [m²] or displacement [m³/rad], Table 3.1."""
-    area_b: float = 6.33e-4
+    area_b: float = t31.PISTON_AREA
     """Annulus area (chamber 2, rod side) [m²] or displacement [m³/rad]. Equal to area_a for the
     symmetric rig cylinder."""
     stroke: float = 0.2
@@ -264,10 +265,15 @@ class ActuatorParams:
         return self.total_volume / (4.0 * self.bulk_modulus)
 
 
+RIG_FRICTION = FrictionParams(coulomb=500.0, static=1000.0, stribeck_velocity=0.005)
+"""The rig's measured friction, Section 5.4.3.2 (F_S ≈ 1000 N, F_C ≈ 500 N); ẋ_sv is not given
+in the thesis and is our choice."""
+
+
 def rig_cylinder(
     *,
-    area: float = 6.33e-4,
-    compliance: float = 2e-13,
+    area: float = t31.PISTON_AREA,
+    compliance: float = t31.COMPLIANCE,
     bulk_modulus: float = 689e6,
     stroke: float = 0.2,
     supply: SupplyParams | None = None,

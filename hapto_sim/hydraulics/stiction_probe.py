@@ -1,7 +1,7 @@
 """Measure how well an actuator's stick state holds: creep below breakaway, and the breakaway force.
 
-The probe is the rig's piston (Table 3.1: 12.3 kg, d = 250 N·s/m) on a slide joint, driven by a
-cylinder whose line volumes are so large (compliance 1e-9 m⁵/N) that the oil is soft (k ≈ 400
+The probe is the rig's piston (Table 3.1: m_s = 12.3 kg, d = 250 N·s/m) on a slide joint, driven
+by a cylinder whose line volumes are so large (compliance 1e-9 m⁵/N) that the oil is soft (k ≈ 400
 N/m): the net force on the piston is what the probe applies, not a hydraulic spring that would
 take over the load as the piston moves. The valve stays closed.
 
@@ -17,19 +17,20 @@ from __future__ import annotations
 
 import mujoco
 
+from hapto_sim import table_3_1 as t31
 from hapto_sim.hydraulics.adapter import HydraulicActuators
 from hapto_sim.hydraulics.callbacks import compile_model, installed
-from hapto_sim.hydraulics.params import FrictionParams, rig_cylinder
+from hapto_sim.hydraulics.params import RIG_FRICTION, FrictionParams, rig_cylinder
 
-#: The rig's measured friction, Section 5.4.3.2 (F_S ≈ 1000 N, F_C ≈ 500 N; ẋ_sv our choice).
-PROBE_FRICTION = FrictionParams(coulomb=500.0, static=1000.0, stribeck_velocity=0.005)
+#: The friction probed by default: the rig's (Section 5.4.3.2).
+PROBE_FRICTION = RIG_FRICTION
 
 _PROBE = """
 <mujoco>
   <option timestep="{dt}" integrator="implicitfast"/>
   <worldbody>
-    <body><joint name="x" type="slide" axis="1 0 0" damping="250" range="-0.1 0.1"/>
-      <geom type="box" size="0.05 0.02 0.02" mass="12.3"/></body>
+    <body><joint name="x" type="slide" axis="1 0 0" damping="{damping}" range="-0.1 0.1"/>
+      <geom type="box" size="0.05 0.02 0.02" mass="{mass}"/></body>
   </worldbody>
   <actuator>
     <general name="valve" joint="x" dyntype="user" actdim="6" gaintype="fixed" gainprm="1"
@@ -42,7 +43,8 @@ _PROBE = """
 def _probe(
     friction: FrictionParams, dt: float
 ) -> tuple[mujoco.MjModel, mujoco.MjData, HydraulicActuators]:
-    model = compile_model(_PROBE.format(dt=dt))
+    xml = _PROBE.format(dt=dt, damping=t31.VISCOUS_DAMPING, mass=t31.PISTON_MASS)
+    model = compile_model(xml)
     ha = HydraulicActuators(model, {"valve": rig_cylinder(compliance=1e-9, friction=friction)})
     data = mujoco.MjData(model)
     ha.reset(data)

@@ -17,6 +17,7 @@ import numpy as np
 
 from hapto_sim.exceptions import InvalidParameter
 from hapto_sim.hydraulics import (
+    RIG_FRICTION,  # noqa: F401  (the rig's friction, Section 5.4.3.2; re-exported)
     ActuatorParams,
     FrictionParams,
     HydraulicActuators,
@@ -32,10 +33,6 @@ RIG_DIR: Path = MODELS_DIR / "rig"
 
 #: Names of the plant state (3.12), in order.
 STATE_NAMES: tuple[str, ...] = ("xs", "xs_dot", "PL", "xsp", "xm", "xm_dot")
-
-#: The rig's measured friction, Section 5.4.3.2 (F_S ≈ 1000 N, F_C ≈ 500 N); ẋ_sv is not given
-#: in the thesis and is our choice.
-RIG_FRICTION = FrictionParams(coulomb=500.0, static=1000.0, stribeck_velocity=0.005)
 
 
 @dataclass(frozen=True)
