@@ -1,0 +1,177 @@
+"""Tool-tip contact force estimated from the chamber pressures (thesis Section 6.2).
+
+The thesis asks for the interaction force to be estimated from pressures instead of a force
+sensor. For the arm, the generalised force of the environment on the arm's joints is
+
+    τ_ext = M(q)·q̈ + C(q, q̇)·q̇ + g(q) + D·q̇ − Mᵀ_act·(f_hyd − f_fr),
+
+with M, C, g from Pinocchio (built from the same MJCF as MuJoCo, ``models/arm/arm.xml``, plus
+the inertia of the tool head the scene mounts on the stick), D the joints' viscous damping,
+f_hyd = A1·P1 − A2·P2 each actuator's hydraulic force from its two chamber pressures, Mᵀ_act its
+force-to-torque map (MuJoCo's actuator moments) and f_fr the friction. The friction is the
+project's stick–slip model (:mod:`hapto_sim.hydraulics.friction`) run by the estimator on the
+*measured* actuator velocities (a model-based friction compensation: on a real machine its
+parameters would have to be identified). q̈ is the finite difference of the measured q̇ over the
+step, and M, C, g, the moments and the Jacobian are all taken at the state the step started from,
+where MuJoCo applied the forces (``actearly``: the new pressures act in the same step); with one
+physics step per call this reproduces the step's dynamics exactly, so all the smoothing belongs on
+the output (the benchmark low-passes the estimate and the truth alike). τ_ext = Jᵀ·w maps the 6-D wrench w at the tool tip through the site Jacobian J;
+:meth:`ToolForceEstimator.update` returns its force part.
+
+:func:`tool_contact_force` gives MuJoCo's true contact force on the tool head, for comparison
+(``benchmarks/force_estimation.py``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+
+from hapto_sim.exceptions import InvalidInput
+from hapto_sim.hydraulics.adapter import HydraulicActuators
+from hapto_sim.hydraulics.friction import bristle_step
+from hapto_sim.kinematics.arm_model import ARM_JOINTS, load_pinocchio_model
+
+FloatArray = np.ndarray
+
+
+def tool_bodies(model: mujoco.MjModel, stick_body: str = "hotstick_link") -> tuple[int, ...]:
+    """Ids of the bodies mounted on the stick (the tool head), excluding the stick itself."""
+    root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, stick_body)
+    if root < 0:
+        raise InvalidInput(f"model has no body {stick_body!r}")
+    out = []
+    for b in range(model.nbody):
+        p = b
+        while p > 0 and p != root:
+            p = int(model.body_parentid[p])
+        if p == root and b != root:
+            out.append(b)
+    return tuple(out)
+
+
+def tool_contact_force(
+    model: mujoco.MjModel, data: mujoco.MjData, bodies: Sequence[int]
+) -> FloatArray:
+    """MuJoCo's contact force on the given bodies from everything else, world frame [N]."""
+    members = set(bodies)
+    total = np.zeros(3)
+    f6 = np.zeros(6)
+    for i in range(data.ncon):
+        c = data.contact[i]
+        b1 = int(model.geom_bodyid[c.geom1])
+        b2 = int(model.geom_bodyid[c.geom2])
+        in1, in2 = b1 in members, b2 in members
+        if in1 == in2:
+            continue
+        mujoco.mj_contactForce(model, data, i, f6)
+        world = c.frame.reshape(3, 3).T @ f6[:3]  # on geom2, from geom1
+        total += world if in2 else -world
+    return total
+
+
+class ToolForceEstimator:
+    """Estimate the environment's force on the tool tip from pressures (module docstring).
+
+    Args:
+        model: The compiled scene (the arm with a tool head).
+        hydraulics: Its hydraulic actuators (one per arm joint, in :data:`ARM_JOINTS` order).
+        tip_site: The tool-tip site the wrench is expressed at.
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        hydraulics: HydraulicActuators,
+        tip_site: str,
+    ) -> None:
+        self.model = model
+        self.hydraulics = hydraulics
+        self._tip = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, tip_site)
+        if self._tip < 0:
+            raise InvalidInput(f"model has no site {tip_site!r}")
+        self._qadr = np.array([model.jnt_qposadr[model.joint(n).id] for n in ARM_JOINTS])
+        self._dadr = np.array([model.jnt_dofadr[model.joint(n).id] for n in ARM_JOINTS])
+        self._damping = model.dof_damping[self._dadr].copy()
+        self.pin_model = self._pinocchio_with_tool(model)
+        self.pin_data = self.pin_model.createData()
+        self._act = list(hydraulics.actuator_ids)
+        self._friction = [p.friction for p in hydraulics.params]
+        self._bristle = [0.0] * len(self._act)
+        self._dt = float(model.opt.timestep)
+        self._q_prev: FloatArray | None = None
+        self._v_prev = np.zeros(6)
+        self._t_prev = 0.0
+        self._moment = np.zeros((model.nu, model.nv))
+        self._jacp = np.zeros((3, model.nv))
+        self._jacr = np.zeros((3, model.nv))
+        self.external_torque = np.zeros(6)
+        """τ_ext of the last update [N·m] (arm joint order)."""
+        self.wrench = np.zeros(6)
+        """Last estimated wrench at the tip: force [N] then moment [N·m], world frame."""
+
+    @staticmethod
+    def _pinocchio_with_tool(model: mujoco.MjModel) -> pin.Model:
+        """Pinocchio's arm (``arm.xml``) with the scene's tool-head inertia on the last joint."""
+        pm = load_pinocchio_model()
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        roll = model.body("tool_roll_link").id
+        x_roll = pin.SE3(data.xmat[roll].reshape(3, 3).copy(), data.xpos[roll].copy())
+        jid = pm.getJointId("tool_roll_joint")
+        for b in tool_bodies(model):
+            mass = float(model.body_mass[b])
+            if mass <= 0.0:
+                continue
+            rot = data.ximat[b].reshape(3, 3)  # inertial frame in world
+            local = x_roll.actInv(pin.SE3(rot.copy(), data.xipos[b].copy()))
+            inertia = pin.Inertia(mass, np.zeros(3), np.diag(model.body_inertia[b]))
+            pm.appendBodyToJoint(jid, inertia, local)
+        return pm
+
+    def reset(self) -> None:
+        """Forget the velocity history and the friction state."""
+        self._q_prev = None
+        self._bristle = [0.0] * len(self._act)
+
+    def update(self, data: mujoco.MjData) -> FloatArray:
+        """Estimate after a physics step; returns the force on the tool at the tip [N], world.
+
+        Call once per control period, after the hydraulics stepped (``data`` then holds the new
+        pressures and the actuator velocities the step used).
+        """
+        m = self.model
+        q = data.qpos[self._qadr]
+        v = data.qvel[self._dadr]
+        t = float(data.time)
+        q0, v0 = self._q_prev, self._v_prev
+        dt = t - self._t_prev if q0 is not None else self._dt
+        self._q_prev, self._v_prev, self._t_prev = q.copy(), v.copy(), t
+        # Actuator forces from the chamber pressures, minus the modelled friction (stepped on
+        # the velocities the physics step used, every call).
+        f_hyd = self.hydraulics.hydraulic_forces(data)
+        vel = data.actuator_velocity
+        forces = np.empty(len(self._act))
+        for k, (i, fr) in enumerate(zip(self._act, self._friction, strict=True)):
+            self._bristle[k], f_fr = bristle_step(self._bristle[k], float(vel[i]), dt, fr)
+            forces[k] = f_hyd[k] - f_fr
+        if q0 is None or not dt > 0.0:
+            return np.zeros(3)  # needs one step of history
+        acc = (v - v0) / dt
+        # At the step's start state; the joint damping acts on the end velocity (implicitfast).
+        tau_model = pin.rnea(self.pin_model, self.pin_data, q0, v0, acc) + self._damping * v
+        mujoco.mju_sparse2dense(
+            self._moment, data.actuator_moment, data.moment_rownnz, data.moment_rowadr,
+            data.moment_colind,
+        )  # fmt: skip
+        moment = self._moment[self._act][:, self._dadr]
+        tau_ext = tau_model - moment.T @ forces
+        self.external_torque = tau_ext
+        mujoco.mj_jacSite(m, data, self._jacp, self._jacr, self._tip)
+        jac = np.vstack([self._jacp[:, self._dadr], self._jacr[:, self._dadr]])
+        wrench, *_ = np.linalg.lstsq(jac.T, tau_ext, rcond=1e-6)
+        self.wrench = wrench
+        return wrench[:3].copy()

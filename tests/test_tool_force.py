@@ -1,0 +1,54 @@
+"""Tool-tip force from chamber pressures (hapto_sim.control.tool_force)."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from hapto_sim.control.tool_force import ToolForceEstimator, tool_bodies, tool_contact_force
+from hapto_sim.teleop import TeleopLoop, compile_work_scene
+
+
+@pytest.fixture(scope="module")
+def loop():
+    lp = TeleopLoop(compile_work_scene("hook"), None)
+    yield lp
+    lp.close()
+
+
+def test_a_known_force_at_the_tip_is_recovered_while_the_arm_moves(loop: TeleopLoop) -> None:
+    """30 N down and 10 N sideways pushed on the hook's tip through qfrc_applied (not a sensor
+    input: the estimator sees only pressures, q and q̇) while the arm carries it along a line."""
+    m, d = loop.model, loop.data
+    est = ToolForceEstimator(m, loop.hydraulics, loop.tool_tip_site)
+    tip = m.site(loop.tool_tip_site).id
+    body = int(m.site_bodyid[tip])
+    force = np.array([0.0, 10.0, -30.0])
+    start = np.array(loop.config.start_tip)
+    mapping = loop.config.mapping
+    errors, free = [], []
+    with loop:
+        for k in range(2500):
+            s = min(max((k - 300) / 1500, 0.0), 1.0)
+            hand = mapping.to_master(start + s * np.array([0.2, -0.1, 0.08]))
+            d.qfrc_applied[:] = 0.0
+            loaded = k >= 100
+            if loaded:
+                mujoco.mj_applyFT(m, d, force, np.zeros(3), d.site_xpos[tip], body, d.qfrc_applied)
+            loop.step(hand)
+            f = est.update(d)
+            if k > 110:
+                errors.append(np.linalg.norm(f - force))
+            elif 2 < k < 100:
+                free.append(np.linalg.norm(f))
+    assert max(free) < 1e-6  # nothing pushes: nothing estimated
+    # Exact up to the start-of-step position the applied force was computed at.
+    assert max(errors) < 0.05 * np.linalg.norm(force)
+    assert np.sqrt(np.mean(np.square(errors))) < 0.01 * np.linalg.norm(force)
+
+
+def test_tool_bodies_are_the_head_on_the_stick(loop: TeleopLoop) -> None:
+    names = {loop.model.body(b).name for b in tool_bodies(loop.model)}
+    assert names == {"hook_hook"}
+    assert np.all(tool_contact_force(loop.model, loop.data, tool_bodies(loop.model)) == 0.0)
