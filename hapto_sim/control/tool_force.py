@@ -15,8 +15,9 @@ parameters would have to be identified). q̈ is the finite difference of the mea
 step, and M, C, g, the moments and the Jacobian are all taken at the state the step started from,
 where MuJoCo applied the forces (``actearly``: the new pressures act in the same step); with one
 physics step per call this reproduces the step's dynamics exactly, so all the smoothing belongs on
-the output (the benchmark low-passes the estimate and the truth alike). τ_ext = Jᵀ·w maps the 6-D wrench w at the tool tip through the site Jacobian J;
-:meth:`ToolForceEstimator.update` returns its force part.
+the output (the benchmark low-passes the estimate and the truth alike). τ_ext = Jᵀ·w maps the
+6-D wrench w at the tool tip through the site Jacobian J; :meth:`ToolForceEstimator.update`
+returns its force part.
 
 :func:`tool_contact_force` gives MuJoCo's true contact force on the tool head, for comparison
 (``benchmarks/force_estimation.py``).
