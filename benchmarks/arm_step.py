@@ -55,10 +55,8 @@ def main() -> None:
     for act in motor_spec.actuators:
         act.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
     motor_model = compile_model(motor_spec)
-    # The hydraulic actuators' seal friction lives in the model's frictionloss: give the motor
-    # arm the same, so both solve the same constraints.
-    motor_model.dof_frictionloss[:] = m.dof_frictionloss
-    motor_model.tendon_frictionloss[:] = m.tendon_frictionloss
+    # The hydraulic actuators' seal friction is part of their force (the stick-slip bristle of
+    # hapto_sim.hydraulics.friction), not a constraint: the motor arm solves the same (none).
     motor_data = mujoco.MjData(motor_model)
     joints = [motor_model.joint(int(j)).name for j in motor_model.actuator_trnid[:, 0]]
     dofs = [int(m.jnt_dofadr[m.joint(name).id]) for name in joints]

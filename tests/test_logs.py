@@ -372,6 +372,9 @@ def test_keyframe_restores_the_state_bit_for_bit() -> None:
     from hapto_sim.teleop import TeleopLoop
 
     model = compile_model(MODELS_DIR / "liveline" / "scene_hook.xml")
+    # MuJoCo's state components (mjtState) do not include island sleep: a tree asleep at the
+    # capture (here the live-line hardware, untouched) is awake in the restored MjData.
+    model.opt.enableflags &= ~int(mujoco.mjtEnableBit.mjENBL_SLEEP)
     loop = TeleopLoop(model, None)
     hand = np.zeros(3)
     with loop:

@@ -513,7 +513,7 @@ class TeleopLoop:
         """Replace the active virtual fixtures (slave coordinates), e.g. at a phase change."""
         self.fixtures = _as_fixture_set(fixtures)
         """Fixtures in slave coordinates."""
-        self._has_admittance = any(f.mode is not FixtureMode.IMPEDANCE for f in self.fixtures)
+        self._has_admittance = any(f.mode != FixtureMode.IMPEDANCE for f in self.fixtures)
         guides = self.fixtures.force_guides
         self._force_guide = guides[0] if guides else None
         self._has_fixtures = len(self.fixtures) > 0
