@@ -222,8 +222,9 @@ def _refuse_constant(name: str) -> float:
 MAX_JSON_DEPTH: int = 64
 
 
-def _depth(obj: object, limit: int) -> int:
-    """Nesting depth of a parsed JSON value, stopping once it exceeds ``limit``."""
+def nesting_depth(obj: object, limit: int) -> int:
+    """Nesting depth of parsed JSON or TOML (dicts and lists), stopping once it exceeds
+    ``limit`` (iterative: no recursion on hostile input)."""
     depth, level = 0, [obj]
     while level:
         depth += 1
@@ -251,7 +252,7 @@ def loads_strict_json(data: bytes | bytearray | memoryview, what: str) -> object
         raise InvalidInput(f"{what} is nested too deeply") from None
     except (UnicodeDecodeError, ValueError) as exc:
         raise InvalidInput(f"{what} is not valid strict JSON ({exc})") from None
-    if _depth(obj, MAX_JSON_DEPTH) > MAX_JSON_DEPTH:
+    if nesting_depth(obj, MAX_JSON_DEPTH) > MAX_JSON_DEPTH:
         raise InvalidInput(f"{what} is nested deeper than {MAX_JSON_DEPTH} levels")
     return obj
 

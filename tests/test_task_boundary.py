@@ -123,8 +123,8 @@ def test_5000_deep_array_is_refused(tmp_path: Path, models: Path) -> None:
 
 
 def test_dev_zero_and_directories_are_refused(tmp_path: Path, models: Path) -> None:
-    refused(Path("/dev/zero"), models, "expected a regular task file, got a device")
-    refused(tmp_path, models, "expected a regular task file, got a directory")
+    refused(Path("/dev/zero"), models, "not a regular file (a FIFO, device or socket)")
+    refused(tmp_path, models, "is a directory, not a task file")
 
 
 def test_fifo_is_refused_without_blocking(tmp_path: Path, models: Path) -> None:
@@ -142,23 +142,23 @@ def test_fifo_is_refused_without_blocking(tmp_path: Path, models: Path) -> None:
     worker.start()
     worker.join(HANG)
     assert not worker.is_alive(), "load_task blocked on a FIFO"
-    assert isinstance(done[0], TaskFileError) and "got a FIFO" in str(done[0])
+    assert isinstance(done[0], TaskFileError) and "not a regular file" in str(done[0])
 
 
 def test_oversized_file_is_refused(tmp_path: Path, models: Path) -> None:
     p = tmp_path / "big.toml"
     p.write_text(MINIMAL + "#" * (MAX_TASK_BYTES + 10) + "\n")
-    refused(p, models, f"larger than {MAX_TASK_BYTES} bytes")
+    refused(p, models, f"larger than the {MAX_TASK_BYTES}-byte limit of a task file")
 
 
 def test_cli_refuses_each_bad_file_with_exit_2(tmp_path: Path) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_bytes(b"\xff\xfe[task]\n")
     cli_refuses(bad, "expected UTF-8 text")
-    cli_refuses(Path("/dev/zero"), "got a device")
+    cli_refuses(Path("/dev/zero"), "not a regular file")
     fifo = tmp_path / "fifo.toml"
     os.mkfifo(fifo)
-    cli_refuses(fifo, "got a FIFO")
+    cli_refuses(fifo, "not a regular file")
 
 
 # -- numbers with physical sense -------------------------------------------------------------

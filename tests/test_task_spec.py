@@ -471,7 +471,7 @@ def test_composite_rejects_cycles_and_own_tables(tmp_path: Path, models: Path) -
 
 
 def test_missing_file_is_task_file_error(tmp_path: Path) -> None:
-    with pytest.raises(TaskFileError, match="cannot read task file"):
+    with pytest.raises(TaskFileError, match="nope.toml: task file not found"):
         load_task(tmp_path / "nope.toml")
 
 

@@ -13,9 +13,7 @@ cycles, and expand to at most :data:`~hapto_sim.tasks.spec.MAX_STEPS` steps. Wit
 
 from __future__ import annotations
 
-import os
 import re
-import stat
 import tomllib
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -24,6 +22,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
+from hapto_sim.exceptions import InvalidInput
 from hapto_sim.paths import MODELS_DIR, TASKS_DIR
 from hapto_sim.tasks.fields import got, suggest
 from hapto_sim.tasks.includes import Provenance, apply_includes
@@ -40,6 +39,7 @@ from hapto_sim.tasks.spec import (
     TaskFileError,
     TaskSpec,
 )
+from hapto_sim.validation import nesting_depth, read_file_bytes
 
 MAX_TASK_BYTES = 1024 * 1024
 """Largest task file read [bytes] (the shipped ones are below 20 kB)."""
@@ -50,79 +50,26 @@ MAX_DEPTH = 16
 # ---------------------------------------------------------------------------------------------
 # Bytes → TOML
 # ---------------------------------------------------------------------------------------------
-def _kind_of(mode: int) -> str:
-    if stat.S_ISDIR(mode):
-        return "a directory"
-    if stat.S_ISFIFO(mode):
-        return "a FIFO"
-    if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
-        return "a device"
-    if stat.S_ISSOCK(mode):
-        return "a socket"
-    return "not a regular file"
-
-
 def read_text(path: Path, *, what: str = "task file", limit: int = MAX_TASK_BYTES) -> str:
     """The UTF-8 text of the regular file ``path``, at most ``limit`` bytes.
 
     Raises:
-        TaskFileError: If it cannot be read, is not a regular file, is too large, is not UTF-8
-            or holds NUL bytes (a binary file).
+        TaskFileError: If it cannot be read, is not a regular file (FIFO, device, directory: it
+            is not opened for reading then), is too large, is not UTF-8 or holds NUL bytes.
     """
     try:
-        st = os.stat(path)
-        if not stat.S_ISREG(st.st_mode):
-            raise TaskFileError(
-                path, None, f"expected a regular {what}, got {_kind_of(st.st_mode)}"
-            )
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
-    except OSError as exc:
-        raise TaskFileError(path, None, f"cannot read {what} ({exc.strerror})") from exc
-    try:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):  # swapped since the stat
-            raise TaskFileError(
-                path, None, f"expected a regular {what}, got {_kind_of(st.st_mode)}"
-            )
-        with os.fdopen(fd, "rb", closefd=False) as f:
-            raw = f.read(limit + 1)
-    except OSError as exc:
-        raise TaskFileError(path, None, f"cannot read {what} ({exc.strerror})") from exc
-    finally:
-        os.close(fd)
-    if len(raw) > limit:
-        raise TaskFileError(path, None, f"{what} larger than {limit} bytes")
+        raw = read_file_bytes(path, max_bytes=limit, what=what)
+    except InvalidInput as exc:
+        raise TaskFileError(path, None, str(exc).removeprefix(f"{path}: ")) from None
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise TaskFileError(
-            path,
-            None,
-            f"expected UTF-8 text, got byte 0x{raw[exc.start]:02x} at offset {exc.start}",
-        ) from exc
+        where = f"byte 0x{raw[exc.start]:02x} at {exc.start}"
+        raise TaskFileError(path, None, f"expected UTF-8 text, got {where}") from exc
     nul = text.find("\x00")
     if nul >= 0:
         raise TaskFileError(path, None, f"expected text, got a NUL byte at offset {nul} (binary)")
     return text
-
-
-def _depth(data: object) -> int:
-    """Nesting depth of tables and arrays (iterative: no recursion on hostile input)."""
-    deepest = 0
-    stack: list[tuple[object, int]] = [(data, 0)]
-    while stack:
-        v, d = stack.pop()
-        if isinstance(v, dict):
-            children: Iterable[object] = v.values()
-        elif isinstance(v, list):
-            children = v
-        else:
-            continue
-        deepest = max(deepest, d + 1)
-        if deepest > MAX_DEPTH:
-            return deepest
-        stack.extend((c, d + 1) for c in children)
-    return deepest
 
 
 def parse_toml(path: Path, text: str) -> dict[str, Any]:
@@ -150,7 +97,7 @@ def parse_toml(path: Path, text: str) -> dict[str, Any]:
         ) from exc
     except ValueError as exc:  # e.g. an integer of more than 4300 digits
         raise TaskFileError(path, None, f"invalid TOML: {str(exc).split(';')[0]}") from exc
-    if _depth(data) > MAX_DEPTH:
+    if nesting_depth(data, MAX_DEPTH) > MAX_DEPTH:
         raise TaskFileError(path, None, f"tables and arrays nested deeper than {MAX_DEPTH} levels")
     return data
 
