@@ -76,6 +76,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from hapto_sim.assets.work_scene import TOOLS
 from hapto_sim.control.npi import NPIController, NPIGains
+from hapto_sim.control.tool_force import ToolForceEstimator
 from hapto_sim.exceptions import InvalidInput, InvalidParameter
 from hapto_sim.hydraulics import HydraulicActuators, callbacks, compile_model
 from hapto_sim.hydraulics.config import load_actuator_params
@@ -87,6 +88,7 @@ from hapto_sim.kinematics.arm_model import (
 from hapto_sim.kinematics.ik import TOOL_MOUNT_SITE, IKParams, StickIK
 from hapto_sim.master import ClutchedMapping, HapticDevice, HapticDeviceParams, WorkspaceMapping
 from hapto_sim.paths import MODELS_DIR
+from hapto_sim.teleop.force_feedback import BilateralArmParams, ForceFeedback
 from hapto_sim.teleop.link import Link, LinkParams
 from hapto_sim.virtual_fixtures import Fixture, FixtureMode, FixtureSet
 
@@ -497,9 +499,20 @@ class TeleopLoop:
         self.records: list[StepRecord] = []
         """Every step's record, oldest first."""
         self._contexts: list[object] = []
+        self.feedback: ForceFeedback | None = None
+        """The bilateral mode's force feedback (:meth:`enable_bilateral`), or None."""
         self._recording: TeleopRecording | None = None
 
     # ------------------------------------------------------------------------ set-up helpers
+    def enable_bilateral(self, params: BilateralArmParams | None = None) -> ForceFeedback:
+        """Bilateral mode: the master also feels the environment force estimated from the
+        chamber pressures, scaled, made passive (:mod:`hapto_sim.teleop.force_feedback`)."""
+        estimator = ToolForceEstimator(self.model, self.hydraulics, self.tool_tip_site)
+        self.feedback = ForceFeedback(
+            params or BilateralArmParams(), estimator, self.clutch.mapping.rotation
+        )
+        return self.feedback
+
     def _pick_tip_site(self, name: str | None) -> str:
         m = self.model
         if name is not None:
@@ -606,6 +619,9 @@ class TeleopLoop:
             f_hand = dev.hand_force(hand)
             held = self.clutch.mapping.to_master(self._command)
             f_req = f_req + guide.spring.stiffness * (held - dev.position)
+        feedback = self.feedback
+        if feedback is not None:
+            f_req = f_req + feedback.force(dev.velocity, cfg.control_period)
         f_app = dev.step(hand, f_req)
         if violated:
             ax, ay, az = f_app.tolist()
@@ -670,6 +686,8 @@ class TeleopLoop:
         else:
             with callbacks.installed():
                 self.hydraulics.step(d, self.physics_steps)
+        if feedback is not None:
+            feedback.observe(d)
         tip = d.site_xpos[self._tip_sid].copy()
         if link is not None:
             link.backward.send(t, tip)
