@@ -531,3 +531,33 @@ def test_tool_poses_are_foxglove_poses_in_frame(tmp_path: Path) -> None:
         assert body["frame_id"] == "world"
         assert body["poses"][0]["position"] == {"x": 0.5, "y": 0.25, "z": 2.0}
     assert "tool_poses" not in read_log(path).topics
+
+
+def test_engine_state_keeps_enums_and_shared_objects() -> None:
+    """Enums come back as the enum (a StrEnum is not flattened to its string), and an object
+    reached twice is restored once and shared."""
+    from hapto_sim.logs.engine_state import restore as restore_engine
+    from hapto_sim.logs.engine_state import snapshot
+    from hapto_sim.tasks.spec import Role
+    from hapto_sim.virtual_fixtures import GuidanceFixture, LinePath
+
+    line = GuidanceFixture(LinePath(np.zeros(3), np.ones(3)))
+    holder = _Holder(role=Role.FAILURE, fixtures=[line], cache=([line], []))
+    state = json.loads(json.dumps(snapshot(holder), allow_nan=False))
+    fresh = _Holder(role=Role.SUCCESS, fixtures=[], cache=([], []))
+    restore_engine(fresh, state)
+    assert fresh.role is Role.FAILURE
+    assert isinstance(fresh.fixtures[0], GuidanceFixture)
+    assert fresh.cache[0][0] is fresh.fixtures[0]
+
+
+class _Holder:
+    def __init__(self, **attrs: object) -> None:
+        self.__dict__.update(attrs)
+
+
+_Holder.__module__ = "hapto_sim.logs.engine_state"  # the walker takes only hapto_sim's classes
+import hapto_sim.logs.engine_state as _es  # noqa: E402
+
+_es._Holder = _Holder  # type: ignore[attr-defined]  # so that its name resolves on restore
+_Holder.__qualname__ = "_Holder"

@@ -12,9 +12,9 @@ fresh engine already has them. Objects created during the run are rebuilt from t
 
 The encoding is tagged JSON: ``{"$a": dtype, "s": shape, "v": [...]}`` for arrays, ``{"$f":
 "nan"}`` for non-finite floats, ``{"$t": [...]}`` tuples, ``{"$o": "module:Class", "v": {...}}``
-objects, ``{"$rng": state}`` numpy generators, ``{"$skip": 1}`` skipped values; containers and
-objects carry an ``"id"``, and a second reference to one is ``{"$ref": id}`` (shared objects
-stay shared).
+objects, ``{"$e": "module:Class", "v": value}`` enums, ``{"$rng": state}`` numpy generators,
+``{"$skip": 1}`` skipped values; containers and objects carry an ``"id"``, and a second
+reference to one is ``{"$ref": id}`` (shared objects stay shared).
 """
 
 from __future__ import annotations
@@ -92,10 +92,12 @@ class _Walker:
     def enc(self, v: Any, path: str) -> Any:
         if self.skip(path):
             return {"$skip": 1}
+        if isinstance(v, enum.Enum):  # before str: a StrEnum is a str too
+            if not _own(v):
+                return {"$skip": 1}
+            return {"$e": _class_name(type(v)), "v": self.enc(v.value, path)}
         if v is None or isinstance(v, (bool, str)):
             return v
-        if isinstance(v, enum.Enum):
-            return {"$skip": 1}  # enums are constants
         if isinstance(v, int):
             return v
         if isinstance(v, float):
@@ -212,6 +214,8 @@ def _decode(r: _Restorer, fresh: Any, e: Any, path: str) -> Any:  # noqa: C901
         return r.memo[e["$ref"]]
     if "$f" in e:
         return _unfloat(e)
+    if "$e" in e:
+        return _lookup(e["$e"])(_dec(None, e["v"], path))
     if "$a" in e:
         dtype = np.dtype(e["$a"])
         flat = [_unfloat(x) for x in e["v"]] if dtype.kind == "f" else e["v"]
