@@ -325,3 +325,45 @@ def test_unreachable_start_and_bad_period_raise() -> None:
         make_loop(config=TeleopConfig(start_tip=(6.0, 0.0, 1.3)))
     with pytest.raises(InvalidParameter):
         make_loop(config=TeleopConfig(control_period=1.5e-3))
+
+
+def _switch_on_run(ramp_time: float) -> tuple[float, float, float]:
+    """Hand at rest; at 0.5 s a guidance line 10 cm (slave) beside the tool comes on.
+
+    Returns the largest tool-tip error [m] and valve signal [V] from then on, and the tool's
+    distance to the line at the end [m]."""
+    loop = make_loop(config=TeleopConfig(fixture_ramp_time=ramp_time))
+    side = np.array([0.0, 0.1, 0.0])
+    line = GuidanceFixture(LinePath(START + side - [0.2, 0, 0], START + side + [0.2, 0, 0]))
+    err = volts = 0.0
+    with loop:
+        for k in range(4000):
+            if k == 500:
+                loop.set_fixtures([line])
+            rec = loop.step(np.zeros(3))
+            if k >= 500:
+                err = max(err, float(np.linalg.norm(rec.tip_error)))
+                volts = max(volts, float(np.abs(rec.valve).max()))
+    return err, volts, float(np.linalg.norm(rec.tip - (START + side)))
+
+
+def test_a_fixture_switched_on_10cm_away_engages_smoothly() -> None:
+    err, volts, dist = _switch_on_run(CFG.fixture_ramp_time)
+    assert err < 0.015 and volts < 5.0, (err, volts)
+    assert dist < 0.01  # and it did pull the tool onto the line
+    jolt_err, _, _ = _switch_on_run(0.0)  # switched on at once: the stylus snaps over
+    assert jolt_err > 2.0 * err, (jolt_err, err)
+
+
+def test_fixture_weights_ramp_in_only_the_new_fixtures() -> None:
+    loop = make_loop()
+    keep = GuidanceFixture(LinePath(START, START + LINE_VECTOR))
+    loop.set_fixtures([keep])  # t = 0
+    assert loop.fixture_weights() is not None and loop.fixture_weights()[0] == 0.0
+    t_half = 0.5 * CFG.fixture_ramp_time
+    assert loop.fixture_weights(t_half)[0] == pytest.approx(0.5)
+    assert loop.fixture_weights(CFG.fixture_ramp_time) is None  # fully engaged
+    ball = ForbiddenRegionFixture(SphereRegion(START + [0.3, 0, 0], 0.05))
+    loop.set_fixtures([keep, ball])
+    w = loop.fixture_weights(t_half)
+    assert w is not None and w[0] == 1.0 and w[1] == pytest.approx(0.5)

@@ -92,7 +92,8 @@ class TaskResult:
     """Time spent in each phase [s]."""
     max_path_deviation: float | None
     """Largest distance of the slave tool tip from the active guidance path [m], from
-    :data:`DEVIATION_SETTLE` after the phase starts (None if no phase has a guidance fixture)."""
+    :data:`DEVIATION_SETTLE` (or the fixtures' engagement time ``TeleopConfig.fixture_ramp_time``
+    if longer) after the phase starts (None if no phase has a guidance fixture)."""
     max_master_deviation: float | None
     """Largest distance of the stylus from that path mapped into master space [m]."""
     max_haptic_force: float
@@ -380,7 +381,8 @@ class TaskSession:
         if rec.valve_saturated.any():
             self.saturated_steps += 1
         guidance, in_master = self._guidance()
-        if guidance and t - self.phase_started >= DEVIATION_SETTLE:
+        settle = max(DEVIATION_SETTLE, self.loop.config.fixture_ramp_time)  # engaged fixtures
+        if guidance and t - self.phase_started >= settle:
             slave = min(g.evaluate(rec.tip).distance for g in guidance)
             master = min(g.evaluate(rec.master).distance for g in in_master)
             self.max_path_deviation = max(self.max_path_deviation or 0.0, slave)

@@ -190,6 +190,14 @@ class TeleopConfig:
     hydraulic arm, and what keeps an admittance projection continuous: the projection onto a
     region's border jumps where the target crosses the region's medial axis (e.g. a sphere's
     centre); the limited command instead slides along the border (re-projected every step)."""
+    fixture_ramp_time: float = 1.5
+    """Engagement time T [s] of a fixture that becomes active (:meth:`TeleopLoop.set_fixtures`),
+    with the smoothstep ``w = 3s² − 2s³``, ``s = (t − t_on) / T``: its force (stiffness and
+    damping alike) is weighted by ``w``, and a fixture that is violated when it comes on is
+    evaluated at the stylus shifted by ``(1 − w)·δ``, δ the stylus' distance to the fixture's
+    target point at ``t_on``. The stylus is thus drawn onto a path switched on centimetres away
+    at most ``1.5·|δ|/T`` fast, instead of snapping onto it (the operator's arm is far softer
+    than a fixture); an admittance fixture's projection is blended in by ``w``. 0: at once."""
     ik: IKParams = field(default_factory=IKParams)
     """Inverse-kinematics settings."""
     device: HapticDeviceParams = field(default_factory=HapticDeviceParams)
@@ -213,6 +221,8 @@ class TeleopConfig:
                 raise InvalidParameter(f"{name}.max_command_speed must be > 0 or None")
         if self.sensor_noise < 0.0:
             raise InvalidParameter(f"{name}.sensor_noise must be >= 0")
+        if _finite(name, "fixture_ramp_time", self.fixture_ramp_time) < 0.0:
+            raise InvalidParameter(f"{name}.fixture_ramp_time must be >= 0")
         if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
             raise InvalidParameter(f"{name}.seed must be an integer >= 0, got {self.seed!r}")
         start = np.asarray(self.start_tip, dtype=float)
@@ -471,7 +481,11 @@ class TeleopLoop:
         # --- master side
         self.device = HapticDevice(cfg.device)
         self.clutch = ClutchedMapping(cfg.mapping, master_position=self.device.position)
-        self.set_fixtures(fixtures)
+        self.fixtures = FixtureSet()
+        self._ramp_new: FloatArray | None = None
+        self._ramp_delta = np.zeros((0, 3))
+        self._ramp_start = 0.0
+        self.set_fixtures(fixtures, ramp=False)
         self._rng = np.random.default_rng(cfg.seed)
         # --- initial state: the arm at the start tool tip, held by the oil columns
         home = model.key_qpos[0][self._qidx] if model.nkey else np.zeros(6)
@@ -522,15 +536,51 @@ class TeleopLoop:
         tips = [m.site(i).name for i in range(m.nsite) if m.site(i).name.endswith("_tool_tip")]
         return tips[0] if len(tips) == 1 else TOOL_MOUNT_SITE
 
-    def set_fixtures(self, fixtures: FixtureSet | Fixture | Iterable[Fixture] | None) -> None:
-        """Replace the active virtual fixtures (slave coordinates), e.g. at a phase change."""
+    def set_fixtures(
+        self, fixtures: FixtureSet | Fixture | Iterable[Fixture] | None, *, ramp: bool = True
+    ) -> None:
+        """Replace the active virtual fixtures (slave coordinates), e.g. at a phase change.
+
+        Fixtures that were not active before ramp in over ``config.fixture_ramp_time``
+        (:meth:`fixture_weights`); those that stay active keep acting fully.
+        """
+        before = {id(f) for f in self.fixtures}
         self.fixtures = _as_fixture_set(fixtures)
         """Fixtures in slave coordinates."""
+        new = np.array([id(f) not in before for f in self.fixtures], dtype=bool)
+        self._ramp_new = None
         self._has_admittance = any(f.mode != FixtureMode.IMPEDANCE for f in self.fixtures)
         guides = self.fixtures.force_guides
         self._force_guide = guides[0] if guides else None
         self._has_fixtures = len(self.fixtures) > 0
         self._remap_fixtures()
+        if ramp and new.any() and self.config.fixture_ramp_time > 0.0:
+            self._ramp_new = new.astype(np.float64)
+            self._ramp_start = float(self.data.time)
+            # δ: from the stylus to each new, violated fixture's target point (master).
+            a = self.device.position
+            delta = np.zeros((len(self.fixtures), 3))
+            for i, f in enumerate(self.master_fixtures):
+                if new[i]:
+                    out = f.evaluate(a)
+                    if out.violated:
+                        delta[i] = out.target - a
+            self._ramp_delta = delta
+
+    def fixture_weights(self, t: float | None = None) -> FloatArray | None:
+        """Engagement of each active fixture in [0, 1] at time ``t`` [s] (default: now), or
+        ``None`` once every fixture acts fully (``TeleopConfig.fixture_ramp_time``)."""
+        if self._ramp_new is None:
+            return None
+        s = ((self.data.time if t is None else t) - self._ramp_start) / (
+            self.config.fixture_ramp_time
+        )
+        if s >= 1.0:
+            self._ramp_new = None
+            return None
+        s = max(s, 0.0)
+        w = s * s * (3.0 - 2.0 * s)
+        return 1.0 - self._ramp_new * (1.0 - w)
 
     def _remap_fixtures(self) -> None:
         self._revision = self.clutch.revision
@@ -608,8 +658,14 @@ class TeleopLoop:
             if self.clutch.revision != self._revision:
                 self._remap_fixtures()
         # Fixture force at the stylus (Fig. 4.2), fed back through the device's saturation.
+        weights = self.fixture_weights(t) if self._ramp_new is not None else None
         if self._has_fixtures:
-            f_req, violated = self.master_fixtures.force_at(dev.position, dev.velocity)
+            if weights is None:
+                f_req, violated = self.master_fixtures.force_at(dev.position, dev.velocity)
+            else:  # fixtures engaging (fixture_ramp_time)
+                shift = (1.0 - weights)[:, None] * self._ramp_delta
+                fix = self.master_fixtures.evaluate(dev.position, dev.velocity, weights, shift)
+                f_req, violated = fix.force, fix.violated
         else:
             f_req, violated = _ZERO3, False
         guide = self._force_guide
@@ -637,6 +693,8 @@ class TeleopLoop:
             target = self.clutch.slave_target(dev.position)
         if self._has_admittance:
             goal = self.fixtures.constrain(target)
+            if weights is not None:  # an admittance fixture engaging: blend its projection in
+                goal = target + float(weights.min()) * (goal - target)
             admittance = goal.tolist() != target.tolist()
         else:
             goal, admittance = target, False
