@@ -1,5 +1,5 @@
 """Where the project's data lives: models/ and tasks/ beside the package (editable install), or
-a directory named by ``HAPTO_SIM_ROOT``."""
+a directory named by ``HAPTO_SIM_ROOT``; session logs in a per-user data directory."""
 
 from __future__ import annotations
 
@@ -17,3 +17,12 @@ def _root() -> Path:
 ROOT: Path = _root()
 MODELS_DIR: Path = ROOT / "models"
 TASKS_DIR: Path = ROOT / "tasks"
+
+
+def default_log_dir() -> Path:
+    """Where ``serve`` writes session logs unless ``--log-dir`` says otherwise: the per-user data
+    directory (platformdirs: ``$XDG_DATA_HOME/hapto_sim/sessions``, by default
+    ``~/.local/share/hapto_sim/sessions`` on Linux)."""
+    import platformdirs
+
+    return Path(platformdirs.user_data_dir("hapto_sim", appauthor=False)) / "sessions"

@@ -88,12 +88,14 @@ duration = 0.5
 [[phases]]
 name = "slide"
 instructions = "Slide the hook along the line, then press Next phase."
+skippable = true
 fixtures = ["line", "keep_out"]
 until = "operator"
 
 [[phases]]
 name = "circle"
 instructions = "Follow the circle, then press Next phase."
+skippable = true
 fixtures = ["arc"]
 until = "operator"
 
@@ -255,13 +257,13 @@ def test_score_has_five_parts_that_sum_to_the_total() -> None:
 
 def test_fixture_colour_states_on_approach_and_violation() -> None:
     line = GuidanceFixture(LinePath([0, 0, 0], [1, 0, 0]), spring=SpringParams(tolerance=0.01))
-    assert fixture_state(line, np.array([0.5, 0.005, 0])) is FixtureState.OK
-    assert fixture_state(line, np.array([0.5, 0.015, 0])) is FixtureState.APPROACH
+    assert fixture_state(line, np.array([0.5, 0.005, 0])) is FixtureState.ACTIVE
+    assert fixture_state(line, np.array([0.5, 0.015, 0])) is FixtureState.NEAR
     assert fixture_state(line, np.array([0.5, 0.05, 0])) is FixtureState.VIOLATED
-    assert fixture_state(line, np.array([0.5, 0.05, 0]), active=False) is FixtureState.INACTIVE
+    assert fixture_state(line, np.array([0.5, 0.05, 0]), active=False) is FixtureState.OFF
     ball = ForbiddenRegionFixture(SphereRegion([0, 0, 0], 0.1))
-    assert fixture_state(ball, np.array([0.2, 0, 0])) is FixtureState.OK
-    assert fixture_state(ball, np.array([0.115, 0, 0])) is FixtureState.APPROACH  # 15 mm away
+    assert fixture_state(ball, np.array([0.2, 0, 0])) is FixtureState.ACTIVE
+    assert fixture_state(ball, np.array([0.115, 0, 0])) is FixtureState.NEAR  # 15 mm away
     assert fixture_state(ball, np.array([0.05, 0, 0])) is FixtureState.VIOLATED
 
 
@@ -285,7 +287,7 @@ def test_fixture_view_draws_every_kind_and_recolours_on_change() -> None:
         assert states["sphere"] is FixtureState.VIOLATED
         red = tuple(int(c) for c in view.nodes["sphere"][0].color)
         states = view.update(np.array([2.5, 0, 0]), active=list(fixtures))
-        assert states["sphere"] is FixtureState.OK
+        assert states["sphere"] is FixtureState.ACTIVE
         assert tuple(int(c) for c in view.nodes["sphere"][0].color) != red
         view.remove()
     finally:
@@ -391,7 +393,7 @@ def test_cli_binds_loopback_by_default() -> None:
     from hapto_sim.cli import build_parser
 
     args = build_parser().parse_args(["serve"])
-    assert args.host == "127.0.0.1" and args.port == 8080 and args.log_dir == "sessions"
+    assert args.host == "127.0.0.1" and args.port == 8080 and args.log_dir is None  # per user
     args = build_parser().parse_args(["serve", "--host", "0.0.0.0", "--port", "9000"])
     assert args.host == "0.0.0.0" and args.port == 9000
 

@@ -7,7 +7,7 @@ import sys
 import time
 
 from hapto_sim.cli.options import integer, number
-from hapto_sim.paths import TASKS_DIR
+from hapto_sim.paths import TASKS_DIR, default_log_dir
 from hapto_sim.validation import check_bindable, regular_file, writable_dir
 
 #: Longest --duration of a server [s] (30 days).
@@ -26,7 +26,11 @@ and keeps the log. Tasks: {TASKS_DIR}/*.toml (and --task). A browser picks tasks
 name from lists the server builds at start-up; it cannot name a path.
 
 Checked at start-up (exit 2 with one line): the --host address exists on this machine and the
-port is free, --log-dir is writable, --task is a regular task file. Stop with Ctrl-C.
+port is free (a taken port is an error that names it; --port 0 picks a free port and prints it),
+--log-dir is writable, --task is a regular task file. Session logs go to the per-user data
+directory ($XDG_DATA_HOME/hapto_sim/sessions, by default ~/.local/share/hapto_sim/sessions)
+unless --log-dir says otherwise. The page switches to a light rendering by itself when the
+browser draws WebGL in software; --light starts in it and keeps it. Stop with Ctrl-C.
 """
 
 
@@ -44,11 +48,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="interface to bind (127.0.0.1; others only when given)")  # fmt: skip
     p.add_argument("--port", type=integer(0, 65535), default=8080,
                    help="TCP port (default 8080; 0 picks a free one)")  # fmt: skip
-    p.add_argument("--log-dir", default="sessions",
-                   help="directory of the session logs (default ./sessions)")  # fmt: skip
+    p.add_argument("--log-dir", default=None,
+                   help="directory of the session logs (default: the per-user data directory, "
+                        "~/.local/share/hapto_sim/sessions)")  # fmt: skip
     p.add_argument("--no-record", action="store_true", help="do not write session logs")
     p.add_argument("--light", action="store_true",
-                   help="no shadows or environment map (for software WebGL)")  # fmt: skip
+                   help="light rendering from the start, whatever the browser: simple lighting, "
+                        "no shadows, fewer triangles (the page picks it by itself for software "
+                        "WebGL)")  # fmt: skip
     p.add_argument("--duration", type=number(0.0, MAX_SERVE_DURATION, "s", lo_open=True),
                    default=None,
                    help="stop after this many seconds of wall time (default: until Ctrl-C; "
@@ -61,6 +68,8 @@ def run(args: argparse.Namespace) -> int:
     from hapto_sim.ui.app import ServeApp
 
     check_bindable(args.host, args.port)
+    if args.log_dir is None:
+        args.log_dir = str(default_log_dir())
     if not args.no_record:
         writable_dir(args.log_dir, "--log-dir")
     if args.task is not None:

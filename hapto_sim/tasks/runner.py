@@ -6,8 +6,8 @@ holds the stylus: the scripted operator (:func:`run_task`, ``hapto-sim check``),
 replayed (:func:`replay_log`), or a person in the browser (``hapto-sim serve``). Per step it
 
 1. advances the phase (the operator's phase tags, a phase duration, or a success predicate);
-2. captures stylus-button presses as fixture points during capture phases, and builds the
-   captured fixtures when their phase ends;
+2. captures stylus-button presses as fixture points during capture phases, and builds each
+   captured fixture as soon as it has its points (too few by the phase's end is an error);
 3. steps :class:`~hapto_sim.teleop.TeleopLoop` with the phase's fixtures (none with
    ``fixtures=False``; the paths are still measured against);
 4. updates the predicates and the score: the slave tool tip's deviation from the active
@@ -30,7 +30,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from hapto_sim.exceptions import InvalidInput
+from hapto_sim.exceptions import HaptoSimError, InvalidInput
 from hapto_sim.hydraulics import compile_model
 from hapto_sim.kinematics.arm_model import ARM_JOINTS
 from hapto_sim.session_log import SessionLog, SessionLogWriter
@@ -77,6 +77,22 @@ _FIXED_CHANNELS: dict[str, int] = {
     "valve_saturated": 6,
     "pressures": 12,
 }
+
+
+@dataclass(frozen=True)
+class CaptureProgress:
+    """Point capture in the phase in progress (:meth:`TaskSession.capture_progress`)."""
+
+    points: tuple[tuple[float, ...], ...]
+    """Points captured with the stylus button in this phase [m, world]."""
+    needed: int
+    """Points the phase's captured fixtures take (0: the phase captures nothing)."""
+    fixtures: tuple[str, ...]
+    """The fixtures captured in this phase."""
+    built: tuple[str, ...]
+    """Those already defined (built as soon as they have their points)."""
+    error: str | None = None
+    """Why the last points did not define a fixture (they were dropped), or None."""
 
 
 @dataclass
@@ -208,6 +224,11 @@ class TaskSession:
             if not f.capture:
                 self._built[f.name] = f.build(resolve_site=site, model=model, data=probe)
         self._captures: list[np.ndarray] = []
+        """Captured points not used by a fixture yet (this phase)."""
+        self._phase_captures: list[np.ndarray] = []
+        """Every point captured in this phase (and not rejected)."""
+        self.capture_error: str | None = None
+        """Why the last captured points did not define a fixture (None: they did)."""
         self._phase_fixtures = _phase_fixture_names(task)
         self.predicates = make_predicates(task, model)
         self._forbidden = [f.name for f in task.fixtures if f.type is FixtureType.FORBIDDEN]
@@ -256,6 +277,21 @@ class TaskSession:
         """The task's fixtures built so far (slave coordinates), by name."""
         return dict(self._built)
 
+    def capture_progress(self) -> CaptureProgress:
+        """The points captured so far in the phase in progress, and how many it needs."""
+        if self.finished_phases:
+            return CaptureProgress((), 0, (), ())
+        phase = self.phase
+        mine = [f for f in self.task.fixtures if f.capture and f.capture_phase == phase]
+        points = tuple(tuple(float(v) for v in p) for p in self._phase_captures)
+        return CaptureProgress(
+            points,
+            sum(f.n_points or 0 for f in mine),
+            tuple(f.name for f in mine),
+            tuple(f.name for f in mine if f.name in self._built),
+            self.capture_error,
+        )
+
     def _open_log(self, meta: Mapping[str, object]) -> None:
         m = self.model
         channels: dict[str, int] = dict(_FIXED_CHANNELS)
@@ -296,23 +332,42 @@ class TaskSession:
     def _end_phase(self, t: float) -> None:
         name = self.phase
         self.phase_times[name] = t - self.phase_started
-        for f in self.task.fixtures:  # captured fixtures of this phase
-            if f.capture and f.capture_phase == name:
-                n = f.n_points or 0
-                points, self._captures = self._captures[:n], self._captures[n:]
-                if len(points) < n:
-                    raise InvalidInput(
-                        f"fixture {f.name!r} needs {n} captured point(s) in phase {name!r}, "
-                        f"got {len(points)}"
-                    )
-                self._built[f.name] = f.build(
-                    points, resolve_site=self._resolve_site, model=self.model, data=self.data
-                )
+        self._build_captured(final=True)
+        self._captures = []  # presses belong to their phase
+        self._phase_captures = []
         self.phase_index += 1
         self.phase_started = t
         self._apply_phase()
         if self.log is not None:
             self.log.event(t, "phase", {"phase": self.phase if not self.finished_phases else None})
+
+    def _build_captured(self, *, final: bool) -> None:
+        """Build the phase's captured fixtures that have their points (in file order); at the
+        phase's end (``final``) too few points is an error."""
+        name = self.phase
+        for f in self.task.fixtures:
+            if not (f.capture and f.capture_phase == name) or f.name in self._built:
+                continue
+            n = f.n_points or 0
+            if len(self._captures) < n:
+                if final:
+                    raise InvalidInput(
+                        f"fixture {f.name!r} needs {n} captured point(s) in phase {name!r}, "
+                        f"got {len(self._captures)}"
+                    )
+                return
+            points, self._captures = self._captures[:n], self._captures[n:]
+            try:
+                self._built[f.name] = f.build(
+                    points, resolve_site=self._resolve_site, model=self.model, data=self.data
+                )
+            except HaptoSimError as exc:  # e.g. two presses at one point: capture again
+                if final:
+                    raise
+                self._phase_captures = list(self._captures)
+                self.capture_error = f"{f.name}: {exc}; capture its points again"
+                return
+            self.capture_error = None
 
     def advance_to(self, tag: str | None, t: float) -> None:
         """Move forward to the phase named ``tag`` (an operator's tag or a UI's "next")."""
@@ -366,6 +421,9 @@ class TaskSession:
         if presses and presses[-1] is not pressed_before:
             point = self.loop.clutch.mapping.to_slave(presses[-1].position)
             self._captures.append(np.asarray(point, dtype=float))
+            self._phase_captures.append(np.asarray(point, dtype=float))
+            if not self.finished_phases:
+                self._build_captured(final=False)  # a fixture appears once it is defined
             if self.log is not None:
                 self.log.event(t, "capture", {"phase": self.phase, "slave": point.tolist()})
         self._score(rec, t)

@@ -216,6 +216,8 @@ class PhaseSpec(SpecModel):
     """[s], for ``until = "duration"``."""
     predicate: Ident | None = None
     """Success predicate name, for ``until = "predicate"``."""
+    skippable: Flag = False
+    """The trainee may end the phase with the trainer's Next phase at once (else it asks)."""
 
     @model_validator(mode="after")
     def _until(self) -> PhaseSpec:

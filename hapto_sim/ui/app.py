@@ -13,7 +13,14 @@
 * the fixtures, coloured by state (:class:`~hapto_sim.ui.fixture_view.FixtureView`);
 * one :class:`~hapto_sim.ui.panel.ClientPanel` per browser client: the first client controls, the
   others are read-only ("session in use");
-* replay of a session log with a time scrubber (:class:`~hapto_sim.ui.replay.LogReplay`).
+* replay of a session log like a video: Play, Pause, speed and a time scrubber
+  (:class:`~hapto_sim.ui.replay.LogReplay`, :class:`~hapto_sim.ui.replay.ReplayClock`); the
+  scene, the stylus ghost, the force arrow, the hand gizmo and the fixtures follow the log;
+* rendering that adapts (:mod:`hapto_sim.ui.render_mode`): each page reports its WebGL
+  renderer; a software one switches the light rendering on by itself (unless it was chosen
+  by hand), and every panel has the "Light rendering" toggle;
+* camera presets per client ("Close-up" following the tool tip, "Operator view", "Side view",
+  :mod:`hapto_sim.ui.camera`) and a legend of everything drawn (:mod:`hapto_sim.ui.legend`).
 
 Faults: when the controlling client disconnects, the session is paused (every valve closed,
 ``ctrl = 0``, the teleop loop and the simulation no longer stepped) and its log flushed (it stays
@@ -47,20 +54,37 @@ import viser
 from numpy.typing import NDArray
 
 from hapto_sim.allow_list import AllowList
-from hapto_sim.exceptions import HaptoSimError
+from hapto_sim.exceptions import HaptoSimError, InvalidInput
 from hapto_sim.hydraulics import callbacks
-from hapto_sim.paths import MODELS_DIR, TASKS_DIR
+from hapto_sim.paths import MODELS_DIR, TASKS_DIR, default_log_dir
 from hapto_sim.tasks import TaskSpec, load_task
+from hapto_sim.ui.camera import OPERATOR_VIEW, preset_pose
+from hapto_sim.ui.capture_view import CaptureView, capture_text
 from hapto_sim.ui.fixture_view import FixtureView
 from hapto_sim.ui.latency import HandInput, LatencyMeter
+from hapto_sim.ui.legend import device_rows, fixture_rows, legend_html
 from hapto_sim.ui.mujoco_scene import MujocoSceneView
 from hapto_sim.ui.pacer import Pacer
 from hapto_sim.ui.panel import ClientPanel
-from hapto_sim.ui.replay import LogReplay
-from hapto_sim.ui.session import FREE_PRACTICE_SCENE, TrainingSession
+from hapto_sim.ui.render_mode import (
+    FULL,
+    LIGHT,
+    RenderMode,
+    SceneLighting,
+    browser_renderer,
+    is_software_renderer,
+)
+from hapto_sim.ui.replay import LogReplay, ReplayClock
+from hapto_sim.ui.session import FREE_PRACTICE_SCENE, SessionStatus, TrainingSession
 from hapto_sim.ui.stylus_view import StylusView
+from hapto_sim.validation import check_bindable
 
 FloatArray = NDArray[np.float64]
+#: (points captured in this phase, points needed, fixtures, defined ones, whether the task
+#: captures at all, why the last points were rejected).
+CaptureState = tuple[
+    tuple[tuple[float, ...], ...], int, tuple[str, ...], tuple[str, ...], bool, str | None
+]
 _log = logging.getLogger(__name__)
 
 #: Session log files a client may pick for replay, in the log directory.
@@ -101,13 +125,14 @@ class ServeApp:
         task: A task file to open first (default: free practice).
         host: Interface to bind (127.0.0.1 unless given explicitly).
         port: TCP port (0: any free port).
-        log_dir: Directory of the session logs.
+        log_dir: Directory of the session logs (default: :func:`default_log_dir`).
         tasks_dir: Directory listed in the task dropdown (``tasks/`` of the project).
         ui_rate: Scene update rate [Hz] (≤ 60).
         panel_rate: Panel and plot update rate [Hz] (≤ 10).
         record: Write session logs.
-        light_graphics: No shadows and no environment map (image-based lighting): about 40×
-            faster in software WebGL (headless Chromium: ~60 instead of ~1.5 frames/s).
+        light_graphics: Start in the light rendering (:data:`~hapto_sim.ui.render_mode.LIGHT`)
+            and keep it whatever the pages report. By default the rendering is full until a
+            page reports software WebGL, which switches to light by itself.
 
     Raises:
         InvalidInput: the task file is missing or malformed.
@@ -119,7 +144,7 @@ class ServeApp:
         *,
         host: str = "127.0.0.1",
         port: int = 8080,
-        log_dir: str | Path = "sessions",
+        log_dir: str | Path | None = None,
         tasks_dir: str | Path = TASKS_DIR,
         ui_rate: float = 60.0,
         panel_rate: float = 10.0,
@@ -127,9 +152,16 @@ class ServeApp:
         light_graphics: bool = False,
     ) -> None:
         self.host = host
-        self.light_graphics = light_graphics
+        self.render_mode: RenderMode = LIGHT if light_graphics else FULL
+        """How the scene is drawn now (scene-wide)."""
+        self.render_auto = not light_graphics
+        """Whether a page reporting software WebGL may switch the light rendering on."""
+        self.renderers: dict[int, str | None] = {}
+        """The WebGL renderer each client's page reported."""
+        self.lighting: SceneLighting | None = None
+        self.replay_clock: ReplayClock | None = None
         self.requested_port = int(port)
-        self.log_dir = Path(log_dir)
+        self.log_dir = Path(log_dir) if log_dir is not None else default_log_dir()
         self.tasks_dir = Path(tasks_dir)
         self.ui_rate = min(float(ui_rate), 60.0)
         self.panel_rate = min(float(panel_rate), 10.0)
@@ -172,6 +204,8 @@ class ServeApp:
         self._frame: Frame | None = None
         self._consumed_seq = 0
         self._pending_pose: tuple[int, float] | None = None
+        self.replay_shown = 0.0
+        """Log time [s] the replay shows."""
         self.server: viser.ViserServer | None = None
         self.pacer: Pacer | None = None
         self._ui_thread: threading.Thread | None = None
@@ -179,6 +213,7 @@ class ServeApp:
         self.scene_view: MujocoSceneView | None = None
         self.fixture_view: FixtureView | None = None
         self.stylus_view: StylusView | None = None
+        self.capture_view: CaptureView | None = None
 
     # ============================================================================ set-up
     def _scene_path(self, task: TaskSpec | None) -> Path:
@@ -225,17 +260,28 @@ class ServeApp:
 
     # ============================================================================ lifecycle
     def start(self) -> ServeApp:
-        """Start the viser server, the physics thread and the UI thread; returns ``self``."""
+        """Start the viser server, the physics thread and the UI thread; returns ``self``.
+
+        Raises:
+            InvalidInput: the port is taken (viser would silently move to the next one).
+        """
+        if self.requested_port != 0:
+            check_bindable(self.host, self.requested_port)
         self.server = viser.ViserServer(host=self.host, port=self.requested_port, verbose=False)
         srv = self.server
+        if self.requested_port != 0 and srv.get_port() != self.requested_port:
+            srv.stop()
+            self.server = None
+            raise InvalidInput(
+                f"cannot listen on {self.host}:{self.requested_port} (taken; try --port 0)"
+            )
         srv.gui.configure_theme(control_width="large")
-        if self.light_graphics:
-            srv.scene.configure_default_lights(cast_shadow=False)
-            srv.scene.configure_environment_map(None)
-        # Look at the tool from behind the arm's right shoulder.
-        look = self.hand_world_position()
+        self.lighting = SceneLighting(srv)
+        self.lighting.apply(self.render_mode)
+        work = self.hand_world_position()
+        position, look = preset_pose(OPERATOR_VIEW, work, work)
         srv.initial_camera.look_at = tuple(look.tolist())
-        srv.initial_camera.position = tuple((look + np.array([-1.7, -2.1, 0.9])).tolist())
+        srv.initial_camera.position = tuple(position.tolist())
         self._build_scene()
         srv.on_client_connect(self._on_connect)
         srv.on_client_disconnect(self._on_disconnect)
@@ -281,16 +327,28 @@ class ServeApp:
             if self.scene_view is not None and key != self._scene_key:
                 self.scene_view.remove()
                 self.scene_view = None
+            mode = self.render_mode
             if self.scene_view is None:
-                self.scene_view = MujocoSceneView(srv, self.model, data=self.session.data)
+                self.scene_view = MujocoSceneView(
+                    srv,
+                    self.model,
+                    data=self.session.data,
+                    sphere_subdivisions=mode.sphere_subdivisions,
+                    cylinder_sections=mode.cylinder_sections,
+                )
                 self._scene_key = key
             if self.fixture_view is not None:
                 self.fixture_view.remove()
-            self.fixture_view = FixtureView(srv, self.session.fixtures)
+            self.fixture_view = FixtureView(
+                srv, self.session.fixtures, sections=min(16, mode.cylinder_sections)
+            )
             if self.stylus_view is not None:
                 self.stylus_view.remove()
             cfg = self.session.config
             self.stylus_view = StylusView(srv, cfg.mapping, cfg.device.half_extents)
+            if self.capture_view is not None:
+                self.capture_view.remove()
+            self.capture_view = CaptureView(srv)
 
     # ============================================================================ clients
     def _on_connect(self, client: viser.ClientHandle) -> None:
@@ -301,6 +359,74 @@ class ServeApp:
         panel = ClientPanel(self, client, controller)
         self.panels[client.client_id] = panel
         self._refresh_panel(panel, full=True)
+        threading.Thread(
+            target=self._detect_renderer, args=(client,), name="hapto-webgl", daemon=True
+        ).start()
+
+    def _detect_renderer(self, client: viser.ClientHandle) -> None:
+        """Ask the page for its WebGL renderer; software WebGL switches light rendering on."""
+        name = None
+        for _ in range(4):  # a page busy with its first frames answers late
+            name = browser_renderer(client, timeout=20.0)
+            if name is not None or client.client_id not in self.panels:
+                break
+        panel = self.panels.get(client.client_id)
+        if panel is None or name is None:
+            return
+        self.renderers[client.client_id] = name
+        if is_software_renderer(name) and self.render_auto and self.render_mode is not LIGHT:
+            self.set_render_mode(None, True)
+            client.add_notification(
+                "Light rendering on",
+                f"This browser draws WebGL in software ({name}), so the light rendering was "
+                "switched on. Untick View → Light rendering for full quality.",
+                auto_close_seconds=8,
+            )
+        self._refresh_render_info()
+
+    def set_render_mode(self, client_id: int | None, light: bool) -> None:
+        """Light rendering on or off (the toggle, the page's report, or code when None).
+
+        Rebuilds the scene's meshes with the mode's detail and switches the lights; a choice by
+        hand (a client id) stops the automatic switch."""
+        mode = LIGHT if light else FULL
+        if client_id is not None:
+            self.render_auto = False
+        if mode is self.render_mode:
+            self._refresh_render_info()
+            return
+        with self.lock:
+            self.render_mode = mode
+            if self.server is not None:
+                if self.lighting is not None:
+                    self.lighting.apply(mode)
+                with self._view_lock:
+                    if self.scene_view is not None:
+                        self.scene_view.remove()
+                        self.scene_view = None
+                self._build_scene()
+        self._refresh_render_info()
+
+    def _refresh_render_info(self) -> None:
+        light = self.render_mode is LIGHT
+        how = "automatic" if self.render_auto else "chosen"
+        for cid, panel in list(self.panels.items()):
+            panel.light.value = light
+            renderer = self.renderers.get(cid)
+            soft = " (software)" if is_software_renderer(renderer) else ""
+            panel.render_info.content = (
+                f"Rendering: **{self.render_mode.name}** ({how}). "
+                f"WebGL: {renderer or 'unknown'}{soft}."
+            )
+
+    def camera_preset(self, client_id: int, name: str) -> None:
+        """A camera button: move that client's camera (any client may, it is its own view)."""
+        panel = self.panels.get(client_id)
+        if panel is None:
+            return
+        frame = self._frame
+        tip = frame.tip if frame is not None else self.hand_world_position()
+        panel.camera.apply(name, tip, self.session.config.mapping.to_slave(np.zeros(3)))
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         panel = self.panels.pop(client.client_id, None)
@@ -358,16 +484,63 @@ class ServeApp:
             return
         self._replace_session(self.task_spec)
 
+    def next_phase_question(self) -> str | None:
+        """None if the phase in progress may be ended at once (the task marks it ``skippable``,
+        or there is nothing to skip); else the question to confirm."""
+        with self.lock:
+            s = self.session
+            spec = self.task_spec
+            if s.status is not SessionStatus.RUNNING or spec is None or not spec.phases:
+                return None  # Next phase does nothing then
+            i = s.phase_index
+            if i >= len(spec.phases) or spec.phases[i].skippable:
+                return None
+            name = spec.phases[i].name
+        return (
+            f"The task does not mark phase **{name}** as one to skip. End it now and move on? "
+            "Its fixtures change (the new ones engage over 1.5 s)."
+        )
+
     def next_phase(self, client_id: int | None = None) -> None:
-        """Next phase button."""
+        """Next phase (confirmed where the phase is not skippable)."""
         if client_id is None or not self._refuse(client_id):
             with self.lock:
                 self.session.next_phase()
 
     def press_button(self, client_id: int) -> None:
-        """Stylus button (one press)."""
-        if not self._refuse(client_id):
-            self.input.press_button()
+        """Stylus button (one press); the client is told what it did."""
+        if self._refuse(client_id):
+            return
+        self.input.press_button()
+        _, needed, _, _, task_captures, _ = self.capture_state()
+        panel = self.panels.get(client_id)
+        if panel is None:
+            return
+        if needed == 0:
+            body = (
+                "This phase captures no points."
+                if task_captures
+                else "This task captures no points: the Stylus button does nothing here."
+            )
+            panel.client.add_notification("Stylus button", body, auto_close_seconds=3)
+        elif self.session.status is not SessionStatus.RUNNING:
+            panel.client.add_notification(
+                "Stylus button",
+                "Press Start first: points are captured while running.",
+                auto_close_seconds=3,
+            )
+        else:
+            panel.client.add_notification("Stylus button", "Point captured.", auto_close_seconds=2)
+
+    def capture_state(self) -> CaptureState:
+        """The capture in the phase in progress (:data:`CaptureState`)."""
+        with self.lock:
+            spec = self.task_spec
+            task_captures = spec is not None and any(f.capture for f in spec.fixtures)
+            if self.session.status is SessionStatus.IDLE:
+                return (), 0, (), (), task_captures, None
+            prog = self.session.runner.capture_progress()
+        return prog.points, prog.needed, prog.fixtures, prog.built, task_captures, prog.error
 
     def set_clutch(self, client_id: int, pressed: bool) -> None:
         """Clutch checkbox."""
@@ -420,8 +593,11 @@ class ServeApp:
             self.task_spec = spec
             self.task_label = self._label_for(spec)
             self.session = new
-            self.input.set_hand(np.zeros(3))
+            self.input.set_hand(np.zeros(3), stamp=0.0)  # not a drag
             self.input.clutch = False
+            self.drag_to_physics.reset()
+            self.drag_to_pose.reset()
+            self._pending_pose = None
             self._plot.clear()
             self._frame = None
             if self.server is not None:
@@ -456,13 +632,14 @@ class ServeApp:
         self.hold("replaying a log")
         with self._view_lock:
             self.replay = replay
+            self.replay_clock = ReplayClock(replay.start, replay.end)
         for panel in list(self.panels.values()):
             s = panel.replay_time
             s.min, s.max = replay.start, max(replay.end, replay.start + 1e-3)
             s.value = replay.start
             panel.replay_info.content = (
                 f"Replaying `{name}`: {len(replay.t)} steps, {replay.duration:.2f} s "
-                f"({replay.log.meta.get('task', '?')}). Drag the slider to scrub."
+                f"({replay.log.meta.get('task', '?')}). Play, or drag the slider to scrub."
             )
         self.seek_replay(None, replay.start)
         return replay
@@ -472,9 +649,73 @@ class ServeApp:
         if client_id is not None and not self.is_controller(client_id):
             return
         with self._view_lock:
-            if self.replay is None or self.scene_view is None:
+            if self.replay_clock is not None:
+                t = self.replay_clock.seek(t)
+        self._show_replay(t)
+
+    def play_replay(self, client_id: int | None, play: bool) -> None:
+        """Play / Pause of the replay."""
+        if client_id is not None and self._refuse(client_id):
+            return
+        with self._view_lock:
+            clock = self.replay_clock
+            if clock is None:
                 return
-            self.scene_view.update(self.replay.pose_at(t))
+            if play:
+                clock.play()
+            else:
+                clock.pause()
+
+    def set_replay_speed(self, client_id: int | None, speed: float) -> None:
+        """Replay speed [× real time], 0.25–4."""
+        if client_id is not None and self._refuse(client_id):
+            return
+        with self._view_lock:
+            if self.replay_clock is not None:
+                self.replay_clock.set_speed(speed)
+
+    def _show_replay(self, t: float) -> None:
+        """Pose the scene, the stylus ghost, the force, the gizmo and the fixtures from the log
+        at time ``t`` [s]."""
+        with self._view_lock:
+            replay = self.replay
+            if replay is None or self.scene_view is None:
+                return
+            self.scene_view.update(replay.pose_at(t))
+            master = replay.sample("master", t)
+            force = replay.sample("fixture_force", t)
+            if self.stylus_view is not None and master is not None:
+                self.stylus_view.update(master, force if force is not None else np.zeros(3))
+            tip = replay.sample("tip", t)
+            if self.fixture_view is not None and tip is not None:
+                self.fixture_view.update(tip, self._replay_active_fixtures(replay, t))
+        hand = replay.sample("hand", t)
+        if hand is not None:
+            world = self.session.config.mapping.to_slave(hand)
+            for panel in list(self.panels.values()):
+                panel.move_gizmo(world)
+        self.replay_shown = float(t)
+
+    def _replay_active_fixtures(self, replay: LogReplay, t: float) -> tuple[str, ...]:
+        """The fixtures of the logged phase at ``t`` (from the task's phase table)."""
+        phase = replay.sample("phase", t)
+        spec = self.task_spec
+        if phase is None or spec is None or not spec.phases:
+            return tuple(self.session.fixtures)
+        i = int(round(float(phase[0])))
+        return spec.phases[i].fixtures if 0 <= i < len(spec.phases) else ()
+
+    def replay_last_session(self, client_id: int | None) -> LogReplay | None:
+        """The report's *Replay this session*: load the finished session's log and play it."""
+        path = self.session.log_path
+        if path is None or not self.session.finished:
+            return None
+        replay = self.load_replay(client_id, path.name)
+        if replay is not None:
+            for panel in list(self.panels.values()):
+                panel.replay_log.value = path.name
+            self.play_replay(client_id, True)
+        return replay
 
     def stop_replay(self, client_id: int | None) -> None:
         """Back to live."""
@@ -485,6 +726,7 @@ class ServeApp:
     def _end_replay(self) -> None:
         with self._view_lock:
             self.replay = None
+            self.replay_clock = None
         for panel in list(self.panels.values()):
             panel.replay_info.content = "Live."
 
@@ -531,10 +773,14 @@ class ServeApp:
         period = 1.0 / self.ui_rate
         panel_every = max(1, int(round(self.ui_rate / self.panel_rate)))
         tick = 0
-        next_t = time.perf_counter()
+        next_t = last = time.perf_counter()
         while not self._stop.is_set():
+            now = time.perf_counter()
+            wall_dt, last = now - last, now
             try:
+                self._replay_tick(min(wall_dt, 0.25))
                 self._scene_tick()
+                self._camera_tick()
                 if tick % panel_every == 0:
                     self._fixture_tick()
                     for panel in list(self.panels.values()):
@@ -550,6 +796,28 @@ class ServeApp:
                 time.sleep(delay)
             else:
                 next_t = time.perf_counter()
+
+    def _replay_tick(self, dt: float) -> None:
+        """Advance a playing replay by ``dt`` [s] of wall time and show it."""
+        clock = self.replay_clock
+        if clock is None or not clock.playing:
+            return
+        t = clock.advance(dt)
+        self._show_replay(t)
+        for panel in list(self.panels.values()):
+            panel.show_replay_time(t)
+
+    def _camera_tick(self) -> None:
+        """The close-up cameras follow the tool tip (live or replayed)."""
+        tip = None
+        if self.replay is not None:
+            tip = self.replay.sample("tip", self.replay_shown)
+        elif self._frame is not None:
+            tip = self._frame.tip
+        if tip is None:
+            return
+        for panel in list(self.panels.values()):
+            panel.camera.follow(tip)
 
     def _scene_tick(self) -> None:
         """Pose the scene and the stylus from the latest frame; count what was sent."""
@@ -593,8 +861,15 @@ class ServeApp:
                 return
             if set(fixtures) != set(view.fixtures):  # captured fixtures were built
                 view.remove()
-                view = self.fixture_view = FixtureView(self.server, fixtures)
-            view.update(frame.tip, active)
+                view = self.fixture_view = FixtureView(
+                    self.server, fixtures, sections=min(16, self.render_mode.cylinder_sections)
+                )
+            if self.replay is None:
+                view.update(frame.tip, active)
+        points, needed, *_ = self.capture_state()
+        with self._view_lock:
+            if self.capture_view is not None and self.replay is None:
+                self.capture_view.update(points, needed)
 
     def timing_markdown(self) -> str:
         """Real-time factor, pose rate and latency as markdown."""
@@ -620,14 +895,30 @@ class ServeApp:
             finished = s.finished
             report = s.report_markdown() if finished else None
             status = s.status
+            log_path = s.log_path
+        points, needed, fixtures, built, task_captures, error = self.capture_state()
+        panel.capture_info.content = capture_text(
+            len(points), needed, fixtures, built, task_captures, error
+        )
+        legend = legend_html([*fixture_rows(self.fixture_view), *device_rows(bool(points))])
+        if panel.legend.content != legend:
+            panel.legend.content = legend
         panel.status.content = status_md
         panel.instructions.content = instructions
         panel.score.content = score_md
         panel.timing.content = self.timing_markdown()
         if full or panel.shown_status is not status:
+            replayable = finished and log_path is not None and log_path.exists()
+            if report is not None and replayable:
+                assert log_path is not None
+                report += (
+                    f"\n\n**Replay:** `{log_path.name}` — press *Replay this session* "
+                    "(or pick it under Replay)."
+                )
             panel.report.content = (
                 report if report is not None else "_The report appears when the session ends._"
             )
+            panel.report_replay.visible = replayable
             if finished:
                 panel.set_log_options(self.log_labels())
             panel.shown_status = status

@@ -20,6 +20,7 @@ from __future__ import annotations
 import io
 import shutil
 import tempfile
+import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -49,6 +50,30 @@ CHROMIUM_ARGS: tuple[str, ...] = (
 _HIDE_OVERLAYS_CSS = (
     "body * { visibility: hidden !important; } canvas { visibility: visible !important; }"
 )
+
+#: A page drawing one full-screen quad per animation frame (see
+#: :meth:`HeadlessBrowser.reference_frame_rate`).
+_REFERENCE_PAGE = """<!doctype html><html><body style="margin:0;overflow:hidden">
+<canvas id="c" style="width:100vw;height:100vh;display:block"></canvas><script>
+const c = document.getElementById("c");
+c.width = innerWidth; c.height = innerHeight;
+const gl = c.getContext("webgl");
+const sh = (type, src) => { const s = gl.createShader(type); gl.shaderSource(s, src);
+  gl.compileShader(s); return s; };
+const p = gl.createProgram();
+gl.attachShader(p, sh(gl.VERTEX_SHADER,
+  "attribute vec2 a; void main() { gl_Position = vec4(a, 0.0, 1.0); }"));
+gl.attachShader(p, sh(gl.FRAGMENT_SHADER, "precision mediump float; uniform float t;" +
+  "void main() { gl_FragColor = vec4(fract(gl_FragCoord.xy / 97.0 + t), 0.5, 1.0); }"));
+gl.linkProgram(p); gl.useProgram(p);
+gl.bindBuffer(gl.ARRAY_BUFFER, gl.createBuffer());
+gl.bufferData(gl.ARRAY_BUFFER, new Float32Array([-1,-1, 1,-1, -1,1, 1,1]), gl.STATIC_DRAW);
+gl.enableVertexAttribArray(0); gl.vertexAttribPointer(0, 2, gl.FLOAT, false, 0, 0);
+const t = gl.getUniformLocation(p, "t");
+const draw = (ms) => { gl.uniform1f(t, ms / 1000); gl.drawArrays(gl.TRIANGLE_STRIP, 0, 4);
+  requestAnimationFrame(draw); };
+requestAnimationFrame(draw);
+</script></body></html>"""
 
 #: Default pixel standard deviation (0–255 grey levels) below which an image counts as blank.
 BLANK_STD_THRESHOLD = 2.0
@@ -167,6 +192,48 @@ class ViserPage:
             })""",
             frames,
         )
+
+    def frame_rate(self, seconds: float = 5.0) -> float:
+        """Frames per second the page draws: ``requestAnimationFrame`` callbacks counted over
+        ``seconds`` (viser renders on demand, so keep the scene moving meanwhile)."""
+        return float(
+            self.page.evaluate(
+                """(ms) => new Promise((resolve) => {
+                    let n = 0;
+                    const t0 = performance.now();
+                    const tick = () => {
+                        n++;
+                        const dt = performance.now() - t0;
+                        if (dt < ms) requestAnimationFrame(tick);
+                        else resolve((1000 * (n - 1)) / dt);
+                    };
+                    requestAnimationFrame(tick);
+                })""",
+                1000.0 * seconds,
+            )
+        )
+
+    def frame_rate_while(
+        self, move: Callable[[int], None], seconds: float = 5.0, rate: float = 30.0
+    ) -> float:
+        """:meth:`frame_rate` while a thread calls ``move(k)`` at ``rate`` [Hz] (e.g. drags
+        the hand, so that the scene keeps changing)."""
+        stop = threading.Event()
+
+        def run() -> None:
+            k = 0
+            while not stop.is_set():
+                move(k)
+                k += 1
+                stop.wait(1.0 / rate)
+
+        thread = threading.Thread(target=run, name="hapto-move", daemon=True)
+        thread.start()
+        try:
+            return self.frame_rate(seconds)
+        finally:
+            stop.set()
+            thread.join(2.0)
 
     def wait_until(
         self,
@@ -296,6 +363,18 @@ class HeadlessBrowser:
                 .some((c) => c.width > 0 && c.height > 0)"""
         )
         return ViserPage(page)
+
+    def reference_frame_rate(self, seconds: float = 3.0) -> float:
+        """What this machine's software WebGL delivers now: the frames per second of a page
+        that fills a viewport-sized canvas with one full-screen quad per frame (a yardstick for
+        frame-rate thresholds on a loaded machine). The tab is closed afterwards."""
+        page = self.new_page()
+        try:
+            page.set_content(_REFERENCE_PAGE)
+            rate = ViserPage(page).frame_rate(seconds)
+        finally:
+            page.close()
+        return rate
 
     def close(self) -> None:
         """Close the browser, stop Playwright and delete the user-data directory."""

@@ -9,16 +9,20 @@ visible); forbidden regions (spheres, capsules, boxes, meshes) as translucent so
 =========== ============================================= =============================
 state       guidance path (distance d, tolerance tol)      forbidden region (signed s)
 =========== ============================================= =============================
-inactive    not active in the current phase (grey, faint)  same
-ok          d ≤ tol: inside the tube (green)               s > approach distance (orange)
-approach    tol < d ≤ 2·tol: at the tube wall, the force   0 ≤ s ≤ ``approach_distance``
+off         not active in the current phase (grey)         same
+active      d ≤ tol: inside the tube (green)               s > approach distance (orange)
+near        tol < d ≤ 2·tol: at the tube wall, the force   0 ≤ s ≤ ``approach_distance``
             acts (amber)                                   (20 mm, amber)
 violated    d > 2·tol: off the path (red)                  s < 0: inside (red)
 =========== ============================================= =============================
+
+Each fixture also gets a name label in the scene, and :func:`legend_rows` lists what is drawn
+(fixtures and the device's parts) with colour and state for the panel's legend.
 """
 
 from __future__ import annotations
 
+import re
 from collections.abc import Iterable, Mapping
 from enum import StrEnum
 
@@ -52,21 +56,21 @@ CIRCLE_POINTS = 72
 class FixtureState(StrEnum):
     """How close the tool tip is to violating a fixture (module docstring)."""
 
-    INACTIVE = "inactive"
-    OK = "ok"
-    APPROACH = "approach"
+    OFF = "off"
+    ACTIVE = "active"
+    NEAR = "near"
     VIOLATED = "violated"
 
 
 #: RGB per (kind, state).
 COLOURS: dict[tuple[str, FixtureState], tuple[int, int, int]] = {
-    ("guidance", FixtureState.INACTIVE): (150, 150, 160),
-    ("guidance", FixtureState.OK): (40, 190, 90),
-    ("guidance", FixtureState.APPROACH): (245, 180, 20),
+    ("guidance", FixtureState.OFF): (150, 150, 160),
+    ("guidance", FixtureState.ACTIVE): (40, 190, 90),
+    ("guidance", FixtureState.NEAR): (245, 180, 20),
     ("guidance", FixtureState.VIOLATED): (230, 40, 40),
-    ("forbidden", FixtureState.INACTIVE): (150, 150, 160),
-    ("forbidden", FixtureState.OK): (240, 120, 40),
-    ("forbidden", FixtureState.APPROACH): (245, 200, 20),
+    ("forbidden", FixtureState.OFF): (150, 150, 160),
+    ("forbidden", FixtureState.ACTIVE): (240, 120, 40),
+    ("forbidden", FixtureState.NEAR): (245, 200, 20),
     ("forbidden", FixtureState.VIOLATED): (230, 30, 30),
 }
 
@@ -133,16 +137,16 @@ def fixture_state(
 ) -> FixtureState:
     """The state of ``fixture`` (slave coordinates) with the tool tip at ``tip`` [m]."""
     if not active:
-        return FixtureState.INACTIVE
+        return FixtureState.OFF
     out = fixture.evaluate(tip)
     if isinstance(fixture, GuidanceFixture):
         tol = max(fixture.spring.tolerance, 1e-3)
         if out.distance <= tol:
-            return FixtureState.OK
-        return FixtureState.APPROACH if out.distance <= 2.0 * tol else FixtureState.VIOLATED
+            return FixtureState.ACTIVE
+        return FixtureState.NEAR if out.distance <= 2.0 * tol else FixtureState.VIOLATED
     if out.distance < 0.0:
         return FixtureState.VIOLATED
-    return FixtureState.APPROACH if out.distance <= approach_distance else FixtureState.OK
+    return FixtureState.NEAR if out.distance <= approach_distance else FixtureState.ACTIVE
 
 
 class FixtureView:
@@ -153,6 +157,8 @@ class FixtureView:
         fixtures: Name → fixture, slave (world) coordinates.
         root: Scene-node prefix.
         approach_distance: Distance [m] from a forbidden region at which it turns amber.
+        sections: Segments around a tolerance tube (fewer in the light rendering).
+        labels: Draw each fixture's name beside it.
     """
 
     def __init__(
@@ -162,12 +168,17 @@ class FixtureView:
         *,
         root: str = "/fixtures",
         approach_distance: float = 0.02,
+        sections: int = 16,
+        labels: bool = True,
     ) -> None:
         self.server = server
         self.fixtures = dict(fixtures)
         self.root = root
         self.approach_distance = float(approach_distance)
+        self.sections = int(sections)
+        self.show_labels = labels
         self.nodes: dict[str, list[viser.SceneNodeHandle]] = {}
+        self.labels: dict[str, viser.LabelHandle] = {}
         self.states: dict[str, FixtureState] = {}
         self._kind: dict[str, str] = {}
         with server.atomic():
@@ -179,11 +190,12 @@ class FixtureView:
         if isinstance(fixture, GuidanceFixture):
             self._kind[name] = "guidance"
             pts = path_points(fixture.path)
-            colour = np.array(COLOURS[("guidance", FixtureState.OK)], dtype=np.uint8)
+            colour = np.array(COLOURS[("guidance", FixtureState.ACTIVE)], dtype=np.uint8)
             segs = np.stack([pts[:-1], pts[1:]], axis=1)
             line = scene.add_line_segments(f"{node}/path", segs, colour, thickness=0.004)
             radius = max(fixture.spring.tolerance, MIN_TUBE_RADIUS)
-            tube = tube_mesh(pts, radius)
+            tube = tube_mesh(pts, radius, self.sections)
+            anchor = pts[len(pts) // 2] if len(pts) > 2 else 0.5 * (pts[0] + pts[-1])
             mesh = scene.add_mesh_simple(
                 f"{node}/tube",
                 np.asarray(tube.vertices, dtype=np.float32),
@@ -195,7 +207,7 @@ class FixtureView:
         elif isinstance(fixture, ForbiddenRegionFixture):
             self._kind[name] = "forbidden"
             solid = region_mesh(fixture.region)
-            colour = np.array(COLOURS[("forbidden", FixtureState.OK)], dtype=np.uint8)
+            colour = np.array(COLOURS[("forbidden", FixtureState.ACTIVE)], dtype=np.uint8)
             mesh = scene.add_mesh_simple(
                 f"{node}/region",
                 np.asarray(solid.vertices, dtype=np.float32),
@@ -204,7 +216,30 @@ class FixtureView:
                 opacity=0.35,
             )
             self.nodes[name] = [mesh]
-        self.states[name] = FixtureState.OK
+            lo, hi = solid.bounds
+            anchor = np.array([0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), hi[2]])
+        else:
+            return
+        if self.show_labels:
+            self.labels[name] = scene.add_label(
+                f"{node}/label", name, position=tuple(np.asarray(anchor, dtype=float).tolist())
+            )
+        self.states[name] = FixtureState.ACTIVE
+
+    def kind_label(self, name: str) -> str:
+        """What fixture ``name`` is, e.g. "guidance line", "keep-out capsule"."""
+        fixture = self.fixtures[name]
+        if isinstance(fixture, GuidanceFixture):
+            shape = type(fixture.path).__name__.removesuffix("Path")
+            return f"guidance {_words(shape)}"
+        if isinstance(fixture, ForbiddenRegionFixture):
+            shape = type(fixture.region).__name__.removesuffix("Region")
+            return f"keep-out {_words(shape)}"
+        return type(fixture).__name__
+
+    def colour(self, name: str) -> tuple[int, int, int]:
+        """RGB fixture ``name`` is drawn with now."""
+        return COLOURS[(self._kind[name], self.states[name])]
 
     def update(self, tip: FloatArray, active: Iterable[str]) -> dict[str, FixtureState]:
         """Colour every fixture by its state at the tool tip ``tip`` [m]; returns the states.
@@ -241,4 +276,12 @@ class FixtureView:
             for handles in self.nodes.values():
                 for h in handles:
                     h.remove()
+            for label in self.labels.values():
+                label.remove()
         self.nodes.clear()
+        self.labels.clear()
+
+
+def _words(camel: str) -> str:
+    """ "SlopedLine" → "sloped line"."""
+    return re.sub(r"(?<!^)(?=[A-Z])", " ", camel).lower()

@@ -1,9 +1,11 @@
 """Drag-to-command latency: from a gizmo ``on_update`` event to the physics loop using it.
 
-The app stamps every hand input with :func:`time.perf_counter` and a sequence number
-(:class:`HandInput`). The physics thread reports when it consumes a newer sequence number
-(*drag → physics*), and the UI thread when it sends the first pose computed after that
-(*drag → pose*). :class:`LatencyMeter` keeps the recent samples of each.
+The app stamps every hand input from the gizmo with :func:`time.perf_counter` and a sequence
+number (:class:`HandInput`; a target set by code, e.g. on reset, has stamp 0 and is not a drag).
+The physics thread reports when it consumes a newer sequence number (*drag → physics*), and the
+UI thread when it sends the first pose computed after that (*drag → pose*).
+:class:`LatencyMeter` keeps the last 100 samples of each and shows their median and 95th
+percentile.
 """
 
 from __future__ import annotations
@@ -19,6 +21,12 @@ from numpy.typing import NDArray
 FloatArray = NDArray[np.float64]
 
 
+#: Control steps the stylus button is held per press, and released after it (so that two
+#: presses are two rising edges however late the physics thread runs).
+PRESS_STEPS = 50
+RELEASE_STEPS = 10
+
+
 @dataclass
 class HandInput:
     """The operator's latest hand input (written by GUI callbacks, read by the physics thread).
@@ -28,14 +36,16 @@ class HandInput:
         seq: Incremented on every new hand target.
         stamp: :func:`time.perf_counter` of the event that set ``hand``.
         clutch: Clutch pressed.
-        button_until: The stylus button is held until this :func:`time.perf_counter` time.
+        pending_presses: Stylus-button presses not yet given to the physics.
     """
 
     hand: FloatArray = field(default_factory=lambda: np.zeros(3))
     seq: int = 0
     stamp: float = 0.0
     clutch: bool = False
-    button_until: float = 0.0
+    pending_presses: int = 0
+    _held: int = 0
+    _released: int = 0
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     def set_hand(self, hand: FloatArray, stamp: float | None = None) -> int:
@@ -47,28 +57,53 @@ class HandInput:
             return self.seq
 
     def snapshot(self) -> tuple[FloatArray, int, float, bool, bool]:
-        """(hand, seq, stamp, button, clutch) as of now."""
+        """(hand, seq, stamp, button, clutch) for one control step (call once per step: a press
+        holds the button for :data:`PRESS_STEPS` steps, then releases it for
+        :data:`RELEASE_STEPS`)."""
         with self._lock:
-            button = time.perf_counter() < self.button_until
+            if self._held > 0:
+                self._held -= 1
+                button = True
+                if self._held == 0:
+                    self._released = RELEASE_STEPS
+            elif self._released > 0:
+                self._released -= 1
+                button = False
+            elif self.pending_presses > 0:
+                self.pending_presses -= 1
+                self._held = PRESS_STEPS - 1
+                button = True
+            else:
+                button = False
             return self.hand, self.seq, self.stamp, button, self.clutch
 
-    def press_button(self, hold: float = 0.1) -> None:
-        """Hold the stylus button for ``hold`` [s] (one press: a rising edge captures a point)."""
+    def press_button(self) -> None:
+        """One press of the stylus button (a rising edge captures a point)."""
         with self._lock:
-            self.button_until = time.perf_counter() + hold
+            self.pending_presses += 1
 
 
 class LatencyMeter:
-    """Recent latency samples [s] of one kind; thread-safe appends."""
+    """Drag latency [s] of one kind over the last ``window`` drags; thread-safe appends.
 
-    def __init__(self, maxlen: int = 200) -> None:
-        self._samples: deque[float] = deque(maxlen=maxlen)
+    A *drag* is one gizmo ``on_update`` event (a new hand target). The readout is the median
+    and the 95th percentile over the last ``window`` samples, or "–" before the first one.
+    """
+
+    def __init__(self, window: int = 100) -> None:
+        self._samples: deque[float] = deque(maxlen=int(window))
         self.count = 0
+        """Samples since the last :meth:`reset`."""
 
     def add(self, seconds: float) -> None:
-        """One sample [s]."""
+        """One drag's latency [s]."""
         self._samples.append(float(seconds))
         self.count += 1
+
+    def reset(self) -> None:
+        """Forget every sample (a new session)."""
+        self._samples.clear()
+        self.count = 0
 
     @property
     def last(self) -> float | None:
@@ -79,13 +114,14 @@ class LatencyMeter:
         """Median of the recent samples [s], or None."""
         return float(np.median(list(self._samples))) if self._samples else None
 
-    def max(self) -> float | None:
-        """Largest recent sample [s], or None."""
-        return max(self._samples) if self._samples else None
+    def p95(self) -> float | None:
+        """95th percentile of the recent samples [s], or None."""
+        return float(np.percentile(list(self._samples), 95.0)) if self._samples else None
 
     def text(self) -> str:
-        """ "median / max ms" or "–"."""
-        med, top = self.median(), self.max()
+        """ "median … ms, p95 … ms (last n drags)" or "–"."""
+        med, top = self.median(), self.p95()
         if med is None or top is None:
             return "–"
-        return f"{1e3 * med:.1f} ms (max {1e3 * top:.1f} ms, n = {self.count})"
+        n = len(self._samples)
+        return f"median {1e3 * med:.1f} ms, p95 {1e3 * top:.1f} ms (last {n} drags)"

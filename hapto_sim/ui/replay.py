@@ -1,4 +1,8 @@
-"""Replay of a recorded session: pose a model from a session log at any recorded time.
+"""Replay of a recorded session, like a video: pose a model from a session log at any time.
+
+:class:`ReplayClock` is the player's clock (Play, Pause, speed 0.25×–4×, seek); the app
+advances it at the UI rate and poses the scene, the stylus ghost, the force arrow, the hand gizmo
+and the fixtures from the log's rows at its time (:meth:`LogReplay.sample`).
 
 A session log of :class:`~hapto_sim.tasks.runner.TaskSession` holds ``state`` = [qpos, qvel,
 act] every control step (``meta["state_layout"]`` gives the widths); a ``qpos`` channel is read
@@ -10,6 +14,7 @@ but with the arm angles ``q`` replay the arm alone.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
@@ -18,6 +23,51 @@ import numpy as np
 from hapto_sim.exceptions import InvalidInput
 from hapto_sim.kinematics.arm_model import ArmKinematics
 from hapto_sim.session_log import SessionLog
+
+#: Playback speeds offered (× real time).
+REPLAY_SPEEDS: tuple[float, ...] = (0.25, 0.5, 1.0, 2.0, 4.0)
+
+
+@dataclass
+class ReplayClock:
+    """Play / pause / speed / seek over ``[start, end]`` [s] of a log."""
+
+    start: float
+    end: float
+    t: float = 0.0
+    """Log time shown [s]."""
+    playing: bool = False
+    speed: float = 1.0
+    """× real time, within [0.25, 4]."""
+
+    def __post_init__(self) -> None:
+        self.t = self.start
+
+    def play(self) -> None:
+        """Play from the current time (from the start again if at the end)."""
+        if self.t >= self.end:
+            self.t = self.start
+        self.playing = True
+
+    def pause(self) -> None:
+        self.playing = False
+
+    def set_speed(self, speed: float) -> None:
+        """Playback speed, clamped to [0.25, 4] × real time."""
+        self.speed = min(max(float(speed), REPLAY_SPEEDS[0]), REPLAY_SPEEDS[-1])
+
+    def seek(self, t: float) -> float:
+        """Jump to ``t`` [s] (clamped); returns the new time."""
+        self.t = min(max(float(t), self.start), self.end)
+        return self.t
+
+    def advance(self, wall_dt: float) -> float:
+        """Move on by ``wall_dt`` [s] of wall time × speed if playing; pauses at the end."""
+        if self.playing:
+            self.t = min(self.t + self.speed * max(float(wall_dt), 0.0), self.end)
+            if self.t >= self.end:
+                self.playing = False
+        return self.t
 
 
 class LogReplay:
@@ -82,6 +132,13 @@ class LogReplay:
         """Row of the last sample at or before time ``t`` [s] (clamped to the log)."""
         i = int(np.searchsorted(self.t, t, side="right")) - 1
         return min(max(i, 0), len(self.t) - 1)
+
+    def sample(self, channel: str, t: float) -> np.ndarray | None:
+        """Channel ``channel``'s row at time ``t`` [s] (None if the log lacks it)."""
+        values = self.log.channels.get(channel)
+        if values is None or len(values) != len(self.t):
+            return None
+        return np.asarray(values[self.index_at(t)], dtype=float)
 
     def pose_at(self, t: float) -> mujoco.MjData:
         """The private ``MjData`` posed at time ``t`` [s] (kinematics done)."""

@@ -24,6 +24,10 @@ FloatArray = NDArray[np.float64]
 
 #: Arrow length per newton of haptic force [m/N] (scene).
 ARROW_SCALE = 0.05
+#: RGB of the stylus, the workspace box and the force arrow.
+STYLUS_COLOUR = (40, 90, 230)
+WORKSPACE_COLOUR = (90, 120, 200)
+FORCE_COLOUR = (230, 40, 200)
 
 
 class StylusView:
@@ -56,7 +60,7 @@ class StylusView:
         with server.atomic():
             self.workspace = scene.add_box(
                 f"{root}/workspace",
-                color=(90, 120, 200),
+                color=WORKSPACE_COLOUR,
                 dimensions=tuple(2.0 * mapping.scale * half),
                 wireframe=True,
                 position=mapping.to_slave(np.zeros(3)),
@@ -65,7 +69,7 @@ class StylusView:
             start = mapping.to_slave(np.zeros(3))
             self.stylus = scene.add_frame(f"{root}/stylus", show_axes=False, position=start)
             scene.add_icosphere(
-                f"{root}/stylus/tip", radius=0.015, color=(40, 90, 230), subdivisions=2
+                f"{root}/stylus/tip", radius=0.015, color=STYLUS_COLOUR, subdivisions=2
             )
             scene.add_cylinder(
                 f"{root}/stylus/pen",
@@ -77,7 +81,7 @@ class StylusView:
             self.arrow = scene.add_arrows(
                 f"{root}/stylus/force",
                 points=np.zeros((1, 2, 3), dtype=np.float32),
-                colors=np.array([230, 40, 200], dtype=np.uint8),
+                colors=np.array(FORCE_COLOUR, dtype=np.uint8),
                 shaft_radius=0.006,
                 head_radius=0.014,
                 head_length=0.03,
