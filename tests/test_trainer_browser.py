@@ -259,6 +259,13 @@ def test_trainer_in_the_browser(tmp_path: Path) -> None:  # noqa: PLR0915 (one w
             page.wait_for_timeout(1500)
             _shot(page, "training_close_up.png", tmp_path)
 
+            # -- a fresh session (the task's 40 s time-out may have run out meanwhile): Reset
+            # clears the latency readout too
+            page.get_by_role("button", name="Reset", exact=True).click()
+            page.get_by_text("Drag → physics: –").wait_for()
+            page.get_by_role("button", name="Start", exact=True).click()
+            assert wait_for(lambda: app.session.elapsed > 0.2)
+
             # -- point capture: two Stylus-button presses define the nut's circle
             assert app.session.phase_name == "approach"
             assert "nut_circle" not in app.session.fixtures
@@ -317,7 +324,7 @@ def test_trainer_in_the_browser(tmp_path: Path) -> None:  # noqa: PLR0915 (one w
             # -- the report links to its replay; Play moves the scene and the gizmo
             with app.lock:
                 app.session.finish()  # judged as it stands
-            page.get_by_text("Replay this session").wait_for()
+            page.get_by_role("button", name="Replay this session", exact=True).wait_for()
             assert app.session.log_path is not None
             page.get_by_text(app.session.log_path.name).first.wait_for()
             body = int(app.model.site_bodyid[app.session.tip_site_id])
