@@ -30,6 +30,7 @@ from hapto_sim.ui.app import ServeApp
 from hapto_sim.ui.browser import ViserPage
 from hapto_sim.ui.fixture_view import FixtureState, FixtureView, fixture_state
 from hapto_sim.ui.pacer import Pacer
+from hapto_sim.ui.panel import GIZMO_OFFSET
 from hapto_sim.ui.score import ScoreCard
 from hapto_sim.ui.session import SessionStatus, TrainingSession
 from hapto_sim.virtual_fixtures import (
@@ -518,7 +519,9 @@ def test_browser_training_session(task_dir: Path, tmp_path: Path) -> None:
             assert app.input.seq > seq0  # on_update events reached the app
             moved = np.array(panel.gizmo.position) - centre
             assert moved[1] == pytest.approx(0.1, abs=0.03) and abs(moved[0]) < 1e-6
-            hand = app.session.config.mapping.to_master(np.array(panel.gizmo.position))
+            # The gizmo is drawn GIZMO_OFFSET away from the hand target it stands for.
+            hand_world = np.array(panel.gizmo.position) - GIZMO_OFFSET
+            hand = app.session.config.mapping.to_master(hand_world)
             np.testing.assert_allclose(app.input.hand, hand, atol=1e-9)
 
             # -- moving the stylus (gizmo) moves the arm in MuJoCo

@@ -232,11 +232,12 @@ def test_trainer_in_the_browser(tmp_path: Path) -> None:  # noqa: PLR0915 (one w
             )
             app.set_render_mode(None, True)
             print("frame rates:", json.dumps(figures))
-            # The target, or, on a machine too loaded to give it, a quarter of what its
-            # software WebGL gave a page drawing one full-screen quad just before (unloaded:
-            # ~60 frames/s, the light page 40-50; at a load of 14 on 2 cores: 5 and 2).
+            # The target, or, on a machine too loaded to give it, what this machine
+            # delivered in this run: a quarter of what its software WebGL gave a page drawing one
+            # full-screen quad just before, or twice the full rendering (unloaded: ~60 frames/s
+            # for the quad, 40-50 light, 5-10 full; at a load of 14 on 2 cores: 2-5, 1-2, 0.1-0.5).
             threshold = min(FPS_TARGET, 0.25 * float(figures["fps_reference"]))
-            assert fps_light >= threshold, figures
+            assert fps_light >= threshold or fps_light >= 2.0 * fps_full, figures
             assert figures["triangles_light"] < figures["triangles_full"], figures
             assert app.render_auto  # code switched it, the automatic choice stands
             assert wait_for(lambda: app.render_mode is LIGHT)
@@ -333,11 +334,11 @@ def test_trainer_in_the_browser(tmp_path: Path) -> None:  # noqa: PLR0915 (one w
             assert wait_for(lambda: app.replay_clock is not None and app.replay_clock.playing)
             assert app.replay is not None
             app.play_replay(cid, False)
-            app.seek_replay(cid, app.replay.start + 0.3 * app.replay.duration)
+            app.seek_replay(cid, app.replay.start)  # the hand moved to the bolt right after
             p0, g0 = np.array(node.position), np.array(panel.gizmo.position)
             page.get_by_role("button", name="Play", exact=True).click()
-            page.wait_for_timeout(2000)
-            assert app.replay_clock.t > app.replay.start + 0.3 * app.replay.duration
+            page.wait_for_timeout(3000)
+            assert app.replay_clock.t > app.replay.start + 1.0
             assert np.linalg.norm(np.array(node.position) - p0) > 1e-3  # the tool head moved
             assert np.linalg.norm(np.array(panel.gizmo.position) - g0) > 1e-3  # the hand too
             page.get_by_role("button", name="Pause replay", exact=True).click()
