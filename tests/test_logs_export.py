@@ -51,7 +51,7 @@ def _old_log(path: Path) -> dict[str, np.ndarray]:
 
 def test_hslog_converts_to_mcap(tmp_path: Path) -> None:
     rows = _old_log(tmp_path / "old.hslog")
-    assert convert_hslog(tmp_path / "old.hslog", tmp_path / "new.mcap") == N
+    assert convert_hslog(tmp_path / "old.hslog", tmp_path / "new.mcap") == (N, 0)
     log = read_log(tmp_path / "new.mcap")
     assert log.complete and log.summary == {"completed": True}
     assert log.meta["seed"] == 3 and log.meta["converted_from"].endswith("old.hslog")

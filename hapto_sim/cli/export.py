@@ -51,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         from hapto_sim.logs.export import convert_hslog
 
-        n = convert_hslog(args.log, out)
-        print(f"wrote {n} control steps to {out}")
+        done = convert_hslog(args.log, out)
+        print(f"wrote {done.steps} control steps to {out}")
     sys.stdout.flush()
     return 0

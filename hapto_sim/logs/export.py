@@ -22,7 +22,7 @@ import os
 from collections.abc import Mapping
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -183,7 +183,18 @@ class DemoWriter:
         self.close()
 
 
-def convert_hslog(src: str | os.PathLike[str], out: str | os.PathLike[str]) -> int:
+class Conversion(NamedTuple):
+    """What :func:`convert_hslog` converted."""
+
+    steps: int
+    """Control steps written."""
+    skipped_records: int
+    """Damaged records skipped (``salvage=True``); the steps after the first are left out."""
+
+
+def convert_hslog(
+    src: str | os.PathLike[str], out: str | os.PathLike[str], *, salvage: bool = False
+) -> Conversion:
     """Convert a format-1 ``.hslog`` task-session log into this layout's MCAP.
 
     The ``clutch`` channel of format 1.0 meant *engaged*; it becomes ``clutch_pressed``
@@ -192,15 +203,22 @@ def convert_hslog(src: str | os.PathLike[str], out: str | os.PathLike[str]) -> i
     qpos, qvel and act per row but not the rest of MuJoCo's integration state, so their key
     frames (one per :data:`~hapto_sim.logs.layout.KEYFRAME_INTERVAL` and the last row) carry
     those three components only: enough to compare a replay, not to resume from. Returns the
-    number of control steps converted.
+    number of control steps converted and of damaged records skipped.
+
+    Args:
+        src: The ``.hslog`` file.
+        out: The ``.mcap`` to write (replaced).
+        salvage: Skip damaged records and convert the rows before the first (otherwise a
+            damaged record with valid ones after it is an error).
 
     Raises:
-        InvalidInput: not a task-session ``.hslog`` (see :mod:`hapto_sim.session_log`).
+        InvalidInput: not a task-session ``.hslog`` (see :mod:`hapto_sim.session_log`), or
+            damaged without ``salvage``.
     """
     from hapto_sim.logs.layout import KEYFRAME_INTERVAL, OBS_RATE
     from hapto_sim.session_log import read_log as read_hslog
 
-    old = read_hslog(src)
+    old = read_hslog(src, on_corrupt="skip" if salvage else "raise")
     ch = old.channels
     need = ("hand", "button", "phase", "state")
     missing = [c for c in need if c not in ch]
@@ -235,7 +253,7 @@ def convert_hslog(src: str | os.PathLike[str], out: str | os.PathLike[str]) -> i
         files["task.toml"] = ("application/toml", task_file.read_bytes())
     obs_every = max(1, round(rate / OBS_RATE))
     kf_every = max(1, round(rate * KEYFRAME_INTERVAL))
-    n = len(old.t)
+    n = old.contiguous_rows if salvage else len(old.t)
     topics = session_topics(joints)
     width = topics["hardware"].fields["objects"].width
     obs = all(c in ch for c in _OLD_OBS)
@@ -287,9 +305,9 @@ def convert_hslog(src: str | os.PathLike[str], out: str | os.PathLike[str]) -> i
         while nxt is not None:
             w.event(max(nxt.t, 0.0), nxt.kind, nxt.data)
             nxt = next(events, None)
-        summary = old.summary if not old.truncated else None
+        summary = old.summary if not old.truncated and n == len(old.t) else None
         w.close(summary, aborted=old.aborted)
-    return n
+    return Conversion(n, len(old.corrupt))
 
 
 _AUTO_OLD = (
