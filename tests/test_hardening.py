@@ -382,3 +382,23 @@ def test_long_runs_print_progress(capsys: pytest.CaptureFixture[str]) -> None:
     assert code == 0
     code, _, err = _cli(capsys, "run", str(MODELS_DIR / "arm" / "scene.xml"), "--duration", "40")
     assert code == 0 and "run" in err and "100.0 %" in err
+
+
+@pytest.mark.parametrize("command", ["check", "replay"])
+def test_a_divergence_in_check_and_replay_exits_1_with_one_line(
+    command: str,
+    monkeypatch: pytest.MonkeyPatch,
+    task_log: tuple[Path, dict, np.ndarray],
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    import hapto_sim.tasks.runner as runner
+
+    def diverge(*args: object, **kwargs: object) -> None:
+        raise SimulationDiverged("simulation diverged: hydraulic actuator 'elbow' at t = 3 s")
+
+    monkeypatch.setattr(runner, "run_task" if command == "check" else "replay_log", diverge)
+    target = str(TASK) if command == "check" else str(task_log[0])
+    code, out, err = _cli(capsys, command, target, "--json")
+    assert code == 1 and out == ""
+    _one_line(err)
+    assert "failed: simulation diverged: hydraulic actuator 'elbow' at t = 3 s" in err

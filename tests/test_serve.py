@@ -355,12 +355,13 @@ def test_a_simulation_error_ends_the_session_and_keeps_the_log(
         assert wait_for(lambda: app.session.steps > 200)
 
         def diverge(*args: object, **kwargs: object) -> None:
-            raise SimulationDiverged("non-finite pressures")
+            raise SimulationDiverged("simulation diverged: non-finite pressures at t = 1 s")
 
         with app.lock:
             app.session.runner.step = diverge  # type: ignore[method-assign]
         assert wait_for(lambda: app.session.status == SessionStatus.FAILED)
-        assert "SimulationDiverged" in app.session.reason
+        assert app.session.reason.startswith("simulation diverged: non-finite pressures")
+        assert app.diverged == ["Follow a line: " + app.session.reason]  # serve exits 1
         assert app.pacer is not None and app.pacer.running  # still serving
         assert app.session.log_path is not None
         log = SessionLog.read(app.session.log_path)

@@ -31,6 +31,12 @@ port is free (a taken port is an error that names it; --port 0 picks a free port
 directory ($XDG_DATA_HOME/hapto_sim/sessions, by default ~/.local/share/hapto_sim/sessions)
 unless --log-dir says otherwise. The page switches to a light rendering by itself when the
 browser draws WebGL in software; --light starts in it and keeps it. Stop with Ctrl-C.
+
+A session whose simulation diverges fails (its page says why, valves closed, log kept) and the
+server prints one line naming the actuator or joint and the time; it keeps serving.
+
+exit codes: 0 stopped, 1 a session's simulation diverged (or the physics thread failed), 2 bad
+input (start-up checks).
 """
 
 
@@ -90,13 +96,17 @@ def run(args: argparse.Namespace) -> int:
         print(f"hapto-sim serve: listening on {args.host}, reachable from other machines",
               file=sys.stderr)  # fmt: skip
     print(f"hapto-sim serve: open {app.url}  (logs in {app.log_dir}/, Ctrl-C to stop)")
+    reported = 0
     try:
         deadline = None if args.duration is None else time.monotonic() + args.duration
         while deadline is None or time.monotonic() < deadline:
             time.sleep(0.2)
+            for line in app.diverged[reported:]:
+                print(f"hapto-sim serve: session failed: {line}", file=sys.stderr)
+            reported = len(app.diverged)
             if app.pacer is not None and app.pacer.error is not None:
-                print(f"hapto-sim serve: physics stopped: {app.pacer.error!r}", file=sys.stderr)
+                print(f"hapto-sim serve: physics stopped: {app.pacer.error}", file=sys.stderr)
                 return 1
     finally:
         app.stop()
-    return 0
+    return 1 if app.diverged else 0

@@ -54,7 +54,7 @@ import viser
 from numpy.typing import NDArray
 
 from hapto_sim.allow_list import AllowList
-from hapto_sim.exceptions import HaptoSimError, InvalidInput
+from hapto_sim.exceptions import HaptoSimError, InvalidInput, SimulationDiverged
 from hapto_sim.hydraulics import callbacks
 from hapto_sim.paths import MODELS_DIR, TASKS_DIR, default_log_dir
 from hapto_sim.tasks import TaskSpec, load_task
@@ -195,6 +195,8 @@ class ServeApp:
         self.panels: dict[int, ClientPanel] = {}
         self.controller_id: int | None = None
         self.replay: LogReplay | None = None
+        self.diverged: list[str] = []
+        """One line per session whose simulation diverged (``serve`` prints them, exit 1)."""
         self.pose_updates = 0
         """Scene pose updates sent (ticks that moved at least one node)."""
         self.pose_rate = 0.0
@@ -738,7 +740,11 @@ class ServeApp:
             hand, seq, stamp, button, clutch = self.input.snapshot()
             try:
                 stepped = session.step(hand, button, clutch)
-            except Exception as exc:  # e.g. SimulationDiverged: end the session, keep serving
+            except SimulationDiverged as exc:  # a failed session, never a result; keep serving
+                session.abort(str(exc))
+                self.diverged.append(f"{session.title}: {exc}")
+                stepped = False
+            except Exception as exc:  # end the session, keep serving
                 session.abort(f"simulation error: {type(exc).__name__}: {exc}")
                 stepped = False
             if stepped and seq != self._consumed_seq:
