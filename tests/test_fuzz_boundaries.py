@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import time
 import tracemalloc
+import types
 import zlib
 from pathlib import Path
 
@@ -75,7 +76,9 @@ def _check(capsys: pytest.CaptureFixture[str], argv: list[str]) -> int:
 
 
 # ------------------------------------------------------------------------------ CLI arguments
-RIG_NUMERIC = ["--fh", "--freq", "--ks", "--ps", "--contact-at", "--duration", "--max-duration"]
+RIG_NUMERIC = ["--fh", "--freq", "--ks", "--ps", "--contact-at", "--duration", "--max-duration",
+               "--delay", "--jitter", "--loss", "--burst", "--wave-impedance", "--tdpa-damping",
+               "--wave-drift-stiffness", "--link-seed"]  # fmt: skip
 
 
 @SETTINGS
@@ -129,7 +132,12 @@ def test_serve_start_up_options(
         def stop(self) -> None:
             pass
 
+    import hapto_sim.cli.serve as serve_module
+
+    clock = iter(range(0, 10**9, 10**6))  # every reading a million seconds on: no waiting
+    fake_time = types.SimpleNamespace(monotonic=lambda: float(next(clock)), sleep=lambda s: None)
     monkeypatch.setattr(app_module, "ServeApp", _App)
+    monkeypatch.setattr(serve_module, "time", fake_time)
     argv = ["serve", "--port", "0", "--duration", "0.01", "--log-dir", str(tmp_path / "logs")]
     if option == "--host":  # names that need no DNS: addresses, absent or malformed ones
         value = HOSTS[abs(hash(value)) % len(HOSTS)]
@@ -146,7 +154,7 @@ HOSTS = ["127.0.0.1", "::1", "0.0.0.0", "10.99.99.99", "256.1.1.1", "", "1e308",
 #: Directories to write into: devices, a pseudo file system, missing ones, a regular file, and
 #: the test's own directory (never the repository, /, or /dev itself, which root could write).
 path_parts = st.sampled_from(
-    ["/dev/full", "/dev/null", "/proc", "/nonexistent", "{tmp}", "{tmp}/sub", "{tmp}/file.txt"]
+    ["/dev/full", "/dev/null", "/proc", "{tmp}/missing/deeper", "{tmp}", "{tmp}/file.txt"]
 )
 names = st.one_of(
     st.sampled_from(["x", "x.npz", "x.png", "x.pdf", "x.svg", "x.NPZ", "x.png.npz", ".npz",

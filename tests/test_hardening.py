@@ -337,7 +337,7 @@ def test_the_guard_costs_little() -> None:
         ["rig", "--controller", "force", "--out", "/dev/full"],
         ["rig", "--controller", "force", "--out", "run.txt"],
         ["rig", "--controller", "force", "--plot", "fig.bmp"],
-        ["rig", "--controller", "force", "--plot", "/nonexistent/fig.png"],
+        ["rig", "--controller", "force", "--plot", "/nonexistent_hapto_sim_dir/fig.png"],
         ["rig", "--controller", "force", "--plot", "/proc/fig.png"],
         ["check", str(TASK), "--seed", "-1"],
         ["check", str(TASK), "--out", "/proc/hapto_sim_out"],
