@@ -14,8 +14,8 @@ import time
 from _common import add_common_args, emit, pin_core
 
 from hapto_sim.paths import TASKS_DIR
+from hapto_sim.session import run_task
 from hapto_sim.tasks import load_tasks
-from hapto_sim.tasks.runner import run_task
 
 
 def main() -> None:

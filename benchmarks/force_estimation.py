@@ -25,8 +25,9 @@ import numpy as np
 from _common import emit
 
 from hapto_sim.control.tool_force import ToolForceEstimator, tool_bodies, tool_contact_force
+from hapto_sim.hydraulics import installed
+from hapto_sim.session import ScriptedInputs, TaskRun
 from hapto_sim.tasks import load_tasks
-from hapto_sim.tasks.runner import SETTLE_TIME, TaskSession, _operator, _steps
 
 TASKS = Path(__file__).resolve().parents[1] / "tasks"
 CUTOFF_HZ = 10.0
@@ -47,26 +48,22 @@ def run(task) -> tuple[np.ndarray, np.ndarray, float]:  # type: ignore[no-untype
     est_rows, true_rows = [], []
     objects = None
     dt = 1.0 / task.control_rate
-    for step in _steps(task):
-        session = TaskSession(step, initial_objects=objects)
+    for step in task.steps or (task,):
+        run = TaskRun(step, initial_objects=objects)
         try:
-            loop = session.loop
+            loop = run.loop
             estimator = ToolForceEstimator(loop.model, loop.hydraulics, loop.tool_tip_site)
             bodies = tool_bodies(loop.model)
-            op = _operator(session)
-            n = int(round(min(op.end_time + SETTLE_TIME, step.timeout) / dt))
-            with loop:
-                for k in range(n):
-                    state = op.state(k * dt)
-                    session.advance_to(state.phase, k * dt)
-                    session.step(state.hand, state.button, state.clutch)
+            source = ScriptedInputs(run)  # the script, then SETTLE_TIME
+            with installed():
+                while (inputs := source(run)) is not None and run.failure is None:
+                    run.advance_to(inputs.phase)
+                    run.step(inputs.hand, inputs.button, inputs.clutch_pressed)
                     est_rows.append(estimator.update(loop.data))
                     true_rows.append(tool_contact_force(loop.model, loop.data, bodies))
-                    if session.failed is not None:
-                        break
-            objects = session.object_positions()
+            objects = run.object_positions()
         finally:
-            session.close()
+            run.close()
     return np.array(est_rows), np.array(true_rows), dt
 
 

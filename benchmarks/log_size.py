@@ -77,15 +77,15 @@ def main() -> None:
                 t = k * dt
                 hand = hand_at(t, rng)
                 button = k % 5000 < 200
-                clutch = k % 20000 > 19000
-                step = loop.step(hand, button=button, clutch=clutch)
+                clutch_pressed = k % 20000 > 19000
+                step = loop.step(hand, button=button, clutch_pressed=clutch_pressed)
                 c0 = time.thread_time()
                 recorder.step(
                     k,
                     t,
                     hand=hand,
                     button=button,
-                    clutch_pressed=clutch,
+                    clutch_pressed=clutch_pressed,
                     phase=k // 20000,
                     observe=lambda s=step: observations(
                         s,

@@ -35,8 +35,8 @@ from teleop_loop import hand_path, make_loop
 
 from hapto_sim.hydraulics import callbacks
 from hapto_sim.paths import TASKS_DIR
+from hapto_sim.session import Command, Inputs, ScriptedInputs, Session
 from hapto_sim.tasks import load_task
-from hapto_sim.tasks.runner import TaskSession, _operator
 from hapto_sim.teleop import TeleopConfig
 
 
@@ -116,22 +116,25 @@ def measure_teleop(seconds: float, chunk: int) -> dict[str, object]:
 def measure_check(task_name: str, chunk: int) -> dict[str, object]:
     task = load_task(TASKS_DIR / f"{task_name}.toml")
     with tempfile.TemporaryDirectory() as tmp:
-        session = TaskSession(task, log_path=Path(tmp) / "bench.hslog")
-        op = _operator(session)
+        session = Session(task, log_dir=Path(tmp))
+        session.start()
+        run = session.run
+        source = ScriptedInputs(run)
         dt = 1.0 / task.control_rate
-        n = int(round(min(op.end_time + 1.0, task.timeout) / dt))
-        meter = Interleaved(session.model, session.data, session.loop.physics_steps)
+        n = int(round(min(source.end_time, task.timeout) / dt))
+        meter = Interleaved(run.model, run.data, run.loop.physics_steps)
 
         def step(k: int) -> None:
-            t = k * dt
-            state = op.state(t)
-            session.advance_to(state.phase, t)
-            session.step(state.hand, state.button, state.clutch)
+            inputs = source(run)
+            if inputs is not None:
+                session.step(inputs)
 
-        with session.loop:
+        with callbacks.installed():
             for k0 in range(0, n, chunk):
                 meter.chunk(step, k0, min(chunk, n - k0))
-        result = session.finish()
+            session.step(Inputs(np.zeros(3), commands=(Command.FINISH,)))
+        result = session.result
+        assert result is not None
         session.close()
     return {
         "check_step_us": meter.loop_us,

@@ -55,7 +55,7 @@ def stage_timings(loop: TeleopLoop, n: int = 2000) -> tuple[dict[str, float], st
     stages = {
         "device_us": lambda: dev.step(hand, np.zeros(3)),
         "fixture_us": lambda: loop.master_fixtures.evaluate(dev.position, dev.velocity),
-        "mapping_us": lambda: loop.clutch.slave_target(dev.position),
+        "mapping_us": lambda: loop.clutched_mapping.slave_target(dev.position),
         "ik_us": lambda: loop.ik.solve(target, q),
         "npi_6_joints_us": lambda: [c.update(0.0, 0.0) for c in loop.controllers],
         "mj_step_us": lambda: loop.hydraulics.step(loop.data),

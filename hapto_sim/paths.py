@@ -17,6 +17,7 @@ def _root() -> Path:
 ROOT: Path = _root()
 MODELS_DIR: Path = ROOT / "models"
 TASKS_DIR: Path = ROOT / "tasks"
+FREE_PRACTICE_TASK: Path = TASKS_DIR / "practice" / "free_practice.toml"
 
 
 def default_log_dir() -> Path:

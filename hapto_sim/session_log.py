@@ -19,7 +19,7 @@ A run writes::
 and a replay reads ``SessionLog.read("run.hslog")`` → ``.meta``, ``.t`` (N,), ``.channels``
 (name → (N, width) float64), ``.events``, ``.summary``, ``.truncated``, ``.complete``.
 
-File layout (format version 1.0; the full specification is ``docs/session-log.md``)::
+File layout (format version 1.1; the full specification is ``docs/session-log.md``)::
 
     preamble  16 B   b"\\x89HSL\\r\\n\\x1a\\n" | major u16 | minor u16 | reserved u32 (0)
     record*          magic b"HSLR" | kind u8 | flags u8 | reserved u16 | length u32 | crc32 u32
@@ -64,7 +64,7 @@ import struct
 import sys
 import time
 import zlib
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -83,7 +83,7 @@ from hapto_sim.validation import (
 SIGNATURE = b"\x89HSL\r\n\x1a\n"
 #: Format version this module writes; it reads any ``(FORMAT_MAJOR, minor)``.
 FORMAT_MAJOR = 1
-FORMAT_MINOR = 0
+FORMAT_MINOR = 1
 #: Sync marker that opens every record.
 RECORD_MAGIC = b"HSLR"
 
@@ -869,3 +869,186 @@ class _Reader:
         if n_cols > MAX_COLUMNS:
             raise self._fail(f"header declares {n_cols} columns, more than {MAX_COLUMNS}")
         return specs, n_cols
+
+
+class LogStream:
+    """A session log read chunk by chunk: memory stays bounded by one data chunk however long
+    the log is (a one-hour log is about 3.5 GB of rows).
+
+    Opening scans the file's record headers once (seeking over the data payloads), reading the
+    header, the events and the footer; :meth:`chunks` then reads, checks and yields the data
+    chunks one at a time. A torn tail (a crash mid-write) ends the log (``truncated``); a damaged
+    record with valid records after it raises :class:`InvalidInput` naming the file and the
+    byte offset.
+
+    Args:
+        path: The log file.
+        salvage: A damaged record with valid records after it ends the log there (counted in
+            :attr:`skipped_records`) instead of raising: the rows readable from the start up to
+            the first lost one.
+
+    Raises:
+        InvalidInput: Not a session log, unsupported major version, damaged header.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], *, salvage: bool = False) -> None:
+        self.path = Path(path)
+        self.salvage = salvage
+        self.skipped_records = 0
+        """Damaged records that ended a salvaged log."""
+        try:
+            size = self.path.stat().st_size
+            self._file = open(self.path, "rb")  # noqa: SIM115 (closed in close())
+        except FileNotFoundError:
+            raise InvalidInput(f"{self.path}: no such file") from None
+        except IsADirectoryError:
+            raise InvalidInput(f"{self.path}: is a directory, not a session log") from None
+        try:
+            self._scan(size)
+        except BaseException:
+            self._file.close()
+            raise
+
+    def _fail(self, msg: str) -> InvalidInput:
+        return InvalidInput(f"{self.path}: {msg}")
+
+    def _scan(self, size: int) -> None:
+        f = self._file
+        pre = f.read(_PREAMBLE.size)
+        if len(pre) < _PREAMBLE.size or not pre.startswith(SIGNATURE):
+            raise self._fail("not a hapto_sim session log (bad or missing file signature)")
+        _, major, minor, _ = _PREAMBLE.unpack(pre)
+        if major != FORMAT_MAJOR:
+            raise self._fail(
+                f"session log format version {major}.{minor} is not supported "
+                f"(this reader reads {FORMAT_MAJOR}.x)"
+            )
+        self.format_version = (major, minor)
+        self.events: list[Event] = []
+        self.summary: Any = None
+        self.aborted: str | None = None
+        self.truncated = True
+        self._data: list[tuple[int, int, int, int]] = []  # (offset, flags, length, crc)
+        header: Any = None
+        pos = _PREAMBLE.size
+        index = 0
+        while pos < size:
+            f.seek(pos)
+            head = f.read(_RECORD.size)
+            if len(head) < _RECORD.size:
+                break  # torn tail
+            magic, kind, flags, _, length, crc = _RECORD.unpack(head)
+            end = pos + _RECORD.size + length
+            if magic != RECORD_MAGIC or length > MAX_PAYLOAD:
+                if self.salvage and header is not None:
+                    self.skipped_records += 1
+                    break
+                raise self._fail(f"record #{index} at byte {pos} is corrupt (bad record header)")
+            if end > size:
+                break  # torn tail
+            if kind == KIND_DATA:
+                self._data.append((pos + _RECORD.size, flags, length, crc))
+                if header is None:
+                    raise self._fail("first record is 'D', expected the header 'H'")
+            else:
+                payload = f.read(length)
+                if zlib.crc32(payload, zlib.crc32(head[4:12])) != crc:
+                    if end >= size:
+                        break  # a torn last record
+                    if self.salvage and header is not None:
+                        self.skipped_records += 1
+                        break
+                    raise self._fail(
+                        f"record #{index} at byte {pos} is corrupt (CRC mismatch); --salvage "
+                        "replays the rows before it"
+                    )
+                if flags & FLAG_ZLIB:
+                    where = f"{self.path}: record #{index}"
+                    payload = bounded_decompress(payload, MAX_RECORD_BYTES, where)
+                try:
+                    body = loads_strict_json(payload, f"{self.path}: record #{index}")
+                    if header is None:
+                        if kind != KIND_HEADER:
+                            raise self._fail(f"first record is {chr(kind)!r}, expected the header")
+                        header = body
+                    elif kind == KIND_EVENTS:
+                        self.events.extend(Event(float(t), str(k), d) for t, k, d in body["events"])
+                    elif kind == KIND_FOOTER:
+                        self.summary = body.get("summary")
+                        self.aborted = body.get("aborted")
+                        self.truncated = False
+                except InvalidInput:
+                    raise
+                except (ValueError, TypeError, KeyError, AttributeError):
+                    raise self._fail(f"record #{index} at byte {pos} is malformed") from None
+            pos = end
+            index += 1
+        if header is None:
+            raise self._fail("file ends before the header record")
+        self._reader = _Reader(self.path, "raise")
+        self.channel_specs, self._n_cols = self._reader._parse_header(header)
+        self.meta: dict[str, Any] = header.get("meta", {})
+
+    def __len__(self) -> int:
+        """Rows in the log (from the chunk headers; reads 16 bytes per chunk)."""
+        n = 0
+        for offset, flags, _, _ in self._data:
+            if flags & FLAG_ZLIB:
+                return sum(len(t) for t, _ in self.chunks())
+            self._file.seek(offset)
+            n += _CHUNK.unpack(self._file.read(_CHUNK.size))[1]
+        return n
+
+    def chunks(self) -> Iterator[tuple[np.ndarray, dict[str, np.ndarray]]]:
+        """Yield ``(t, channels)`` per data chunk: times (n,) [s] and name → (n, width); the
+        time column is checked finite and strictly increasing, the channels finite (unless
+        declared ``allow_nonfinite``)."""
+        last_t, row0 = -math.inf, 0
+        for offset, flags, length, crc in self._data:
+            self._file.seek(offset - _RECORD.size)
+            head = self._file.read(_RECORD.size)
+            payload = self._file.read(length)
+            if zlib.crc32(payload, zlib.crc32(head[4:12])) != crc:
+                if self.salvage:
+                    self.skipped_records += 1
+                    return
+                raise self._fail(
+                    f"data chunk at byte {offset - _RECORD.size} is corrupt (CRC mismatch); "
+                    "--salvage replays the rows before it"
+                )
+            if flags & FLAG_ZLIB:
+                payload = bounded_decompress(payload, MAX_RECORD_BYTES, f"{self.path}: data chunk")
+            _, n, _ = _CHUNK.unpack_from(payload, 0)
+            if len(payload) != _CHUNK.size + 8 * n * self._n_cols:
+                raise self._fail(f"data chunk at byte {offset - _RECORD.size} has a bad length")
+            rows = np.frombuffer(payload, dtype="<f8", offset=_CHUNK.size).reshape(n, self._n_cols)
+            t = rows[:, 0]
+            if n and not t[0] > last_t:  # strictly increasing across chunks too
+                raise self._fail(
+                    f"row {row0}: the time column must be finite and strictly increasing, got "
+                    f"t = {t[0]!r} after {last_t!r}"
+                )
+            try:
+                self._reader._check_table(rows, self.channel_specs)
+            except InvalidInput as exc:  # name the row in the whole log
+                msg = str(exc).removeprefix(f"{self.path}: ")
+                k, _, rest = msg.removeprefix("row ").partition(":")
+                raise self._fail(f"row {row0 + int(k)}:{rest}") from None
+            if n:
+                last_t = float(t[-1])
+            row0 += n
+            out: dict[str, np.ndarray] = {}
+            col = 1
+            for name, spec in self.channel_specs.items():
+                out[name] = rows[:, col : col + spec.width]
+                col += spec.width
+            yield rows[:, 0], out
+
+    def close(self) -> None:
+        self._file.close()
+
+    def __enter__(self) -> LogStream:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -61,31 +61,33 @@ def test_the_master_force_rises_when_the_hook_engages_the_string() -> None:
     """Disconnect the upper ball-and-socket joint in bilateral mode: nothing is felt on the
     approach; once the hook takes the string's weight the master is pulled down by K_fs·F, and
     the port energy stays above −E_max on every axis."""
+    from hapto_sim.hydraulics import installed
+    from hapto_sim.session import ScriptedInputs, TaskRun
     from hapto_sim.tasks import load_tasks
-    from hapto_sim.tasks.runner import TaskSession, _operator
 
     task = next(t for t in load_tasks(TASKS) if t.name == "d_disconnect_upper")
-    session = TaskSession(task)
-    fb = session.loop.enable_bilateral()
-    op = _operator(session)
+    run = TaskRun(task)
+    fb = run.loop.enable_bilateral()
+    source = ScriptedInputs(run)
     dt = 1.0 / task.control_rate
     approach, lifting = [], []
     try:
-        with session.loop:
-            for k in range(int(13.5 / dt)):
-                state = op.state(k * dt)
-                session.advance_to(state.phase, k * dt)
-                session.step(state.hand, state.button, state.clutch)
-                if state.phase == "approach":
+        with installed():
+            for _ in range(int(13.5 / dt)):
+                inputs = source(run)
+                assert inputs is not None
+                run.advance_to(inputs.phase)
+                run.step(inputs.hand, inputs.button, inputs.clutch_pressed)
+                if inputs.phase == "approach":
                     approach.append(np.linalg.norm(fb.reflected))
                 elif np.linalg.norm(fb.environment_force) > 200.0:  # the string's weight
                     lifting.append(fb.reflected.copy())
     finally:
-        session.close()
+        run.close()
     assert max(approach) < 1e-6
     assert len(lifting) > 100
     lift = np.array(lifting)
-    rot = session.loop.clutch.mapping.rotation
+    rot = run.loop.clutched_mapping.mapping.rotation
     in_slave_axes = lift @ rot.T  # R·F_felt = K_fs·F_env
     assert np.median(np.linalg.norm(lift, axis=1)) > 1.0  # 0.005 × the weight: > 1 N
     assert np.median(in_slave_axes[:, 2]) < -1.0  # the hand is pulled down

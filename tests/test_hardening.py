@@ -85,15 +85,16 @@ def craft_log(
 @pytest.fixture(scope="module")
 def task_log(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict, np.ndarray]:
     """A real 0.3 s task session log: (path, header dict, table)."""
+    from hapto_sim.hydraulics import installed
+    from hapto_sim.session import TaskRun
     from hapto_sim.tasks import load_task
-    from hapto_sim.tasks.runner import TaskSession
 
     path = tmp_path_factory.mktemp("logs") / "run.hslog"
-    session = TaskSession(load_task(TASK), log_path=path)
-    with session.loop:
+    run = TaskRun(load_task(TASK), log_path=path)
+    with installed():
         for _ in range(300):
-            session.step(np.zeros(3))
-    session.close()  # the log's footer: aborted "closed"
+            run.step(np.zeros(3))
+    run.close()  # the log's footer: aborted "closed"
     raw = path.read_bytes()
     _, _, _, _, length, _ = _RECORD.unpack_from(raw, _PREAMBLE.size)
     start = _PREAMBLE.size + _RECORD.size
@@ -248,22 +249,24 @@ def test_replay_salvage_recovers_a_log_corrupted_mid_file(
 
 def test_free_practice_logs_replay(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from hapto_sim.hydraulics import installed
-    from hapto_sim.ui.session import TrainingSession
+    from hapto_sim.paths import FREE_PRACTICE_TASK
+    from hapto_sim.session import Inputs, Session
+    from hapto_sim.tasks import load_task
 
-    session = TrainingSession(None, log_dir=tmp_path)
+    task = load_task(FREE_PRACTICE_TASK)
+    session = Session(task, log_dir=tmp_path, meta={"free_practice": True})
     try:
         session.start()
         with installed():
             for k in range(200):
-                session.step([0.0, 1e-4 * k, 0.0])
+                session.step(Inputs(np.array([0.0, 1e-4 * k, 0.0])))
         session.finish()
-        path = session.log_path
+        (path,) = session.log_paths
     finally:
         session.close("done")
-    assert path is not None
     code, out, err = _cli(capsys, "replay", str(path), "--json")
     assert code == 0, err
-    assert json.loads(out)["identical"] is True
+    assert json.loads(out)["identical"] is True and json.loads(out)["reproduced"] is True
 
 
 # ------------------------------------------------------------------------ divergence

@@ -419,7 +419,7 @@ def test_engine_state_and_keyframe_resume_a_teleop_loop_bit_for_bit() -> None:
         out = []
         for k in ks:
             hand = np.array([0.03 * np.sin(k * 2e-3), 0.02 * np.sin(k * 1.3e-3), 0.0])
-            rec = loop.step(hand, button=k % 400 < 20, clutch=1000 < k < 1100)
+            rec = loop.step(hand, button=k % 400 < 20, clutch_pressed=1000 < k < 1100)
             out.append(np.concatenate([rec.tip, rec.force, rec.valve]))
         return out
 

@@ -24,6 +24,9 @@ from viser import _messages
 
 from hapto_sim.exceptions import SimulationDiverged
 from hapto_sim.hydraulics import installed
+from hapto_sim.paths import FREE_PRACTICE_TASK
+from hapto_sim.session import Command, Inputs, Session, SessionState
+from hapto_sim.session.report import report_markdown
 from hapto_sim.session_log import SessionLog
 from hapto_sim.tasks import load_task
 from hapto_sim.ui.app import ServeApp
@@ -31,8 +34,6 @@ from hapto_sim.ui.browser import ViserPage
 from hapto_sim.ui.fixture_view import FixtureState, FixtureView, fixture_state
 from hapto_sim.ui.pacer import Pacer
 from hapto_sim.ui.panel import GIZMO_OFFSET
-from hapto_sim.ui.score import ScoreCard
-from hapto_sim.ui.session import SessionStatus, TrainingSession
 from hapto_sim.virtual_fixtures import (
     BoxRegion,
     CapsuleRegion,
@@ -239,25 +240,6 @@ def test_pacer_that_cannot_keep_up_runs_flat_out_and_reports_it() -> None:
 # -- session, score, fixtures (headless) ------------------------------------------------------
 
 
-def test_score_has_five_parts_that_sum_to_the_total() -> None:
-    card = ScoreCard(60.0)
-    card.add_time(30.0)
-    for d in (0.01, 0.01):
-        card.add_deviation(d)
-    card.add_force(1.0)
-    card.add_collision()
-    card.add_clearance(0.025)
-    parts = {p.name: p for p in card.parts()}
-    assert list(parts) == ["time", "deviation", "force", "collisions", "clearance"]
-    assert parts["time"].points == pytest.approx(10.0)
-    assert parts["deviation"].points == pytest.approx(10.0)
-    assert parts["force"].points == pytest.approx(10.0)
-    assert parts["collisions"].points == pytest.approx(20.0 * (1 - 1 / 3))
-    assert parts["clearance"].points == pytest.approx(10.0)
-    assert card.total == pytest.approx(sum(p.points for p in parts.values()))
-    assert "| clearance |" in card.markdown()
-
-
 def test_fixture_colour_states_on_approach_and_violation() -> None:
     line = GuidanceFixture(LinePath([0, 0, 0], [1, 0, 0]), spring=SpringParams(tolerance=0.01))
     assert fixture_state(line, np.array([0.5, 0.005, 0])) is FixtureState.ACTIVE
@@ -301,49 +283,51 @@ def test_session_holds_the_arm_when_paused_and_writes_a_readable_log(
     task_dir: Path, tmp_path: Path
 ) -> None:
     task = load_task(task_dir / "follow_line.toml")
-    session = TrainingSession(task, log_dir=tmp_path / "logs")
+    session = Session(task, log_dir=tmp_path / "logs", log_prefix="t_")
     try:
-        assert session.status == SessionStatus.IDLE and session.log_path is None
+        assert session.state is SessionState.IDLE and not session.log_paths[0].exists()
+        assert session.score() is None  # no score before the start
         session.start()
-        assert session.status == SessionStatus.RUNNING
+        assert session.state is SessionState.RUNNING
         assert set(session.fixtures) == {"line", "keep_out", "arc"}
         assert session.active_fixtures == ("line", "keep_out")
-        hyd = np.asarray(session.loop.hydraulics.actuator_ids)
+        run = session.run
+        hyd = np.asarray(run.loop.hydraulics.actuator_ids)
         with installed():
             for k in range(700):
-                session.step([0.0, 0.0, 0.01 * min(k / 300, 1.0)], button=200 <= k < 250)
-            assert session.phase_name == "slide"  # the 0.5 s phase ended by its duration
+                hand = np.array([0.0, 0.0, 0.01 * min(k / 300, 1.0)])
+                session.step(Inputs(hand, button=200 <= k < 250))
+            assert session.phase == "slide"  # the 0.5 s phase ended by its duration
             assert session.active_fixtures == ("line", "keep_out")
-            assert len(session.loop.device.captured_points()) == 1  # the stylus button
-            assert np.any(session.data.ctrl[hyd] != 0.0)
+            assert [e["kind"] for e in run.events].count("capture") == 1  # the stylus button
+            assert np.any(run.data.ctrl[hyd] != 0.0)
             session.pause("test")
-            assert session.status == SessionStatus.PAUSED
-            q, t = session.loop.joint_angles(), session.elapsed
+            assert session.state is SessionState.PAUSED
+            q, t = run.loop.joint_angles(), session.elapsed
             for _ in range(300):
-                assert session.step([0.0, 0.05, 0.0]) is False  # the loop does not step
-            assert np.all(session.data.ctrl[hyd] == 0.0)  # valves closed
-            assert np.array_equal(session.loop.joint_angles(), q)  # held
+                assert session.step(Inputs(np.array([0.0, 0.05, 0.0]))) is False  # not stepped
+            assert np.all(run.data.ctrl[hyd] == 0.0)  # valves closed
+            assert np.array_equal(run.loop.joint_angles(), q)  # held
             assert session.elapsed == t  # the timers stop
         # The paused log is readable (flushed) before it is closed.
-        assert session.log_path is not None
-        log = SessionLog.read(session.log_path)
+        (log_path,) = session.log_paths
+        log = SessionLog.read(log_path)
         assert len(log) == 700 and log.truncated
         assert [e.kind for e in log.events_of("pause")] == ["pause"]
         assert log.channels["state"].shape[0] == 700
         assert log.events_of("capture")
         with installed():
             session.start()  # resume
-            session.step([0.0, 0.0, 0.01])
-            session.next_phase()
-            assert session.phase_name == "circle" and session.active_fixtures == ("arc",)
-            session.step([0.0, 0.0, 0.01])
-            session.next_phase()
-        assert session.status == SessionStatus.COMPLETED, session.reason
-        assert "Report: Follow a line" in session.report_markdown()
-        log = SessionLog.read(session.log_path)
+            session.step(Inputs(np.array([0.0, 0.0, 0.01])))
+            session.command(Command.NEXT_PHASE)
+            assert session.phase == "circle" and session.active_fixtures == ("arc",)
+            session.step(Inputs(np.array([0.0, 0.0, 0.01])))
+            session.command(Command.NEXT_PHASE)
+        assert session.state is SessionState.PASSED, session.reason
+        assert "Report: Follow a line" in report_markdown(session)
+        log = SessionLog.read(log_path)
         assert log.complete and log.summary["completed"] is True
-        (score,) = log.events_of("score")
-        assert set(score.data["parts"]) == {"time", "deviation", "force", "collisions", "clearance"}
+        assert log.summary["score"] == session.score().as_dict()  # type: ignore[union-attr]
     finally:
         session.close()
 
@@ -354,38 +338,38 @@ def test_a_simulation_error_ends_the_session_and_keeps_the_log(
     app = ServeApp(task_dir / "follow_line.toml", port=free_port(), log_dir=tmp_path).start()
     try:
         app.start_session()
-        assert wait_for(lambda: app.session.steps > 200)
+        assert wait_for(lambda: app.session.run.steps > 200)
 
         def diverge(*args: object, **kwargs: object) -> None:
             raise SimulationDiverged("simulation diverged: non-finite pressures at t = 1 s")
 
         with app.lock:
-            app.session.runner.step = diverge  # type: ignore[method-assign]
-        assert wait_for(lambda: app.session.status == SessionStatus.FAILED)
-        assert app.session.reason.startswith("simulation diverged: non-finite pressures")
+            app.session.run.loop.step = diverge  # type: ignore[method-assign]
+        assert wait_for(lambda: app.session.state is SessionState.FAILED)
+        assert app.session.reason == "simulation diverged: non-finite pressures"
         assert app.diverged == ["Follow a line: " + app.session.reason]  # serve exits 1
         assert app.pacer is not None and app.pacer.running  # still serving
-        assert app.session.log_path is not None
-        log = SessionLog.read(app.session.log_path)
+        (log_path,) = app.session.log_paths
+        log = SessionLog.read(log_path)
         assert log.complete and "non-finite" in str(log.aborted or log.summary)
         app.reset_session()
-        assert app.session.status == SessionStatus.IDLE
+        assert app.session.state is SessionState.IDLE
     finally:
         app.stop()
 
 
-def test_free_practice_runs_until_finished(tmp_path: Path) -> None:
-    session = TrainingSession(None, log_dir=tmp_path / "logs", record=False)
+def test_free_practice_is_a_task_file_and_runs_until_finished(tmp_path: Path) -> None:
+    session = Session(load_task(FREE_PRACTICE_TASK))
     try:
-        assert session.title == "Free practice" and not session.fixtures
+        assert session.task.title == "Free practice" and not session.fixtures
         session.start()
         with installed():
             for _ in range(100):
-                assert session.step([0.0, 0.01, 0.0])
-        assert session.status == SessionStatus.RUNNING
-        session.next_phase()
-        assert session.status == SessionStatus.COMPLETED
-        assert session.log_path is None
+                assert session.step(Inputs(np.array([0.0, 0.01, 0.0])))
+        assert session.state is SessionState.RUNNING
+        session.command(Command.NEXT_PHASE)
+        assert session.state is SessionState.PASSED, session.reason
+        assert session.log_paths == []
     finally:
         session.close()
 
@@ -444,10 +428,9 @@ def test_replay_poses_the_scene_from_the_log(task_dir: Path, tmp_path: Path) -> 
         app.start_session()
         app.input.set_hand(np.array([0.02, 0.02, 0.01]))
         assert wait_for(lambda: app.session.elapsed > 1.0)
-        log_path = app.session.log_path
-        assert log_path is not None
+        (log_path,) = app.session.log_paths
         app.reset_session()  # closes the log
-        assert app.session.status == SessionStatus.IDLE
+        assert app.session.state is SessionState.IDLE
         replay = app.load_replay(None, log_path.name)
         assert replay is not None and replay.duration > 0.9
         log = SessionLog.read(log_path)
@@ -455,7 +438,7 @@ def test_replay_poses_the_scene_from_the_log(task_dir: Path, tmp_path: Path) -> 
         assert app.scene_view is not None
         nq = app.model.nq
         # The tool head's body: it moves by centimetres (viser skips sub-0.01 mm changes).
-        body = int(app.model.site_bodyid[app.session.tip_site_id])
+        body = int(app.model.site_bodyid[app.session.run.tip_site_id])
         assert body in app.scene_view.moving_body_ids
         positions = []
         for frac in (0.0, 1.0):
@@ -509,7 +492,7 @@ def test_browser_training_session(task_dir: Path, tmp_path: Path) -> None:
 
             # -- Start (by its role and exact name); the status on the page changes
             page.get_by_role("button", name="Start", exact=True).click()
-            assert wait_for(lambda: app.session.status == SessionStatus.RUNNING)
+            assert wait_for(lambda: app.session.state is SessionState.RUNNING)
             page.get_by_text("Status: running").wait_for(timeout=10_000)
 
             # -- a real mouse drag on the gizmo's +y arrow fires on_update: a new hand target
@@ -524,14 +507,14 @@ def test_browser_training_session(task_dir: Path, tmp_path: Path) -> None:
             assert moved[1] == pytest.approx(0.1, abs=0.03) and abs(moved[0]) < 1e-6
             # The gizmo is drawn GIZMO_OFFSET away from the hand target it stands for.
             hand_world = np.array(panel.gizmo.position) - GIZMO_OFFSET
-            hand = app.session.config.mapping.to_master(hand_world)
+            hand = app.session.hand_from_world(hand_world)
             np.testing.assert_allclose(app.input.hand, hand, atol=1e-9)
 
             # -- moving the stylus (gizmo) moves the arm in MuJoCo
             time.sleep(0.5)
             with app.lock:
-                q0 = app.session.loop.joint_angles()
-                tip0 = app.session.data.site_xpos[app.session.tip_site_id].copy()
+                q0 = app.session.run.loop.joint_angles()
+                tip0 = app.session.run.data.site_xpos[app.session.run.tip_site_id].copy()
             start = np.array(panel.gizmo.position)
             n0, t0 = len(frames), time.perf_counter()
             for k in range(45):  # 1.5 s of dragging at 30 Hz
@@ -546,8 +529,8 @@ def test_browser_training_session(task_dir: Path, tmp_path: Path) -> None:
             drag_rate = 45 / elapsed
             time.sleep(0.5)
             with app.lock:
-                dq = np.abs(app.session.loop.joint_angles() - q0).max()
-                tip = app.session.data.site_xpos[app.session.tip_site_id].copy()
+                dq = np.abs(app.session.run.loop.joint_angles() - q0).max()
+                tip = app.session.run.data.site_xpos[app.session.run.tip_site_id].copy()
             assert dq > 0.02
             assert tip[1] - tip0[1] > 0.08  # the tool followed the hand along +y
             # Pose stream: the server sends a pose update for (nearly) every drag, and the page
@@ -574,38 +557,190 @@ def test_browser_training_session(task_dir: Path, tmp_path: Path) -> None:
             assert second.page.get_by_role("button", name="Pause", exact=True).is_disabled()
             app.pause_session(second_id)  # its events are ignored
             drag_gizmo(app, app.panels[second_id].client, start)
-            assert app.session.status == SessionStatus.RUNNING
+            assert app.session.state is SessionState.RUNNING
             assert app.panels[second_id].gizmo is None
 
             # -- the controller disconnects: the arm is held and the log stays readable
             page.close()
-            assert wait_for(lambda: app.session.status == SessionStatus.PAUSED)
+            assert wait_for(lambda: app.session.state is SessionState.PAUSED)
             assert app.session.reason == "controller disconnected"
-            hyd = np.asarray(app.session.loop.hydraulics.actuator_ids)
+            hyd = np.asarray(app.session.run.loop.hydraulics.actuator_ids)
             time.sleep(0.4)  # settling onto the oil columns
             with app.lock:
-                assert np.all(app.session.data.ctrl[hyd] == 0.0)
-                q_held = app.session.loop.joint_angles()
-                steps = app.session.steps
+                assert np.all(app.session.run.data.ctrl[hyd] == 0.0)
+                q_held = app.session.run.loop.joint_angles()
+                steps = app.session.run.steps
             time.sleep(0.3)
             with app.lock:
-                assert app.session.steps == steps  # the teleop loop is paused
-                assert np.abs(app.session.loop.joint_angles() - q_held).max() < 2e-3
-            assert app.session.log_path is not None
-            log = SessionLog.read(app.session.log_path)
+                assert app.session.run.steps == steps  # the teleop loop is paused
+                assert np.abs(app.session.run.loop.joint_angles() - q_held).max() < 2e-3
+            (log_path,) = app.session.log_paths
+            log = SessionLog.read(log_path)
             assert len(log) >= 1000 and log.events_of("pause")
 
             # -- the second tab takes over, resumes and finishes: a report is shown
             assert wait_for(lambda: app.controller_id == second_id)
             second.page.get_by_text("You control this session").wait_for()
             second.page.get_by_role("button", name="Start", exact=True).click()
-            assert wait_for(lambda: app.session.status == SessionStatus.RUNNING)
+            assert wait_for(lambda: app.session.state is SessionState.RUNNING)
             for _ in range(2):  # slide → circle → done
                 second.page.get_by_role("button", name="Next phase", exact=True).click()
                 second.page.wait_for_timeout(200)
-            assert wait_for(lambda: app.session.finished)
+            assert wait_for(lambda: app.session.ended)
             second.page.get_by_text("Report: Follow a line").wait_for(timeout=10_000)
-            assert SessionLog.read(app.session.log_path).complete
+            assert SessionLog.read(log_path).complete
             assert not [line for line in browser.console if line.startswith("pageerror")]
+    finally:
+        app.stop()
+
+
+# -- honest outcomes in the page --------------------------------------------------------------
+
+#: A task failed by touching the insulator string with the hook (or by waiting for the timeout).
+TOUCH_TOML = """\
+[task]
+name = "{name}"
+title = "Touch the string"
+description = "Drive the hook into the insulator string."
+scene = "liveline/scene_hook.xml"
+tool = "hook"
+timeout = {timeout}
+
+[mapping]
+scale = 5.0
+rotation = [[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+offset = [2.35, 0.0, 1.6]
+
+[groups]
+arm = ["turret_link", "upper_arm_link", "forearm_link", "wrist_pitch_link", "wrist_yaw_link",
+       "tool_roll_link", "hotstick_link", "hook_hook"]
+energised = ["string", "yoke", "liveline"]
+
+[[phases]]
+name = "reach"
+instructions = "Reach for the string."
+
+[[failure]]
+kind = "collision"
+name = "arm_hits_energised"
+group_a = "arm"
+group_b = "energised"
+"""
+
+
+def page_score(text: str) -> float:
+    """The total of the page's "Score N / M" line."""
+    import re
+
+    match = re.search(r"Score (\d+) / 100", text)
+    assert match is not None, text
+    return float(match.group(1))
+
+
+def test_browser_shows_the_real_reason_and_score_of_a_time_out_and_a_collision(
+    tmp_path: Path,
+) -> None:
+    """In the page: a task left to time out and a task driven into the string end as failed
+    with their real reasons and a score below the pass mark, the numbers the log re-scored
+    headless gives."""
+    from hapto_sim.session import replay_log
+    from hapto_sim.ui.browser import HeadlessBrowser, require_browser
+
+    require_browser()
+    tasks = tmp_path / "tasks"
+    tasks.mkdir()
+    (tasks / "wait_out.toml").write_text(TOUCH_TOML.format(name="wait_out", timeout=2))
+    (tasks / "touch_string.toml").write_text(TOUCH_TOML.format(name="touch_string", timeout=30))
+    app = ServeApp(
+        tasks / "wait_out.toml",
+        port=free_port(),
+        log_dir=tmp_path / "logs",
+        tasks_dir=tasks,
+        light_graphics=True,
+    ).start()
+    try:
+        with HeadlessBrowser(viewport=(1200, 750)) as browser:
+            page = browser.new_page()
+            page.goto(app.url, wait_until="load")
+            page.get_by_text("You control this session").wait_for()
+            assert "Score –" in page.inner_text("body")  # no score before the start
+            # -- a time-out
+            page.get_by_role("button", name="Start", exact=True).click()
+            assert wait_for(lambda: app.session.ended, 120)
+            page.get_by_text("time-out in phase 'reach' after 2.0 s").first.wait_for()
+            page.get_by_text("Report: Touch the string").wait_for()
+            body = page.inner_text("body")
+            assert "Status: failed" in body and "simulation error" not in body
+            (log,) = app.session.log_paths
+            rescored = replay_log(log).result.score
+            assert rescored is not None
+            assert page_score(body) == round(rescored.total) < rescored.pass_mark
+            # -- a collision: the hand driven into the string
+            controller = app.controller_id
+            assert controller is not None and app.select_task(controller, "touch_string")
+            page.get_by_text("Score –").first.wait_for()
+            page.get_by_role("button", name="Start", exact=True).click()
+            assert wait_for(lambda: app.session.state is SessionState.RUNNING)
+            client = app.panels[controller].client
+            start = app.hand_world_position()
+            for k in range(60):
+                if app.session.ended:
+                    break
+                x = 0.3 * min((k + 1) / 30, 1.0)
+                drag_gizmo(app, client, start + np.array([x, 0.0, 0.0]))
+                page.wait_for_timeout(100)
+            assert wait_for(lambda: app.session.ended, 60)
+            page.get_by_text(
+                "arm_hits_energised: contact between 'arm' and 'energised'"
+            ).first.wait_for()
+            body = page.inner_text("body")
+            assert "Status: failed" in body and "hook_hook vs string" in body
+            (log,) = app.session.log_paths
+            rescored = replay_log(log).result.score
+            assert rescored is not None
+            assert page_score(body) == round(rescored.total) < rescored.pass_mark
+            assert not [line for line in browser.console if line.startswith("pageerror")]
+    finally:
+        app.stop()
+
+
+def test_a_composite_task_runs_in_the_browser_step_by_step(tmp_path: Path) -> None:
+    """Two steps in two scenes (the tool head changed between them): the app follows the
+    session onto the second step's scene, the hardware's state is carried over, and the result
+    combines both steps."""
+    tasks = tmp_path / "tasks"
+    tasks.mkdir()
+    first = TOUCH_TOML.format(name="hook_step", timeout=30)
+    second = first.replace('name = "hook_step"', 'name = "wrench_step"')
+    second = second.replace("scene_hook.xml", "scene_socket_wrench.xml")
+    second = second.replace('tool = "hook"', 'tool = "socket_wrench"')
+    second = second.replace('"hook_hook"', '"socket_wrench_socket_wrench"')
+    (tasks / "hook_step.toml").write_text(first)
+    (tasks / "wrench_step.toml").write_text(second)
+    (tasks / "both.toml").write_text(
+        '[task]\nname = "both"\ntitle = "Both steps"\nsteps = ["hook_step", "wrench_step"]\n'
+    )
+    app = ServeApp(
+        tasks / "both.toml", port=free_port(), log_dir=tmp_path / "logs", tasks_dir=tasks
+    ).start()
+    try:
+        assert app.session.task.is_composite and app.session.step_task.name == "hook_step"
+        hook_view = app.scene_view
+        app.start_session()
+        assert wait_for(lambda: app.session.run.steps > 100)
+        app.next_phase()  # the only phase: the first step ends, completed
+        assert wait_for(lambda: app.session.step_task.name == "wrench_step")
+        assert app.session.state is SessionState.RUNNING
+        assert wait_for(lambda: "socket_wrench" in app._scene_key)  # the new tool head's scene
+        assert app.scene_view is not hook_view
+        assert wait_for(lambda: app.session.run.steps > 100)
+        app.next_phase()
+        assert wait_for(lambda: app.session.ended)
+        assert app.session.state is SessionState.PASSED, app.session.reason
+        result = app.session.result
+        assert result is not None and [s.task for s in result.steps] == ["hook_step", "wrench_step"]
+        assert len(app.session.log_paths) == 2 and all(p.exists() for p in app.session.log_paths)
+        second_log = SessionLog.read(app.session.log_paths[1])
+        assert second_log.meta["composite"] == "both" and second_log.meta["step"] == 1
     finally:
         app.stop()

@@ -116,7 +116,7 @@ def test_round_trip_arrays_meta_and_summary(tmp_path: Path) -> None:
     assert log.channel_specs["object_states"].allow_nonfinite
     assert log.summary == {"success": True, "score": 0.93}
     assert log.aborted is None
-    assert log.format_version == (1, 0)
+    assert log.format_version == (1, 1)
 
 
 def test_file_layout_matches_the_spec(tmp_path: Path) -> None:
@@ -124,7 +124,7 @@ def test_file_layout_matches_the_spec(tmp_path: Path) -> None:
     _write(path, 2500)
     raw = path.read_bytes()
     assert raw[:8] == b"\x89HSL\r\n\x1a\n"
-    assert struct.unpack_from("<HHI", raw, 8) == (1, 0, 0)
+    assert struct.unpack_from("<HHI", raw, 8) == (1, 1, 0)
     records = _records(path)
     assert records[-1][2] == len(raw)
     kinds = "".join(kind for _, kind, _ in records)
@@ -323,7 +323,7 @@ def test_other_major_version_is_refused(tmp_path: Path) -> None:
     raw = bytearray(path.read_bytes())
     struct.pack_into("<H", raw, 8, 2)
     path.write_bytes(bytes(raw))
-    with pytest.raises(InvalidInput, match=r"v2\.hslog: .*version 2\.0 is not supported"):
+    with pytest.raises(InvalidInput, match=r"v2\.hslog: .*version 2\.1 is not supported"):
         SessionLog.read(path)
 
 

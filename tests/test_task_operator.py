@@ -82,20 +82,20 @@ def test_button_and_phase_events() -> None:
     assert op.events_until(3.0) == []
     assert op.events_between(2.0, 8.0)[-1].value == "return"
     state = op.state(2.01)
-    assert state.button and state.clutch and state.phase == "approach"
+    assert state.button and not state.clutch_pressed and state.phase == "approach"
 
 
 def test_clutch_reindexes_later_slave_waypoints() -> None:
     spec = OperatorSpec(
         waypoints=(
             WaypointSpec(t=0.0, master=(0.0, 0.0, 0.0)),
-            WaypointSpec(t=1.0, master=(0.05, 0.0, 0.0), clutch=False),
-            WaypointSpec(t=2.0, master=(-0.05, 0.0, 0.0), clutch=True),
+            WaypointSpec(t=1.0, master=(0.05, 0.0, 0.0), clutch_pressed=True),
+            WaypointSpec(t=2.0, master=(-0.05, 0.0, 0.0), clutch_pressed=False),
             WaypointSpec(t=3.0, point=PointRef(position=(2.0, 0.2, 1.0))),
         )
     )
     op = ScriptedOperator(spec, MAPPING, resolve)
-    assert op.clutch(0.5) and not op.clutch(1.5) and op.clutch(2.0)
+    assert not op.clutch_pressed(0.5) and op.clutch_pressed(1.5) and not op.clutch_pressed(2.0)
     # the slave target is held at the image of (0.05, 0, 0) while the hand returns to -0.05
     held = MAPPING.to_slave(np.array([0.05, 0.0, 0.0]))
     assert np.allclose(op.final_mapping.to_slave(np.array([-0.05, 0.0, 0.0])), held)

@@ -392,9 +392,9 @@ BAD: list[tuple[str, str, str]] = [
         "operator.waypoints[1].t: expected times increasing, got 1 after 1",
     ),
     (
-        "slave waypoint while clutch open",
+        "slave waypoint while clutch pressed",
         MINIMAL + "[operator]\n[[operator.waypoints]]\nt = 0.0\nmaster = [0, 0, 0]\n"
-        "clutch = false\n[[operator.waypoints]]\nt = 1.0\nposition = [0, 0, 1]\n",
+        "clutch_pressed = true\n[[operator.waypoints]]\nt = 1.0\nposition = [0, 0, 1]\n",
         "operator.waypoints[1].position: expected 'master' coordinates while the clutch",
     ),
     (

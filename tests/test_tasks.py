@@ -20,11 +20,6 @@ from hapto_sim.session_log import SessionLog
 TASK_FILES = sorted(TASKS_DIR.glob("*.toml"))
 
 
-def _check(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, dict]:
-    code = main(["check", *argv, "--json"])
-    return code, json.loads(capsys.readouterr().out)
-
-
 @pytest.fixture(scope="module")
 def with_and_without(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, dict, Path]:
     """One `check tasks/` run with fixtures (writing logs) and one without."""
@@ -72,9 +67,13 @@ def test_json_entries_hold_the_score(with_and_without: tuple[dict, dict, Path]) 
         for key in (
             "task", "completed", "failure_reason", "duration", "phase_times",
             "max_path_deviation", "max_master_deviation", "max_haptic_force", "collisions",
-            "min_clearance", "valve_saturation_fraction",
+            "min_clearance", "valve_saturation_fraction", "score", "events", "passed",
         ):  # fmt: skip
             assert key in run
+        assert run["passed"] and run["score"]["total"] >= run["score"]["pass_mark"]
+        assert set(run["score"]["parts"]) == {
+            "completion", "time", "path_deviation", "force", "collisions", "clearance"
+        }  # fmt: skip
         assert run["valve_saturation_fraction"] <= 0.05
         assert run["collisions"] == 0
 
@@ -94,7 +93,9 @@ def test_logs_replay_identically(
     png = tmp_path / "fig.png"
     assert main(["replay", str(log), "--json", "--plot", str(png)]) == 0
     result = json.loads(capsys.readouterr().out)
-    assert result == {**result, "identical": True, "max_state_difference": 0.0}
+    assert result == {**result, "identical": True, "reproduced": True, "max_state_difference": 0.0}
+    (entry,) = result["tasks"]
+    assert entry["score"] == read.summary["score"] and entry["completed"] is True
     assert png.stat().st_size > 50_000
 
 
@@ -144,8 +145,9 @@ def test_replay_of_a_missing_log_is_exit_2(tmp_path: Path) -> None:
 
 def test_fixture_from_points_captured_with_the_stylus_button(tmp_path: Path) -> None:
     """A line fixture captured with two button presses during the approach (Section 4.2)."""
+    from hapto_sim.hydraulics import installed
+    from hapto_sim.session import ScriptedInputs, TaskRun
     from hapto_sim.tasks import load_task
-    from hapto_sim.tasks.runner import TaskSession, _operator
     from hapto_sim.virtual_fixtures import GuidanceFixture
 
     text = (TASKS_DIR / "c_pull_upper_pin.toml").read_text()
@@ -167,24 +169,20 @@ def test_fixture_from_points_captured_with_the_stylus_button(tmp_path: Path) -> 
     path = tmp_path / "capture.toml"
     path.write_text(text)
     task = load_task(path)
-    session = TaskSession(task)
-    op = _operator(session)
-    captured = []
+    run = TaskRun(task)
+    source = ScriptedInputs(run)
     try:
-        with session.loop:
-            for k in range(7600):  # into the task phase (t = 7.5 s)
-                t = k * 1e-3
-                state = op.state(t)
-                session.advance_to(state.phase, t)
-                before = len(session.loop.device.presses)
-                session.step(state.hand, state.button, state.clutch)
-                if len(session.loop.device.presses) > before:
-                    press = session.loop.device.presses[-1].position
-                    captured.append(session.loop.clutch.mapping.to_slave(press))
-        assert session.phase == "task" and len(captured) == 2
-        line = session.built_fixtures["pull_line"]
+        with installed():
+            for _ in range(7600):  # into the task phase (t = 7.5 s)
+                inputs = source(run)
+                assert inputs is not None
+                run.advance_to(inputs.phase)
+                run.step(inputs.hand, inputs.button, inputs.clutch_pressed)
+        captured = [e["data"]["slave"] for e in run.events if e["kind"] == "capture"]
+        assert run.phase == "task" and len(captured) == 2 and run.failure is None
+        line = run.built_fixtures["pull_line"]
         assert isinstance(line, GuidanceFixture)
         for point in captured:  # both captured points lie on the built line
             assert line.evaluate(point).distance < 1e-9
     finally:
-        session.close()
+        run.close()

@@ -211,7 +211,7 @@ def test_records_have_the_documented_arrays_and_flags(line_run: TeleopRecording)
         assert getattr(rec, name).shape == (n, w), name
     for name in (
         "button",
-        "clutch",
+        "clutch_pressed",
         "force_saturated",
         "fixture_violated",
         "admittance_active",
@@ -230,7 +230,7 @@ def test_step_returns_a_record_and_rejects_bad_input() -> None:
     loop = make_loop()
     rec = loop.step(np.zeros(3))
     assert isinstance(rec, StepRecord) and rec.time == 0.0
-    assert len(loop.recording) == 1
+    assert not hasattr(loop, "records")  # the loop keeps no per-step history
     np.testing.assert_allclose(rec.desired_tip, START, atol=1e-8)
     np.testing.assert_allclose(rec.tip, START, atol=1e-8)
     for bad in ([np.nan, 0.0, 0.0], [0.0, np.inf, 0.0], [0.0, 0.0]):
@@ -252,13 +252,13 @@ def test_clutch_holds_the_slave_target_and_reengages_without_a_jump() -> None:
     t = np.arange(n) * DT
     hand = np.outer(np.clip(t / 1.0, 0.0, 1.0), [0.03, 0.0, 0.0])
     clutch = (t >= 0.3) & (t < 0.8)
-    rec = loop.run(hand, clutches=clutch)
+    rec = loop.run(hand, clutch_pressed=clutch)
     loop.close()
     held = rec.slave_target[clutch]
     assert np.ptp(held, axis=0).max() == 0.0  # target frozen while clutched
     steps = np.linalg.norm(np.diff(rec.slave_target, axis=0), axis=1)
     assert steps.max() < 1e-3  # no jump on re-engagement
-    assert rec.clutch.sum() == clutch.sum()
+    assert rec.clutch_pressed.sum() == clutch.sum()
 
 
 def test_button_press_captures_the_stylus_position() -> None:

@@ -28,11 +28,11 @@ import numpy as np
 import pytest
 
 from hapto_sim.paths import ROOT, TASKS_DIR
+from hapto_sim.session.log_poses import ReplayClock
 from hapto_sim.ui.camera import CLOSE_UP, OPERATOR_VIEW, PRESETS, preset_pose
 from hapto_sim.ui.capture_view import capture_text
 from hapto_sim.ui.latency import LatencyMeter
 from hapto_sim.ui.render_mode import FULL, LIGHT, is_software_renderer
-from hapto_sim.ui.replay import ReplayClock
 
 DOC_IMAGES = ROOT / "docs" / "images"
 #: The issue's frame-rate target at 1920×1080 [frames/s].
@@ -248,7 +248,7 @@ def test_trainer_in_the_browser(tmp_path: Path) -> None:  # noqa: PLR0915 (one w
             def cam() -> np.ndarray:
                 return np.array([*client.camera.position, *client.camera.look_at])
 
-            work = app.session.config.mapping.to_slave(np.zeros(3))
+            work = app.session.world_from_hand(np.zeros(3))
             for name in ("Side view", OPERATOR_VIEW, CLOSE_UP):  # the page opens in the 2nd
                 before = cam()
                 page.get_by_role("button", name=name, exact=True).click()
@@ -268,13 +268,13 @@ def test_trainer_in_the_browser(tmp_path: Path) -> None:  # noqa: PLR0915 (one w
             assert wait_for(lambda: app.session.elapsed > 0.2)
 
             # -- point capture: two Stylus-button presses define the nut's circle
-            assert app.session.phase_name == "approach"
+            assert app.session.phase == "approach"
             assert "nut_circle" not in app.session.fixtures
             page.get_by_text("Captured 0 of 2").wait_for()
 
             def move_to(site: str, offset: tuple[float, float, float]) -> None:
                 with app.lock:
-                    target = app.session.data.site(site).xpos + np.array(offset)
+                    target = app.session.run.data.site(site).xpos + np.array(offset)
                 app.on_hand_moved(cid, target)
                 t0 = app.session.elapsed  # settle 2 s of simulated time (slower on a busy machine)
                 assert wait_for(lambda: app.session.elapsed > t0 + 2.0, 120)
@@ -304,9 +304,9 @@ def test_trainer_in_the_browser(tmp_path: Path) -> None:  # noqa: PLR0915 (one w
             confirm = page.get_by_role("button", name="End the phase", exact=True)
             confirm.wait_for()
             assert "does not mark phase" in page.inner_text("body")
-            assert app.session.phase_name == "approach"
+            assert app.session.phase == "approach"
             confirm.click()
-            assert wait_for(lambda: app.session.phase_name == "task")
+            assert wait_for(lambda: app.session.phase == "task")
             assert "nut_circle" in app.session.active_fixtures
 
             # -- plots: time axis in seconds since Start
@@ -326,9 +326,9 @@ def test_trainer_in_the_browser(tmp_path: Path) -> None:  # noqa: PLR0915 (one w
             with app.lock:
                 app.session.finish()  # judged as it stands
             page.get_by_role("button", name="Replay this session", exact=True).wait_for()
-            assert app.session.log_path is not None
-            page.get_by_text(app.session.log_path.name).first.wait_for()
-            body = int(app.model.site_bodyid[app.session.tip_site_id])
+            (log_path,) = app.session.log_paths
+            page.get_by_text(log_path.name).first.wait_for()
+            body = int(app.model.site_bodyid[app.session.run.tip_site_id])
             node = app.scene_view.body_nodes[body]
             page.get_by_role("button", name="Replay this session", exact=True).click()
             assert wait_for(lambda: app.replay_clock is not None and app.replay_clock.playing)

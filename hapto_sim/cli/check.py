@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -12,7 +11,7 @@ from hapto_sim.cli.options import add_seed
 from hapto_sim.validation import writable_dir
 
 if TYPE_CHECKING:  # imported in run(): ``hapto-sim --help`` must not load the simulation
-    from hapto_sim.tasks.runner import TaskResult
+    from hapto_sim.session import TaskResult
 
 DESCRIPTION = """\
 Run each task (a task file, or every *.toml in a directory) headless: the task's scripted
@@ -31,6 +30,7 @@ task file, an unwritable --out directory).
 _COLUMNS = (
     ("task", 28, "s"),
     ("done", 5, "s"),
+    ("score", 5, ".0f"),
     ("time s", 7, ".1f"),
     ("dev mm", 7, ".2f"),
     ("mdev mm", 7, ".2f"),
@@ -70,6 +70,7 @@ def _row(r: TaskResult) -> str:
     values = (
         r.task,
         "yes" if r.completed else "NO",
+        r.score.total if r.score is not None else "-",
         r.duration,
         mm(r.max_path_deviation),
         mm(r.max_master_deviation),
@@ -85,13 +86,23 @@ def _row(r: TaskResult) -> str:
     return " ".join(cells)
 
 
-def run(args: argparse.Namespace) -> int:
-    from hapto_sim.tasks import load_tasks
-    from hapto_sim.tasks.runner import run_task
+def passed(r: TaskResult) -> bool:
+    """Completed and scored at or above the pass mark."""
+    return r.completed and r.score is not None and r.score.passed
 
+
+def run(args: argparse.Namespace) -> int:
+    from hapto_sim.exceptions import InvalidInput
+    from hapto_sim.session import dumps, run_task
+    from hapto_sim.tasks import load_tasks
+
+    if args.seed is not None and args.seed < 0:
+        raise InvalidInput(f"--seed must be an integer >= 0, got {args.seed}")
     if args.out is not None:
         writable_dir(args.out, "--out directory")
     tasks = load_tasks([Path(p) for p in args.paths])
+    if not tasks:
+        raise InvalidInput(f"no task files (*.toml) in {', '.join(args.paths)}")
     if args.validate:
         names = ", ".join(t.name for t in tasks)
         print(f"{len(tasks)} valid task file(s): {names}")
@@ -123,14 +134,17 @@ def run(args: argparse.Namespace) -> int:
             print(_row(result))
             if not result.completed:
                 print(f"    failed: {result.failure_reason}")
+            elif not passed(result):
+                print(f"    score below the pass mark {result.score.pass_mark:.0f}")  # type: ignore[union-attr]
             if result.log:
                 print(f"    log: {result.log}")
             for s in result.steps:
                 if s.log:
                     print(f"    log: {s.log}")
     if args.json:
-        print(json.dumps({"tasks": [r.as_dict() for r in results]}, allow_nan=False))
+        entries = [{**r.as_dict(), "passed": passed(r)} for r in results]
+        print(dumps({"tasks": entries}))
     else:
-        ok = sum(r.completed for r in results)
-        print(f"{ok}/{len(results)} tasks completed")
-    return 0 if all(r.completed for r in results) else 1
+        ok = sum(passed(r) for r in results)
+        print(f"{ok}/{len(results)} tasks passed")
+    return 0 if all(passed(r) for r in results) else 1

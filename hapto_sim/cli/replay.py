@@ -3,26 +3,30 @@
 from __future__ import annotations
 
 import argparse
-import json
 
 from hapto_sim.cli.options import PLOT_SUFFIXES, progress_printer
 from hapto_sim.validation import output_file, regular_file, write_error
 
 DESCRIPTION = """\
-Re-simulate a session log (from `hapto-sim check --out DIR` or a browser session) from its
-recorded inputs: the hand target, stylus button and clutch of every control step, and the
-phase sequence. The task file, seed and fixture setting come from the log's header. On the same
-machine the replayed states are identical to the recorded ones.
+Re-simulate a session log (from `hapto-sim check --out DIR` or a browser session) through the
+session engine from its recorded inputs: the hand target, stylus button and clutch of every
+control step, the phase sequence and the way the run ended. The task file, seed and fixture
+setting come from the log's header. The log is read chunk by chunk (memory stays bounded). On
+the same machine the replayed states are identical to the recorded ones, and the outcome
+(completed, failure reason, score) is the recorded one.
+
+--json prints {"tasks": [entry], "identical", "reproduced", "max_state_difference", "steps"}
+with the same per-task entry as `hapto-sim check --json` (strict JSON).
 
 --plot writes the session in the style of the thesis' Figs. 4.5 and 4.6, with the phases
 marked: desired tool position, its error and the haptic forces; desired joint angles, joint
 errors and valve signals.
 
---salvage reads a corrupted log by skipping its damaged records and replays the rows that can
-be read from the start up to the first lost one (a torn tail is always tolerated).
+--salvage reads a corrupted log and replays the rows that can be read from the start up to the
+first damaged record (a torn tail is always tolerated).
 
-exit codes: 0 replay identical, 1 it differs or the replayed physics diverged, 2 bad input (not
-a session log, a malformed header or input channel, task file gone).
+exit codes: 0 replay identical and outcome reproduced (or none recorded), 1 it differs, 2 bad
+input (not a session log, a malformed header or input channel, task file gone).
 """
 
 
@@ -34,7 +38,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("log", metavar="LOG", help="session log (.hslog)")
-    p.add_argument("--json", action="store_true", help="print {identical, max_state_difference}")
+    p.add_argument("--json", action="store_true", help="print the replayed entry and the match")
     p.add_argument("--plot", default=None, metavar="out.png",
                    help="write a Fig. 4.5/4.6 plot (.png, .pdf or .svg)")  # fmt: skip
     p.add_argument("--salvage", action="store_true",
@@ -43,7 +47,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hapto_sim.tasks.runner import replay_log
+    from hapto_sim.session import dumps, replay_log
 
     plot = output_file(args.plot, PLOT_SUFFIXES, "--plot figure") if args.plot else None
     regular_file(args.log, "session log")
@@ -52,34 +56,42 @@ def run(args: argparse.Namespace) -> int:
     if progress is not None:
         progress(1.0)
     if plot is not None:
+        from hapto_sim.session_log import SessionLog
         from hapto_sim.tasks.plot import plot_session
 
+        log = SessionLog.read(args.log, on_corrupt="skip" if args.salvage else "raise")
         try:
-            plot_session(result.log, plot)
+            plot_session(log, plot)
         except OSError as exc:
             raise write_error(plot, "--plot figure", exc) from None
-    log = result.log
+    ok = result.identical and result.reproduced is not False
     summary = {
+        "tasks": [result.result.as_dict()],
         "identical": result.identical,
+        "reproduced": result.reproduced,
         "max_state_difference": result.max_state_difference,
         "steps": result.steps,
-        "task": log.meta.get("task"),
-        "truncated": log.truncated,
-        "rows_in_log": len(log),
-        "skipped_records": len(log.corrupt),
+        "task": result.meta.get("task"),
+        "truncated": result.truncated,
+        "skipped_records": result.skipped_records,
     }
     if args.json:
-        print(json.dumps(summary, allow_nan=False))
+        print(dumps(summary))
     else:
+        score = result.result.score
         print(f"task        {summary['task']}")
-        print(f"steps       {result.steps}" + (" (log truncated)" if log.truncated else ""))
-        if log.corrupt:
-            print(
-                f"salvaged    {len(log.corrupt)} damaged record(s) skipped; replayed "
-                f"{result.steps} of {len(log)} readable rows"
-            )
+        print(f"steps       {result.steps}" + (" (log truncated)" if result.truncated else ""))
+        if result.skipped_records:
+            print(f"salvaged    replayed the {result.steps} rows before the first damaged record")
         print(f"identical   {'yes' if result.identical else 'NO'}")
         print(f"max |Δstate| {result.max_state_difference:.3g}")
-        if args.plot:
-            print(f"wrote plot to {args.plot}")
-    return 0 if result.identical else 1
+        print(f"completed   {'yes' if result.result.completed else 'no'}")
+        if result.result.failure_reason:
+            print(f"failure     {result.result.failure_reason}")
+        if score is not None:
+            print(f"score       {score.total:.1f} / {score.max:.0f}")
+        shown = {True: "reproduced", False: "DIFFERS from the log", None: "none recorded"}
+        print(f"outcome     {shown[result.reproduced]}")
+        if plot is not None:
+            print(f"wrote plot to {plot}")
+    return 0 if ok else 1

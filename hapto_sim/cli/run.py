@@ -126,8 +126,8 @@ def simulate(
         "hydraulic_actuators": list(ha.names) if ha is not None else [],
         "warnings": int(sum(d.warning[i].number for i in range(len(d.warning)))),
         "nan": bool(nan),
-        "tool_tip_drift": drift if site is not None else None,
-        "realtime_factor": n * m.opt.timestep / wall if wall > 0 else math.inf,
+        "tool_tip_drift": drift if site is not None and math.isfinite(drift) else None,
+        "realtime_factor": n * m.opt.timestep / wall if wall > 0 else None,
     }
 
 
@@ -158,5 +158,5 @@ def run(args: argparse.Namespace) -> int:
         print(f"non-finite state   {'YES' if summary['nan'] else 'no'}")
         if summary["tool_tip_drift"] is not None:
             print(f"tool-tip drift     {1e3 * summary['tool_tip_drift']:.4g} mm")
-        print(f"real-time factor   {summary['realtime_factor']:.1f}x")
+        print(f"real-time factor   {summary['realtime_factor'] or 0.0:.1f}x")
     return 1 if summary["nan"] else 0

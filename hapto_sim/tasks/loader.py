@@ -310,6 +310,7 @@ class _Loader:
             control_rate=t.control_rate,
             seed=t.seed,
             steps=tuple(steps),
+            score=doc.score,
         )
 
 
@@ -338,6 +339,7 @@ def _simple(path: Path, doc: TaskFile) -> TaskSpec:
         failure=tuple(doc.failure),
         operator=doc.operator,
         initial_joints=MappingProxyType(dict(doc.initial)),
+        score=doc.score,
     )
 
 

@@ -17,9 +17,9 @@ target in MASTER coordinates is
   ``drift_amplitude``, correlation time ``drift_time_constant``) starting at 0, sampled exactly
   on a grid at construction and interpolated linearly.
 
-Clutch: a waypoint with ``clutch = false`` opens the clutch (the slave target is held); the
-waypoints while it is open and the one re-engaging it are in master coordinates (the loader
-enforces this). On re-engagement the offset is re-indexed as :class:`ClutchedMapping` does,
+Clutch: a waypoint with ``clutch_pressed = true`` presses the clutch (the slave target is held);
+the waypoints while it is pressed and the one releasing it are in master coordinates (the loader
+enforces this). On release the offset is re-indexed as :class:`ClutchedMapping` does,
 ``o ← held − s·R·h``, and later slave waypoints are mapped with the new offset.
 
 Everything random is drawn at construction from ``numpy.random.default_rng(seed)`` (separate
@@ -53,8 +53,8 @@ class OperatorState(NamedTuple):
     """Hand target [m], master coordinates."""
     button: bool
     """Stylus button held down."""
-    clutch: bool
-    """Clutch engaged."""
+    clutch_pressed: bool
+    """Clutch pressed (the slave target is held)."""
     phase: str | None
     """Phase tag in force (``None`` before the first tag)."""
 
@@ -65,12 +65,12 @@ class OperatorEvent(NamedTuple):
     t: float
     """Time [s]."""
     kind: str
-    """``"phase"`` (value: the new phase name), ``"clutch"`` (value: engaged) or ``"button"``
-    (value: True, a press)."""
+    """``"phase"`` (value: the new phase name), ``"clutch_pressed"`` (value: pressed) or
+    ``"button"`` (value: True, a press)."""
     value: str | bool
 
 
-_EVENT_ORDER = {"phase": 0, "clutch": 1, "button": 2}
+_EVENT_ORDER = {"phase": 0, "clutch_pressed": 1, "button": 2}
 
 
 class ScriptedOperator:
@@ -100,7 +100,7 @@ class ScriptedOperator:
         self.times: tuple[float, ...] = tuple(w.t for w in wps)
         # -- waypoints in master coordinates, following the clutch ---------------------------
         current = mapping
-        engaged = True
+        pressed = False
         held = mapping.to_slave(np.zeros(3))
         pts: list[FloatArray] = []
         for w in wps:
@@ -109,12 +109,12 @@ class ScriptedOperator:
             else:
                 assert w.point is not None
                 pm = np.asarray(current.to_master(w.point.resolve(resolve_site)), dtype=float)
-            if w.clutch is False and engaged:
+            if w.clutch_pressed is True and not pressed:
                 held = current.to_slave(pm)
-                engaged = False
-            elif w.clutch is True and not engaged:
+                pressed = True
+            elif w.clutch_pressed is False and pressed:
                 current = current.with_offset(held - current.vector_to_slave(pm))
-                engaged = True
+                pressed = False
             pts.append(pm)
         self.final_mapping = current
         """The mapping after the script's last re-indexing."""
@@ -138,10 +138,10 @@ class ScriptedOperator:
                 phase_times.append(w.t)
                 phase_vals.append(w.phase)
                 events.append(OperatorEvent(w.t, "phase", w.phase))
-            if w.clutch is not None:
+            if w.clutch_pressed is not None:
                 clutch_times.append(w.t)
-                clutch_vals.append(w.clutch)
-                events.append(OperatorEvent(w.t, "clutch", w.clutch))
+                clutch_vals.append(w.clutch_pressed)
+                events.append(OperatorEvent(w.t, "clutch_pressed", w.clutch_pressed))
             if w.button:
                 events.append(OperatorEvent(w.t, "button", True))
         events.sort(key=lambda e: (e.t, _EVENT_ORDER[e.kind]))
@@ -280,10 +280,10 @@ class ScriptedOperator:
         i = bisect.bisect_right(self.presses, t) - 1
         return i >= 0 and t < self.presses[i] + self._hold
 
-    def clutch(self, t: float) -> bool:
-        """Clutch state at ``t`` [s] (engaged before any clutch waypoint)."""
+    def clutch_pressed(self, t: float) -> bool:
+        """Clutch pressed at ``t`` [s] (released before any clutch waypoint)."""
         i = bisect.bisect_right(self._clutch_t, t) - 1
-        return True if i < 0 else self._clutch_v[i]
+        return False if i < 0 else self._clutch_v[i]
 
     def phase(self, t: float) -> str | None:
         """Phase tag in force at ``t`` [s]."""
@@ -292,7 +292,7 @@ class ScriptedOperator:
 
     def state(self, t: float) -> OperatorState:
         """Hand target, button, clutch and phase at ``t`` [s]."""
-        return OperatorState(self.hand(t), self.button(t), self.clutch(t), self.phase(t))
+        return OperatorState(self.hand(t), self.button(t), self.clutch_pressed(t), self.phase(t))
 
     @property
     def end_time(self) -> float:

@@ -71,8 +71,9 @@ class PredicateResult:
     role: Role
     holds: bool
     """Success: the condition is satisfied. Failure: the failure occurred."""
-    value: float
-    """The measured quantity (displacement, distance, fraction, ...) [SI / deg]."""
+    value: float | None
+    """The measured quantity (displacement, distance, fraction, ...) [SI / deg]; None when it
+    was never measured (e.g. a predicate of a phase that never ran: "not reached")."""
     bound: float
     """The threshold it is compared with."""
     detail: str
@@ -170,11 +171,17 @@ class Predicate(ABC):
     def result(self) -> PredicateResult:
         """The verdict so far."""
 
-    def _result(self, holds: bool, value: float, bound: float, detail: str) -> PredicateResult:
+    def _result(
+        self, holds: bool, value: float | None, bound: float, detail: str
+    ) -> PredicateResult:
         s = self.spec
-        return PredicateResult(
-            s.name, s.kind, s.role, bool(holds), float(value), float(bound), detail
-        )
+        v = None if value is None or not math.isfinite(value) else float(value)
+        return PredicateResult(s.name, s.kind, s.role, bool(holds), v, float(bound), detail)
+
+    def not_reached(self, bound: float) -> PredicateResult:
+        """The result of a predicate that was never evaluated."""
+        where = f"phase {self._phase!r} never ran" if self._phase else "never evaluated"
+        return self._result(False, None, bound, f"not reached ({where})")
 
 
 class _Threshold(Predicate):
@@ -213,7 +220,7 @@ class _Threshold(Predicate):
 
     def result(self) -> PredicateResult:
         if math.isnan(self.value):
-            return self._result(False, math.nan, self.bound, "never evaluated")
+            return self.not_reached(self.bound)
         any_time = self.spec.when is When.ANY
         v = self.best if any_time else self.value
         holds = self.ever if any_time else self._ok(self.value)
@@ -566,7 +573,7 @@ class Clearance(Predicate):
         s: ClearanceSpec = self.spec  # type: ignore[assignment]
         groups = f"{s.group_a.name!r} and {s.group_b.name!r}"
         if self.samples == 0:
-            return self._result(False, math.inf, self.bound, "never evaluated")
+            return self.not_reached(self.bound)
         if self.value >= self.distmax:
             return self._result(
                 False, self.value, self.bound, f"clearance between {groups} >= {self.distmax:.3g} m"

@@ -109,6 +109,7 @@ from hapto_sim.tasks.predicate_specs import (
     ValveSaturationSpec,
     When,
 )
+from hapto_sim.tasks.rubric import DEFAULT_RUBRIC, ScoreRubric
 from hapto_sim.tasks.spec_model import (
     IDENTITY,
     FileContext,
@@ -297,13 +298,14 @@ class WaypointSpec(SpecModel):
     """Slave (world) position (from ``position`` or ``site`` + ``offset``); ``None`` when
     :attr:`master` is given."""
     master: MasterPosition | None = None
-    """Hand position in master coordinates [m] (e.g. while the clutch is open)."""
+    """Hand position in master coordinates [m] (e.g. while the clutch is pressed)."""
     phase: Ident | None = None
     """Phase tag: the phase in progress from ``t`` on."""
     button: Flag = False
     """Press the stylus button at ``t`` (point capture)."""
-    clutch: Flag | None = None
-    """Clutch engaged (True) or open (False) from ``t`` on; ``None``: unchanged."""
+    clutch_pressed: Flag | None = None
+    """Clutch pressed (True: the slave target is held) or released (False) from ``t`` on;
+    ``None``: unchanged."""
     sweep: SweepSpec | None = None
     """Turn the offset about the site from ``t`` on (:class:`SweepSpec`)."""
 
@@ -465,6 +467,8 @@ class TaskSpec:
     steps: tuple[TaskSpec, ...] = ()
     """Sub-tasks of a composite task, run in order on one session (always simple tasks: nested
     composites are flattened)."""
+    score: ScoreRubric = DEFAULT_RUBRIC
+    """``[score]``: parts, points and thresholds of the score (:mod:`hapto_sim.tasks.rubric`)."""
 
     @property
     def is_composite(self) -> bool:
@@ -619,6 +623,7 @@ class TaskFile(SpecModel):
     success: tuple[AnySuccess, ...] = ()
     failure: tuple[AnyFailure, ...] = ()
     operator: OperatorSpec | None = None
+    score: ScoreRubric = DEFAULT_RUBRIC
 
     @classmethod
     def file_keys(cls) -> list[str]:
@@ -630,7 +635,7 @@ class TaskFile(SpecModel):
         if isinstance(data, dict) and isinstance(data.get("task"), dict):
             if "steps" in data["task"]:
                 for k in data:
-                    if k != "task" and k in cls.model_fields:
+                    if k not in ("task", "score") and k in cls.model_fields:
                         fail(f"a composite task (with task.steps) cannot define its own {k}", k)
         return data
 
@@ -758,7 +763,7 @@ class TaskFile(SpecModel):
         phase_names = [p.name for p in self.phases]
         waypoints = list(op.waypoints)
         phase_index = -1
-        clutch = True
+        pressed = False
         for i, w in enumerate(waypoints):
             key = ("operator", "waypoints", i)
             if w.phase is not None:
@@ -776,12 +781,12 @@ class TaskFile(SpecModel):
             elif i == 0 and phase_names:
                 waypoints[0] = w.model_copy(update={"phase": phase_names[0]})
                 phase_index = 0
-            engaging = w.clutch is True and not clutch
-            if w.clutch is not None:
-                clutch = w.clutch
-            if w.point is not None and (not clutch or engaging):
+            releasing = w.clutch_pressed is False and pressed
+            if w.clutch_pressed is not None:
+                pressed = w.clutch_pressed
+            if w.point is not None and (pressed or releasing):
                 fail(
-                    "expected 'master' coordinates while the clutch is open or being engaged "
+                    "expected 'master' coordinates while the clutch is pressed or being released "
                     "(slave positions are not mapped then)",
                     *key,
                     w.position_key,

@@ -262,7 +262,7 @@ class StepRecord(NamedTuple):
     """Hand target driving the stylus [m], master coordinates (the recorded input)."""
     button: bool
     """Stylus button state (input)."""
-    clutch: bool
+    clutch_pressed: bool
     """Clutch pressed: slave target held (input)."""
     master: FloatArray
     """Stylus position after the period [m], master coordinates."""
@@ -322,7 +322,7 @@ _VECTOR_FIELDS: dict[str, int] = {
 }
 _BOOL_FIELDS = (
     "button",
-    "clutch",
+    "clutch_pressed",
     "force_saturated",
     "fixture_violated",
     "admittance_active",
@@ -340,7 +340,7 @@ class TeleopRecording:
     time: FloatArray
     hand: FloatArray
     button: NDArray[np.bool_]
-    clutch: NDArray[np.bool_]
+    clutch_pressed: NDArray[np.bool_]
     master: FloatArray
     force_requested: FloatArray
     force: FloatArray
@@ -480,7 +480,7 @@ class TeleopLoop:
         self.ik = StickIK(self.kinematics, tip_offset=offset, params=cfg.ik)
         # --- master side
         self.device = HapticDevice(cfg.device)
-        self.clutch = ClutchedMapping(cfg.mapping, master_position=self.device.position)
+        self.clutched_mapping = ClutchedMapping(cfg.mapping, master_position=self.device.position)
         self.fixtures = FixtureSet()
         self._ramp_new: FloatArray | None = None
         self._ramp_delta = np.zeros((0, 3))
@@ -510,12 +510,9 @@ class TeleopLoop:
         self._max_command_step = (
             None if cfg.max_command_speed is None else cfg.max_command_speed * cfg.control_period
         )
-        self.records: list[StepRecord] = []
-        """Every step's record, oldest first."""
         self._contexts: list[object] = []
         self.feedback: ForceFeedback | None = None
         """The bilateral mode's force feedback (:meth:`enable_bilateral`), or None."""
-        self._recording: TeleopRecording | None = None
 
     # ------------------------------------------------------------------------ set-up helpers
     def enable_bilateral(self, params: BilateralArmParams | None = None) -> ForceFeedback:
@@ -523,7 +520,7 @@ class TeleopLoop:
         chamber pressures, scaled, made passive (:mod:`hapto_sim.teleop.force_feedback`)."""
         estimator = ToolForceEstimator(self.model, self.hydraulics, self.tool_tip_site)
         self.feedback = ForceFeedback(
-            params or BilateralArmParams(), estimator, self.clutch.mapping.rotation
+            params or BilateralArmParams(), estimator, self.clutched_mapping.mapping.rotation
         )
         return self.feedback
 
@@ -583,8 +580,8 @@ class TeleopLoop:
         return 1.0 - self._ramp_new * (1.0 - w)
 
     def _remap_fixtures(self) -> None:
-        self._revision = self.clutch.revision
-        self.master_fixtures = self.fixtures.transformed(self.clutch.mapping.inverse())
+        self._revision = self.clutched_mapping.revision
+        self.master_fixtures = self.fixtures.transformed(self.clutched_mapping.mapping.inverse())
         """The fixtures in master coordinates (re-mapped whenever the clutch re-indexes)."""
 
     # ------------------------------------------------------------------------ context
@@ -618,16 +615,9 @@ class TeleopLoop:
         mujoco.mj_kinematics(self.model, self.data)
         return self.data.site_xpos[self._tip_sid].copy()
 
-    @property
-    def recording(self) -> TeleopRecording:
-        """The recording so far as arrays (cached until the next step)."""
-        if self._recording is None or len(self._recording) != len(self.records):
-            self._recording = TeleopRecording.from_records(self.records)
-        return self._recording
-
     # ------------------------------------------------------------------------ the loop
     def step(
-        self, hand_target: ArrayLike, button: bool = False, clutch: bool = False
+        self, hand_target: ArrayLike, button: bool = False, clutch_pressed: bool = False
     ) -> StepRecord:
         """One control period of Fig. 4.1 (module docstring).
 
@@ -635,10 +625,12 @@ class TeleopLoop:
             hand_target: Where the operator's hand would put the stylus [m], master coordinates.
             button: Stylus button pressed (a rising edge captures the stylus position in
                 ``device.presses``).
-            clutch: Clutch pressed: the stylus moves freely and the slave target is held.
+            clutch_pressed: Clutch pressed: the stylus moves freely and the slave target is
+                held.
 
         Returns:
-            This period's record (also appended to :attr:`records`).
+            This period's record (the loop keeps none: memory stays bounded however long it
+            runs; :meth:`run` stacks the records of its own steps).
 
         Raises:
             InvalidParameter: ``hand_target`` is not a finite 3-vector.
@@ -651,11 +643,11 @@ class TeleopLoop:
             )
         d, dev, cfg = self.data, self.device, self.config
         t = d.time
-        button, clutch = bool(button), bool(clutch)
+        button, clutch_pressed = bool(button), bool(clutch_pressed)
         dev.set_button(button)
-        if clutch == self.clutch.engaged:  # the clutch state changes
-            self.clutch.set_engaged(not clutch, dev.position)
-            if self.clutch.revision != self._revision:
+        if clutch_pressed == self.clutched_mapping.engaged:  # the clutch state changes
+            self.clutched_mapping.set_engaged(not clutch_pressed, dev.position)
+            if self.clutched_mapping.revision != self._revision:
                 self._remap_fixtures()
         # Fixture force at the stylus (Fig. 4.2), fed back through the device's saturation.
         weights = self.fixture_weights(t) if self._ramp_new is not None else None
@@ -673,7 +665,7 @@ class TeleopLoop:
             # Admittance guidance (Section 2.2): the stylus is held at the slave command by the
             # fixture's spring, and the operator's force drives the slave along the path.
             f_hand = dev.hand_force(hand)
-            held = self.clutch.mapping.to_master(self._command)
+            held = self.clutched_mapping.mapping.to_master(self._command)
             f_req = f_req + guide.spring.stiffness * (held - dev.position)
         feedback = self.feedback
         if feedback is not None:
@@ -687,10 +679,10 @@ class TeleopLoop:
             saturated = False
         # Mapping, admittance projection, command rate limit, IK.
         if guide is not None:
-            f_slave = self.clutch.mapping.rotation @ f_hand
+            f_slave = self.clutched_mapping.mapping.rotation @ f_hand
             target = guide.admittance_step(self._command, f_slave, cfg.control_period)
         else:
-            target = self.clutch.slave_target(dev.position)
+            target = self.clutched_mapping.slave_target(dev.position)
         if self._has_admittance:
             goal = self.fixtures.constrain(target)
             if weights is not None:  # an admittance fixture engaging: blend its projection in
@@ -755,7 +747,7 @@ class TeleopLoop:
             time=t,
             hand=hand,
             button=button,
-            clutch=clutch,
+            clutch_pressed=clutch_pressed,
             master=dev.position.copy(),
             force_requested=f_req,
             force=f_app,
@@ -775,37 +767,37 @@ class TeleopLoop:
             valve=np.array(volts),
             valve_saturated=np.array(sats),
         )
-        self.records.append(rec)
         return rec
 
     def run(
         self,
         hand_targets: ArrayLike,
         buttons: ArrayLike | None = None,
-        clutches: ArrayLike | None = None,
+        clutch_pressed: ArrayLike | None = None,
     ) -> TeleopRecording:
         """Step once per row of ``hand_targets`` (n, 3) [m] (callbacks installed once).
 
         Args:
             hand_targets: Hand targets, one per control period, master coordinates.
             buttons: Button states (n,), default all released.
-            clutches: Clutch states (n,), default all released.
+            clutch_pressed: Clutch pressed (n,), default all released.
 
         Returns:
-            The whole recording (including earlier steps).
+            The recording of these steps.
         """
         hands = np.asarray(hand_targets, dtype=float)
         if hands.ndim != 2 or hands.shape[1] != 3:
             raise InvalidParameter(f"hand_targets must have shape (n, 3), got {hands.shape}")
         n = hands.shape[0]
         btn = np.zeros(n, bool) if buttons is None else np.asarray(buttons, dtype=bool)
-        clu = np.zeros(n, bool) if clutches is None else np.asarray(clutches, dtype=bool)
+        clu = (
+            np.zeros(n, bool) if clutch_pressed is None else np.asarray(clutch_pressed, dtype=bool)
+        )
         if btn.shape != (n,) or clu.shape != (n,):
-            raise InvalidParameter("buttons and clutches must have one entry per hand target")
+            raise InvalidParameter("buttons and clutch_pressed must have one entry per hand target")
         with self:
-            for k in range(n):
-                self.step(hands[k], bool(btn[k]), bool(clu[k]))
-        return self.recording
+            records = [self.step(hands[k], bool(btn[k]), bool(clu[k])) for k in range(n)]
+        return TeleopRecording.from_records(records)
 
 
 def replay(loop: TeleopLoop, recording: TeleopRecording) -> TeleopRecording:
@@ -814,4 +806,4 @@ def replay(loop: TeleopLoop, recording: TeleopRecording) -> TeleopRecording:
     With the loop built like the recorded one (model, fixtures, config with the same seed), the
     result equals the recording exactly: the loop has no other source of randomness.
     """
-    return loop.run(recording.hand, recording.button, recording.clutch)
+    return loop.run(recording.hand, recording.button, recording.clutch_pressed)

@@ -4,7 +4,9 @@
 
 * the MuJoCo scene (:class:`~hapto_sim.ui.mujoco_scene.MujocoSceneView`: every visual geom,
   meshes included), posed from the simulation by a UI thread at ``ui_rate`` (60 Hz);
-* a :class:`~hapto_sim.ui.session.TrainingSession` (teleop loop + task + score + log) stepped by a
+* a :class:`~hapto_sim.session.Session` (the headless session engine ``check`` and ``replay``
+  drive too: teleop loop, task, phases, fixtures, predicates, score, events, log; the app only
+  forwards inputs and renders its snapshots; composite tasks run step by step) stepped by a
   :class:`~hapto_sim.ui.pacer.Pacer` physics thread at the control rate (1 kHz), paced to the wall
   clock and independent of the UI;
 * the operator's hand: a transform gizmo (controller only, in its own client scene) whose world
@@ -14,7 +16,8 @@
 * one :class:`~hapto_sim.ui.panel.ClientPanel` per browser client: the first client controls, the
   others are read-only ("session in use");
 * replay of a session log like a video: Play, Pause, speed and a time scrubber
-  (:class:`~hapto_sim.ui.replay.LogReplay`, :class:`~hapto_sim.ui.replay.ReplayClock`); the
+  (:class:`~hapto_sim.session.log_poses.LogPoses`,
+  :class:`~hapto_sim.session.log_poses.ReplayClock`); the
   scene, the stylus ghost, the force arrow, the hand gizmo and the fixtures follow the log;
 * rendering that adapts (:mod:`hapto_sim.ui.render_mode`): each page reports its WebGL
   renderer; a software one switches the light rendering on by itself (unless it was chosen
@@ -40,8 +43,8 @@ that touches the session runs under :attr:`ServeApp.lock`; the physics thread pu
 
 from __future__ import annotations
 
+import datetime as _dt
 import logging
-import math
 import threading
 import time
 from collections import deque
@@ -54,9 +57,11 @@ import viser
 from numpy.typing import NDArray
 
 from hapto_sim.allow_list import AllowList
-from hapto_sim.exceptions import HaptoSimError, InvalidInput, SimulationDiverged
-from hapto_sim.hydraulics import callbacks
-from hapto_sim.paths import MODELS_DIR, TASKS_DIR, default_log_dir
+from hapto_sim.exceptions import HaptoSimError, InvalidInput
+from hapto_sim.paths import FREE_PRACTICE_TASK, MODELS_DIR, TASKS_DIR, default_log_dir
+from hapto_sim.session import Command, Inputs, Session, SessionState
+from hapto_sim.session.log_poses import LogPoses, ReplayClock
+from hapto_sim.session.report import report_markdown, score_markdown, status_markdown
 from hapto_sim.tasks import TaskSpec, load_task
 from hapto_sim.ui.camera import OPERATOR_VIEW, preset_pose
 from hapto_sim.ui.capture_view import CaptureView, capture_text
@@ -74,8 +79,6 @@ from hapto_sim.ui.render_mode import (
     browser_renderer,
     is_software_renderer,
 )
-from hapto_sim.ui.replay import LogReplay, ReplayClock
-from hapto_sim.ui.session import FREE_PRACTICE_SCENE, SessionStatus, TrainingSession
 from hapto_sim.ui.stylus_view import StylusView
 from hapto_sim.validation import check_bindable
 
@@ -106,12 +109,14 @@ class Frame:
     """Body positions (``data.xpos``) [m]."""
     xquat: FloatArray
     """Body orientations (``data.xquat``, wxyz)."""
-    master: FloatArray
-    """Stylus position [m], master coordinates."""
+    stylus: FloatArray
+    """Stylus position drawn in the world [m]."""
     force: FloatArray
-    """Haptic force on the stylus [N], master coordinates."""
+    """Haptic force on the stylus, world direction [N]."""
     tip: FloatArray
     """Tool tip [m], world."""
+    revision: int
+    """The session's run revision the snapshot belongs to."""
     step: int
     """Physics steps so far (pacer count)."""
     seq: int
@@ -187,16 +192,18 @@ class ServeApp:
             load_task(task, roots=self.task_roots) if task is not None else None
         )
         self.task_label = self._label_for(self.task_spec)
-        self.session = self._new_session()
+        self.session = self._new_session(self.task_spec)
+        self._revision = self.session.run_revision
         self._scene_key = ""
         self.input = HandInput()
         self.drag_to_physics = LatencyMeter()
         self.drag_to_pose = LatencyMeter()
         self.panels: dict[int, ClientPanel] = {}
         self.controller_id: int | None = None
-        self.replay: LogReplay | None = None
+        self.replay: LogPoses | None = None
         self.diverged: list[str] = []
         """One line per session whose simulation diverged (``serve`` prints them, exit 1)."""
+        self._reported: Session | None = None
         self.pose_updates = 0
         """Scene pose updates sent (ticks that moved at least one node)."""
         self.pose_rate = 0.0
@@ -218,9 +225,6 @@ class ServeApp:
         self.capture_view: CaptureView | None = None
 
     # ============================================================================ set-up
-    def _scene_path(self, task: TaskSpec | None) -> Path:
-        return Path(task.scene) if task is not None else FREE_PRACTICE_SCENE
-
     def _label_for(self, task: TaskSpec | None) -> str:
         if task is None:
             return FREE_PRACTICE
@@ -234,13 +238,20 @@ class ServeApp:
         """Replay dropdown labels: the log files' names, newest first."""
         return self.log_files.refresh()
 
-    def _new_session(self) -> TrainingSession:
-        return TrainingSession(self.task_spec, log_dir=self.log_dir, record=self.record)
+    def _new_session(self, spec: TaskSpec | None = None) -> Session:
+        """A fresh, idle session of ``spec`` (None: free practice, a task file too)."""
+        task = spec if spec is not None else load_task(FREE_PRACTICE_TASK)
+        return Session(
+            task,
+            log_dir=self.log_dir if self.record else None,
+            log_prefix=_utc_stamp,
+            meta={"source": "hapto-sim serve", "free_practice": spec is None},
+        )
 
     @property
     def model(self) -> mujoco.MjModel:
-        """The current session's model."""
-        return self.session.model
+        """The current session's model (of the step in progress)."""
+        return self.session.run.model
 
     @property
     def port(self) -> int:
@@ -258,7 +269,7 @@ class ServeApp:
     def hand_world_position(self) -> FloatArray:
         """Where the hand gizmo goes: the world point of the current hand target."""
         with self.lock:
-            return self.session.config.mapping.to_slave(self.input.hand)
+            return self.session.world_from_hand(self.input.hand)
 
     # ============================================================================ lifecycle
     def start(self) -> ServeApp:
@@ -290,8 +301,8 @@ class ServeApp:
         self._stop.clear()
         self.pacer = Pacer(
             self._physics_step,
-            rate=1.0 / self.session.config.control_period,
-            thread_context=callbacks.installed,
+            rate=1.0 / self.session.run.loop.config.control_period,
+            thread_context=Session.physics_context,
         )
         self.pacer.start()
         self._ui_thread = threading.Thread(target=self._ui_loop, name="hapto-ui", daemon=True)
@@ -323,9 +334,14 @@ class ServeApp:
         """(Re)build the scene nodes for the current model and session."""
         srv = self.server
         assert srv is not None
+        with self.lock:  # never taken while holding the view lock (lock order: lock, view)
+            session = self.session
+            key = str(session.step_task.scene)
+            model, data = session.run.model, session.run.data
+            fixtures, workspace = session.fixtures, session.workspace
+            self._revision = session.run_revision
         with self._view_lock:
             # Sessions of one scene share the geometry: the view stays, posed from any of them.
-            key = str(self._scene_path(self.task_spec))
             if self.scene_view is not None and key != self._scene_key:
                 self.scene_view.remove()
                 self.scene_view = None
@@ -333,21 +349,18 @@ class ServeApp:
             if self.scene_view is None:
                 self.scene_view = MujocoSceneView(
                     srv,
-                    self.model,
-                    data=self.session.data,
+                    model,
+                    data=data,
                     sphere_subdivisions=mode.sphere_subdivisions,
                     cylinder_sections=mode.cylinder_sections,
                 )
                 self._scene_key = key
             if self.fixture_view is not None:
                 self.fixture_view.remove()
-            self.fixture_view = FixtureView(
-                srv, self.session.fixtures, sections=min(16, mode.cylinder_sections)
-            )
+            self.fixture_view = FixtureView(srv, fixtures, sections=min(16, mode.cylinder_sections))
             if self.stylus_view is not None:
                 self.stylus_view.remove()
-            cfg = self.session.config
-            self.stylus_view = StylusView(srv, cfg.mapping, cfg.device.half_extents)
+            self.stylus_view = StylusView(srv, workspace)
             if self.capture_view is not None:
                 self.capture_view.remove()
             self.capture_view = CaptureView(srv)
@@ -428,7 +441,9 @@ class ServeApp:
             return
         frame = self._frame
         tip = frame.tip if frame is not None else self.hand_world_position()
-        panel.camera.apply(name, tip, self.session.config.mapping.to_slave(np.zeros(3)))
+        with self.lock:
+            centre = self.session.world_from_hand(np.zeros(3))
+        panel.camera.apply(name, tip, centre)
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         panel = self.panels.pop(client.client_id, None)
@@ -492,9 +507,10 @@ class ServeApp:
         with self.lock:
             s = self.session
             spec = self.task_spec
-            if s.status is not SessionStatus.RUNNING or spec is None or not spec.phases:
+            spec = s.step_task
+            if s.state is not SessionState.RUNNING or not spec.phases:
                 return None  # Next phase does nothing then
-            i = s.phase_index
+            i = s.run.phase_index
             if i >= len(spec.phases) or spec.phases[i].skippable:
                 return None
             name = spec.phases[i].name
@@ -507,7 +523,13 @@ class ServeApp:
         """Next phase (confirmed where the phase is not skippable)."""
         if client_id is None or not self._refuse(client_id):
             with self.lock:
-                self.session.next_phase()
+                self.session.command(Command.NEXT_PHASE)
+
+    def finish_session(self, client_id: int | None = None) -> None:
+        """Finish button: end the session now, judged as it stands."""
+        if client_id is None or not self._refuse(client_id):
+            with self.lock:
+                self.session.command(Command.FINISH)
 
     def press_button(self, client_id: int) -> None:
         """Stylus button (one press); the client is told what it did."""
@@ -525,7 +547,7 @@ class ServeApp:
                 else "This task captures no points: the Stylus button does nothing here."
             )
             panel.client.add_notification("Stylus button", body, auto_close_seconds=3)
-        elif self.session.status is not SessionStatus.RUNNING:
+        elif self.session.state is not SessionState.RUNNING:
             panel.client.add_notification(
                 "Stylus button",
                 "Press Start first: points are captured while running.",
@@ -537,17 +559,17 @@ class ServeApp:
     def capture_state(self) -> CaptureState:
         """The capture in the phase in progress (:data:`CaptureState`)."""
         with self.lock:
-            spec = self.task_spec
-            task_captures = spec is not None and any(f.capture for f in spec.fixtures)
-            if self.session.status is SessionStatus.IDLE:
+            spec = self.session.step_task
+            task_captures = any(f.capture for f in spec.fixtures)
+            if self.session.state is SessionState.IDLE:
                 return (), 0, (), (), task_captures, None
-            prog = self.session.runner.capture_progress()
+            prog = self.session.run.capture_progress()
         return prog.points, prog.needed, prog.fixtures, prog.built, task_captures, prog.error
 
     def set_clutch(self, client_id: int, pressed: bool) -> None:
         """Clutch checkbox."""
         if not self._refuse(client_id):
-            self.input.clutch = bool(pressed)
+            self.input.clutch_pressed = bool(pressed)
 
     def on_hand_moved(
         self, client_id: int, position: FloatArray, stamp: float | None = None
@@ -556,7 +578,8 @@ class ServeApp:
         stamp = time.perf_counter() if stamp is None else stamp
         if not self.is_controller(client_id):
             return
-        hand = self.session.config.mapping.to_master(np.asarray(position, dtype=float))
+        with self.lock:
+            hand = self.session.hand_from_world(position)
         self.input.set_hand(hand, stamp)
 
     def select_task(self, client_id: int | None, label: str) -> bool:
@@ -587,7 +610,7 @@ class ServeApp:
     def _replace_session(self, spec: TaskSpec | None) -> None:
         """End the session and start a fresh, idle one of ``spec`` (raises if it fails to
         build; the current session then stays)."""
-        new = TrainingSession(spec, log_dir=self.log_dir, record=self.record)
+        new = self._new_session(spec)
         with self.lock:
             if self.replay is not None:
                 self._end_replay()
@@ -596,7 +619,7 @@ class ServeApp:
             self.task_label = self._label_for(spec)
             self.session = new
             self.input.set_hand(np.zeros(3), stamp=0.0)  # not a drag
-            self.input.clutch = False
+            self.input.clutch_pressed = False
             self.drag_to_physics.reset()
             self.drag_to_pose.reset()
             self._pending_pose = None
@@ -620,12 +643,12 @@ class ServeApp:
         for panel in list(self.panels.values()):
             panel.set_log_options(labels)
 
-    def load_replay(self, client_id: int | None, name: str) -> LogReplay | None:
+    def load_replay(self, client_id: int | None, name: str) -> LogPoses | None:
         """Load log ``name`` (in the log directory) for replay; the session is held."""
         if client_id is not None and self._refuse(client_id):
             return None
         try:
-            replay = LogReplay(self.log_files.resolve(name), self.model)
+            replay = LogPoses(self.log_files.resolve(name), self.model)
         except (HaptoSimError, OSError) as exc:
             for panel in self.panels.values():
                 if panel.controller:
@@ -641,7 +664,7 @@ class ServeApp:
             s.value = replay.start
             panel.replay_info.content = (
                 f"Replaying `{name}`: {len(replay.t)} steps, {replay.duration:.2f} s "
-                f"({replay.log.meta.get('task', '?')}). Play, or drag the slider to scrub."
+                f"({replay.meta.get('task', '?')}). Play, or drag the slider to scrub."
             )
         self.seek_replay(None, replay.start)
         return replay
@@ -687,31 +710,37 @@ class ServeApp:
             master = replay.sample("master", t)
             force = replay.sample("fixture_force", t)
             if self.stylus_view is not None and master is not None:
-                self.stylus_view.update(master, force if force is not None else np.zeros(3))
+                with self.lock:
+                    stylus, f_world = self.session.world_stylus(
+                        master, force if force is not None else np.zeros(3)
+                    )
+                self.stylus_view.update(stylus, f_world)
             tip = replay.sample("tip", t)
             if self.fixture_view is not None and tip is not None:
                 self.fixture_view.update(tip, self._replay_active_fixtures(replay, t))
         hand = replay.sample("hand", t)
         if hand is not None:
-            world = self.session.config.mapping.to_slave(hand)
+            with self.lock:
+                world = self.session.world_from_hand(hand)
             for panel in list(self.panels.values()):
                 panel.move_gizmo(world)
         self.replay_shown = float(t)
 
-    def _replay_active_fixtures(self, replay: LogReplay, t: float) -> tuple[str, ...]:
+    def _replay_active_fixtures(self, replay: LogPoses, t: float) -> tuple[str, ...]:
         """The fixtures of the logged phase at ``t`` (from the task's phase table)."""
         phase = replay.sample("phase", t)
-        spec = self.task_spec
-        if phase is None or spec is None or not spec.phases:
+        spec = self.session.step_task
+        if phase is None or not spec.phases:
             return tuple(self.session.fixtures)
         i = int(round(float(phase[0])))
         return spec.phases[i].fixtures if 0 <= i < len(spec.phases) else ()
 
-    def replay_last_session(self, client_id: int | None) -> LogReplay | None:
+    def replay_last_session(self, client_id: int | None) -> LogPoses | None:
         """The report's *Replay this session*: load the finished session's log and play it."""
-        path = self.session.log_path
-        if path is None or not self.session.finished:
+        logs = self.session.log_paths
+        if not logs or not self.session.ended:
             return None
+        path = logs[-1]
         replay = self.load_replay(client_id, path.name)
         if replay is not None:
             for panel in list(self.panels.values()):
@@ -734,42 +763,36 @@ class ServeApp:
 
     # ============================================================================ physics
     def _physics_step(self) -> None:
-        """One control period (the pacer's thread)."""
+        """One control period (the pacer's thread): the latest inputs into the session."""
         with self.lock:
             session = self.session
-            hand, seq, stamp, button, clutch = self.input.snapshot()
+            hand, seq, stamp, button, clutch_pressed = self.input.snapshot()
             try:
-                stepped = session.step(hand, button, clutch)
-            except SimulationDiverged as exc:  # a failed session, never a result; keep serving
-                session.abort(str(exc))
-                self.diverged.append(f"{session.title}: {exc}")
+                stepped = session.step(Inputs(hand, button, clutch_pressed))
+            except Exception as exc:  # a bug, not the physics (the engine reports divergence)
+                _log.exception("session step failed")
+                session.abort(f"internal error: {type(exc).__name__}: {exc}")
                 stepped = False
-            except Exception as exc:  # end the session, keep serving
-                session.abort(f"simulation error: {type(exc).__name__}: {exc}")
-                stepped = False
+            if session.broken and self._reported is not session:  # reported once per session
+                self._reported = session
+                if session.reason.startswith("simulation diverged"):
+                    self.diverged.append(f"{session.title}: {session.reason}")
             if stepped and seq != self._consumed_seq:
                 if seq > 0 and stamp > 0.0:
                     self.drag_to_physics.add(time.perf_counter() - stamp)
                 self._consumed_seq = seq
-            d = session.data
-            rec = session.last
-            if rec is not None and stepped:
-                master, force, tip = rec.master, rec.force, rec.tip
-                every = max(1, round(1.0 / (PLOT_RATE * session.config.control_period)))
-                if session.steps % every == 0:
-                    err = 1e3 * math.sqrt(float(rec.tip_error @ rec.tip_error))
-                    f = math.sqrt(float(rec.force @ rec.force))
-                    self._plot.append((session.elapsed, err, f, *rec.valve.tolist()))
-            else:
-                dev = session.loop.device
-                master, force = dev.position.copy(), np.zeros(3)
-                tip = d.site_xpos[session.tip_site_id].copy()
+            snap = session.snapshot(stepped)
+            if snap.signals is not None:
+                every = max(1, round(1.0 / (PLOT_RATE * session.run.loop.config.control_period)))
+                if session.run.steps % every == 0:
+                    self._plot.append(snap.signals)
             self._frame = Frame(
-                xpos=d.xpos.copy(),
-                xquat=d.xquat.copy(),
-                master=np.array(master),
-                force=np.array(force),
-                tip=np.array(tip),
+                xpos=snap.xpos,
+                xquat=snap.xquat,
+                stylus=snap.stylus,
+                force=snap.force,
+                tip=snap.tip,
+                revision=session.run_revision,
                 step=(self.pacer.steps if self.pacer is not None else 0),
                 seq=self._consumed_seq,
             )
@@ -830,12 +853,15 @@ class ServeApp:
         frame = self._frame
         if frame is None or self.server is None:
             return
+        if frame.revision != self._revision:  # a composite task's next step: a new scene
+            self._build_scene()
+            return
         with self._view_lock:
             if self.replay is not None or self.scene_view is None:
                 return
             moved = self.scene_view.update(frame)  # duck-typed: xpos / xquat
             if self.stylus_view is not None:
-                moved += int(self.stylus_view.update(frame.master, frame.force))
+                moved += int(self.stylus_view.update(frame.stylus, frame.force))
         if moved == 0:
             return
         now = time.perf_counter()
@@ -895,13 +921,14 @@ class ServeApp:
     def _refresh_panel(self, panel: ClientPanel, full: bool = False) -> None:
         with self.lock:
             s = self.session
-            status_md = s.status_markdown()
-            instructions = f"**Instructions:** {s.instructions}"
-            score_md = s.score.markdown()
-            finished = s.finished
-            report = s.report_markdown() if finished else None
-            status = s.status
-            log_path = s.log_path
+            status_md = status_markdown(s)
+            text = s.instructions or "Drag the gizmo to move the tool."
+            instructions = f"**Instructions:** {text}"
+            score_md = score_markdown(s)
+            finished = s.ended
+            report = report_markdown(s) if finished else None
+            status = (s.state, s.run_revision)
+            log_path = s.log_paths[-1] if s.log_paths else None
         points, needed, fixtures, built, task_captures, error = self.capture_state()
         panel.capture_info.content = capture_text(
             len(points), needed, fixtures, built, task_captures, error
@@ -913,7 +940,7 @@ class ServeApp:
         panel.instructions.content = instructions
         panel.score.content = score_md
         panel.timing.content = self.timing_markdown()
-        if full or panel.shown_status is not status:
+        if full or panel.shown_status != status:
             replayable = finished and log_path is not None and log_path.exists()
             if report is not None and replayable:
                 assert log_path is not None
@@ -935,3 +962,8 @@ class ServeApp:
             panel.plot_error.data = (t, arr[:, 1])
             panel.plot_force.data = (t, arr[:, 2])
             panel.plot_valve.data = (t, *(arr[:, 3 + i] for i in range(6)))
+
+
+def _utc_stamp() -> str:
+    """UTC time of a session's start, the prefix of its log's name."""
+    return _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%S_%f_")

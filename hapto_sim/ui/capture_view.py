@@ -1,7 +1,7 @@
 """Points captured with the Stylus button, drawn in the scene with their count ("2 of 2").
 
 The session says what was captured in the phase in progress and how many points its captured
-fixtures take (:class:`~hapto_sim.tasks.runner.CaptureProgress`); this view draws each point as a
+fixtures take (:class:`~hapto_sim.session.run.CaptureProgress`); this view draws each point as a
 small pink sphere numbered in press order, a label "k of n" at the newest one, and the text the
 panel shows under the Stylus button (:func:`capture_text`). The fixture itself appears, in the
 :class:`~hapto_sim.ui.fixture_view.FixtureView`, as soon as it has its points.

@@ -35,14 +35,14 @@ class HandInput:
         hand: Hand target [m], master coordinates.
         seq: Incremented on every new hand target.
         stamp: :func:`time.perf_counter` of the event that set ``hand``.
-        clutch: Clutch pressed.
+        clutch_pressed: Clutch pressed (the slave target is held).
         pending_presses: Stylus-button presses not yet given to the physics.
     """
 
     hand: FloatArray = field(default_factory=lambda: np.zeros(3))
     seq: int = 0
     stamp: float = 0.0
-    clutch: bool = False
+    clutch_pressed: bool = False
     pending_presses: int = 0
     _held: int = 0
     _released: int = 0
@@ -57,8 +57,8 @@ class HandInput:
             return self.seq
 
     def snapshot(self) -> tuple[FloatArray, int, float, bool, bool]:
-        """(hand, seq, stamp, button, clutch) for one control step (call once per step: a press
-        holds the button for :data:`PRESS_STEPS` steps, then releases it for
+        """(hand, seq, stamp, button, clutch_pressed) for one control step (call once per step:
+        a press holds the button for :data:`PRESS_STEPS` steps, then releases it for
         :data:`RELEASE_STEPS`)."""
         with self._lock:
             if self._held > 0:
@@ -75,7 +75,7 @@ class HandInput:
                 button = True
             else:
                 button = False
-            return self.hand, self.seq, self.stamp, button, self.clutch
+            return self.hand, self.seq, self.stamp, button, self.clutch_pressed
 
     def press_button(self) -> None:
         """One press of the stylus button (a rising edge captures a point)."""

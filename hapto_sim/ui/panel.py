@@ -9,7 +9,7 @@ Layout::
 
     notice (role)
     View     Close-up · Operator view · Side view · Light rendering · legend
-    Task     task dropdown · Start · Pause · Reset · Next phase · status · instructions
+    Task     task dropdown · Start · Pause · Reset · Next phase · Finish · status · instructions
     Stylus   Stylus button · what it does in this task (captured points) · Clutch · timing
     Score    score parts
     Plots    tool error · haptic force · valve signals (uPlot, seconds since Start, 10 Hz)
@@ -27,17 +27,15 @@ dialog asks the trainee to confirm.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import numpy as np
 import viser
+from numpy.typing import NDArray
 from viser import uplot
 
+from hapto_sim.session.log_poses import REPLAY_SPEEDS
 from hapto_sim.ui.camera import PRESETS, CameraPresets
-from hapto_sim.ui.replay import REPLAY_SPEEDS
-
-if TYPE_CHECKING:
-    from hapto_sim.ui.app import ServeApp
 
 #: Markdown of the read-only notice.
 READ_ONLY_NOTICE = (
@@ -51,6 +49,39 @@ _VALVE_COLOURS = ("#e6194b", "#3cb44b", "#4363d8", "#f58231", "#911eb4", "#42d4f
 #: Where the hand gizmo is drawn relative to the hand target [m, world]: back towards the
 #: operator and up, clear of the tool head.
 GIZMO_OFFSET = np.array([-0.22, 0.0, 0.22])
+
+
+class PanelActions(Protocol):
+    """What a panel's controls call (the app implements it; the panel does not import the app)."""
+
+    task_label: str
+
+    def task_labels(self) -> list[str]: ...
+    def log_labels(self) -> list[str]: ...
+    def hand_world_position(self) -> NDArray[np.float64]: ...
+    def start_session(self, client_id: int | None = None) -> None: ...
+    def pause_session(self, client_id: int | None = None) -> None: ...
+    def reset_session(self, client_id: int | None = None) -> None: ...
+    def next_phase(self, client_id: int | None = None) -> None: ...
+    def finish_session(self, client_id: int | None = None) -> None: ...
+    def press_button(self, client_id: int) -> None: ...
+    def set_clutch(self, client_id: int, pressed: bool) -> None: ...
+    def select_task(self, client_id: int | None, label: str) -> bool: ...
+    def refresh_logs(self) -> None: ...
+    def load_replay(self, client_id: int | None, name: str) -> object: ...
+    def seek_replay(self, client_id: int | None, t: float) -> None: ...
+    def stop_replay(self, client_id: int | None) -> None: ...
+    def on_hand_moved(
+        self, client_id: int, position: NDArray[np.float64], stamp: float | None = None
+    ) -> None: ...
+    @property
+    def render_mode(self) -> Any: ...
+    def set_render_mode(self, client_id: int, light: bool) -> None: ...
+    def play_replay(self, client_id: int | None, play: bool) -> None: ...
+    def set_replay_speed(self, client_id: int | None, speed: float) -> None: ...
+    def replay_last_session(self, client_id: int | None) -> object: ...
+    def camera_preset(self, client_id: int, name: str) -> None: ...
+    def next_phase_question(self) -> str | None: ...
 
 
 def _series(label: str, colour: str) -> uplot.Series:
@@ -80,7 +111,7 @@ class ClientPanel:
         controller: Whether this client controls the session.
     """
 
-    def __init__(self, app: ServeApp, client: viser.ClientHandle, controller: bool) -> None:
+    def __init__(self, app: PanelActions, client: viser.ClientHandle, controller: bool) -> None:
         self.app = app
         self.client = client
         self.client_id = client.client_id
@@ -109,6 +140,7 @@ class ClientPanel:
             self.pause = gui.add_button("Pause", hint="hold the arm (valves closed)")
             self.reset = gui.add_button("Reset", color="red", hint="end and start over")
             self.next_phase = gui.add_button("Next phase", hint="end the phase in progress")
+            self.finish = gui.add_button("Finish", hint="end the session now and score it")
             self.status = gui.add_markdown("**Status:** idle")
             self.instructions = gui.add_markdown("")
         with gui.add_folder("Stylus", order=2):
@@ -171,6 +203,7 @@ class ClientPanel:
             self.pause,
             self.reset,
             self.next_phase,
+            self.finish,
             self.button,
             self.clutch,
             self.replay_log,
@@ -188,6 +221,7 @@ class ClientPanel:
         self.pause.on_click(lambda _: app.pause_session(cid))
         self.reset.on_click(lambda _: app.reset_session(cid))
         self.next_phase.on_click(lambda _: self._ask_next_phase())
+        self.finish.on_click(lambda _: app.finish_session(cid))
         self.button.on_click(lambda _: app.press_button(cid))
         self.clutch.on_update(lambda _: app.set_clutch(cid, bool(self.clutch.value)))
         self.task.on_update(lambda _: app.select_task(cid, str(self.task.value)))

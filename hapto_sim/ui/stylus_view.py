@@ -1,8 +1,10 @@
 """The simulated haptic device in the scene: its stylus, its workspace and the haptic force.
 
 The operator's hand is a transform gizmo (added per client by the app); this view draws what the
-*device* does with it, in slave/world space through the fixed hand mapping (the mapping at the
-start of the session, master origin ↔ start tool tip, so the clutch does not move the drawing):
+*device* does with it, in the world: the session (:meth:`hapto_sim.session.Session.snapshot`)
+maps the stylus and its force through the fixed hand mapping (the mapping at the start of the
+session, master origin ↔ start tool tip, so the clutch does not move the drawing); this view
+only draws the points and vectors it is given:
 
 * the stylus: a blue pen whose tip is the device position (stylus dynamics (3.1) plus the fixture
   force, so it lags the gizmo and is pulled by the fixtures);
@@ -18,7 +20,7 @@ import viser
 import viser.transforms as vtf
 from numpy.typing import ArrayLike, NDArray
 
-from hapto_sim.master import WorkspaceMapping
+from hapto_sim.session.engine import Workspace
 
 FloatArray = NDArray[np.float64]
 
@@ -35,8 +37,7 @@ class StylusView:
 
     Args:
         server: The viser server (its shared scene).
-        mapping: Master → slave mapping used for the drawing (the session's start mapping).
-        workspace_half_extents: Half-extents of the device workspace [m], master coordinates.
+        workspace: The device workspace in the world (:attr:`hapto_sim.session.Session.workspace`).
         root: Scene-node prefix.
         arrow_scale: Arrow length per newton [m/N].
     """
@@ -44,29 +45,26 @@ class StylusView:
     def __init__(
         self,
         server: viser.ViserServer,
-        mapping: WorkspaceMapping,
-        workspace_half_extents: ArrayLike,
+        workspace: Workspace,
         *,
         root: str = "/device",
         arrow_scale: float = ARROW_SCALE,
     ) -> None:
         self.server = server
-        self.mapping = mapping
         self.root = root
         self.arrow_scale = float(arrow_scale)
         scene = server.scene
-        half = np.asarray(workspace_half_extents, dtype=float)
-        wxyz = vtf.SO3.from_matrix(np.asarray(mapping.rotation)).wxyz
+        wxyz = vtf.SO3.from_matrix(np.asarray(workspace.rotation)).wxyz
+        start = np.asarray(workspace.centre, dtype=float)
         with server.atomic():
             self.workspace = scene.add_box(
                 f"{root}/workspace",
                 color=WORKSPACE_COLOUR,
-                dimensions=tuple(2.0 * mapping.scale * half),
+                dimensions=tuple(float(v) for v in workspace.size),
                 wireframe=True,
-                position=mapping.to_slave(np.zeros(3)),
+                position=start,
                 wxyz=wxyz,
             )
-            start = mapping.to_slave(np.zeros(3))
             self.stylus = scene.add_frame(f"{root}/stylus", show_axes=False, position=start)
             scene.add_icosphere(
                 f"{root}/stylus/tip", radius=0.015, color=STYLUS_COLOUR, subdivisions=2
@@ -94,13 +92,13 @@ class StylusView:
         self._force = np.zeros(3)
         self._sent = False
 
-    def update(self, master_position: ArrayLike, force: ArrayLike) -> bool:
-        """Place the stylus at the device position and draw the force [N], master coordinates.
+    def update(self, stylus: ArrayLike, force: ArrayLike) -> bool:
+        """Place the stylus at ``stylus`` [m, world] and draw the force [N, world direction].
 
         Returns:
             True if anything was sent (the stylus moved by > 1 µm or the force changed).
         """
-        pos = self.mapping.to_slave(master_position)
+        pos = np.asarray(stylus, dtype=float)
         f = np.asarray(force, dtype=float)
         magnitude = float(np.linalg.norm(f))
         if (
@@ -109,8 +107,7 @@ class StylusView:
             and self._sent
         ):
             return False
-        # The force direction in the scene: the mapping's rotation, length arrow_scale per N.
-        vec = np.asarray(self.mapping.rotation) @ f * self.arrow_scale
+        vec = f * self.arrow_scale  # length arrow_scale per N
         with self.server.atomic():
             self.stylus.position = pos
             self.arrow.points = np.array([[np.zeros(3), vec]], dtype=np.float32)

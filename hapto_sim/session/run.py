@@ -1,0 +1,599 @@
+"""One run of one (non-composite) task in its scene, one control period at a time.
+
+:class:`TaskRun` is what a :class:`~hapto_sim.session.engine.Session` steps while it is running
+(a composite task is a sequence of runs, one per step, each in its own scene). Per control
+period, :meth:`TaskRun.step`
+
+1. advances the phase (a phase duration or a success predicate; the input source's phase tags
+   and "next phase" commands arrive through :meth:`advance_to` / :meth:`next_phase`);
+2. captures stylus-button presses as fixture points during capture phases, and builds the
+   captured fixtures when their phase ends (too few points is a failure of the run, with that
+   reason);
+3. steps :class:`~hapto_sim.teleop.TeleopLoop` with the phase's fixtures (none with
+   ``fixtures=False``; the paths are still measured against);
+4. updates the measures (the slave tool tip's deviation from the active guidance path, the
+   stylus' deviation from the same path mapped into master space, the haptic force, collisions,
+   clearance, the valve saturation) and the predicates; a failure predicate that fires or the
+   task's timeout ends the run as failed, with the real reason;
+5. writes a row of the session log (:data:`LOG_CHANNELS`).
+
+:meth:`hold` is the step of a run that is not running (idle or finished): every valve closed,
+the physics stepped, the arm resting on its oil columns. The run keeps nothing per step in
+memory: the measures are running maxima and sums, the rows go to the log file.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from hapto_sim.exceptions import HaptoSimError, InvalidInput
+from hapto_sim.hydraulics import compile_model
+from hapto_sim.kinematics.arm_model import ARM_JOINTS
+from hapto_sim.session.result import TaskResult, finite_or_none
+from hapto_sim.session_log import SessionLogWriter
+from hapto_sim.tasks.predicates import PredicateResult, make_predicates
+from hapto_sim.tasks.spec import (
+    ClearanceSpec,
+    CollisionSpec,
+    FixtureType,
+    PhaseEnd,
+    Role,
+    TaskSpec,
+    TimeoutSpec,
+)
+from hapto_sim.teleop import StepRecord, TeleopConfig, TeleopLoop
+from hapto_sim.virtual_fixtures import Fixture, GuidanceFixture
+
+#: Path deviations count from this long after a phase with a guidance fixture starts [s]: the
+#: fixture first pulls the stylus onto its path, and that transient is the end of the approach.
+DEVIATION_SETTLE = 0.5
+
+#: Control steps between checks for a failure (which ends the run).
+FAILURE_POLL_STEPS = 10
+
+#: Version of the session channels in the log header (``session_format``): 2 has
+#: ``clutch_pressed`` (1: pressed); version 1 (no key) had ``clutch`` meaning *engaged*.
+SESSION_FORMAT = 2
+
+#: Log channels besides t: name → width (objects and state widths depend on the scene).
+LOG_CHANNELS: dict[str, int] = {
+    "hand": 3,
+    "button": 1,
+    "clutch_pressed": 1,
+    "phase": 1,
+    "master": 3,
+    "master_velocity": 3,
+    "fixture_force": 3,
+    "slave_target": 3,
+    "desired_tip": 3,
+    "tip": 3,
+    "q_desired": 6,
+    "q": 6,
+    "valve": 6,
+    "valve_saturated": 6,
+    "pressures": 12,
+}
+
+_ZERO1 = np.zeros(1)
+
+
+@dataclass(frozen=True)
+class CaptureProgress:
+    """Point capture in the phase in progress (:meth:`TaskRun.capture_progress`)."""
+
+    points: tuple[tuple[float, ...], ...]
+    """Points captured with the stylus button in this phase [m, world]."""
+    needed: int
+    """Points the phase's captured fixtures take (0: the phase captures nothing)."""
+    fixtures: tuple[str, ...]
+    """The fixtures captured in this phase."""
+    built: tuple[str, ...]
+    """Those already defined (built as soon as they have their points)."""
+    error: str | None = None
+    """Why the last points did not define a fixture (they were dropped), or None."""
+
+
+class TaskRun:
+    """One run of a non-composite task (module docstring).
+
+    Args:
+        task: The task.
+        fixtures: Render the virtual fixtures (False: the same run without haptic guidance or
+            admittance; the paths are still measured against).
+        seed: Seed of the run (default: the task's).
+        log_path: Where to write the session log (None: no log).
+        initial_objects: Joint name → position for the live-line hardware at the start
+            (overrides the task's ``[initial]``; carries the state between composite steps).
+        meta: Extra metadata for the log header.
+
+    Raises:
+        InvalidInput: the scene cannot be loaded, or a name in the task is not in the model.
+    """
+
+    def __init__(
+        self,
+        task: TaskSpec,
+        *,
+        fixtures: bool = True,
+        seed: int | None = None,
+        log_path: str | Path | None = None,
+        initial_objects: Mapping[str, float] | None = None,
+        meta: Mapping[str, object] | None = None,
+    ) -> None:
+        if task.is_composite:
+            raise InvalidInput(f"{task.path}: a composite task runs as a Session")
+        self.task = task
+        self.fixtures_enabled = fixtures
+        self.seed = task.seed if seed is None else int(seed)
+        self.model = model = compile_model(task.scene)
+        arm = set(ARM_JOINTS)
+        self.object_joints = [
+            model.joint(i).name for i in range(model.njnt) if model.joint(i).name not in arm
+        ]
+        init = dict(task.initial_joints)
+        init.update(initial_objects or {})
+        for name in init:
+            if name not in self.object_joints:
+                raise InvalidInput(
+                    f"{task.path}: initial.joints.{name}: no live-line joint {name!r} in "
+                    f"{task.scene_name} (joints: {', '.join(self.object_joints)})"
+                )
+        self.initial_objects = {k: float(v) for k, v in init.items()}
+        self._object_qadr = np.array(
+            [model.jnt_qposadr[model.joint(n).id] for n in self.object_joints], dtype=int
+        )
+        probe = mujoco.MjData(model)
+        self._set_objects(probe, self.initial_objects)
+        mujoco.mj_forward(model, probe)
+
+        def site(name: str) -> np.ndarray:
+            i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, name)
+            if i < 0:
+                raise InvalidInput(f"{task.path}: no site {name!r} in {task.scene_name}")
+            return probe.site_xpos[i].copy()
+
+        self.resolve_site = site
+        mapping = task.mapping.build(site)
+        config = TeleopConfig(
+            control_period=1.0 / task.control_rate,
+            mapping_scale=mapping.scale,
+            mapping_rotation=tuple(tuple(r) for r in np.asarray(mapping.rotation).tolist()),
+            start_tip=tuple(mapping.to_slave(np.zeros(3)).tolist()),
+            seed=self.seed,
+        )
+        self.loop = TeleopLoop(model, None, config=config)
+        self.data = self.loop.data
+        ha = self.loop.hydraulics
+        self._hydraulic_ids = np.asarray(ha.actuator_ids, dtype=int)
+        self._pressure_idx = np.array([a + k for a in ha.act_adrs for k in (1, 2)], dtype=int)
+        self.tip_site_id = mujoco.mj_name2id(
+            model, mujoco.mjtObj.mjOBJ_SITE, self.loop.tool_tip_site
+        )
+        self._set_objects(self.data, self.initial_objects)
+        mujoco.mj_forward(model, self.data)
+        self.loop.hydraulics.hold_pose(self.data)
+        # Fixtures in slave coordinates (captured ones are built when captured).
+        self._built: dict[str, Fixture] = {}
+        for f in task.fixtures:
+            if not f.capture:
+                self._built[f.name] = f.build(resolve_site=site, model=model, data=probe)
+        self._captures: list[np.ndarray] = []
+        """Captured points not used by a fixture yet (this phase)."""
+        self._phase_captures: list[np.ndarray] = []
+        """Every point captured in this phase (and not rejected)."""
+        self.capture_error: str | None = None
+        """Why the last captured points did not define a fixture (None: they did)."""
+        self._phase_fixtures = {p.name: tuple(p.fixtures) for p in task.phases}
+        self.predicates = make_predicates(task, model)
+        self._forbidden = [f.name for f in task.fixtures if f.type is FixtureType.FORBIDDEN]
+        specs = task.predicates
+        self._failure_predicates = [
+            p
+            for p, s in zip(self.predicates, specs, strict=True)
+            if s.role is Role.FAILURE and not isinstance(s, TimeoutSpec)
+        ]
+        self._collisions = [
+            p for p, s in zip(self.predicates, specs, strict=True) if isinstance(s, CollisionSpec)
+        ]
+        self._clearances = [
+            p for p, s in zip(self.predicates, specs, strict=True) if isinstance(s, ClearanceSpec)
+        ]
+        # Phase state.
+        self.phase_index = 0
+        self.phase_started = 0.0
+        self.phase_times: dict[str, float] = {p.name: 0.0 for p in task.phases}
+        self._apply_phase()
+        # Measures.
+        self.max_path_deviation: float | None = None
+        self.max_master_deviation: float | None = None
+        self.max_force = 0.0
+        self.force_sum = 0.0
+        self.saturated_steps = 0
+        self.steps = 0
+        self.failure: str | None = None
+        """The reason the run failed (None while it has not)."""
+        self.events: list[dict[str, object]] = []
+        self._guidance_key: tuple[int, int, int] | None = None
+        self._guidance_cache: tuple[list[GuidanceFixture], list[GuidanceFixture]] = ([], [])
+        self.last: StepRecord | None = None
+        """The record of the last running step."""
+        # Log.
+        self.log: SessionLogWriter | None = None
+        self.log_path: Path | None = None
+        if log_path is not None:
+            self.open_log(log_path, meta or {})
+
+    # ------------------------------------------------------------------------ set-up helpers
+    def _set_objects(self, data: mujoco.MjData, values: Mapping[str, float]) -> None:
+        for name, v in values.items():
+            data.joint(name).qpos[0] = v
+
+    def object_positions(self) -> dict[str, float]:
+        """Current positions of the live-line hardware's joints [m or rad]."""
+        values = self.data.qpos[self._object_qadr].tolist()
+        return dict(zip(self.object_joints, values, strict=True))
+
+    @property
+    def built_fixtures(self) -> dict[str, Fixture]:
+        """The task's fixtures built so far (slave coordinates), by name."""
+        return dict(self._built)
+
+    def capture_progress(self) -> CaptureProgress:
+        """The points captured so far in the phase in progress, and how many it needs."""
+        phase = self.phase
+        if phase is None:
+            return CaptureProgress((), 0, (), ())
+        mine = [f for f in self.task.fixtures if f.capture and f.capture_phase == phase]
+        return CaptureProgress(
+            tuple(tuple(float(v) for v in p) for p in self._phase_captures),
+            sum(f.n_points or 0 for f in mine),
+            tuple(f.name for f in mine),
+            tuple(f.name for f in mine if f.name in self._built),
+            self.capture_error,
+        )
+
+    def open_log(self, path: str | Path, meta: Mapping[str, object]) -> None:
+        """Start the session log at ``path`` (before the first step)."""
+        self.log_path = Path(path)
+        m = self.model
+        channels: dict[str, int] = dict(LOG_CHANNELS)
+        channels["objects"] = max(1, len(self.object_joints))
+        channels["state"] = m.nq + m.nv + m.na
+        header = {
+            "session_format": SESSION_FORMAT,
+            "task": self.task.name,
+            "task_file": str(self.task.path),
+            "seed": self.seed,
+            "scene": self.task.scene_name,
+            "tool": str(self.task.tool),
+            "timestep": float(m.opt.timestep),
+            "fixtures": self.fixtures_enabled,
+            "phases": [p.name for p in self.task.phases],
+            "object_joints": self.object_joints,
+            "initial_objects": self.initial_objects,
+            "state_layout": {"qpos": m.nq, "qvel": m.nv, "act": m.na},
+            **dict(meta),
+        }
+        self.log = SessionLogWriter(self.log_path, channels, header, overwrite=True)
+
+    # ------------------------------------------------------------------------ events
+    def event(self, kind: str, data: Any = None) -> None:
+        """Record an event at the current time (the result's list and the log)."""
+        t = self.time
+        self.events.append({"t": t, "kind": kind, "data": data})
+        if self.log is not None:
+            self.log.event(t, kind, data)
+
+    # ------------------------------------------------------------------------ phases
+    @property
+    def phase(self) -> str | None:
+        """The phase in progress (None after the last one, or without phases)."""
+        return None if self.finished_phases else self.task.phases[self.phase_index].name
+
+    @property
+    def finished_phases(self) -> bool:
+        return self.phase_index >= len(self.task.phases)
+
+    @property
+    def active_fixture_names(self) -> tuple[str, ...]:
+        """Names of the fixtures of the phase in progress that are built."""
+        name = self.phase
+        if name is None:
+            return ()
+        return tuple(n for n in self._phase_fixtures.get(name, ()) if n in self._built)
+
+    def _apply_phase(self) -> None:
+        if not self.fixtures_enabled or self.finished_phases:
+            self.loop.set_fixtures(None)
+            return
+        self.loop.set_fixtures([self._built[n] for n in self.active_fixture_names])
+
+    def _end_phase(self) -> None:
+        t = self.time
+        name = self.phase
+        assert name is not None
+        self.phase_times[name] = t - self.phase_started
+        self._build_captured(final=True)
+        if self.failure is not None:
+            return
+        self._captures = []  # presses belong to their phase
+        self._phase_captures = []
+        self.phase_index += 1
+        self.phase_started = t
+        self._apply_phase()
+        self.event("phase", {"phase": self.phase})
+
+    def _build_captured(self, *, final: bool) -> None:
+        """Build the phase's captured fixtures that have their points (in file order), so a
+        fixture appears once it is defined; at the phase's end (``final``) too few points, or
+        points that define no fixture, fail the run with that reason."""
+        name = self.phase
+        for f in self.task.fixtures:
+            if not (f.capture and f.capture_phase == name) or f.name in self._built:
+                continue
+            n = f.n_points or 0
+            if len(self._captures) < n:
+                if final:
+                    self.fail(
+                        f"capture: fixture {f.name!r} needs {n} captured point(s) in phase "
+                        f"{name!r}, got {len(self._captures)}"
+                    )
+                return
+            points, self._captures = self._captures[:n], self._captures[n:]
+            try:
+                self._built[f.name] = f.build(
+                    points, resolve_site=self.resolve_site, model=self.model, data=self.data
+                )
+            except HaptoSimError as exc:  # e.g. two presses at one point: capture again
+                if final:
+                    self.fail(f"capture: fixture {f.name!r}: {exc}")
+                    return
+                self._phase_captures = list(self._captures)
+                self.capture_error = f"{f.name}: {exc}; capture its points again"
+                return
+            self.capture_error = None
+            self._apply_phase()
+
+    def advance_to(self, tag: str | None) -> None:
+        """Move forward to the phase named ``tag`` (an input source's phase tag)."""
+        names = [p.name for p in self.task.phases]
+        if tag is None or tag not in names:
+            return
+        target = names.index(tag)
+        while self.phase_index < target and self.failure is None:
+            self._end_phase()
+
+    def advance_to_index(self, index: int) -> None:
+        """Move forward until ``index`` phases have ended (a replayed log's phase channel)."""
+        while self.phase_index < index and not self.finished_phases and self.failure is None:
+            self._end_phase()
+
+    def next_phase(self) -> None:
+        """End the phase in progress (the operator's "next phase")."""
+        if not self.finished_phases:
+            self._end_phase()
+
+    def _auto_phase(self) -> None:
+        if self.finished_phases:
+            return
+        p = self.task.phases[self.phase_index]
+        t = self.time
+        if p.until is PhaseEnd.DURATION and t - self.phase_started >= float(p.duration or 0.0):
+            self._end_phase()
+        elif p.until is PhaseEnd.PREDICATE:
+            for pred, spec in zip(self.predicates, self.task.predicates, strict=True):
+                if spec.name == p.predicate and pred.result().holds:
+                    self._end_phase()
+                    break
+
+    # ------------------------------------------------------------------------ stepping
+    def _guidance(self) -> tuple[list[GuidanceFixture], list[GuidanceFixture]]:
+        """The active phase's guidance fixtures in slave and in master coordinates (the
+        master copies are re-mapped only when the phase or the clutch mapping changes)."""
+        if self.finished_phases:
+            return [], []
+        cm = self.loop.clutched_mapping
+        key = (self.phase_index, cm.revision, len(self._built))
+        if self._guidance_key != key:
+            names = self._phase_fixtures.get(self.phase or "", ())
+            slave = [f for n in names if isinstance(f := self._built.get(n), GuidanceFixture)]
+            inverse = cm.mapping.inverse()
+            self._guidance_cache = (slave, [g.transformed(inverse) for g in slave])
+            self._guidance_key = key
+        return self._guidance_cache
+
+    def step(self, hand: np.ndarray, button: bool = False, clutch_pressed: bool = False) -> None:
+        """One running control period with the hand target ``hand`` [m, master coordinates],
+        the stylus button and the clutch (pressed: the slave target is held)."""
+        t = self.time
+        self._auto_phase()
+        if self.failure is not None:
+            return
+        dev = self.loop.device
+        pressed_before = dev.presses[-1] if dev.presses else None
+        rec = self.loop.step(hand, button=button, clutch_pressed=clutch_pressed)
+        self.last = rec
+        if dev.presses and dev.presses[-1] is not pressed_before:
+            point = self.loop.clutched_mapping.mapping.to_slave(dev.presses[-1].position)
+            self._captures.append(np.asarray(point, dtype=float))
+            self._phase_captures.append(np.asarray(point, dtype=float))
+            if not self.finished_phases:
+                self._build_captured(final=False)  # a fixture appears once it is defined
+            data = {"phase": self.phase, "slave": point.tolist()}
+            self.events.append({"t": t, "kind": "capture", "data": data})
+            if self.log is not None:
+                self.log.event(t, "capture", data)
+            dev.presses.clear()  # the capture is kept here; the device keeps no history
+        self._measure(rec, t)
+        if self.log is not None:
+            self._log_row(rec, t, hand, button, clutch_pressed)
+        self.steps += 1
+        if self.failure is None and self.time >= self.task.timeout - 1e-9:
+            where = f" in phase {self.phase!r}" if self.phase else ""
+            self.fail(f"time-out{where} after {self.time:.1f} s (timeout {self.task.timeout:g} s)")
+
+    def hold(self) -> None:
+        """One control period of a run that is not running: valves closed, physics stepped."""
+        self.close_valves()
+        self.loop.hydraulics.step(self.data, self.loop.physics_steps)
+
+    def close_valves(self) -> None:
+        """``ctrl = 0`` on every hydraulic actuator."""
+        self.data.ctrl[self._hydraulic_ids] = 0.0
+
+    def _measure(self, rec: StepRecord, t: float) -> None:
+        fx, fy, fz = rec.force.tolist()
+        force = math.sqrt(fx * fx + fy * fy + fz * fz)
+        self.max_force = max(self.max_force, force)
+        self.force_sum += force
+        if rec.valve_saturated.any():
+            self.saturated_steps += 1
+        guidance, in_master = self._guidance()
+        settle = max(DEVIATION_SETTLE, self.loop.config.fixture_ramp_time)  # engaged fixtures
+        if guidance and t - self.phase_started >= settle:
+            slave = min(g.evaluate(rec.tip).distance for g in guidance)
+            master = min(g.evaluate(rec.master).distance for g in in_master)
+            self.max_path_deviation = max(self.max_path_deviation or 0.0, slave)
+            self.max_master_deviation = max(self.max_master_deviation or 0.0, master)
+        regions = {
+            n: self._built[n].region  # type: ignore[attr-defined]
+            for n in self._forbidden
+            if n in self._built
+        }
+        extra = {
+            "phase": self.phase,
+            "valve_voltages": rec.valve,
+            "tool_tip": rec.tip,
+            "regions": regions,
+        }
+        d = self.data
+        for p in self.predicates:
+            p.update(d, t, extra)
+        # Failures are latched by the predicates; looking every 10 ms is enough to stop a run.
+        if self.failure is None and self.steps % FAILURE_POLL_STEPS == 0:
+            self._poll_failures()
+
+    def _poll_failures(self) -> None:
+        for p in self._failure_predicates:
+            r = p.result()
+            if r.holds:
+                self.fail(f"{r.name}: {r.detail}")
+                return
+
+    def fail(self, reason: str) -> None:
+        """End the run as failed for ``reason`` (the first reason sticks)."""
+        if self.failure is None:
+            self.failure = reason
+            self.close_valves()
+            self.event("failure", {"reason": reason})
+
+    def _log_row(
+        self, rec: StepRecord, t: float, hand: np.ndarray, button: bool, clutch_pressed: bool
+    ) -> None:
+        d = self.data
+        assert self.log is not None
+        objects = d.qpos[self._object_qadr] if self._object_qadr.size else _ZERO1
+        self.log.append(
+            t,
+            hand=hand,
+            button=float(button),
+            clutch_pressed=float(clutch_pressed),
+            phase=float(self.phase_index),
+            master=rec.master,
+            master_velocity=self.loop.device.velocity,
+            fixture_force=rec.force,
+            slave_target=rec.slave_target,
+            desired_tip=rec.desired_tip,
+            tip=rec.tip,
+            q_desired=rec.q_desired,
+            q=rec.q,
+            valve=rec.valve,
+            valve_saturated=rec.valve_saturated.astype(float),
+            pressures=d.act[self._pressure_idx],
+            objects=objects,
+            state=np.concatenate([d.qpos, d.qvel, d.act]),
+        )
+
+    # ------------------------------------------------------------------------ result
+    @property
+    def time(self) -> float:
+        return self.loop.time
+
+    def results(self) -> list[PredicateResult]:
+        return [p.result() for p in self.predicates]
+
+    def result(self, *, final: bool, wall_time: float = 0.0) -> TaskResult:
+        """The run's measures and verdict; ``final``: the run has ended (otherwise the verdict
+        is "not completed yet", for the live score)."""
+        t = self.time
+        phase_times = dict(self.phase_times)
+        if not self.finished_phases and self.phase is not None:
+            phase_times[self.phase] = t - self.phase_started
+        if self.failure is None:
+            self._poll_failures()
+        results = self.results()
+        unmet = [r for r in results if r.role is Role.SUCCESS and not r.holds]
+        if self.failure is not None:
+            reason: str | None = self.failure
+        elif not final:
+            reason = "not finished"
+        elif unmet:
+            reason = "; ".join(f"{r.name}: {r.detail}" for r in unmet)
+        else:
+            reason = None
+        clearances = [v for p in self._clearances if (v := finite_or_none(p.result().value))]
+        return TaskResult(
+            task=self.task.name,
+            completed=reason is None,
+            failure_reason=reason,
+            duration=t,
+            phase_times=phase_times,
+            max_path_deviation=self.max_path_deviation,
+            max_master_deviation=self.max_master_deviation,
+            max_haptic_force=self.max_force,
+            mean_haptic_force=self.force_sum / self.steps if self.steps else 0.0,
+            collisions=max((int(getattr(p, "count", 0)) for p in self._collisions), default=0),
+            min_clearance=min(clearances) if clearances else None,
+            valve_saturation_fraction=self.saturated_steps / max(self.steps, 1),
+            fixtures=self.fixtures_enabled,
+            seed=self.seed,
+            predicates=[
+                {
+                    "name": r.name,
+                    "kind": r.kind,
+                    "role": str(r.role),
+                    "holds": r.holds,
+                    "value": r.value,
+                    "bound": r.bound,
+                    "detail": r.detail,
+                }
+                for r in results
+            ],
+            events=list(self.events),
+            log=None if self.log_path is None else str(self.log_path),
+            wall_time=wall_time,
+        )
+
+    def close_log(self, summary: Mapping[str, object] | None, aborted: str | None = None) -> None:
+        """Write the log's footer (``aborted``: the run ended on an error)."""
+        if self.log is None:
+            return
+        if aborted is not None:
+            self.log.event(self.time, "abort", {"reason": aborted})
+            self.log.close({"aborted": aborted}, aborted=aborted)
+        else:
+            self.log.close(dict(summary or {}))
+        self.log = None
+
+    def close(self) -> None:
+        """Close an open log (as aborted) and unregister the hydraulics."""
+        if self.log is not None:
+            self.close_log(None, aborted="closed")
+        self.loop.close()
