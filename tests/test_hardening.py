@@ -394,7 +394,7 @@ def test_a_divergence_in_check_and_replay_exits_1_with_one_line(
     task_log: tuple[Path, dict, np.ndarray],
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    import hapto_sim.tasks.runner as runner
+    import hapto_sim.session as runner  # the CLI imports the engine's drivers when it runs
 
     def diverge(*args: object, **kwargs: object) -> None:
         raise SimulationDiverged("simulation diverged: hydraulic actuator 'elbow' at t = 3 s")

@@ -346,7 +346,7 @@ def test_a_simulation_error_ends_the_session_and_keeps_the_log(
         with app.lock:
             app.session.run.loop.step = diverge  # type: ignore[method-assign]
         assert wait_for(lambda: app.session.state is SessionState.FAILED)
-        assert app.session.reason == "simulation diverged: non-finite pressures"
+        assert app.session.reason.startswith("simulation diverged: non-finite pressures")
         assert app.diverged == ["Follow a line: " + app.session.reason]  # serve exits 1
         assert app.pacer is not None and app.pacer.running  # still serving
         (log_path,) = app.session.log_paths

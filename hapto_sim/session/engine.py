@@ -481,7 +481,10 @@ class Session:
             if run.failure is None:
                 run.step(inputs.hand, inputs.button, inputs.clutch_pressed)
         except SimulationDiverged as exc:
-            self.abort(f"simulation diverged: {exc}")
+            text = str(exc)
+            self.abort(
+                text if text.startswith("simulation diverged") else f"simulation diverged: {text}"
+            )
             return False
         self._check_end()
         return True
