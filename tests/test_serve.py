@@ -394,7 +394,12 @@ def test_server_serves_the_page_and_frees_its_port_on_stop(tmp_path: Path) -> No
         assert not port_is_free(port)
         with urllib.request.urlopen(app.url, timeout=10) as response:
             assert response.status == 200
-        assert wait_for(lambda: app.pacer is not None and app.pacer.realtime_factor > 0.5, 5)
+        # Idle (no session started): the pacer sleeps instead of stepping a resting scene at
+        # 1 kHz (issue 14), so it runs but hardly simulates and hardly costs CPU.
+        assert wait_for(lambda: app.pacer is not None and app.pacer.running, 5)
+        time.sleep(0.5)
+        assert app.pacer is not None and app.pacer.error is None
+        assert app.pacer.realtime_factor < 0.2 and app.pacer.cpu_fraction < 0.05
     finally:
         app.stop()
     assert port_is_free(port)

@@ -212,6 +212,8 @@ class ServeApp:
         self._plot: deque[tuple[float, ...]] = deque(maxlen=int(PLOT_WINDOW * PLOT_RATE))
         self._frame: Frame | None = None
         self._consumed_seq = 0
+        self._frame_steps = 0  # run steps when the last frame was built
+        self._frame_stepped = False  # whether that frame came from a stepped period
         self._pending_pose: tuple[int, float] | None = None
         self.replay_shown = 0.0
         """Log time [s] the replay shows."""
@@ -762,8 +764,14 @@ class ServeApp:
             panel.replay_info.content = "Live."
 
     # ============================================================================ physics
-    def _physics_step(self) -> None:
-        """One control period (the pacer's thread): the latest inputs into the session."""
+    def _physics_step(self) -> bool:
+        """One control period (the pacer's thread): the latest inputs into the session.
+
+        Returns False when there was nothing to simulate (the session idle, paused or ended):
+        the pacer then sleeps instead of waking every millisecond. The UI frame is built at the
+        UI rate (every ``control rate / ui_rate`` steps, and when a new input was consumed) and
+        the plot sample at its own rate, not every physics step.
+        """
         with self.lock:
             session = self.session
             hand, seq, stamp, button, clutch_pressed = self.input.snapshot()
@@ -781,21 +789,37 @@ class ServeApp:
                 if seq > 0 and stamp > 0.0:
                     self.drag_to_physics.add(time.perf_counter() - stamp)
                 self._consumed_seq = seq
-            snap = session.snapshot(stepped)
-            if snap.signals is not None:
-                every = max(1, round(1.0 / (PLOT_RATE * session.run.loop.config.control_period)))
-                if session.run.steps % every == 0:
-                    self._plot.append(snap.signals)
-            self._frame = Frame(
-                xpos=snap.xpos,
-                xquat=snap.xquat,
-                stylus=snap.stylus,
-                force=snap.force,
-                tip=snap.tip,
-                revision=session.run_revision,
-                step=(self.pacer.steps if self.pacer is not None else 0),
-                seq=self._consumed_seq,
+            period = session.run.loop.config.control_period
+            plot_every = max(1, round(1.0 / (PLOT_RATE * period)))
+            frame_every = max(1, round(1.0 / (self.ui_rate * period)))
+            steps = session.run.steps
+            frame = self._frame
+            plot_due = stepped and steps % plot_every == 0
+            frame_due = (
+                frame is None
+                or frame.revision != session.run_revision
+                or frame.seq != self._consumed_seq
+                or (stepped and steps - self._frame_steps >= frame_every)
+                or (not stepped and self._frame_stepped)
             )
+            if not (plot_due or frame_due):
+                return stepped
+            snap = session.snapshot(stepped)
+            if plot_due and snap.signals is not None:
+                self._plot.append(snap.signals)
+            if frame_due:
+                self._frame_steps, self._frame_stepped = steps, stepped
+                self._frame = Frame(
+                    xpos=snap.xpos,
+                    xquat=snap.xquat,
+                    stylus=snap.stylus,
+                    force=snap.force,
+                    tip=snap.tip,
+                    revision=session.run_revision,
+                    step=(self.pacer.steps if self.pacer is not None else 0),
+                    seq=self._consumed_seq,
+                )
+            return stepped
 
     # ============================================================================ UI thread
     def _ui_loop(self) -> None:
