@@ -179,9 +179,12 @@ def test_trainer_in_the_browser(tmp_path: Path) -> None:  # noqa: PLR0915 (one w
     from hapto_sim.ui.browser import HeadlessBrowser, require_browser
 
     require_browser()
-    app = ServeApp(
-        TASKS_DIR / "a_loosen_nut.toml", port=0, log_dir=tmp_path / "logs", tasks_dir=TASKS_DIR
-    ).start()
+    # The task with a long time-out: a loaded machine's browser is slow, the physics is not.
+    task = tmp_path / "a_loosen_nut.toml"
+    text = (TASKS_DIR / "a_loosen_nut.toml").read_text()
+    assert "timeout = 40.0" in text
+    task.write_text(text.replace("timeout = 40.0", "timeout = 900.0"))
+    app = ServeApp(task, port=0, log_dir=tmp_path / "logs", tasks_dir=TASKS_DIR).start()
     figures: dict[str, object] = {}
     try:
         assert app.render_mode is FULL and app.render_auto  # nothing chosen by hand
@@ -260,8 +263,7 @@ def test_trainer_in_the_browser(tmp_path: Path) -> None:  # noqa: PLR0915 (one w
             page.wait_for_timeout(1500)
             _shot(page, "training_close_up.png", tmp_path)
 
-            # -- a fresh session (the task's 40 s time-out may have run out meanwhile): Reset
-            # clears the latency readout too
+            # -- a fresh session: Reset clears the latency readout too
             page.get_by_role("button", name="Reset", exact=True).click()
             page.get_by_text("Drag → physics: –").wait_for()
             page.get_by_role("button", name="Start", exact=True).click()

@@ -760,8 +760,10 @@ class ServeApp:
         with self._view_lock:
             self.replay = None
             self.replay_clock = None
+        live = self.hand_world_position()
         for panel in list(self.panels.values()):
             panel.replay_info.content = "Live."
+            panel.move_gizmo(live)  # the gizmo followed the replayed hand
 
     # ============================================================================ physics
     def _physics_step(self) -> bool:
