@@ -23,7 +23,16 @@ from hapto_sim import __version__
 from hapto_sim.exceptions import HaptoSimError, SimulationDiverged
 
 #: Subcommand modules, in the order ``--help`` lists them.
-COMMAND_MODULES: tuple[str, ...] = ("rig", "run", "check", "replay", "export", "serve", "slave")
+COMMAND_MODULES: tuple[str, ...] = (
+    "rig",
+    "run",
+    "check",
+    "replay",
+    "export",
+    "serve",
+    "slave",
+    "sweep",
+)
 
 EXIT_OK = 0
 EXIT_CHECK_FAILED = 1

@@ -12,6 +12,7 @@ from hapto_sim.validation import writable_dir
 
 if TYPE_CHECKING:  # imported in run(): ``hapto-sim --help`` must not load the simulation
     from hapto_sim.session import TaskResult
+    from hapto_sim.tasks.spec import TaskSpec
 
 DESCRIPTION = """\
 Run each task (a task file, or every *.toml in a directory) headless: the task's scripted
@@ -56,6 +57,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default=None, metavar="DIR",
                    help="write one session log per task (a writable directory)")  # fmt: skip
     p.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        help="run the tasks in parallel on N Ray workers (pip install -e '.[sweep]')",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        metavar="ADDR",
+        help="run on an existing Ray cluster (ray://HOST:PORT, or 'auto')",
+    )
+    p.add_argument(
         "--validate",
         action="store_true",
         help="only load and validate the task files (exit 0 if all are valid, 2 if not)",
@@ -91,26 +104,24 @@ def passed(r: TaskResult) -> bool:
     return r.completed and r.score is not None and r.score.passed
 
 
-def run(args: argparse.Namespace) -> int:
-    from hapto_sim.exceptions import InvalidInput
-    from hapto_sim.session import dumps, run_task
-    from hapto_sim.tasks import load_tasks
+def _print(result: TaskResult) -> None:
+    print(_row(result))
+    if not result.completed:
+        print(f"    failed: {result.failure_reason}")
+    elif not passed(result):
+        print(f"    score below the pass mark {result.score.pass_mark:.0f}")  # type: ignore[union-attr]
+    if result.log:
+        print(f"    log: {result.log}")
+    for s in result.steps:
+        if s.log:
+            print(f"    log: {s.log}")
 
-    if args.seed is not None and args.seed < 0:
-        raise InvalidInput(f"--seed must be an integer >= 0, got {args.seed}")
-    if args.out is not None:
-        writable_dir(args.out, "--out directory")
-    tasks = load_tasks([Path(p) for p in args.paths])
-    if not tasks:
-        raise InvalidInput(f"no task files (*.toml) in {', '.join(args.paths)}")
-    if args.validate:
-        names = ", ".join(t.name for t in tasks)
-        print(f"{len(tasks)} valid task file(s): {names}")
-        return 0
+
+def _run_serial(tasks: list[TaskSpec], args: argparse.Namespace) -> list[TaskResult]:
+    from hapto_sim.session import run_task
+
     tty = sys.stderr.isatty()
     results: list[TaskResult] = []
-    if not args.json:
-        print(" ".join(f"{name:>{w}}" for name, w, _ in _COLUMNS))
     for i, task in enumerate(tasks):
         label = f"[{i + 1}/{len(tasks)}] {task.name}"
 
@@ -131,16 +142,56 @@ def run(args: argparse.Namespace) -> int:
             print("\r" + " " * 60 + "\r", end="", file=sys.stderr)
         results.append(result)
         if not args.json:
-            print(_row(result))
-            if not result.completed:
-                print(f"    failed: {result.failure_reason}")
-            elif not passed(result):
-                print(f"    score below the pass mark {result.score.pass_mark:.0f}")  # type: ignore[union-attr]
-            if result.log:
-                print(f"    log: {result.log}")
-            for s in result.steps:
-                if s.log:
-                    print(f"    log: {s.log}")
+            _print(result)
+    return results
+
+
+def _run_parallel(tasks: list[TaskSpec], args: argparse.Namespace) -> list[TaskResult]:
+    """The tasks on Ray (the sweep's machinery); rows printed in file order at the end."""
+    from hapto_sim.sweep.execute import check_parallel
+
+    def done(i: int, r: TaskResult) -> None:
+        if not args.json:
+            state = "completed" if r.completed else "FAILED"
+            print(f"[{i + 1}/{len(tasks)}] {r.task}: {state}", file=sys.stderr)
+
+    results = check_parallel(
+        [t.path for t in tasks],
+        jobs=args.jobs,
+        address=args.address,
+        fixtures=not args.no_fixtures,
+        seed=args.seed,
+        out_dir=args.out,
+        on_result=done,
+    )
+    if not args.json:
+        for result in results:
+            _print(result)
+    return results
+
+
+def run(args: argparse.Namespace) -> int:
+    from hapto_sim.exceptions import InvalidInput
+    from hapto_sim.session import dumps
+    from hapto_sim.tasks import load_tasks
+
+    if args.seed is not None and args.seed < 0:
+        raise InvalidInput(f"--seed must be an integer >= 0, got {args.seed}")
+    if args.out is not None:
+        writable_dir(args.out, "--out directory")
+    tasks = load_tasks([Path(p) for p in args.paths])
+    if not tasks:
+        raise InvalidInput(f"no task files (*.toml) in {', '.join(args.paths)}")
+    if args.validate:
+        names = ", ".join(t.name for t in tasks)
+        print(f"{len(tasks)} valid task file(s): {names}")
+        return 0
+    if not 1 <= args.jobs <= 1024:
+        raise InvalidInput(f"--jobs must be 1 to 1024, got {args.jobs}")
+    if not args.json:
+        print(" ".join(f"{name:>{w}}" for name, w, _ in _COLUMNS))
+    parallel = args.jobs > 1 or args.address is not None
+    results = (_run_parallel if parallel else _run_serial)(tasks, args)
     if args.json:
         entries = [{**r.as_dict(), "passed": passed(r)} for r in results]
         print(dumps({"tasks": entries}))

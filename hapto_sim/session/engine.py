@@ -50,6 +50,7 @@ from hapto_sim.session.inputs import Command, Inputs
 from hapto_sim.session.result import TaskResult
 from hapto_sim.session.run import TaskRun
 from hapto_sim.session.score import Score, score_result
+from hapto_sim.session.variation import Variation
 from hapto_sim.tasks.spec import TaskSpec
 from hapto_sim.virtual_fixtures import Fixture
 
@@ -171,6 +172,7 @@ class Session:
         log_prefix: str | Callable[[], str] = "",
         initial_objects: Mapping[str, float] | None = None,
         meta: Mapping[str, object] | None = None,
+        variation: Variation | None = None,
     ) -> None:
         self.task = task
         self.fixtures_enabled = fixtures
@@ -179,6 +181,10 @@ class Session:
         self.log_prefix = log_prefix
         self._prefix = log_prefix if isinstance(log_prefix, str) else ""
         self.meta = dict(meta or {})
+        self.variation = None if variation is None or variation.is_nominal else variation
+        if self.variation is not None:
+            task = self.variation.task(task)
+            self.meta["variation"] = self.variation.as_meta()
         self.specs: tuple[TaskSpec, ...] = task.steps if task.is_composite else (task,)
         self._initial = dict(initial_objects or {})
         self.state = SessionState.IDLE
@@ -224,6 +230,7 @@ class Session:
             log_path=path,
             initial_objects=objects,
             meta=meta,
+            variation=self.variation,
         )
         self.run_revision += 1
         return run

@@ -17,6 +17,7 @@ from hapto_sim.paths import FREE_PRACTICE_TASK
 from hapto_sim.session.engine import ENDED, Session, SessionState
 from hapto_sim.session.inputs import InputSource, LogInputs, ScriptedInputs
 from hapto_sim.session.result import TaskResult
+from hapto_sim.session.variation import Variation
 from hapto_sim.session_log import LogStream
 from hapto_sim.tasks.loader import load_task
 from hapto_sim.tasks.spec import TaskSpec
@@ -70,6 +71,7 @@ def run_task(
     seed: int | None = None,
     out_dir: str | Path | None = None,
     progress: Callable[[str, float], None] | None = None,
+    variation: Variation | None = None,
 ) -> TaskResult:
     """Run ``task`` headless with its scripted operator; composite tasks step by step.
 
@@ -80,6 +82,8 @@ def run_task(
         out_dir: Write the session log(s) there: ``<task>.hslog``; a composite task writes one
             per step, ``<task>.<i>_<step>.hslog``.
         progress: Called with (step name, fraction done of that step).
+        variation: Uncertain parameters and operator model of the run (a sweep's; recorded in
+            the logs, so that they replay with it).
 
     Raises:
         InvalidInput: a task has no ``[operator]``, or its scene cannot be loaded.
@@ -87,7 +91,7 @@ def run_task(
     for spec in task.steps or (task,):
         if spec.operator is None:
             raise InvalidInput(f"{spec.path}: [operator] is needed to run the task headless")
-    session = Session(task, fixtures=fixtures, seed=seed, log_dir=out_dir)
+    session = Session(task, fixtures=fixtures, seed=seed, log_dir=out_dir, variation=variation)
     sources: dict[int, ScriptedInputs] = {}
 
     def source(s: Session) -> ScriptedInputs:
@@ -184,6 +188,7 @@ def replay_log(
             fixtures=bool(meta["fixtures"]),
             seed=int(meta["seed"]),  # type: ignore[call-overload]
             initial_objects=meta["initial_objects"],  # type: ignore[arg-type]
+            variation=None if "variation" not in meta else Variation.from_meta(meta["variation"]),
         )
         m = session.run.model
         try:

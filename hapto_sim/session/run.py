@@ -35,8 +35,10 @@ import numpy as np
 
 from hapto_sim.exceptions import HaptoSimError, InvalidInput
 from hapto_sim.hydraulics import compile_model
+from hapto_sim.hydraulics.config import load_actuator_params
 from hapto_sim.kinematics.arm_model import ARM_JOINTS
 from hapto_sim.session.result import TaskResult, finite_or_none
+from hapto_sim.session.variation import Variation
 from hapto_sim.session_log import SessionLogWriter
 from hapto_sim.tasks.predicates import PredicateResult, make_predicates
 from hapto_sim.tasks.spec import (
@@ -49,6 +51,7 @@ from hapto_sim.tasks.spec import (
     TimeoutSpec,
 )
 from hapto_sim.teleop import StepRecord, TeleopConfig, TeleopLoop
+from hapto_sim.teleop.loop import ARM_HYDRAULICS_TOML
 from hapto_sim.virtual_fixtures import Fixture, GuidanceFixture
 
 #: Path deviations count from this long after a phase with a guidance fixture starts [s]: the
@@ -126,13 +129,17 @@ class TaskRun:
         log_path: str | Path | None = None,
         initial_objects: Mapping[str, float] | None = None,
         meta: Mapping[str, object] | None = None,
+        variation: Variation | None = None,
     ) -> None:
         if task.is_composite:
             raise InvalidInput(f"{task.path}: a composite task runs as a Session")
         self.task = task
         self.fixtures_enabled = fixtures
         self.seed = task.seed if seed is None else int(seed)
-        self.model = model = compile_model(task.scene)
+        self.variation = variation
+        self.model = model = (
+            compile_model(task.scene) if variation is None else variation.compile(task.scene)
+        )
         arm = set(ARM_JOINTS)
         self.object_joints = [
             model.joint(i).name for i in range(model.njnt) if model.joint(i).name not in arm
@@ -168,7 +175,10 @@ class TaskRun:
             start_tip=tuple(mapping.to_slave(np.zeros(3)).tolist()),
             seed=self.seed,
         )
-        self.loop = TeleopLoop(model, None, config=config)
+        hydraulics = load_actuator_params(ARM_HYDRAULICS_TOML)
+        if variation is not None:
+            hydraulics = variation.actuator_params(hydraulics)
+        self.loop = TeleopLoop(model, None, config=config, hydraulics=hydraulics)
         self.data = self.loop.data
         ha = self.loop.hydraulics
         self._hydraulic_ids = np.asarray(ha.actuator_ids, dtype=int)

@@ -11,7 +11,7 @@ import math
 from collections.abc import Mapping, Sequence
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated, Any, ClassVar, Literal
+from typing import Annotated, Any, ClassVar, Literal, Self
 
 import numpy as np
 from pydantic import (
@@ -165,6 +165,13 @@ class FixtureSpec(SpecModel):
     def path_kind(self) -> PathKind | None:
         """:class:`PathKind` for the fixture builder (guidance), else ``None``."""
         return None
+
+    def with_spring(self, spring: SpringParams) -> Self:
+        """A copy of this fixture with ``spring`` (e.g. a sweep's scaled stiffness)."""
+        keys = ("stiffness", "tolerance", "damping", "max_force", "damping_ramp")
+        out = self.model_copy(update={k: getattr(spring, k) for k in keys})
+        out._spring = spring
+        return out
 
     # -- validation ------------------------------------------------------------------------
     def _sources(self) -> list[str]:

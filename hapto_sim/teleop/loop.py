@@ -80,6 +80,7 @@ from hapto_sim.control.tool_force import ToolForceEstimator
 from hapto_sim.exceptions import InvalidInput, InvalidParameter
 from hapto_sim.hydraulics import HydraulicActuators, callbacks, compile_model
 from hapto_sim.hydraulics.config import load_actuator_params
+from hapto_sim.hydraulics.params import ActuatorParams
 from hapto_sim.kinematics.arm_model import (
     ARM_ACTUATORS,
     ARM_HYDRAULICS_TOML,
@@ -434,7 +435,7 @@ class TeleopLoop:
         config: TeleopConfig | None = None,
         tool_tip_site: str | None = None,
         gains: Mapping[str, NPIGains] = ARM_NPI_GAINS,
-        hydraulics: str | Path = ARM_HYDRAULICS_TOML,
+        hydraulics: str | Path | Mapping[str, ActuatorParams] = ARM_HYDRAULICS_TOML,
     ) -> None:
         self.config = cfg = TeleopConfig() if config is None else config
         self.model = model
@@ -456,7 +457,7 @@ class TeleopLoop:
                 raise InvalidInput(f"model has no actuator {name!r}")
             act_ids.append(i)
         self._act_ids = np.array(act_ids)
-        params = load_actuator_params(hydraulics)
+        params = hydraulics if isinstance(hydraulics, Mapping) else load_actuator_params(hydraulics)
         self.hydraulics = HydraulicActuators(model, {n: params[n] for n in ARM_ACTUATORS})
         missing = [n for n in ARM_ACTUATORS if n not in gains]
         if missing:
