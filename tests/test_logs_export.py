@@ -70,6 +70,22 @@ def test_hslog_converts_to_mcap(tmp_path: Path) -> None:
     assert [(e.t, e.kind) for e in log.events] == [(1.0, "phase")]
 
 
+def test_hslog_rows_a_replay_cannot_use_are_refused(tmp_path: Path) -> None:
+    rows = _old_log(tmp_path / "old.hslog")
+    for name, value, match in (("button", 2.0, "button must be 0 or 1"),
+                               ("phase", 0.5, "phase 0.5 is not a phase index")):  # fmt: skip
+        rows2 = {k: v.copy() for k, v in rows.items()}
+        rows2[name][9, 0] = value
+        path = tmp_path / f"bad_{name}.hslog"
+        with HslogWriter(
+            path, OLD_CHANNELS, {"state_layout": {"qpos": 3, "qvel": 3, "act": 1}}
+        ) as w:
+            for k in range(20):
+                w.append(k * 1e-3, {c: v[k] for c, v in rows2.items()})
+        with pytest.raises(InvalidInput, match=rf"bad_{name}\.hslog: row 9: {match}"):
+            convert_hslog(path, tmp_path / "x.mcap")
+
+
 def test_csv_of_one_topic(tmp_path: Path) -> None:
     rows = _old_log(tmp_path / "old.hslog")
     convert_hslog(tmp_path / "old.hslog", tmp_path / "new.mcap")

@@ -224,8 +224,10 @@ def convert_hslog(
     missing = [c for c in need if c not in ch]
     if "clutch_pressed" not in ch and "clutch" not in ch:
         missing.append("clutch_pressed")
-    if missing or "state_layout" not in old.meta:
-        raise InvalidInput(f"{src}: not a task-session log (no {missing or 'state_layout'})")
+    if missing:
+        raise InvalidInput(f"{src}: not a task session log (no {missing[0]!r} channel)")
+    if "state_layout" not in old.meta:
+        raise InvalidInput(f"{src}: not a task session log (no 'state_layout' in its header)")
     meta = {k: v for k, v in old.meta.items() if k not in _AUTO_OLD}
     layout = meta.pop("state_layout")
     try:
@@ -260,9 +262,9 @@ def convert_hslog(
     if not obs:
         topics = {"inputs": topics["inputs"]}
         meta["note"] = "the format-1 log had no observation channels"
-    pressed = (
-        ch["clutch_pressed"][:, 0] > 0.5 if "clutch_pressed" in ch else ch["clutch"][:, 0] < 0.5
-    )
+    clutch = "clutch_pressed" if "clutch_pressed" in ch else "clutch"
+    _check_rows(src, ch, ("button", clutch), n)
+    pressed = ch[clutch][:, 0] > 0.5 if clutch == "clutch_pressed" else ch[clutch][:, 0] < 0.5
     with SessionLogWriter(out, topics, meta, attachments=files, overwrite=True) as w:
         events = iter(old.events)
         nxt = next(events, None)
@@ -308,6 +310,25 @@ def convert_hslog(
         summary = old.summary if not old.truncated and n == len(old.t) else None
         w.close(summary, aborted=old.aborted)
     return Conversion(n, len(old.corrupt))
+
+
+def _check_rows(src: Any, ch: Mapping[str, np.ndarray], flags: tuple[str, ...], n: int) -> None:
+    """Refuse rows a replay could not use: flags other than 0 or 1, a phase that is not a
+    non-negative integer, a non-finite hand target."""
+    for name in flags:
+        v = ch[name][:n, 0]
+        bad = ~((v == 0.0) | (v == 1.0))
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise InvalidInput(f"{src}: row {k}: {name} must be 0 or 1, got {float(v[k])!r}")
+    phase = ch["phase"][:n, 0]
+    bad = ~(np.isfinite(phase) & (phase >= 0) & (phase == np.round(phase)))
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise InvalidInput(f"{src}: row {k}: phase {float(phase[k])!r} is not a phase index")
+    bad = ~np.isfinite(ch["hand"][:n]).all(axis=1)
+    if bad.any():
+        raise InvalidInput(f"{src}: row {int(np.argmax(bad))}: the hand target is not finite")
 
 
 _AUTO_OLD = (
