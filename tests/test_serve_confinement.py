@@ -137,7 +137,9 @@ def test_crafted_websocket_messages_read_nothing_outside_the_allow_list(tmp_path
                               "planted.hslog", "/etc/passwd", "/nonexistent/x.hslog"):  # fmt: skip
                     _send(ws, log_uuid, value)
                     _send(ws, load_uuid, True)
-                time.sleep(1.5)  # the server handles them on its event loop
+                # The server handles them in order on its event loop: the last one's refusal
+                # shown means every one was handled (a loaded machine may take seconds).
+                assert wait_for(lambda: "nonexistent" in panel.replay_info.content, 30)
             finally:
                 _WATCH.clear()
             assert app.task_label == "Free practice"  # nothing was loaded
