@@ -66,6 +66,9 @@ def test_the_operators_example_has_330_runs(monkeypatch: pytest.MonkeyPatch) -> 
         ("[parameters.friction.static]\nlow = 1.2\nhigh = 0.8", "parameters.friction"),
         ('[parameters.bulk]\ntarget = "hydraulics.bulk_modulus"\ndistribution = "normal"', "std"),
         ("colour = 3", "colour"),
+        ('operators = ["tired"]\n[operators.tired]\nspeed = 50', "operators.tired.speed"),
+        ('operators = ["tired"]\n[operators.tired]\nsped = 1', "operators.tired.sped"),
+        ('operators = ["tired"]\n[operators.tired]\nbase = "wizard"', "unknown preset"),
     ],
 )
 def test_bad_sweep_files_name_the_key(tmp_path: Path, extra: str, needle: str) -> None:

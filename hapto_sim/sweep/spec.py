@@ -171,29 +171,17 @@ class _SweepTable(_Model):
     links: list[LinkCondition] | None = None
 
 
-class _OperatorTable(_Model):
-    base: str | None = None
-    tremor_amplitude: Annotated[float, Field(ge=0.0, le=0.02)] | None = None
-    tremor_frequency: (
-        Annotated[float, Field(gt=0.0, le=50.0)]
-        | tuple[Annotated[float, Field(gt=0.0, le=50.0)], Annotated[float, Field(gt=0.0, le=50.0)]]
-        | None
-    ) = None
-    drift_amplitude: Annotated[float, Field(ge=0.0, le=0.05)] | None = None
-    drift_time_constant: Annotated[float, Field(gt=0.0, le=600.0)] | None = None
-    speed: Annotated[float, Field(ge=0.1, le=10.0)] | None = None
-    reaction_time: Annotated[float, Field(ge=0.0, le=5.0)] | None = None
-
-
 class _File(_Model):
     sweep: _SweepTable
-    operators: dict[str, _OperatorTable] = {}
+    operators: dict[str, dict[str, Any]] = {}
     parameters: dict[str, dict[str, Any]] = {}
 
 
-def _error(path: Path, exc: ValidationError) -> InvalidInput:
+def _error(path: Path, exc: ValidationError, table: str = "") -> InvalidInput:
+    """One line naming the file, the key (under ``table``) and what was expected."""
     err = exc.errors()[0]
-    where = ".".join(str(p) for p in err["loc"] if not str(p).startswith("function-"))
+    keys = [str(p) for p in err["loc"] if not str(p).startswith("function-")]
+    where = ".".join([table, *keys] if table else keys)
     msg = err["msg"].removeprefix("Value error, ")
     return InvalidInput(f"{path}: {where}: {msg}" if where else f"{path}: {msg}")
 
@@ -221,28 +209,29 @@ def _resolve_tasks(path: Path, entries: Sequence[str]) -> tuple[Path, ...]:
 
 
 def _operator_models(
-    path: Path, names: Sequence[str], custom: Mapping[str, _OperatorTable]
+    path: Path, names: Sequence[str], custom: Mapping[str, Mapping[str, Any]]
 ) -> dict[str, OperatorModel | None]:
+    """The presets plus the file's own ``[operators.NAME]`` tables (validated by
+    :class:`OperatorModel` itself, on top of their ``base``)."""
     models: dict[str, OperatorModel | None] = {"script": None, **PRESETS}
     for name, table in custom.items():
         if name == "script":
             raise InvalidInput(f"{path}: operators.script: the name 'script' is reserved")
-        base_name = table.base or "average"
-        base = models.get(base_name)
+        values = dict(table)
+        base_name = values.pop("base", "average")
+        base = models.get(base_name) if isinstance(base_name, str) else None
         if base is None:
             raise InvalidInput(
                 f"{path}: operators.{name}.base: unknown preset {base_name!r} "
                 f"(presets: {', '.join(PRESETS)})"
             )
-        values = table.model_dump(exclude={"base"}, exclude_none=True)
-        if isinstance(values.get("tremor_frequency"), float | int):
-            f = float(values["tremor_frequency"])
+        f = values.get("tremor_frequency")
+        if isinstance(f, int | float) and not isinstance(f, bool):
             values["tremor_frequency"] = (f, f)
         try:
-            models[name] = base.model_copy(update=values)
-            OperatorModel.model_validate(models[name].model_dump())  # type: ignore[union-attr]
+            models[name] = OperatorModel.model_validate({**base.model_dump(), **values})
         except ValidationError as exc:
-            raise _error(path, exc) from None
+            raise _error(path, exc, f"operators.{name}") from None
     for name in names:
         if name not in models:
             raise InvalidInput(
@@ -283,10 +272,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
         try:
             params.append(ParameterSpec.model_validate(data))
         except ValidationError as exc:
-            err = _error(path, exc)
-            raise InvalidInput(
-                str(err).replace(f"{path}: ", f"{path}: parameters.{name}.", 1)
-            ) from None
+            raise _error(path, exc, f"parameters.{name}") from None
     seeds = tuple(range(s.seeds)) if isinstance(s.seeds, int) else tuple(s.seeds)
     if not seeds:
         raise InvalidInput(f"{path}: sweep.seeds: expected at least one seed")
