@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from hapto_sim.cli.options import add_seed
+from hapto_sim.cli.options import add_link, add_seed, parsed_link
 from hapto_sim.validation import writable_dir
 
 if TYPE_CHECKING:  # imported in run(): ``hapto-sim --help`` must not load the simulation
@@ -20,6 +20,12 @@ operator moves the simulated stylus, the virtual fixtures guide it, and the hydr
 the work in MuJoCo at the task's control rate (1 kHz). A task completes when every success
 predicate holds and no failure predicate (collision with energised parts, forbidden-region
 entry, valve saturation, time-out) has occurred.
+
+With --link the slave's position commands cross a seeded model of the master-slave network
+(delay, jitter, bursty loss, sample-and-hold; docs/teleoperation-link.md); the virtual fixtures
+stay on the master side, as the thesis computes them. Each task's JSON entry then has "link":
+its parameters and per-direction statistics (sent, received, lost, out of order, delay mean,
+p95 and max), also written to the session log.
 
 A run whose physics diverges (MuJoCo's instability warnings, an actuator out of its stroke,
 speed or pressure bounds) fails with one line naming the actuator or joint and the time.
@@ -56,6 +62,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_seed(p, None, "seed of the scripted operators (default: each task's)")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="write one session log per task (a writable directory)")  # fmt: skip
+    add_link(p)
     p.add_argument(
         "--jobs",
         type=int,
@@ -104,12 +111,28 @@ def passed(r: TaskResult) -> bool:
     return r.completed and r.score is not None and r.score.passed
 
 
+def link_line(link: dict[str, object]) -> str:
+    """The link statistics of a result in one line (both directions)."""
+    parts = []
+    for key, name in (("master_to_slave", "m->s"), ("slave_to_master", "s->m")):
+        d = link[key]
+        assert isinstance(d, dict)
+        parts.append(
+            f"{name} sent {d['sent']}, lost {d['lost']}, out of order {d['out_of_order']}, "
+            f"delay mean/p95/max {1e3 * d['delay_mean']:.3g}/{1e3 * d['delay_p95']:.3g}/"
+            f"{1e3 * d['delay_max']:.3g} ms"
+        )
+    return "; ".join(parts)
+
+
 def _print(result: TaskResult) -> None:
     print(_row(result))
     if not result.completed:
         print(f"    failed: {result.failure_reason}")
     elif not passed(result):
         print(f"    score below the pass mark {result.score.pass_mark:.0f}")  # type: ignore[union-attr]
+    if result.link is not None:
+        print(f"    link: {link_line(result.link)}")
     if result.log:
         print(f"    log: {result.log}")
     for s in result.steps:
@@ -137,6 +160,7 @@ def _run_serial(tasks: list[TaskSpec], args: argparse.Namespace) -> list[TaskRes
             seed=args.seed,
             out_dir=args.out,
             progress=progress,
+            link=args.link_params,
         )
         if tty:
             print("\r" + " " * 60 + "\r", end="", file=sys.stderr)
@@ -163,6 +187,7 @@ def _run_parallel(tasks: list[TaskSpec], args: argparse.Namespace) -> list[TaskR
         seed=args.seed,
         out_dir=args.out,
         on_result=done,
+        link=args.link_params,
     )
     if not args.json:
         for result in results:
@@ -177,6 +202,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.seed is not None and args.seed < 0:
         raise InvalidInput(f"--seed must be an integer >= 0, got {args.seed}")
+    args.link_params = parsed_link(args)
     if args.out is not None:
         writable_dir(args.out, "--out directory")
     tasks = load_tasks([Path(p) for p in args.paths])

@@ -74,6 +74,32 @@ def add_seed(p: argparse.ArgumentParser, default: int | None, help: str) -> None
     p.add_argument("--seed", type=SEED, default=default, help=f"{help}; 0..{MAX_SEED}")
 
 
+LINK_HELP = (
+    "master-slave link model: 'thesis' (0.5 ms ± 0.03 ms, 5 %% loss in bursts of 2) or "
+    "delay=S,jitter=S,loss=FRACTION[,burst=PACKETS,dist=normal|uniform|exponential,fifo=0|1,"
+    "seed=N] (times in s or with ms, e.g. delay=250ms,loss=0.05,burst=3; seed 0 unless given)"
+)
+
+
+def add_link(p: argparse.ArgumentParser) -> None:
+    """``--link SPEC``: the master–slave link model (:func:`hapto_sim.teleop.link.parse_link`;
+    parsed by :func:`parsed_link`, so a bad value is exit 2 with one line naming the key)."""
+    p.add_argument("--link", default=None, metavar="SPEC", help=LINK_HELP)
+
+
+def parsed_link(args: argparse.Namespace) -> object:
+    """``args.link`` as :class:`~hapto_sim.teleop.link.LinkParams` (None without ``--link``).
+
+    Raises:
+        InvalidInput: an unknown key or a value out of its range, named.
+    """
+    if args.link is None:
+        return None
+    from hapto_sim.teleop.link import parse_link
+
+    return parse_link(args.link)
+
+
 def add_duration(p: argparse.ArgumentParser, default: float, help: str) -> None:
     """``--duration`` [s] and its cap ``--max-duration`` [s]."""
     p.add_argument(

@@ -6,7 +6,7 @@ import argparse
 import sys
 import time
 
-from hapto_sim.cli.options import integer, number
+from hapto_sim.cli.options import add_link, integer, number, parsed_link
 from hapto_sim.paths import TASKS_DIR, default_log_dir
 from hapto_sim.validation import check_bindable, regular_file, writable_dir
 
@@ -37,6 +37,10 @@ server prints one line naming the actuator or joint and the time; it keeps servi
 
 exit codes: 0 stopped, 1 a session's simulation diverged (or the physics thread failed), 2 bad
 input (start-up checks).
+
+--link puts a seeded model of the master-slave network (delay, jitter, bursty loss) between the
+browser's master side and the arm, as `hapto-sim check --link` does; each session's log and
+report hold its statistics.
 """
 
 
@@ -66,6 +70,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    default=None,
                    help="stop after this many seconds of wall time (default: until Ctrl-C; "
                    f"at most {MAX_SERVE_DURATION:g})")  # fmt: skip
+    add_link(p)
     p.set_defaults(func=run)
 
 
@@ -73,6 +78,7 @@ def run(args: argparse.Namespace) -> int:
     from hapto_sim.exceptions import InvalidInput
     from hapto_sim.ui.app import ServeApp
 
+    link = parsed_link(args)
     check_bindable(args.host, args.port)
     if args.log_dir is None:
         args.log_dir = str(default_log_dir())
@@ -87,6 +93,7 @@ def run(args: argparse.Namespace) -> int:
         log_dir=args.log_dir,
         record=not args.no_record,
         light_graphics=args.light,
+        link=link,  # type: ignore[arg-type]
     )
     try:
         app.start()

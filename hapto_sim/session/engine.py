@@ -52,6 +52,7 @@ from hapto_sim.session.run import TaskRun
 from hapto_sim.session.score import Score, score_result
 from hapto_sim.session.variation import Variation
 from hapto_sim.tasks.spec import TaskSpec
+from hapto_sim.teleop.link import Link, LinkParams, merged_stats
 from hapto_sim.virtual_fixtures import Fixture
 
 FloatArray = NDArray[np.float64]
@@ -102,8 +103,14 @@ class SessionState(StrEnum):
 ENDED = frozenset({SessionState.PASSED, SessionState.FAILED})
 
 
-def combine_results(task: TaskSpec, results: Sequence[TaskResult], n_steps: int) -> TaskResult:
-    """The result of a composite task from its steps' results (worst measures, summed times)."""
+def combine_results(
+    task: TaskSpec,
+    results: Sequence[TaskResult],
+    n_steps: int,
+    links: Sequence[Link] = (),
+) -> TaskResult:
+    """The result of a composite task from its steps' results (worst measures, summed times;
+    the steps' ``links`` pooled)."""
 
     def worst(values: Sequence[float | None]) -> float | None:
         vals = [v for v in values if v is not None]
@@ -141,6 +148,7 @@ def combine_results(task: TaskSpec, results: Sequence[TaskResult], n_steps: int)
         log=None,
         wall_time=sum(r.wall_time for r in results),
         steps=list(results),
+        link=merged_stats(links),
     )
 
 
@@ -157,6 +165,9 @@ class Session:
             (``serve``: the UTC start time).
         initial_objects: Live-line joint positions at the start (overrides ``[initial]``).
         meta: Extra metadata for the logs' headers (e.g. ``{"source": "hapto-sim serve"}``).
+        variation: Uncertain parameters and operator model (recorded in the logs' headers).
+        link: The master–slave link of every step (:mod:`hapto_sim.teleop.link`; recorded in
+            the logs' headers as ``link``, its statistics in the result and the logs' footers).
 
     Raises:
         InvalidInput: the scene cannot be loaded, or a name in the task is not in the model.
@@ -173,6 +184,7 @@ class Session:
         initial_objects: Mapping[str, float] | None = None,
         meta: Mapping[str, object] | None = None,
         variation: Variation | None = None,
+        link: LinkParams | None = None,
     ) -> None:
         self.task = task
         self.fixtures_enabled = fixtures
@@ -185,6 +197,11 @@ class Session:
         if self.variation is not None:
             task = self.variation.task(task)
             self.meta["variation"] = self.variation.as_meta()
+        self.link = link
+        if link is not None:
+            self.meta["link"] = link.as_dict()
+        self._links: list[Link] = []
+        """The links of the steps run so far (a composite task's statistics pool them)."""
         self.specs: tuple[TaskSpec, ...] = task.steps if task.is_composite else (task,)
         self._initial = dict(initial_objects or {})
         self.state = SessionState.IDLE
@@ -231,6 +248,7 @@ class Session:
             initial_objects=objects,
             meta=meta,
             variation=self.variation,
+            link=self.link,
         )
         self.run_revision += 1
         return run
@@ -456,6 +474,7 @@ class Session:
         self.reason = ""
         self.result = None
         self.step_results = []
+        self._links = []
         self.step_index = 0
         self.broken = False
         self._stepped_idle = False
@@ -513,7 +532,7 @@ class Session:
         res.score = score_result(res, spec.score, spec.timeout)
         run.event("end", {"ended_by": ended_by, "completed": res.completed})
         res.events = list(run.events)
-        self.step_results.append(res)
+        self._add_step_result(res)
         summary = {**res.as_dict(), "ended_by": ended_by}
         run.close_log(summary)
         more = self.step_index + 1 < len(self.specs)
@@ -526,14 +545,19 @@ class Session:
             return
         self._finish_with(None)
 
+    def _add_step_result(self, result: TaskResult) -> None:
+        self.step_results.append(result)
+        if self.run.loop.link is not None:
+            self._links.append(self.run.loop.link)
+
     def _finish_with(self, step_result: TaskResult | None, aborted: str | None = None) -> None:
         if aborted is not None and step_result is not None:
             spec = self.step_task
             step_result.score = score_result(step_result, spec.score, spec.timeout)
-            self.step_results.append(step_result)
+            self._add_step_result(step_result)
             self.run.close_log(None, aborted=aborted)
         if self.task.is_composite:
-            res = combine_results(self.task, self.step_results, len(self.specs))
+            res = combine_results(self.task, self.step_results, len(self.specs), self._links)
             res.score = score_result(res, self.task.score, self.task.timeout)
         else:
             res = self.step_results[-1]
@@ -561,6 +585,7 @@ class Session:
         live = self.run.result(final=False)
         done = self.step_results
         if self.task.is_composite:
-            live = combine_results(self.task, [*done, live], len(self.specs))
+            links = [*self._links, *([] if self.run.loop.link is None else [self.run.loop.link])]
+            live = combine_results(self.task, [*done, live], len(self.specs), links)
             live.completed, live.failure_reason = False, "not finished"
         return score_result(live, self.task.score, self.task.timeout)

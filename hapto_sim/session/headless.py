@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hapto_sim.exceptions import InvalidInput
+from hapto_sim.exceptions import InvalidInput, InvalidParameter
 from hapto_sim.hydraulics import callbacks
 from hapto_sim.paths import FREE_PRACTICE_TASK
 from hapto_sim.session.engine import ENDED, Session, SessionState
@@ -21,6 +21,7 @@ from hapto_sim.session.variation import Variation
 from hapto_sim.session_log import LogStream
 from hapto_sim.tasks.loader import load_task
 from hapto_sim.tasks.spec import TaskSpec
+from hapto_sim.teleop.link import LinkParams
 from hapto_sim.validation import check_number
 
 #: Control periods between progress reports.
@@ -72,6 +73,7 @@ def run_task(
     out_dir: str | Path | None = None,
     progress: Callable[[str, float], None] | None = None,
     variation: Variation | None = None,
+    link: LinkParams | None = None,
 ) -> TaskResult:
     """Run ``task`` headless with its scripted operator; composite tasks step by step.
 
@@ -84,6 +86,8 @@ def run_task(
         progress: Called with (step name, fraction done of that step).
         variation: Uncertain parameters and operator model of the run (a sweep's; recorded in
             the logs, so that they replay with it).
+        link: The master–slave link model (:mod:`hapto_sim.teleop.link`; recorded in the
+            logs, so that they replay with it; its statistics are the result's ``link``).
 
     Raises:
         InvalidInput: a task has no ``[operator]``, or its scene cannot be loaded.
@@ -91,7 +95,9 @@ def run_task(
     for spec in task.steps or (task,):
         if spec.operator is None:
             raise InvalidInput(f"{spec.path}: [operator] is needed to run the task headless")
-    session = Session(task, fixtures=fixtures, seed=seed, log_dir=out_dir, variation=variation)
+    session = Session(
+        task, fixtures=fixtures, seed=seed, log_dir=out_dir, variation=variation, link=link
+    )
     sources: dict[int, ScriptedInputs] = {}
 
     def source(s: Session) -> ScriptedInputs:
@@ -157,6 +163,16 @@ def _replay_task(path: Path | str, meta: Mapping[str, object]) -> TaskSpec:
     return load_task(task_file)
 
 
+def _replay_link(path: Path | str, meta: Mapping[str, object]) -> LinkParams | None:
+    """The link model a log was recorded with (its header's ``link``), re-created."""
+    if meta.get("link") is None:
+        return None
+    try:
+        return LinkParams.from_dict(meta["link"])
+    except InvalidParameter as exc:
+        raise InvalidInput(f"{path}: meta['link']: {exc}") from None
+
+
 def replay_log(
     path: str | Path,
     *,
@@ -189,6 +205,7 @@ def replay_log(
             seed=int(meta["seed"]),  # type: ignore[call-overload]
             initial_objects=meta["initial_objects"],  # type: ignore[arg-type]
             variation=None if "variation" not in meta else Variation.from_meta(meta["variation"]),
+            link=_replay_link(path, meta),
         )
         m = session.run.model
         try:

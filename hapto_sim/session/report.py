@@ -55,6 +55,18 @@ def measures_markdown(r: TaskResult) -> str:
     ]
     for name, t in r.phase_times.items():
         lines.append(f"| phase {name} | {t:.1f} s |")
+    if r.link is not None:
+        for key, label in (
+            ("master_to_slave", "master → slave"),
+            ("slave_to_master", "slave → master"),
+        ):
+            d = r.link[key]
+            assert isinstance(d, dict)
+            lines.append(
+                f"| link {label} | {d['sent']} sent, {d['lost']} lost, {d['out_of_order']} out "
+                f"of order; delay mean {1e3 * d['delay_mean']:.2f} ms, p95 "
+                f"{1e3 * d['delay_p95']:.2f} ms, max {1e3 * d['delay_max']:.2f} ms |"
+            )
     if r.predicates:
         lines += ["", "| predicate | role | holds | detail |", "|---|---|---|---|"]
         for p in r.predicates:

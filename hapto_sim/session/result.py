@@ -72,6 +72,10 @@ class TaskResult:
     """Per-step results of a composite task."""
     score: Score | None = None
     """The score (None: the run has not started)."""
+    link: dict[str, object] | None = None
+    """The master–slave link's parameters and statistics per direction (``params``,
+    ``master_to_slave``, ``slave_to_master``: sent, received, lost, out_of_order, delay_mean,
+    delay_p95, delay_max [s]); None without a link."""
 
     def as_dict(self) -> dict[str, object]:
         """Strict-JSON-ready dict (the ``check --json`` / ``replay --json`` entry)."""

@@ -51,6 +51,7 @@ from hapto_sim.tasks.spec import (
     TimeoutSpec,
 )
 from hapto_sim.teleop import StepRecord, TeleopConfig, TeleopLoop
+from hapto_sim.teleop.link import LinkParams
 from hapto_sim.teleop.loop import ARM_HYDRAULICS_TOML
 from hapto_sim.virtual_fixtures import Fixture, GuidanceFixture
 
@@ -115,6 +116,9 @@ class TaskRun:
         initial_objects: Joint name → position for the live-line hardware at the start
             (overrides the task's ``[initial]``; carries the state between composite steps).
         meta: Extra metadata for the log header.
+        variation: Uncertain parameters and operator model of the run (a sweep's).
+        link: The master–slave link (:mod:`hapto_sim.teleop.link`): the slave command crosses
+            it, the fixtures stay in master space (None: no link).
 
     Raises:
         InvalidInput: the scene cannot be loaded, or a name in the task is not in the model.
@@ -130,6 +134,7 @@ class TaskRun:
         initial_objects: Mapping[str, float] | None = None,
         meta: Mapping[str, object] | None = None,
         variation: Variation | None = None,
+        link: LinkParams | None = None,
     ) -> None:
         if task.is_composite:
             raise InvalidInput(f"{task.path}: a composite task runs as a Session")
@@ -174,6 +179,7 @@ class TaskRun:
             mapping_rotation=tuple(tuple(r) for r in np.asarray(mapping.rotation).tolist()),
             start_tip=tuple(mapping.to_slave(np.zeros(3)).tolist()),
             seed=self.seed,
+            link=link,
         )
         hydraulics = load_actuator_params(ARM_HYDRAULICS_TOML)
         if variation is not None:
@@ -589,6 +595,7 @@ class TaskRun:
             events=list(self.events),
             log=None if self.log_path is None else str(self.log_path),
             wall_time=wall_time,
+            link=None if self.loop.link is None else self.loop.link.stats(),
         )
 
     def close_log(self, summary: Mapping[str, object] | None, aborted: str | None = None) -> None:

@@ -208,11 +208,13 @@ def execute(
     yield from _execute_ray(batches, operators, jobs, address, logs, keep_logs, on_batch)
 
 
-def _check_one(path: str, fixtures: bool, seed: int | None, out_dir: str | None) -> Any:
+def _check_one(
+    path: str, fixtures: bool, seed: int | None, out_dir: str | None, link: Any = None
+) -> Any:
     from hapto_sim.session import run_task
     from hapto_sim.tasks import load_task
 
-    return run_task(load_task(path), fixtures=fixtures, seed=seed, out_dir=out_dir)
+    return run_task(load_task(path), fixtures=fixtures, seed=seed, out_dir=out_dir, link=link)
 
 
 def check_parallel(
@@ -224,17 +226,19 @@ def check_parallel(
     seed: int | None = None,
     out_dir: str | Path | None = None,
     on_result: Callable[[int, Any], None] | None = None,
+    link: Any = None,
 ) -> list[Any]:
     """``hapto-sim check --jobs N``: each task file a Ray task; the results in file order.
 
-    ``on_result(index, result)`` is called as each task finishes (progress).
+    ``on_result(index, result)`` is called as each task finishes (progress); ``link`` is
+    ``--link``'s :class:`~hapto_sim.teleop.link.LinkParams` (None: no link).
     """
     ray = _ray()
     started = _ray_init(ray, jobs, address)
     try:
         remote = ray.remote(num_cpus=1, max_retries=0)(_check_one)
         out = None if out_dir is None else str(out_dir)
-        refs = [remote.remote(str(p), fixtures, seed, out) for p in paths]
+        refs = [remote.remote(str(p), fixtures, seed, out, link) for p in paths]
         index = {ref: i for i, ref in enumerate(refs)}
         results: list[Any] = [None] * len(refs)
         pending = list(refs)

@@ -41,6 +41,7 @@ from __future__ import annotations
 import heapq
 import math
 import random
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -93,6 +94,12 @@ class LinkParams:
             raise InvalidParameter(f"link loss must be in [0, 1), got {self.loss}")
         if not (math.isfinite(self.burst) and 1.0 <= self.burst <= 1e6):
             raise InvalidParameter(f"link burst must be in [1, 1e6] packets, got {self.burst}")
+        if (
+            isinstance(self.seed, bool)
+            or not isinstance(self.seed, int)
+            or not (0 <= self.seed < 2**32)
+        ):
+            raise InvalidParameter(f"link seed must be an integer in [0, 2^32), got {self.seed!r}")
         if self.loss > 0.0 and self.good_to_bad > 1.0:
             raise InvalidParameter(
                 f"loss {self.loss} with mean burst {self.burst} packets is impossible "
@@ -113,6 +120,26 @@ class LinkParams:
     def is_identity(self) -> bool:
         """No delay, no jitter, no loss: the channel passes every packet through at once."""
         return self.delay == 0.0 and self.jitter == 0.0 and self.loss == 0.0
+
+    @classmethod
+    def from_dict(cls, value: object) -> LinkParams:
+        """The parameters from :meth:`as_dict` (a log's header), checked.
+
+        Raises:
+            InvalidParameter: not a mapping of :meth:`as_dict`'s keys to valid values.
+        """
+        if not isinstance(value, dict):
+            raise InvalidParameter(f"link parameters must be a table, got {value!r}")
+        names = {"delay", "jitter", "jitter_distribution", "loss", "burst", "fifo", "seed"}
+        unknown = sorted(set(value) - names)
+        if unknown:
+            raise InvalidParameter(f"unknown link parameter {unknown[0]!r}")
+        for k, v in value.items():
+            kind = {"jitter_distribution": str, "fifo": bool, "seed": int}.get(k, float)
+            ok = isinstance(v, kind) if kind is not float else isinstance(v, (int, float))
+            if not ok or (kind is not bool and isinstance(v, bool)):
+                raise InvalidParameter(f"link {k} must be {kind.__name__}, got {v!r}")
+        return cls(**value)
 
     def as_dict(self) -> dict[str, object]:
         return {
@@ -187,6 +214,17 @@ class ChannelStats:
         self._sum = 0.0
         self._max = 0.0
         self._hist = [0] * _HIST_BINS
+
+    def merge(self, other: ChannelStats) -> None:
+        """Add ``other``'s counts and delays to these (the steps of a composite task)."""
+        self.sent += other.sent
+        self.received += other.received
+        self.lost += other.lost
+        self.out_of_order += other.out_of_order
+        self._n += other._n
+        self._sum += other._sum
+        self._max = max(self._max, other._max)
+        self._hist = [a + b for a, b in zip(self._hist, other._hist, strict=True)]
 
     def record_delay(self, delay: float) -> None:
         """Count one received packet's delay [s]."""
@@ -353,3 +391,19 @@ class Link:
             "master_to_slave": self.forward.stats.as_dict(),
             "slave_to_master": self.backward.stats.as_dict(),
         }
+
+
+def merged_stats(links: Sequence[Link]) -> dict[str, object] | None:
+    """The ``link`` object of several links in a row with the same parameters (the steps of a
+    composite task, each in its own scene): counts summed, delays pooled; None for none."""
+    if not links:
+        return None
+    forward, backward = ChannelStats(), ChannelStats()
+    for link in links:
+        forward.merge(link.forward.stats)
+        backward.merge(link.backward.stats)
+    return {
+        "params": links[0].params.as_dict(),
+        "master_to_slave": forward.as_dict(),
+        "slave_to_master": backward.as_dict(),
+    }

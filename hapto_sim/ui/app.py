@@ -63,6 +63,7 @@ from hapto_sim.session import Command, Inputs, Session, SessionState
 from hapto_sim.session.log_poses import LogPoses, ReplayClock
 from hapto_sim.session.report import report_markdown, score_markdown, status_markdown
 from hapto_sim.tasks import TaskSpec, load_task
+from hapto_sim.teleop.link import LinkParams
 from hapto_sim.ui.camera import OPERATOR_VIEW, preset_pose
 from hapto_sim.ui.capture_view import CaptureView, capture_text
 from hapto_sim.ui.fixture_view import FixtureView
@@ -138,6 +139,9 @@ class ServeApp:
         light_graphics: Start in the light rendering (:data:`~hapto_sim.ui.render_mode.LIGHT`)
             and keep it whatever the pages report. By default the rendering is full until a
             page reports software WebGL, which switches to light by itself.
+        link: The master–slave link model of every session (``serve --link``): the slave's
+            commands cross it, the fixtures stay on the master side; its statistics go in the
+            session's report and log (None: no link).
 
     Raises:
         InvalidInput: the task file is missing or malformed.
@@ -155,8 +159,11 @@ class ServeApp:
         panel_rate: float = 10.0,
         record: bool = True,
         light_graphics: bool = False,
+        link: LinkParams | None = None,
     ) -> None:
         self.host = host
+        self.link = link
+        """The master–slave link model of every session (None: no link)."""
         self.render_mode: RenderMode = LIGHT if light_graphics else FULL
         """How the scene is drawn now (scene-wide)."""
         self.render_auto = not light_graphics
@@ -248,6 +255,7 @@ class ServeApp:
             log_dir=self.log_dir if self.record else None,
             log_prefix=_utc_stamp,
             meta={"source": "hapto-sim serve", "free_practice": spec is None},
+            link=self.link,
         )
 
     @property
