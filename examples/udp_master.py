@@ -1,9 +1,15 @@
-"""A small UDP master for ``hapto-sim slave``: the haptic side of the thesis' rig (Fig. 3.5).
+"""A small UDP master for ``hapto-sim slave``: the haptic side of the thesis' rig (Fig. 3.5),
+or the operator's hand on the arm's live-line task.
 
 Run the slave, then this master::
 
     hapto-sim slave --listen 127.0.0.1:47000 --rig
     python examples/udp_master.py --connect 127.0.0.1:47000 --duration 5
+
+    hapto-sim slave --listen 127.0.0.1:47000 --task tasks/c_pull_upper_pin.toml --out logs/
+    python examples/udp_master.py --connect 127.0.0.1:47000 --task tasks/c_pull_upper_pin.toml
+
+**The rig** (``--rig``, the default):
 
 Features:
 
@@ -30,6 +36,15 @@ place for :func:`control_period`), and send x along the device axis you map onto
 
 A real device has no F_h sensor: the thesis estimates it as in (5.13); :meth:`hand_force` is
 where that estimate (or a force sensor) goes. Render the force with the device's own limits.
+
+**The arm** (``--task FILE``): :class:`ScriptedHand` plays the task's ``[operator]`` script (its
+hand target in master space, stylus button, clutch and phase tags, as ``hapto-sim check`` does)
+and sends it as the position; the slave runs the task's session on it and answers with the tool
+tip in master space, the haptic force to render and the task's status (running, passed). For a
+real device, :meth:`ScriptedHand.read` returns the stylus position [m] (in the device frame the
+task's ``[mapping]`` expects: x right, y away from the operator, z up) and the buttons, and
+:meth:`ScriptedHand.command_force` renders the force [N] (OpenHaptics ``HD_CURRENT_FORCE``,
+``dhdSetForce``, Haply ``end_effector_force``); a "next phase" key increments the phase count.
 """
 
 from __future__ import annotations
@@ -45,7 +60,15 @@ from hapto_sim.rig.experiment import default_stiffness
 from hapto_sim.rig.params import RigParams
 from hapto_sim.teleop.bilateral_link import MasterHalf, SlavePacket
 from hapto_sim.teleop.passivity import PassivityParams
-from hapto_sim.teleop.protocol import KIND_BYE, KIND_MASTER, MasterMessage, SlaveMessage
+from hapto_sim.teleop.protocol import (
+    BUTTON_CLUTCH,
+    BUTTON_STYLUS,
+    KIND_BYE,
+    KIND_MASTER,
+    STATUS_DONE,
+    MasterMessage,
+    SlaveMessage,
+)
 from hapto_sim.teleop.udp import Pacer, UdpPeer, parse_address
 
 PERIOD = 1e-3
@@ -108,19 +131,133 @@ def control_period(t: float, device: SimulatedDevice, master: MasterHalf, peer: 
     master.energy.end_sample()
 
 
+class ScriptedHand:
+    """The operator's hand on the arm's task: the task's ``[operator]`` script, in master space.
+
+    Replace :meth:`read` and :meth:`command_force` for a real device (module docstring).
+    """
+
+    def __init__(self, task_file: str) -> None:
+        from hapto_sim.session import ScriptedInputs, TaskRun
+        from hapto_sim.tasks import load_task
+
+        task = load_task(task_file)
+        if task.is_composite:
+            raise HaptoSimError(f"{task_file}: a composite task: drive its steps one at a time")
+        run = TaskRun(task)  # the task's mapping and sites, to place the script
+        try:
+            self.script = ScriptedInputs(run)
+            self._run = run
+            self.phases = [p.name for p in task.phases]
+            self.end_time = self.script.end_time
+        except HaptoSimError:
+            run.close()
+            raise
+        self.force = (0.0, 0.0, 0.0)
+        self._last: tuple[float, ...] | None = None
+
+    def read(self, dt: float) -> tuple[tuple[float, ...], tuple[float, ...], int, int] | None:
+        """Position [m], velocity [m/s], buttons and phase count of this period (None: the
+        script has ended). A device: its stylus position, velocity and buttons."""
+        got = self.script(self._run)
+        if got is None:
+            return None
+        x = tuple(float(v) for v in got.hand)
+        last = self._last or x
+        v = tuple((a - b) / dt for a, b in zip(x, last, strict=True))
+        self._last = x
+        buttons = (BUTTON_STYLUS if got.button else 0) | (
+            BUTTON_CLUTCH if got.clutch_pressed else 0
+        )
+        phase = self.phases.index(got.phase) if got.phase in self.phases else 0
+        return x, v, buttons, phase
+
+    def command_force(self, force: tuple[float, ...]) -> None:
+        """Render the force [N, master frame] (a device: its SDK's set-force call)."""
+        self.force = force
+
+    def close(self) -> None:
+        self._run.close()
+
+
+def drive_task(args: argparse.Namespace, peer: UdpPeer) -> int:
+    """The arm's task: the scripted hand sent every period until the script or the task ends."""
+    hand = ScriptedHand(args.task)
+    pacer = Pacer(PERIOD)
+    periods, status, tip = 0, 0, (0.0, 0.0, 0.0)
+    limit = min(args.duration, hand.end_time) if args.duration_given else hand.end_time
+    try:
+        wall0 = time.monotonic()
+        for _ in range(int(round(limit / PERIOD))):
+            got = hand.read(PERIOD)
+            if got is None:
+                break
+            x, v, buttons, phase = got
+            peer.send(MasterMessage(x, v, (0.0, 0.0, 0.0), buttons, phase=phase))  # type: ignore[arg-type]
+            periods += 1
+            message, _ = peer.receive()
+            if isinstance(message, SlaveMessage):
+                hand.command_force(message.render_force)
+                status, tip = message.status, message.position
+            if peer.bye:  # the task has ended on the slave
+                break
+            pacer.wait()
+        if not peer.bye:
+            peer.send(None, kind=KIND_BYE)
+            end = time.monotonic() + 2.0  # the slave's last status and goodbye
+            while not peer.bye and time.monotonic() < end:
+                message, _ = peer.receive()
+                if isinstance(message, SlaveMessage):
+                    status, tip = message.status, message.position
+                time.sleep(0.001)
+        else:
+            message, _ = peer.receive()
+            if isinstance(message, SlaveMessage):
+                status, tip = message.status, message.position
+        wall = time.monotonic() - wall0
+    finally:
+        hand.close()
+    inc = peer.received.as_dict()
+    done = bool(status & STATUS_DONE)
+    print(
+        f"master: {periods} periods in {wall:.2f} s; sent {peer.sent.sent}, received "
+        f"{inc['received']}, lost {inc['lost']}, out of order {inc['out_of_order']}; "
+        f"one-way delay mean {1e3 * inc['delay_mean']:.3f} ms, p95 "
+        f"{1e3 * inc['delay_p95']:.3f} ms; round trip {1e3 * peer.round_trip:.3f} ms; "
+        f"tool tip at {[round(1e3 * c, 1) for c in tip]} mm (master); task "
+        f"{'passed' if done else 'not passed'}"
+    )
+    if inc["received"] == 0:
+        return 1
+    return 0 if done or args.duration_given else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--connect", required=True, metavar="HOST:PORT", help="the slave")
-    parser.add_argument("--duration", type=float, default=5.0, help="session length [s] (5)")
+    parser.add_argument("--duration", type=float, default=None,
+                        help="session length [s] (5; --task: the script's)")  # fmt: skip
+    parser.add_argument("--task", default=None, metavar="FILE",
+                        help="drive the arm's task by its script (slave --task)")  # fmt: skip
     parser.add_argument("--controller", default="combined", choices=("force", "free", "combined"))
     parser.add_argument("--passivity", default="none", choices=("none", "tdpa", "wave"))
     parser.add_argument("--hand", default="step", choices=("step", "sine"), help="hand force")
     parser.add_argument("--fh", type=float, default=0.4, help="hand force amplitude [N]")
     parser.add_argument("--freq", type=float, default=0.13, help="sine frequency [Hz]")
     args = parser.parse_args(argv)
+    args.duration_given = args.duration is not None
+    if args.duration is None:
+        args.duration = 5.0
     if not (0.0 < args.duration <= 3600.0):
         print("udp_master: --duration must be in (0, 3600] s", file=sys.stderr)
         return 2
+    if args.task is not None:
+        try:
+            with UdpPeer(KIND_MASTER, peer=parse_address(args.connect)) as peer:
+                return drive_task(args, peer)
+        except HaptoSimError as exc:
+            print(f"udp_master: error: {exc}", file=sys.stderr)
+            return 2
     try:
         address = parse_address(args.connect)
         ks = default_stiffness(args.controller)

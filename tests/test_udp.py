@@ -110,3 +110,45 @@ def test_slave_and_master_processes_for_10_s_at_1_khz() -> None:
     assert m_recv >= 0.95 * (s_sent - 1)
     assert s_sent >= 0.8 * 10_000 and m_lost <= 0.05 * s_sent and m_ooo == 0
     assert 0.0 < s_in["delay_mean"] < 0.5
+
+
+def test_arm_task_slave_and_scripted_master_processes(tmp_path: Path) -> None:
+    """``slave --task`` and ``udp_master.py --task`` on 127.0.0.1 for 2 s: the task's session
+    runs on the master's packets, its log replays identically; the master stops early, so the
+    task ends unfinished (exit 1) with its real reason."""
+    from hapto_sim.session import replay_log
+
+    task = ROOT / "tasks" / "c_pull_upper_pin.toml"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    slave = subprocess.Popen(
+        [sys.executable, "-m", "hapto_sim.cli", "slave", "--listen", "127.0.0.1:0", "--task",
+         str(task), "--out", str(tmp_path), "--json", "--wait", "60", "--duration", "60"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+    )  # fmt: skip
+    try:
+        line = slave.stderr.readline()
+        port = int(re.search(r"listening on 127\.0\.0\.1:(\d+)", line).group(1))
+        master = subprocess.run(
+            [sys.executable, str(ROOT / "examples" / "udp_master.py"),
+             "--connect", f"127.0.0.1:{port}", "--task", str(task), "--duration", "2"],
+            capture_output=True, text=True, env=env, timeout=120,
+        )  # fmt: skip
+        out, _ = slave.communicate(timeout=60)
+    finally:
+        if slave.poll() is None:
+            slave.kill()
+            slave.wait()
+    assert master.returncode == 0, master.stderr
+    assert slave.returncode == 1  # the task was not finished in 2 s
+    report = json.loads(out)
+    print(master.stdout.strip())
+    sent = int(re.search(r"sent (\d+)", master.stdout).group(1))
+    assert sent == 2001  # 2,000 periods and the goodbye
+    inc = report["link"]["incoming"]
+    assert inc["received"] + inc["lost"] == 2000 and report["ended_by"] == "bye"
+    entry = report["task"]
+    assert report["periods"] > 0 and entry["duration"] == pytest.approx(report["periods"] * 1e-3)
+    assert entry["completed"] is False and entry["failure_reason"].startswith("pin_out")
+    assert "task not passed" in master.stdout
+    again = replay_log(tmp_path / "c_pull_upper_pin.hslog")
+    assert again.identical and again.reproduced is True

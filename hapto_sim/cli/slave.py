@@ -10,18 +10,26 @@ import sys
 from hapto_sim.exceptions import InvalidInput
 
 DESCRIPTION = """\
-Run the slave side of the teleoperator as a UDP server: the 1-DOF rig (--rig) under the slave
-half of a Chapter 5 controller, at 1 kHz in real time. It waits for a master's first packet on
---listen, answers every control period with the feedback force, the slave position, the
-environment force and the load pressure (docs/protocol.md), and stops when the master says
-goodbye, goes quiet for --idle-timeout seconds, or --duration has passed. Listening on an
-address other than 127.0.0.1 exposes the simulator to the network: do so on a trusted LAN only.
+Run the slave side of the teleoperator as a UDP server, at 1 kHz in real time: the 1-DOF rig
+(--rig) under the slave half of a Chapter 5 controller, or the arm on a live-line task (--task
+FILE) through the session engine (phases, fixtures, predicates, score, log with --out). It waits
+for a master's first packet on --listen, answers every control period (docs/protocol.md: the
+rig's feedback force, slave position, environment force and load pressure; the arm's tool tip in
+master space, the haptic force to render and the task's status), and stops when the master says
+goodbye, goes quiet for --idle-timeout seconds, --duration has passed, or the task has ended.
+Listening on an address other than 127.0.0.1 exposes the simulator to the network: do so on a
+trusted LAN only.
+
+exit codes: 0 served (with --task: and the task passed), 1 no master came (with --task: or the
+task failed), 2 bad input.
 """
 
 EPILOG = """\
 examples:
   hapto-sim slave --listen 127.0.0.1:47000 --rig
   python examples/udp_master.py --connect 127.0.0.1:47000 --duration 5
+  hapto-sim slave --listen 127.0.0.1:47000 --task tasks/c_pull_upper_pin.toml --out logs/
+  python examples/udp_master.py --connect 127.0.0.1:47000 --task tasks/c_pull_upper_pin.toml
 """
 
 
@@ -40,8 +48,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rig", action="store_true", help="serve the 1-DOF rig (Fig. 3.5)")
     p.add_argument(
         "--task", default=None, metavar="FILE",
-        help="serve the arm on a live-line task (not available yet: use --rig)",
+        help="serve the arm on a live-line task (its session: phases, fixtures, score)",
     )  # fmt: skip
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="--task: write the session log there (a writable directory)")  # fmt: skip
     p.add_argument(
         "--controller", default="combined", choices=("force", "free", "combined"),
         help="Chapter 5 controller of the rig (combined)",
@@ -68,14 +78,14 @@ def run(args: argparse.Namespace) -> int:
     from hapto_sim.teleop.rig_slave import serve_rig
     from hapto_sim.teleop.udp import UdpPeer, parse_address
 
-    if args.task is not None:
-        raise InvalidInput("--task: the arm is not served over UDP yet; use --rig")
-    if not args.rig:
-        raise InvalidInput("give --rig (the 1-DOF rig) to serve")
+    if args.rig == (args.task is not None):
+        raise InvalidInput("give one of --rig (the 1-DOF rig) or --task FILE (the arm) to serve")
     for name in ("duration", "wait", "idle_timeout"):
         value = getattr(args, name)
         if not (0.0 < value <= 86400.0):
             raise InvalidInput(f"--{name.replace('_', '-')} must be in (0, 86400] s, got {value}")
+    if args.task is not None:
+        return _serve_task(args)
     try:
         passivity = PassivityParams(args.passivity, wave_impedance=args.wave_impedance)
     except InvalidParameter as exc:
@@ -112,3 +122,49 @@ def run(args: argparse.Namespace) -> int:
             f"{1e3 * inc['delay_mean']:.3f} ms / p95 {1e3 * inc['delay_p95']:.3f} ms"
         )
     return 0 if result.periods > 0 else 1
+
+
+def _serve_task(args: argparse.Namespace) -> int:
+    from hapto_sim.session import Session, dumps
+    from hapto_sim.session.remote import serve_task
+    from hapto_sim.tasks import load_task
+    from hapto_sim.teleop.protocol import KIND_SLAVE
+    from hapto_sim.teleop.udp import UdpPeer, parse_address
+    from hapto_sim.validation import regular_file, writable_dir
+
+    regular_file(args.task, "task file")
+    if args.out is not None:
+        writable_dir(args.out, "--out directory")
+    task = load_task(args.task)
+    address = parse_address(args.listen, any_port=True)
+
+    def say(msg: str) -> None:
+        print(f"slave: {msg}", file=sys.stderr, flush=True)
+
+    session = Session(task, log_dir=args.out, meta={"source": "hapto-sim slave"})
+    with UdpPeer(KIND_SLAVE, bind=address) as peer:
+        say(f"listening on {address[0]}:{peer.address[1]} (task {task.name})")
+        result = serve_task(
+            peer,
+            session,
+            duration=args.duration,
+            wait=args.wait,
+            idle_timeout=args.idle_timeout,
+            progress=say,
+        )
+    summary = result.as_dict()
+    if args.json:
+        print(dumps(summary))
+    else:
+        inc = result.link["incoming"]
+        assert isinstance(inc, dict)
+        r = result.result
+        verdict = "no master" if r is None else ("passed" if result.passed else "FAILED")
+        print(
+            f"slave: task {task.name} {verdict}"
+            + ("" if r is None or r.failure_reason is None else f" ({r.failure_reason})")
+            + f"; {result.periods} periods ({result.late_periods} late), ended by "
+            f"{result.ended_by}; sent {result.link['sent']}, received {inc['received']}, "
+            f"lost {inc['lost']}, out of order {inc['out_of_order']}"
+        )
+    return 0 if result.passed else 1

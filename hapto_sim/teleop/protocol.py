@@ -4,8 +4,9 @@ Every datagram is one packet: a 28-byte header and a fixed payload, all in netwo
 (big-endian), IEEE-754 doubles, SI units. Two kinds:
 
 - **master → slave** (:data:`KIND_MASTER`, 92-byte payload): stylus position [m], velocity
-  [m/s] and operator force [N] as 3-vectors in the master's frame, buttons, the master's wave
-  and its cumulative channel input energy [J];
+  [m/s] and operator force [N] as 3-vectors in the master's frame, buttons, the phases the
+  operator has ended (the arm's task), the master's wave and its cumulative channel input
+  energy [J];
 - **slave → master** (:data:`KIND_SLAVE`, 100-byte payload): slave position [m] (the rig's
   piston, or the arm's tool tip mapped into master space), the force the master should render
   [N], the environment force [N], the load pressure [Pa], status bits, the slave's wave and its
@@ -31,9 +32,10 @@ KIND_MASTER, KIND_SLAVE, KIND_BYE = 1, 2, 3
 
 HEADER = struct.Struct("!4sBBHIdd")
 """magic, version, kind, reserved (0), sequence, time stamp [s], echo [s]."""
-MASTER_PAYLOAD = struct.Struct("!3d3d3dB3xdd")
+MASTER_PAYLOAD = struct.Struct("!3d3d3dBB2xdd")
 """position[3] [m], velocity[3] [m/s], operator force[3] [N], buttons (bit 0 stylus button,
-bit 1 clutch), 3 pad bytes, wave [√W], energy in [J]."""
+bit 1 clutch), phase (phases the operator has ended, 0–255; 0: none asked for), 2 pad bytes,
+wave [√W], energy in [J]."""
 SLAVE_PAYLOAD = struct.Struct("!3d3d3ddB3xdd")
 """position[3] [m], render force[3] [N], environment force[3] [N], load pressure [Pa], status
 (bit 0 running, bit 1 task complete), 3 pad bytes, wave [√W], energy in [J]."""
@@ -58,6 +60,9 @@ class MasterMessage(NamedTuple):
     buttons: int = 0
     wave: float = 0.0
     energy_in: float = 0.0
+    phase: int = 0
+    """Phases the operator has ended (the arm's task; a level, so a lost packet loses no
+    "next phase"); 0: none asked for."""
 
 
 class SlaveMessage(NamedTuple):
@@ -80,8 +85,9 @@ def encode(header: Header, message: MasterMessage | SlaveMessage | None = None) 
     if isinstance(message, MasterMessage):
         m = message
         return head + MASTER_PAYLOAD.pack(
-            *m.position, *m.velocity, *m.force, m.buttons, m.wave, m.energy_in
-        )
+            *m.position, *m.velocity, *m.force, m.buttons, min(max(m.phase, 0), 255), m.wave,
+            m.energy_in,
+        )  # fmt: skip
     s = message
     return head + SLAVE_PAYLOAD.pack(
         *s.position, *s.render_force, *s.environment_force, s.pressure, s.status, s.wave,
@@ -106,7 +112,7 @@ def decode(data: bytes) -> tuple[Header, MasterMessage | SlaveMessage | None]:
         return header, None
     if kind == KIND_MASTER and len(body) == MASTER_PAYLOAD.size:
         v = MASTER_PAYLOAD.unpack(body)
-        return header, MasterMessage(v[0:3], v[3:6], v[6:9], v[9], v[10], v[11])
+        return header, MasterMessage(v[0:3], v[3:6], v[6:9], v[9], v[11], v[12], v[10])
     if kind == KIND_SLAVE and len(body) == SLAVE_PAYLOAD.size:
         v = SLAVE_PAYLOAD.unpack(body)
         return header, SlaveMessage(v[0:3], v[3:6], v[6:9], v[9], v[10], v[11], v[12])
