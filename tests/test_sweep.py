@@ -69,6 +69,7 @@ def test_the_operators_example_has_330_runs(monkeypatch: pytest.MonkeyPatch) -> 
         ('operators = ["tired"]\n[operators.tired]\nspeed = 50', "operators.tired.speed"),
         ('operators = ["tired"]\n[operators.tired]\nsped = 1', "operators.tired.sped"),
         ('operators = ["tired"]\n[operators.tired]\nbase = "wizard"', "unknown preset"),
+        ("links = [{delay = 0.1, loss = 0.9}]", "sweep.links"),
     ],
 )
 def test_bad_sweep_files_name_the_key(tmp_path: Path, extra: str, needle: str) -> None:
@@ -395,3 +396,46 @@ def test_check_jobs_gives_the_serial_results(capsys: pytest.CaptureFixture[str])
     assert [t["task"] for t in outs[1]] == ["c_pull_upper_pin", "b_insert_upper_pin"]
     assert outs[0] == outs[1]
     assert main(["check", *files, "--jobs", "0"]) == 2
+
+
+def test_links_run_through_the_check_link_path(tmp_path: Path) -> None:
+    """``links = [...]``: each run's slave commands cross its link model (seeded with the run's
+    seed); the log holds the link and its statistics, and replays identically."""
+    from hapto_sim.session import replay_log
+    from hapto_sim.session_log import LogStream
+    from hapto_sim.sweep.execute import execute
+
+    task = tmp_path / "short.toml"
+    task.write_text(
+        (TASKS / "c_pull_upper_pin.toml").read_text().replace("timeout = 30.0", "timeout = 2")
+    )
+    spec = load_sweep(
+        _write(
+            tmp_path,
+            f"""[sweep]
+tasks = ["{task}"]
+seeds = [3]
+keep_logs = "all"
+links = [{{delay = 0.0}}, {{delay = 0.1, jitter = 0.002, loss = 0.05, burst = 2}}]
+""",
+        )
+    )
+    runs = expand(spec)
+    logs = tmp_path / "logs"
+    rows = [r for b in execute(runs, {}, jobs=1, log_dir=logs, keep_logs="all") for r in b]
+    assert [r["link_delay"] for r in rows] == [0.0, 0.1]
+    assert all(r["error"] is None for r in rows)
+    stats = []
+    for r in rows:
+        stream = LogStream(r["log"])
+        try:
+            assert stream.meta["link"]["seed"] == 3
+            assert stream.meta["link"]["delay"] == r["link_delay"]
+            stats.append(stream.summary["link"]["master_to_slave"])
+        finally:
+            stream.close()
+    assert stats[0]["lost"] == 0 and stats[0]["delay_max"] == 0.0
+    assert stats[1]["lost"] > 0 and stats[1]["delay_mean"] > 0.09
+    assert rows[0]["max_haptic_force"] == rows[1]["max_haptic_force"]  # master side untouched
+    rep = replay_log(rows[1]["log"])
+    assert rep.identical and rep.reproduced

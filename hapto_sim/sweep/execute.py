@@ -105,9 +105,8 @@ def run_one(
 
 
 def _link_kwargs(run: Run) -> dict[str, Any]:
-    if run.link is None:
-        return {}
-    raise InvalidInput("sweep.links: link conditions are not supported by this build")
+    """``check --link``'s path: the run's link condition as the session's link model."""
+    return {} if run.link is None else {"link": run.link.params(run.seed)}
 
 
 def run_batch(

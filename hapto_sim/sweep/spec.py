@@ -16,7 +16,7 @@ Every other key is optional (defaults in brackets; ``docs/sweeps.md`` has the wh
     ``sampling`` ``"grid"``, ``"lhs"`` or ``"sobol"`` [``"grid"``]; ``samples`` parameter
     samples for lhs/sobol [16]; ``sample_seed`` [0]; ``keep_logs`` ``"failed"``, ``"all"`` or
     ``"none"`` [``"failed"``]; ``links`` link conditions, each ``{delay, jitter, loss, burst}``
-    [no link].
+    [no link] (the run's link model is seeded with the run's seed).
 ``[operators.NAME]``
     a custom operator preset: ``tremor_amplitude`` [m RMS, master], ``tremor_frequency`` [Hz]
     (a number or ``[lo, hi]``), ``drift_amplitude`` [m RMS, master], ``drift_time_constant`` [s],
@@ -65,6 +65,23 @@ class LinkCondition(_Model):
     """Mean packet loss [-]."""
     burst: Annotated[float, Field(ge=1.0, le=1e4)] = 1.0
     """Mean loss burst length [packets]."""
+
+    @model_validator(mode="after")
+    def _possible(self) -> LinkCondition:
+        if self.loss > self.burst / (1.0 + self.burst):  # Gilbert–Elliott: P(good → bad) ≤ 1
+            raise ValueError(
+                f"loss {self.loss:g} with mean burst {self.burst:g} packets is impossible "
+                f"(needs loss <= burst/(1 + burst) = {self.burst / (1.0 + self.burst):.3g})"
+            )
+        return self
+
+    def params(self, seed: int) -> Any:
+        """The run's :class:`~hapto_sim.teleop.link.LinkParams`, seeded with the run's seed."""
+        from hapto_sim.teleop.link import LinkParams
+
+        return LinkParams(
+            delay=self.delay, jitter=self.jitter, loss=self.loss, burst=self.burst, seed=seed
+        )
 
     def label(self) -> str:
         return (
