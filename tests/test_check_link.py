@@ -13,7 +13,7 @@ from hapto_sim.paths import TASKS_DIR
 from hapto_sim.session import replay_log, run_task
 from hapto_sim.session_log import LogStream
 from hapto_sim.tasks import load_task
-from hapto_sim.teleop.link import Link, LinkParams, merged_stats, parse_link
+from hapto_sim.teleop.link import THESIS_LINK, Link, LinkParams, merged_stats, parse_link
 
 
 @pytest.mark.parametrize(
@@ -120,3 +120,21 @@ def test_no_link_has_no_statistics_and_a_delay_lags_the_slave(short_task: Path) 
     # the fixtures stay on the master side: the stylus feels the same forces to the bit
     assert late.max_haptic_force == plain.max_haptic_force
     assert late.mean_haptic_force == plain.mean_haptic_force
+
+
+@pytest.mark.parametrize("name", ["c_pull_upper_pin", "c_pull_lower_pin"])
+def test_thesis_link_leaves_results_and_scores_within_noise(name: str) -> None:
+    """The thesis' LAN (0.5 ms ± 0.03 ms, 5 % loss in bursts of 2): the same verdict and
+    score to a fraction of a point, the path deviation within a millimetre (measured on all 11
+    tasks, benchmarks/task_delay.py --thesis: scores within 0.05 points, deviations 0.3 mm)."""
+    task = load_task(TASKS_DIR / f"{name}.toml")
+    plain, lan = run_task(task), run_task(task, link=THESIS_LINK)
+    assert plain.completed and lan.completed
+    assert plain.score is not None and lan.score is not None
+    assert lan.score.passed == plain.score.passed
+    assert abs(lan.score.total - plain.score.total) < 0.5
+    assert lan.duration == plain.duration
+    assert plain.max_path_deviation is not None and lan.max_path_deviation is not None
+    assert abs(lan.max_path_deviation - plain.max_path_deviation) < 1e-3
+    assert lan.max_haptic_force == plain.max_haptic_force  # the master side is untouched
+    assert lan.link is not None and lan.link["master_to_slave"]["lost"] > 0
