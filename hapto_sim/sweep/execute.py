@@ -176,9 +176,12 @@ class Progress:
 
 
 def _batch_size(n_runs: int, jobs: int) -> int:
-    # Small enough to keep every worker busy and the bar moving, large enough to reuse the
-    # compiled scene: about four batches per worker.
-    return max(1, min(32, math.ceil(n_runs / max(4 * jobs, 1))))
+    # A worker compiles a scene once per process (``Variation.compile`` keeps it), so a batch
+    # only saves Ray's per-task overhead, a few milliseconds against seconds of simulation.
+    # Small batches keep every worker busy to the end (a large last batch leaves the other
+    # workers idle) and move the bar often: about sixteen batches per worker, at most eight
+    # runs each.
+    return max(1, min(8, math.ceil(n_runs / max(16 * jobs, 1))))
 
 
 def execute(
@@ -238,19 +241,25 @@ def check_parallel(
         remote = ray.remote(num_cpus=1, max_retries=0)(_check_one)
         out = None if out_dir is None else str(out_dir)
         refs = [remote.remote(str(p), fixtures, seed, out, link) for p in paths]
-        index = {ref: i for i, ref in enumerate(refs)}
         results: list[Any] = [None] * len(refs)
-        pending = list(refs)
-        while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
-            for ref in ready:
-                results[index[ref]] = res = _get(ray, ref)
-                if on_result is not None:
-                    on_result(index[ref], res)
+        for i, res in _as_completed(ray, refs):
+            results[i] = res
+            if on_result is not None:
+                on_result(i, res)
         return results
     finally:
         if started:
             ray.shutdown()
+
+
+def _as_completed(ray: Any, refs: list[Any]) -> Iterator[tuple[int, Any]]:
+    """``(index in refs, value)`` of each Ray task as it finishes."""
+    index = {ref: i for i, ref in enumerate(refs)}
+    pending = list(refs)
+    while pending:
+        ready, pending = ray.wait(pending, num_returns=1)
+        for ref in ready:
+            yield index[ref], _get(ray, ref)
 
 
 def _get(ray: Any, ref: Any) -> Any:
@@ -313,14 +322,11 @@ def _execute_ray(
     try:
         remote = ray.remote(num_cpus=1, max_retries=0)(run_batch)
         ops = ray.put(operators)
-        pending = [remote.remote(b, ops, logs, keep_logs) for b in batches]
-        while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
-            for ref in ready:
-                rows = _get(ray, ref)
-                if on_batch is not None:
-                    on_batch(rows)
-                yield rows
+        refs = [remote.remote(b, ops, logs, keep_logs) for b in batches]
+        for _, rows in _as_completed(ray, refs):
+            if on_batch is not None:
+                on_batch(rows)
+            yield rows
     finally:
         if started:
             ray.shutdown()
