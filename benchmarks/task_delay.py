@@ -16,10 +16,13 @@ score and the mean task time, and per task and delay the score and the failure r
 0.5 ms ± 0.03 ms one way, 5 % loss in bursts of 2): completion, score, duration, path deviation
 and haptic force, and their differences.
 
-Scripted operators are open-loop: they do not wait to see the slave arrive (no operator model of
-the project is closed-loop), so delay only shifts the slave's motion behind the hand. A task
-fails under delay when the late slave misses a phase's time window or the settle time after the
-last waypoint, not because an operator would have hesitated.
+Scripted operators are open-loop: they do not wait to see the slave arrive (the presets of
+``operator_models`` only retime the script), so delay only shifts the slave's motion behind the
+hand; a task then fails only when the late slave misses a phase's window or the settle time
+after the last waypoint. ``--wait-for-slave`` closes the loop the way an operator under delay
+does (move and wait, :class:`~hapto_sim.session.inputs.MoveAndWaitInputs`): at each move he
+waits to see the tool arrive across the link, then reacts, so every wait costs at least a round
+trip and the task's time, its time score and, past its time-out, its success fall with delay.
 """
 
 from __future__ import annotations
@@ -55,8 +58,8 @@ def _entry(r: TaskResult) -> dict[str, object]:
     }
 
 
-def _run(task, link: LinkParams | None, seed: int | None, variation: Variation | None):
-    return run_task(task, seed=seed, link=link, variation=variation)
+def _run(task, link: LinkParams | None, seed: int | None, variation: Variation | None, wait=False):
+    return run_task(task, seed=seed, link=link, variation=variation, wait_for_slave=wait)
 
 
 def curve(args: argparse.Namespace, tasks: list) -> dict[str, object]:
@@ -72,7 +75,7 @@ def curve(args: argparse.Namespace, tasks: list) -> dict[str, object]:
                 spec = f"delay={d},jitter={args.jitter},loss={args.loss},burst={args.burst}"
                 link = parse_link(spec + f",seed={seed or 0}")
                 t0 = time.perf_counter()
-                r = _run(task, link, seed, variation)
+                r = _run(task, link, seed, variation, args.wait_for_slave)
                 results.append(r)
                 rows.append({"delay": d, "seed": seed, "task": task.name, **_entry(r)})
                 print(
@@ -99,6 +102,7 @@ def curve(args: argparse.Namespace, tasks: list) -> dict[str, object]:
     return {
         "link": {"jitter": args.jitter, "loss": args.loss, "burst": args.burst},
         "operator": args.operator or "scripted",
+        "wait_for_slave": args.wait_for_slave,
         "curve": table,
         "runs": rows,
     }
@@ -142,6 +146,11 @@ def main() -> None:
     parser.add_argument("--operator", choices=sorted(PRESETS), default=None)
     parser.add_argument("--tasks", nargs="*", default=[str(TASKS_DIR)])
     parser.add_argument("--thesis", action="store_true", help="no link against the thesis link")
+    parser.add_argument(
+        "--wait-for-slave",
+        action="store_true",
+        help="closed-loop operator: move and wait to see the slave arrive (MoveAndWaitInputs)",
+    )
     args = parser.parse_args()
     pin_core(args.core)
     tasks = load_tasks([Path(p) for p in args.tasks])

@@ -138,3 +138,28 @@ def test_thesis_link_leaves_results_and_scores_within_noise(name: str) -> None:
     assert abs(lan.max_path_deviation - plain.max_path_deviation) < 1e-3
     assert lan.max_haptic_force == plain.max_haptic_force  # the master side is untouched
     assert lan.link is not None and lan.link["master_to_slave"]["lost"] > 0
+
+
+def test_move_and_wait_operator_waits_to_see_the_slave(short_task: Path) -> None:
+    """The closed-loop scripted operator: without delay it only takes its reaction time at the
+    move that starts at t = 3 s; with 300 ms each way it waits for the late view of the tool."""
+    from hapto_sim.session import Session, drive
+    from hapto_sim.session.inputs import MoveAndWaitInputs
+
+    task = load_task(short_task)
+    waited = {}
+    for delay in (0.0, 0.3):
+        session = Session(task, link=LinkParams(delay=delay))
+        sources: list[MoveAndWaitInputs] = []
+
+        def source(s: Session, sources: list = sources) -> MoveAndWaitInputs:
+            sources.append(MoveAndWaitInputs(s.run, reaction_time=0.2))
+            return sources[-1]
+
+        try:
+            drive(session, source)
+        finally:
+            session.close()
+        waited[delay] = sources[0].waited
+    assert waited[0.0] == pytest.approx(0.2, abs=2e-3)
+    assert waited[0.3] >= waited[0.0] + 0.2  # a good part of the 0.6 s round trip

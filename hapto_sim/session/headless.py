@@ -15,7 +15,7 @@ from hapto_sim.exceptions import InvalidInput, InvalidParameter
 from hapto_sim.hydraulics import callbacks
 from hapto_sim.paths import FREE_PRACTICE_TASK
 from hapto_sim.session.engine import ENDED, Session, SessionState
-from hapto_sim.session.inputs import InputSource, LogInputs, ScriptedInputs
+from hapto_sim.session.inputs import InputSource, LogInputs, MoveAndWaitInputs, ScriptedInputs
 from hapto_sim.session.result import TaskResult
 from hapto_sim.session.variation import Variation
 from hapto_sim.session_log import LogStream
@@ -74,6 +74,7 @@ def run_task(
     progress: Callable[[str, float], None] | None = None,
     variation: Variation | None = None,
     link: LinkParams | None = None,
+    wait_for_slave: bool = False,
 ) -> TaskResult:
     """Run ``task`` headless with its scripted operator; composite tasks step by step.
 
@@ -88,6 +89,9 @@ def run_task(
             the logs, so that they replay with it).
         link: The master–slave link model (:mod:`hapto_sim.teleop.link`; recorded in the
             logs, so that they replay with it; its statistics are the result's ``link``).
+        wait_for_slave: The scripted operator closes the loop: at each move it waits to see
+            the slave arrive across the link (:class:`~hapto_sim.session.inputs.MoveAndWaitInputs`;
+            the log records the hands it gave, so it replays as any log).
 
     Raises:
         InvalidInput: a task has no ``[operator]``, or its scene cannot be loaded.
@@ -101,7 +105,8 @@ def run_task(
     sources: dict[int, ScriptedInputs] = {}
 
     def source(s: Session) -> ScriptedInputs:
-        sources[s.run_revision] = src = ScriptedInputs(s.run)
+        kind = MoveAndWaitInputs if wait_for_slave else ScriptedInputs
+        sources[s.run_revision] = src = kind(s.run)
         return src
 
     def expected(s: Session) -> float:

@@ -10,6 +10,7 @@ sources; the session does not know which one it is fed by.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -93,6 +94,92 @@ class ScriptedInputs:
         self._k += 1
         s = self.operator.state(t)
         return Inputs(s.hand, s.button, s.clutch_pressed, phase=s.phase)
+
+
+class MoveAndWaitInputs(ScriptedInputs):
+    """The ``[operator]`` script played by an operator who closes the loop through what he sees
+    of the slave: Ferrell's *move and wait* under delay (Ferrell 1965; Sheridan 1993).
+
+    The script's time τ runs with the clock, except at a waypoint that starts a move: there the
+    operator waits until the tool tip **as the master sees it** (across the link's backward
+    channel, :attr:`~hapto_sim.teleop.TeleopLoop.slave_tip_at_master`; without a link the tip
+    itself) is within ``tolerance`` [m] of the command he has sent
+    (:attr:`~hapto_sim.teleop.TeleopLoop.command`), or has stayed within ``tolerance`` of one
+    place for ``settle`` [s] (it has stopped short, e.g. against a region's border), or
+    ``max_wait`` [s] has passed; then he takes ``reaction_time`` [s] before moving on. While he
+    waits the hand holds the waypoint (tremor and drift go on with the clock), and the button,
+    clutch and phase tags stay those of the waypoint. Each wait costs at least the round trip,
+    so a task's time grows with the delay and its time-out can be missed. After the last
+    waypoint plus :data:`SETTLE_TIME` of script time it sends ``finish``.
+    """
+
+    def __init__(
+        self,
+        run: TaskRun,
+        *,
+        tolerance: float = 0.005,
+        settle: float = 0.3,
+        reaction_time: float = 0.2,
+        max_wait: float = 5.0,
+    ) -> None:
+        super().__init__(run)
+        self.tolerance, self.settle = tolerance, settle
+        self.reaction_time, self.max_wait = reaction_time, max_wait
+        self._moves = self.operator.move_starts
+        self._next_move = 0
+        self._tau = 0.0
+        self._wait_start: float | None = None
+        self._resume_at: float | None = None
+        self._still_ref: np.ndarray | None = None
+        self._still_since = 0.0
+        self.waited = 0.0
+        """Time spent waiting so far [s]."""
+        self.end_time = math.inf  # known only at the end: the script's time runs slower
+
+    def _arrived(self, run: TaskRun, t: float) -> bool:
+        loop = run.loop
+        seen = loop.slave_tip_at_master if loop.link is not None else None
+        if seen is None:
+            seen = run.last.tip if run.last is not None else None
+        if seen is None:
+            return False
+        if float(np.linalg.norm(seen - loop.command)) <= self.tolerance:
+            return True
+        ref = self._still_ref
+        if ref is None or float(np.linalg.norm(seen - ref)) > self.tolerance:
+            self._still_ref, self._still_since = np.array(seen), t
+            return False
+        return t - self._still_since >= self.settle
+
+    def __call__(self, run: TaskRun) -> Inputs | None:
+        dt, op = self._dt, self.operator
+        if self._tau >= op.end_time + SETTLE_TIME - 1e-9:
+            return None
+        t = self._k * dt
+        self._k += 1
+        moves = self._moves
+        if (
+            self._wait_start is None
+            and self._next_move < len(moves)
+            and self._tau >= moves[self._next_move] - 1e-9
+        ):
+            self._wait_start, self._resume_at, self._still_ref = t, None, None
+            self._next_move += 1
+        if self._wait_start is not None:
+            if self._resume_at is None and (
+                t - self._wait_start >= self.max_wait or self._arrived(run, t)
+            ):
+                self._resume_at = t + self.reaction_time
+            if self._resume_at is not None and t >= self._resume_at - 1e-9:
+                self._wait_start = None
+            else:
+                self.waited += dt
+        tau = self._tau
+        if self._wait_start is None:
+            self._tau += dt
+        s = op.state(tau)
+        hand = op.hand(t) - op.waypoint_target(t) + op.waypoint_target(tau)  # noise with the clock
+        return Inputs(hand, s.button, s.clutch_pressed, phase=s.phase)
 
 
 class LogInputs:

@@ -299,6 +299,13 @@ class ScriptedOperator:
         """Time of the last waypoint [s]."""
         return self.times[-1]
 
+    @property
+    def move_starts(self) -> tuple[float, ...]:
+        """Times [s] of the waypoints after the first from which the hand moves to another
+        point (the ends of the moves before them)."""
+        p, d = self._p_list, self._dt_list
+        return tuple(self.times[i] for i in range(1, len(p) - 1) if p[i + 1] != p[i] and d[i] > 0.0)
+
     def events_between(self, t0: float, t1: float) -> list[OperatorEvent]:
         """Events with ``t0 < t <= t1`` [s], in order (phase, clutch, button at equal times)."""
         i = bisect.bisect_right(self._event_times, t0)

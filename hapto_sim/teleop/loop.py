@@ -616,6 +616,11 @@ class TeleopLoop:
         mujoco.mj_kinematics(self.model, self.data)
         return self.data.site_xpos[self._tip_sid].copy()
 
+    @property
+    def command(self) -> FloatArray:
+        """The slave command the master side sent last [m, world] (before the link)."""
+        return np.array(self._command)
+
     # ------------------------------------------------------------------------ the loop
     def step(
         self, hand_target: ArrayLike, button: bool = False, clutch_pressed: bool = False
