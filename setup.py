@@ -1,9 +1,12 @@
-"""Build of the optional compiled hydraulic callback (hapto_sim/hydraulics/_kernel.c).
+"""Build of the optional compiled fast paths: the hydraulic callback
+(hapto_sim/hydraulics/_kernel.c) and the teleoperation loop's whole step
+(hapto_sim/teleop/_fast_step.c).
 
-Everything else about the package is declared in pyproject.toml. The extension is plain C, loaded
-with ctypes (hapto_sim.hydraulics.kernel), and needs only the MuJoCo C headers, which the
-``mujoco`` wheel ships in ``mujoco/include``. It is optional: if it cannot be built the install
-still succeeds and hapto_sim runs its Python callbacks.
+Everything else about the package is declared in pyproject.toml. The extensions are plain C,
+loaded with ctypes (hapto_sim.hydraulics.kernel, hapto_sim.teleop.fast_step), and need only the
+MuJoCo C headers, which the ``mujoco`` wheel ships in ``mujoco/include`` (``mj_step`` is reached
+through a pointer from the loaded ``mujoco`` package, so nothing links against libmujoco). They are
+optional: if they cannot be built the install still succeeds and hapto_sim runs its Python code.
 """
 
 from __future__ import annotations
@@ -26,16 +29,25 @@ def _mujoco_include() -> list[str]:
 
 
 _unix = os.name != "nt"
-kernel = Extension(
-    "hapto_sim.hydraulics._kernel",
-    sources=["hapto_sim/hydraulics/_kernel.c"],
-    include_dirs=_mujoco_include(),
-    # Bitwise agreement with the Python reference: no FMA contraction, no fast-math.
-    extra_compile_args=["-std=c99", "-O2", "-ffp-contract=off", "-fvisibility=hidden"]
-    if _unix
-    else ["/O2", "/fp:precise"],
-    libraries=["m"] if _unix else [],
-    optional=True,
-)
 
-setup(ext_modules=[kernel])
+
+def _extension(name: str, source: str) -> Extension:
+    return Extension(
+        name,
+        sources=[source],
+        include_dirs=_mujoco_include(),
+        # Bitwise agreement with the Python reference: no FMA contraction, no fast-math.
+        extra_compile_args=["-std=c99", "-O2", "-ffp-contract=off", "-fvisibility=hidden"]
+        if _unix
+        else ["/O2", "/fp:precise"],
+        libraries=["m"] if _unix else [],
+        optional=True,
+    )
+
+
+setup(
+    ext_modules=[
+        _extension("hapto_sim.hydraulics._kernel", "hapto_sim/hydraulics/_kernel.c"),
+        _extension("hapto_sim.teleop._fast_step", "hapto_sim/teleop/_fast_step.c"),
+    ]
+)

@@ -5,7 +5,14 @@ against bare ``mj_step`` on the same live-line scene in one run.
 
 * **teleop**: :class:`~hapto_sim.teleop.TeleopLoop` on ``models/liveline/scene_hook.xml`` with a
   guidance line fixture, the scripted hand of ``teleop_loop.py`` (along the line in 3 s, then
-  held), ``--seconds`` simulated.
+  held), ``--seconds`` simulated, driven as the headless tools drive it: one
+  :meth:`~hapto_sim.teleop.TeleopLoop.run` call per chunk of hand targets, which runs the
+  compiled whole step (:mod:`hapto_sim.teleop.fast_step`) and returns the chunk's recording.
+  Beside it, on fresh loops over the same hand path: ``teleop_step_call_us``, one
+  :meth:`~hapto_sim.teleop.TeleopLoop.step` call per period (the compiled step too, plus a
+  Python call, the state hand-over and a :class:`~hapto_sim.teleop.StepRecord` each period:
+  what ``serve`` and the session engine pay), and ``teleop_python_us``, the Python reference
+  step (``TeleopConfig.compiled_step = False``).
 * **check**: one task of ``tasks/`` with its scripted operator, scoring and the session log (to a
   temporary file), as ``hapto-sim check`` runs it.
 * **bare**: after every chunk of ``--chunk`` loop steps, the same number of plain ``mj_step``
@@ -26,6 +33,7 @@ import argparse
 import tempfile
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import mujoco
@@ -52,11 +60,17 @@ class Interleaved:
         self.loop_chunks: list[float] = []
         self.bare_chunks: list[float] = []
 
-    def chunk(self, step: Callable[[int], None], start: int, n: int) -> None:
-        """Run ``step(k)`` for k in [start, start + n), then n bare control periods."""
+    def chunk(
+        self, step: Callable[[int], None], start: int, n: int, *, block: bool = False
+    ) -> None:
+        """Run ``step(k)`` for k in [start, start + n) (``block``: one ``step(start)`` call
+        runs the whole chunk), then n bare control periods."""
         c0 = time.thread_time()
-        for k in range(start, start + n):
-            step(k)
+        if block:
+            step(start)
+        else:
+            for k in range(start, start + n):
+                step(k)
         dt_loop = time.thread_time() - c0
         self.loop_cpu += dt_loop
         self.loop_steps += n
@@ -97,20 +111,33 @@ def measure_teleop(seconds: float, chunk: int) -> dict[str, object]:
     cfg = TeleopConfig()
     steps = int(round(seconds / cfg.control_period))
     hand = hand_path(cfg, steps)
-    loop = make_loop("hook", cfg)
-    meter = Interleaved(loop.model, loop.data, loop.physics_steps)
-    step = loop.step
-    with loop:
-        for k0 in range(0, steps, chunk):
-            meter.chunk(lambda k: step(hand[k]), k0, min(chunk, steps - k0))
-    loop.close()
-    return {
-        "teleop_step_us": meter.loop_us,
-        "teleop_bare_us": meter.bare_us,
-        "teleop_ratio": meter.ratio,
-        "teleop_mean_us": meter.loop_mean_us,
-        "steps": steps,
-    }
+    out: dict[str, object] = {"steps": steps}
+    modes = (("run", cfg), ("call", cfg), ("python", replace(cfg, compiled_step=False)))
+    for mode, config in modes:
+        loop = make_loop("hook", config)
+        meter = Interleaved(loop.model, loop.data, loop.physics_steps)
+        with loop:
+            for k0 in range(0, steps, chunk):
+                n = min(chunk, steps - k0)
+                if mode == "run":
+                    meter.chunk(lambda k, n=n, lp=loop: lp.run(hand[k : k + n]), k0, n, block=True)
+                else:
+                    meter.chunk(lambda k, lp=loop: lp.step(hand[k]), k0, n)
+        fast = loop._fast
+        loop.close()
+        if mode == "run":
+            out.update(
+                teleop_step_us=meter.loop_us,
+                teleop_bare_us=meter.bare_us,
+                teleop_ratio=meter.ratio,
+                teleop_mean_us=meter.loop_mean_us,
+                teleop_compiled_fraction=0.0 if fast is None else fast.periods / steps,
+            )
+        elif mode == "call":
+            out.update(teleop_step_call_us=meter.loop_us, teleop_step_call_ratio=meter.ratio)
+        else:
+            out.update(teleop_python_us=meter.loop_us, teleop_python_ratio=meter.ratio)
+    return out
 
 
 def measure_check(task_name: str, chunk: int) -> dict[str, object]:
@@ -171,6 +198,11 @@ def main() -> None:
         "check_rtf_cpu": round(period_us / c_us, 1),
         "overhead_ratio": round(float(teleop["teleop_ratio"]), 2),  # type: ignore[arg-type]
         "teleop_mean_us": round(float(teleop["teleop_mean_us"]), 2),  # type: ignore[arg-type]
+        "teleop_compiled_fraction": round(float(teleop["teleop_compiled_fraction"]), 4),  # type: ignore[arg-type]
+        "teleop_step_call_us": round(float(teleop["teleop_step_call_us"]), 2),  # type: ignore[arg-type]
+        "teleop_step_call_ratio": round(float(teleop["teleop_step_call_ratio"]), 2),  # type: ignore[arg-type]
+        "teleop_python_us": round(float(teleop["teleop_python_us"]), 2),  # type: ignore[arg-type]
+        "teleop_python_ratio": round(float(teleop["teleop_python_ratio"]), 2),  # type: ignore[arg-type]
         "check_mean_us": round(float(check["check_mean_us"]), 2),  # type: ignore[arg-type]
         "check_bare_mj_step_us": round(float(check["check_bare_us"]), 2),  # type: ignore[arg-type]
         "check_overhead_ratio": round(float(check["check_ratio"]), 2),  # type: ignore[arg-type]

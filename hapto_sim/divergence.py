@@ -116,6 +116,17 @@ class DivergenceGuard:
             )
         self._bounds = tuple(bounds)
 
+    @property
+    def warning_codes(self) -> tuple[int, ...]:
+        """The MuJoCo warnings that count as divergence (:data:`DIVERGENCE_WARNINGS`)."""
+        return self._codes
+
+    @property
+    def bounds(self) -> tuple[tuple[float, ...], ...]:
+        """Per hydraulic actuator: (id, activation address, length low, length high, speed
+        limit, pressure low, pressure high) [m or rad, m/s or rad/s, Pa]."""
+        return self._bounds
+
     def check(self) -> None:
         """Raise :class:`SimulationDiverged` if MuJoCo flagged an instability or a hydraulic
         actuator left its sanity bounds."""

@@ -192,6 +192,24 @@ class NPIController(IntegratorState):
         self._umax = g.max_voltage
         self._integral = 0.0
 
+    def constants(self) -> tuple[float, ...]:
+        """The hot-loop constants of :meth:`update`, in the order of the compiled loop's NPI
+        block (hapto_sim/teleop/_fast_step.c): K_pL, 1/e_p, (K_pS − K_pL)·e_p, K_iL·dt,
+        (K_iS − K_iL)·dt, 1/e_i, U_db, e_th, the reversal bleed factor, dt/T_t, U_max."""
+        return (
+            self._kpl,
+            self._inv_ep,
+            self._dkp_ep,
+            self._kil_dt,
+            self._dki_dt,
+            self._inv_ei,
+            self._udb,
+            self._th,
+            self._bleed,
+            self._bc,
+            self._umax,
+        )
+
     def update(self, setpoint: float, measured: float) -> ValveCommand:
         """One control period.
 

@@ -400,6 +400,18 @@ class StickIK:
             return [q1, q2, q3]
         return None
 
+    def closed_form_constants(self) -> tuple[tuple[float, ...], ...] | None:
+        """(geometry (12), lower limits (6), upper limits (6), bounds of n·x ≤ b (8)) of
+        :meth:`_closed_form`, for the compiled loop (hapto_sim/teleop/_fast_step.c); None if
+        the closed form is off."""
+        if self._geometry is None:
+            return None
+        return self._geometry, tuple(self._lo), tuple(self._hi), self._bounds
+
+    def clip_roll(self, roll: float) -> float:
+        """θ6 clipped to its range [rad], as :meth:`solve` holds it."""
+        return min(max(float(roll), self._lo[5]), self._hi[5])
+
     # ---------------------------------------------------------------------------- helpers
     @staticmethod
     def wrist_pitch(q2: float, q3: float) -> float:

@@ -137,9 +137,11 @@ class WorkspaceMapping:
         object.__setattr__(self, "scale", float(self.scale))
         object.__setattr__(self, "rotation", as_rotation_matrix(self.rotation))
         object.__setattr__(self, "offset", as_vector3(self.offset, "WorkspaceMapping.offset"))
-        sr = self.scale * self.rotation
-        sr.flags.writeable = False
-        object.__setattr__(self, "_sr", sr)
+        # (s·R)ᵀ stored C-contiguous: ``p @ sr_t`` sums in a fixed order, which the compiled
+        # loop (hapto_sim/teleop/_fast_step.c) repeats bitwise (``p @ sr.T`` goes through BLAS).
+        sr_t = np.ascontiguousarray((self.scale * self.rotation).T)
+        sr_t.flags.writeable = False
+        object.__setattr__(self, "_sr_t", sr_t)
         inv = self.rotation.T / self.scale
         inv.flags.writeable = False
         object.__setattr__(self, "_inv", inv)
@@ -148,7 +150,7 @@ class WorkspaceMapping:
     def to_slave(self, master_point: ArrayLike) -> FloatArray:
         """Slave position [m] of a master position [m]; accepts (3,) or (n, 3)."""
         p = np.asarray(master_point, dtype=np.float64)
-        return p @ self._sr.T + self.offset  # type: ignore[attr-defined]
+        return p @ self._sr_t + self.offset  # type: ignore[attr-defined]
 
     def to_master(self, slave_point: ArrayLike) -> FloatArray:
         """Master position [m] of a slave position [m]; accepts (3,) or (n, 3)."""
@@ -162,7 +164,7 @@ class WorkspaceMapping:
     # -- free vectors (velocities, displacements) --------------------------------------------
     def vector_to_slave(self, master_vector: ArrayLike) -> FloatArray:
         """Slave vector (e.g. velocity [m/s]) of a master vector: ``s · R · v``."""
-        return np.asarray(master_vector, dtype=np.float64) @ self._sr.T  # type: ignore[attr-defined]
+        return np.asarray(master_vector, dtype=np.float64) @ self._sr_t  # type: ignore[attr-defined]
 
     def vector_to_master(self, slave_vector: ArrayLike) -> FloatArray:
         """Master vector of a slave vector: ``Rᵀ v / s``."""

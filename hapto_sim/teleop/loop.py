@@ -89,6 +89,8 @@ from hapto_sim.kinematics.arm_model import (
 from hapto_sim.kinematics.ik import TOOL_MOUNT_SITE, IKParams, StickIK
 from hapto_sim.master import ClutchedMapping, HapticDevice, HapticDeviceParams, WorkspaceMapping
 from hapto_sim.paths import MODELS_DIR
+from hapto_sim.teleop import fast_step
+from hapto_sim.teleop.fast_step import RECORD_COLUMNS, RECORD_WIDTH, FastStep
 from hapto_sim.teleop.force_feedback import BilateralArmParams, ForceFeedback
 from hapto_sim.teleop.link import Link, LinkParams
 from hapto_sim.virtual_fixtures import Fixture, FixtureMode, FixtureSet
@@ -207,6 +209,10 @@ class TeleopConfig:
     """The link between the master PC and the slave PC (:mod:`hapto_sim.teleop.link`): the
     slave command crosses it forward, the measured tool tip backward. ``None``: master and
     slave in one loop, no link (the default, at no cost)."""
+    compiled_step: bool = True
+    """Run a period in the compiled whole-step fast path (:mod:`hapto_sim.teleop.fast_step`)
+    whenever it applies; it gives bitwise the same results as the Python step. False: always
+    the Python step (the reference)."""
 
     def __post_init__(self) -> None:
         name = "TeleopConfig"
@@ -240,6 +246,8 @@ class TeleopConfig:
             raise InvalidParameter(f"{name}.device must be HapticDeviceParams")
         if self.link is not None and not isinstance(self.link, LinkParams):
             raise InvalidParameter(f"{name}.link must be LinkParams or None")
+        if not isinstance(self.compiled_step, bool):
+            raise InvalidParameter(f"{name}.compiled_step must be a bool")
 
     @property
     def mapping(self) -> WorkspaceMapping:
@@ -379,9 +387,59 @@ class TeleopRecording:
                 out[name] = np.array([getattr(r, name) for r in records], dtype=dtype)
         return cls(**out)
 
+    @classmethod
+    def from_rows(cls, rows: FloatArray) -> TeleopRecording:
+        """The recording of record rows (n, :data:`~hapto_sim.teleop.fast_step.RECORD_WIDTH`),
+        columns as :data:`~hapto_sim.teleop.fast_step.RECORD_COLUMNS`."""
+        out: dict[str, np.ndarray] = {}
+        for name in StepRecord._fields:
+            start, width = RECORD_COLUMNS[name]
+            col = rows[:, start] if name not in _VECTOR_FIELDS else rows[:, start : start + width]
+            out[name] = col != 0.0 if name in _BOOL_FIELDS else col.copy()
+        return cls(**out)
+
     def as_dict(self) -> dict[str, np.ndarray]:
         """Field name → array (e.g. for ``numpy.savez``)."""
         return {name: getattr(self, name) for name in StepRecord._fields}
+
+
+def _record_from_row(row: FloatArray) -> StepRecord:
+    """A :class:`StepRecord` viewing one record row (which it then owns)."""
+    return StepRecord(
+        time=float(row[0]),
+        hand=row[1:4],
+        button=bool(row[58]),
+        clutch_pressed=bool(row[59]),
+        master=row[4:7],
+        force_requested=row[7:10],
+        force=row[10:13],
+        force_saturated=bool(row[60]),
+        fixture_violated=bool(row[61]),
+        slave_target=row[13:16],
+        admittance_active=bool(row[62]),
+        command_rate_limited=bool(row[63]),
+        desired_tip=row[16:19],
+        tip=row[19:22],
+        tip_error=row[22:25],
+        ik_reached=bool(row[64]),
+        ik_wrist_limited=bool(row[65]),
+        q_desired=row[25:31],
+        q=row[31:37],
+        joint_error=row[37:43],
+        valve=row[43:49],
+        valve_saturated=row[49:55] != 0.0,
+    )
+
+
+def _row_from_record(rec: StepRecord, velocity: FloatArray | None = None) -> FloatArray:
+    """One record row of a :class:`StepRecord` (``velocity``: the stylus velocity column)."""
+    row = np.zeros(RECORD_WIDTH)
+    for name in StepRecord._fields:
+        start, width = RECORD_COLUMNS[name]
+        row[start : start + width] = getattr(rec, name)
+    if velocity is not None:
+        row[55:58] = velocity
+    return row
 
 
 # ------------------------------------------------------------------------------------ loop
@@ -514,6 +572,7 @@ class TeleopLoop:
         self._contexts: list[object] = []
         self.feedback: ForceFeedback | None = None
         """The bilateral mode's force feedback (:meth:`enable_bilateral`), or None."""
+        self._fast: FastStep | None = FastStep(self) if cfg.compiled_step else None
 
     # ------------------------------------------------------------------------ set-up helpers
     def enable_bilateral(self, params: BilateralArmParams | None = None) -> ForceFeedback:
@@ -647,9 +706,18 @@ class TeleopLoop:
             raise InvalidParameter(
                 f"hand_target must be a finite 3-vector [m], got {hand_target!r}"
             )
+        button, clutch_pressed = bool(button), bool(clutch_pressed)
+        fast = self._fast
+        if fast is not None and fast.why_not() is None:
+            row = fast.run_one(hand, button, clutch_pressed)
+            if row is not None:
+                return _record_from_row(row.copy())
+        return self._step_python(hand, button, clutch_pressed)
+
+    def _step_python(self, hand: FloatArray, button: bool, clutch_pressed: bool) -> StepRecord:
+        """:meth:`step` in Python (the reference of the compiled path)."""
         d, dev, cfg = self.data, self.device, self.config
         t = d.time
-        button, clutch_pressed = bool(button), bool(clutch_pressed)
         dev.set_button(button)
         if clutch_pressed == self.clutched_mapping.engaged:  # the clutch state changes
             self.clutched_mapping.set_engaged(not clutch_pressed, dev.position)
@@ -801,9 +869,25 @@ class TeleopLoop:
         )
         if btn.shape != (n,) or clu.shape != (n,):
             raise InvalidParameter("buttons and clutch_pressed must have one entry per hand target")
+        rows = np.zeros((n, RECORD_WIDTH))
+        hands = np.ascontiguousarray(hands)
+        btn_f, clu_f = btn.astype(np.float64), clu.astype(np.float64)
+        fast = self._fast
+        k = 0
         with self:
-            records = [self.step(hands[k], bool(btn[k]), bool(clu[k])) for k in range(n)]
-        return TeleopRecording.from_records(records)
+            while k < n:
+                if fast is not None and fast.why_not() is None:
+                    code, done = fast.run(hands[k:], btn_f[k:], clu_f[k:], rows[k:])
+                    k += done
+                    if code == fast_step.DIVERGED:
+                        fast.raise_divergence()
+                    if code == fast_step.DONE:
+                        break
+                if k < n:  # a period C does not do (fast_step module docstring)
+                    rec = self.step(hands[k], bool(btn[k]), bool(clu[k]))
+                    rows[k] = _row_from_record(rec, self.device.velocity)
+                    k += 1
+        return TeleopRecording.from_rows(rows)
 
 
 def replay(loop: TeleopLoop, recording: TeleopRecording) -> TeleopRecording:

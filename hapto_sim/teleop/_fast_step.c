@@ -1,0 +1,599 @@
+/* Compiled whole-step fast path of the 1 kHz teleoperation loop (hapto_sim.teleop.fast_step).
+ *
+ * One call runs up to n control periods of TeleopLoop.step (hapto_sim/teleop/loop.py) in the
+ * loop's plain configuration, and writes one record row per period into a preallocated array:
+ *
+ *   hapto_sim/master/device.py        HapticDevice.saturate, HapticDevice.step      (3.1)
+ *   hapto_sim/virtual_fixtures/        FixtureSet.force_at with its broad phase; impedance
+ *                                     GuidanceFixture (line, circle, polyline) and
+ *                                     ForbiddenRegionFixture (sphere, capsule, box), Fig. 4.2
+ *   hapto_sim/master/mapping.py       WorkspaceMapping.to_slave (clutch engaged)
+ *   hapto_sim/teleop/loop.py          the command speed limit
+ *   hapto_sim/kinematics/ik.py        StickIK._closed_form (Section 3.1)
+ *   hapto_sim/control/npi.py, pi.py   NPIController.update, antiwindup_update
+ *   mj_step (the MuJoCo C API, called through a pointer handed over by Python, so this library
+ *   needs no link against libmujoco), then the kernel's failure flag and the
+ *   DivergenceGuard's checks (hapto_sim/divergence.py).
+ *
+ * The same math in the same operation order as the Python reference, so both paths give
+ * bitwise identical trajectories (compile with -ffp-contract=off, never -ffast-math;
+ * tests/test_fast_step.py compares them step by step on real tasks). Any change to the Python
+ * reference must be mirrored here.
+ *
+ * Everything the period needs that this file does not do (a rising button edge, the clutch,
+ * an IK target the closed form declines, a non-finite input) ends the call *before* the period
+ * changes any state: Python then runs that period itself and calls again. The layouts of the
+ * packed arrays are the enums below; fast_step.py packs them in the same order.
+ * C99, no CPython API; loaded with ctypes. Not thread-safe (neither is the Python path).
+ */
+
+#include <math.h>
+#include <stddef.h>
+
+#include <mujoco/mjdata.h>
+#include <mujoco/mjmodel.h>
+#include <mujoco/mjtype.h>
+
+#if defined(_WIN32)
+#define HAPTO_API __declspec(dllexport)
+#else
+#define HAPTO_API __attribute__((visibility("default")))
+#endif
+
+/* ------------------------------------------------------------------------------ layouts */
+/* Doubles of the configuration. */
+enum {
+  C_DT = 0,                 /* control period = device step [s] */
+  C_DEV_P00, C_DEV_P01, C_DEV_P10, C_DEV_P11, /* exp(A dt) of (3.1) */
+  C_DEV_K,                  /* k_h [N/m] */
+  C_DEV_LO = C_DEV_K + 1,   /* workspace lower corner (3) */
+  C_DEV_HI = C_DEV_LO + 3,  /* upper corner (3) */
+  C_DEV_PEAK = C_DEV_HI + 3,
+  C_DEV_CONT,
+  C_DEV_CONT2,              /* continuous_force ** 2 */
+  C_DEV_PEAKDUR,
+  C_DEV_HEATCAP,
+  C_MAP_SRT,                /* (scale R)^T, row-major (9) */
+  C_MAP_OFF = C_MAP_SRT + 9, /* offset (3) */
+  C_MAX_STEP = C_MAP_OFF + 3, /* command step limit [m] (used if I_HAS_MAX_STEP) */
+  C_FS_MAX_FORCE,           /* FixtureSet.max_force (used if I_HAS_MAX_FORCE) */
+  C_IK_G,                   /* closed-form geometry (12) */
+  C_IK_LO = C_IK_G + 12,    /* joint lower limits (6) */
+  C_IK_HI = C_IK_LO + 6,    /* upper (6) */
+  C_IK_B = C_IK_HI + 6,     /* bounds of n.x <= b (8) */
+  C_ROLL = C_IK_B + 8,      /* theta6, clipped to its range */
+  C_NPI = C_ROLL + 1,       /* 6 x N_NPI */
+  C_GUARD = C_NPI + 6 * 11, /* 6 x 6: lo, hi, vmax, pmin, pmax, unused */
+  C_COUNT = C_GUARD + 36
+};
+/* Per NPI controller. */
+enum { N_KPL = 0, N_INV_EP, N_DKP_EP, N_KIL_DT, N_DKI_DT, N_INV_EI, N_UDB, N_TH, N_BLEED, N_BC,
+       N_UMAX, N_COUNT };
+
+/* Ints of the configuration. */
+enum {
+  I_PHYSICS_STEPS = 0,
+  I_QADR,                    /* qpos addresses (6) */
+  I_CTRL = I_QADR + 6,       /* actuator ids (6) */
+  I_TIP_SID = I_CTRL + 6,
+  I_NFIX,
+  I_HAS_MAX_STEP,
+  I_HAS_MAX_FORCE,
+  I_NWARN,
+  I_WARN,                    /* warning codes (8) */
+  I_GUARD_ID = I_WARN + 8,   /* hydraulic actuator ids (6) */
+  I_GUARD_ADR = I_GUARD_ID + 6, /* their activation addresses (6) */
+  I_COUNT = I_GUARD_ADR + 6
+};
+
+/* State (read and written). */
+enum {
+  S_POS = 0,               /* stylus position (3) */
+  S_VEL = 3,               /* stylus velocity (3) */
+  S_HEAT = 6,              /* I^2 t state */
+  S_DEV_TIME,              /* device time */
+  S_HELD,                  /* ClutchedMapping held target (3) */
+  S_COMMAND = S_HELD + 3,  /* previous slave command (3) */
+  S_INTEGRAL = S_COMMAND + 3, /* NPI integrators (6) */
+  S_Q_IK = S_INTEGRAL + 6, /* last IK solution (6) */
+  S_BUTTON = S_Q_IK + 6,   /* stylus button state (0/1) */
+  S_COUNT
+};
+
+/* Fixtures: FIX_STRIDE doubles each. */
+#define FIX_STRIDE 32
+enum { F_KIND = 0, F_HAS_BOX, F_BOX, /* lo3 hi3 */ F_STIFF = F_BOX + 6, F_TOL, F_DAMP, F_FMAX,
+       F_RAMP, F_GEOM };
+enum { K_LINE = 1, K_CIRCLE = 2, K_POLYLINE = 3, K_SPHERE = 4, K_CAPSULE = 5, K_BOX = 6 };
+/* polyline: F_GEOM = offset into the segment buffer, F_GEOM + 1 = segment count; 7 doubles per
+ * segment: a (3), d (3), |d|^2. */
+
+/* Record row (REC_WIDTH doubles; booleans as 0/1). */
+enum {
+  R_TIME = 0,
+  R_HAND = 1,
+  R_MASTER = 4,
+  R_FORCE_REQ = 7,
+  R_FORCE = 10,
+  R_SLAVE_TARGET = 13,
+  R_DESIRED = 16,
+  R_TIP = 19,
+  R_TIP_ERROR = 22,
+  R_Q_DESIRED = 25,
+  R_Q = 31,
+  R_JOINT_ERROR = 37,
+  R_VALVE = 43,
+  R_VALVE_SAT = 49,
+  R_MASTER_VEL = 55,
+  R_BUTTON = 58,
+  R_CLUTCH,
+  R_FORCE_SATURATED,
+  R_VIOLATED,
+  R_ADMITTANCE,
+  R_RATE_LIMITED,
+  R_IK_REACHED,
+  R_IK_WRIST_LIMITED,
+  R_WIDTH
+};
+
+/* Return codes. */
+#define FAST_DONE 0        /* all n periods done */
+#define FAST_NEED_PYTHON 1 /* period *done is for Python; nothing of it has happened */
+#define FAST_DIVERGED 2    /* period *done was stepped but failed a check (not recorded) */
+
+HAPTO_API int hapto_fast_layout(int which) {
+  switch (which) {
+    case 0: return C_COUNT;
+    case 1: return I_COUNT;
+    case 2: return S_COUNT;
+    case 3: return FIX_STRIDE;
+    case 4: return R_WIDTH;
+    case 5: return N_COUNT;
+    default: return -1;
+  }
+}
+
+typedef void (*mj_step_fn)(const mjModel*, mjData*);
+
+/* ------------------------------------------------------------------------------ fixtures */
+static double dot3(const double* a, const double* b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+
+/* SpringParams.magnitude */
+static double spring_magnitude(const double* f, double deviation, double rate) {
+  double excess = deviation - f[F_TOL];
+  if (excess <= 0.0) return 0.0;
+  double ramp = excess / f[F_RAMP];
+  double mag = f[F_STIFF] * excess + f[F_DAMP] * rate * (ramp < 1.0 ? ramp : 1.0);
+  if (mag <= 0.0) return 0.0;
+  return mag < f[F_FMAX] ? mag : f[F_FMAX];
+}
+
+/* Closest path point (LinePath / CirclePath / PolylinePath.closest, the point only). */
+static void path_closest(const double* f, const double* segs, const double* p, double* out) {
+  const double* g = f + F_GEOM;
+  int kind = (int)f[F_KIND];
+  if (kind == K_LINE) { /* start, d, d_over_l2 */
+    double w[3] = {p[0] - g[0], p[1] - g[1], p[2] - g[2]};
+    double t = dot3(w, g + 6);
+    t = t < 0.0 ? 0.0 : (t > 1.0 ? 1.0 : t);
+    for (int i = 0; i < 3; i++) out[i] = g[i] + t * g[3 + i];
+  } else if (kind == K_CIRCLE) { /* centre, e0, e1, radius */
+    double w[3] = {p[0] - g[0], p[1] - g[1], p[2] - g[2]};
+    double a = dot3(w, g + 3);
+    double b = dot3(w, g + 6);
+    double rho = sqrt(a * a + b * b);
+    if (rho < 1e-15) {
+      a = 1.0;
+      b = 0.0;
+      rho = 1.0;
+    }
+    double k = g[9] / rho;
+    double ka = k * a, kb = k * b;
+    for (int i = 0; i < 3; i++) out[i] = g[i] + ka * g[3 + i] + kb * g[6 + i];
+  } else { /* K_POLYLINE */
+    int off = (int)g[0], m = (int)g[1];
+    double best = 0.0;
+    for (int s = 0; s < m; s++) {
+      const double* sg = segs + (size_t)(off + 7 * s);
+      double w[3] = {p[0] - sg[0], p[1] - sg[1], p[2] - sg[2]};
+      double t = dot3(w, sg + 3) / sg[6];
+      t = t < 0.0 ? 0.0 : (t > 1.0 ? 1.0 : t);
+      double q[3], r[3];
+      for (int i = 0; i < 3; i++) {
+        q[i] = sg[i] + t * sg[3 + i];
+        r[i] = p[i] - q[i];
+      }
+      double r2 = dot3(r, r);
+      if (s == 0 || r2 < best) { /* np.argmin: the first of equal minima */
+        best = r2;
+        out[0] = q[0];
+        out[1] = q[1];
+        out[2] = q[2];
+      }
+    }
+  }
+}
+
+/* Region.surface (signed distance phi and outward normal; the surface point is not needed). */
+static void region_surface(const double* f, const double* p, double* phi, double* n) {
+  const double* g = f + F_GEOM;
+  int kind = (int)f[F_KIND];
+  if (kind == K_SPHERE) { /* centre, radius */
+    double w[3] = {p[0] - g[0], p[1] - g[1], p[2] - g[2]};
+    double rho = sqrt(dot3(w, w));
+    if (rho < 1e-15) {
+      n[0] = 0.0;
+      n[1] = 0.0;
+      n[2] = 1.0;
+    } else {
+      for (int i = 0; i < 3; i++) n[i] = w[i] / rho;
+    }
+    *phi = rho - g[3];
+  } else if (kind == K_CAPSULE) { /* start, d, d_over_l2, perp, radius */
+    double w[3] = {p[0] - g[0], p[1] - g[1], p[2] - g[2]};
+    double t = dot3(w, g + 6);
+    t = t < 0.0 ? 0.0 : (t > 1.0 ? 1.0 : t);
+    double r[3];
+    for (int i = 0; i < 3; i++) r[i] = p[i] - (g[i] + t * g[3 + i]);
+    double rho = sqrt(dot3(r, r));
+    if (rho < 1e-15) {
+      for (int i = 0; i < 3; i++) n[i] = g[9 + i];
+    } else {
+      for (int i = 0; i < 3; i++) n[i] = r[i] / rho;
+    }
+    *phi = rho - g[12];
+  } else { /* K_BOX: centre, half extents, rotation (row-major, world <- box) */
+    const double* h = g + 3;
+    const double* rot = g + 6;
+    double w[3] = {p[0] - g[0], p[1] - g[1], p[2] - g[2]};
+    double q[3], ex[3];
+    int outside = 0;
+    for (int j = 0; j < 3; j++) { /* q = w @ rot */
+      q[j] = w[0] * rot[j] + w[1] * rot[3 + j] + w[2] * rot[6 + j];
+      ex[j] = fabs(q[j]) - h[j];
+      if (ex[j] > 0.0) outside = 1;
+    }
+    if (outside) { /* phi > 0: a point outside gets no force; the normal is not used */
+      double s[3], d[3];
+      for (int j = 0; j < 3; j++) {
+        s[j] = q[j] < -h[j] ? -h[j] : (q[j] > h[j] ? h[j] : q[j]);
+        d[j] = q[j] - s[j];
+      }
+      *phi = sqrt(dot3(d, d));
+      n[0] = n[1] = n[2] = 0.0;
+    } else {
+      int i = 0;
+      for (int j = 1; j < 3; j++) {
+        if (ex[j] > ex[i]) i = j; /* np.argmax: the first of equal maxima */
+      }
+      double sign = q[i] >= 0.0 ? 1.0 : -1.0;
+      *phi = ex[i];
+      for (int j = 0; j < 3; j++) n[j] = rot[3 * j + i] * sign; /* rot @ (sign e_i) */
+    }
+  }
+}
+
+/* FixtureSet.force_at for impedance fixtures: total force (saturated) and the violation flag. */
+static int fixtures_force(const double* fix, int nfix, const double* segs, int has_max,
+                          double max_force, const double* a, const double* v, double* force) {
+  double fx = 0.0, fy = 0.0, fz = 0.0;
+  int violated = 0;
+  double x = a[0], y = a[1], z = a[2];
+  for (int k = 0; k < nfix; k++) {
+    const double* f = fix + (size_t)k * FIX_STRIDE;
+    if (f[F_HAS_BOX] != 0.0) {
+      const double* b = f + F_BOX;
+      if (!(b[0] <= x && x <= b[3] && b[1] <= y && y <= b[4] && b[2] <= z && z <= b[5])) continue;
+    }
+    int kind = (int)f[F_KIND];
+    double g0 = 0.0, g1 = 0.0, g2 = 0.0;
+    if (kind <= K_POLYLINE) { /* GuidanceFixture.evaluate */
+      double target[3] = {0.0, 0.0, 0.0};
+      path_closest(f, segs, a, target);
+      double delta[3] = {target[0] - x, target[1] - y, target[2] - z};
+      double d = sqrt(dot3(delta, delta));
+      if (d - f[F_TOL] > 0.0) {
+        violated = 1;
+        double inward[3] = {delta[0] / d, delta[1] / d, delta[2] / d};
+        double rate = -dot3(inward, v);
+        double mag = spring_magnitude(f, d, rate);
+        g0 = mag * inward[0];
+        g1 = mag * inward[1];
+        g2 = mag * inward[2];
+      }
+    } else { /* ForbiddenRegionFixture.evaluate */
+      double phi, n[3];
+      region_surface(f, a, &phi, n);
+      double depth = -phi;
+      if (depth - f[F_TOL] > 0.0) {
+        violated = 1;
+        double rate = -dot3(n, v);
+        double mag = spring_magnitude(f, depth, rate);
+        g0 = mag * n[0];
+        g1 = mag * n[1];
+        g2 = mag * n[2];
+      }
+    }
+    fx = fx + g0;
+    fy = fy + g1;
+    fz = fz + g2;
+  }
+  if (has_max) {
+    double mag = sqrt(fx * fx + fy * fy + fz * fz);
+    if (mag > max_force) {
+      double k = max_force / mag;
+      fx = k * fx;
+      fy = k * fy;
+      fz = k * fz;
+    }
+  }
+  force[0] = fx;
+  force[1] = fy;
+  force[2] = fz;
+  return violated;
+}
+
+/* ------------------------------------------------------------------------------ IK */
+/* StickIK._closed_form: 1 and q[0..2] if inside every limit, else 0. */
+static int ik_closed_form(const double* c, double tx, double ty, double tz, double r, double* q) {
+  const double* g = c + C_IK_G;
+  double p1x = g[0], p1y = g[1], p1z = g[2], kx = g[3], ky = g[4], kz = g[5], ey = g[6];
+  double ez = g[7], big_a = g[8], big_b = g[9], al_a = g[10], al_b = g[11];
+  double cr = cos(r), sr = sin(r);
+  double d = ky + ey * cr - ez * sr;
+  double vx = tx - p1x, vy = ty - p1y;
+  double rho2 = vx * vx + vy * vy - d * d;
+  if (rho2 <= 0.0) return 0;
+  double ux = sqrt(rho2);
+  double q1 = atan2(vy, vx) - atan2(d, ux);
+  double wx = ux - kx;
+  double wz = tz - p1z - kz - ey * sr - ez * cr;
+  double cg = (wx * wx + wz * wz - big_a * big_a - big_b * big_b) / (2.0 * big_a * big_b);
+  if (!(-1.0 < cg && cg < 1.0)) return 0;
+  double gamma = -acos(cg);
+  double q2 = atan2(wz, wx) - atan2(big_b * sin(gamma), big_a + big_b * cg) - al_a;
+  double q3 = gamma + al_a - al_b;
+  const double pi = 3.141592653589793;
+  if (q2 > pi) {
+    q2 -= 2.0 * pi;
+  } else if (q2 <= -pi) {
+    q2 += 2.0 * pi;
+  }
+  const double* lo = c + C_IK_LO;
+  const double* hi = c + C_IK_HI;
+  const double* b = c + C_IK_B;
+  double sum23 = q2 + q3;
+  if (lo[0] < q1 && q1 < hi[0] && lo[1] < q2 && q2 < hi[1] && lo[2] < q3 && q3 < hi[2] &&
+      -b[7] < sum23 && sum23 < b[6]) {
+    q[0] = q1;
+    q[1] = q2;
+    q[2] = q3;
+    return 1;
+  }
+  return 0;
+}
+
+/* ------------------------------------------------------------------------------ NPI */
+static double antiwindup_update(double integral, double increment, double unsaturated,
+                                double voltage, double backcalc_rate, double max_voltage) {
+  if (voltage != unsaturated) {
+    double excess = unsaturated - voltage;
+    if (increment * excess <= 0.0) integral += increment;
+    if (integral * excess > 0.0) {
+      double bleed = backcalc_rate * excess;
+      integral = fabs(bleed) < fabs(integral) ? integral - bleed : 0.0;
+    }
+  } else {
+    integral += increment;
+  }
+  if (integral > max_voltage) return max_voltage;
+  if (integral < -max_voltage) return -max_voltage;
+  return integral;
+}
+
+/* NPIController.update: returns u, sets *sat and the integrator. */
+static double npi_update(const double* g, double* integral_state, double setpoint,
+                         double measured, int* sat) {
+  double e = setpoint - measured;
+  double v = g[N_KPL] * e + g[N_DKP_EP] * tanh(e * g[N_INV_EP]);
+  if (g[N_UDB] != 0.0) {
+    double th = g[N_TH];
+    double s = (fabs(e) - th) / th;
+    if (s > 0.0) {
+      s = s >= 1.0 ? 1.0 : s * s * (3.0 - 2.0 * s);
+      v += e > 0.0 ? g[N_UDB] * s : -g[N_UDB] * s;
+    }
+  }
+  double integral = *integral_state;
+  if (integral * e < 0.0) integral *= g[N_BLEED];
+  v += integral;
+  double umax = g[N_UMAX];
+  double u = v > umax ? umax : (v < -umax ? -umax : v);
+  double x = e * g[N_INV_EI];
+  double increment = (g[N_KIL_DT] + g[N_DKI_DT] * exp(-x * x)) * e;
+  *integral_state = antiwindup_update(integral, increment, v, u, g[N_BC], umax);
+  *sat = u != v;
+  return u;
+}
+
+/* ------------------------------------------------------------------------------ guard */
+/* DivergenceGuard.check without the message: 1 if a check fails. */
+static int guard_fails(const int* ic, const double* c, const mjData* d) {
+  for (int k = 0; k < ic[I_NWARN]; k++) {
+    if (d->warning[ic[I_WARN + k]].number) return 1;
+  }
+  for (int j = 0; j < 6; j++) {
+    int i = ic[I_GUARD_ID + j], a = ic[I_GUARD_ADR + j];
+    const double* b = c + C_GUARD + 6 * j;
+    double len = d->actuator_length[i], vel = d->actuator_velocity[i];
+    double p1 = d->act[a + 1], p2 = d->act[a + 2];
+    if (!(b[0] <= len && len <= b[1] && -b[2] <= vel && vel <= b[2] && b[3] <= p1 &&
+          p1 <= b[4] && b[3] <= p2 && p2 <= b[4]))
+      return 1;
+  }
+  return 0;
+}
+
+/* ------------------------------------------------------------------------------ the loop */
+/* Run up to n control periods (module comment). hands: n x 3, buttons/clutch: n (0/1),
+ * rec: n x R_WIDTH. *done: periods completed and recorded. */
+HAPTO_API int hapto_fast_run(const double* c, const int* ic, const double* fix, const double* segs,
+                             double* st, const mjModel* m, mjData* d, void* mj_step_ptr,
+                             const int* kernel_pending, int n, const double* hands,
+                             const double* buttons, const double* clutch, double* rec,
+                             int* done) {
+  mj_step_fn mj_step = (mj_step_fn)mj_step_ptr;
+  const int nfix = ic[I_NFIX];
+  const double dt = c[C_DT];
+  const double p00 = c[C_DEV_P00], p01 = c[C_DEV_P01], p10 = c[C_DEV_P10], p11 = c[C_DEV_P11];
+  const double k_h = c[C_DEV_K];
+  const double* lower = c + C_DEV_LO;
+  const double* upper = c + C_DEV_HI;
+  const double* srt = c + C_MAP_SRT;
+  const double* off = c + C_MAP_OFF;
+  const double r = c[C_ROLL];
+  *done = 0;
+  for (int k = 0; k < n; k++) {
+    const double* hand = hands + 3 * (size_t)k;
+    double hx = hand[0], hy = hand[1], hz = hand[2];
+    int button = buttons[k] != 0.0, clutch_pressed = clutch[k] != 0.0;
+    if (!isfinite(hx + hy + hz) || clutch_pressed || (button && st[S_BUTTON] == 0.0))
+      return FAST_NEED_PYTHON;
+    double t = d->time;
+    /* Fixture force at the stylus (Fig. 4.2). */
+    const double* pos = st + S_POS;
+    const double* vel = st + S_VEL;
+    double f_req[3] = {0.0, 0.0, 0.0};
+    int violated = 0;
+    if (nfix > 0)
+      violated = fixtures_force(fix, nfix, segs, ic[I_HAS_MAX_FORCE], c[C_FS_MAX_FORCE], pos,
+                                vel, f_req);
+    /* HapticDevice.step: saturate, then the exact ZOH step of (3.1) with the workspace clamp. */
+    double fx = f_req[0], fy = f_req[1], fz = f_req[2];
+    double mag2 = fx * fx + fy * fy + fz * fz;
+    if (!isfinite(mag2)) return FAST_NEED_PYTHON;
+    double heat = st[S_HEAT];
+    double limit =
+        (c[C_DEV_PEAKDUR] <= 0.0 || heat >= c[C_DEV_HEATCAP]) ? c[C_DEV_CONT] : c[C_DEV_PEAK];
+    if (mag2 > limit * limit) {
+      double s = limit / sqrt(mag2);
+      fx *= s;
+      fy *= s;
+      fz *= s;
+    }
+    double f_app[3] = {fx, fy, fz};
+    double x_eq[3] = {hx + fx / k_h, hy + fy / k_h, hz + fz / k_h};
+    double new_x[3], new_v[3];
+    for (int i = 0; i < 3; i++) {
+      double e = pos[i] - x_eq[i];
+      double v = vel[i];
+      double x = x_eq[i] + p00 * e + p01 * v;
+      v = p10 * e + p11 * v;
+      if (x < lower[i]) {
+        x = lower[i];
+        v = v > 0.0 ? v : 0.0;
+      } else if (x > upper[i]) {
+        x = upper[i];
+        v = v < 0.0 ? v : 0.0;
+      }
+      new_x[i] = x;
+      new_v[i] = v;
+    }
+    double new_heat = heat + (fx * fx + fy * fy + fz * fz - c[C_DEV_CONT2]) * dt;
+    new_heat = new_heat > 0.0 ? new_heat : 0.0;
+    int saturated = 0;
+    if (violated) {
+      double ap = f_app[0] * f_app[0] + f_app[1] * f_app[1] + f_app[2] * f_app[2];
+      double rq = f_req[0] * f_req[0] + f_req[1] * f_req[1] + f_req[2] * f_req[2];
+      saturated = ap < rq - 1e-12;
+    }
+    /* Mapping (clutch engaged): p @ (s R)^T + o. */
+    double target[3];
+    for (int j = 0; j < 3; j++)
+      target[j] = (new_x[0] * srt[j] + new_x[1] * srt[3 + j] + new_x[2] * srt[6 + j]) + off[j];
+    /* Command speed limit. */
+    double command[3] = {target[0], target[1], target[2]};
+    int rate_limited = 0;
+    if (ic[I_HAS_MAX_STEP]) {
+      const double* cm = st + S_COMMAND;
+      double dx = target[0] - cm[0], dy = target[1] - cm[1], dz = target[2] - cm[2];
+      double dist = sqrt(dx * dx + dy * dy + dz * dz);
+      double step_max = c[C_MAX_STEP];
+      if (dist > step_max) {
+        double kk = step_max / dist;
+        command[0] = cm[0] + kk * dx;
+        command[1] = cm[1] + kk * dy;
+        command[2] = cm[2] + kk * dz;
+        rate_limited = 1;
+      }
+    }
+    /* IK, closed form only (Newton is Python's). */
+    double x3[3];
+    if (!ik_closed_form(c, command[0], command[1], command[2], r, x3)) return FAST_NEED_PYTHON;
+    /* -- from here on the period is committed -- */
+    double q_d[6] = {x3[0], x3[1], x3[2], -(x3[1] + x3[2]), 0.0, r};
+    const double* b = c + C_IK_B;
+    double s23 = x3[1] + x3[2];
+    double slack6 = b[6] - s23, slack7 = b[7] + s23;
+    int wrist_limited = (slack6 < slack7 ? slack6 : slack7) <= 1e-9;
+    for (int i = 0; i < 3; i++) {
+      st[S_POS + i] = new_x[i];
+      st[S_VEL + i] = new_v[i];
+      st[S_HELD + i] = target[i];
+      st[S_COMMAND + i] = command[i];
+    }
+    st[S_HEAT] = new_heat;
+    st[S_DEV_TIME] += dt;
+    st[S_BUTTON] = button;
+    for (int j = 0; j < 6; j++) st[S_Q_IK + j] = q_d[j];
+    /* NPI per joint on the measured angles. */
+    double q[6], volts[6];
+    int sats[6];
+    for (int j = 0; j < 6; j++) q[j] = d->qpos[ic[I_QADR + j]];
+    for (int j = 0; j < 6; j++) {
+      volts[j] = npi_update(c + C_NPI + N_COUNT * j, st + S_INTEGRAL + j, q_d[j], q[j], &sats[j]);
+      d->ctrl[ic[I_CTRL + j]] = volts[j];
+    }
+    /* Hydraulics: one control period of MuJoCo steps, then the checks. */
+    for (int s = 0; s < ic[I_PHYSICS_STEPS]; s++) mj_step(m, d);
+    if ((kernel_pending != NULL && *kernel_pending) || guard_fails(ic, c, d)) {
+      *done = k;
+      return FAST_DIVERGED;
+    }
+    const double* tip = d->site_xpos + 3 * (size_t)ic[I_TIP_SID];
+    double* row = rec + (size_t)k * R_WIDTH;
+    row[R_TIME] = t;
+    for (int i = 0; i < 3; i++) {
+      row[R_HAND + i] = hand[i];
+      row[R_MASTER + i] = new_x[i];
+      row[R_FORCE_REQ + i] = f_req[i];
+      row[R_FORCE + i] = f_app[i];
+      row[R_SLAVE_TARGET + i] = target[i];
+      row[R_DESIRED + i] = command[i];
+      row[R_TIP + i] = tip[i];
+      row[R_TIP_ERROR + i] = tip[i] - command[i];
+      row[R_MASTER_VEL + i] = new_v[i];
+    }
+    for (int j = 0; j < 6; j++) {
+      row[R_Q_DESIRED + j] = q_d[j];
+      row[R_Q + j] = q[j];
+      row[R_JOINT_ERROR + j] = q_d[j] - q[j];
+      row[R_VALVE + j] = volts[j];
+      row[R_VALVE_SAT + j] = sats[j];
+    }
+    row[R_BUTTON] = button;
+    row[R_CLUTCH] = 0.0;
+    row[R_FORCE_SATURATED] = saturated;
+    row[R_VIOLATED] = violated;
+    row[R_ADMITTANCE] = 0.0;
+    row[R_RATE_LIMITED] = rate_limited;
+    row[R_IK_REACHED] = 1.0;
+    row[R_IK_WRIST_LIMITED] = wrist_limited;
+    *done = k + 1;
+  }
+  return FAST_DONE;
+}
+
+/* setuptools' build_ext asks the linker to export PyInit_<name> on some platforms. The library is
+ * loaded with ctypes, never imported; this stub only satisfies that export. */
+HAPTO_API void* PyInit__fast_step(void) { return NULL; }

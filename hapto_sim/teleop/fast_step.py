@@ -1,0 +1,536 @@
+"""The compiled whole-step fast path of :class:`~hapto_sim.teleop.TeleopLoop` (``_fast_step.c``).
+
+One ctypes call runs many control periods of the loop in C: the haptic device (3.1), the
+impedance fixtures with their broad phase (Fig. 4.2), the workspace mapping, the command speed
+limit, the closed-form IK (Section 3.1), the six NPI controllers, ``mj_step`` through MuJoCo's C
+API (with the compiled hydraulic callback) and the divergence checks, writing one record row per
+period into a preallocated ``(n, RECORD_WIDTH)`` array (:data:`RECORD_COLUMNS`). The Python step
+stays the reference: the C code repeats its operations in the same order, and
+tests/test_fast_step.py checks that both give bitwise the same records and states, step by
+step, on real tasks.
+
+**When it runs** (:meth:`FastStep.why_not` names the first reason it does not):
+
+* the compiled library is built and loads, and the hydraulic callbacks in MuJoCo are the
+  compiled kernel's (``callbacks.active_backend() == "c"``);
+* every active fixture is an *impedance* :class:`~hapto_sim.virtual_fixtures.GuidanceFixture` on a
+  line, circle or polyline, or an impedance
+  :class:`~hapto_sim.virtual_fixtures.ForbiddenRegionFixture` on a sphere, capsule or box
+  (admittance and projection fixtures, mesh regions and other shapes run in Python);
+* no fixture is ramping in (``TeleopConfig.fixture_ramp_time`` after a phase change), no link
+  (``TeleopConfig.link``, the ``link`` mode), no bilateral force feedback
+  (:meth:`~hapto_sim.teleop.TeleopLoop.enable_bilateral`), no sensor noise;
+* the closed-form IK is on.
+
+Otherwise the loop runs its Python step, unchanged. Within a call, a period that needs what C
+does not do (a rising stylus-button edge, the clutch pressed or released, a target the closed
+form declines so that Newton must run, a non-finite input) ends the call before that period
+changes any state, and Python runs it; the loop then calls C again.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import importlib.machinery
+import sys
+import warnings
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from hapto_sim.hydraulics import callbacks, kernel
+from hapto_sim.virtual_fixtures import (
+    BoxRegion,
+    CapsuleRegion,
+    CirclePath,
+    FixtureMode,
+    ForbiddenRegionFixture,
+    GuidanceFixture,
+    LinePath,
+    PolylinePath,
+    SphereRegion,
+)
+
+if TYPE_CHECKING:
+    from hapto_sim.teleop.loop import TeleopLoop
+
+FloatArray = NDArray[np.float64]
+
+#: Columns of a record row: name → (first column, width). Booleans are stored as 0.0 / 1.0.
+RECORD_COLUMNS: dict[str, tuple[int, int]] = {
+    "time": (0, 1),
+    "hand": (1, 3),
+    "master": (4, 3),
+    "force_requested": (7, 3),
+    "force": (10, 3),
+    "slave_target": (13, 3),
+    "desired_tip": (16, 3),
+    "tip": (19, 3),
+    "tip_error": (22, 3),
+    "q_desired": (25, 6),
+    "q": (31, 6),
+    "joint_error": (37, 6),
+    "valve": (43, 6),
+    "valve_saturated": (49, 6),
+    "master_velocity": (55, 3),
+    "button": (58, 1),
+    "clutch_pressed": (59, 1),
+    "force_saturated": (60, 1),
+    "fixture_violated": (61, 1),
+    "admittance_active": (62, 1),
+    "command_rate_limited": (63, 1),
+    "ik_reached": (64, 1),
+    "ik_wrist_limited": (65, 1),
+}
+#: Doubles per record row.
+RECORD_WIDTH = 66
+
+# Layout sizes of _fast_step.c (checked against the library when it loads).
+_C_COUNT, _I_COUNT, _S_COUNT, _FIX_STRIDE, _N_NPI = 166, 38, 27, 32, 11
+# Offsets of the configuration doubles (the C_* enum).
+_C_DT, _C_DEV_P, _C_DEV_K, _C_DEV_LO, _C_DEV_HI = 0, 1, 5, 6, 9
+_C_DEV_PEAK, _C_DEV_CONT, _C_DEV_CONT2, _C_DEV_PEAKDUR, _C_DEV_HEATCAP = 12, 13, 14, 15, 16
+_C_MAP_SRT, _C_MAP_OFF, _C_MAX_STEP, _C_FS_MAX_FORCE = 17, 26, 29, 30
+_C_IK_G, _C_IK_LO, _C_IK_HI, _C_IK_B, _C_ROLL, _C_NPI, _C_GUARD = 31, 43, 49, 55, 63, 64, 130
+# Offsets of the configuration ints (the I_* enum).
+_I_PHYSICS_STEPS, _I_QADR, _I_CTRL, _I_TIP_SID, _I_NFIX = 0, 1, 7, 13, 14
+_I_HAS_MAX_STEP, _I_HAS_MAX_FORCE, _I_NWARN, _I_WARN, _I_GUARD_ID, _I_GUARD_ADR = (
+    15,
+    16,
+    17,
+    18,
+    26,
+    32,
+)
+# Offsets of the state (the S_* enum).
+_S_POS, _S_VEL, _S_HEAT, _S_DEV_TIME, _S_HELD, _S_COMMAND = 0, 3, 6, 7, 8, 11
+_S_INTEGRAL, _S_Q_IK, _S_BUTTON = 14, 20, 26
+# Fixture kinds and fields (the K_* and F_* enums).
+_K_LINE, _K_CIRCLE, _K_POLYLINE, _K_SPHERE, _K_CAPSULE, _K_BOX = 1, 2, 3, 4, 5, 6
+_F_HAS_BOX, _F_BOX, _F_SPRING, _F_GEOM = 1, 2, 8, 13
+#: Return codes of hapto_fast_run.
+DONE, NEED_PYTHON, DIVERGED = 0, 1, 2
+
+_lib: ctypes.CDLL | None = None
+_mj_step: int | None = None
+_load_error: str | None = None
+_loaded = False
+_same_mujoco: bool | None = None
+
+
+def library_path() -> Path | None:
+    """The built ``_fast_step`` shared library next to this module, if there is one."""
+    here = Path(__file__).resolve().parent
+    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
+        candidate = here / f"_fast_step{suffix}"
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def _libmujoco() -> ctypes.CDLL:
+    """The MuJoCo shared library the ``mujoco`` package has loaded (same file, so the same
+    instance: one ``mjcb_act_dyn``)."""
+    folder = Path(mujoco.__file__).resolve().parent
+    patterns = {"win32": "mujoco*.dll", "darwin": "libmujoco*.dylib"}
+    found = sorted(folder.glob(patterns.get(sys.platform, "libmujoco.so*")))
+    if not found:
+        raise OSError(f"no MuJoCo shared library in {folder}")
+    return ctypes.CDLL(str(found[0]))
+
+
+def _load() -> ctypes.CDLL | None:
+    global _lib, _mj_step, _load_error, _loaded
+    if _loaded:
+        return _lib
+    _loaded = True
+    try:
+        path = library_path()
+        if path is None:
+            raise OSError(
+                f"no _fast_step{importlib.machinery.EXTENSION_SUFFIXES[0]} next to {__file__} "
+                "(reinstall with `pip install -e .` and a C compiler)"
+            )
+        lib = ctypes.CDLL(str(path))
+        lib.hapto_fast_layout.restype = ctypes.c_int
+        lib.hapto_fast_layout.argtypes = [ctypes.c_int]
+        sizes = tuple(lib.hapto_fast_layout(i) for i in range(6))
+        expected = (_C_COUNT, _I_COUNT, _S_COUNT, _FIX_STRIDE, RECORD_WIDTH, _N_NPI)
+        if sizes != expected:
+            raise OSError(f"{path.name} has layout {sizes}, fast_step.py {expected}: rebuild it")
+        lib.hapto_fast_run.restype = ctypes.c_int
+        lib.hapto_fast_run.argtypes = [ctypes.c_void_p] * 9 + [ctypes.c_int] + [ctypes.c_void_p] * 5
+        mj = _libmujoco()
+        step = ctypes.cast(mj.mj_step, ctypes.c_void_p).value
+        if not step:
+            raise OSError("mj_step not found in the MuJoCo library")
+    except (OSError, AttributeError) as exc:
+        _load_error = str(exc)
+        warnings.warn(
+            f"hapto_sim: compiled teleoperation step unavailable, using the Python step "
+            f"({_load_error})",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        return None
+    _lib, _mj_step = lib, step
+    return lib
+
+
+def available() -> bool:
+    """Whether the compiled step is loaded (warns once, with the reason, if it cannot be)."""
+    return _load() is not None
+
+
+def load_error() -> str | None:
+    """Why the compiled step could not be loaded, or None."""
+    _load()
+    return _load_error
+
+
+def _shares_callback() -> bool:
+    """Whether the MuJoCo library reached through ctypes is the one the ``mujoco`` package uses
+    (its ``mjcb_act_dyn`` is the kernel callback installed through the package). Checked once,
+    while the compiled callback is installed."""
+    global _same_mujoco
+    if _same_mujoco is None:
+        try:
+            installed = ctypes.c_void_p.in_dll(_libmujoco(), "mjcb_act_dyn").value
+            ours = ctypes.cast(kernel.callback_pointer(), ctypes.c_void_p).value  # type: ignore[arg-type]
+            _same_mujoco = installed is not None and installed == ours
+        except (OSError, ValueError, RuntimeError):
+            _same_mujoco = False
+    return _same_mujoco
+
+
+def _fixture_row(fixture: object, segments: list[float]) -> list[float] | None:
+    """One fixture packed for C (the F_* layout), or None if C does not handle it."""
+    row = [0.0] * _FIX_STRIDE
+    if isinstance(fixture, GuidanceFixture):
+        if fixture.mode != FixtureMode.IMPEDANCE:
+            return None
+        path = fixture.path
+        if type(path) is LinePath:
+            row[0] = _K_LINE
+            geom = [*path.start.tolist(), *path._d.tolist(), *path._d_over_l2.tolist()]
+        elif type(path) is CirclePath:
+            row[0] = _K_CIRCLE
+            geom = [*path.centre.tolist(), *path._e0.tolist(), *path._e1.tolist(), path.radius]
+        elif type(path) is PolylinePath:
+            row[0] = _K_POLYLINE
+            geom = [float(len(segments)), float(path.n_segments)]
+            for a, d, l2 in zip(path._a.tolist(), path._d.tolist(), path._l2.tolist(), strict=True):
+                segments.extend([*a, *d, l2])
+        else:
+            return None
+    elif isinstance(fixture, ForbiddenRegionFixture):
+        if fixture.mode != FixtureMode.IMPEDANCE:
+            return None
+        region = fixture.region
+        if type(region) is SphereRegion:
+            row[0] = _K_SPHERE
+            geom = [*region.centre.tolist(), region.radius]
+        elif type(region) is CapsuleRegion:
+            row[0] = _K_CAPSULE
+            geom = [
+                *region.start.tolist(),
+                *region._d.tolist(),
+                *region._d_over_l2.tolist(),
+                *region._perp.tolist(),
+                region.radius,
+            ]
+        elif type(region) is BoxRegion:
+            row[0] = _K_BOX
+            rot = np.ascontiguousarray(region.rotation)
+            geom = [*region.centre.tolist(), *region.half_extents.tolist(), *rot.ravel().tolist()]
+        else:
+            return None
+        lo, hi = region.bounds()
+        row[_F_HAS_BOX] = 1.0
+        row[_F_BOX : _F_BOX + 6] = [
+            *np.asarray(lo, float).tolist(),
+            *np.asarray(hi, float).tolist(),
+        ]
+    else:
+        return None
+    sp = fixture.spring
+    row[_F_SPRING : _F_SPRING + 5] = [
+        sp.stiffness,
+        sp.tolerance,
+        sp.damping,
+        sp.max_force,
+        sp.damping_ramp,
+    ]
+    row[_F_GEOM : _F_GEOM + len(geom)] = geom
+    return row
+
+
+def _address(array: np.ndarray) -> int:
+    """Data address of an array."""
+    return int(array.__array_interface__["data"][0])
+
+
+class FastStep:
+    """The packed configuration and state of one :class:`TeleopLoop` for ``hapto_fast_run``
+    (built by the loop; module docstring for when it runs)."""
+
+    def __init__(self, loop: TeleopLoop) -> None:
+        self.loop = loop
+        self._static_reason: str | None = None
+        self._fixture_reason: str | None = None
+        self._fixture_key: tuple[int, int] | None = None
+        self.cfg = np.zeros(_C_COUNT)
+        self.icfg = np.zeros(_I_COUNT, dtype=np.intc)
+        self.state = np.zeros(_S_COUNT)
+        self.fix = np.zeros((1, _FIX_STRIDE))
+        self.segs = np.zeros(1)
+        self._hands = np.zeros((1, 3))
+        self._flags = np.zeros((2, 1))
+        self._row = np.zeros((1, RECORD_WIDTH))
+        self._done = ctypes.c_int(0)
+        self._done_ptr = ctypes.addressof(self._done)
+        self._synced: tuple[object, ...] | None = None
+        self.periods = 0
+        """Control periods run in C so far."""
+        self._static_reason = self._pack_static()
+        self._pointers()
+
+    # ------------------------------------------------------------------------ packing
+    def _pack_static(self) -> str | None:
+        loop, c, ic = self.loop, self.cfg, self.icfg
+        if not available():
+            return f"compiled step unavailable ({load_error()})"
+        if not kernel.available():
+            return "compiled hydraulic kernel unavailable"
+        consts = loop.ik.closed_form_constants()
+        if consts is None:
+            return "closed-form IK is off"
+        cfg = loop.config
+        dev = loop.device
+        p = dev.params
+        if p.control_period != cfg.control_period:
+            return "device period differs from the control period"
+        c[_C_DT] = cfg.control_period
+        c[_C_DEV_P : _C_DEV_P + 4] = dev._transition(cfg.control_period)
+        c[_C_DEV_K] = p.stiffness
+        c[_C_DEV_LO : _C_DEV_LO + 3] = dev._lower_list
+        c[_C_DEV_HI : _C_DEV_HI + 3] = dev._upper_list
+        c[_C_DEV_PEAK] = p.peak_force
+        c[_C_DEV_CONT] = p.continuous_force
+        c[_C_DEV_CONT2] = p.continuous_force**2
+        c[_C_DEV_PEAKDUR] = p.peak_duration
+        c[_C_DEV_HEATCAP] = p.heat_capacity
+        step_max = loop._max_command_step
+        ic[_I_HAS_MAX_STEP] = step_max is not None
+        c[_C_MAX_STEP] = 0.0 if step_max is None else step_max
+        geometry, lo, hi, bounds = consts
+        c[_C_IK_G : _C_IK_G + 12] = geometry
+        c[_C_IK_LO : _C_IK_LO + 6] = lo
+        c[_C_IK_HI : _C_IK_HI + 6] = hi
+        c[_C_IK_B : _C_IK_B + 8] = bounds
+        c[_C_ROLL] = loop.ik.clip_roll(cfg.roll)
+        for j, ctl in enumerate(loop.controllers):
+            c[_C_NPI + _N_NPI * j : _C_NPI + _N_NPI * (j + 1)] = ctl.constants()
+        guard = loop.hydraulics.guard(loop.data)
+        if len(guard.bounds) != 6 or len(guard.warning_codes) > 8:
+            return "the guard does not watch exactly the arm's six actuators"
+        for j, (i, a, lo_l, hi_l, vmax, pmin, pmax) in enumerate(guard.bounds):
+            c[_C_GUARD + 6 * j : _C_GUARD + 6 * j + 5] = (lo_l, hi_l, vmax, pmin, pmax)
+            ic[_I_GUARD_ID + j] = i
+            ic[_I_GUARD_ADR + j] = a
+        ic[_I_NWARN] = len(guard.warning_codes)
+        ic[_I_WARN : _I_WARN + len(guard.warning_codes)] = guard.warning_codes
+        ic[_I_PHYSICS_STEPS] = loop.physics_steps
+        ic[_I_QADR : _I_QADR + 6] = loop._qidx
+        ic[_I_CTRL : _I_CTRL + 6] = loop._act_ids
+        ic[_I_TIP_SID] = loop._tip_sid
+        self._m = int(loop.model._address)
+        self._d = int(loop.data._address)
+        pending = kernel.pending_flag()
+        self._pending = 0 if pending is None else ctypes.addressof(pending)
+        return None
+
+    def _pointers(self) -> None:
+        """Addresses of the packed arrays (``ndarray.ctypes`` is slow to ask every period)."""
+        self._p = (
+            _address(self.cfg),
+            _address(self.icfg),
+            _address(self.fix),
+            _address(self.segs),
+            _address(self.state),
+        )
+        self._one = (_address(self._hands), _address(self._flags[0]), _address(self._flags[1]))
+        self._row_ptr = _address(self._row)
+
+    def _pack_fixtures(self) -> str | None:
+        """(Re)pack the master-space fixtures and the mapping when they changed."""
+        loop = self.loop
+        key = (id(loop.master_fixtures), loop.clutched_mapping.revision)
+        if key == self._fixture_key:
+            return self._fixture_reason
+        self._fixture_key = key
+        rows: list[list[float]] = []
+        segments: list[float] = []
+        reason = None
+        fixtures = loop.master_fixtures
+        for f in fixtures:
+            row = _fixture_row(f, segments)
+            if row is None:
+                reason = f"fixture {getattr(f, 'name', '') or type(f).__name__} is not compiled"
+                break
+            rows.append(row)
+        if reason is None:
+            self.fix = np.array(rows) if rows else np.zeros((1, _FIX_STRIDE))
+            self.segs = np.array(segments) if segments else np.zeros(1)
+            self.icfg[_I_NFIX] = len(rows)
+            self.icfg[_I_HAS_MAX_FORCE] = fixtures.max_force is not None
+            self.cfg[_C_FS_MAX_FORCE] = fixtures.max_force or 0.0
+            mapping = loop.clutched_mapping.mapping
+            self.cfg[_C_MAP_SRT : _C_MAP_SRT + 9] = mapping._sr_t.ravel()  # type: ignore[attr-defined]
+            self.cfg[_C_MAP_OFF : _C_MAP_OFF + 3] = mapping.offset
+            self._pointers()
+        self._fixture_reason = reason
+        return reason
+
+    def why_not(self) -> str | None:
+        """Why the next period cannot run in C (None: it can)."""
+        if self._static_reason is not None:
+            return self._static_reason
+        loop = self.loop
+        if loop._ramp_new is not None:
+            return "a fixture is ramping in"
+        if loop.link is not None:
+            return "a link is configured"
+        if loop.feedback is not None:
+            return "bilateral force feedback is on"
+        if loop.config.sensor_noise > 0.0:
+            return "sensor noise is on"
+        if loop._has_admittance or loop._force_guide is not None:
+            return "an admittance fixture is active"
+        if not loop.clutched_mapping.engaged or loop._revision != loop.clutched_mapping.revision:
+            return "the clutch is open"
+        if callbacks.active_backend() != "c":
+            return "the compiled hydraulic callback is not installed"
+        if not _shares_callback():
+            return "the MuJoCo library seen through ctypes is not the mujoco package's"
+        return self._pack_fixtures()
+
+    # ------------------------------------------------------------------------ state
+    def _current(self) -> tuple[object, ...]:
+        """What the state was last stored into: the objects the Python step replaces, and the
+        scalars (if all are unchanged the state array is still current)."""
+        loop = self.loop
+        dev = loop.device
+        return (
+            dev.position,
+            dev.velocity,
+            loop.clutched_mapping._held,
+            loop._command,
+            loop._q_ik,
+            dev.heat,
+            dev.time,
+            dev.button,
+            *(c._integral for c in loop.controllers),
+        )
+
+    def _load_state(self) -> None:
+        synced = self._synced
+        if synced is not None:
+            now = self._current()
+            if all(a is b for a, b in zip(now[:5], synced[:5], strict=True)) and (
+                now[5:] == synced[5:]
+            ):
+                return
+        loop, s = self.loop, self.state
+        dev = loop.device
+        s[_S_POS : _S_POS + 3] = dev.position
+        s[_S_VEL : _S_VEL + 3] = dev.velocity
+        s[_S_HEAT] = dev.heat
+        s[_S_DEV_TIME] = dev.time
+        s[_S_HELD : _S_HELD + 3] = loop.clutched_mapping._held
+        s[_S_COMMAND : _S_COMMAND + 3] = loop._command
+        s[_S_INTEGRAL : _S_INTEGRAL + 6] = [c._integral for c in loop.controllers]
+        s[_S_Q_IK : _S_Q_IK + 6] = loop._q_ik
+        s[_S_BUTTON] = dev.button
+
+    def _store_state(self, last_row: FloatArray | None) -> None:
+        loop, s = self.loop, self.state
+        dev = loop.device
+        dev.position = s[_S_POS : _S_POS + 3].copy()
+        dev.velocity = s[_S_VEL : _S_VEL + 3].copy()
+        dev.heat = float(s[_S_HEAT])
+        dev.time = float(s[_S_DEV_TIME])
+        dev.button = bool(s[_S_BUTTON])
+        loop.clutched_mapping._held = s[_S_HELD : _S_HELD + 3].copy()
+        loop._command = s[_S_COMMAND : _S_COMMAND + 3].tolist()
+        for c, value in zip(
+            loop.controllers, s[_S_INTEGRAL : _S_INTEGRAL + 6].tolist(), strict=True
+        ):
+            c._integral = value
+        loop._q_ik = s[_S_Q_IK : _S_Q_IK + 6].copy()
+        loop.ik._last = None  # the closed form ran last: no cached Newton evaluation
+        if last_row is not None:
+            dev.applied_force = last_row[10:13].copy()
+        self._synced = self._current()
+
+    # ------------------------------------------------------------------------ running
+    def run(
+        self, hands: FloatArray, buttons: FloatArray, clutch: FloatArray, out: FloatArray
+    ) -> tuple[int, int]:
+        """Run up to ``len(hands)`` periods in C (the caller checked :meth:`why_not`), rows into
+        ``out`` (C-contiguous, (n, RECORD_WIDTH)). Returns (code, periods recorded)."""
+        n = hands.shape[0]
+        if not (hands.flags.c_contiguous and out.flags.c_contiguous):
+            raise ValueError("FastStep.run needs C-contiguous hands and out")
+        if not (buttons.flags.c_contiguous and clutch.flags.c_contiguous):
+            raise ValueError("FastStep.run needs C-contiguous buttons and clutch")
+        return self._run(
+            n, (_address(hands), _address(buttons), _address(clutch)), _address(out), out
+        )
+
+    def _run(
+        self, n: int, inputs: tuple[int, int, int], out_ptr: int, out: FloatArray
+    ) -> tuple[int, int]:
+        self._load_state()
+        lib = _lib
+        assert lib is not None
+        code = lib.hapto_fast_run(
+            *self._p,
+            self._m,
+            self._d,
+            _mj_step,
+            self._pending,
+            n,
+            *inputs,
+            out_ptr,
+            self._done_ptr,
+        )
+        done = self._done.value
+        self.periods += done
+        if done > 0 or code == DIVERGED:
+            self._store_state(out[done - 1] if done > 0 else None)
+        return code, done
+
+    def run_one(self, hand: FloatArray, button: bool, clutch: bool) -> FloatArray | None:
+        """One period in C; its record row, or None if Python must run it (nothing changed).
+
+        Raises:
+            SimulationDiverged: the period failed the hydraulic or divergence checks.
+        """
+        self._hands[0] = hand
+        self._flags[0, 0] = button
+        self._flags[1, 0] = clutch
+        code, done = self._run(1, self._one, self._row_ptr, self._row)
+        if code == DIVERGED:
+            self.raise_divergence()
+        return self._row[0] if done == 1 else None
+
+    def raise_divergence(self) -> None:
+        """Raise the error the Python step would have raised for the period C just ran."""
+        loop = self.loop
+        loop.hydraulics.check(loop.data)
+        loop.hydraulics.guard(loop.data).check()
+        raise AssertionError("the compiled step reported a divergence the checks do not see")

@@ -1,0 +1,221 @@
+"""The compiled whole-step fast path (hapto_sim.teleop.fast_step) against the Python step.
+
+The C step repeats the Python reference's operations in the same order, so the two must agree
+bitwise: every record field and the whole MuJoCo state (qpos, qvel, act) after every step, on
+real tasks and on loops with every compiled fixture kind. Where the fast path does not apply it
+must say why and leave the Python step to run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from hapto_sim.exceptions import SimulationDiverged
+from hapto_sim.hydraulics import callbacks
+from hapto_sim.paths import TASKS_DIR
+from hapto_sim.session import ScriptedInputs, Session
+from hapto_sim.tasks import load_task
+from hapto_sim.teleop import TeleopConfig, TeleopLoop, compile_work_scene, fast_step
+from hapto_sim.teleop.link import LinkParams
+from hapto_sim.virtual_fixtures import (
+    BoxRegion,
+    CapsuleRegion,
+    CirclePath,
+    FixtureMode,
+    FixtureSet,
+    ForbiddenRegionFixture,
+    GuidanceFixture,
+    LinePath,
+    PolylinePath,
+    SphereRegion,
+)
+
+pytestmark = pytest.mark.skipif(
+    not fast_step.available(), reason=f"compiled step not built: {fast_step.load_error()}"
+)
+
+CFG = TeleopConfig()
+PYTHON = dataclasses.replace(CFG, compiled_step=False)
+START = np.array(CFG.start_tip)
+LINE_VECTOR = np.array([0.25, -0.15, 0.0])
+
+
+def hand_path(n: int, vector: np.ndarray = LINE_VECTOR, wobble: float = 0.0) -> np.ndarray:
+    """Master hand targets: rest, along ``vector`` in 3 s (with a sideways wobble), rest."""
+    t = np.arange(n) * CFG.control_period
+    s = np.clip((t - 0.3) / 3.0, 0.0, 1.0)
+    slave = START + np.outer(s, vector)
+    slave[:, 2] += wobble * np.sin(2 * np.pi * 1.3 * t)
+    return CFG.mapping.to_master(slave)
+
+
+def state(loop: TeleopLoop) -> np.ndarray:
+    d = loop.data
+    return np.concatenate([d.qpos, d.qvel, d.act, [d.time]])
+
+
+def assert_same_recording(a: object, b: object) -> None:
+    for name, va in a.as_dict().items():  # type: ignore[attr-defined]
+        vb = b.as_dict()[name]  # type: ignore[attr-defined]
+        assert va.dtype == vb.dtype, name
+        assert np.array_equal(va, vb), f"{name} differs first at step {np.argwhere(va != vb)[0]}"
+
+
+#: One fixture of every compiled kind, in slave coordinates, near the hand path (so the
+#: stylus is pushed by each at some point) and a box rotated off the axes.
+ALL_KINDS = FixtureSet(
+    (
+        GuidanceFixture(LinePath(START, START + LINE_VECTOR), name="line"),
+        GuidanceFixture(
+            CirclePath(START + np.array([0.1, -0.06, 0.05]), 0.12, normal=(0.2, 0.1, 1.0)),
+            name="circle",
+        ),
+        GuidanceFixture(
+            PolylinePath([START, START + [0.1, 0.0, 0.02], START + LINE_VECTOR]), name="poly"
+        ),
+        ForbiddenRegionFixture(SphereRegion(START + [0.12, -0.07, 0.03], 0.02), name="sphere"),
+        ForbiddenRegionFixture(
+            CapsuleRegion(START + [0.18, -0.2, 0.0], START + [0.18, 0.0, 0.0], 0.015),
+            name="capsule",
+        ),
+        ForbiddenRegionFixture(
+            BoxRegion(START + [0.06, -0.035, -0.01], [0.02, 0.01, 0.03], (0.9, 0.1, 0.3, 0.3)),
+            name="box",
+        ),
+    ),
+    max_force=4.0,
+)
+
+
+def test_every_fixture_kind_bitwise_with_button_and_clutch() -> None:
+    n = 4000
+    hands = hand_path(n, wobble=0.01)
+    buttons = np.zeros(n, bool)
+    buttons[1500:1600] = True  # one press: a rising edge Python runs, then held in C
+    clutch = np.zeros(n, bool)
+    clutch[2500:2700] = True  # clutch open, then re-indexed: Python, then C again
+    fast = TeleopLoop(compile_work_scene("hook"), ALL_KINDS, config=CFG)
+    ref = TeleopLoop(compile_work_scene("hook"), ALL_KINDS, config=PYTHON)
+    assert ref._fast is None
+    rec_fast = fast.run(hands, buttons, clutch)
+    rec_ref = ref.run(hands, buttons, clutch)
+    assert_same_recording(rec_fast, rec_ref)
+    assert np.array_equal(state(fast), state(ref))
+    assert rec_fast.fixture_violated.sum() > 100  # the fixtures did act
+    assert len(fast.device.presses) == len(ref.device.presses) == 1
+    assert np.array_equal(fast.device.presses[0].position, ref.device.presses[0].position)
+    assert fast._fast is not None and fast._fast.periods > 0.8 * n  # most periods ran in C
+
+
+def test_step_by_step_api_matches_run_and_python() -> None:
+    n = 1500
+    hands = hand_path(n)
+    fast = TeleopLoop(compile_work_scene("hook"), ALL_KINDS, config=CFG)
+    ref = TeleopLoop(compile_work_scene("hook"), ALL_KINDS, config=PYTHON)
+    with fast, ref:
+        for k in range(n):
+            a, b = fast.step(hands[k]), ref.step(hands[k])
+            for name, va in a._asdict().items():
+                assert np.array_equal(va, getattr(b, name)), (k, name)
+            assert np.array_equal(state(fast), state(ref)), k
+    assert np.array_equal(fast.device.position, ref.device.position)
+    assert fast.device.heat == ref.device.heat
+    assert fast._command == ref._command
+    assert [c.integral for c in fast.controllers] == [c.integral for c in ref.controllers]
+    assert fast._fast is not None and fast._fast.periods == n
+
+
+@pytest.mark.parametrize("task_name", ["a_loosen_nut", "d_disconnect_lower"])
+def test_real_task_step_by_step_bitwise(task_name: str) -> None:
+    """A whole scripted task (circle and polyline guidance, capsule and box regions, phases, ramps,
+    the string's contacts): the compiled session equals the Python one after every step."""
+    task = load_task(TASKS_DIR / f"{task_name}.toml")
+    sessions = [Session(task), Session(task)]
+    sessions[1].run.loop._fast = None  # the reference
+    for s in sessions:
+        s.start()
+    sources = [ScriptedInputs(s.run) for s in sessions]
+    steps = 0
+    with callbacks.installed():
+        while True:
+            inputs = [src(s.run) for src, s in zip(sources, sessions, strict=True)]
+            if inputs[0] is None:
+                assert inputs[1] is None
+                break
+            for s, i in zip(sessions, inputs, strict=True):
+                s.step(i)
+            a, b = (s.run for s in sessions)
+            if a.last is not None:
+                for name, va in a.last._asdict().items():
+                    assert np.array_equal(va, getattr(b.last, name)), (steps, name)
+            assert np.array_equal(state(a.loop), state(b.loop)), steps
+            steps += 1
+    fast = sessions[0].run.loop._fast
+    assert fast is not None and fast.periods > 0.5 * steps
+    results = [s.run.result(final=True) for s in sessions]
+    assert results[0].completed and results[1].completed
+    assert results[0].max_path_deviation == results[1].max_path_deviation
+    for s in sessions:
+        s.close()
+
+
+def test_falls_back_with_a_reason() -> None:
+    start = START.copy()
+    mesh_free = GuidanceFixture(LinePath(start, start + LINE_VECTOR), mode=FixtureMode.PROJECTION)
+    loop = TeleopLoop(compile_work_scene("hook"), mesh_free, config=CFG)
+    assert loop._fast is not None
+    with loop:
+        assert loop._fast.why_not() == "an admittance fixture is active"
+    linked = TeleopLoop(
+        compile_work_scene("hook"), config=dataclasses.replace(CFG, link=LinkParams())
+    )
+    with linked:
+        assert linked._fast is not None and linked._fast.why_not() == "a link is configured"
+    noisy = TeleopLoop(
+        compile_work_scene("hook"), config=dataclasses.replace(CFG, sensor_noise=1e-5)
+    )
+    with noisy:
+        assert noisy._fast is not None and noisy._fast.why_not() == "sensor noise is on"
+    bilateral = TeleopLoop(compile_work_scene("hook"), config=CFG)
+    bilateral.enable_bilateral()
+    with bilateral:
+        assert bilateral._fast is not None
+        assert bilateral._fast.why_not() == "bilateral force feedback is on"
+    plain = TeleopLoop(compile_work_scene("hook"), config=CFG)
+    assert plain._fast is not None
+    assert plain._fast.why_not() == "the compiled hydraulic callback is not installed"
+    with callbacks.installed(backend="python"):
+        assert plain._fast.why_not() == "the compiled hydraulic callback is not installed"
+    with plain:
+        assert plain._fast.why_not() is None
+
+
+def test_ramping_fixture_runs_in_python_then_in_c() -> None:
+    n = 2500
+    hands = hand_path(n)
+    loops = [TeleopLoop(compile_work_scene("hook"), config=c) for c in (CFG, PYTHON)]
+    recs = []
+    for loop in loops:
+        first = loop.run(hands[:200])
+        loop.set_fixtures(ALL_KINDS)  # ramps in over 1.5 s
+        with loop:
+            assert loop._fast is None or loop._fast.why_not() == "a fixture is ramping in"
+        recs.append((first, loop.run(hands[200:])))
+    assert_same_recording(recs[0][0], recs[1][0])
+    assert_same_recording(recs[0][1], recs[1][1])
+    assert np.array_equal(state(loops[0]), state(loops[1]))
+
+
+def test_divergence_raises_as_the_python_step() -> None:
+    messages = []
+    for cfg in (CFG, PYTHON):
+        loop = TeleopLoop(compile_work_scene("hook"), config=cfg)
+        loop.run(hand_path(50))
+        loop.data.qvel[:6] = 1e3  # far beyond any actuator's speed bound
+        with pytest.raises(SimulationDiverged) as err:
+            loop.run(hand_path(10))
+        messages.append(str(err.value))
+    assert messages[0] == messages[1]
