@@ -193,17 +193,19 @@ def test_falls_back_with_a_reason() -> None:
         assert plain._fast.why_not() is None
 
 
-def test_ramping_fixture_runs_in_python_then_in_c() -> None:
+def test_fixtures_ramping_in_bitwise() -> None:
     n = 2500
-    hands = hand_path(n)
+    hands = hand_path(n, wobble=0.01)
     loops = [TeleopLoop(compile_work_scene("hook"), config=c) for c in (CFG, PYTHON)]
     recs = []
     for loop in loops:
         first = loop.run(hands[:200])
-        loop.set_fixtures(ALL_KINDS)  # ramps in over 1.5 s
-        with loop:
-            assert loop._fast is None or loop._fast.why_not() == "a fixture is ramping in"
+        loop.set_fixtures(ALL_KINDS)  # ramps in over 1.5 s, violated ones drawn on
+        assert loop._ramp_new is not None
         recs.append((first, loop.run(hands[200:])))
+        assert loop._ramp_new is None  # the ramp ended within the run
+    fast = loops[0]._fast
+    assert fast is not None and fast.periods == n
     assert_same_recording(recs[0][0], recs[1][0])
     assert_same_recording(recs[0][1], recs[1][1])
     assert np.array_equal(state(loops[0]), state(loops[1]))

@@ -20,6 +20,9 @@
  * tests/test_fast_step.py compares them step by step on real tasks). Any change to the Python
  * reference must be mirrored here.
  *
+ * Fixtures ramping in after a phase change (TeleopConfig.fixture_ramp_time) are weighted and
+ * offset as TeleopLoop.fixture_weights / FixtureSet.evaluate do.
+ *
  * Everything the period needs that this file does not do (a rising button edge, the clutch,
  * an IK target the closed form declines, a non-finite input) ends the call *before* the period
  * changes any state: Python then runs that period itself and calls again. The layouts of the
@@ -64,7 +67,8 @@ enum {
   C_ROLL = C_IK_B + 8,      /* theta6, clipped to its range */
   C_NPI = C_ROLL + 1,       /* 6 x N_NPI */
   C_GUARD = C_NPI + 6 * 11, /* 6 x 6: lo, hi, vmax, pmin, pmax, unused */
-  C_COUNT = C_GUARD + 36
+  C_RAMP_TIME = C_GUARD + 36, /* TeleopConfig.fixture_ramp_time [s] */
+  C_COUNT
 };
 /* Per NPI controller. */
 enum { N_KPL = 0, N_INV_EP, N_DKP_EP, N_KIL_DT, N_DKI_DT, N_INV_EI, N_UDB, N_TH, N_BLEED, N_BC,
@@ -97,13 +101,17 @@ enum {
   S_INTEGRAL = S_COMMAND + 3, /* NPI integrators (6) */
   S_Q_IK = S_INTEGRAL + 6, /* last IK solution (6) */
   S_BUTTON = S_Q_IK + 6,   /* stylus button state (0/1) */
+  S_RAMP_ACTIVE,           /* fixtures ramping in (TeleopLoop._ramp_new is not None) */
+  S_RAMP_START,            /* the ramp's start time [s] */
   S_COUNT
 };
 
 /* Fixtures: FIX_STRIDE doubles each. */
 #define FIX_STRIDE 32
 enum { F_KIND = 0, F_HAS_BOX, F_BOX, /* lo3 hi3 */ F_STIFF = F_BOX + 6, F_TOL, F_DAMP, F_FMAX,
-       F_RAMP, F_GEOM };
+       F_RAMP, F_GEOM, /* geometry: at most 15 doubles */
+       F_NEW = 28,     /* 1 if the fixture is ramping in (TeleopLoop._ramp_new) */
+       F_DELTA = 29 }; /* its ramp offset delta (3), TeleopLoop._ramp_delta */
 enum { K_LINE = 1, K_CIRCLE = 2, K_POLYLINE = 3, K_SPHERE = 4, K_CAPSULE = 5, K_BOX = 6 };
 /* polyline: F_GEOM = offset into the segment buffer, F_GEOM + 1 = segment count; 7 doubles per
  * segment: a (3), d (3), |d|^2. */
@@ -273,14 +281,23 @@ static void region_surface(const double* f, const double* p, double* phi, double
   }
 }
 
-/* FixtureSet.force_at for impedance fixtures: total force (saturated) and the violation flag. */
+/* FixtureSet.force_at for impedance fixtures: total force (saturated) and the violation flag.
+ * ramping: FixtureSet.evaluate with the weights and offsets of TeleopLoop.fixture_weights for the
+ * smoothstep value w (a point outside a region's box gets nothing from it there too, so the broad
+ * phase stays exact). */
 static int fixtures_force(const double* fix, int nfix, const double* segs, int has_max,
-                          double max_force, const double* a, const double* v, double* force) {
+                          double max_force, const double* point, const double* v, int ramping,
+                          double w, double* force) {
   double fx = 0.0, fy = 0.0, fz = 0.0;
   int violated = 0;
-  double x = a[0], y = a[1], z = a[2];
   for (int k = 0; k < nfix; k++) {
     const double* f = fix + (size_t)k * FIX_STRIDE;
+    double weight = 1.0, a[3] = {point[0], point[1], point[2]};
+    if (ramping) {
+      weight = 1.0 - f[F_NEW] * (1.0 - w);
+      for (int i = 0; i < 3; i++) a[i] = point[i] + (1.0 - weight) * f[F_DELTA + i];
+    }
+    double x = a[0], y = a[1], z = a[2];
     if (f[F_HAS_BOX] != 0.0) {
       const double* b = f + F_BOX;
       if (!(b[0] <= x && x <= b[3] && b[1] <= y && y <= b[4] && b[2] <= z && z <= b[5])) continue;
@@ -313,6 +330,11 @@ static int fixtures_force(const double* fix, int nfix, const double* segs, int h
         g1 = mag * n[1];
         g2 = mag * n[2];
       }
+    }
+    if (ramping) {
+      g0 = weight * g0;
+      g1 = weight * g1;
+      g2 = weight * g2;
     }
     fx = fx + g0;
     fy = fy + g1;
@@ -463,11 +485,24 @@ HAPTO_API int hapto_fast_run(const double* c, const int* ic, const double* fix, 
     /* Fixture force at the stylus (Fig. 4.2). */
     const double* pos = st + S_POS;
     const double* vel = st + S_VEL;
+    /* TeleopLoop.fixture_weights: the ramp ends (for good) once s >= 1. */
+    int ramping = 0, ramp_over = 0;
+    double w = 1.0;
+    if (st[S_RAMP_ACTIVE] != 0.0) {
+      double s = (t - st[S_RAMP_START]) / c[C_RAMP_TIME];
+      if (s >= 1.0) {
+        ramp_over = 1;
+      } else {
+        ramping = 1;
+        s = 0.0 > s ? 0.0 : s;
+        w = s * s * (3.0 - 2.0 * s);
+      }
+    }
     double f_req[3] = {0.0, 0.0, 0.0};
     int violated = 0;
     if (nfix > 0)
       violated = fixtures_force(fix, nfix, segs, ic[I_HAS_MAX_FORCE], c[C_FS_MAX_FORCE], pos,
-                                vel, f_req);
+                                vel, ramping, w, f_req);
     /* HapticDevice.step: saturate, then the exact ZOH step of (3.1) with the workspace clamp. */
     double fx = f_req[0], fy = f_req[1], fz = f_req[2];
     double mag2 = fx * fx + fy * fy + fz * fz;
@@ -545,6 +580,7 @@ HAPTO_API int hapto_fast_run(const double* c, const int* ic, const double* fix, 
     st[S_HEAT] = new_heat;
     st[S_DEV_TIME] += dt;
     st[S_BUTTON] = button;
+    if (ramp_over) st[S_RAMP_ACTIVE] = 0.0;
     for (int j = 0; j < 6; j++) st[S_Q_IK + j] = q_d[j];
     /* NPI per joint on the measured angles. */
     double q[6], volts[6];

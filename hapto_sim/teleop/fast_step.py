@@ -17,8 +17,7 @@ step, on real tasks.
   line, circle or polyline, or an impedance
   :class:`~hapto_sim.virtual_fixtures.ForbiddenRegionFixture` on a sphere, capsule or box
   (admittance and projection fixtures, mesh regions and other shapes run in Python);
-* no fixture is ramping in (``TeleopConfig.fixture_ramp_time`` after a phase change), no link
-  (``TeleopConfig.link``, the ``link`` mode), no bilateral force feedback
+* no link (``TeleopConfig.link``, the ``link`` mode), no bilateral force feedback
   (:meth:`~hapto_sim.teleop.TeleopLoop.enable_bilateral`), no sensor noise;
 * the closed-form IK is on.
 
@@ -89,12 +88,13 @@ RECORD_COLUMNS: dict[str, tuple[int, int]] = {
 RECORD_WIDTH = 66
 
 # Layout sizes of _fast_step.c (checked against the library when it loads).
-_C_COUNT, _I_COUNT, _S_COUNT, _FIX_STRIDE, _N_NPI = 166, 38, 27, 32, 11
+_C_COUNT, _I_COUNT, _S_COUNT, _FIX_STRIDE, _N_NPI = 167, 38, 29, 32, 11
 # Offsets of the configuration doubles (the C_* enum).
 _C_DT, _C_DEV_P, _C_DEV_K, _C_DEV_LO, _C_DEV_HI = 0, 1, 5, 6, 9
 _C_DEV_PEAK, _C_DEV_CONT, _C_DEV_CONT2, _C_DEV_PEAKDUR, _C_DEV_HEATCAP = 12, 13, 14, 15, 16
 _C_MAP_SRT, _C_MAP_OFF, _C_MAX_STEP, _C_FS_MAX_FORCE = 17, 26, 29, 30
 _C_IK_G, _C_IK_LO, _C_IK_HI, _C_IK_B, _C_ROLL, _C_NPI, _C_GUARD = 31, 43, 49, 55, 63, 64, 130
+_C_RAMP_TIME = 166
 # Offsets of the configuration ints (the I_* enum).
 _I_PHYSICS_STEPS, _I_QADR, _I_CTRL, _I_TIP_SID, _I_NFIX = 0, 1, 7, 13, 14
 _I_HAS_MAX_STEP, _I_HAS_MAX_FORCE, _I_NWARN, _I_WARN, _I_GUARD_ID, _I_GUARD_ADR = (
@@ -107,10 +107,10 @@ _I_HAS_MAX_STEP, _I_HAS_MAX_FORCE, _I_NWARN, _I_WARN, _I_GUARD_ID, _I_GUARD_ADR 
 )
 # Offsets of the state (the S_* enum).
 _S_POS, _S_VEL, _S_HEAT, _S_DEV_TIME, _S_HELD, _S_COMMAND = 0, 3, 6, 7, 8, 11
-_S_INTEGRAL, _S_Q_IK, _S_BUTTON = 14, 20, 26
+_S_INTEGRAL, _S_Q_IK, _S_BUTTON, _S_RAMP_ACTIVE, _S_RAMP_START = 14, 20, 26, 27, 28
 # Fixture kinds and fields (the K_* and F_* enums).
 _K_LINE, _K_CIRCLE, _K_POLYLINE, _K_SPHERE, _K_CAPSULE, _K_BOX = 1, 2, 3, 4, 5, 6
-_F_HAS_BOX, _F_BOX, _F_SPRING, _F_GEOM = 1, 2, 8, 13
+_F_HAS_BOX, _F_BOX, _F_SPRING, _F_GEOM, _F_NEW, _F_DELTA = 1, 2, 8, 13, 28, 29
 #: Return codes of hapto_fast_run.
 DONE, NEED_PYTHON, DIVERGED = 0, 1, 2
 
@@ -281,7 +281,7 @@ class FastStep:
         self.loop = loop
         self._static_reason: str | None = None
         self._fixture_reason: str | None = None
-        self._fixture_key: tuple[int, int] | None = None
+        self._fixture_key: tuple[int, int, int] | None = None
         self.cfg = np.zeros(_C_COUNT)
         self.icfg = np.zeros(_I_COUNT, dtype=np.intc)
         self.state = np.zeros(_S_COUNT)
@@ -332,6 +332,7 @@ class FastStep:
         c[_C_IK_HI : _C_IK_HI + 6] = hi
         c[_C_IK_B : _C_IK_B + 8] = bounds
         c[_C_ROLL] = loop.ik.clip_roll(cfg.roll)
+        c[_C_RAMP_TIME] = cfg.fixture_ramp_time
         for j, ctl in enumerate(loop.controllers):
             c[_C_NPI + _N_NPI * j : _C_NPI + _N_NPI * (j + 1)] = ctl.constants()
         guard = loop.hydraulics.guard(loop.data)
@@ -368,7 +369,7 @@ class FastStep:
     def _pack_fixtures(self) -> str | None:
         """(Re)pack the master-space fixtures and the mapping when they changed."""
         loop = self.loop
-        key = (id(loop.master_fixtures), loop.clutched_mapping.revision)
+        key = (id(loop.master_fixtures), loop.clutched_mapping.revision, id(loop._ramp_new))
         if key == self._fixture_key:
             return self._fixture_reason
         self._fixture_key = key
@@ -376,11 +377,15 @@ class FastStep:
         segments: list[float] = []
         reason = None
         fixtures = loop.master_fixtures
-        for f in fixtures:
+        ramp_new, ramp_delta = loop._ramp_new, loop._ramp_delta
+        for i, f in enumerate(fixtures):
             row = _fixture_row(f, segments)
             if row is None:
                 reason = f"fixture {getattr(f, 'name', '') or type(f).__name__} is not compiled"
                 break
+            if ramp_new is not None:
+                row[_F_NEW] = float(ramp_new[i])
+                row[_F_DELTA : _F_DELTA + 3] = ramp_delta[i].tolist()
             rows.append(row)
         if reason is None:
             self.fix = np.array(rows) if rows else np.zeros((1, _FIX_STRIDE))
@@ -400,8 +405,6 @@ class FastStep:
         if self._static_reason is not None:
             return self._static_reason
         loop = self.loop
-        if loop._ramp_new is not None:
-            return "a fixture is ramping in"
         if loop.link is not None:
             return "a link is configured"
         if loop.feedback is not None:
@@ -430,9 +433,11 @@ class FastStep:
             loop.clutched_mapping._held,
             loop._command,
             loop._q_ik,
+            loop._ramp_new,
             dev.heat,
             dev.time,
             dev.button,
+            loop._ramp_start,
             *(c._integral for c in loop.controllers),
         )
 
@@ -440,8 +445,8 @@ class FastStep:
         synced = self._synced
         if synced is not None:
             now = self._current()
-            if all(a is b for a, b in zip(now[:5], synced[:5], strict=True)) and (
-                now[5:] == synced[5:]
+            if all(a is b for a, b in zip(now[:6], synced[:6], strict=True)) and (
+                now[6:] == synced[6:]
             ):
                 return
         loop, s = self.loop, self.state
@@ -455,6 +460,8 @@ class FastStep:
         s[_S_INTEGRAL : _S_INTEGRAL + 6] = [c._integral for c in loop.controllers]
         s[_S_Q_IK : _S_Q_IK + 6] = loop._q_ik
         s[_S_BUTTON] = dev.button
+        s[_S_RAMP_ACTIVE] = loop._ramp_new is not None
+        s[_S_RAMP_START] = loop._ramp_start
 
     def _store_state(self, last_row: FloatArray | None) -> None:
         loop, s = self.loop, self.state
@@ -472,6 +479,8 @@ class FastStep:
             c._integral = value
         loop._q_ik = s[_S_Q_IK : _S_Q_IK + 6].copy()
         loop.ik._last = None  # the closed form ran last: no cached Newton evaluation
+        if s[_S_RAMP_ACTIVE] == 0.0:
+            loop._ramp_new = None  # as fixture_weights() does once the ramp is over
         if last_row is not None:
             dev.applied_force = last_row[10:13].copy()
         self._synced = self._current()
