@@ -386,3 +386,39 @@ def test_forbidden_entry_broad_phase_keeps_the_exact_closest_approach(sim) -> No
         entry.update(None, 0.001 * k, {"regions": regions, "tool_tip": tip})  # type: ignore[arg-type]
         best = max(best, *(-r.signed_distance(tip) for r in regions.values()))
         assert entry.depth == best
+
+
+def test_clearance_broad_phase_is_exact_on_a_real_task() -> None:
+    """The bounding-sphere broad phase of ``clearance`` gives exactly the brute-force minimum
+    over every pair (mj_geomDistance capped at distmax) at every sample of a scripted task."""
+    from hapto_sim.hydraulics import callbacks
+    from hapto_sim.paths import TASKS_DIR
+    from hapto_sim.session import ScriptedInputs, Session
+    from hapto_sim.tasks import load_task
+
+    session = Session(load_task(TASKS_DIR / "b_insert_upper_pin.toml"))
+    session.start()
+    run = session.run
+    clearance = next(p for p in run.predicates if type(p).__name__ == "Clearance")
+    source = ScriptedInputs(run)
+    m, d = run.model, run.data
+    near, samples = 0, 0
+    with callbacks.installed():
+        for k in range(9000):
+            inputs = source(run)
+            if inputs is None:
+                break
+            session.step(inputs)
+            if k % 25:
+                continue
+            fresh = make_predicate(clearance.spec, m)
+            fresh.update(d, 0.0)
+            brute = min(
+                mujoco.mj_geomDistance(m, d, i, j, clearance.distmax, None)
+                for i, j in clearance.pairs
+            )
+            assert fresh.value == brute
+            samples += 1
+            near += brute < clearance.distmax
+    session.close()
+    assert samples > 100 and near > 10  # the arm did come near the energised parts

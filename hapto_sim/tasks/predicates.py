@@ -24,7 +24,9 @@ failure happened; :attr:`PredicateResult.passed` is the verdict either way.
 
 Per-step cost: state predicates read a few entries of ``data``; ``collision`` scans
 ``data.contact`` with two boolean geom masks (no distance queries); ``clearance`` calls
-``mujoco.mj_geomDistance`` for every geom pair of its groups only every ``every`` seconds.
+``mujoco.mj_geomDistance`` only every ``every`` seconds (100 Hz by default), and only for the
+geom pairs of its groups whose bounding spheres come within its cap ``distmax`` (an exact broad
+phase: the others would measure ``distmax``).
 """
 
 from __future__ import annotations
@@ -529,6 +531,11 @@ class Timeout(Predicate):
         )
 
 
+#: Slack of the clearance broad phase [m]: a pair is skipped only if its lower bound exceeds
+#: ``distmax`` by this much, so rounding in the bound can never skip a pair that is nearer.
+_BROAD_SLACK = 1e-6
+
+
 class Clearance(Predicate):
     """Minimum distance between two groups' geoms below ``min`` [m] (mj_geomDistance)."""
 
@@ -545,6 +552,16 @@ class Clearance(Predicate):
         self.bound = spec.min
         self.every = spec.every
         self.distmax = max(2.0 * spec.min, spec.min + 0.1)
+        # Broad phase (exact): |c_i − c_j| − r_i − r_j bounds a pair's distance from below
+        # (c the geom centres, r their bounding-sphere radii, geom_rbound), so a pair whose
+        # bound reaches distmax gets exactly distmax from mj_geomDistance and is not asked.
+        # A zero radius (a plane: unbounded) is never skipped.
+        first = np.array([i for i, _ in pairs], dtype=int)
+        second = np.array([j for _, j in pairs], dtype=int)
+        rb = model.geom_rbound
+        self._first, self._second = first, second
+        self._reach = rb[first] + rb[second] + self.distmax + _BROAD_SLACK
+        self._unbounded = (rb[first] == 0.0) | (rb[second] == 0.0)
         self.next_t = -math.inf
         self.value = math.inf
         self.where: str | None = None
@@ -556,8 +573,14 @@ class Clearance(Predicate):
         self.next_t = t + self.every
         self.samples += 1
         m, dmax = self.model, self.distmax
-        best, arg = math.inf, None
-        for i, j in self.pairs:
+        xpos = data.geom_xpos
+        gap = xpos[self._first] - xpos[self._second]
+        near = (gap * gap).sum(axis=1) < self._reach * self._reach
+        near |= self._unbounded
+        pairs = self.pairs
+        best, arg = dmax, None  # what every pair skipped by the broad phase measures
+        for k in np.flatnonzero(near).tolist():
+            i, j = pairs[k]
             d = mujoco.mj_geomDistance(m, data, i, j, dmax, None)
             if d < best:
                 best, arg = d, (i, j)

@@ -464,22 +464,24 @@ class FastStep:
         s[_S_RAMP_START] = loop._ramp_start
 
     def _store_state(self, last_row: FloatArray | None) -> None:
-        loop, s = self.loop, self.state
+        loop = self.loop
         dev = loop.device
-        dev.position = s[_S_POS : _S_POS + 3].copy()
-        dev.velocity = s[_S_VEL : _S_VEL + 3].copy()
-        dev.heat = float(s[_S_HEAT])
-        dev.time = float(s[_S_DEV_TIME])
-        dev.button = bool(s[_S_BUTTON])
-        loop.clutched_mapping._held = s[_S_HELD : _S_HELD + 3].copy()
-        loop._command = s[_S_COMMAND : _S_COMMAND + 3].tolist()
-        for c, value in zip(
-            loop.controllers, s[_S_INTEGRAL : _S_INTEGRAL + 6].tolist(), strict=True
-        ):
+        # One copy of the state; the vectors handed over are views of it (the Python step
+        # replaces them, it never writes into them).
+        s = self.state.copy()
+        values = s.tolist()
+        dev.position = s[_S_POS : _S_POS + 3]
+        dev.velocity = s[_S_VEL : _S_VEL + 3]
+        dev.heat = values[_S_HEAT]
+        dev.time = values[_S_DEV_TIME]
+        dev.button = values[_S_BUTTON] != 0.0
+        loop.clutched_mapping._held = s[_S_HELD : _S_HELD + 3]
+        loop._command = values[_S_COMMAND : _S_COMMAND + 3]
+        for c, value in zip(loop.controllers, values[_S_INTEGRAL : _S_INTEGRAL + 6], strict=True):
             c._integral = value
-        loop._q_ik = s[_S_Q_IK : _S_Q_IK + 6].copy()
+        loop._q_ik = s[_S_Q_IK : _S_Q_IK + 6]
         loop.ik._last = None  # the closed form ran last: no cached Newton evaluation
-        if s[_S_RAMP_ACTIVE] == 0.0:
+        if values[_S_RAMP_ACTIVE] == 0.0:
             loop._ramp_new = None  # as fixture_weights() does once the ramp is over
         if last_row is not None:
             dev.applied_force = last_row[10:13].copy()

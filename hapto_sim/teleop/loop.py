@@ -404,30 +404,32 @@ class TeleopRecording:
 
 
 def _record_from_row(row: FloatArray) -> StepRecord:
-    """A :class:`StepRecord` viewing one record row (which it then owns)."""
+    """A :class:`StepRecord` viewing one record row (which it then owns); the columns are
+    :data:`~hapto_sim.teleop.fast_step.RECORD_COLUMNS` (positional: this runs every period)."""
+    flags = row[58:66].tolist()
     return StepRecord(
-        time=float(row[0]),
-        hand=row[1:4],
-        button=bool(row[58]),
-        clutch_pressed=bool(row[59]),
-        master=row[4:7],
-        force_requested=row[7:10],
-        force=row[10:13],
-        force_saturated=bool(row[60]),
-        fixture_violated=bool(row[61]),
-        slave_target=row[13:16],
-        admittance_active=bool(row[62]),
-        command_rate_limited=bool(row[63]),
-        desired_tip=row[16:19],
-        tip=row[19:22],
-        tip_error=row[22:25],
-        ik_reached=bool(row[64]),
-        ik_wrist_limited=bool(row[65]),
-        q_desired=row[25:31],
-        q=row[31:37],
-        joint_error=row[37:43],
-        valve=row[43:49],
-        valve_saturated=row[49:55] != 0.0,
+        float(row[0]),  # time
+        row[1:4],  # hand
+        flags[0] != 0.0,  # button
+        flags[1] != 0.0,  # clutch_pressed
+        row[4:7],  # master
+        row[7:10],  # force_requested
+        row[10:13],  # force
+        flags[2] != 0.0,  # force_saturated
+        flags[3] != 0.0,  # fixture_violated
+        row[13:16],  # slave_target
+        flags[4] != 0.0,  # admittance_active
+        flags[5] != 0.0,  # command_rate_limited
+        row[16:19],  # desired_tip
+        row[19:22],  # tip
+        row[22:25],  # tip_error
+        flags[6] != 0.0,  # ik_reached
+        flags[7] != 0.0,  # ik_wrist_limited
+        row[25:31],  # q_desired
+        row[31:37],  # q
+        row[37:43],  # joint_error
+        row[43:49],  # valve
+        row[49:55] != 0.0,  # valve_saturated
     )
 
 
