@@ -163,3 +163,30 @@ def test_move_and_wait_operator_waits_to_see_the_slave(short_task: Path) -> None
         waited[delay] = sources[0].waited
     assert waited[0.0] == pytest.approx(0.2, abs=2e-3)
     assert waited[0.3] >= waited[0.0] + 0.2  # a good part of the 0.6 s round trip
+
+
+def test_task_file_link_table_and_its_override(short_task: Path, tmp_path: Path) -> None:
+    """``[link]`` in a task file is the task's link; ``--link`` overrides it; bad keys name
+    themselves."""
+    from hapto_sim.tasks import TaskFileError
+
+    text = short_task.read_text().replace("timeout = 4", "timeout = 0.5")
+    path = tmp_path / "linked.toml"
+    path.write_text(text + "\n[link]\ndelay = 0.05\nloss = 0.1\nburst = 2\nseed = 7\n")
+    task = load_task(path)
+    assert task.link == LinkParams(delay=0.05, loss=0.1, burst=2.0, seed=7)
+    own = run_task(task)
+    assert own.link is not None and own.link["params"] == task.link.as_dict()
+    assert own.link["master_to_slave"]["delay_mean"] == pytest.approx(0.05)
+    override = run_task(task, link=THESIS_LINK)
+    assert override.link is not None and override.link["params"] == THESIS_LINK.as_dict()
+    for bad, where in (
+        ("[link]\ndelay = -1\n", "link.delay"),
+        ("[link]\nlos = 0.1\n", "link"),
+        ("[link]\nloss = 0.9\nburst = 1\n", "link.loss"),
+        ('[link]\ndist = "cauchy"\n', "link.dist"),
+    ):
+        path.write_text(text + "\n" + bad)
+        with pytest.raises(TaskFileError) as err:
+            load_task(path)
+        assert where in str(err.value) and "\n" not in str(err.value), str(err.value)

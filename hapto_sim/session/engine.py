@@ -166,8 +166,9 @@ class Session:
         initial_objects: Live-line joint positions at the start (overrides ``[initial]``).
         meta: Extra metadata for the logs' headers (e.g. ``{"source": "hapto-sim serve"}``).
         variation: Uncertain parameters and operator model (recorded in the logs' headers).
-        link: The master–slave link of every step (:mod:`hapto_sim.teleop.link`; recorded in
-            the logs' headers as ``link``, its statistics in the result and the logs' footers).
+        link: The master–slave link of every step (:mod:`hapto_sim.teleop.link`; default: the
+            task file's ``[link]``, if any; recorded in the logs' headers as ``link``, its
+            statistics in the result and the logs' footers).
 
     Raises:
         InvalidInput: the scene cannot be loaded, or a name in the task is not in the model.
@@ -198,8 +199,7 @@ class Session:
             task = self.variation.task(task)
             self.meta["variation"] = self.variation.as_meta()
         self.link = link
-        if link is not None:
-            self.meta["link"] = link.as_dict()
+        """The link every step runs across (``--link``), overriding the task files' ``[link]``."""
         self._links: list[Link] = []
         """The links of the steps run so far (a composite task's statistics pool them)."""
         self.specs: tuple[TaskSpec, ...] = task.steps if task.is_composite else (task,)
@@ -248,13 +248,23 @@ class Session:
             initial_objects=objects,
             meta=meta,
             variation=self.variation,
-            link=self.link,
+            link=self.step_link(index),
         )
         self.run_revision += 1
         return run
 
+    def step_link(self, index: int) -> LinkParams | None:
+        """The link of step ``index``: the session's, else the task file's ``[link]`` (a
+        composite's, else its step's), else none."""
+        if self.link is not None:
+            return self.link
+        return self.task.link if self.task.link is not None else self.specs[index].link
+
     def _log_meta(self, index: int) -> dict[str, object]:
         meta = dict(self.meta)
+        link = self.step_link(index)
+        if link is not None:
+            meta["link"] = link.as_dict()
         if self.task.is_composite:
             meta.update({"composite": self.task.name, "step": index})
         return meta

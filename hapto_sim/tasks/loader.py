@@ -311,6 +311,7 @@ class _Loader:
             seed=t.seed,
             steps=tuple(steps),
             score=doc.score,
+            link=None if doc.link is None else doc.link.params(),
         )
 
 
@@ -340,6 +341,7 @@ def _simple(path: Path, doc: TaskFile) -> TaskSpec:
         operator=doc.operator,
         initial_joints=MappingProxyType(dict(doc.initial)),
         score=doc.score,
+        link=None if doc.link is None else doc.link.params(),
     )
 
 

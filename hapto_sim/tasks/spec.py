@@ -469,6 +469,9 @@ class TaskSpec:
     composites are flattened)."""
     score: ScoreRubric = DEFAULT_RUBRIC
     """``[score]``: parts, points and thresholds of the score (:mod:`hapto_sim.tasks.rubric`)."""
+    link: Any = None
+    """``[link]``: the :class:`~hapto_sim.teleop.link.LinkParams` the task runs across by
+    default (None: no link); a composite task's applies to every step."""
 
     @property
     def is_composite(self) -> bool:
@@ -502,6 +505,50 @@ MAX_STEPS = 64
 """Most steps a composite task may expand to (nested composites are flattened)."""
 MAX_ENTRIES = 100
 """Most ``[[fixtures]]``, ``[[phases]]``, ``[[success]]`` or ``[[failure]]`` entries."""
+
+
+class JitterDistribution(StrEnum):
+    NORMAL = "normal"
+    UNIFORM = "uniform"
+    EXPONENTIAL = "exponential"
+
+
+class LinkSpec(SpecModel):
+    """``[link]``: the master–slave network the task runs across (:mod:`hapto_sim.teleop.link`);
+    ``check --link`` and ``serve --link`` override it. Keys as ``--link``: ``delay`` and
+    ``jitter`` [s] (one way), ``loss`` [-], ``burst`` [packets], ``dist``, ``fifo``, ``seed``."""
+
+    delay: Annotated[float, number(0.0, 10.0, unit="s")] = 0.0
+    jitter: Annotated[float, number(0.0, 10.0, unit="s")] = 0.0
+    loss: Annotated[float, number(0.0, 1.0, hi_open=True)] = 0.0
+    burst: Annotated[float, number(1.0, 1e6, unit="packets")] = 1.0
+    dist: Annotated[JitterDistribution, choice(JitterDistribution)] = JitterDistribution.NORMAL
+    fifo: Flag = False
+    seed: Annotated[int, integer(0, 2**32 - 1)] = 0
+
+    @model_validator(mode="after")
+    def _possible(self) -> LinkSpec:
+        if self.loss > self.burst / (1.0 + self.burst):
+            fail(
+                f"loss {self.loss:g} with mean burst {self.burst:g} packets is impossible "
+                f"(needs loss <= burst/(1 + burst) = {self.burst / (1.0 + self.burst):.3g})",
+                "loss",
+            )
+        return self
+
+    def params(self) -> Any:
+        """The :class:`~hapto_sim.teleop.link.LinkParams`."""
+        from hapto_sim.teleop.link import LinkParams
+
+        return LinkParams(
+            delay=self.delay,
+            jitter=self.jitter,
+            jitter_distribution=self.dist.value,  # type: ignore[arg-type]
+            loss=self.loss,
+            burst=self.burst,
+            fifo=self.fifo,
+            seed=self.seed,
+        )
 
 
 class TaskTable(SpecModel):
@@ -624,6 +671,7 @@ class TaskFile(SpecModel):
     failure: tuple[AnyFailure, ...] = ()
     operator: OperatorSpec | None = None
     score: ScoreRubric = DEFAULT_RUBRIC
+    link: LinkSpec | None = None
 
     @classmethod
     def file_keys(cls) -> list[str]:
@@ -635,7 +683,7 @@ class TaskFile(SpecModel):
         if isinstance(data, dict) and isinstance(data.get("task"), dict):
             if "steps" in data["task"]:
                 for k in data:
-                    if k not in ("task", "score") and k in cls.model_fields:
+                    if k not in ("task", "score", "link") and k in cls.model_fields:
                         fail(f"a composite task (with task.steps) cannot define its own {k}", k)
         return data
 
