@@ -11,7 +11,6 @@ import pytest
 from hapto_sim.cli import main
 from hapto_sim.paths import TASKS_DIR
 from hapto_sim.session import replay_log, run_task
-from hapto_sim.session_log import LogStream
 from hapto_sim.tasks import load_task
 from hapto_sim.teleop.link import THESIS_LINK, Link, LinkParams, merged_stats, parse_link
 
@@ -99,14 +98,9 @@ def test_check_link_statistics_in_json_and_log_and_replay_identical(
         assert s["delay_mean"] == pytest.approx(0.02, abs=5e-4)
         assert 0.02 < s["delay_p95"] <= s["delay_max"] < 0.04
     # the log: the link in its header, the statistics in its footer; the replay re-creates it
-    log = out / "c_pull_upper_pin.hslog"
-    stream = LogStream(log)
-    try:
-        assert stream.meta["link"] == link["params"]
-        assert stream.summary["link"] == link  # type: ignore[index]
-    finally:
-        stream.close()
-    again = replay_log(log)
+    again = replay_log(entry["log"])
+    assert again.meta["link"] == link["params"]
+    assert again.recorded is not None and again.recorded["link"] == link
     assert again.identical and again.reproduced is True and again.max_state_difference == 0.0
     assert again.result.link == link
 

@@ -402,7 +402,6 @@ def test_links_run_through_the_check_link_path(tmp_path: Path) -> None:
     """``links = [...]``: each run's slave commands cross its link model (seeded with the run's
     seed); the log holds the link and its statistics, and replays identically."""
     from hapto_sim.session import replay_log
-    from hapto_sim.session_log import LogStream
     from hapto_sim.sweep.execute import execute
 
     task = tmp_path / "short.toml"
@@ -427,15 +426,12 @@ links = [{{delay = 0.0}}, {{delay = 0.1, jitter = 0.002, loss = 0.05, burst = 2}
     assert all(r["error"] is None for r in rows)
     stats = []
     for r in rows:
-        stream = LogStream(r["log"])
-        try:
-            assert stream.meta["link"]["seed"] == 3
-            assert stream.meta["link"]["delay"] == r["link_delay"]
-            stats.append(stream.summary["link"]["master_to_slave"])
-        finally:
-            stream.close()
+        rep = replay_log(r["log"])
+        assert rep.identical and rep.reproduced
+        assert rep.meta["link"]["seed"] == 3
+        assert rep.meta["link"]["delay"] == r["link_delay"]
+        assert rep.recorded is not None
+        stats.append(rep.recorded["link"]["master_to_slave"])
     assert stats[0]["lost"] == 0 and stats[0]["delay_max"] == 0.0
     assert stats[1]["lost"] > 0 and stats[1]["delay_mean"] > 0.09
     assert rows[0]["max_haptic_force"] == rows[1]["max_haptic_force"]  # master side untouched
-    rep = replay_log(rows[1]["log"])
-    assert rep.identical and rep.reproduced

@@ -150,5 +150,5 @@ def test_arm_task_slave_and_scripted_master_processes(tmp_path: Path) -> None:
     assert report["periods"] > 0 and entry["duration"] == pytest.approx(report["periods"] * 1e-3)
     assert entry["completed"] is False and entry["failure_reason"].startswith("pin_out")
     assert "task not passed" in master.stdout
-    again = replay_log(tmp_path / "c_pull_upper_pin.hslog")
+    again = replay_log(entry["log"])
     assert again.identical and again.reproduced is True
