@@ -17,7 +17,10 @@ F_l):
 
 Also, for the force mode's F_m without a link, the error of predicting it one period ahead from
 its past (hold, linear and quadratic extrapolation, relative to its largest value): what a master
-that extrapolates the late slave terms of (5.2) could at best recover.
+that extrapolates the late slave terms of (5.2) could at best recover; and the force mode over
+the link with such a master in the loop (``extrapolated``: the slave's feedback force F_s
+extrapolated to the master's sample time from the last two or three packets' time stamps,
+linear and quadratic; a what-if of this script, not an option of the simulator).
 """
 
 from __future__ import annotations
@@ -32,9 +35,52 @@ from hapto_sim.rig.experiment import default_initial_state, default_stiffness, r
 from hapto_sim.rig.inputs import OperatorInput
 from hapto_sim.rig.params import RigParams
 from hapto_sim.rig.sim import RigConfig
+from hapto_sim.teleop import bilateral_link
 from hapto_sim.teleop.link import THESIS_LINK, Link, LinkParams
 
 SIGNALS = ("xs", "PL", "xm", "Fm", "Fl")
+
+
+class _Extrapolating(bilateral_link.LinkedBilateral):
+    """The master extrapolates the received F_s to its own sample time (order 1 or 2)."""
+
+    order = 1
+
+    def step(self, m, acceleration_with=None):  # type: ignore[no-untyped-def]
+        t, fwd, bwd = m.t, self.link.forward, self.link.backward
+        fwd.send(t, self.master.packet(t, m.xm, m.xm_dot, m.Fh))
+        got = fwd.receive(t)
+        u, back = self.slave.step(t, got, fwd.fresh, m, acceleration_with)
+        bwd.send(t, back)
+        back = bwd.receive(t)
+        hist = self.__dict__.setdefault("_hist", [])
+        if back is not None and bwd.fresh:
+            hist.append((back.t, back.feedback))
+            del hist[:-3]
+        if back is not None and len(hist) > self.order:
+            (t0, f0), (t1, f1), (t2, f2) = hist[-3:] if len(hist) == 3 else [(0.0, 0.0), *hist]
+            if self.order == 1:
+                f = f2 + (t - t2) * (f2 - f1) / (t2 - t1)
+            else:  # the parabola through the last three (Lagrange)
+                f = (
+                    f0 * (t - t1) * (t - t2) / ((t0 - t1) * (t0 - t2))
+                    + f1 * (t - t0) * (t - t2) / ((t1 - t0) * (t1 - t2))
+                    + f2 * (t - t0) * (t - t1) / ((t2 - t0) * (t2 - t1))
+                )
+            back = back._replace(feedback=f)
+        f_m = self.master.force(back, bwd.fresh, m.xm, m.xm_dot, m.Fh)
+        self.energy.end_sample()
+        return u, f_m
+
+
+def _extrapolated(kind: str, duration: float, link: LinkParams, order: int) -> dict:
+    cls = type(f"Extrapolating{order}", (_Extrapolating,), {"order": order})
+    plain = bilateral_link.LinkedBilateral
+    bilateral_link.LinkedBilateral = cls  # run_rig builds its halves from the module
+    try:
+        return _arrays("force", kind, duration, link)
+    finally:
+        bilateral_link.LinkedBilateral = plain
 
 
 def _arrays(name: str, kind: str, duration: float, link: LinkParams | None) -> dict:
@@ -108,6 +154,10 @@ def main() -> None:
                     base, _arrays(name, kind, args.duration, loss), args.settle
                 )
                 entry["Fm_one_step_prediction_error"] = _prediction(base["Fm"])
+                for order, label in ((1, "linear"), (2, "quadratic")):
+                    for lk, lp in (("thesis_link", THESIS_LINK), ("delay_only", delay)):
+                        arr = _extrapolated(kind, args.duration, lp, order)
+                        entry[f"extrapolated_{label}_{lk}"] = _compare(base, arr, args.settle)
             out[f"{name}_{kind}"] = entry
     emit(out, args.json)
 
