@@ -46,31 +46,23 @@ class _Extrapolating(bilateral_link.LinkedBilateral):
 
     order = 1
 
-    def step(self, m, acceleration_with=None):  # type: ignore[no-untyped-def]
-        t, fwd, bwd = m.t, self.link.forward, self.link.backward
-        fwd.send(t, self.master.packet(t, m.xm, m.xm_dot, m.Fh))
-        got = fwd.receive(t)
-        u, back = self.slave.step(t, got, fwd.fresh, m, acceleration_with)
-        bwd.send(t, back)
-        back = bwd.receive(t)
+    def received(self, back, fresh, t):  # type: ignore[no-untyped-def]
         hist = self.__dict__.setdefault("_hist", [])
-        if back is not None and bwd.fresh:
+        if back is not None and fresh:
             hist.append((back.t, back.feedback))
             del hist[:-3]
-        if back is not None and len(hist) > self.order:
-            (t0, f0), (t1, f1), (t2, f2) = hist[-3:] if len(hist) == 3 else [(0.0, 0.0), *hist]
-            if self.order == 1:
-                f = f2 + (t - t2) * (f2 - f1) / (t2 - t1)
-            else:  # the parabola through the last three (Lagrange)
-                f = (
-                    f0 * (t - t1) * (t - t2) / ((t0 - t1) * (t0 - t2))
-                    + f1 * (t - t0) * (t - t2) / ((t1 - t0) * (t1 - t2))
-                    + f2 * (t - t0) * (t - t1) / ((t2 - t0) * (t2 - t1))
-                )
-            back = back._replace(feedback=f)
-        f_m = self.master.force(back, bwd.fresh, m.xm, m.xm_dot, m.Fh)
-        self.energy.end_sample()
-        return u, f_m
+        if back is None or len(hist) <= self.order:
+            return back
+        (t0, f0), (t1, f1), (t2, f2) = hist[-3:] if len(hist) == 3 else [(0.0, 0.0), *hist]
+        if self.order == 1:
+            f = f2 + (t - t2) * (f2 - f1) / (t2 - t1)
+        else:  # the parabola through the last three (Lagrange)
+            f = (
+                f0 * (t - t1) * (t - t2) / ((t0 - t1) * (t0 - t2))
+                + f1 * (t - t0) * (t - t2) / ((t1 - t0) * (t1 - t2))
+                + f2 * (t - t0) * (t - t1) / ((t2 - t0) * (t2 - t1))
+            )
+        return back._replace(feedback=f)
 
 
 def _extrapolated(kind: str, duration: float, link: LinkParams, order: int) -> dict:

@@ -69,11 +69,14 @@ def test_parse_address() -> None:
             parse_address(bad)
 
 
-def test_slave_and_master_processes_for_10_s_at_1_khz() -> None:
-    """Two processes on 127.0.0.1: the rig slave and the example master, 10 s at 1 kHz."""
+def _slave_and_master(
+    slave_args: list[str], master_args: list[str]
+) -> tuple[subprocess.CompletedProcess[str], int, str]:
+    """``hapto-sim slave --listen 127.0.0.1:0 SLAVE_ARGS --json`` and the example master on
+    the port it prints: (the master's run, the slave's exit code, the slave's stdout)."""
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     slave = subprocess.Popen(
-        [sys.executable, "-m", "hapto_sim.cli", "slave", "--listen", "127.0.0.1:0", "--rig",
+        [sys.executable, "-m", "hapto_sim.cli", "slave", "--listen", "127.0.0.1:0", *slave_args,
          "--json", "--wait", "60", "--duration", "60"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
     )  # fmt: skip
@@ -82,7 +85,7 @@ def test_slave_and_master_processes_for_10_s_at_1_khz() -> None:
         port = int(re.search(r"listening on 127\.0\.0\.1:(\d+)", line).group(1))
         master = subprocess.run(
             [sys.executable, str(ROOT / "examples" / "udp_master.py"),
-             "--connect", f"127.0.0.1:{port}", "--duration", "10"],
+             "--connect", f"127.0.0.1:{port}", *master_args],
             capture_output=True, text=True, env=env, timeout=120,
         )  # fmt: skip
         out, _ = slave.communicate(timeout=60)
@@ -90,8 +93,14 @@ def test_slave_and_master_processes_for_10_s_at_1_khz() -> None:
         if slave.poll() is None:
             slave.kill()
             slave.wait()
+    return master, slave.returncode, out
+
+
+def test_slave_and_master_processes_for_10_s_at_1_khz() -> None:
+    """Two processes on 127.0.0.1: the rig slave and the example master, 10 s at 1 kHz."""
+    master, slave_code, out = _slave_and_master(["--rig"], ["--duration", "10"])
     assert master.returncode == 0, master.stderr
-    assert slave.returncode == 0
+    assert slave_code == 0
     report = json.loads(out)
     counts = re.search(
         r"sent (\d+), received (\d+), lost (\d+), out of order (\d+)", master.stdout
@@ -119,27 +128,11 @@ def test_arm_task_slave_and_scripted_master_processes(tmp_path: Path) -> None:
     from hapto_sim.session import replay_log
 
     task = ROOT / "tasks" / "c_pull_upper_pin.toml"
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    slave = subprocess.Popen(
-        [sys.executable, "-m", "hapto_sim.cli", "slave", "--listen", "127.0.0.1:0", "--task",
-         str(task), "--out", str(tmp_path), "--json", "--wait", "60", "--duration", "60"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-    )  # fmt: skip
-    try:
-        line = slave.stderr.readline()
-        port = int(re.search(r"listening on 127\.0\.0\.1:(\d+)", line).group(1))
-        master = subprocess.run(
-            [sys.executable, str(ROOT / "examples" / "udp_master.py"),
-             "--connect", f"127.0.0.1:{port}", "--task", str(task), "--duration", "2"],
-            capture_output=True, text=True, env=env, timeout=120,
-        )  # fmt: skip
-        out, _ = slave.communicate(timeout=60)
-    finally:
-        if slave.poll() is None:
-            slave.kill()
-            slave.wait()
+    master, slave_code, out = _slave_and_master(
+        ["--task", str(task), "--out", str(tmp_path)], ["--task", str(task), "--duration", "2"]
+    )
     assert master.returncode == 0, master.stderr
-    assert slave.returncode == 1  # the task was not finished in 2 s
+    assert slave_code == 1  # the task was not finished in 2 s
     report = json.loads(out)
     print(master.stdout.strip())
     sent = int(re.search(r"sent (\d+)", master.stdout).group(1))

@@ -4,8 +4,9 @@ haptic device (docs/protocol.md)."""
 from __future__ import annotations
 
 import argparse
-import json
 import sys
+from collections.abc import Callable
+from typing import Any
 
 from hapto_sim.exceptions import InvalidInput
 
@@ -67,15 +68,74 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
+def _say(msg: str) -> None:
+    print(f"slave: {msg}", file=sys.stderr, flush=True)
+
+
+def _counts(result: Any) -> str:
+    inc = result.link["incoming"]
+    return (
+        f"{result.periods} periods ({result.late_periods} late), ended by {result.ended_by}; "
+        f"sent {result.link['sent']}, received {inc['received']}, lost {inc['lost']}, out of "
+        f"order {inc['out_of_order']}, one-way delay mean {1e3 * inc['delay_mean']:.3f} ms / "
+        f"p95 {1e3 * inc['delay_p95']:.3f} ms"
+    )
+
+
+def _rig(args: argparse.Namespace) -> tuple[str, Callable[..., Any], Callable[[Any], int]]:
+    """The rig's server: (label, serve(peer, **timing), exit code of its result)."""
     from hapto_sim.control import make_controller
     from hapto_sim.exceptions import InvalidParameter
     from hapto_sim.rig.experiment import default_stiffness
     from hapto_sim.rig.params import RigParams
     from hapto_sim.rig.sim import RigConfig
     from hapto_sim.teleop.passivity import PassivityParams
-    from hapto_sim.teleop.protocol import KIND_SLAVE
     from hapto_sim.teleop.rig_slave import serve_rig
+
+    try:
+        passivity = PassivityParams(args.passivity, wave_impedance=args.wave_impedance)
+    except InvalidParameter as exc:
+        raise InvalidInput(str(exc)) from None
+    params = RigParams(env_stiffness=default_stiffness(args.controller))
+    controller = make_controller(args.controller, None, params)
+
+    def serve(peer: Any, **timing: Any) -> Any:
+        result = serve_rig(peer, controller, RigConfig(params=params), passivity, **timing)
+        if not args.json:
+            print(f"slave: {_counts(result)}")
+        return result
+
+    return f"rig, {args.controller}", serve, lambda r: 0 if r.periods > 0 else 1
+
+
+def _task(args: argparse.Namespace) -> tuple[str, Callable[..., Any], Callable[[Any], int]]:
+    """The arm's task server (as :func:`_rig`)."""
+    from hapto_sim.session import Session
+    from hapto_sim.session.remote import serve_task
+    from hapto_sim.tasks import load_task
+    from hapto_sim.validation import regular_file, writable_dir
+
+    regular_file(args.task, "task file")
+    if args.out is not None:
+        writable_dir(args.out, "--out directory")
+    task = load_task(args.task)
+
+    def serve(peer: Any, **timing: Any) -> Any:
+        session = Session(task, log_dir=args.out, meta={"source": "hapto-sim slave"})
+        result = serve_task(peer, session, **timing)
+        if not args.json:
+            r = result.result
+            verdict = "no master" if r is None else ("passed" if result.passed else "FAILED")
+            why = "" if r is None or r.failure_reason is None else f" ({r.failure_reason})"
+            print(f"slave: task {task.name} {verdict}{why}; {_counts(result)}")
+        return result
+
+    return f"task {task.name}", serve, lambda r: 0 if r.passed else 1
+
+
+def run(args: argparse.Namespace) -> int:
+    from hapto_sim.session.result import dumps
+    from hapto_sim.teleop.protocol import KIND_SLAVE
     from hapto_sim.teleop.udp import UdpPeer, parse_address
 
     if args.rig == (args.task is not None):
@@ -84,87 +144,14 @@ def run(args: argparse.Namespace) -> int:
         value = getattr(args, name)
         if not (0.0 < value <= 86400.0):
             raise InvalidInput(f"--{name.replace('_', '-')} must be in (0, 86400] s, got {value}")
-    if args.task is not None:
-        return _serve_task(args)
-    try:
-        passivity = PassivityParams(args.passivity, wave_impedance=args.wave_impedance)
-    except InvalidParameter as exc:
-        raise InvalidInput(str(exc)) from None
+    label, serve, code = (_task if args.task is not None else _rig)(args)
     address = parse_address(args.listen, any_port=True)
-    ks = default_stiffness(args.controller)
-    params = RigParams(env_stiffness=ks)
-    controller = make_controller(args.controller, None, params)
-
-    def say(msg: str) -> None:
-        print(f"slave: {msg}", file=sys.stderr, flush=True)
-
     with UdpPeer(KIND_SLAVE, bind=address) as peer:
-        say(f"listening on {address[0]}:{peer.address[1]} (rig, {args.controller})")
-        result = serve_rig(
-            peer,
-            controller,
-            RigConfig(params=params),
-            passivity,
-            duration=args.duration,
-            wait=args.wait,
-            idle_timeout=args.idle_timeout,
-            progress=say,
-        )
-    summary = result.as_dict()
+        _say(f"listening on {address[0]}:{peer.address[1]} ({label})")
+        result = serve(
+            peer, duration=args.duration, wait=args.wait, idle_timeout=args.idle_timeout,
+            progress=_say,
+        )  # fmt: skip
     if args.json:
-        print(json.dumps(summary, allow_nan=False))
-    else:
-        inc = summary["link"]["incoming"]
-        print(
-            f"slave: {result.periods} periods ({result.late_periods} late), ended by "
-            f"{result.ended_by}; sent {summary['link']['sent']}, received {inc['received']}, "
-            f"lost {inc['lost']}, out of order {inc['out_of_order']}, one-way delay mean "
-            f"{1e3 * inc['delay_mean']:.3f} ms / p95 {1e3 * inc['delay_p95']:.3f} ms"
-        )
-    return 0 if result.periods > 0 else 1
-
-
-def _serve_task(args: argparse.Namespace) -> int:
-    from hapto_sim.session import Session, dumps
-    from hapto_sim.session.remote import serve_task
-    from hapto_sim.tasks import load_task
-    from hapto_sim.teleop.protocol import KIND_SLAVE
-    from hapto_sim.teleop.udp import UdpPeer, parse_address
-    from hapto_sim.validation import regular_file, writable_dir
-
-    regular_file(args.task, "task file")
-    if args.out is not None:
-        writable_dir(args.out, "--out directory")
-    task = load_task(args.task)
-    address = parse_address(args.listen, any_port=True)
-
-    def say(msg: str) -> None:
-        print(f"slave: {msg}", file=sys.stderr, flush=True)
-
-    session = Session(task, log_dir=args.out, meta={"source": "hapto-sim slave"})
-    with UdpPeer(KIND_SLAVE, bind=address) as peer:
-        say(f"listening on {address[0]}:{peer.address[1]} (task {task.name})")
-        result = serve_task(
-            peer,
-            session,
-            duration=args.duration,
-            wait=args.wait,
-            idle_timeout=args.idle_timeout,
-            progress=say,
-        )
-    summary = result.as_dict()
-    if args.json:
-        print(dumps(summary))
-    else:
-        inc = result.link["incoming"]
-        assert isinstance(inc, dict)
-        r = result.result
-        verdict = "no master" if r is None else ("passed" if result.passed else "FAILED")
-        print(
-            f"slave: task {task.name} {verdict}"
-            + ("" if r is None or r.failure_reason is None else f" ({r.failure_reason})")
-            + f"; {result.periods} periods ({result.late_periods} late), ended by "
-            f"{result.ended_by}; sent {result.link['sent']}, received {inc['received']}, "
-            f"lost {inc['lost']}, out of order {inc['out_of_order']}"
-        )
-    return 0 if result.passed else 1
+        print(dumps(result.as_dict()))
+    return code(result)

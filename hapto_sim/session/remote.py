@@ -45,35 +45,22 @@ from hapto_sim.teleop.protocol import (
     MasterMessage,
     SlaveMessage,
 )
-from hapto_sim.teleop.udp import Pacer, UdpPeer
+from hapto_sim.teleop.udp import Pacer, ServedRun, UdpPeer
 
 _ZERO3 = (0.0, 0.0, 0.0)
 
 
 @dataclass
-class RemoteRun:
-    """What one served task session did."""
+class RemoteRun(ServedRun):
+    """What one served task session did (``ended_by``: ``session`` when the task ended, else
+    ``bye``, ``idle``, ``duration`` or ``no master``)."""
 
-    periods: int
-    """Control periods stepped."""
-    late_periods: int
-    """Periods that started after their real-time deadline."""
-    ended_by: str
-    """``session`` (the task ended), ``bye``, ``idle``, ``duration`` or ``no master``."""
-    link: dict[str, object]
-    """The peer's packet statistics."""
     result: TaskResult | None
     """The session's result (None: no master came)."""
 
     def as_dict(self) -> dict[str, object]:
-        return {
-            "periods": self.periods,
-            "late_periods": self.late_periods,
-            "ended_by": self.ended_by,
-            "link": self.link,
-            "task": None if self.result is None else self.result.as_dict(),
-            "passed": self.passed,
-        }
+        task = None if self.result is None else self.result.as_dict()
+        return {**super().as_dict(), "task": task, "passed": self.passed}
 
     @property
     def passed(self) -> bool:
@@ -115,16 +102,10 @@ def serve_task(
 ) -> RemoteRun:
     """Serve one master session of ``session``'s task on ``peer`` (module docstring)."""
     period = session.run.loop.config.control_period
-    deadline = time.monotonic() + wait
-    message = None
-    while time.monotonic() < deadline:
-        message, _ = peer.receive()
-        if isinstance(message, MasterMessage):
-            break
-        time.sleep(0.001)
-    else:
+    if not peer.wait_for_peer(wait):
         session.close("no master")
         return RemoteRun(0, 0, "no master", peer.stats(), None)
+    message, _ = peer.receive()
     if progress is not None:
         progress(f"master at {peer.peer[0]}:{peer.peer[1]}")
     periods, ended_by = 0, "duration"
@@ -142,7 +123,9 @@ def serve_task(
                 if time.monotonic() - peer.last_heard > idle_timeout:
                     ended_by = "idle"
                     break
-                assert isinstance(message, MasterMessage)
+                if not isinstance(message, MasterMessage):  # not a master's packet yet
+                    pacer.wait()
+                    continue
                 session.step(_inputs(message))
                 periods += 1
                 peer.send(_reply(session))

@@ -252,10 +252,15 @@ class LinkedBilateral:
         got = fwd.receive(t)
         u, back = self.slave.step(t, got, fwd.fresh, m, acceleration_with)
         bwd.send(t, back)
-        back = bwd.receive(t)
+        back = self.received(bwd.receive(t), bwd.fresh, t)
         f_m = self.master.force(back, bwd.fresh, m.xm, m.xm_dot, m.Fh)
         self.energy.end_sample()
         return u, f_m
+
+    def received(self, back: SlavePacket | None, fresh: bool, t: float) -> SlavePacket | None:
+        """The slave packet the master uses at time ``t`` [s]: the newest received (held); a
+        subclass may predict it to ``t`` (``benchmarks/thesis_link_rig.py`` does)."""
+        return back
 
     def report(self) -> dict[str, object]:
         """The ``passivity`` JSON object."""

@@ -23,34 +23,21 @@ from hapto_sim.rig.sim import RigConfig, RigSim
 from hapto_sim.teleop.bilateral_link import MasterPacket, SlaveHalf
 from hapto_sim.teleop.passivity import PassivityParams
 from hapto_sim.teleop.protocol import KIND_BYE, MasterMessage, SlaveMessage
-from hapto_sim.teleop.udp import Pacer, UdpPeer
+from hapto_sim.teleop.udp import Pacer, ServedRun, UdpPeer
 
 CONTROL_PERIOD = 1e-3
 
 
 @dataclass
-class SlaveRun:
-    """What one served session did."""
+class SlaveRun(ServedRun):
+    """What one served rig session did (``ended_by``: ``bye``, ``idle``, ``duration`` or
+    ``no master``)."""
 
-    periods: int
-    """Control periods run."""
-    late_periods: int
-    """Periods that started after their real-time deadline."""
-    ended_by: str
-    """``bye``, ``idle``, ``duration`` or ``no master``."""
-    link: dict[str, object]
-    """The peer's packet statistics."""
     final_state: tuple[float, ...]
     """Plant state (3.12) at the end."""
 
     def as_dict(self) -> dict[str, object]:
-        return {
-            "periods": self.periods,
-            "late_periods": self.late_periods,
-            "ended_by": self.ended_by,
-            "link": self.link,
-            "final_state": list(self.final_state),
-        }
+        return {**super().as_dict(), "final_state": list(self.final_state)}
 
 
 def serve_rig(
@@ -72,13 +59,7 @@ def serve_rig(
     periods = 0
     ended_by = "no master"
     try:
-        deadline = time.monotonic() + wait
-        while time.monotonic() < deadline:
-            message, _ = peer.receive()
-            if message is not None:
-                break
-            time.sleep(0.001)
-        else:
+        if not peer.wait_for_peer(wait):
             return SlaveRun(0, 0, ended_by, peer.stats(), sim.state())
         if progress is not None:
             progress(f"master at {peer.peer[0]}:{peer.peer[1]}")

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import socket
 import time
+from dataclasses import dataclass
 
 from hapto_sim.exceptions import InvalidInput
 from hapto_sim.teleop.link import ChannelStats
@@ -151,6 +152,17 @@ class UdpPeer:
             fresh = True
         return (None if self._newest is None else self._newest[1]), fresh
 
+    def wait_for_peer(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` [s] for the peer's first message (a listening slave); True
+        if one came (then :meth:`receive` returns it)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            message, _ = self.receive()
+            if message is not None:
+                return True
+            time.sleep(0.001)
+        return False
+
     def stats(self) -> dict[str, object]:
         """Both directions as this peer counts them."""
         return {
@@ -167,6 +179,28 @@ class UdpPeer:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+@dataclass
+class ServedRun:
+    """What one session served over UDP did (``hapto-sim slave``)."""
+
+    periods: int
+    """Control periods run."""
+    late_periods: int
+    """Periods that started after their real-time deadline."""
+    ended_by: str
+    """Why it ended: ``bye``, ``idle``, ``duration``, ``no master``, or the server's own."""
+    link: dict[str, object]
+    """The peer's packet statistics (:meth:`UdpPeer.stats`)."""
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "periods": self.periods,
+            "late_periods": self.late_periods,
+            "ended_by": self.ended_by,
+            "link": self.link,
+        }
 
 
 class Pacer:
