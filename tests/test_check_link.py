@@ -184,3 +184,25 @@ def test_task_file_link_table_and_its_override(short_task: Path, tmp_path: Path)
         with pytest.raises(TaskFileError) as err:
             load_task(path)
         assert where in str(err.value) and "\n" not in str(err.value), str(err.value)
+
+
+def test_move_and_wait_stops_only_where_the_hand_rests() -> None:
+    """Minimum-jerk scripts rest at every waypoint; a linear crank circle passes through its
+    waypoints, so the operator waits only at the ends of its holds."""
+    from hapto_sim.session import ScriptedInputs, TaskRun
+
+    for name, interpolation in (("a_loosen_nut", "linear"), ("c_pull_upper_pin", "minjerk")):
+        run = TaskRun(load_task(TASKS_DIR / f"{name}.toml"))
+        try:
+            op = ScriptedInputs(run).operator
+        finally:
+            run.close()
+        assert op.spec.interpolation == interpolation
+        p = op._p_list
+        moves = [op.times[i] for i in range(1, len(p) - 1) if p[i + 1] != p[i]]
+        if interpolation == "minjerk":
+            assert op.move_starts == tuple(moves)
+        else:
+            ends_of_holds = [op.times[i] for i in range(1, len(p) - 1) if p[i - 1] == p[i]]
+            assert set(op.move_starts) <= set(ends_of_holds) and len(op.move_starts) < 5
+            assert len(moves) > 40

@@ -100,17 +100,18 @@ class MoveAndWaitInputs(ScriptedInputs):
     """The ``[operator]`` script played by an operator who closes the loop through what he sees
     of the slave: Ferrell's *move and wait* under delay (Ferrell 1965; Sheridan 1993).
 
-    The script's time τ runs with the clock, except at a waypoint that starts a move: there the
-    operator waits until the tool tip **as the master sees it** (across the link's backward
-    channel, :attr:`~hapto_sim.teleop.TeleopLoop.slave_tip_at_master`; without a link the tip
-    itself) is within ``tolerance`` [m] of the command he has sent
+    The script's time τ runs with the clock, except where the hand, at rest, starts a move
+    (:attr:`~hapto_sim.tasks.operator.ScriptedOperator.move_starts`): there the operator
+    waits until the tool tip **as the master sees it** (across the link's backward channel,
+    :attr:`~hapto_sim.teleop.TeleopLoop.slave_tip_at_master`; without a link the tip itself)
+    is within ``tolerance`` [m] of the command he has sent
     (:attr:`~hapto_sim.teleop.TeleopLoop.command`), or has stayed within ``tolerance`` of one
     place for ``settle`` [s] (it has stopped short, e.g. against a region's border), or
     ``max_wait`` [s] has passed; then he takes ``reaction_time`` [s] before moving on. While he
     waits the hand holds the waypoint (tremor and drift go on with the clock), and the button,
-    clutch and phase tags stay those of the waypoint. Each wait costs at least the round trip,
-    so a task's time grows with the delay and its time-out can be missed. After the last
-    waypoint plus :data:`SETTLE_TIME` of script time it sends ``finish``.
+    clutch and phase tags stay those of the waypoint. A wait costs up to the round trip plus
+    the reaction time, so a task's time grows with the delay and its time-out can be missed.
+    After the last waypoint plus :data:`SETTLE_TIME` of script time it sends ``finish``.
     """
 
     def __init__(

@@ -301,10 +301,16 @@ class ScriptedOperator:
 
     @property
     def move_starts(self) -> tuple[float, ...]:
-        """Times [s] of the waypoints after the first from which the hand moves to another
-        point (the ends of the moves before them)."""
+        """Times [s] of the waypoints after the first at which the hand, at rest, starts a move
+        to another point: every such waypoint with minimum-jerk interpolation (the hand stops at
+        each), only the ends of holds with linear interpolation (it passes through the others
+        without stopping, e.g. around a crank's circle)."""
         p, d = self._p_list, self._dt_list
-        return tuple(self.times[i] for i in range(1, len(p) - 1) if p[i + 1] != p[i] and d[i] > 0.0)
+        return tuple(
+            self.times[i]
+            for i in range(1, len(p) - 1)
+            if p[i + 1] != p[i] and d[i] > 0.0 and (self._minjerk or p[i - 1] == p[i])
+        )
 
     def events_between(self, t0: float, t1: float) -> list[OperatorEvent]:
         """Events with ``t0 < t <= t1`` [s], in order (phase, clutch, button at equal times)."""
