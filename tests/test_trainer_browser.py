@@ -1,8 +1,10 @@
 """The browser trainer as a trainee and an instructor use it (issue 11), in Debian's Chromium,
 headless, with software WebGL (SwiftShader), at 1920×1080.
 
-One walk through the page checks, in order: the page picks the light rendering by itself and
-draws ≥ 30 frames/s with a task running; the latency readout shows "–" before the first drag;
+One walk through the page checks, in order: the page picks the light rendering by itself and,
+with a task running, draws ≥ 30 frames/s, or on a loaded machine at least what a bare full-screen
+quad gets (``benchmarks/browser_fps.py`` measures the absolute figure), every frame counted a
+frame rendered; the latency readout shows "–" before the first drag;
 the three camera buttons move the camera (the close-up follows the tool tip); two Stylus-button
 presses define the nut's circle ("2 of 2"), which then appears; "Next phase" asks for
 confirmation where the phase is not skippable; the plots' first x tick label is a number of
@@ -32,13 +34,22 @@ from hapto_sim.session.log_poses import ReplayClock
 from hapto_sim.ui.camera import CLOSE_UP, OPERATOR_VIEW, PRESETS, preset_pose
 from hapto_sim.ui.capture_view import capture_text
 from hapto_sim.ui.latency import LatencyMeter
-from hapto_sim.ui.render_mode import FULL, LIGHT, is_software_renderer
+from hapto_sim.ui.render_mode import (
+    FULL,
+    LIGHT,
+    RENDER_SCALE_OBJECT,
+    is_software_renderer,
+    render_scale_js,
+)
 
 DOC_IMAGES = ROOT / "docs" / "images"
 #: The issue's frame-rate target at 1920×1080 [frames/s].
 FPS_TARGET = 30.0
 #: Triangles drawn in the page's last frame (three.js renderer info, viser's test point).
 TRIANGLES_JS = "() => window.__viserTestpoints.rendererInfo.render.triangles"
+#: The light mode's render-scale controller in the page (scale, measured fps, changes).
+RENDER_SCALE_JS = f"""() => {{ const s = window.{RENDER_SCALE_OBJECT};
+    return {{scale: s.scale, fps: s.fps, changes: s.changes}}; }}"""
 
 
 def wait_for(predicate: Callable[[], bool], timeout: float = 30.0) -> bool:
@@ -60,6 +71,13 @@ def test_software_renderers_are_recognised() -> None:
     assert not is_software_renderer("ANGLE (NVIDIA, NVIDIA GeForce RTX 3060 Direct3D11)")
     assert not is_software_renderer(None) and not is_software_renderer("")
     assert LIGHT.cylinder_sections < FULL.cylinder_sections and not LIGHT.shadows
+
+
+def test_light_mode_draws_less_and_adapts_its_resolution() -> None:
+    assert '"min": 0.25' in render_scale_js(LIGHT) and '"start": 0.5' in render_scale_js(LIGHT)
+    assert '"min": 1.0' in render_scale_js(FULL)  # the full mode always draws at full size
+    assert LIGHT.merge_geoms and LIGHT.max_mesh_faces is not None and FULL.max_mesh_faces is None
+    assert LIGHT.panel_rate < FULL.panel_rate and LIGHT.scene_rate <= LIGHT.target_fps
 
 
 def test_camera_presets_look_at_the_work() -> None:
@@ -218,29 +236,42 @@ def test_trainer_in_the_browser(tmp_path: Path) -> None:  # noqa: PLR0915 (one w
                 s = k / 30.0
                 app.on_hand_moved(cid, rest + 0.02 * np.array([math.sin(s), math.cos(s) - 1, 0]))
 
-            vp.wait_frames(3)
+            vp.frame_stats_while(wiggle, 6.0)  # the light mode settles its render scale
+            light = vp.frame_stats_while(wiggle, 5.0)
+            scale = page.evaluate(RENDER_SCALE_JS)
+            figures.update(
+                fps_light=light.fps,
+                renders_per_s_light=light.render_rate,
+                render_scale=scale,
+                triangles_light=page.evaluate(TRIANGLES_JS),
+            )
             figures["fps_reference"] = browser.reference_frame_rate(3.0)
-            fps_light = vp.frame_rate_while(wiggle, 5.0)
-            triangles = page.evaluate(TRIANGLES_JS)
-            figures.update(fps_light=fps_light, triangles_light=triangles)
             # The same page in the full rendering, measured alike, shows what the machine gave.
             app.set_render_mode(None, False)
             vp.wait_frames(3)
             time.sleep(2.0)
-            fps_full = vp.frame_rate_while(wiggle, 5.0)
+            full = vp.frame_stats_while(wiggle, 5.0)
             figures.update(
-                fps_full=fps_full,
+                fps_full=full.fps,
                 triangles_full=page.evaluate(TRIANGLES_JS),
                 load=os.getloadavg()[0],
             )
             app.set_render_mode(None, True)
             print("frame rates:", json.dumps(figures))
-            # The issue's target, or, on a machine too loaded to give it, what this machine
-            # delivered in this run: a quarter of what its software WebGL gave a page drawing one
-            # full-screen quad just before, or twice the full rendering (unloaded: ~60 frames/s
-            # for the quad, 40-50 light, 5-10 full; at a load of 14 on 2 cores: 2-5, 1-2, 0.1-0.5).
-            threshold = min(FPS_TARGET, 0.25 * float(figures["fps_reference"]))
-            assert fps_light >= threshold or fps_light >= 2.0 * fps_full, figures
+            # The frames counted are frames drawn: three.js rendered (nearly) every one of them.
+            assert light.renders is not None and light.renders >= 0.8 * light.fps * 5.0, figures
+            # The light mode adapted its resolution: within its bounds, below full size when
+            # the page could not hold the target.
+            assert LIGHT.min_render_scale <= scale["scale"] <= 1.0, figures
+            # The issue's target (30 frames/s) holds on a quiet machine; benchmarks/browser_fps.py
+            # gives the absolute figure. On this shared machine the test asks for it only up to
+            # what the machine delivered in this run: as many frames as a page drawing one bare
+            # full-screen quad at full resolution (before the adaptive light mode, the light page
+            # drew half of that: 4.0 against 8.7 frames/s on a quiet machine), and more than
+            # twice the full rendering.
+            threshold = min(FPS_TARGET, float(figures["fps_reference"]))
+            assert light.fps >= threshold, figures
+            assert light.fps >= 2.0 * full.fps, figures
             assert figures["triangles_light"] < figures["triangles_full"], figures
             assert app.render_auto  # code switched it, the automatic choice stands
             assert wait_for(lambda: app.render_mode is LIGHT)

@@ -12,10 +12,13 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
+import trimesh
+import trimesh.creation
 import viser
 
 from hapto_sim.paths import MODELS_DIR
 from hapto_sim.ui import MujocoSceneView, geom_rgba, geom_trimesh
+from hapto_sim.ui.mujoco_scene import simplified
 
 # Every primitive type, a mesh, a height field; a material colour; a collision-only geom
 # (group 3) and an invisible one (alpha 0), both to be skipped; a static body, a hinged body
@@ -146,6 +149,37 @@ def test_geoms_are_placed_at_their_local_pose_with_their_colour(
         "box",
         "mesh",
     }
+
+
+def test_merged_view_draws_a_bodys_geoms_of_one_colour_as_one_mesh(
+    server: viser.ViserServer, model: mujoco.MjModel
+) -> None:
+    merged = MujocoSceneView(server, model, root="/merged", merge_geoms=True)
+    try:
+        by_name = {model.geom(g).name: g for g in merged.geom_nodes}
+        pill, egg = merged.geom_nodes[by_name["pill"]], merged.geom_nodes[by_name["egg"]]
+        assert pill is egg  # one body, one colour, both smooth: one mesh
+        assert merged.geom_nodes[by_name["ball"]] is not pill  # another colour
+        assert merged.geom_nodes[by_name["can"]] is not merged.geom_nodes[by_name["tetra"]]
+        assert merged.node_count == 1 + 5 + 9  # one mesh node fewer than one per geom
+        assert len(merged.mesh_handles) == 9
+        assert merged.geoms[by_name["egg"]].name == merged.geoms[by_name["pill"]].name
+        # The merged vertices are in the body frame: the pill lies along x (±0.12 m), the egg
+        # sits 0.1 m along y (up to 0.14 m).
+        np.testing.assert_allclose(pill.position, 0.0, atol=1e-12)
+        lo, hi = pill.vertices.min(axis=0), pill.vertices.max(axis=0)
+        np.testing.assert_allclose([lo[0], hi[0], hi[1]], [-0.12, 0.12, 0.14], atol=2e-3)
+    finally:
+        merged.remove()
+    assert merged.node_count == 1 and not merged.geom_nodes
+
+
+def test_simplified_caps_the_triangles_and_keeps_the_shape() -> None:
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.1)
+    assert simplified(sphere, None) is sphere and simplified(sphere, 5000) is sphere
+    small = simplified(sphere, 100)
+    assert 50 <= len(small.faces) <= 100 < len(sphere.faces)
+    np.testing.assert_allclose(np.linalg.norm(small.vertices, axis=1), 0.1, atol=0.01)
 
 
 def test_geom_surfaces_have_the_mujoco_size(model: mujoco.MjModel) -> None:

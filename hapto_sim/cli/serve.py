@@ -64,8 +64,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-record", action="store_true", help="do not write session logs")
     p.add_argument("--light", action="store_true",
                    help="light rendering from the start, whatever the browser: simple lighting, "
-                        "no shadows, fewer triangles (the page picks it by itself for software "
-                        "WebGL)")  # fmt: skip
+                        "no shadows, fewer triangles, a resolution that adapts to hold 30 "
+                        "frames/s (the page picks it by itself for software WebGL)")  # fmt: skip
     p.add_argument("--duration", type=number(0.0, MAX_SERVE_DURATION, "s", lo_open=True),
                    default=None,
                    help="stop after this many seconds of wall time (default: until Ctrl-C; "

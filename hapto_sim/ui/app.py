@@ -77,6 +77,7 @@ from hapto_sim.ui.render_mode import (
     LIGHT,
     RenderMode,
     SceneLighting,
+    apply_render_scale,
     browser_renderer,
     is_software_renderer,
 )
@@ -133,8 +134,11 @@ class ServeApp:
         port: TCP port (0: any free port).
         log_dir: Directory of the session logs (default: :func:`default_log_dir`).
         tasks_dir: Directory listed in the task dropdown (``tasks/`` of the project).
-        ui_rate: Scene update rate [Hz] (≤ 60).
-        panel_rate: Panel and plot update rate [Hz] (≤ 10).
+        ui_rate: Scene update rate [Hz] (≤ 60; the light rendering sends at most
+            :attr:`~hapto_sim.ui.render_mode.RenderMode.scene_rate`).
+        panel_rate: Fixture colour, panel and plot update rate [Hz] (≤ 10; the light
+            rendering updates the panel and plots at most at
+            :attr:`~hapto_sim.ui.render_mode.RenderMode.panel_rate`).
         record: Write session logs.
         light_graphics: Start in the light rendering (:data:`~hapto_sim.ui.render_mode.LIGHT`)
             and keep it whatever the pages report. By default the rendering is full until a
@@ -363,11 +367,19 @@ class ServeApp:
                     data=data,
                     sphere_subdivisions=mode.sphere_subdivisions,
                     cylinder_sections=mode.cylinder_sections,
+                    material=mode.material,
+                    merge_geoms=mode.merge_geoms,
+                    max_faces=mode.max_mesh_faces,
                 )
                 self._scene_key = key
             if self.fixture_view is not None:
                 self.fixture_view.remove()
-            self.fixture_view = FixtureView(srv, fixtures, sections=min(16, mode.cylinder_sections))
+            self.fixture_view = FixtureView(
+                srv,
+                fixtures,
+                sections=min(16, mode.cylinder_sections),
+                max_faces=mode.max_mesh_faces,
+            )
             if self.stylus_view is not None:
                 self.stylus_view.remove()
             self.stylus_view = StylusView(srv, workspace)
@@ -400,13 +412,15 @@ class ServeApp:
             return
         self.renderers[client.client_id] = name
         if is_software_renderer(name) and self.render_auto and self.render_mode is not LIGHT:
-            self.set_render_mode(None, True)
+            self.set_render_mode(None, True)  # starts every page's render-scale controller
             client.add_notification(
                 "Light rendering on",
                 f"This browser draws WebGL in software ({name}), so the light rendering was "
                 "switched on. Untick View → Light rendering for full quality.",
                 auto_close_seconds=8,
             )
+        else:
+            apply_render_scale(client, self.render_mode)
         self._refresh_render_info()
 
     def set_render_mode(self, client_id: int | None, light: bool) -> None:
@@ -430,6 +444,8 @@ class ServeApp:
                         self.scene_view.remove()
                         self.scene_view = None
                 self._build_scene()
+        for panel in list(self.panels.values()):
+            apply_render_scale(panel.client, mode)
         self._refresh_render_info()
 
     def _refresh_render_info(self) -> None:
@@ -439,9 +455,14 @@ class ServeApp:
             panel.light.value = light
             renderer = self.renderers.get(cid)
             soft = " (software)" if is_software_renderer(renderer) else ""
+            scale = (
+                f" The 3D resolution adapts to hold {self.render_mode.target_fps:g} frames/s."
+                if self.render_mode.min_render_scale < 1.0
+                else ""
+            )
             panel.render_info.content = (
                 f"Rendering: **{self.render_mode.name}** ({how}). "
-                f"WebGL: {renderer or 'unknown'}{soft}."
+                f"WebGL: {renderer or 'unknown'}{soft}.{scale}"
             )
 
     def camera_preset(self, client_id: int, name: str) -> None:
@@ -834,18 +855,24 @@ class ServeApp:
     # ============================================================================ UI thread
     def _ui_loop(self) -> None:
         period = 1.0 / self.ui_rate
-        panel_every = max(1, int(round(self.ui_rate / self.panel_rate)))
+        fixture_every = max(1, int(round(self.ui_rate / self.panel_rate)))
         tick = 0
         next_t = last = time.perf_counter()
         while not self._stop.is_set():
             now = time.perf_counter()
             wall_dt, last = now - last, now
             try:
+                mode = self.render_mode  # the light mode sends less (see RenderMode)
+                scene_every = max(1, int(round(self.ui_rate / min(self.ui_rate, mode.scene_rate))))
+                panel_rate = min(self.panel_rate, mode.panel_rate)
+                panel_every = max(1, int(round(self.ui_rate / panel_rate)))
                 self._replay_tick(min(wall_dt, 0.25))
-                self._scene_tick()
-                self._camera_tick()
-                if tick % panel_every == 0:
+                if tick % scene_every == 0:
+                    self._scene_tick()
+                    self._camera_tick()
+                if tick % fixture_every == 0:
                     self._fixture_tick()
+                if tick % panel_every == 0:
                     for panel in list(self.panels.values()):
                         self._refresh_panel(panel)
             except Exception:  # e.g. a client vanished mid-update; keep serving

@@ -18,6 +18,7 @@ a time.
 from __future__ import annotations
 
 import io
+import os
 import shutil
 import tempfile
 import threading
@@ -131,6 +132,23 @@ def image_difference(a: np.ndarray | bytes, b: np.ndarray | bytes) -> float:
     return float((diff > 16).mean())
 
 
+@dataclass(frozen=True)
+class FrameStats:
+    """Frames a page drew over a counting window."""
+
+    fps: float
+    """``requestAnimationFrame`` callbacks per second [1/s]."""
+    renders: int | None
+    """Frames three.js rendered meanwhile (None if the page does not say)."""
+    seconds: float
+    """The window [s]."""
+
+    @property
+    def render_rate(self) -> float | None:
+        """Rendered frames per second [1/s] (None if unknown)."""
+        return None if self.renders is None else self.renders / self.seconds
+
+
 @dataclass
 class ViserPage:
     """A loaded viser page in headless Chromium."""
@@ -213,11 +231,33 @@ class ViserPage:
             )
         )
 
+    def frame_stats(self, seconds: float = 5.0) -> FrameStats:
+        """:meth:`frame_rate`, and how many of those frames three.js really rendered."""
+        before = self.renders()
+        fps = self.frame_rate(seconds)
+        after = self.renders()
+        renders = None if before is None or after is None else after - before
+        return FrameStats(fps, renders, seconds)
+
+    def renders(self) -> int | None:
+        """Frames three.js has rendered in the page's canvas so far (viser's test point), or
+        ``None`` when the page does not expose it."""
+        return self.page.evaluate(
+            """() => { const tp = window.__viserTestpoints;
+                return tp && tp.rendererInfo ? tp.rendererInfo.render.frame : null; }"""
+        )
+
     def frame_rate_while(
         self, move: Callable[[int], None], seconds: float = 5.0, rate: float = 30.0
     ) -> float:
         """:meth:`frame_rate` while a thread calls ``move(k)`` at ``rate`` [Hz] (e.g. drags
         the hand, so that the scene keeps changing)."""
+        return self.frame_stats_while(move, seconds, rate).fps
+
+    def frame_stats_while(
+        self, move: Callable[[int], None], seconds: float = 5.0, rate: float = 30.0
+    ) -> FrameStats:
+        """:meth:`frame_stats` while a thread calls ``move(k)`` at ``rate`` [Hz]."""
         stop = threading.Event()
 
         def run() -> None:
@@ -230,7 +270,7 @@ class ViserPage:
         thread = threading.Thread(target=run, name="hapto-move", daemon=True)
         thread.start()
         try:
-            return self.frame_rate(seconds)
+            return self.frame_stats(seconds)
         finally:
             stop.set()
             thread.join(2.0)
@@ -364,6 +404,14 @@ class HeadlessBrowser:
         )
         return ViserPage(page)
 
+    def cpu_seconds(self) -> dict[str, float]:
+        """CPU time [s] used so far by this browser's processes, summed by Chromium process
+        type ("browser", "renderer", "gpu-process", "utility", ...); empty where ``/proc`` is
+        not readable (not Linux)."""
+        if self._user_data_dir is None:
+            return {}
+        return chromium_cpu_seconds(self._user_data_dir)
+
     def reference_frame_rate(self, seconds: float = 3.0) -> float:
         """What this machine's software WebGL delivers now: the frames per second of a page
         that fills a viewport-sized canvas with one full-screen quad per frame (a yardstick for
@@ -391,6 +439,47 @@ class HeadlessBrowser:
         if self._user_data_dir is not None:
             shutil.rmtree(self._user_data_dir, ignore_errors=True)
             self._user_data_dir = None
+
+
+def _proc_table() -> dict[int, tuple[int, float, list[str]]]:
+    """pid → (parent pid, CPU seconds, command words) of every readable process."""
+    tick = os.sysconf("SC_CLK_TCK")
+    table: dict[int, tuple[int, float, list[str]]] = {}
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            stat = Path(f"/proc/{entry}/stat").read_text()
+            cmd = Path(f"/proc/{entry}/cmdline").read_bytes()
+        except OSError:
+            continue
+        fields = stat[stat.rindex(")") + 2 :].split()
+        # Chromium rewrites its process title into one space-separated string.
+        words = cmd.replace(b"\0", b" ").decode(errors="replace").split()
+        table[int(entry)] = (int(fields[1]), (int(fields[11]) + int(fields[12])) / tick, words)
+    return table
+
+
+def chromium_cpu_seconds(user_data_dir: str) -> dict[str, float]:
+    """CPU seconds of the Chromium started with ``--user-data-dir=user_data_dir`` and all its
+    child processes, by process type (``--type=``; "browser" for the main process)."""
+    if not Path("/proc/self/stat").exists():
+        return {}
+    table = _proc_table()
+    flag = f"--user-data-dir={user_data_dir}"
+    tree = {pid for pid, (_, _, words) in table.items() if flag in words and "--type" not in
+            " ".join(words)}  # fmt: skip
+    grew = True
+    while grew:
+        children = {pid for pid, (ppid, _, _) in table.items() if ppid in tree} - tree
+        tree |= children
+        grew = bool(children)
+    out: dict[str, float] = {}
+    for pid in tree:
+        _, cpu, words = table[pid]
+        kind = next((w.split("=", 1)[1] for w in words if w.startswith("--type=")), "browser")
+        out[kind] = out.get(kind, 0.0) + cpu
+    return out
 
 
 @contextmanager

@@ -32,6 +32,7 @@ import trimesh.creation
 import viser
 from numpy.typing import NDArray
 
+from hapto_sim.ui.mujoco_scene import simplified
 from hapto_sim.virtual_fixtures import (
     BoxRegion,
     CapsuleRegion,
@@ -159,6 +160,7 @@ class FixtureView:
         approach_distance: Distance [m] from a forbidden region at which it turns amber.
         sections: Segments around a tolerance tube (fewer in the light rendering).
         labels: Draw each fixture's name beside it.
+        max_faces: Decimate tubes and regions to at most this many triangles (None: keep).
     """
 
     def __init__(
@@ -170,8 +172,10 @@ class FixtureView:
         approach_distance: float = 0.02,
         sections: int = 16,
         labels: bool = True,
+        max_faces: int | None = None,
     ) -> None:
         self.server = server
+        self.max_faces = max_faces
         self.fixtures = dict(fixtures)
         self.root = root
         self.approach_distance = float(approach_distance)
@@ -194,7 +198,7 @@ class FixtureView:
             segs = np.stack([pts[:-1], pts[1:]], axis=1)
             line = scene.add_line_segments(f"{node}/path", segs, colour, thickness=0.004)
             radius = max(fixture.spring.tolerance, MIN_TUBE_RADIUS)
-            tube = tube_mesh(pts, radius, self.sections)
+            tube = simplified(tube_mesh(pts, radius, self.sections), self.max_faces)
             anchor = pts[len(pts) // 2] if len(pts) > 2 else 0.5 * (pts[0] + pts[-1])
             mesh = scene.add_mesh_simple(
                 f"{node}/tube",
@@ -206,7 +210,7 @@ class FixtureView:
             self.nodes[name] = [line, mesh]
         elif isinstance(fixture, ForbiddenRegionFixture):
             self._kind[name] = "forbidden"
-            solid = region_mesh(fixture.region)
+            solid = simplified(region_mesh(fixture.region), self.max_faces)
             colour = np.array(COLOURS[("forbidden", FixtureState.ACTIVE)], dtype=np.uint8)
             mesh = scene.add_mesh_simple(
                 f"{node}/region",

@@ -10,7 +10,8 @@ Scene tree (names are viser node names)::
 
     /world                       root frame (``root``)
     /world/<body>                one frame per body that has at least one visual geom
-    /world/<body>/<geom>         one mesh per visual geom
+    /world/<body>/<geom>         one mesh per visual geom (with ``merge_geoms``: per colour,
+                                 named ``<first geom>_and_<n>`` when it holds n more)
 
 Geoms are skipped when their group is not in ``groups`` (MuJoCo's convention puts collision
 geoms in group 3), when their alpha is 0, or when their type has no surface to draw (SDF).
@@ -122,6 +123,15 @@ def geom_trimesh(
     return None
 
 
+def simplified(mesh: trimesh.Trimesh, max_faces: int | None) -> trimesh.Trimesh:
+    """``mesh`` with at most ``max_faces`` triangles (quadric decimation, fast-simplification;
+    unchanged if it has fewer or ``max_faces`` is None). Software WebGL pays ~2 µs a triangle."""
+    if max_faces is None or len(mesh.faces) <= max_faces:
+        return mesh
+    out = mesh.simplify_quadric_decimation(face_count=int(max_faces))
+    return out if len(out.faces) > 0 else mesh
+
+
 def _hfield_trimesh(model: mujoco.MjModel, hfield_id: int) -> trimesh.Trimesh | None:
     """The top surface of height field ``hfield_id`` (MuJoCo's layout: rows along y)."""
     if hfield_id < 0:
@@ -180,6 +190,12 @@ class MujocoSceneView:
         cylinder_sections: Segments around cylinders and capsules.
         tolerance: A body's position [m] or quaternion component is sent again only once it
             has moved by more than this since it was last sent.
+        material: viser's mesh material: "standard" (physically based) or "toon3"/"toon5"
+            (cheaper per pixel).
+        merge_geoms: Merge a body's geoms of one colour into one mesh node (one draw call;
+            :attr:`geom_nodes` then maps those geoms to the same handle).
+        max_faces: Decimate every geom surface to at most this many triangles
+            (:func:`simplified`); None keeps them as they are.
 
     Attributes:
         body_nodes: Frame handle per body id that has visual geoms (static ones included).
@@ -202,7 +218,11 @@ class MujocoSceneView:
         sphere_subdivisions: int = 3,
         cylinder_sections: int = 32,
         tolerance: float = 1e-6,
+        material: str = "standard",
+        merge_geoms: bool = False,
+        max_faces: int | None = None,
     ) -> None:
+        self.material = material
         self.server = server
         self.tolerance = float(tolerance)
         self.model = model
@@ -229,6 +249,7 @@ class MujocoSceneView:
                     wxyz=np.array(data.xquat[body_id], dtype=float),
                 )
                 used: set[str] = set()
+                meshes: dict[int, trimesh.Trimesh] = {}
                 for geom_id in geom_ids:
                     mesh = geom_trimesh(
                         model,
@@ -238,7 +259,10 @@ class MujocoSceneView:
                         cylinder_sections=cylinder_sections,
                     )
                     if mesh is not None and len(mesh.faces) > 0:
-                        self._add_geom(body_name, body_id, geom_id, mesh, used)
+                        meshes[geom_id] = simplified(mesh, max_faces)
+                groups = self._mesh_groups(list(meshes)) if merge_geoms else [[g] for g in meshes]
+                for group in groups:
+                    self._add_geoms(body_name, body_id, group, meshes, used)
 
         weld = np.asarray(model.body_weldid)
         ids = sorted(self.body_nodes)
@@ -282,55 +306,102 @@ class MujocoSceneView:
             names[body_id] = f"{self.root}/{part}"
         return names
 
-    def _add_geom(
+    def _style(self, geom_id: int) -> tuple[bytes, bool, str]:
+        """What a geom's mesh node is drawn with: rgba, flat shading, faces drawn."""
+        gtype = int(self.model.geom_type[geom_id])
+        side = (
+            "double"
+            if gtype in (mujoco.mjtGeom.mjGEOM_PLANE, mujoco.mjtGeom.mjGEOM_HFIELD)
+            else "front"
+        )
+        return geom_rgba(self.model, geom_id).tobytes(), gtype in _FLAT_TYPES, side
+
+    def _mesh_groups(self, geom_ids: list[int]) -> list[list[int]]:
+        """A body's geoms grouped by :meth:`_style` (each group becomes one mesh node)."""
+        groups: dict[tuple[bytes, bool, str], list[int]] = {}
+        for geom_id in geom_ids:
+            groups.setdefault(self._style(geom_id), []).append(geom_id)
+        return list(groups.values())
+
+    def _add_geoms(
         self,
         body_name: str,
         body_id: int,
-        geom_id: int,
-        mesh: trimesh.Trimesh,
+        geom_ids: list[int],
+        meshes: dict[int, trimesh.Trimesh],
         used: set[str],
     ) -> None:
-        """Add geom ``geom_id``'s surface ``mesh`` as a mesh child of the frame ``body_name``.
+        """Add the surfaces of ``geom_ids`` (one style, see :meth:`_style`) as one mesh child
+        of the frame ``body_name``: one draw call however many geoms (software WebGL pays
+        ~0.5 ms per draw call).
 
-        ``used`` holds the node names already taken under that frame; the new one is added.
+        A single geom is placed at its local pose; several are merged with their vertices in
+        the body frame. ``used`` holds the node names already taken under that frame; the new
+        one is added.
         """
         m = self.model
-        gtype = int(m.geom_type[geom_id])
-        part = _node_part(m.geom(geom_id).name, f"geom{geom_id}")
+        first = geom_ids[0]
+        part = _node_part(m.geom(first).name, f"geom{first}")
+        if len(geom_ids) > 1:
+            part = f"{part}_and_{len(geom_ids) - 1}"
         if part in used:
-            part = f"{part}_{geom_id}"
+            part = f"{part}_{first}"
         used.add(part)
         name = f"{body_name}/{part}"
-        rgba = geom_rgba(m, geom_id)
+        if len(geom_ids) == 1:
+            mesh = meshes[first]
+            position = np.array(m.geom_pos[first], dtype=float)
+            wxyz = np.array(m.geom_quat[first], dtype=float)
+        else:
+            parts = []
+            for geom_id in geom_ids:
+                rot = np.empty(9)
+                mujoco.mju_quat2Mat(rot, m.geom_quat[geom_id])
+                placed = meshes[geom_id].copy()
+                transform = np.eye(4)
+                transform[:3, :3] = rot.reshape(3, 3)
+                transform[:3, 3] = m.geom_pos[geom_id]
+                placed.apply_transform(transform)
+                parts.append(placed)
+            mesh = trimesh.util.concatenate(parts)
+            position, wxyz = np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])
+        rgba_bytes, flat, side = self._style(first)
+        rgba = np.frombuffer(rgba_bytes, dtype=np.float32).copy()
         opacity = float(rgba[3]) if rgba[3] < 1.0 else None
         color = np.clip(np.round(rgba[:3] * 255.0), 0, 255).astype(np.uint8)
-        self.geom_nodes[geom_id] = self.server.scene.add_mesh_simple(
+        handle = self.server.scene.add_mesh_simple(
             name,
             vertices=np.asarray(mesh.vertices, dtype=np.float32),
             faces=np.asarray(mesh.faces, dtype=np.uint32),
             color=color,
             opacity=opacity,
-            flat_shading=gtype in _FLAT_TYPES,
-            side="double"
-            if gtype in (mujoco.mjtGeom.mjGEOM_PLANE, mujoco.mjtGeom.mjGEOM_HFIELD)
-            else "front",
-            position=np.array(m.geom_pos[geom_id], dtype=float),
-            wxyz=np.array(m.geom_quat[geom_id], dtype=float),
+            material=self.material,  # type: ignore[arg-type]
+            flat_shading=flat,
+            side=side,  # type: ignore[arg-type]
+            position=position,
+            wxyz=wxyz,
         )
-        self.geoms[geom_id] = GeomNode(
-            geom_id=geom_id,
-            body_id=body_id,
-            name=name,
-            type_name=_GEOM_TYPE_NAMES[gtype],
-            rgba=rgba,
-        )
+        for geom_id in geom_ids:
+            self.geom_nodes[geom_id] = handle
+            self.geoms[geom_id] = GeomNode(
+                geom_id=geom_id,
+                body_id=body_id,
+                name=name,
+                type_name=_GEOM_TYPE_NAMES[int(m.geom_type[geom_id])],
+                rgba=rgba,
+            )
 
     # -- per frame ---------------------------------------------------------------------------
 
     @property
     def node_count(self) -> int:
         """Scene nodes this view added: root frame, body frames and geom meshes."""
-        return 1 + len(self.body_nodes) + len(self.geom_nodes)
+        return 1 + len(self.body_nodes) + len(self.mesh_handles)
+
+    @property
+    def mesh_handles(self) -> list[viser.MeshHandle]:
+        """The mesh nodes, each once (merged geoms share one)."""
+        return list({id(h): h for h in self.geom_nodes.values()}.values())
 
     def body_node(self, body: int | str) -> viser.FrameHandle:
         """The frame handle of a body, by id or name (``KeyError`` if it has no visual geoms)."""
@@ -374,7 +445,7 @@ class MujocoSceneView:
     def remove(self) -> None:
         """Remove every node this view added from the scene."""
         with self.server.atomic():
-            for handle in self.geom_nodes.values():
+            for handle in self.mesh_handles:
                 handle.remove()
             for handle in self.body_nodes.values():
                 handle.remove()
