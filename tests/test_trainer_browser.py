@@ -248,8 +248,10 @@ def test_trainer_in_the_browser(tmp_path: Path) -> None:  # noqa: PLR0915 (one w
             figures["fps_reference"] = browser.reference_frame_rate(3.0)
             # The same page in the full rendering, measured alike, shows what the machine gave.
             app.set_render_mode(None, False)
+            page.wait_for_function(  # the full scene has arrived and is drawn
+                f"(n) => ({TRIANGLES_JS})() > n", arg=figures["triangles_light"], timeout=120_000
+            )
             vp.wait_frames(3)
-            time.sleep(2.0)
             full = vp.frame_stats_while(wiggle, 5.0)
             figures.update(
                 fps_full=full.fps,
