@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 
 from hapto_sim.cli import main
 from hapto_sim.exceptions import InvalidInput
-from hapto_sim.paths import MODELS_DIR
+from hapto_sim.paths import MODELS_DIR, TASKS_DIR
 from hapto_sim.session_log import MAX_RECORD_BYTES, ChannelSpec, SessionLog, SessionLogWriter
 
 #: Longest answer to one hostile input [s] (in-process; a valid rig run is 0.05 s simulated).
@@ -271,3 +271,67 @@ def test_hostile_session_logs(
         tracemalloc.stop()
     assert time.monotonic() - t0 < ANSWER_WITHIN
     assert peak < 3 * MAX_RECORD_BYTES + 4 * len(data), peak
+
+
+@pytest.fixture(scope="module")
+def engine_mcap(tmp_path_factory: pytest.TempPathFactory) -> tuple[bytes, int]:
+    """A real 0.6 s session log of the engine in small chunks (16 KiB): its bytes, its steps."""
+    import hapto_sim.logs.layout as layout
+    from hapto_sim.hydraulics import installed
+    from hapto_sim.session import Inputs, Session
+    from hapto_sim.tasks import load_task
+
+    out = tmp_path_factory.mktemp("mcap")
+    mp = pytest.MonkeyPatch()
+    mp.setattr(layout, "CHUNK_SIZE", 16 * 1024)
+    session = Session(load_task(TASKS_DIR / "c_pull_upper_pin.toml"), log_dir=out)
+    try:
+        session.start()
+        with installed():
+            for k in range(600):
+                session.step(Inputs(np.array([0.01 * np.sin(k * 1e-2), 0.0, 0.0])))
+            session.finish()
+    finally:
+        session.close()
+        mp.undo()
+    (path,) = out.glob("*.mcap")
+    return path.read_bytes(), 600
+
+
+@settings(max_examples=40, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])  # fmt: skip
+@given(
+    cut=st.none() | st.floats(0.0, 1.0),
+    flips=st.lists(st.tuples(st.floats(0.0, 1.0), st.integers(1, 255)), max_size=3),
+    salvage=st.booleans(),
+)
+def test_truncated_or_flipped_mcap_logs_replay_partly_or_fail_clearly(
+    tmp_path_factory: pytest.TempPathFactory,
+    capsys: pytest.CaptureFixture[str],
+    engine_mcap: tuple[bytes, int],
+    cut: float | None,
+    flips: list[tuple[float, int]],
+    salvage: bool,
+) -> None:
+    """Random truncations and byte flips of a real engine log: `replay` exits 2 with one clear
+    line, or replays a prefix identically (never more steps than recorded, the damage named),
+    never a traceback."""
+    good, steps = engine_mcap
+    data = bytearray(good)
+    for where, mask in flips:
+        data[int(where * (len(data) - 1))] ^= mask
+    if cut is not None:
+        del data[int(cut * len(data)) :]
+    path = tmp_path_factory.mktemp("bad") / "x.mcap"
+    path.write_bytes(bytes(data))
+    code = main(["replay", str(path), "--json", *(["--salvage"] if salvage else [])])
+    out = capsys.readouterr()
+    assert code in (0, 2), out.err  # what is read of it is the recorded run (CRC-checked)
+    assert "Traceback" not in out.err and "internal error" not in out.err, out.err
+    if code == 2:
+        assert len(out.err.strip().splitlines()) == 1, out.err
+    else:
+        result = json.loads(out.out)
+        assert result["identical"] is True and 0 <= result["steps"] <= steps
+        if result["steps"] < steps:
+            assert result["damage"] and (result["truncated"] or salvage)

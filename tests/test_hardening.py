@@ -84,17 +84,12 @@ def craft_log(
 
 @pytest.fixture(scope="module")
 def task_log(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict, np.ndarray]:
-    """A real 0.3 s task session log: (path, header dict, table)."""
-    from hapto_sim.hydraulics import installed
-    from hapto_sim.session import TaskRun
+    """A real 0.3 s task session log in the old format: (path, header dict, table)."""
+    from _hslog import write_hslog
+
     from hapto_sim.tasks import load_task
 
-    path = tmp_path_factory.mktemp("logs") / "run.hslog"
-    run = TaskRun(load_task(TASK), log_path=path)
-    with installed():
-        for _ in range(300):
-            run.step(np.zeros(3))
-    run.close()  # the log's footer: aborted "closed"
+    path = write_hslog(tmp_path_factory.mktemp("logs") / "run.hslog", load_task(TASK), 300)
     raw = path.read_bytes()
     _, _, _, _, length, _ = _RECORD.unpack_from(raw, _PREAMBLE.size)
     start = _PREAMBLE.size + _RECORD.size

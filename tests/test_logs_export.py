@@ -153,3 +153,97 @@ def test_cli_export(tmp_path: Path) -> None:
         assert proc.returncode == 2, (bad, proc.stderr)
         assert match in proc.stderr and "Traceback" not in proc.stderr
         assert len(proc.stderr.strip().splitlines()) == 1
+
+
+@pytest.fixture(scope="module")
+def engine_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 1.5 s session of the engine (hand moving, the button pressed once), finished."""
+    from hapto_sim.hydraulics import installed
+    from hapto_sim.session import Inputs, Session
+    from hapto_sim.tasks import load_task
+
+    out = tmp_path_factory.mktemp("engine")
+    session = Session(load_task(TASK_FILE), log_dir=out)
+    session.start()
+    try:
+        with installed():
+            for k in range(1500):
+                hand = np.array([0.02 * np.sin(k * 3e-3), 0.01 * k / 1500, 0.0])
+                session.step(Inputs(hand, button=400 <= k < 420))
+            session.finish()
+    finally:
+        session.close()
+    (path,) = out.glob("*.mcap")
+    return path
+
+
+def test_hdf5_export_states_replay_to_the_final_state_in_mujoco(
+    engine_log: Path, tmp_path: Path
+) -> None:
+    """`export --format hdf5` writes the robomimic layout from a replay of the log: the states
+    at the key frames' steps are the recorded key frames, and MuJoCo alone (the model XML of the
+    attrs, the hydraulic actuators) stepped from ``states[0]`` with each next state's applied
+    inputs (ctrl, applied forces) reaches the recorded final state bit for bit."""
+    import json
+
+    import h5py
+    import mujoco
+
+    from hapto_sim.hydraulics import compile_model, installed
+    from hapto_sim.hydraulics.adapter import HydraulicActuators
+    from hapto_sim.hydraulics.config import load_actuator_params
+    from hapto_sim.kinematics.arm_model import ARM_ACTUATORS
+    from hapto_sim.logs.keyframe import COMPONENTS, INTEGRATION
+    from hapto_sim.paths import MODELS_DIR
+    from hapto_sim.teleop.loop import ARM_HYDRAULICS_TOML
+
+    out = tmp_path / "demo.h5"
+    proc = _cli(str(engine_log), "--format", "hdf5", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert "wrote 1500 samples" in proc.stdout
+    log = read_log(engine_log)
+    with h5py.File(out, "r") as f:
+        demo = f["data/demo_0"]
+        assert set(demo) == {"actions", "states", "obs", "dones"}
+        assert {"slave_tip", "slave_q", "master_force", "slave_pressures", "phase"} <= set(
+            demo["obs"]
+        )
+        states, actions = demo["states"][:], demo["actions"][:]
+        final = np.array(json.loads(demo.attrs["final_state"]))
+        assert demo.attrs["task"] == TASK_FILE.read_text()
+        xml = demo.attrs["model_file"]
+        env = json.loads(f["data"].attrs["env_args"])
+        assert env["env_name"] == "c_pull_upper_pin"
+        assert env["env_kwargs"]["seed"] == log.meta["seed"]
+        np.testing.assert_array_equal(demo["obs/slave_tip"][::10], log["slave"]["tip"])
+    assert states.shape[0] == actions.shape[0] == 1500 and actions[400:420, 3].all()
+    np.testing.assert_array_equal(actions[:, :3], log["inputs"]["hand"])
+    spec = mujoco.MjSpec.from_string(xml)
+    spec.meshdir = str(MODELS_DIR / "liveline")  # the XML names the scene's meshes
+    model = compile_model(spec)
+    slices, i = {}, 0
+    for name, bit in COMPONENTS:
+        n = mujoco.mj_stateSize(model, bit)
+        slices[name], i = slice(i, i + n), i + n
+    for frame in log.keyframes:  # states[k + 1] is the state after step k
+        got = states[frame.step + 1] if frame.step + 1 < len(states) else final
+        for name, values in frame.mujoco.items():
+            np.testing.assert_array_equal(got[slices[name]], values)
+    params = load_actuator_params(ARM_HYDRAULICS_TOML)
+    hydraulics = HydraulicActuators(model, {n: params[n] for n in ARM_ACTUATORS})
+    data = mujoco.MjData(model)
+    mujoco.mj_setState(model, data, states[0], INTEGRATION)
+    applied = ("ctrl", "qfrc_applied", "xfrc_applied", "eq_active")
+    state = np.empty(i)
+    substeps = round(float(log.meta["control_rate"]) ** -1 / model.opt.timestep)
+    with installed():
+        for nxt in [*states[1:], final]:
+            mujoco.mj_getState(model, data, state, INTEGRATION)
+            for name in applied:
+                state[slices[name]] = nxt[slices[name]]
+            mujoco.mj_setState(model, data, state, INTEGRATION)
+            hydraulics.step(data, substeps)
+    hydraulics.close()
+    mujoco.mj_getState(model, data, state, INTEGRATION)
+    np.testing.assert_array_equal(state, final)
+    assert not np.array_equal(states[0], final)

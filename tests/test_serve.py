@@ -24,10 +24,11 @@ from viser import _messages
 
 from hapto_sim.exceptions import SimulationDiverged
 from hapto_sim.hydraulics import installed
+from hapto_sim.kinematics.arm_model import ARM_JOINTS
+from hapto_sim.logs import read_log
 from hapto_sim.paths import FREE_PRACTICE_TASK
 from hapto_sim.session import Command, Inputs, Session, SessionState
 from hapto_sim.session.report import report_markdown
-from hapto_sim.session_log import SessionLog
 from hapto_sim.tasks import load_task
 from hapto_sim.ui.app import ServeApp
 from hapto_sim.ui.browser import ViserPage
@@ -311,10 +312,10 @@ def test_session_holds_the_arm_when_paused_and_writes_a_readable_log(
             assert session.elapsed == t  # the timers stop
         # The paused log is readable (flushed) before it is closed.
         (log_path,) = session.log_paths
-        log = SessionLog.read(log_path)
-        assert len(log) == 700 and log.truncated
+        log = read_log(log_path)
+        assert len(log["inputs"]) == 700 and log.truncated
         assert [e.kind for e in log.events_of("pause")] == ["pause"]
-        assert log.channels["state"].shape[0] == 700
+        assert len(log["slave"]) == 70
         assert log.events_of("capture")
         with installed():
             session.start()  # resume
@@ -325,7 +326,7 @@ def test_session_holds_the_arm_when_paused_and_writes_a_readable_log(
             session.command(Command.NEXT_PHASE)
         assert session.state is SessionState.PASSED, session.reason
         assert "Report: Follow a line" in report_markdown(session)
-        log = SessionLog.read(log_path)
+        log = read_log(log_path)
         assert log.complete and log.summary["completed"] is True
         assert log.summary["score"] == session.score().as_dict()  # type: ignore[union-attr]
     finally:
@@ -350,7 +351,7 @@ def test_a_simulation_error_ends_the_session_and_keeps_the_log(
         assert app.diverged == ["Follow a line: " + app.session.reason]  # serve exits 1
         assert app.pacer is not None and app.pacer.running  # still serving
         (log_path,) = app.session.log_paths
-        log = SessionLog.read(log_path)
+        log = read_log(log_path)
         assert log.complete and "non-finite" in str(log.aborted or log.summary)
         app.reset_session()
         assert app.session.state is SessionState.IDLE
@@ -438,23 +439,30 @@ def test_replay_poses_the_scene_from_the_log(task_dir: Path, tmp_path: Path) -> 
         assert app.session.state is SessionState.IDLE
         replay = app.load_replay(None, log_path.name)
         assert replay is not None and replay.duration > 0.9
-        log = SessionLog.read(log_path)
+        log = read_log(log_path)
         assert log.complete
         assert app.scene_view is not None
-        nq = app.model.nq
         # The tool head's body: it moves by centimetres (viser skips sub-0.01 mm changes).
         body = int(app.model.site_bodyid[app.session.run.tip_site_id])
         assert body in app.scene_view.moving_body_ids
+        slave, hardware = log["slave"], log["hardware"]
         positions = []
         for frac in (0.0, 1.0):
             t = replay.start + frac * replay.duration
             app.seek_replay(None, t)
+            # The pose from the log's own observations at (or before) t.
+            i = int(np.searchsorted(slave.t, t, side="right")) - 1
             data = mujoco.MjData(app.model)
-            data.qpos[:] = log.channels["state"][replay.index_at(t), :nq]
+            for j, name in enumerate(ARM_JOINTS):
+                data.joint(name).qpos[0] = slave["q"][i, j]
+            for j, name in enumerate(log.meta["object_joints"]):
+                data.joint(name).qpos[0] = hardware["objects"][i, j]
             mujoco.mj_kinematics(app.model, data)
             node = app.scene_view.body_nodes[body]
             np.testing.assert_allclose(node.position, data.xpos[body], atol=1e-5)
             positions.append(np.array(node.position))
+        final = log.keyframes[-1].mujoco["qpos"]  # the full state as the run ended
+        np.testing.assert_allclose(replay.qpos_at(replay.end), final, atol=1e-5)
         assert np.linalg.norm(positions[1] - positions[0]) > 0.01  # the scrubber moved it
         app.stop_replay(None)
         assert app.replay is None
@@ -580,8 +588,8 @@ def test_browser_training_session(task_dir: Path, tmp_path: Path) -> None:
                 assert app.session.run.steps == steps  # the teleop loop is paused
                 assert np.abs(app.session.run.loop.joint_angles() - q_held).max() < 2e-3
             (log_path,) = app.session.log_paths
-            log = SessionLog.read(log_path)
-            assert len(log) >= 1000 and log.events_of("pause")
+            log = read_log(log_path)
+            assert len(log["inputs"]) >= 1000 and log.events_of("pause")
 
             # -- the second tab takes over, resumes and finishes: a report is shown
             assert wait_for(lambda: app.controller_id == second_id)
@@ -593,7 +601,7 @@ def test_browser_training_session(task_dir: Path, tmp_path: Path) -> None:
                 second.page.wait_for_timeout(200)
             assert wait_for(lambda: app.session.ended)
             second.page.get_by_text("Report: Follow a line").wait_for(timeout=10_000)
-            assert SessionLog.read(log_path).complete
+            assert read_log(log_path).complete
             assert not [line for line in browser.console if line.startswith("pageerror")]
     finally:
         app.stop()
@@ -745,7 +753,7 @@ def test_a_composite_task_runs_in_the_browser_step_by_step(tmp_path: Path) -> No
         result = app.session.result
         assert result is not None and [s.task for s in result.steps] == ["hook_step", "wrench_step"]
         assert len(app.session.log_paths) == 2 and all(p.exists() for p in app.session.log_paths)
-        second_log = SessionLog.read(app.session.log_paths[1])
+        second_log = read_log(app.session.log_paths[1])
         assert second_log.meta["composite"] == "both" and second_log.meta["step"] == 1
     finally:
         app.stop()

@@ -13,6 +13,8 @@ import pytest
 
 from hapto_sim.cli import main
 from hapto_sim.hydraulics import installed
+from hapto_sim.logs import LogStream
+from hapto_sim.logs.export import convert_hslog
 from hapto_sim.paths import TASKS_DIR
 from hapto_sim.session import (
     Command,
@@ -24,7 +26,7 @@ from hapto_sim.session import (
     score_result,
 )
 from hapto_sim.session.report import measures_markdown, score_markdown
-from hapto_sim.session_log import LogStream, SessionLogWriter
+from hapto_sim.session_log import SessionLogWriter
 from hapto_sim.tasks import TaskFileError, load_task
 from hapto_sim.tasks.rubric import DEFAULT_RUBRIC
 
@@ -124,7 +126,7 @@ def test_time_out_is_failed_with_the_phase_and_strict_json(tmp_path: Path) -> No
     assert set(score["parts"]["time"]) >= {"points", "max", "measured"}
     assert any(e["kind"] == "failure" for e in entry["events"])
     # The replay gives the same outcome, strict JSON too.
-    log = out / "c_pull_upper_pin.hslog"
+    log = out / "c_pull_upper_pin.mcap"
     proc = subprocess.run(
         [sys.executable, "-m", "hapto_sim.cli", "replay", str(log), "--json"],
         capture_output=True,
@@ -159,7 +161,7 @@ def test_collision_is_the_reason_and_the_log_rescores_to_the_page(
         page_report = measures_markdown(session.result)
     finally:
         session.close()
-    (log,) = tmp_path.glob("page_touch_string.hslog")
+    (log,) = tmp_path.glob("page_touch_string.mcap")
     replayed = replay_log(log)
     assert replayed.identical and replayed.reproduced
     assert replayed.result.score is not None
@@ -259,16 +261,19 @@ def test_the_rubric_comes_from_the_task_file(touch_task: Path, tmp_path: Path) -
 
 
 def test_old_logs_read_the_clutch_as_engaged(tmp_path: Path) -> None:
-    """Session format 1 logged ``clutch`` = engaged; it is read as clutch_pressed = not it."""
+    """Session format 1 logged ``clutch`` = engaged; converted to MCAP it is read as
+    clutch_pressed = not it."""
     path = tmp_path / "old.hslog"
+    meta = {"task": "x", "timestep": 0.001, "state_layout": {"qpos": 1, "qvel": 1, "act": 0}}
     with SessionLogWriter(
-        path, {"hand": 3, "button": 1, "clutch": 1, "phase": 1, "state": 2}, {"task": "x"}
+        path, {"hand": 3, "button": 1, "clutch": 1, "phase": 1, "state": 2}, meta
     ) as w:
         for k, engaged in enumerate((1.0, 0.0, 1.0)):
             w.append(k * 1e-3, hand=np.zeros(3), button=0.0, clutch=engaged, phase=0.0,
                      state=np.zeros(2))  # fmt: skip
         w.close({})
-    with LogStream(path) as stream:
+    convert_hslog(path, tmp_path / "old.mcap")
+    with LogStream(tmp_path / "old.mcap") as stream:
         source = LogInputs(stream)
         pressed = [source(None).clutch_pressed for _ in range(3)]  # type: ignore[arg-type, union-attr]
         assert source(None) is None  # type: ignore[arg-type]

@@ -12,10 +12,12 @@ import time
 from pathlib import Path
 
 import pytest
+from mcap.reader import make_reader
 
 from hapto_sim.cli import main
+from hapto_sim.logs import read_log
 from hapto_sim.paths import TASKS_DIR
-from hapto_sim.session_log import SessionLog
+from hapto_sim.session import replay_log
 
 TASK_FILES = sorted(TASKS_DIR.glob("*.toml"))
 
@@ -82,43 +84,75 @@ def test_logs_replay_identically(
     with_and_without: tuple[dict, dict, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     _, _, out = with_and_without
-    log = out / "c_pull_upper_pin.hslog"
-    read = SessionLog.read(log)
+    log = out / "c_pull_upper_pin.mcap"
+    read = read_log(log)
     assert read.complete and read.meta["task"] == "c_pull_upper_pin"
     assert read.meta["mujoco_version"] and read.meta["hapto_sim_version"]
-    channels = ("hand", "master", "master_velocity", "fixture_force", "q_desired", "q",
-                "valve", "pressures", "objects")  # fmt: skip
-    for channel in channels:
-        assert channel in read.channels
+    assert set(read.attachments) == {"task.toml", "model.xml", "hydraulics.toml"}
+    assert read.attachments["task.toml"] == (TASKS_DIR / "c_pull_upper_pin.toml").read_bytes()
+    assert {"hand", "button", "clutch_pressed", "phase"} == set(read["inputs"].fields)
+    assert {"position", "velocity", "force"} == set(read["master"].fields)
+    assert {"tip", "q_desired", "q", "valve", "pressures"} <= set(read["slave"].fields)
+    assert "objects" in read["hardware"].fields and read.keyframes[-1].final
     png = tmp_path / "fig.png"
     assert main(["replay", str(log), "--json", "--plot", str(png)]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result == {**result, "identical": True, "reproduced": True, "max_state_difference": 0.0}
+    assert result["keyframes"] == len(read.keyframes) and result["steps"] == len(read["inputs"])
     (entry,) = result["tasks"]
     assert entry["score"] == read.summary["score"] and entry["completed"] is True
     assert png.stat().st_size > 50_000
 
 
+def test_check_out_writes_mcap_that_the_mcap_reader_lists(
+    with_and_without: tuple[dict, dict, Path],
+) -> None:
+    """`check tasks/ --out DIR` writes one .mcap per task (per step of a composite task); the
+    ``mcap`` package's own reader lists their channels with JSON Schemas, and every log resumed
+    at its last-but-one key frame replays identically to the end with the recorded outcome (the
+    whole of one log replays in test_logs_replay_identically)."""
+    _, _, out = with_and_without
+    logs = sorted(out.glob("*.mcap"))
+    names = {p.name.split(".")[0] for p in logs}
+    assert names == {p.stem for p in TASK_FILES} and not list(out.glob("*.hslog"))
+    for path in logs:
+        with open(path, "rb") as f:
+            summary = make_reader(f).get_summary()
+        assert summary is not None
+        topics = {c.topic: summary.schemas[c.schema_id] for c in summary.channels.values()}
+        assert {"/inputs", "/master", "/slave", "/hardware", "/keyframe", "/events"} <= set(topics)
+        assert all(s.encoding == "jsonschema" and json.loads(s.data) for s in topics.values())
+        with open(path, "rb") as f:
+            kf = [m for _, _, m in make_reader(f).iter_messages(topics=["/keyframe"])]
+        start = json.loads(kf[-2].data)["t"] - 0.5
+        replayed = replay_log(path, start=start)
+        assert replayed.identical and replayed.reproduced, path.name
+        assert replayed.keyframes >= 1 and replayed.start <= start
+
+
 def test_a_killed_run_keeps_its_log(tmp_path: Path) -> None:
-    """Crash safety: SIGKILL mid-run loses at most the last second of the recording."""
+    """Crash safety: SIGKILL mid-run loses at most the last second of the recording, and the
+    log replays identically up to its last complete chunk."""
     task = TASKS_DIR / "c_pull_upper_pin.toml"
     proc = subprocess.Popen(
         [sys.executable, "-m", "hapto_sim.cli", "check", str(task), "--out", str(tmp_path)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    log = tmp_path / "c_pull_upper_pin.hslog"
-    deadline = time.monotonic() + 60
+    log = tmp_path / "c_pull_upper_pin.mcap"
+    deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
-        if log.exists() and log.stat().st_size > 2_000_000:
+        if log.exists() and log.stat().st_size > 400_000:
             break
         time.sleep(0.05)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    read = SessionLog.read(log)
-    assert read.truncated and read.summary is None
-    assert len(read.t) >= 1000
-    assert read.t[-1] > 1.0
+    read = read_log(log)
+    assert read.truncated and read.summary is None and "torn" in str(read.damage)
+    assert len(read["inputs"]) >= 1000 and read["inputs"].t[-1] > 1.0
+    replayed = replay_log(log)
+    assert replayed.identical and replayed.truncated and replayed.reproduced is None
+    assert replayed.steps == len(read["inputs"]) and replayed.keyframes >= 2
 
 
 def test_malformed_task_file_is_exit_2_one_line(tmp_path: Path) -> None:
@@ -136,7 +170,7 @@ def test_malformed_task_file_is_exit_2_one_line(tmp_path: Path) -> None:
 
 def test_replay_of_a_missing_log_is_exit_2(tmp_path: Path) -> None:
     proc = subprocess.run(
-        [sys.executable, "-m", "hapto_sim.cli", "replay", str(tmp_path / "none.hslog")],
+        [sys.executable, "-m", "hapto_sim.cli", "replay", str(tmp_path / "none.mcap")],
         capture_output=True,
         text=True,
     )

@@ -1,4 +1,4 @@
-"""``hapto-sim export``: convert a session log (CSV table of one topic; old ``.hslog`` → MCAP)."""
+"""``hapto-sim export``: a session log as an HDF5 data set or a CSV table; old ``.hslog`` → MCAP."""
 
 from __future__ import annotations
 
@@ -11,22 +11,26 @@ from hapto_sim.exceptions import InvalidInput
 DESCRIPTION = """\
 Convert a session log (.mcap) for other tools:
 
+  --format hdf5  a robomimic-style data set (data/demo_0: actions, states, obs/*, dones; attrs
+                 with the task file, the model XML and the metadata), one sample per control
+                 step: the log is replayed to get the full state of every step
   --format csv   one topic as a table (t, then one column per value), e.g. --topic slave
   --format mcap  an old .hslog (format 1) converted into today's MCAP log, so it replays
 
 Logs are MCAP files: Foxglove and the `mcap` Python package open them directly (see
 docs/session-log.md).
 
-exit codes: 0 written, 2 bad input (unreadable or damaged log, unknown topic, unwritable output).
+exit codes: 0 written, 1 the replay for --format hdf5 did not reproduce the log (written
+anyway), 2 bad input (unreadable or damaged log, unknown topic, unwritable output).
 """
 
-FORMATS = ("csv", "mcap")
+FORMATS = ("hdf5", "csv", "mcap")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "export",
-        help="convert a session log to CSV, or an old .hslog to MCAP",
+        help="export a session log as HDF5 (robomimic) or CSV; convert an old .hslog to MCAP",
         description=DESCRIPTION,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -41,7 +45,19 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if not out.parent.is_dir():
         raise InvalidInput(f"{out}: its directory does not exist")
-    if args.format == "csv":
+    if args.format == "hdf5":
+        from hapto_sim.cli.options import progress_printer
+        from hapto_sim.session.dataset import export_hdf5
+
+        progress = progress_printer("replaying", True)
+        done = export_hdf5(args.log, out, progress=progress)
+        if progress is not None:
+            progress(1.0)
+        print(f"wrote {done.samples} samples (control steps) to {out}")
+        if not done.replay.identical:
+            print("the replay differs from the log's key frames", file=sys.stderr)
+            return 1
+    elif args.format == "csv":
         from hapto_sim.logs.export import export_csv
 
         if not args.topic:

@@ -19,6 +19,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from types import TracebackType
@@ -28,7 +29,7 @@ import numpy as np
 
 from hapto_sim.exceptions import InvalidInput
 from hapto_sim.logs.layout import SLAVE, session_topics
-from hapto_sim.logs.reader import LogStream
+from hapto_sim.logs.reader import LogStream, SessionLog, read_log
 from hapto_sim.logs.writer import SessionLogWriter
 
 #: Columns of ``actions`` in the HDF5 export.
@@ -160,6 +161,10 @@ class DemoWriter:
             d[start:] = np.asarray(rows)
             rows.clear()
 
+    def set_attr(self, key: str, value: Any) -> None:
+        """Set an attribute of the demo (a string or a JSON value)."""
+        self._demo.attrs[key] = value if isinstance(value, str) else json.dumps(value)
+
     def close(self) -> None:
         """Write the rest, mark the last sample done, set the counts and close."""
         if not self._file.id.valid:
@@ -181,6 +186,33 @@ class DemoWriter:
         tb: TracebackType | None,
     ) -> None:
         self.close()
+
+
+def is_hslog(path: str | os.PathLike[str]) -> bool:
+    """The file starts with the signature of the old ``.hslog`` format (format 1)."""
+    from hapto_sim.session_log import SIGNATURE
+
+    try:
+        with open(path, "rb") as f:
+            return f.read(len(SIGNATURE)) == SIGNATURE
+    except OSError:
+        return False
+
+
+def read_any_log(path: str | os.PathLike[str], *, salvage: bool = False) -> SessionLog:
+    """A whole session log (:func:`~hapto_sim.logs.read_log`); an old ``.hslog`` is converted
+    to MCAP first.
+
+    Raises:
+        InvalidInput: unreadable, not a session log, or damaged (an ``.hslog`` without
+            ``salvage``).
+    """
+    if not is_hslog(path):
+        return read_log(path)
+    with tempfile.TemporaryDirectory(prefix="hapto-log-") as tmp:
+        converted = Path(tmp) / "converted.mcap"
+        convert_hslog(path, converted, salvage=salvage)
+        return read_log(converted)
 
 
 class Conversion(NamedTuple):

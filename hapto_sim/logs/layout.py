@@ -51,6 +51,8 @@ OBS_RATE = 100.0
 KEYFRAME_INTERVAL = 1.0
 #: Rate of ``/tool_poses`` (Foxglove's 3D panel) [Hz].
 POSES_RATE = 20.0
+#: A chunk is closed at this many uncompressed bytes [B] (or after 1 s, see the writer).
+CHUNK_SIZE = 256 * 1024
 
 #: Foxglove's ``foxglove.PosesInFrame`` JSON Schema (the 3D panel draws it as arrows).
 POSES_IN_FRAME_SCHEMA: dict[str, Any] = {
@@ -93,6 +95,9 @@ POSES_IN_FRAME_SCHEMA: dict[str, Any] = {
     "required": ["timestamp", "frame_id", "poses"],
 }
 _IDENTITY = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
+#: One ``/inputs`` message (the JSON :class:`~hapto_sim.logs.topics.TopicEncoder` writes).
+_INPUTS_JSON = '{"t":%r,"hand":[%r,%r,%r],"button":%s,"clutch_pressed":%s,"phase":%d}'
+_BOOL = ("false", "true")
 
 INPUTS = Topic(
     {
@@ -248,11 +253,23 @@ class SessionRecorder:
         self.poses_every = self.obs_every * max(1, round(OBS_RATE / POSES_RATE))
         """Control steps per ``/tool_poses`` message."""
         self.writer = SessionLogWriter(
-            path, session_topics(object_joints), meta, attachments=files, overwrite=True
+            path,
+            session_topics(object_joints),
+            meta,
+            attachments=files,
+            overwrite=True,
+            chunk_size=CHUNK_SIZE,
         )
         self.writer.add_channel("tool_poses", POSES_IN_FRAME_SCHEMA)
         self._last_keyframe = -1
         self._last: tuple[int, float] | None = None
+        # /inputs rows wait in preallocated buffers and are encoded in batches (at the next
+        # observation, key frame, event or flush: at most one observation period later).
+        cap = self.obs_every
+        self._t = np.empty(cap)
+        self._hand = np.empty((cap, 3))
+        self._flags = np.empty((cap, 3), dtype=np.int64)  # button, clutch_pressed, phase
+        self._n = 0
 
     def step(
         self,
@@ -268,18 +285,57 @@ class SessionRecorder:
     ) -> None:
         """Record control step ``k`` that started at ``t`` [s]: its inputs; when due, the
         observations ``observe()`` (topic → fields, at ``t``) and a key frame of the state after
-        the step (at ``t`` + one control period) with ``engine()``'s state."""
-        w = self.writer
-        w.append(t, "inputs", hand=hand, button=button, clutch_pressed=clutch_pressed, phase=phase)
+        the step (at ``t`` + one control period) with ``engine()``'s state.
+
+        Raises:
+            InvalidInput: the hand target is not 3 finite numbers (when its batch is written).
+        """
+        n = self._n
+        if n == self._t.shape[0]:
+            self._drain()
+            n = 0
+        self._t[n] = t
+        try:
+            self._hand[n] = hand
+        except ValueError:
+            raise InvalidInput(f"/inputs: hand must be 3 numbers [m], got {hand!r}") from None
+        self._flags[n] = (bool(button), bool(clutch_pressed), int(phase))
+        self._n = n + 1
+        self._last = (k, t)
         if k % self.obs_every == 0:
+            self._drain()
             obs = observe()
+            w = self.writer
             for topic, values in obs.items():
                 w.append(t, topic, values)
             if k % self.poses_every == 0 and "slave" in obs:
                 self._poses(t, obs["slave"])
-        self._last = (k, t)
         if (k + 1) % self.keyframe_every == 0:
             self.keyframe(engine)
+
+    def _drain(self) -> None:
+        """Write the buffered ``/inputs`` rows (exact float64: ``repr`` is what JSON writes)."""
+        n = self._n
+        if not n:
+            return
+        self._n = 0
+        hand = self._hand[:n]
+        if not np.isfinite(hand).all():
+            bad = int(np.argmax(~np.isfinite(hand).all(axis=1)))
+            raise InvalidInput(
+                f"/inputs: non-finite hand target {hand[bad].tolist()} at t={self._t[bad]!r}"
+            )
+        append = self.writer.append_encoded
+        for t, (x, y, z), (b, c, p) in zip(
+            self._t[:n].tolist(), hand.tolist(), self._flags[:n].tolist(), strict=True
+        ):
+            t = round(t, 9)
+            append(t, "inputs", (_INPUTS_JSON % (t, x, y, z, _BOOL[b], _BOOL[c], p)).encode())
+
+    def flush(self) -> None:
+        """Write everything buffered and close the open chunk now (e.g. on pause)."""
+        self._drain()
+        self.writer.flush()
 
     def _poses(self, t: float, slave: Mapping[str, Any]) -> None:
         ns = self.writer.start_ns + int(round(t * 1e9))
@@ -305,6 +361,7 @@ class SessionRecorder:
         if self._last is None or self._last[0] == self._last_keyframe:
             return
         k, t = self._last
+        self._drain()
         self.writer.keyframe(
             t + self.control_period,
             capture(self.model, self.data),
@@ -316,6 +373,7 @@ class SessionRecorder:
 
     def event(self, t: float, kind: str, data: Any = None) -> None:
         """Record an event (phase change, capture, ...)."""
+        self._drain()
         self.writer.event(t, kind, data)
 
     def close(
@@ -330,6 +388,7 @@ class SessionRecorder:
             return
         try:
             self.keyframe(engine, final=True)
+            self._drain()
         finally:
             self.writer.close(summary, aborted=aborted)
 
@@ -365,11 +424,14 @@ def replay_items(stream: LogStream) -> Iterator[StepInputs | KeyFrame]:
             continue
         try:
             hand = np.array(d["hand"], dtype=float)
-            if hand.shape != (3,):
-                raise ValueError("hand is not 3 numbers")
-            yield StepInputs(
-                msg.t, hand, bool(d["button"]), bool(d["clutch_pressed"]), int(d["phase"])
-            )
+            if hand.shape != (3,) or not np.isfinite(hand).all():
+                raise ValueError("hand is not 3 finite numbers")
+            button, clutch, phase = d["button"], d["clutch_pressed"], d["phase"]
+            if not (isinstance(button, bool) and isinstance(clutch, bool)):
+                raise ValueError("button and clutch_pressed must be true or false")
+            if isinstance(phase, bool) or not isinstance(phase, int) or phase < 0:
+                raise ValueError(f"phase {phase!r} is not an integer >= 0")
+            yield StepInputs(msg.t, hand, button, clutch, phase)
         except (KeyError, TypeError, ValueError) as exc:
             raise InvalidInput(f"{stream.path}: malformed /inputs at t={msg.t} ({exc})") from None
 

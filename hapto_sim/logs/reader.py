@@ -62,7 +62,17 @@ _PARSE_ERRORS = (
     KeyError,
     OverflowError,
     TypeError,
+    RecursionError,
 )
+
+
+def _refuse_constant(name: str) -> float:
+    raise ValueError(f"{name} is not strict JSON")
+
+
+def _loads(text: bytes | str) -> Any:
+    """Strict JSON (NaN and Infinity refused, as the writer never writes them)."""
+    return json.loads(text, parse_constant=_refuse_constant)
 
 
 class _Damage(Exception):
@@ -152,7 +162,7 @@ def _decode_entries(meta: Metadata, what: str) -> dict[str, Any]:
     crc = entries.pop(CRC_KEY, None)
     if crc != metadata_crc(entries):
         raise ValueError(f"{what} metadata fails its CRC check")
-    return {k: json.loads(v) for k, v in entries.items()}
+    return {k: _loads(v) for k, v in entries.items()}
 
 
 class LogStream:
@@ -203,12 +213,15 @@ class LogStream:
         """The file ends before MCAP's footer (the writer was killed or is still writing)."""
         self.damage: str | None = None
         """What stopped the read early (one line), or None."""
+        self.corrupt = False
+        """The read stopped at a damaged record or message, not at a torn end (a crash)."""
         self.last_t: float | None = None
         """Simulated time of the last message delivered [s]."""
         self.n_messages = 0
         self._schemas: dict[int, Schema] = {}
         self._channels: dict[int, tuple[str, str]] = {}  # id -> (topic, kind)
         self._footer = False
+        self._topic_t: dict[str, float] = {}
         self._pending: list[Message] = []
         self._records = self._scan()
         try:
@@ -363,7 +376,7 @@ class LogStream:
         if ch.message_encoding != "json" or schema is None or schema.encoding != "jsonschema":
             self._channels[ch.id] = (name, "foreign")  # another tool's channel: skipped
             return
-        parsed = json.loads(schema.data)
+        parsed = _loads(schema.data)
         if name == "keyframe":
             props = parsed["properties"]
             self.keyframe_components = tuple(k for k in props if k not in KEYFRAME_FIELDS)
@@ -442,6 +455,7 @@ class LogStream:
 
     def _record_damage(self, d: _Damage) -> None:
         self.truncated = not self._footer
+        self.corrupt = not d.torn
         upto = "nothing" if self.last_t is None else f"up to t={self.last_t:.3f} s"
         where = "torn at" if d.torn else "damaged at"
         self.damage = f"{self.path}: {where} byte {d.offset} ({d.reason}); read {upto}" + (
@@ -451,7 +465,9 @@ class LogStream:
     # -- messages -------------------------------------------------------------------------------
     def messages(self, topics: set[str] | None = None) -> Iterator[LogMessage]:
         """The messages in file order (only those of ``topics`` if given: names without ``/``;
-        ``events`` and ``keyframe`` included). Damage ends the iteration (see :attr:`damage`)."""
+        ``events`` and ``keyframe`` included). Damage ends the iteration (see :attr:`damage`); so
+        does a message whose time is not after the previous one of its topic."""
+        last = self._topic_t
         while True:
             pending, self._pending = self._pending, []
             for msg in pending:
@@ -459,15 +475,20 @@ class LogStream:
                 if kind == "foreign" or (topics is not None and name not in topics):
                     continue
                 try:
-                    data = json.loads(msg.data)
+                    data = _loads(msg.data)
                     t = float(data["t"])
-                    if not math.isfinite(t):
-                        raise ValueError("non-finite time")
-                except (ValueError, TypeError, KeyError, UnicodeDecodeError):
+                    if not math.isfinite(t) or t < 0:
+                        raise ValueError("bad time")
+                    before = last.get(name, -math.inf)
+                    if t < before or (t == before and kind != "events"):
+                        raise ValueError("time goes backwards")
+                except (ValueError, TypeError, KeyError, RecursionError):
+                    self.corrupt = True
                     self.damage = f"{self.path}: malformed message on /{name}; read up to " + (
                         f"t={self.last_t:.3f} s" if self.last_t is not None else "nothing"
                     )
                     return
+                last[name] = t
                 self.last_t = t
                 self.n_messages += 1
                 yield LogMessage(name, t, data)

@@ -360,6 +360,19 @@ class SessionLogWriter:
         payload = enc.encode(t, fields)
         self._write(topic, t, payload)
 
+    def append_encoded(self, t: float, topic: str, payload: bytes) -> None:
+        """Record one message of a declared ``topic`` whose JSON body the caller has encoded
+        (a recorder's fast path; :meth:`append` validates the fields, this checks only the time).
+
+        Raises:
+            InvalidInput: unknown topic or bad time.
+        """
+        if topic not in self._encoders:
+            raise InvalidInput(
+                f"{self.path}: unknown topic {topic!r} (declared: {list(self.topics)})"
+            )
+        self._write(topic, self._time(t, topic), payload)
+
     def add_channel(self, name: str, schema: Mapping[str, Any]) -> None:
         """Declare a channel ``/<name>`` of JSON messages with a schema of the caller's, e.g. one
         of Foxglove's well-known schemas (``"title": "foxglove.PosesInFrame"``), which its 3D

@@ -12,13 +12,12 @@ from hapto_sim.session.engine import ENDED, Session, SessionState, combine_resul
 from hapto_sim.session.headless import ReplayResult, drive, replay_log, run_task
 from hapto_sim.session.inputs import SETTLE_TIME, Command, Inputs, LogInputs, ScriptedInputs
 from hapto_sim.session.result import TaskResult, dumps, finite_or_none
-from hapto_sim.session.run import DEVIATION_SETTLE, LOG_CHANNELS, SESSION_FORMAT, TaskRun
+from hapto_sim.session.run import DEVIATION_SETTLE, SESSION_FORMAT, TaskRun
 from hapto_sim.session.score import PartScore, Score, score_result
 
 __all__ = [
     "DEVIATION_SETTLE",
     "ENDED",
-    "LOG_CHANNELS",
     "SESSION_FORMAT",
     "SETTLE_TIME",
     "Command",

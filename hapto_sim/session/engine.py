@@ -159,8 +159,8 @@ class Session:
         task: The task.
         fixtures: Render the virtual fixtures (False: the same run without them).
         seed: Seed of the run (default: the task's).
-        log_dir: Write the session logs there (None: no log): ``<prefix><task>.hslog``, or one
-            per step of a composite task, ``<prefix><task>.<i>_<step>.hslog``.
+        log_dir: Write the session logs there (None: no log): ``<prefix><task>.mcap``, or one
+            per step of a composite task, ``<prefix><task>.<i>_<step>.mcap``.
         log_prefix: Prefix of the log names, or a function giving it at :meth:`start`
             (``serve``: the UTC start time).
         initial_objects: Live-line joint positions at the start (overrides ``[initial]``).
@@ -233,7 +233,7 @@ class Session:
         name = f"{self._prefix}{self.task.name}"
         if self.task.is_composite:
             name += f".{index + 1}_{self.specs[index].name}"
-        return self.log_dir / f"{name}.hslog"
+        return self.log_dir / f"{name}.mcap"
 
     def _new_run(self, index: int, objects: Mapping[str, float] | None, *, log: bool) -> TaskRun:
         path = self.log_path(index) if log else None
@@ -524,6 +524,11 @@ class Session:
             return False
         self._check_end()
         return True
+
+    def check_end(self) -> None:
+        """End the step in progress if its run has failed or finished its phases (a run just
+        restored from a key frame may have)."""
+        self._check_end()
 
     def _check_end(self) -> None:
         if self.state is not SessionState.RUNNING:

@@ -5,20 +5,24 @@
 
 from __future__ import annotations
 
+import tempfile
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-
-import numpy as np
+from typing import Any, Protocol
 
 from hapto_sim.exceptions import InvalidInput, InvalidParameter
 from hapto_sim.hydraulics import callbacks
+from hapto_sim.logs.export import convert_hslog, is_hslog
+from hapto_sim.logs.keyframe import restore as restore_keyframe
+from hapto_sim.logs.layout import state_difference, task_from_log
+from hapto_sim.logs.reader import KeyFrame, LogStream
 from hapto_sim.paths import FREE_PRACTICE_TASK
 from hapto_sim.session.engine import ENDED, Session, SessionState
 from hapto_sim.session.inputs import InputSource, LogInputs, MoveAndWaitInputs, ScriptedInputs
 from hapto_sim.session.result import TaskResult
+from hapto_sim.session.run import TaskRun
 from hapto_sim.session.variation import Variation
-from hapto_sim.session_log import LogStream
 from hapto_sim.tasks.loader import load_task
 from hapto_sim.tasks.spec import TaskSpec
 from hapto_sim.teleop.link import LinkParams
@@ -82,8 +86,8 @@ def run_task(
         task: The task (or composite task).
         fixtures: With (True) or without the virtual fixtures.
         seed: Seed of the run (default: the task's).
-        out_dir: Write the session log(s) there: ``<task>.hslog``; a composite task writes one
-            per step, ``<task>.<i>_<step>.hslog``.
+        out_dir: Write the session log(s) there: ``<task>.mcap``; a composite task writes one
+            per step, ``<task>.<i>_<step>.mcap``.
         progress: Called with (step name, fraction done of that step).
         variation: Uncertain parameters and operator model of the run (a sweep's; recorded in
             the logs, so that they replay with it).
@@ -124,9 +128,11 @@ class ReplayResult:
     """A log re-simulated from its recorded inputs."""
 
     identical: bool
-    """Every replayed state equals the recorded one bit for bit."""
+    """Every recorded key frame (and the final state) equals the replayed state bit for bit."""
     max_state_difference: float
+    """Largest |difference| over the compared key frames [mixed units]."""
     steps: int
+    """Control steps replayed."""
     result: TaskResult
     """The replayed run's result (measures, verdict, score)."""
     recorded: dict[str, object] | None
@@ -136,15 +142,73 @@ class ReplayResult:
     holds no outcome to compare, e.g. an aborted or crashed run)."""
     meta: dict[str, object]
     truncated: bool
+    """The log ends before MCAP's footer (the writer was killed)."""
     skipped_records: int = 0
     """Damaged records that ended a salvaged log (``salvage=True``)."""
+    keyframes: int = 0
+    """Recorded key frames compared."""
+    start: float = 0.0
+    """Simulated time the replay started from [s] (a key frame's with ``start``)."""
+    damage: str | None = None
+    """Why the log could not be read to its end (torn or damaged), or None."""
+    task_note: str | None = None
+    """Set when the log's own copy of the task file was replayed (the file is gone or changed)."""
+    converted_from: str | None = None
+    """The ``.hslog`` file converted to MCAP for this replay, or None."""
 
 
-def _replay_task(path: Path | str, meta: Mapping[str, object]) -> TaskSpec:
-    """The task a log was recorded with, from its validated header."""
+class StepSink(Protocol):
+    """Sees a replay step by step (:func:`replay_log`'s ``on_step``)."""
+
+    def begin(self, run: TaskRun) -> None:
+        """The run is about to replay its first step (its state is the starting state)."""
+
+    def step(self, run: TaskRun, k: int, t: float, record: dict[str, Any]) -> None:
+        """Step ``k``, started at ``t`` [s], has run; ``record`` holds what the run records of
+        it (``hand``, ``button``, ``clutch_pressed``, ``phase``; ``observe()`` gives the
+        observation topics)."""
+
+
+class _Verifier:
+    """Stands in for the session log's recorder during a replay: where the recorder wrote a key
+    frame (between two steps, and as the run ended), the replayed state is compared with it."""
+
+    def __init__(self, run: TaskRun, inputs: LogInputs, on_step: StepSink | None = None) -> None:
+        self.run = run
+        self.model, self.data = run.model, run.data
+        self.inputs = inputs
+        self.on_step = on_step
+        self.compared = 0
+        self.worst = 0.0
+
+    def _compare(self, frame: KeyFrame | None) -> None:
+        if frame is not None:
+            self.compared += 1
+            self.worst = max(self.worst, state_difference(self.model, self.data, frame))
+
+    def step(self, k: int, t: float, **record: Any) -> None:
+        if self.on_step is not None:
+            self.on_step.step(self.run, k, t, record)
+        self._compare(self.inputs.take_keyframe(k))
+
+    def event(self, t: float, kind: str, data: object = None) -> None:
+        pass
+
+    def flush(self) -> None:
+        pass
+
+    def close(self, summary: object = None, *, aborted: str | None = None, **_: object) -> None:
+        self._compare(self.inputs.take_final())
+
+
+def _replay_task(
+    path: Path | str, meta: Mapping[str, object], attachments: Mapping[str, bytes], where: Path
+) -> tuple[TaskSpec, str | None]:
+    """The task a log was recorded with (the log's own copy if the file is gone or changed),
+    from its validated metadata, and a note when the copy is used."""
     for key in ("task_file", "seed", "fixtures", "initial_objects"):
         if key not in meta:
-            raise InvalidInput(f"{path}: not a task session log (no {key!r} in its header)")
+            raise InvalidInput(f"{path}: not a task session log (no {key!r} in its metadata)")
     if not isinstance(meta["fixtures"], bool):
         raise InvalidInput(f"{path}: meta['fixtures'] must be true or false")
     seed = meta["seed"]
@@ -159,13 +223,33 @@ def _replay_task(path: Path | str, meta: Mapping[str, object]) -> TaskSpec:
     for k, v in objects.items():
         check_number(f"{path}: meta['initial_objects'][{k!r}]", v, -1e3, 1e3, "m or rad")
     if meta.get("free_practice") is True:  # the trainer's free practice: its task file
-        return load_task(FREE_PRACTICE_TASK)
+        return load_task(FREE_PRACTICE_TASK), None
     if not isinstance(meta["task_file"], str) or not meta["task_file"]:
         raise InvalidInput(f"{path}: meta['task_file'] must be a path string")
-    task_file = Path(meta["task_file"])
-    if not task_file.is_file():
-        raise InvalidInput(f"{path}: its task file {task_file} is missing")
-    return load_task(task_file)
+    try:
+        task_file, note = task_from_log(meta, attachments, where)
+    except InvalidInput as exc:
+        raise InvalidInput(f"{path}: {exc}") from None
+    return load_task(task_file), note
+
+
+def _resume_frame(path: Path, start: float) -> KeyFrame | None:
+    """The last key frame between two steps at or before ``start`` [s] (None: before the first
+    one, the replay starts at the beginning)."""
+    best: KeyFrame | None = None
+    with LogStream(path) as stream:
+        for msg in stream.messages({"keyframe"}):
+            if msg.t > start + 1e-9:
+                break
+            frame = KeyFrame.from_message(msg.data, stream.keyframe_components)
+            if not frame.final:
+                best = frame
+    if best is not None and best.engine is None:
+        raise InvalidInput(
+            f"{path}: its key frames hold no engine state (a log converted from .hslog): it "
+            "replays from the start only"
+        )
+    return best
 
 
 def _replay_link(path: Path | str, meta: Mapping[str, object]) -> LinkParams | None:
@@ -183,58 +267,103 @@ def replay_log(
     *,
     progress: Callable[[float], None] | None = None,
     salvage: bool = False,
+    start: float | None = None,
+    on_step: StepSink | None = None,
 ) -> ReplayResult:
     """Re-simulate a session log from its inputs (hand target, button, clutch, phase; the way
     the run ended) through the session engine, streaming the log chunk by chunk; compare the
-    states and the outcome with the recorded ones.
+    state with every recorded key frame and the final state, and the outcome with the
+    recorded one.
+
+    An old ``.hslog`` is converted to MCAP first (:func:`~hapto_sim.logs.export.convert_hslog`).
+    A log cut off by a crash replays up to its last complete chunk.
 
     Args:
-        path: The log.
+        path: The log (``.mcap``, or an old ``.hslog``).
         progress: Called with the fraction done.
-        salvage: Replay a corrupted log up to its first damaged record.
+        salvage: Replay a damaged log up to its first damaged record (otherwise damage other
+            than a torn end is an error).
+        start: Resume at the last key frame at or before this time [s] (the run's full state
+            and the engine's restored there) and replay from there on.
+        on_step: Called after every replayed step, with the state after it in the run's
+            ``MjData`` (e.g. :func:`export_hdf5`).
 
     Raises:
-        InvalidInput: the file is not a task session log, its header or inputs are malformed, or
-            its task file cannot be loaded.
+        InvalidInput: the file is not a task session log, its metadata or inputs are malformed,
+            its task file cannot be loaded, or it is damaged (without ``salvage``).
     """
-    stream = LogStream(path, salvage=salvage)
-    try:
+    path = Path(path)
+    if start is not None:
+        start = check_number("--from", start, 0.0, 1e7, "s")
+    if is_hslog(path):
+        with tempfile.TemporaryDirectory(prefix="hapto-replay-") as tmp:
+            converted = Path(tmp) / f"{path.stem}.mcap"
+            done = convert_hslog(path, converted, salvage=salvage)
+            res = _replay_mcap(converted, progress, salvage, start, on_step, label=path)
+            res.skipped_records = done.skipped_records
+            res.converted_from = str(path)
+            return res
+    return _replay_mcap(path, progress, salvage, start, on_step, label=path)
+
+
+def _replay_mcap(
+    path: Path,
+    progress: Callable[[float], None] | None,
+    salvage: bool,
+    start: float | None,
+    on_step: StepSink | None,
+    *,
+    label: Path,
+) -> ReplayResult:
+    resume = None if start is None else _resume_frame(path, start)
+    with LogStream(path) as stream, tempfile.TemporaryDirectory(prefix="hapto-task-") as tmp:
         meta = stream.meta
-        task = _replay_task(path, meta)
+        task, note = _replay_task(label, meta, stream.attachments, Path(tmp))
         if task.is_composite:
-            raise InvalidInput(f"{path}: composite logs replay per step")
-        n_rows = max(len(stream), 1)
+            raise InvalidInput(f"{label}: composite logs replay per step")
         session = Session(
             task,
             fixtures=bool(meta["fixtures"]),
             seed=int(meta["seed"]),  # type: ignore[call-overload]
             initial_objects=meta["initial_objects"],  # type: ignore[arg-type]
             variation=None if "variation" not in meta else Variation.from_meta(meta["variation"]),
-            link=_replay_link(path, meta),
+            link=_replay_link(label, meta),
         )
-        m = session.run.model
+        skip = 0 if resume is None else resume.step + 1
         try:
-            inputs = LogInputs(stream, len(task.phases), m.nq + m.nv + m.na)
+            inputs = LogInputs(stream, len(task.phases), skip=skip)
         except Exception:
             session.close("replay")
             raise
         recorded = stream.summary if isinstance(stream.summary, dict) else None
-        ended_by = None if recorded is None else recorded.get("ended_by")
-        state: dict[str, object] = {"steps": 0, "max": 0.0, "identical": True}
+        steps = 0
         try:
             session.start()
+            run = session.run
+            if resume is not None:
+                run.restore_engine_state(resume.engine)
+                restore_keyframe(run.model, run.data, resume.mujoco)
+            verifier = _Verifier(run, inputs, on_step)
+            run.log = verifier
+            if on_step is not None:
+                on_step.begin(run)
             with callbacks.installed():
+                if resume is not None:
+                    session.check_end()  # the key frame may be the run's last step
                 while session.state not in ENDED:
                     got = inputs(session.run)
                     if got is None:
                         break
                     session.step(got)
-                    assert inputs.state is not None
-                    _compare(session, inputs.state, state)
-                    state["steps"] = k = int(state["steps"]) + 1  # type: ignore[call-overload]
-                    if progress is not None and k % PROGRESS_EVERY == 0:
-                        progress(k / n_rows)
-                if session.state is SessionState.RUNNING:  # the run ended by the operator
+                    steps += 1
+                    if progress is not None and steps % PROGRESS_EVERY == 0:
+                        progress(stream.file_position / max(stream.size, 1))
+                if stream.corrupt and not salvage:
+                    raise InvalidInput(f"{stream.damage}; --salvage replays what precedes it")
+                # The run ended by the operator, or the log ends (torn by a crash).
+                recorded = stream.summary if isinstance(stream.summary, dict) else None
+                ended_by = None if recorded is None else recorded.get("ended_by")
+                if session.state is SessionState.RUNNING:
                     if ended_by == "next_phase":
                         session.next_phase()
                     if session.state not in ENDED:
@@ -249,27 +378,17 @@ def replay_log(
         else:
             reproduced = all(recorded.get(k) == v for k, v in mine.items())
         return ReplayResult(
-            identical=bool(state["identical"]),
-            max_state_difference=float(state["max"]),  # type: ignore[arg-type]
-            steps=int(state["steps"]),  # type: ignore[call-overload]
+            identical=verifier.worst == 0.0 and inputs.dropped == 0,
+            max_state_difference=verifier.worst,
+            steps=steps,
             result=result,
             recorded=recorded,
             reproduced=reproduced,
             meta=dict(meta),
             truncated=stream.truncated,
-            skipped_records=stream.skipped_records,
+            skipped_records=int(stream.corrupt),
+            keyframes=verifier.compared,
+            start=0.0 if resume is None else resume.t,
+            damage=stream.damage,
+            task_note=note,
         )
-    finally:
-        stream.close()
-
-
-def _compare(session: Session, recorded: np.ndarray, state: dict[str, object]) -> None:
-    d = session.run.data
-    now = np.concatenate([d.qpos, d.qvel, d.act])
-    if now.shape != recorded.shape:
-        state["identical"] = False
-        state["max"] = float("inf")
-        return
-    if not np.array_equal(now, recorded):
-        state["identical"] = False
-        state["max"] = max(float(state["max"]), float(np.max(np.abs(now - recorded))))  # type: ignore[arg-type]

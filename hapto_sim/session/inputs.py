@@ -11,7 +11,7 @@ sources; the session does not know which one it is fed by.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections import deque
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import TYPE_CHECKING, Protocol
@@ -20,11 +20,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hapto_sim.exceptions import InvalidInput
+from hapto_sim.logs.layout import StepInputs, replay_items
+from hapto_sim.logs.reader import KeyFrame, LogStream
 from hapto_sim.tasks.operator import ScriptedOperator
 
 if TYPE_CHECKING:
     from hapto_sim.session.run import TaskRun
-    from hapto_sim.session_log import LogStream
 
 FloatArray = NDArray[np.float64]
 
@@ -184,88 +185,86 @@ class MoveAndWaitInputs(ScriptedInputs):
 
 
 class LogInputs:
-    """The recorded inputs of a session log, streamed chunk by chunk (logs of session format 1,
-    whose ``clutch`` channel meant *engaged*, are read as ``clutch_pressed = not clutch``).
+    """The recorded inputs of a task-session log (MCAP), streamed chunk by chunk
+    (:func:`~hapto_sim.logs.layout.replay_items`).
 
-    Every row is checked before it is used: the button and clutch are 0 or 1, the phase index is
-    one of the task's (``n_phases``), the hand target is within ±:data:`MAX_HAND`, the state has
-    ``state_width`` values; a bad row raises :class:`InvalidInput` naming the file and row.
+    Every step's inputs are checked before they are used: the phase index is one of the task's
+    (``n_phases``), the hand target is within ±:data:`MAX_HAND`; a bad message raises
+    :class:`InvalidInput` naming the file and the step. The recorded key frames read on the way
+    wait in :attr:`keyframes` (one step is read ahead, so the key frame taken after a step is
+    there while that step is replayed).
+
+    Args:
+        stream: The open log.
+        n_phases: Phases of the task (None: not checked).
+        skip: Leave out the first ``skip`` steps and the key frames before them (a replay that
+            resumes from the key frame after step ``skip - 1``).
     """
 
-    def __init__(
-        self, stream: LogStream, n_phases: int | None = None, state_width: int | None = None
-    ) -> None:
+    def __init__(self, stream: LogStream, n_phases: int | None = None, *, skip: int = 0) -> None:
         self.stream = stream
         self.n_phases = n_phases
-        names = stream.channel_specs
-        if "clutch_pressed" in names:
-            self._clutch, self._invert = "clutch_pressed", False
-        elif "clutch" in names:
-            self._clutch, self._invert = "clutch", True
-        else:
-            raise InvalidInput(f"{stream.path}: no clutch channel")
-        widths = {"hand": 3, "button": 1, "phase": 1, self._clutch: 1, "state": state_width}
-        for ch, width in widths.items():
-            if ch not in names:
-                raise InvalidInput(f"{stream.path}: not a task session log (no {ch!r} channel)")
-            if width is not None and names[ch].width != width:
-                raise InvalidInput(
-                    f"{stream.path}: channel {ch!r} has width {names[ch].width}, the task's "
-                    f"model needs {width}"
-                )
-        self._rows = self._iter()
-        self.state: FloatArray | None = None
-        """The recorded ``state`` row of the last inputs given."""
+        self._items = replay_items(stream)
+        self.keyframes: deque[KeyFrame] = deque()
+        """Recorded key frames read so far and not yet taken (:meth:`take_keyframe`)."""
+        self.step = 0
+        """Index of the next step's inputs."""
+        self.dropped = 0
+        """Recorded key frames passed without being taken (the replay went another way)."""
+        self._ahead: StepInputs | None = None
+        self._skip = int(skip)
+        self._pull()
 
-    def _check(self, row0: int, ch: dict[str, np.ndarray]) -> None:
-        path = self.stream.path
-        for name in ("button", self._clutch):
-            v = ch[name][:, 0]
-            bad = ~((v == 0.0) | (v == 1.0))
-            if bad.any():
-                k = int(np.argmax(bad))
-                raise InvalidInput(f"{path}: row {row0 + k}: {name} must be 0 or 1, got {v[k]!r}")
-        phase = ch["phase"][:, 0]
-        top = self.n_phases if self.n_phases is not None else np.inf
-        bad = ~((phase == np.round(phase)) & (phase >= 0) & (phase <= top))
-        if bad.any():
-            k = int(np.argmax(bad))
+    def _pull(self) -> None:
+        """Read up to the next step's inputs (key frames on the way go to the queue)."""
+        self._ahead = None
+        for item in self._items:
+            if isinstance(item, KeyFrame):
+                if item.step >= self._skip:
+                    self.keyframes.append(item)
+                continue
+            if self.step < self._skip:
+                self.step += 1
+                continue
+            self._ahead = item
+            return
+
+    def take_keyframe(self, step: int) -> KeyFrame | None:
+        """The key frame recorded between step ``step`` and the next, or None (earlier ones
+        are dropped)."""
+        q = self.keyframes
+        while q and not q[0].final and q[0].step < step:
+            q.popleft()
+            self.dropped += 1
+        if q and not q[0].final and q[0].step == step:
+            return q.popleft()
+        return None
+
+    def take_final(self) -> KeyFrame | None:
+        """The key frame recorded as the run ended, if it has been read."""
+        q = self.keyframes
+        while q:
+            if (kf := q.popleft()).final:
+                return kf
+        return None
+
+    def _check(self, item: StepInputs) -> None:
+        path, k = self.stream.path, self.step
+        if self.n_phases is not None and not 0 <= item.phase <= self.n_phases:
             raise InvalidInput(
-                f"{path}: row {row0 + k}: phase {phase[k]!r} is not a phase index in "
+                f"{path}: step {k}: phase {item.phase!r} is not a phase index in "
                 f"[0, {self.n_phases}]"
             )
-        bad = ~np.all(np.abs(ch["hand"]) <= MAX_HAND, axis=1)
-        if bad.any():
-            k = int(np.argmax(bad))
+        if not np.all(np.abs(item.hand) <= MAX_HAND):
             raise InvalidInput(
-                f"{path}: row {row0 + k}: hand target {ch['hand'][k].tolist()} is outside "
-                f"±{MAX_HAND} m"
+                f"{path}: step {k}: hand target {item.hand.tolist()} is outside ±{MAX_HAND} m"
             )
 
-    def _iter(self) -> Iterator[tuple[Inputs, FloatArray]]:
-        row0 = 0
-        for _, ch in self.stream.chunks():
-            self._check(row0, ch)
-            hand, button, phase, state = ch["hand"], ch["button"], ch["phase"], ch["state"]
-            row0 += hand.shape[0]
-            clutch = ch[self._clutch][:, 0] > 0.5
-            if self._invert:
-                clutch = ~clutch
-            for k in range(hand.shape[0]):
-                yield (
-                    Inputs(
-                        hand[k].copy(),
-                        bool(button[k, 0] > 0.5),
-                        bool(clutch[k]),
-                        phase_index=int(phase[k, 0]),
-                    ),
-                    state[k],
-                )
-
     def __call__(self, run: TaskRun) -> Inputs | None:
-        nxt = next(self._rows, None)
-        if nxt is None:
-            self.state = None
+        item = self._ahead
+        if item is None:
             return None
-        inputs, self.state = nxt
-        return inputs
+        self._check(item)
+        self.step += 1
+        self._pull()  # the key frames of this step are queued before it is replayed
+        return Inputs(item.hand, item.button, item.clutch_pressed, phase_index=item.phase)

@@ -1,15 +1,18 @@
 """Poses of a recorded session: pose a model from a session log at any recorded time.
 
-A task session log holds ``state`` = [qpos, qvel, act] every control step (``meta["state_layout"]``
-gives the widths); a ``qpos`` channel is read too; logs with only the arm angles ``q`` pose the
-arm alone. The log is streamed chunk by chunk and only ``qpos`` is kept, at most
-:data:`MAX_POSES` rows (longer logs are decimated evenly), so a one-hour log takes tens of MB.
-:meth:`LogPoses.pose_at` sets a private ``MjData`` to the row at (or just before) a time and runs
+A task session log (MCAP, :mod:`hapto_sim.logs.layout`) holds the arm's joint angles ``q`` in
+``/slave`` and the live-line hardware's joints in ``/hardware`` at the observation rate (100 Hz),
+and the full ``qpos`` in every key frame (1 Hz); a pose is the latest key frame's ``qpos`` with
+the arm and hardware joints of the observation at (or just before) the time. The log is streamed
+chunk by chunk and at most :data:`MAX_POSES` observations are kept (a longer log is thinned
+evenly as it is read), so a one-hour log takes tens of MB. An old ``.hslog`` is converted to
+MCAP first. :meth:`LogPoses.pose_at` sets a private ``MjData`` to the pose at a time and runs
 the kinematics, for a renderer to draw.
 """
 
 from __future__ import annotations
 
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,13 +21,22 @@ import numpy as np
 
 from hapto_sim.exceptions import InvalidInput
 from hapto_sim.kinematics.arm_model import ArmKinematics
-from hapto_sim.session_log import LogStream
+from hapto_sim.logs.export import convert_hslog, is_hslog
+from hapto_sim.logs.reader import LogStream
 
-#: Most rows of poses kept in memory (a scrubber needs no more).
+#: Most observations kept in memory (a scrubber needs no more).
 MAX_POSES = 200_000
-#: Channels kept (decimated like the poses) for drawing a replay: the stylus, its force, the
-#: tool tip, the hand target and the phase.
-SAMPLED_CHANNELS = ("master", "fixture_force", "tip", "hand", "phase")
+#: Samples kept (thinned like the poses) for drawing a replay, as (topic, field): the stylus,
+#: its force, the tool tip, the hand target and the phase.
+SAMPLED_CHANNELS: dict[str, tuple[str, str, int]] = {
+    "master": ("master", "position", 3),
+    "fixture_force": ("master", "force", 3),
+    "tip": ("slave", "tip", 3),
+    "hand": ("inputs", "hand", 3),
+    "phase": ("inputs", "phase", 1),
+}
+_OBS = ("master", "slave", "hardware")
+_ONE_VALUE = (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE)
 
 #: Playback speeds offered (× real time).
 REPLAY_SPEEDS: tuple[float, ...] = (0.25, 0.5, 1.0, 2.0, 4.0)
@@ -73,11 +85,11 @@ class ReplayClock:
 
 
 def list_logs(log_dir: str | Path) -> list[Path]:
-    """Session logs (``*.hslog``) in ``log_dir``, newest first (empty if it does not exist)."""
+    """Session logs (``*.mcap``) in ``log_dir``, newest first (empty if it does not exist)."""
     d = Path(log_dir)
     if not d.is_dir():
         return []
-    return sorted(d.glob("*.hslog"), key=lambda p: p.stat().st_mtime, reverse=True)
+    return sorted(d.glob("*.mcap"), key=lambda p: p.stat().st_mtime, reverse=True)
 
 
 class LogPoses:
@@ -85,67 +97,119 @@ class LogPoses:
 
     Args:
         path: The log file (a running session's log is readable too: it is crash-safe).
-        model: The model the session ran on (same ``nq`` as the log's ``qpos``).
+        model: The model the session ran on (the log's arm and hardware joints, same ``nq``).
 
     Raises:
-        InvalidInput: the log cannot be read, is empty, or does not fit the model.
+        InvalidInput: the log cannot be read, holds no observations, or does not fit the model.
     """
 
     def __init__(self, path: str | Path, model: mujoco.MjModel) -> None:
-        with LogStream(path) as stream:
-            self.meta = dict(stream.meta)
-            n = len(stream)
-            if n == 0:
-                raise InvalidInput(f"{path}: the log holds no recorded steps")
-            every = max(1, -(-n // MAX_POSES))
-            names = stream.channel_specs
-            layout = self.meta.get("state_layout") or {}
-            if "qpos" in names:
-                width = names["qpos"].width
-            elif "state" in names:
-                width = int(layout.get("qpos", model.nq))
-            elif "q" in names:
-                width = 6
-            else:
-                raise InvalidInput(f"{path}: the log has neither a qpos nor a q channel")
-            if "q" not in names or "qpos" in names or "state" in names:
-                if width != model.nq:
-                    raise InvalidInput(
-                        f"{path}: the log holds nq = {width}, the model has nq = {model.nq} "
-                        "(select the task the log was recorded with)"
-                    )
-            m = -(-n // every)
-            self.t = np.empty(m)
-            qpos = np.empty((m, width))
-            kept = [c for c in SAMPLED_CHANNELS if c in names]
-            self._sampled = {c: np.empty((m, names[c].width)) for c in kept}
-            row = 0
-            offset = 0
-            for t, ch in stream.chunks():
-                if "qpos" in ch:
-                    src = ch["qpos"]
-                elif "state" in ch:
-                    src = ch["state"][:, :width]
-                else:
-                    src = ch["q"]
-                pick = np.arange((-offset) % every, len(t), every)
-                k = len(pick)
-                self.t[row : row + k] = t[pick]
-                qpos[row : row + k] = src[pick]
-                for c, out in self._sampled.items():
-                    out[row : row + k] = ch[c][pick]
-                row += k
-                offset += len(t)
-            self.t, qpos = self.t[:row], qpos[:row]
-            self._sampled = {c: v[:row] for c, v in self._sampled.items()}
         self.model = model
         self.data = mujoco.MjData(model)
-        if width == model.nq:
-            self._qpos = qpos
-        else:  # the arm angles only
-            idx = ArmKinematics().mujoco_qpos_indices(model)
-            self._qpos = np.tile(model.qpos0, (len(self.t), 1))
-            self._qpos[:, idx] = qpos
+        if is_hslog(path):
+            with tempfile.TemporaryDirectory(prefix="hapto-poses-") as tmp:
+                converted = Path(tmp) / "converted.mcap"
+                convert_hslog(path, converted, salvage=True)
+                self._read(Path(path), converted)
+        else:
+            self._read(Path(path), Path(path))
+
+    def _read(self, path: Path, src: Path) -> None:  # noqa: C901
+        model = self.model
+        with LogStream(src) as stream:
+            self.meta = dict(stream.meta)
+            if "slave" not in stream.topics:
+                raise InvalidInput(f"{path}: the log has no /slave topic (not a task session)")
+            # qpos columns: the arm's, then each one-value hardware joint's (by the log's names).
+            columns = list(ArmKinematics().mujoco_qpos_indices(model))
+            joints = [str(j) for j in self.meta.get("object_joints", [])]
+            hw = []
+            for i, name in enumerate(joints):
+                jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+                if jid < 0:
+                    raise InvalidInput(
+                        f"{path}: the log's joint {name!r} is not in the model (select the task "
+                        "the log was recorded with)"
+                    )
+                if model.jnt_type[jid] in _ONE_VALUE:
+                    hw.append(i)
+                    columns.append(int(model.jnt_qposadr[jid]))
+            self._columns = np.array(columns, dtype=int)
+            width = 1 + len(columns) + sum(w for _, _, w in SAMPLED_CHANNELS.values())
+            rows = np.empty((min(1024, MAX_POSES), width))
+            n, stride, group, group_t = 0, 1, -1, None
+            kf_t: list[float] = []
+            kf_qpos: list[np.ndarray] = []
+            last_inputs: dict | None = None
+            row: np.ndarray | None = None
+            for msg in stream.messages({"inputs", "keyframe", *_OBS}):
+                topic, d = msg.topic, msg.data
+                if topic == "inputs":
+                    last_inputs = d
+                    continue
+                if topic == "keyframe":
+                    q = np.array(d.get("qpos") or (), dtype=float)
+                    if q.shape != (model.nq,):
+                        raise InvalidInput(
+                            f"{path}: the log holds nq = {q.size}, the model has nq = {model.nq} "
+                            "(select the task the log was recorded with)"
+                        )
+                    kf_t.append(msg.t)
+                    kf_qpos.append(q)
+                    continue
+                if msg.t != group_t:  # the first topic of a new observation
+                    group, group_t, row = group + 1, msg.t, None
+                    if group % stride == 0:
+                        if n == rows.shape[0] and n >= MAX_POSES:  # keep every other row
+                            kept = rows[0:n:2].copy()
+                            n = len(kept)
+                            rows[:n] = kept
+                            stride *= 2
+                        if group % stride == 0:
+                            if n == rows.shape[0]:
+                                grown = np.empty((min(2 * n, MAX_POSES), width))
+                                grown[:n] = rows
+                                rows = grown
+                            row = rows[n]
+                            row[:] = np.nan
+                            row[0] = msg.t
+                            n += 1
+                            if last_inputs is not None and last_inputs.get("t") == msg.t:
+                                self._put(row, "inputs", last_inputs)
+                if row is None:
+                    continue
+                try:
+                    if topic == "slave":
+                        row[1:7] = d["q"]
+                    elif topic == "hardware":
+                        objects = d["objects"]
+                        objects = objects if isinstance(objects, list) else [objects]
+                        row[7 : 7 + len(hw)] = [objects[i] for i in hw]
+                    self._put(row, topic, d)
+                except (KeyError, TypeError, ValueError, IndexError) as exc:
+                    raise InvalidInput(f"{path}: malformed /{topic} at t={msg.t} ({exc})") from None
+        if n == 0:
+            raise InvalidInput(f"{path}: the log holds no recorded steps")
+        rows = rows[:n]
+        self.t = rows[:, 0].copy()
+        nq = len(columns)
+        self._joints = rows[:, 1 : 1 + nq]
+        if not kf_t:
+            kf_t, kf_qpos = [0.0], [model.qpos0.copy()]
+        self._kf_t = np.array(kf_t)
+        self._kf_qpos = np.array(kf_qpos)
+        self._sampled: dict[str, np.ndarray] = {}
+        col = 1 + nq
+        for name, (_, _, w) in SAMPLED_CHANNELS.items():
+            self._sampled[name] = rows[:, col : col + w]
+            col += w
+
+    def _put(self, row: np.ndarray, topic: str, d: dict) -> None:
+        col = 1 + self._columns.size
+        for t, f, w in SAMPLED_CHANNELS.values():
+            if t == topic:
+                row[col : col + w] = d[f]
+            col += w
 
     @property
     def start(self) -> float:
@@ -168,14 +232,26 @@ class LogPoses:
         return min(max(i, 0), len(self.t) - 1)
 
     def sample(self, channel: str, t: float) -> np.ndarray | None:
-        """Channel ``channel``'s row at time ``t`` [s] (None if not kept or not in the log)."""
+        """A :data:`SAMPLED_CHANNELS` value at time ``t`` [s] (None if unknown or not in the
+        log)."""
         values = self._sampled.get(channel)
         if values is None:
             return None
-        return np.asarray(values[self.index_at(t)], dtype=float)
+        v = np.asarray(values[self.index_at(t)], dtype=float)
+        return None if np.isnan(v).any() else v
+
+    def qpos_at(self, t: float) -> np.ndarray:
+        """The pose at time ``t`` [s]: the key frame's ``qpos`` at or before it (the first key
+        frame before that), the arm and hardware joints of the observation at or before it."""
+        i = int(np.searchsorted(self._kf_t, t, side="right")) - 1
+        qpos = self._kf_qpos[max(i, 0)].copy()
+        joints = self._joints[self.index_at(t)]
+        ok = np.isfinite(joints)
+        qpos[self._columns[ok]] = joints[ok]
+        return qpos
 
     def pose_at(self, t: float) -> mujoco.MjData:
         """The private ``MjData`` posed at time ``t`` [s] (kinematics done)."""
-        self.data.qpos[:] = self._qpos[self.index_at(t)]
+        self.data.qpos[:] = self.qpos_at(t)
         mujoco.mj_kinematics(self.model, self.data)
         return self.data

@@ -15,20 +15,26 @@ period, :meth:`TaskRun.step`
    stylus' deviation from the same path mapped into master space, the haptic force, collisions,
    clearance, the valve saturation) and the predicates; a failure predicate that fires or the
    task's timeout ends the run as failed, with the real reason;
-5. writes a row of the session log (:data:`LOG_CHANNELS`).
+5. records the step in the session log (:class:`~hapto_sim.logs.layout.SessionRecorder`: the
+   inputs every step, the observations at their rate, a key frame of the full state between two
+   steps every second).
 
 :meth:`hold` is the step of a run that is not running (idle or finished): every valve closed,
 the physics stepped, the arm resting on its oil columns. The run keeps nothing per step in
-memory: the measures are running maxima and sums, the rows go to the log file.
+memory: the measures are running maxima and sums, the records go to the log file.
+
+:meth:`engine_state` and :meth:`restore_engine_state` carry the run's own state (phase machine,
+measures, predicates, the teleoperation loop's controllers, device and noise generator) through a
+key frame, so a run restored from one continues bit for bit (``hapto-sim replay --from``).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import mujoco
 import numpy as np
@@ -37,9 +43,10 @@ from hapto_sim.exceptions import HaptoSimError, InvalidInput
 from hapto_sim.hydraulics import compile_model
 from hapto_sim.hydraulics.config import load_actuator_params
 from hapto_sim.kinematics.arm_model import ARM_JOINTS
+from hapto_sim.logs import engine_state as _engine_state
+from hapto_sim.logs.layout import SessionRecorder, model_attachments, observations
 from hapto_sim.session.result import TaskResult, finite_or_none
 from hapto_sim.session.variation import Variation
-from hapto_sim.session_log import SessionLogWriter
 from hapto_sim.tasks.predicates import PredicateResult, make_predicates
 from hapto_sim.tasks.spec import (
     ClearanceSpec,
@@ -62,30 +69,49 @@ DEVIATION_SETTLE = 0.5
 #: Control steps between checks for a failure (which ends the run).
 FAILURE_POLL_STEPS = 10
 
-#: Version of the session channels in the log header (``session_format``): 2 has
-#: ``clutch_pressed`` (1: pressed); version 1 (no key) had ``clutch`` meaning *engaged*.
+#: Version of the task-session metadata (``session_format``): 2 has ``clutch_pressed``
+#: (1: pressed); version 1 (no key) had ``clutch`` meaning *engaged*.
 SESSION_FORMAT = 2
 
-#: Log channels besides t: name → width (objects and state widths depend on the scene).
-LOG_CHANNELS: dict[str, int] = {
-    "hand": 3,
-    "button": 1,
-    "clutch_pressed": 1,
-    "phase": 1,
-    "master": 3,
-    "master_velocity": 3,
-    "fixture_force": 3,
-    "slave_target": 3,
-    "desired_tip": 3,
-    "tip": 3,
-    "q_desired": 6,
-    "q": 6,
-    "valve": 6,
-    "valve_saturated": 6,
-    "pressures": 12,
-}
-
 _ZERO1 = np.zeros(1)
+
+#: Attributes of a :class:`TaskRun` that are configuration or output, not state (left out of
+#: :meth:`TaskRun.engine_state`: a fresh run for the same task already has them).
+_NOT_STATE = frozenset({"task", "variation", "log", "log_path", "resolve_site", "_guidance_cache",
+                        "_guidance_key"})  # fmt: skip
+
+
+def _not_state(path: str) -> bool:
+    return path.startswith("root.") and path[5:] in _NOT_STATE
+
+
+class RunLog(Protocol):
+    """What a run records to (:class:`~hapto_sim.logs.layout.SessionRecorder`)."""
+
+    def step(
+        self,
+        k: int,
+        t: float,
+        *,
+        hand: Any,
+        button: bool,
+        clutch_pressed: bool,
+        phase: int,
+        observe: Callable[[], Mapping[str, Mapping[str, Any]]],
+        engine: Callable[[], Mapping[str, Any]] | None = None,
+    ) -> None: ...
+
+    def event(self, t: float, kind: str, data: Any = None) -> None: ...
+
+    def flush(self) -> None: ...
+
+    def close(
+        self,
+        summary: Mapping[str, Any] | None = None,
+        *,
+        aborted: str | None = None,
+        engine: Callable[[], Mapping[str, Any]] | None = None,
+    ) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -241,7 +267,8 @@ class TaskRun:
         self.last: StepRecord | None = None
         """The record of the last running step."""
         # Log.
-        self.log: SessionLogWriter | None = None
+        self.log: RunLog | None = None
+        """The session log's recorder (or what stands in for it: a replay's verifier)."""
         self.log_path: Path | None = None
         if log_path is not None:
             self.open_log(log_path, meta or {})
@@ -276,12 +303,10 @@ class TaskRun:
         )
 
     def open_log(self, path: str | Path, meta: Mapping[str, object]) -> None:
-        """Start the session log at ``path`` (before the first step)."""
+        """Start the session log at ``path`` (before the first step): the run's metadata, the
+        task file, the flattened scene and the actuator parameters attached."""
         self.log_path = Path(path)
         m = self.model
-        channels: dict[str, int] = dict(LOG_CHANNELS)
-        channels["objects"] = max(1, len(self.object_joints))
-        channels["state"] = m.nq + m.nv + m.na
         header = {
             "session_format": SESSION_FORMAT,
             "task": self.task.name,
@@ -292,12 +317,46 @@ class TaskRun:
             "timestep": float(m.opt.timestep),
             "fixtures": self.fixtures_enabled,
             "phases": [p.name for p in self.task.phases],
-            "object_joints": self.object_joints,
             "initial_objects": self.initial_objects,
             "state_layout": {"qpos": m.nq, "qvel": m.nv, "act": m.na},
             **dict(meta),
         }
-        self.log = SessionLogWriter(self.log_path, channels, header, overwrite=True)
+        self.log = SessionRecorder(
+            self.log_path,
+            model=m,
+            data=self.data,
+            control_rate=float(self.task.control_rate),
+            object_joints=self.object_joints,
+            meta=header,
+            attachments=model_attachments(self.task.path, self.task.scene, ARM_HYDRAULICS_TOML),
+        )
+
+    def _observations(self) -> dict[str, dict[str, Any]]:
+        """The observation topics of the last step (the recorder asks when they are due)."""
+        d = self.data
+        rec = self.last
+        assert rec is not None
+        return observations(
+            rec,
+            master_velocity=self.loop.device.velocity,
+            pressures=d.act[self._pressure_idx],
+            objects=d.qpos[self._object_qadr] if self._object_qadr.size else _ZERO1,
+        )
+
+    def engine_state(self) -> dict[str, Any]:
+        """The run's state beyond MuJoCo's, as strict-JSON-ready data (a key frame's
+        ``engine``; :mod:`hapto_sim.logs.engine_state`)."""
+        return _engine_state.snapshot(self, skip=_not_state)
+
+    def restore_engine_state(self, state: Mapping[str, Any]) -> None:
+        """Write an :meth:`engine_state` back into this run, freshly built for the same task,
+        seed and variation (then restore MuJoCo's state from the same key frame).
+
+        Raises:
+            InvalidInput: the state does not fit this run.
+        """
+        _engine_state.restore(self, dict(state))
+        self._guidance_key = None
 
     # ------------------------------------------------------------------------ events
     def event(self, kind: str, data: Any = None) -> None:
@@ -448,12 +507,22 @@ class TaskRun:
                 self.log.event(t, "capture", data)
             dev.presses.clear()  # the capture is kept here; the device keeps no history
         self._measure(rec, t)
-        if self.log is not None:
-            self._log_row(rec, t, hand, button, clutch_pressed)
+        k = self.steps
         self.steps += 1
         if self.failure is None and self.time >= self.task.timeout - 1e-9:
             where = f" in phase {self.phase!r}" if self.phase else ""
             self.fail(f"time-out{where} after {self.time:.1f} s (timeout {self.task.timeout:g} s)")
+        if self.log is not None:  # last: a key frame is the state between two steps
+            self.log.step(
+                k,
+                t,
+                hand=hand,
+                button=button,
+                clutch_pressed=clutch_pressed,
+                phase=self.phase_index,
+                observe=self._observations,
+                engine=self.engine_state,
+            )
 
     def hold(self) -> None:
         """One control period of a run that is not running: valves closed, physics stepped."""
@@ -509,33 +578,6 @@ class TaskRun:
             self.failure = reason
             self.close_valves()
             self.event("failure", {"reason": reason})
-
-    def _log_row(
-        self, rec: StepRecord, t: float, hand: np.ndarray, button: bool, clutch_pressed: bool
-    ) -> None:
-        d = self.data
-        assert self.log is not None
-        objects = d.qpos[self._object_qadr] if self._object_qadr.size else _ZERO1
-        self.log.append(
-            t,
-            hand=hand,
-            button=float(button),
-            clutch_pressed=float(clutch_pressed),
-            phase=float(self.phase_index),
-            master=rec.master,
-            master_velocity=self.loop.device.velocity,
-            fixture_force=rec.force,
-            slave_target=rec.slave_target,
-            desired_tip=rec.desired_tip,
-            tip=rec.tip,
-            q_desired=rec.q_desired,
-            q=rec.q,
-            valve=rec.valve,
-            valve_saturated=rec.valve_saturated.astype(float),
-            pressures=d.act[self._pressure_idx],
-            objects=objects,
-            state=np.concatenate([d.qpos, d.qvel, d.act]),
-        )
 
     # ------------------------------------------------------------------------ result
     @property
@@ -604,9 +646,9 @@ class TaskRun:
             return
         if aborted is not None:
             self.log.event(self.time, "abort", {"reason": aborted})
-            self.log.close({"aborted": aborted}, aborted=aborted)
+            self.log.close({"aborted": aborted}, aborted=aborted, engine=self.engine_state)
         else:
-            self.log.close(dict(summary or {}))
+            self.log.close(dict(summary or {}), engine=self.engine_state)
         self.log = None
 
     def close(self) -> None:

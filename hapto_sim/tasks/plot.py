@@ -13,7 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from hapto_sim.kinematics.arm_model import ARM_JOINTS  # noqa: E402
-from hapto_sim.session_log import SessionLog  # noqa: E402
+from hapto_sim.logs.reader import SessionLog  # noqa: E402
 
 _PHASE_COLOURS = ("#dbe9f6", "#fde9d0", "#e3f1dc", "#efe1f3", "#f6f1d5")
 _AXES = ("x", "y", "z")
@@ -42,22 +42,25 @@ def _label_phases(ax: plt.Axes, t: np.ndarray, phase: np.ndarray, names: list[st
 
 
 def plot_session(log: SessionLog, path: str | Path) -> Path:
-    """Write the Fig. 4.5/4.6-style figure of ``log`` to ``path``; returns it."""
-    ch, t = log.channels, log.t
+    """Write the Fig. 4.5/4.6-style figure of ``log`` (read with
+    :func:`~hapto_sim.logs.read_log`: its ``/slave`` and ``/master`` topics, the phases from
+    ``/inputs``) to ``path``; returns it."""
+    slave, master = log["slave"], log["master"]
+    t = slave.t
     names = [str(n) for n in log.meta.get("phases", [])]
-    phase = ch["phase"][:, 0] if "phase" in ch else np.zeros_like(t)
+    inputs = log["inputs"]
+    # The phase of each observation: the inputs of the step it was taken at.
+    at = np.clip(np.searchsorted(inputs.t, t, side="right") - 1, 0, max(len(inputs) - 1, 0))
+    phase = inputs["phase"][at, 0] if len(inputs) else np.zeros_like(t)
+    desired, tip = slave["desired_tip"], slave["tip"]
     fig, axes = plt.subplots(6, 1, figsize=(9.0, 14.0), sharex=True)
     panels = [
-        (
-            "desired tool position − start [mm]",
-            1e3 * (ch["desired_tip"] - ch["desired_tip"][:1]),
-            _AXES,
-        ),
-        ("tool position error [mm]", 1e3 * (ch["tip"] - ch["desired_tip"]), _AXES),
-        ("haptic force [N]", ch["fixture_force"], tuple(f"F{a}" for a in _AXES)),
-        ("desired joint angles [rad]", ch["q_desired"], tuple(f"θ{i + 1}" for i in range(6))),
-        ("joint errors [mrad]", 1e3 * (ch["q_desired"] - ch["q"]), ARM_JOINTS),
-        ("valve signals [V]", ch["valve"], tuple(f"u{i + 1}" for i in range(6))),
+        ("desired tool position − start [mm]", 1e3 * (desired - desired[:1]), _AXES),
+        ("tool position error [mm]", 1e3 * (tip - desired), _AXES),
+        ("haptic force [N]", master["force"], tuple(f"F{a}" for a in _AXES)),
+        ("desired joint angles [rad]", slave["q_desired"], tuple(f"θ{i + 1}" for i in range(6))),
+        ("joint errors [mrad]", 1e3 * (slave["q_desired"] - slave["q"]), ARM_JOINTS),
+        ("valve signals [V]", slave["valve"], tuple(f"u{i + 1}" for i in range(6))),
     ]
     for ax, (label, values, legend) in zip(axes, panels, strict=True):
         _shade_phases(ax, t, phase, names)

@@ -27,7 +27,7 @@
 
 Faults: when the controlling client disconnects, the session is paused (every valve closed,
 ``ctrl = 0``, the teleop loop and the simulation no longer stepped) and its log flushed (it stays
-readable: :class:`~hapto_sim.session_log.SessionLog` recovers a log without footer); the oldest
+readable: :class:`~hapto_sim.logs.LogStream` recovers every complete chunk); the oldest
 remaining client, or the next one to connect, becomes the controller and may resume with Start.
 An exception in the physics (e.g. a diverged simulation) ends the session as failed, closes its
 log with the reason, and the server keeps serving (Reset starts over).
