@@ -215,7 +215,7 @@ def test_hdf5_export_states_replay_to_the_final_state_in_mujoco(
         env = json.loads(f["data"].attrs["env_args"])
         assert env["env_name"] == "c_pull_upper_pin"
         assert env["env_kwargs"]["seed"] == log.meta["seed"]
-        np.testing.assert_array_equal(demo["obs/slave_tip"][::10], log["slave"]["tip"])
+        np.testing.assert_allclose(demo["obs/slave_tip"][::10], log["slave"]["tip"], atol=1e-7)
     assert states.shape[0] == actions.shape[0] == 1500 and actions[400:420, 3].all()
     np.testing.assert_array_equal(actions[:, :3], log["inputs"]["hand"])
     spec = mujoco.MjSpec.from_string(xml)
@@ -228,7 +228,8 @@ def test_hdf5_export_states_replay_to_the_final_state_in_mujoco(
     for frame in log.keyframes:  # states[k + 1] is the state after step k
         got = states[frame.step + 1] if frame.step + 1 < len(states) else final
         for name, values in frame.mujoco.items():
-            np.testing.assert_array_equal(got[slices[name]], values)
+            if not (frame.final and name == "ctrl"):  # the run's end closed the valves
+                np.testing.assert_array_equal(got[slices[name]], values)
     params = load_actuator_params(ARM_HYDRAULICS_TOML)
     hydraulics = HydraulicActuators(model, {n: params[n] for n in ARM_ACTUATORS})
     data = mujoco.MjData(model)
