@@ -1,23 +1,24 @@
-"""Size and speed of session logs (MCAP, :mod:`hapto_sim.logs.layout`).
+"""Size and speed of the session engine's logs (MCAP, :mod:`hapto_sim.logs.layout`).
 
-    python benchmarks/log_size.py [--json] [--seconds 60]
+    python benchmarks/log_size.py [--json] [--seconds 60] [--ten-minutes]
 
-A 1 kHz teleoperation loop on the live-line hook scene is driven for ``--seconds`` of simulated
-time by a hand that sweeps the tool tip around (slow Lissajous figure plus a small tremor, the
-clutch and button used now and then), and every step is recorded at the layout's rates
-(inputs every step, observations at 100 Hz, key frames every second). Then the log is read back
-whole.
+The session engine (:class:`~hapto_sim.session.Session`, as ``check``, ``serve`` and ``sweep``
+run it) runs the free-practice task on the live-line hook scene for ``--seconds`` of simulated
+time, driven by a hand that sweeps the tool tip around (slow Lissajous figure plus a small
+tremor, the clutch and the button used now and then), and writes its log as it always does
+(inputs every step, observations at 100 Hz, key frames with the engine state every second).
+Then the log is read back whole.
 
-Prints {mb_per_sim_minute, write_us_per_step, read_mb_per_s, ...}: the file size per simulated
-minute [MB = 1e6 B] (target <= 6), the recorder's CPU time per control step (``thread_time``
-around the recording calls only, in the same run as the simulation), and the reading rate of
-:func:`hapto_sim.logs.read_log` (file MB per CPU second).
+Prints {mb_per_sim_minute, write_us_per_step, read_mb_per_s, ...}: the engine's log file size
+per simulated minute [MB = 1e6 B] (target <= 6), the recorder's CPU time per control step
+(``thread_time`` around the run's recorder calls, observations and key frames included, in the
+same run as the simulation; ``step_us`` is the whole session step for comparison), and the
+reading rate of :func:`hapto_sim.logs.read_log` (file MB per CPU second).
 
-With ``--ten-minutes`` it also writes a 10-minute log (the recorded minute's messages repeated
-ten times, shifted in time) and reads it in fresh processes: ``stream_10min_rss_mb`` is the peak
-resident memory of streaming every message with :class:`~hapto_sim.logs.LogStream`,
-``read_10min_rss_mb`` that of :func:`~hapto_sim.logs.read_log` building the whole arrays
-(target: under 300 MB).
+With ``--ten-minutes`` it also writes a 10-minute log (the recorded messages repeated, shifted
+in time) and reads it in fresh processes: ``stream_10min_rss_mb`` is the peak resident memory of
+streaming every message with :class:`~hapto_sim.logs.LogStream`, ``read_10min_rss_mb`` that of
+:func:`~hapto_sim.logs.read_log` building the whole arrays (target: under 300 MB).
 """
 
 from __future__ import annotations
@@ -28,14 +29,17 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
-from _common import emit
+from _common import add_common_args, emit, pin_core
 
+from hapto_sim.hydraulics import installed
 from hapto_sim.logs import AUTO_META_KEYS, LogStream, SessionLogWriter, read_log
-from hapto_sim.logs.layout import SessionRecorder, observations
 from hapto_sim.logs.writer import KEYFRAME_FIELDS
-from hapto_sim.teleop import TeleopLoop, compile_work_scene
+from hapto_sim.paths import FREE_PRACTICE_TASK
+from hapto_sim.session import Inputs, Session
+from hapto_sim.tasks import load_task
 
 
 def hand_at(t: float, rng: np.random.Generator) -> np.ndarray:
@@ -46,58 +50,56 @@ def hand_at(t: float, rng: np.random.Generator) -> np.ndarray:
     return base + 2e-4 * rng.standard_normal(3)
 
 
+class _Timed:
+    """The run's recorder, with the CPU time of every call to it summed."""
+
+    def __init__(self, recorder: Any) -> None:
+        self.recorder = recorder
+        self.cpu = 0.0
+
+    def __getattr__(self, name: str) -> Any:
+        fn = getattr(self.recorder, name)
+
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            c0 = time.thread_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self.cpu += time.thread_time() - c0
+
+        return timed
+
+
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--json", action="store_true")
+    ap = add_common_args(argparse.ArgumentParser(description=__doc__.splitlines()[0]))
     ap.add_argument("--seconds", type=float, default=60.0, help="simulated time [s]")
     ap.add_argument("--ten-minutes", action="store_true", help="also measure reading 10 min")
     args = ap.parse_args()
-    model = compile_work_scene("hook")
-    loop = TeleopLoop(model, None)
+    pin_core(args.core)
     rng = np.random.default_rng(0)
-    dt = loop.config.control_period
-    n = int(round(args.seconds / dt))
-    pressure_idx = np.array([a + k for a in loop.hydraulics.act_adrs for k in (1, 2)])
-    objects = np.zeros(8)
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "bench.mcap"
-        rec_cpu = 0.0
+        session = Session(load_task(FREE_PRACTICE_TASK), log_dir=tmp)
         c0 = time.thread_time()
-        recorder = SessionRecorder(
-            path,
-            model=model,
-            data=loop.data,
-            control_rate=1.0 / dt,
-            object_joints=[f"j{i}" for i in range(8)],
-            meta={"task": "benchmark", "seed": 0},
-        )
-        rec_cpu += time.thread_time() - c0
-        with loop:
+        session.start()  # opens the log
+        recorder = _Timed(session.run.log)
+        session.run.log = recorder
+        recorder.cpu += time.thread_time() - c0
+        dt = session.run.loop.config.control_period
+        n = int(round(args.seconds / dt))
+        c_all = time.thread_time()
+        with installed():
             for k in range(n):
-                t = k * dt
-                hand = hand_at(t, rng)
-                button = k % 5000 < 200
-                clutch_pressed = k % 20000 > 19000
-                step = loop.step(hand, button=button, clutch_pressed=clutch_pressed)
-                c0 = time.thread_time()
-                recorder.step(
-                    k,
-                    t,
-                    hand=hand,
-                    button=button,
-                    clutch_pressed=clutch_pressed,
-                    phase=k // 20000,
-                    observe=lambda s=step: observations(
-                        s,
-                        master_velocity=loop.device.velocity,
-                        pressures=loop.data.act[pressure_idx],
-                        objects=objects,
-                    ),
+                session.step(
+                    Inputs(
+                        hand_at(k * dt, rng),
+                        button=k % 5000 < 200,
+                        clutch_pressed=k % 20000 > 19000,
+                    )
                 )
-                rec_cpu += time.thread_time() - c0
-        c0 = time.thread_time()
-        recorder.close({"benchmark": True})
-        rec_cpu += time.thread_time() - c0
+            step_cpu = time.thread_time() - c_all
+            session.finish()  # closes the log (summary, final key frame)
+        session.close()
+        (path,) = Path(tmp).glob("*.mcap")
         size = path.stat().st_size
         c0 = time.thread_time()
         log = read_log(path)
@@ -108,7 +110,8 @@ def main() -> None:
         {
             **extra,
             "mb_per_sim_minute": size / 1e6 / (args.seconds / 60.0),
-            "write_us_per_step": 1e6 * rec_cpu / n,
+            "write_us_per_step": 1e6 * recorder.cpu / n,
+            "step_us": 1e6 * step_cpu / n,
             "read_mb_per_s": size / 1e6 / read_cpu,
             "file_mb": size / 1e6,
             "sim_seconds": args.seconds,

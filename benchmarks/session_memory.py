@@ -100,7 +100,7 @@ def main() -> None:
         out = folder / "logs"
         print(f"check {args.seconds:.0f} s task ...", file=sys.stderr)
         check = _child("cli", "check", str(task), "--json", "--out", str(out))
-        log = out / "c_pull_upper_pin.hslog"
+        log = out / "c_pull_upper_pin.mcap"
         log_mb = log.stat().st_size / 2**20
         print("replay ...", file=sys.stderr)
         replay = _child("cli", "replay", str(log), "--json")

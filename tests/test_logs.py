@@ -561,3 +561,45 @@ import hapto_sim.logs.engine_state as _es  # noqa: E402
 
 _es._Holder = _Holder  # type: ignore[attr-defined]  # so that its name resolves on restore
 _Holder.__qualname__ = "_Holder"
+
+
+def test_the_writers_fast_message_path_writes_what_mcap_add_message_writes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The writer adds messages to the ``mcap`` writer's chunk builder itself (a control loop
+    writes one per step); the chunks, their indexes and the statistics are those of
+    ``Writer.add_message``."""
+    from hapto_sim.logs import writer as writer_mod
+
+    monkeypatch.setattr(writer_mod.time, "time_ns", lambda: 1_700_000_000_123_456_789)
+    topics = {"a": Topic({"x": Field(3)}), "b": Topic({"y": Field()})}
+    summaries = []
+    for fast in (True, False):
+        path = tmp_path / f"{fast}.mcap"
+        w = SessionLogWriter(path, topics, {"k": 1}, chunk_size=4096)
+        assert w._fast is not None
+        if not fast:
+            w._fast = None
+        for k in range(3000):
+            w.append(k * 1e-3, "a", x=[k, 0.5, -1.0])
+            if k % 7 == 0:
+                w.append(k * 1e-3, "b", y=k / 7)
+        w.append_encoded_batch("b", [3.5, 3.6], [b'{"t":3.5,"y":1.0}', b'{"t":3.6,"y":2.0}'])
+        w.event(3.7, "done")
+        w.close({"ok": True})
+        with open(path, "rb") as f:
+            reader = make_reader(f)
+            s = reader.get_summary()
+            assert s is not None
+            msgs = [(c.topic, m.log_time, m.sequence, m.data) for _, c, m in reader.iter_messages()]
+        chunks = [
+            (c.message_start_time, c.message_end_time, c.uncompressed_size, c.compressed_size,
+             sorted(c.message_index_offsets))
+            for c in s.chunk_indexes
+        ]  # fmt: skip
+        st = s.statistics
+        assert st is not None
+        summaries.append((msgs, chunks, st.message_count, dict(st.channel_message_counts),
+                          st.message_start_time, st.message_end_time))  # fmt: skip
+    assert summaries[0] == summaries[1]
+    assert len(summaries[0][1]) > 10 and summaries[0][2] == 3000 + 429 + 2 + 1

@@ -447,23 +447,25 @@ def test_replay_poses_the_scene_from_the_log(task_dir: Path, tmp_path: Path) -> 
         assert body in app.scene_view.moving_body_ids
         slave, hardware = log["slave"], log["hardware"]
         positions = []
-        for frac in (0.0, 1.0):
-            t = replay.start + frac * replay.duration
+        for t in (replay.start, 0.5 * (replay.start + replay.end), replay.end):
             app.seek_replay(None, t)
-            # The pose from the log's own observations at (or before) t.
-            i = int(np.searchsorted(slave.t, t, side="right")) - 1
             data = mujoco.MjData(app.model)
-            for j, name in enumerate(ARM_JOINTS):
-                data.joint(name).qpos[0] = slave["q"][i, j]
-            for j, name in enumerate(log.meta["object_joints"]):
-                data.joint(name).qpos[0] = hardware["objects"][i, j]
+            if t > slave.t[-1]:  # after the last observation: the final key frame
+                assert log.keyframes[-1].final and t == log.keyframes[-1].t == replay.end
+                data.qpos[:] = log.keyframes[-1].mujoco["qpos"]
+            else:  # the pose from the log's own observations at (or before) t
+                i = int(np.searchsorted(slave.t, t, side="right")) - 1
+                for j, name in enumerate(ARM_JOINTS):
+                    data.joint(name).qpos[0] = slave["q"][i, j]
+                for j, name in enumerate(log.meta["object_joints"]):
+                    data.joint(name).qpos[0] = hardware["objects"][i, j]
             mujoco.mj_kinematics(app.model, data)
             node = app.scene_view.body_nodes[body]
             np.testing.assert_allclose(node.position, data.xpos[body], atol=1e-5)
             positions.append(np.array(node.position))
-        final = log.keyframes[-1].mujoco["qpos"]  # the full state as the run ended
-        np.testing.assert_allclose(replay.qpos_at(replay.end), final, atol=1e-5)
-        assert np.linalg.norm(positions[1] - positions[0]) > 0.01  # the scrubber moved it
+        for frame in log.keyframes:  # the full state, every second and as the run ended
+            np.testing.assert_allclose(replay.qpos_at(frame.t), frame.mujoco["qpos"], atol=1e-5)
+        assert np.linalg.norm(positions[2] - positions[0]) > 0.01  # the scrubber moved it
         app.stop_replay(None)
         assert app.replay is None
     finally:

@@ -280,6 +280,46 @@ def test_old_logs_read_the_clutch_as_engaged(tmp_path: Path) -> None:
     assert pressed == [False, True, False]
 
 
+def test_replay_from_a_key_frame_matches_the_run_and_the_task_travels_in_the_log(
+    touch_task: Path, tmp_path: Path
+) -> None:
+    """`replay --from T` resumes at the last key frame at or before T (the full MuJoCo and
+    engine state restored there) and matches the original from there: every later key frame,
+    the final state, the outcome and the measures. The log carries its task file: replay says
+    when the file on disk has changed or is gone, and replays the copy."""
+    logs = tmp_path / "logs"
+    session = Session(load_task(touch_task), log_dir=logs)
+    session.start()
+    reach_for_the_string(session)
+    session.close()
+    assert session.state is SessionState.FAILED
+    (log,) = logs.glob("*.mcap")
+    full = replay_log(log)
+    assert full.identical and full.reproduced and full.start == 0.0 and full.task_note is None
+    end = full.result.duration
+    assert end > 2.0 and full.keyframes == int(end) + 1  # one a second and the final one
+
+    def outcome(r: object) -> dict:
+        d = r.result.as_dict()  # type: ignore[attr-defined]
+        d.pop("wall_time")
+        return d
+
+    for t in (1.5, end - 0.05):
+        part = replay_log(log, start=t)
+        assert part.start == pytest.approx(np.floor(t), abs=1e-9), t
+        assert part.identical and part.reproduced, t
+        assert part.keyframes == full.keyframes - round(part.start)
+        assert part.steps == full.steps - round(part.start * 1000)
+        assert outcome(part) == outcome(full)
+    assert main(["replay", str(log), "--from", "nan"]) == 2
+    touch_task.write_text(touch_task.read_text() + "# edited after the run\n")
+    changed = replay_log(log)
+    assert "has changed since the run" in str(changed.task_note) and changed.identical
+    touch_task.unlink()
+    gone = replay_log(log, start=1.2)
+    assert "is gone" in str(gone.task_note) and gone.identical and gone.reproduced
+
+
 # -- memory ------------------------------------------------------------------------------------
 
 
@@ -295,13 +335,17 @@ def test_a_running_session_keeps_nothing_per_step(touch_task: Path, tmp_path: Pa
             tracemalloc.start()
             for _ in range(500):
                 session.step(Inputs(hand))
+            assert session.run.log is not None
+            session.run.log.flush()  # the open chunk (up to 1 s of records) is written out
             first, _ = tracemalloc.get_traced_memory()
             for _ in range(3000):
                 session.step(Inputs(hand))
+            session.run.log.flush()
             second, _ = tracemalloc.get_traced_memory()
             tracemalloc.stop()
         assert session.state is SessionState.RUNNING
-        assert second - first < 64_000, second - first  # < 21 B per step
+        # < 21 B per step: what stays is MCAP's index entry of each chunk (one a second)
+        assert second - first < 64_000, second - first
     finally:
         session.close()
 

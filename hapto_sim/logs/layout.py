@@ -203,6 +203,51 @@ def model_attachments(
     return out
 
 
+class _TopicFormat:
+    """One topic's messages as the JSON :class:`~hapto_sim.logs.topics.TopicEncoder` writes,
+    from one preallocated buffer, one rounding and one format string (the recorder's fast path
+    for the observation topics: a few µs a message instead of tens)."""
+
+    def __init__(self, topic: Topic) -> None:
+        parts, scale, slices = [], [], []
+        col = 0
+        for name, f in topic.fields.items():
+            one = "%s" if f.kind == "boolean" else ("%d" if f.kind == "integer" else "%r")
+            parts.append(
+                f'"{name}":' + (one if f.width == 1 else "[" + ",".join([one] * f.width) + "]")
+            )
+            dec = f.decimals if f.kind == "number" and f.decimals is not None else None
+            scale += [math.nan if dec is None else 10.0**dec] * f.width
+            slices.append((name, col, col + f.width, f.kind))
+            col += f.width
+        self.template = '{"t":%r,' + ",".join(parts) + "}"
+        self.slices = slices
+        self.buf = np.empty(col)
+        scale_a = np.array(scale)
+        self.rounded = ~np.isnan(scale_a)
+        self.scale = scale_a[self.rounded]
+        self.booleans = [(a, b) for _, a, b, kind in slices if kind == "boolean"]
+
+    def encode(self, t: float, values: Mapping[str, Any]) -> bytes | None:
+        """The message, or None if a value is missing, of the wrong width or not finite (the
+        caller then takes the validating path, which names the problem)."""
+        buf = self.buf
+        try:
+            for name, a, b, _ in self.slices:
+                buf[a:b] = values[name]
+        except (KeyError, ValueError, TypeError):
+            return None
+        if not np.isfinite(buf).all() or len(values) != len(self.slices):
+            return None
+        out = buf.copy()
+        s = self.scale
+        out[self.rounded] = np.rint(buf[self.rounded] * s) / s  # numpy's round(x, decimals)
+        flat: list[Any] = out.tolist()
+        for a, b in self.booleans:
+            flat[a:b] = [_BOOL[v != 0.0] for v in flat[a:b]]
+        return (self.template % (t, *flat)).encode()
+
+
 class SessionRecorder:
     """Writes a task session's log at the rates of this layout.
 
@@ -261,6 +306,9 @@ class SessionRecorder:
             chunk_size=CHUNK_SIZE,
         )
         self.writer.add_channel("tool_poses", POSES_IN_FRAME_SCHEMA)
+        self._formats = {
+            name: _TopicFormat(t) for name, t in self.writer.topics.items() if name != "inputs"
+        }
         self._last_keyframe = -1
         self._last: tuple[int, float] | None = None
         # /inputs rows wait in preallocated buffers and are encoded in batches (at the next
@@ -306,8 +354,14 @@ class SessionRecorder:
             self._drain()
             obs = observe()
             w = self.writer
+            tr = round(t, 9)  # the writer's resolution
             for topic, values in obs.items():
-                w.append(t, topic, values)
+                fmt = self._formats.get(topic)
+                payload = None if fmt is None else fmt.encode(tr, values)
+                if payload is None:
+                    w.append(t, topic, values)  # validates: names what is wrong
+                else:
+                    w.append_encoded(tr, topic, payload)
             if k % self.poses_every == 0 and "slave" in obs:
                 self._poses(t, obs["slave"])
         if (k + 1) % self.keyframe_every == 0:
@@ -325,12 +379,14 @@ class SessionRecorder:
             raise InvalidInput(
                 f"/inputs: non-finite hand target {hand[bad].tolist()} at t={self._t[bad]!r}"
             )
-        append = self.writer.append_encoded
-        for t, (x, y, z), (b, c, p) in zip(
-            self._t[:n].tolist(), hand.tolist(), self._flags[:n].tolist(), strict=True
-        ):
-            t = round(t, 9)
-            append(t, "inputs", (_INPUTS_JSON % (t, x, y, z, _BOOL[b], _BOOL[c], p)).encode())
+        ts = [round(t, 9) for t in self._t[:n].tolist()]  # the writer's resolution
+        payloads = [
+            (_INPUTS_JSON % (t, x, y, z, _BOOL[b], _BOOL[c], p)).encode()
+            for t, (x, y, z), (b, c, p) in zip(
+                ts, hand.tolist(), self._flags[:n].tolist(), strict=True
+            )
+        ]
+        self.writer.append_encoded_batch("inputs", ts, payloads)
 
     def flush(self) -> None:
         """Write everything buffered and close the open chunk now (e.g. on pause)."""

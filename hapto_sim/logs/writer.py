@@ -42,6 +42,7 @@ import json
 import math
 import os
 import platform
+import struct
 import sys
 import time
 import zlib
@@ -53,6 +54,8 @@ from typing import Any
 import mcap
 import mujoco
 import numpy as np
+from mcap.opcode import Opcode
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType, IndexType, Writer
 
 from hapto_sim.exceptions import InvalidInput
@@ -88,6 +91,9 @@ AUTO_META_KEYS = (
     "numpy_version",
     "platform",
 )
+#: An MCAP Message record's head: opcode, length, channel id, sequence, log and publish time.
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")
+
 EVENTS_SCHEMA: dict[str, Any] = {
     "$schema": "https://json-schema.org/draft/2020-12/schema",
     "title": "hapto_sim.events",
@@ -259,6 +265,7 @@ class SessionLogWriter:
         import hapto_sim
 
         self._mcap.start(profile="", library=f"hapto_sim {hapto_sim.__version__}")
+        self._fast = self._fast_path()
         self._mcap.add_metadata(META_RECORD, _sealed(entries))
         for name, (media_type, data) in files.items():
             self._mcap.add_attachment(self.start_ns, self.start_ns, name, media_type, data)
@@ -317,16 +324,70 @@ class SessionLogWriter:
             )
         return t
 
+    def _fast_path(self) -> tuple[Any, Any, Any, int] | None:
+        """The ``mcap`` writer's chunk builder, statistics and chunk finaliser, to add messages
+        without building a ``Message`` object each (a control loop writes one per step); None
+        when this ``mcap`` version is not laid out as expected (then ``add_message`` is used).
+        tests/test_logs.py checks that both give the same file."""
+        w = self._mcap
+        cb = getattr(w, "_Writer__chunk_builder", None)
+        stats = getattr(w, "_Writer__statistics", None)
+        finish = getattr(w, "_Writer__maybe_finalize_chunk", None)
+        size = getattr(w, "_Writer__chunk_size", None)
+        buf = getattr(getattr(cb, "record_writer", None), "_buffer", None)
+        needed = ("num_messages", "message_start_time", "message_end_time", "message_indices")
+        if (
+            not isinstance(buf, io.BytesIO)
+            or not all(hasattr(cb, a) for a in needed)
+            or not hasattr(stats, "channel_message_counts")
+            or not callable(finish)
+            or not isinstance(size, int)
+        ):
+            return None
+        return cb, stats, finish, size
+
+    def _add(self, cid: int, ns: int, payload: bytes, seq: int) -> None:
+        """``Writer.add_message(cid, ns, payload, ns, seq)``, the same records and statistics."""
+        fast = self._fast
+        if fast is None:
+            self._mcap.add_message(cid, ns, payload, ns, seq)
+            return
+        cb, stats, finish, size = fast
+        if stats.message_count == 0 or ns < stats.message_start_time:
+            stats.message_start_time = ns
+        if ns > stats.message_end_time:
+            stats.message_end_time = ns
+        stats.channel_message_counts[cid] += 1
+        stats.message_count += 1
+        if cb.num_messages == 0 or ns < cb.message_start_time:
+            cb.message_start_time = ns
+        if ns > cb.message_end_time:
+            cb.message_end_time = ns
+        index = cb.message_indices.get(cid)
+        if index is None:
+            index = cb.message_indices[cid] = MessageIndex(channel_id=cid, records=[])
+        buf = cb.record_writer._buffer
+        index.records.append((ns, buf.tell()))
+        cb.num_messages += 1
+        buf.write(_MESSAGE_HEAD.pack(Opcode.MESSAGE, 22 + len(payload), cid, seq, ns, ns))
+        buf.write(payload)
+        if buf.tell() > size:
+            finish()
+
     def _write(self, topic: str, t: float, payload: bytes) -> None:
         ns = self.start_ns + int(round(t * 1e9))
         cid = self._channels[topic]
-        self._mcap.add_message(cid, ns, payload, ns, self.counts[topic])
+        self._add(cid, ns, payload, self.counts[topic])
         self.counts[topic] += 1
         self._last_t[topic] = t
+        self._after_write(t, t)
+
+    def _after_write(self, first: float, last: float) -> None:
+        """Close the chunk when it spans the flush interval of simulated or wall time."""
         if self._chunk_t0 is None:
-            self._chunk_t0 = t
+            self._chunk_t0 = first
         if (
-            t - self._chunk_t0 >= self._flush_interval
+            last - self._chunk_t0 >= self._flush_interval
             or time.monotonic() - self._last_flush >= self._flush_interval
         ):
             self.flush()
@@ -372,6 +433,43 @@ class SessionLogWriter:
                 f"{self.path}: unknown topic {topic!r} (declared: {list(self.topics)})"
             )
         self._write(topic, self._time(t, topic), payload)
+
+    def append_encoded_batch(self, topic: str, times: list[float], payloads: list[bytes]) -> None:
+        """:meth:`append_encoded` for several messages of ``topic`` at once (the times are
+        checked together: finite, >= 0, increasing; each payload's ``t`` is its time rounded
+        to 1 ns, as the writer stores it).
+
+        Raises:
+            InvalidInput: unknown topic, bad times or a closed log.
+        """
+        if topic not in self._encoders:
+            raise InvalidInput(
+                f"{self.path}: unknown topic {topic!r} (declared: {list(self.topics)})"
+            )
+        if self.closed:
+            raise InvalidInput(f"{self.path}: writing to a closed session log")
+        if not payloads:
+            return
+        ts = np.round(np.asarray(times, dtype=float), 9)
+        last = self._last_t.get(topic, -math.inf)
+        if (
+            ts.shape != (len(payloads),)
+            or not np.isfinite(ts).all()
+            or ts[0] < 0
+            or ts[0] <= last
+            or (np.diff(ts) <= 0).any()
+        ):
+            raise InvalidInput(
+                f"{self.path}: /{topic} times must be finite, >= 0 and increasing, got "
+                f"{ts[:3].tolist()}... after {last!r}"
+            )
+        ns = (self.start_ns + np.rint(ts * 1e9).astype(np.int64)).tolist()
+        cid, seq, add = self._channels[topic], self.counts[topic], self._add
+        for i, (n, payload) in enumerate(zip(ns, payloads, strict=True)):
+            add(cid, n, payload, seq + i)
+        self.counts[topic] = seq + len(payloads)
+        self._last_t[topic] = float(ts[-1])
+        self._after_write(float(ts[0]), float(ts[-1]))
 
     def add_channel(self, name: str, schema: Mapping[str, Any]) -> None:
         """Declare a channel ``/<name>`` of JSON messages with a schema of the caller's, e.g. one

@@ -12,6 +12,7 @@ the kinematics, for a renderer to draw.
 
 from __future__ import annotations
 
+import math
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -194,8 +195,9 @@ class LogPoses:
         self.t = rows[:, 0].copy()
         nq = len(columns)
         self._joints = rows[:, 1 : 1 + nq]
-        if not kf_t:
-            kf_t, kf_qpos = [0.0], [model.qpos0.copy()]
+        self._kf_real = bool(kf_t)
+        if not kf_t:  # a log without key frames: the model's reference pose under the joints
+            kf_t, kf_qpos = [-math.inf], [model.qpos0.copy()]
         self._kf_t = np.array(kf_t)
         self._kf_qpos = np.array(kf_qpos)
         self._sampled: dict[str, np.ndarray] = {}
@@ -218,8 +220,8 @@ class LogPoses:
 
     @property
     def end(self) -> float:
-        """Last recorded time [s]."""
-        return float(self.t[-1])
+        """Last recorded time [s] (the final key frame's, when it is the last record)."""
+        return max(float(self.t[-1]), float(self._kf_t[-1]))  # -inf without key frames
 
     @property
     def duration(self) -> float:
@@ -241,11 +243,15 @@ class LogPoses:
         return None if np.isnan(v).any() else v
 
     def qpos_at(self, t: float) -> np.ndarray:
-        """The pose at time ``t`` [s]: the key frame's ``qpos`` at or before it (the first key
-        frame before that), the arm and hardware joints of the observation at or before it."""
-        i = int(np.searchsorted(self._kf_t, t, side="right")) - 1
-        qpos = self._kf_qpos[max(i, 0)].copy()
-        joints = self._joints[self.index_at(t)]
+        """The pose at time ``t`` [s]: the latest key frame's ``qpos`` at or before it (the first
+        key frame before that), with the arm and hardware joints of the observation at or before
+        it unless the key frame is the later record."""
+        i = max(int(np.searchsorted(self._kf_t, t, side="right")) - 1, 0)
+        qpos = self._kf_qpos[i].copy()
+        row = self.index_at(t)
+        if self._kf_t[i] <= t and self._kf_t[i] >= self.t[row]:
+            return qpos  # the key frame is the later (and exact) record
+        joints = self._joints[row]
         ok = np.isfinite(joints)
         qpos[self._columns[ok]] = joints[ok]
         return qpos
