@@ -344,7 +344,7 @@ def _replay_mcap(
                 run.restore_engine_state(resume.engine)
                 restore_keyframe(run.model, run.data, resume.mujoco)
             verifier = _Verifier(run, inputs, on_step)
-            run.log = verifier
+            run.log = verifier  # type: ignore[assignment]  # the recorder's methods
             if on_step is not None:
                 on_step.begin(run)
             with callbacks.installed():

@@ -31,10 +31,10 @@ key frame, so a run restored from one continues bit for bit (``hapto-sim replay 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -83,35 +83,6 @@ _NOT_STATE = frozenset({"task", "variation", "log", "log_path", "resolve_site", 
 
 def _not_state(path: str) -> bool:
     return path.startswith("root.") and path[5:] in _NOT_STATE
-
-
-class RunLog(Protocol):
-    """What a run records to (:class:`~hapto_sim.logs.layout.SessionRecorder`)."""
-
-    def step(
-        self,
-        k: int,
-        t: float,
-        *,
-        hand: Any,
-        button: bool,
-        clutch_pressed: bool,
-        phase: int,
-        observe: Callable[[], Mapping[str, Mapping[str, Any]]],
-        engine: Callable[[], Mapping[str, Any]] | None = None,
-    ) -> None: ...
-
-    def event(self, t: float, kind: str, data: Any = None) -> None: ...
-
-    def flush(self) -> None: ...
-
-    def close(
-        self,
-        summary: Mapping[str, Any] | None = None,
-        *,
-        aborted: str | None = None,
-        engine: Callable[[], Mapping[str, Any]] | None = None,
-    ) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -267,8 +238,8 @@ class TaskRun:
         self.last: StepRecord | None = None
         """The record of the last running step."""
         # Log.
-        self.log: RunLog | None = None
-        """The session log's recorder (or what stands in for it: a replay's verifier)."""
+        self.log: SessionRecorder | None = None
+        """The session log's recorder (a replay puts a verifier with the same methods here)."""
         self.log_path: Path | None = None
         if log_path is not None:
             self.open_log(log_path, meta or {})
