@@ -169,6 +169,9 @@ class Session:
         link: The master–slave link of every step (:mod:`hapto_sim.teleop.link`; default: the
             task file's ``[link]``, if any; recorded in the logs' headers as ``link``, its
             statistics in the result and the logs' footers).
+        compiled_step: Run the loop's periods in the compiled whole step where it applies
+            (:mod:`hapto_sim.teleop.fast_step`, bitwise the same results); False: the Python
+            step (``serve`` uses it, see :class:`~hapto_sim.ui.app.ServeApp`).
 
     Raises:
         InvalidInput: the scene cannot be loaded, or a name in the task is not in the model.
@@ -186,8 +189,10 @@ class Session:
         meta: Mapping[str, object] | None = None,
         variation: Variation | None = None,
         link: LinkParams | None = None,
+        compiled_step: bool = True,
     ) -> None:
         self.task = task
+        self.compiled_step = compiled_step
         self.fixtures_enabled = fixtures
         self.seed = task.seed if seed is None else int(seed)
         self.log_dir = None if log_dir is None else Path(log_dir)
@@ -249,6 +254,7 @@ class Session:
             meta=meta,
             variation=self.variation,
             link=self.step_link(index),
+            compiled_step=self.compiled_step,
         )
         self.run_revision += 1
         return run

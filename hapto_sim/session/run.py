@@ -116,6 +116,9 @@ class TaskRun:
         variation: Uncertain parameters and operator model of the run (a sweep's).
         link: The master–slave link (:mod:`hapto_sim.teleop.link`): the slave command crosses
             it, the fixtures stay in master space (None: no link).
+        compiled_step: Let the loop run its periods in the compiled whole step where it
+            applies (``TeleopConfig.compiled_step``; bitwise the same results). False: the
+            Python step.
 
     Raises:
         InvalidInput: the scene cannot be loaded, or a name in the task is not in the model.
@@ -132,6 +135,7 @@ class TaskRun:
         meta: Mapping[str, object] | None = None,
         variation: Variation | None = None,
         link: LinkParams | None = None,
+        compiled_step: bool = True,
     ) -> None:
         if task.is_composite:
             raise InvalidInput(f"{task.path}: a composite task runs as a Session")
@@ -177,6 +181,7 @@ class TaskRun:
             start_tip=tuple(mapping.to_slave(np.zeros(3)).tolist()),
             seed=self.seed,
             link=link,
+            compiled_step=compiled_step,
         )
         hydraulics = load_actuator_params(ARM_HYDRAULICS_TOML)
         if variation is not None:

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import ctypes
 import importlib.machinery
+import os
 import sys
 import warnings
 from pathlib import Path
@@ -301,6 +302,8 @@ class FastStep:
     # ------------------------------------------------------------------------ packing
     def _pack_static(self) -> str | None:
         loop, c, ic = self.loop, self.cfg, self.icfg
+        if os.environ.get("HAPTO_SIM_COMPILED_STEP", "1") == "0":
+            return "HAPTO_SIM_COMPILED_STEP=0"
         if not available():
             return f"compiled step unavailable ({load_error()})"
         if not kernel.available():
