@@ -35,12 +35,22 @@ error) is the largest, over the seven holds that end a move, of the mean |e| in 
 the valve saturated; ``npi_ablations`` gives RMS, steady-state error and overshoot of the NPI
 with one feature removed at a time (:data:`ABLATIONS`).
 
+Loaded case (``loaded`` key): the same profile with a payload of 0, 33 and 47 kg (the yoke
+with the conductor, the insulator string) as a point mass at the U-tool's tip, 2.67 m from the
+shoulder axis (:data:`PAYLOAD_POSITION`); per payload the tracking RMS and steady-state error of
+the NPI at its fixed gains, of the NPI with the payload gain schedule's factor
+(:func:`hapto_sim.control.gain_schedule.payload_scale` on the joint's inertia with and without
+the payload; the arm's loop estimates the payload from the chamber pressures, here it is given)
+and of the chosen PI, fixed.
+
 PI tuning (honest baseline): every (K_p, K_i) of the grid :data:`PI_GRID` (30 points, K_p up to
 1200 V/rad, where the loop starts to limit-cycle) is run on the full profile; the PI reported is
 the one with the lowest RMS among those whose large-move overshoot is at most the NPI's plus
 1 mrad (the ``pi_candidates`` key lists them all, so the unconstrained best is visible too). The
 NPI's gains are :data:`NPI_GAINS`; the PI uses the same anti-windup (conditional integration and
-back-calculation, T_t = 50 ms). Runtime 4–15 s (with or without the compiled hydraulics).
+back-calculation, T_t = 50 ms) and the same valve dead-band compensation (U_db = 1 V faded in
+over the same error band), so that the two differ in their gain schedules only. Runtime
+4–15 s (with or without the compiled hydraulics), three times that with the loaded case.
 
 Usage::
 
@@ -61,6 +71,7 @@ import mujoco
 import numpy as np
 from _common import add_common_args, pin_core
 
+from hapto_sim.control.gain_schedule import payload_scale
 from hapto_sim.control.npi import NPIController, NPIGains
 from hapto_sim.control.pi import JointController, PIController, PIGains
 from hapto_sim.hydraulics import HydraulicActuators, compile_model, installed
@@ -108,6 +119,13 @@ ABLATIONS: dict[str, dict[str, float | None]] = {
     "fixed K_p = K_pL": {"kp_small": NPI_GAINS.kp_large},
 }
 """The NPI with one feature removed at a time (``npi_ablations`` key)."""
+
+PAYLOADS = (0.0, 33.0, 47.0)
+"""Loaded case: payloads [kg] (none, the yoke with the conductor, the insulator string)."""
+
+PAYLOAD_POSITION = (1.218, 0.0, -2.378)
+"""Where the payload hangs [m], ``upper_arm_link`` frame: the U-tool's tip with the arm at the
+test joint's pose (elbow −110°, wrist pitch 40°), 2.67 m from the shoulder axis."""
 
 SETPOINT_RATE = 0.5
 """Set-point rate limit [rad/s] (module docstring): half the joint's full-valve speed."""
@@ -178,13 +196,33 @@ def move_profile(
 
 
 class TestJoint:
-    """The test joint, compiled once; :meth:`run` simulates one controller on a profile."""
+    """The test joint, compiled once; :meth:`run` simulates one controller on a profile.
 
-    def __init__(self) -> None:
-        self.model = compile_model(TEST_JOINT_DIR / "scene.xml")
+    Args:
+        payload: A point mass [kg] at :data:`PAYLOAD_POSITION` (0: none).
+    """
+
+    def __init__(self, payload: float = 0.0) -> None:
+        def add_payload(spec: mujoco.MjSpec) -> None:
+            body = spec.body("upper_arm_link").add_body(name="payload", pos=PAYLOAD_POSITION)
+            body.mass = payload
+            body.inertia = [1e-4, 1e-4, 1e-4]
+            body.explicitinertial = True
+
+        edit = add_payload if payload > 0.0 else None
+        self.model = compile_model(TEST_JOINT_DIR / "scene.xml", edit=edit)
         params = load_actuator_params(TEST_JOINT_DIR / "hydraulics.toml")
         self.actuators = HydraulicActuators(self.model, params)
         self.home = float(self.model.key_qpos[0, 0])
+
+    def inertia(self) -> float:
+        """Joint-space inertia about the shoulder axis at the home pose [kg·m²]."""
+        d = mujoco.MjData(self.model)
+        mujoco.mj_resetDataKeyframe(self.model, d, 0)
+        mujoco.mj_forward(self.model, d)
+        full = np.zeros((self.model.nv, self.model.nv))
+        mujoco.mj_fullM(self.model, d, full)
+        return float(full[0, 0])
 
     def run(self, controller: JointController, setpoint: np.ndarray) -> dict[str, np.ndarray]:
         """Simulate from rest at the home pose; θ_d = home + ``setpoint``.
@@ -251,6 +289,53 @@ def evaluate(
     return metrics(out["error"], out["saturated"], moves)
 
 
+def _pi_gains(kp: float, ki: float) -> PIGains:
+    """PI gains with the NPI's dead-band compensation (a fair baseline)."""
+    return PIGains(
+        kp=kp,
+        ki=ki,
+        deadband_voltage=NPI_GAINS.deadband_voltage,
+        deadband_threshold=NPI_GAINS.deadband_threshold,
+    )
+
+
+class _Scaled:
+    """An NPI controller with its gains scaled by a fixed factor (a schedule's value)."""
+
+    def __init__(self, scale: float) -> None:
+        self.scale = scale
+
+    def __call__(self) -> NPIController:
+        ctrl = NPIController(NPI_GAINS, DT)
+        ctrl.set_scale(self.scale)
+        return ctrl
+
+
+def loaded(
+    unloaded: TestJoint, pi_gains: PIGains, setpoint: np.ndarray, moves: tuple[Move, ...]
+) -> dict[str, dict[str, float]]:
+    """The loaded case (module docstring): per payload [kg], RMS and steady-state error [rad]
+    of the fixed NPI, the scheduled NPI and the PI, and the schedule's factor."""
+    out: dict[str, dict[str, float]] = {}
+    j_ref = unloaded.inertia()
+    for mass in PAYLOADS:
+        joint = unloaded if mass == 0.0 else TestJoint(mass)
+        scale = float(payload_scale(j_ref, joint.inertia()))
+        npi = evaluate(joint, lambda: NPIController(NPI_GAINS, DT), setpoint, moves)
+        sched = evaluate(joint, _Scaled(scale), setpoint, moves)
+        pi = evaluate(joint, lambda: PIController(pi_gains, DT), setpoint, moves)
+        out[f"{mass:g}"] = {
+            "schedule_scale": scale,
+            "npi_rms": npi["rms"],
+            "npi_scheduled_rms": sched["rms"],
+            "pi_rms": pi["rms"],
+            "npi_ss": npi["ss"],
+            "npi_scheduled_ss": sched["ss"],
+            "pi_ss": pi["ss"],
+        }
+    return out
+
+
 def benchmark() -> dict:
     """The comparison: NPI, the PI grid, the chosen PI. Keys as in the module docstring."""
     t0, c0 = time.perf_counter(), time.thread_time()
@@ -259,7 +344,7 @@ def benchmark() -> dict:
     npi = evaluate(joint, lambda: NPIController(NPI_GAINS, DT), setpoint, moves)
     candidates = []
     for kp, ki in PI_GRID:
-        gains = PIGains(kp=kp, ki=ki)
+        gains = _pi_gains(kp, ki)
         res = evaluate(joint, lambda g=gains: PIController(g, DT), setpoint, moves)
         candidates.append({"kp": kp, "ki": ki, **res})
     fair = [c for c in candidates if c["overshoot"] <= npi["overshoot"] + OVERSHOOT_TOLERANCE]
@@ -271,7 +356,7 @@ def benchmark() -> dict:
         res = evaluate(joint, lambda g=g: NPIController(g, DT), setpoint, moves)
         ablations[name] = {k: res[k] for k in ("rms", "ss", "overshoot")}
     raw, raw_moves = move_profile(rate=None)
-    pi_gains = PIGains(kp=pi["kp"], ki=pi["ki"])
+    pi_gains = _pi_gains(pi["kp"], pi["ki"])
     npi_raw = evaluate(joint, lambda: NPIController(NPI_GAINS, DT), raw, raw_moves)
     pi_raw = evaluate(joint, lambda: PIController(pi_gains, DT), raw, raw_moves)
     return {
@@ -297,6 +382,8 @@ def benchmark() -> dict:
         "npi_ss_raw_steps": npi_raw["ss"],
         "pi_ss_raw_steps": pi_raw["ss"],
         "npi_ablations": ablations,
+        "pi_deadband_voltage": NPI_GAINS.deadband_voltage,
+        "loaded": loaded(joint, pi_gains, setpoint, moves),
         "setpoint_rate": SETPOINT_RATE,
         "profile_seconds": len(setpoint) * DT,
         "wall_seconds": time.perf_counter() - t0,
@@ -333,6 +420,15 @@ def _table(res: dict) -> str:
     for name, a in res["npi_ablations"].items():
         rms, ss, over = a["rms"] * mrad, a["ss"] * mrad, a["overshoot"] * mrad
         lines.append(f"  {name:26s}{rms:10.3f}{ss:10.3f}{over:11.3f}")
+    lines += [
+        "",
+        f"loaded {'scale':>9s}{'NPI':>9s}{'NPI sched':>11s}{'PI':>9s}   RMS [mrad]",
+    ]
+    for mass, r in res["loaded"].items():
+        lines.append(
+            f"  {mass + ' kg':8s}{r['schedule_scale']:7.2f}{r['npi_rms'] * mrad:9.3f}"
+            f"{r['npi_scheduled_rms'] * mrad:11.3f}{r['pi_rms'] * mrad:9.3f}"
+        )
     lines += [
         "",
         f"wall time {res['wall_seconds']:.1f} s",

@@ -10,8 +10,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from hapto_sim.control.npi import NPIController, NPIGains, smoothstep, tanh_ratio
-from hapto_sim.control.pi import PIController, PIGains, antiwindup_update
+from hapto_sim.control.npi import NPIController, NPIGains, tanh_ratio
+from hapto_sim.control.pi import PIController, PIGains, antiwindup_update, smoothstep
 from hapto_sim.exceptions import InvalidParameter
 from hapto_sim.hydraulics import HydraulicActuators, compile_model, installed
 from hapto_sim.hydraulics.config import load_actuator_params

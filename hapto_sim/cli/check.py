@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from hapto_sim.cli.options import add_link, add_seed, parsed_link
+from hapto_sim.cli.options import add_bilateral, add_link, add_seed, parsed_link
 from hapto_sim.validation import writable_dir
 
 if TYPE_CHECKING:  # imported in run(): ``hapto-sim --help`` must not load the simulation
@@ -26,6 +26,12 @@ With --link the slave's position commands cross a seeded model of the master-sla
 stay on the master side, as the thesis computes them. Each task's JSON entry then has "link":
 its parameters and per-direction statistics (sent, received, lost, out of order, delay mean,
 p95 and max), also written to the session log.
+--bilateral runs every task in the arm's bilateral mode: the scripted operator's hand also
+feels the environment force estimated from the chamber pressures, scaled (a task file's
+[bilateral] table sets the scale and the passivity controller, and turns the mode on by
+itself; --no-bilateral turns it off). The JSON then holds each task's "bilateral" report: the
+master port energy per axis and the largest energy delivered to the operator beyond what the
+feedback absorbed ("max_energy_delivered_j", bounded by "energy_bound_j").
 
 A run whose physics diverges (MuJoCo's instability warnings, an actuator out of its stroke,
 speed or pressure bounds) fails with one line naming the actuator or joint and the time.
@@ -48,6 +54,10 @@ _COLUMNS = (
     ("wall s", 6, ".1f"),
 )
 
+#: Extra columns of a bilateral run: the largest felt force and the largest energy the force
+#: feedback delivered to the operator beyond what it absorbed (bounded by E_max).
+_BILATERAL_COLUMNS = (("felt N", 6, ".2f"), ("E_m mJ", 7, ".2f"))
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -59,6 +69,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("paths", nargs="+", metavar="PATH", help="task files or directories")
     p.add_argument("--json", action="store_true", help='print {"tasks": [...]} to stdout')
     p.add_argument("--no-fixtures", action="store_true", help="run without the virtual fixtures")
+    add_bilateral(p)
     add_seed(p, None, "seed of the scripted operators (default: each task's)")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="write one session log per task (a writable directory)")  # fmt: skip
@@ -103,6 +114,11 @@ def _row(r: TaskResult) -> str:
     cells = []
     for (_, width, fmt), v in zip(_COLUMNS, values, strict=True):
         cells.append(f"{v:>{width}}" if isinstance(v, str) else f"{v:>{width}{fmt}}")
+    b = r.bilateral
+    if b is not None:
+        felt, energy = float(b["max_felt_force_n"]), 1e3 * float(b["max_energy_delivered_j"])  # type: ignore[arg-type]
+        for (_, width, fmt), v in zip(_BILATERAL_COLUMNS, (felt, energy), strict=True):
+            cells.append(f"{v:>{width}{fmt}}")
     return " ".join(cells)
 
 
@@ -161,6 +177,7 @@ def _run_serial(tasks: list[TaskSpec], args: argparse.Namespace) -> list[TaskRes
             out_dir=args.out,
             progress=progress,
             link=args.link_params,
+            bilateral=args.bilateral,
         )
         if tty:
             print("\r" + " " * 60 + "\r", end="", file=sys.stderr)
@@ -188,6 +205,7 @@ def _run_parallel(tasks: list[TaskSpec], args: argparse.Namespace) -> list[TaskR
         out_dir=args.out,
         on_result=done,
         link=args.link_params,
+        bilateral=args.bilateral,
     )
     if not args.json:
         for result in results:
@@ -215,7 +233,8 @@ def run(args: argparse.Namespace) -> int:
     if not 1 <= args.jobs <= 1024:
         raise InvalidInput(f"--jobs must be 1 to 1024, got {args.jobs}")
     if not args.json:
-        print(" ".join(f"{name:>{w}}" for name, w, _ in _COLUMNS))
+        columns = _COLUMNS + (_BILATERAL_COLUMNS if args.bilateral else ())
+        print(" ".join(f"{name:>{w}}" for name, w, _ in columns))
     parallel = args.jobs > 1 or args.address is not None
     results = (_run_parallel if parallel else _run_serial)(tasks, args)
     if args.json:

@@ -148,3 +148,16 @@ def progress_printer(label: str, enabled: bool = True) -> Callable[[float], None
             state["last"] = now
 
     return progress
+
+
+def add_bilateral(p: argparse.ArgumentParser) -> None:
+    """``--bilateral`` / ``--no-bilateral`` into ``args.bilateral`` (None: as each task file's
+    ``[bilateral]`` table says)."""
+    p.add_argument(
+        "--bilateral",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="the arm's bilateral mode: the operator feels the environment force estimated from "
+        "the chamber pressures, scaled, through an energy-bounding passivity controller "
+        "(default: as each task file's [bilateral] table says)",
+    )

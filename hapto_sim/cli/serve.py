@@ -6,7 +6,7 @@ import argparse
 import sys
 import time
 
-from hapto_sim.cli.options import add_link, integer, number, parsed_link
+from hapto_sim.cli.options import add_bilateral, add_link, integer, number, parsed_link
 from hapto_sim.paths import TASKS_DIR, default_log_dir
 from hapto_sim.validation import check_bindable, regular_file, writable_dir
 
@@ -66,6 +66,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="light rendering from the start, whatever the browser: simple lighting, "
                         "no shadows, fewer triangles, a resolution that adapts to hold 30 "
                         "frames/s (the page picks it by itself for software WebGL)")  # fmt: skip
+    add_bilateral(p)
     p.add_argument("--duration", type=number(0.0, MAX_SERVE_DURATION, "s", lo_open=True),
                    default=None,
                    help="stop after this many seconds of wall time (default: until Ctrl-C; "
@@ -94,6 +95,7 @@ def run(args: argparse.Namespace) -> int:
         record=not args.no_record,
         light_graphics=args.light,
         link=link,  # type: ignore[arg-type]
+        bilateral=args.bilateral,
     )
     try:
         app.start()

@@ -58,9 +58,11 @@ from hapto_sim.control.pi import (
     IntegratorState,
     ValveCommand,
     antiwindup_update,
+    check_deadband,
     check_finite,
     check_period,
     check_positive,
+    deadband_compensation,
 )
 from hapto_sim.exceptions import InvalidParameter
 
@@ -76,15 +78,6 @@ def tanh_ratio(x: float) -> float:
     if abs(x) < 1e-4:
         return 1.0 - x * x / 3.0
     return math.tanh(x) / x
-
-
-def smoothstep(x: float) -> float:
-    """σ(x) = x²(3 − 2x) for x in [0, 1], 0 below and 1 above (C¹)."""
-    if x <= 0.0:
-        return 0.0
-    if x >= 1.0:
-        return 1.0
-    return x * x * (3.0 - 2.0 * x)
 
 
 @dataclass(frozen=True)
@@ -117,25 +110,14 @@ class NPIGains:
     def __post_init__(self) -> None:
         check_finite(self)
         check_positive(
-            self,
-            "kp_small",
-            "kp_large",
-            "kp_width",
-            "ki_width",
-            "deadband_threshold",
-            "tracking_time",
-            "max_voltage",
+            self, "kp_small", "kp_large", "kp_width", "ki_width", "tracking_time", "max_voltage"
         )
-        check_positive(self, "ki_small", "ki_large", "deadband_voltage", allow_zero=True)
+        check_positive(self, "ki_small", "ki_large", allow_zero=True)
+        check_deadband(self)
         if self.ki_small < self.ki_large:
             raise InvalidParameter(
                 f"NPIGains.ki_small ({self.ki_small}) must be >= ki_large ({self.ki_large}): "
                 "the integral gain is the high one near the set point"
-            )
-        if self.deadband_voltage >= self.max_voltage:
-            raise InvalidParameter(
-                f"NPIGains.deadband_voltage ({self.deadband_voltage}) must be below "
-                f"max_voltage ({self.max_voltage})"
             )
         if self.reversal_time is not None:
             check_positive(self, "reversal_time")
@@ -156,11 +138,7 @@ class NPIGains:
 
     def deadband_compensation(self, e: float) -> float:
         """u_db(e) [V]: ±U_db faded in between |e| = e_th and 2·e_th."""
-        if self.deadband_voltage == 0.0:
-            return 0.0
-        th = self.deadband_threshold
-        s = smoothstep((abs(e) - th) / th)
-        return math.copysign(self.deadband_voltage * s, e) if s else 0.0
+        return deadband_compensation(e, self.deadband_voltage, self.deadband_threshold)
 
 
 class NPIController(IntegratorState):
@@ -191,6 +169,21 @@ class NPIController(IntegratorState):
         self._bc = min(1.0, self.dt / g.tracking_time)
         self._umax = g.max_voltage
         self._integral = 0.0
+        self.scale = 1.0
+        """Factor on every proportional and integral gain (a gain schedule's, :meth:`set_scale`)."""
+
+    def set_scale(self, scale: float) -> None:
+        """Multiply K_pS, K_pL, K_iS and K_iL by ``scale`` > 0 from the next call (a gain
+        schedule). The integrator keeps its state [V], so the output does not jump; the
+        dead-band compensation and the error scales stay."""
+        if not scale > 0.0 or not math.isfinite(scale):
+            raise InvalidParameter(f"NPI gain scale must be a finite number > 0, got {scale!r}")
+        g, dt = self.gains, self.dt
+        self.scale = s = float(scale)
+        self._kpl = s * g.kp_large
+        self._dkp_ep = s * (g.kp_small - g.kp_large) * g.kp_width
+        self._kil_dt = s * g.ki_large * dt
+        self._dki_dt = s * (g.ki_small - g.ki_large) * dt
 
     def constants(self) -> tuple[float, ...]:
         """The hot-loop constants of :meth:`update`, in the order of the compiled loop's NPI

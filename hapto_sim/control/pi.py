@@ -2,11 +2,14 @@
 
 The law, for one joint with error e = θ_d − θ [rad] and valve voltage u [V]::
 
-    v = K_p·e + I                      (unsaturated output)
+    v = K_p·e + u_db(e) + I            (unsaturated output)
     u = sat(v, ±U_max)                 (the valve's input saturation, ±10 V)
     I ← I + K_i·e·dt                   unless u is saturated and e pushes v further out
     I ← I − sat(dt/T_t·(v − u))        back-calculation while saturated, shrinking |I| only
     |I| ≤ U_max
+
+u_db(e) is the optional valve dead-band compensation (:func:`deadband_compensation`), the same
+as the NPI's, so that the two differ in their gain schedules only.
 
 The integrator state I [V] is the *integrated contribution* (∫K_i·e dt), so a gain that varies
 with the error (the NPI, :mod:`hapto_sim.control.npi`) changes the integration rate and never
@@ -88,6 +91,38 @@ def check_period(dt: float) -> float:
     return float(dt)
 
 
+def smoothstep(x: float) -> float:
+    """σ(x) = x²(3 − 2x) for x in [0, 1], 0 below and 1 above (C¹)."""
+    if x <= 0.0:
+        return 0.0
+    if x >= 1.0:
+        return 1.0
+    return x * x * (3.0 - 2.0 * x)
+
+
+def deadband_compensation(e: float, voltage: float, threshold: float) -> float:
+    """u_db(e) = U_db·sign(e)·σ((|e| − e_th)/e_th) [V]: ``voltage`` = U_db [V] in the direction
+    of the error e [rad], faded in (C¹) between |e| = e_th and 2·e_th (``threshold`` = e_th);
+    0 for U_db = 0. A valve with spool overlap x_o passes no flow below |u| = x_o/k_sp; this
+    removes that dead zone for real errors and leaves the last e_th to the integrator, so it
+    cannot chatter about the set point."""
+    if voltage == 0.0:
+        return 0.0
+    s = smoothstep((abs(e) - threshold) / threshold)
+    return math.copysign(voltage * s, e) if s else 0.0
+
+
+def check_deadband(owner: object) -> None:
+    """Raise :class:`InvalidParameter` unless ``owner.deadband_voltage`` is in [0, max_voltage)
+    and ``owner.deadband_threshold`` > 0."""
+    cls = type(owner).__name__
+    check_positive(owner, "deadband_threshold")
+    check_positive(owner, "deadband_voltage", allow_zero=True)
+    u, umax = owner.deadband_voltage, owner.max_voltage  # type: ignore[attr-defined]
+    if u >= umax:
+        raise InvalidParameter(f"{cls}.deadband_voltage ({u}) must be below max_voltage ({umax})")
+
+
 def antiwindup_update(
     integral: float,
     increment: float,
@@ -150,11 +185,16 @@ class PIGains:
     """T_t, back-calculation time constant [s]."""
     max_voltage: float = 10.0
     """U_max, the valve input saturation [V] (the MJCF ctrlrange)."""
+    deadband_voltage: float = 0.0
+    """U_db, valve dead-band compensation [V] (:func:`deadband_compensation`); 0 = off."""
+    deadband_threshold: float = 1e-3
+    """e_th [rad]: no compensation below |e| = e_th, all of it above 2·e_th."""
 
     def __post_init__(self) -> None:
         check_finite(self)
         check_positive(self, "kp", "tracking_time", "max_voltage")
         check_positive(self, "ki", allow_zero=True)
+        check_deadband(self)
 
 
 class PIController(IntegratorState):
@@ -177,6 +217,7 @@ class PIController(IntegratorState):
         self._ki_dt = gains.ki * self.dt
         self._bc = min(1.0, self.dt / gains.tracking_time)
         self._umax = gains.max_voltage
+        self._udb, self._th = gains.deadband_voltage, gains.deadband_threshold
         self._integral = 0.0
 
     def update(self, setpoint: float, measured: float) -> ValveCommand:
@@ -191,6 +232,8 @@ class PIController(IntegratorState):
         """
         e = setpoint - measured
         v = self._kp * e + self._integral
+        if self._udb:
+            v += deadband_compensation(e, self._udb, self._th)
         umax = self._umax
         u = umax if v > umax else (-umax if v < -umax else v)
         self._integral = antiwindup_update(self._integral, self._ki_dt * e, v, u, self._bc, umax)

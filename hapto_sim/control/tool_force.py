@@ -102,6 +102,9 @@ class ToolForceEstimator:
         self._act = list(hydraulics.actuator_ids)
         self._friction = [p.friction for p in hydraulics.params]
         self._bristle = [0.0] * len(self._act)
+        self._f_fr = np.zeros(len(self._act))
+        self._t_friction: float | None = None
+        self._len_prev = np.zeros(len(self._act))
         self._dt = float(model.opt.timestep)
         self._q_prev: FloatArray | None = None
         self._v_prev = np.zeros(6)
@@ -137,6 +140,8 @@ class ToolForceEstimator:
         """Forget the velocity history and the friction state."""
         self._q_prev = None
         self._bristle = [0.0] * len(self._act)
+        self._f_fr = np.zeros(len(self._act))
+        self._t_friction = None
 
     def update(self, data: mujoco.MjData) -> FloatArray:
         """Estimate after a physics step; returns the force on the tool at the tip [N], world.
@@ -144,35 +149,89 @@ class ToolForceEstimator:
         Call once per control period, after the hydraulics stepped (``data`` then holds the new
         pressures and the actuator velocities the step used).
         """
-        m = self.model
         q = data.qpos[self._qadr]
         v = data.qvel[self._dadr]
         t = float(data.time)
         q0, v0 = self._q_prev, self._v_prev
         dt = t - self._t_prev if q0 is not None else self._dt
         self._q_prev, self._v_prev, self._t_prev = q.copy(), v.copy(), t
-        # Actuator forces from the chamber pressures, minus the modelled friction (stepped on
-        # the velocities the physics step used, every call).
-        f_hyd = self.hydraulics.hydraulic_forces(data)
-        vel = data.actuator_velocity
-        forces = np.empty(len(self._act))
-        for k, (i, fr) in enumerate(zip(self._act, self._friction, strict=True)):
-            self._bristle[k], f_fr = bristle_step(self._bristle[k], float(vel[i]), dt, fr)
-            forces[k] = f_hyd[k] - f_fr
+        # Actuator forces from the chamber pressures, minus the modelled friction.
+        forces = self.hydraulics.hydraulic_forces(data) - self.friction(data)
         if q0 is None or not dt > 0.0:
             return np.zeros(3)  # needs one step of history
         acc = (v - v0) / dt
         # At the step's start state; the joint damping acts on the end velocity (implicitfast).
         tau_model = pin.rnea(self.pin_model, self.pin_data, q0, v0, acc) + self._damping * v
+        tau_ext = tau_model - self.actuator_moments(data).T @ forces
+        self.external_torque = tau_ext
+        wrench = self._tip_wrench(data, tau_ext)
+        self.wrench = wrench
+        return wrench[:3].copy()
+
+    def friction(self, data: mujoco.MjData) -> FloatArray:
+        """The modelled friction F_fr of each actuator at ``data``'s time [N] or [N·m]: the
+        stick–slip bristles stepped on the measured actuator motion, once per time however
+        often it is called. Called every physics step (as :meth:`update` does) it steps them
+        on the measured actuator velocities; called less often (a gain schedule's rate), on
+        the actuator displacement since the last call, z ← z + Δx, which is what the bristle
+        integrates, with the mean velocity Δx/Δt for the Stribeck curve and the damping.
+        """
+        t = float(data.time)
+        if t == self._t_friction:
+            return self._f_fr
+        lengths = data.actuator_length[self._act]
+        if self._t_friction is None or abs(t - self._t_friction - self._dt) < 1e-12:
+            dt = self._dt
+            vel = data.actuator_velocity[self._act].tolist()
+        else:
+            dt = t - self._t_friction
+            vel = ((lengths - self._len_prev) / dt).tolist()
+        self._t_friction = t
+        self._len_prev = lengths.copy()
+        for k, fr in enumerate(self._friction):
+            self._bristle[k], self._f_fr[k] = bristle_step(self._bristle[k], vel[k], dt, fr)
+        return self._f_fr
+
+    def actuator_moments(self, data: mujoco.MjData) -> FloatArray:
+        """The arm's actuator moments (6×6, actuator × joint): each joint torque per unit
+        actuator force [m] (cylinders) or [-] (rotary), MuJoCo's, at ``data``'s state."""
         mujoco.mju_sparse2dense(
             self._moment, data.actuator_moment, data.moment_rownnz, data.moment_rowadr,
             data.moment_colind,
         )  # fmt: skip
-        moment = self._moment[self._act][:, self._dadr]
-        tau_ext = tau_model - moment.T @ forces
-        self.external_torque = tau_ext
-        mujoco.mj_jacSite(m, data, self._jacp, self._jacr, self._tip)
+        return self._moment[self._act][:, self._dadr]
+
+    def tip_jacobian(self, data: mujoco.MjData) -> FloatArray:
+        """The tool tip's translational Jacobian over the arm joints (3×6) [m/rad]."""
+        mujoco.mj_jacSite(self.model, data, self._jacp, self._jacr, self._tip)
+        return self._jacp[:, self._dadr].copy()
+
+    def _tip_wrench(self, data: mujoco.MjData, tau_ext: FloatArray) -> FloatArray:
+        """w with Jᵀ·w = τ_ext (least squares) at the tip [N, N·m]."""
+        mujoco.mj_jacSite(self.model, data, self._jacp, self._jacr, self._tip)
         jac = np.vstack([self._jacp[:, self._dadr], self._jacr[:, self._dadr]])
         wrench, *_ = np.linalg.lstsq(jac.T, tau_ext, rcond=1e-6)
-        self.wrench = wrench
-        return wrench[:3].copy()
+        return wrench
+
+    def static_force(
+        self,
+        data: mujoco.MjData,
+        moments: FloatArray | None = None,
+        jacobian: FloatArray | None = None,
+    ) -> FloatArray:
+        """Quasi-static estimate of the force on the tool at the tip [N], world: τ_ext =
+        g(q) − Mᵀ_act·(f_hyd − f_fr), without the inertia, Coriolis and damping terms, solved
+        for a force alone (no moment: a load hanging at the tool) by least squares through the
+        tip Jacobian J, F = (J·Jᵀ)⁻¹·J·τ_ext. Cheap (any call rate: the friction model follows
+        at that rate) and disturbed by the arm's accelerations; for a payload that changes
+        slowly, low-passed, e.g. a gain schedule's (:mod:`hapto_sim.control.gain_schedule`).
+        ``moments`` (:meth:`actuator_moments`) and ``jacobian`` (:meth:`tip_jacobian`) may be
+        passed if already computed at ``data``'s state."""
+        q = data.qpos[self._qadr]
+        tau_g = pin.computeGeneralizedGravity(self.pin_model, self.pin_data, q)
+        forces = self.hydraulics.hydraulic_forces(data) - self.friction(data)
+        if moments is None:
+            moments = self.actuator_moments(data)
+        jac = self.tip_jacobian(data) if jacobian is None else jacobian
+        tau_ext = tau_g - moments.T @ forces
+        return np.linalg.solve(jac @ jac.T, jac @ tau_ext)

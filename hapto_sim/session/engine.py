@@ -52,6 +52,7 @@ from hapto_sim.session.run import TaskRun
 from hapto_sim.session.score import Score, score_result
 from hapto_sim.session.variation import Variation
 from hapto_sim.tasks.spec import TaskSpec
+from hapto_sim.teleop.force_feedback import BilateralArmParams
 from hapto_sim.teleop.link import Link, LinkParams, merged_stats
 from hapto_sim.virtual_fixtures import Fixture
 
@@ -81,7 +82,10 @@ class Snapshot:
     stylus: FloatArray
     """Stylus position drawn in the world [m] (the device position through the start mapping)."""
     force: FloatArray
-    """Haptic force on the stylus as a world-direction vector [N]."""
+    """The fixtures' haptic force on the stylus as a world-direction vector [N]."""
+    felt_force: FloatArray
+    """The felt environment force on the stylus (bilateral mode; zero otherwise), world
+    direction [N]."""
     tip: FloatArray
     """Tool tip [m], world."""
     signals: tuple[float, ...] | None
@@ -149,7 +153,35 @@ def combine_results(
         wall_time=sum(r.wall_time for r in results),
         steps=list(results),
         link=merged_stats(links),
+        bilateral=_combine_bilateral([r.bilateral for r in results]),
+        gain_schedule=_combine_schedules([r.gain_schedule for r in results]),
     )
+
+
+def _combine_bilateral(reports: Sequence[dict[str, object] | None]) -> dict[str, object] | None:
+    """A composite task's bilateral report: the worst of its steps' (per-step reports are in
+    ``steps``)."""
+    done = [r for r in reports if r is not None]
+    if not done:
+        return None
+    worst = ("max_energy_delivered_j", "max_felt_force_n", "energy_bound_j")
+    out: dict[str, object] = {k: max(float(r[k]) for r in done) for k in worst}  # type: ignore[arg-type]
+    out["dissipated_j"] = sum(float(r["dissipated_j"]) for r in done)  # type: ignore[arg-type]
+    out["bilateral_steps"] = len(done)
+    return out
+
+
+def _combine_schedules(reports: Sequence[dict[str, object] | None]) -> dict[str, object] | None:
+    """A composite task's gain-schedule report: the largest payload, the smallest factors."""
+    done = [r for r in reports if r is not None]
+    if not done:
+        return None
+    scales: dict[str, float] = {}
+    for r in done:
+        for joint, s in r["min_scale"].items():  # type: ignore[attr-defined]
+            scales[joint] = min(scales.get(joint, 1.0), float(s))
+    payload = max(float(r["max_payload_kg"]) for r in done)  # type: ignore[arg-type]
+    return {"max_payload_kg": payload, "min_scale": scales}
 
 
 class Session:
@@ -172,6 +204,10 @@ class Session:
         compiled_step: Run the loop's periods in the compiled whole step where it applies
             (:mod:`hapto_sim.teleop.fast_step`, bitwise the same results); False: the Python
             step (``serve`` uses it, see :class:`~hapto_sim.ui.app.ServeApp`).
+        bilateral: The arm's bilateral mode: ``True`` on every step (each step's
+            ``[bilateral]`` settings, or the defaults), ``False`` off, settings to use on every
+            step (a replayed log's), or ``None``: as each task file says
+            (:meth:`bilateral_params`).
 
     Raises:
         InvalidInput: the scene cannot be loaded, or a name in the task is not in the model.
@@ -190,10 +226,12 @@ class Session:
         variation: Variation | None = None,
         link: LinkParams | None = None,
         compiled_step: bool = True,
+        bilateral: bool | BilateralArmParams | None = None,
     ) -> None:
         self.task = task
         self.compiled_step = compiled_step
         self.fixtures_enabled = fixtures
+        self.bilateral = bilateral
         self.seed = task.seed if seed is None else int(seed)
         self.log_dir = None if log_dir is None else Path(log_dir)
         self.log_prefix = log_prefix
@@ -255,6 +293,7 @@ class Session:
             variation=self.variation,
             link=self.step_link(index),
             compiled_step=self.compiled_step,
+            bilateral=self.bilateral_params(self.specs[index]),
         )
         self.run_revision += 1
         return run
@@ -265,6 +304,19 @@ class Session:
         if self.link is not None:
             return self.link
         return self.task.link if self.task.link is not None else self.specs[index].link
+
+    def bilateral_params(self, spec: TaskSpec) -> BilateralArmParams | None:
+        """The bilateral settings of a step (None: unilateral): the session's, if it was given
+        settings; the step's ``[bilateral]`` table (or the defaults) if it was asked for
+        (``True``); none if it was refused (``False``); else the step's table if enabled."""
+        want, table = self.bilateral, spec.bilateral
+        if isinstance(want, BilateralArmParams):
+            return want
+        if want is None:
+            want = table is not None and table.enabled
+        if not want:
+            return None
+        return table.params() if table is not None else BilateralArmParams()
 
     def _log_meta(self, index: int) -> dict[str, object]:
         meta = dict(self.meta)
@@ -369,8 +421,11 @@ class Session:
         d = run.data
         rec = run.last
         rot = np.asarray(self.mapping.rotation, dtype=float)
+        felt = np.zeros(3)
         if rec is not None and stepped:
-            master, force, tip = rec.master, rec.force, rec.tip
+            master, tip = rec.master, rec.tip
+            fixture, felt = run.force_split(rec)
+            force = rec.force
             e = rec.tip_error
             signals: tuple[float, ...] | None = (
                 self.elapsed,
@@ -379,14 +434,15 @@ class Session:
                 *rec.valve.tolist(),
             )
         else:
-            master, force = run.loop.device.position, np.zeros(3)
+            master, fixture = run.loop.device.position, np.zeros(3)
             tip = d.site_xpos[run.tip_site_id]
             signals = None
         return Snapshot(
             xpos=d.xpos.copy(),
             xquat=d.xquat.copy(),
             stylus=self.world_from_hand(master),
-            force=rot @ np.asarray(force, dtype=float),
+            force=rot @ np.asarray(fixture, dtype=float),
+            felt_force=rot @ np.asarray(felt, dtype=float),
             tip=np.array(tip),
             signals=signals,
         )

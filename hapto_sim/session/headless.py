@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
-from hapto_sim.exceptions import InvalidInput, InvalidParameter
+from hapto_sim.exceptions import HaptoSimError, InvalidInput, InvalidParameter
 from hapto_sim.hydraulics import callbacks
 from hapto_sim.logs.export import convert_hslog, is_hslog
 from hapto_sim.logs.keyframe import restore as restore_keyframe
@@ -25,6 +25,7 @@ from hapto_sim.session.run import TaskRun
 from hapto_sim.session.variation import Variation
 from hapto_sim.tasks.loader import load_task
 from hapto_sim.tasks.spec import TaskSpec
+from hapto_sim.teleop.force_feedback import BilateralArmParams
 from hapto_sim.teleop.link import LinkParams
 from hapto_sim.validation import check_number
 
@@ -79,6 +80,7 @@ def run_task(
     variation: Variation | None = None,
     link: LinkParams | None = None,
     wait_for_slave: bool = False,
+    bilateral: bool | None = None,
 ) -> TaskResult:
     """Run ``task`` headless with its scripted operator; composite tasks step by step.
 
@@ -96,6 +98,8 @@ def run_task(
         wait_for_slave: The scripted operator closes the loop: at each move it waits to see
             the slave arrive across the link (:class:`~hapto_sim.session.inputs.MoveAndWaitInputs`;
             the log records the hands it gave, so it replays as any log).
+        bilateral: The arm's bilateral mode on (True) or off (False) for every step; None: as
+            the task files say (``[bilateral]``).
 
     Raises:
         InvalidInput: a task has no ``[operator]``, or its scene cannot be loaded.
@@ -104,7 +108,13 @@ def run_task(
         if spec.operator is None:
             raise InvalidInput(f"{spec.path}: [operator] is needed to run the task headless")
     session = Session(
-        task, fixtures=fixtures, seed=seed, log_dir=out_dir, variation=variation, link=link
+        task,
+        fixtures=fixtures,
+        seed=seed,
+        log_dir=out_dir,
+        variation=variation,
+        link=link,
+        bilateral=bilateral,
     )
     sources: dict[int, ScriptedInputs] = {}
 
@@ -262,6 +272,20 @@ def _replay_link(path: Path | str, meta: Mapping[str, object]) -> LinkParams | N
         raise InvalidInput(f"{path}: meta['link']: {exc}") from None
 
 
+def _replay_bilateral(path: Path | str, meta: Mapping[str, object]) -> BilateralArmParams | bool:
+    """The bilateral settings a log was recorded with (False: unilateral, or a log from
+    before the key existed)."""
+    raw = meta.get("bilateral")
+    if raw is None:
+        return False
+    if not isinstance(raw, dict):
+        raise InvalidInput(f"{path}: meta['bilateral'] must be a table or null")
+    try:
+        return BilateralArmParams(**raw)
+    except (TypeError, HaptoSimError) as exc:
+        raise InvalidInput(f"{path}: meta['bilateral']: {exc}") from None
+
+
 def replay_log(
     path: str | Path,
     *,
@@ -328,6 +352,7 @@ def _replay_mcap(
             initial_objects=meta["initial_objects"],  # type: ignore[arg-type]
             variation=None if "variation" not in meta else Variation.from_meta(meta["variation"]),
             link=_replay_link(label, meta),
+            bilateral=_replay_bilateral(label, meta),
         )
         skip = 0 if resume is None else resume.step + 1
         try:

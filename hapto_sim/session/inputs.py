@@ -32,6 +32,10 @@ FloatArray = NDArray[np.float64]
 #: Seconds the scripted operator is given after its last waypoint to finish the last phase.
 SETTLE_TIME = 1.0
 
+#: Reaction time [s] of the scripted operator's hold against the felt force (bilateral mode):
+#: a voluntary correction, 150–250 ms in reaching studies.
+HOLD_REACTION_TIME = 0.2
+
 #: Largest |hand target| component a replayed log may hold [m] (a stylus' workspace is tens of
 #: centimetres).
 MAX_HAND = 10.0
@@ -74,6 +78,20 @@ class ScriptedInputs:
     """The ``[operator]`` script of a run's task (:class:`ScriptedOperator`); after its last
     waypoint plus :data:`SETTLE_TIME` it sends ``finish`` and then nothing.
 
+    In the bilateral mode the scripted hand also *holds its path against the felt force*, as a
+    human arm does: the device model (3.1) couples the stylus to the hand through the passive
+    arm stiffness k_h = 10 N/m (Table 3.1), so a felt force F_felt alone would push the stylus
+    F_felt/k_h away (the string's 2.75 N: 0.28 m of master travel, 1.4 m at the tool). An
+    operator who feels a load pushes back against it (voluntary force, an internal model of the
+    load), so the hand target is offset by c, with
+
+        τ_h·ċ = −F_felt/k_h − c,   τ_h = :data:`HOLD_REACTION_TIME`,
+
+    i.e. after a reaction time the operator's own force cancels the felt force and the stylus
+    stays on the scripted path; the fixture force is not resisted (the operator follows the
+    guidance, as without feedback). The offset hand is what the session records (replays are
+    exact).
+
     Raises:
         InvalidInput: the task has no ``[operator]``.
     """
@@ -87,6 +105,9 @@ class ScriptedInputs:
         self.end_time = self.operator.end_time + SETTLE_TIME
         self._dt = run.loop.config.control_period
         self._k = 0
+        self._hold = np.zeros(3)
+        self._hold_rate = 1.0 - math.exp(-self._dt / HOLD_REACTION_TIME)
+        self._inv_k = 1.0 / run.loop.config.device.stiffness
 
     def __call__(self, run: TaskRun) -> Inputs | None:
         t = self._k * self._dt
@@ -94,7 +115,11 @@ class ScriptedInputs:
             return None
         self._k += 1
         s = self.operator.state(t)
-        return Inputs(s.hand, s.button, s.clutch_pressed, phase=s.phase)
+        feedback = run.loop.feedback
+        if feedback is None:
+            return Inputs(s.hand, s.button, s.clutch_pressed, phase=s.phase)
+        self._hold += self._hold_rate * (-self._inv_k * feedback.felt - self._hold)
+        return Inputs(s.hand + self._hold, s.button, s.clutch_pressed, phase=s.phase)
 
 
 class MoveAndWaitInputs(ScriptedInputs):

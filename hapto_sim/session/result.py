@@ -76,6 +76,14 @@ class TaskResult:
     """The master–slave link's parameters and statistics per direction (``params``,
     ``master_to_slave``, ``slave_to_master``: sent, received, lost, out_of_order, delay_mean,
     delay_p95, delay_max [s]); None without a link."""
+    bilateral: dict[str, object] | None = None
+    """The bilateral mode's report (None: unilateral): settings, master port energies per axis
+    [J], ``max_energy_delivered_j`` (what the force feedback gave the operator beyond what it
+    absorbed, bounded by ``energy_bound_j``) and ``max_felt_force_n``
+    (:meth:`~hapto_sim.session.run.TaskRun.result`)."""
+    gain_schedule: dict[str, object] | None = None
+    """The payload gain schedule's report (None: fixed gains): ``max_payload_kg`` and each
+    scheduled joint's ``min_scale``."""
 
     def as_dict(self) -> dict[str, object]:
         """Strict-JSON-ready dict (the ``check --json`` / ``replay --json`` entry)."""

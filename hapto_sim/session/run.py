@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -58,6 +58,7 @@ from hapto_sim.tasks.spec import (
     TimeoutSpec,
 )
 from hapto_sim.teleop import StepRecord, TeleopConfig, TeleopLoop
+from hapto_sim.teleop.force_feedback import BilateralArmParams
 from hapto_sim.teleop.link import LinkParams
 from hapto_sim.teleop.loop import ARM_HYDRAULICS_TOML
 from hapto_sim.virtual_fixtures import Fixture, GuidanceFixture
@@ -119,6 +120,7 @@ class TaskRun:
         compiled_step: Let the loop run its periods in the compiled whole step where it
             applies (``TeleopConfig.compiled_step``; bitwise the same results). False: the
             Python step.
+        bilateral: Run in the arm's bilateral mode with these settings (None: unilateral).
 
     Raises:
         InvalidInput: the scene cannot be loaded, or a name in the task is not in the model.
@@ -136,6 +138,7 @@ class TaskRun:
         variation: Variation | None = None,
         link: LinkParams | None = None,
         compiled_step: bool = True,
+        bilateral: BilateralArmParams | None = None,
     ) -> None:
         if task.is_composite:
             raise InvalidInput(f"{task.path}: a composite task runs as a Session")
@@ -188,6 +191,10 @@ class TaskRun:
             hydraulics = variation.actuator_params(hydraulics)
         self.loop = TeleopLoop(model, None, config=config, hydraulics=hydraulics)
         self.data = self.loop.data
+        self.bilateral = bilateral
+        """The bilateral mode's settings (None: unilateral)."""
+        if bilateral is not None:
+            self.loop.enable_bilateral(bilateral)
         ha = self.loop.hydraulics
         self._hydraulic_ids = np.asarray(ha.actuator_ids, dtype=int)
         self._pressure_idx = np.array([a + k for a in ha.act_adrs for k in (1, 2)], dtype=int)
@@ -234,6 +241,7 @@ class TaskRun:
         self.max_force = 0.0
         self.force_sum = 0.0
         self.saturated_steps = 0
+        self.max_felt_force = 0.0
         self.steps = 0
         self.failure: str | None = None
         """The reason the run failed (None while it has not)."""
@@ -295,6 +303,7 @@ class TaskRun:
             "phases": [p.name for p in self.task.phases],
             "initial_objects": self.initial_objects,
             "state_layout": {"qpos": m.nq, "qvel": m.nv, "act": m.na},
+            "bilateral": None if self.bilateral is None else asdict(self.bilateral),
             **dict(meta),
         }
         self.log = SessionRecorder(
@@ -509,11 +518,27 @@ class TaskRun:
         """``ctrl = 0`` on every hydraulic actuator."""
         self.data.ctrl[self._hydraulic_ids] = 0.0
 
+    def force_split(self, rec: StepRecord) -> tuple[np.ndarray, np.ndarray]:
+        """(fixture force, felt force) applied to the stylus in ``rec`` [N], master axes: the
+        device's force split into the fixtures' part and the bilateral mode's felt
+        environment force (zero when unilateral), each limited as the device limited their
+        sum."""
+        feedback = self.loop.feedback
+        if feedback is None:
+            return rec.force, np.zeros(3)
+        req = float(np.linalg.norm(rec.force_requested))
+        ratio = float(np.linalg.norm(rec.force)) / req if req > 0.0 else 1.0
+        felt = ratio * feedback.felt
+        return rec.force - felt, felt
+
     def _measure(self, rec: StepRecord, t: float) -> None:
         fx, fy, fz = rec.force.tolist()
         force = math.sqrt(fx * fx + fy * fy + fz * fz)
         self.max_force = max(self.max_force, force)
         self.force_sum += force
+        if self.loop.feedback is not None:
+            felt = float(np.linalg.norm(self.force_split(rec)[1]))
+            self.max_felt_force = max(self.max_felt_force, felt)
         if rec.valve_saturated.any():
             self.saturated_steps += 1
         guidance, in_master = self._guidance()
@@ -614,7 +639,25 @@ class TaskRun:
             log=None if self.log_path is None else str(self.log_path),
             wall_time=wall_time,
             link=None if self.loop.link is None else self.loop.link.stats(),
+            bilateral=self._bilateral_report(),
+            gain_schedule=None if self.loop.schedule is None else self.loop.schedule.summary(),
         )
+
+    def _bilateral_report(self) -> dict[str, object] | None:
+        """The bilateral mode's report: its settings, the master port energies per axis
+        (:meth:`~hapto_sim.teleop.force_feedback.ForceFeedback.summary`), the largest energy the
+        feedback delivered to the operator beyond what it absorbed (``max_energy_delivered_j``,
+        ≤ ``energy_bound_j`` with the passivity controller) and the largest felt force."""
+        feedback = self.loop.feedback
+        if feedback is None or self.bilateral is None:
+            return None
+        return {
+            "force_scale": self.bilateral.force_scale,
+            "passivity": self.bilateral.passivity,
+            **feedback.summary(),
+            "max_energy_delivered_j": max(0.0, -float(feedback.min_port_energy.min())),
+            "max_felt_force_n": self.max_felt_force,
+        }
 
     def close_log(self, summary: Mapping[str, object] | None, aborted: str | None = None) -> None:
         """Write the log's footer (``aborted``: the run ended on an error)."""

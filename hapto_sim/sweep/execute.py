@@ -211,12 +211,20 @@ def execute(
 
 
 def _check_one(
-    path: str, fixtures: bool, seed: int | None, out_dir: str | None, link: Any = None
+    path: str,
+    fixtures: bool,
+    seed: int | None,
+    out_dir: str | None,
+    link: Any = None,
+    bilateral: bool | None = None,
 ) -> Any:
     from hapto_sim.session import run_task
     from hapto_sim.tasks import load_task
 
-    return run_task(load_task(path), fixtures=fixtures, seed=seed, out_dir=out_dir, link=link)
+    task = load_task(path)
+    return run_task(
+        task, fixtures=fixtures, seed=seed, out_dir=out_dir, link=link, bilateral=bilateral
+    )
 
 
 def check_parallel(
@@ -229,6 +237,7 @@ def check_parallel(
     out_dir: str | Path | None = None,
     on_result: Callable[[int, Any], None] | None = None,
     link: Any = None,
+    bilateral: bool | None = None,
 ) -> list[Any]:
     """``hapto-sim check --jobs N``: each task file a Ray task; the results in file order.
 
@@ -240,7 +249,7 @@ def check_parallel(
     try:
         remote = ray.remote(num_cpus=1, max_retries=0)(_check_one)
         out = None if out_dir is None else str(out_dir)
-        refs = [remote.remote(str(p), fixtures, seed, out, link) for p in paths]
+        refs = [remote.remote(str(p), fixtures, seed, out, link, bilateral) for p in paths]
         results: list[Any] = [None] * len(refs)
         for i, res in _as_completed(ray, refs):
             results[i] = res

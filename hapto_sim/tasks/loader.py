@@ -342,6 +342,7 @@ def _simple(path: Path, doc: TaskFile) -> TaskSpec:
         initial_joints=MappingProxyType(dict(doc.initial)),
         score=doc.score,
         link=None if doc.link is None else doc.link.params(),
+        bilateral=doc.bilateral,
     )
 
 

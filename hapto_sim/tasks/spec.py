@@ -40,6 +40,7 @@ from pydantic import (
 
 from hapto_sim.exceptions import InvalidInput
 from hapto_sim.master import WorkspaceMapping
+from hapto_sim.tasks.bilateral_spec import BilateralSpec
 from hapto_sim.tasks.fields import (
     IDENT_RE,
     MAX_DURATION,
@@ -472,6 +473,9 @@ class TaskSpec:
     link: Any = None
     """``[link]``: the :class:`~hapto_sim.teleop.link.LinkParams` the task runs across by
     default (None: no link); a composite task's applies to every step."""
+    bilateral: BilateralSpec | None = None
+    """``[bilateral]``: the arm's bilateral mode (:mod:`hapto_sim.tasks.bilateral_spec`);
+    ``None``: the task is unilateral unless a run asks for it."""
 
     @property
     def is_composite(self) -> bool:
@@ -672,6 +676,7 @@ class TaskFile(SpecModel):
     operator: OperatorSpec | None = None
     score: ScoreRubric = DEFAULT_RUBRIC
     link: LinkSpec | None = None
+    bilateral: BilateralSpec | None = None
 
     @classmethod
     def file_keys(cls) -> list[str]:
@@ -870,6 +875,7 @@ def __getattr__(name: str) -> Any:
 
 __all__ = [  # the schema's public names, re-exported from its modules
     "BallAndSocketSpec",
+    "BilateralSpec",
     "BodyDisplacementSpec",
     "BodyDistanceSpec",
     "BoxRegionSpec",

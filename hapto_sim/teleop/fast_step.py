@@ -357,6 +357,12 @@ class FastStep:
         self._pending = 0 if pending is None else ctypes.addressof(pending)
         return None
 
+    def refresh_gains(self) -> None:
+        """Copy the NPI controllers' constants again (after a gain schedule changed them,
+        :meth:`~hapto_sim.control.npi.NPIController.set_scale`)."""
+        for j, ctl in enumerate(self.loop.controllers):
+            self.cfg[_C_NPI + _N_NPI * j : _C_NPI + _N_NPI * (j + 1)] = ctl.constants()
+
     def _pointers(self) -> None:
         """Addresses of the packed arrays (``ndarray.ctypes`` is slow to ask every period)."""
         self._p = (

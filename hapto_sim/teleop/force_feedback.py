@@ -25,11 +25,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from hapto_sim.control.tool_force import ToolForceEstimator
 from hapto_sim.exceptions import InvalidParameter
+
+if TYPE_CHECKING:  # the task schema imports BilateralArmParams without loading Pinocchio
+    from hapto_sim.control.tool_force import ToolForceEstimator
 
 FloatArray = np.ndarray
 

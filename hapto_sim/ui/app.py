@@ -114,7 +114,9 @@ class Frame:
     stylus: FloatArray
     """Stylus position drawn in the world [m]."""
     force: FloatArray
-    """Haptic force on the stylus, world direction [N]."""
+    """The fixtures' haptic force on the stylus, world direction [N]."""
+    felt_force: FloatArray
+    """The felt environment force on the stylus (bilateral mode), world direction [N]."""
     tip: FloatArray
     """Tool tip [m], world."""
     revision: int
@@ -146,6 +148,9 @@ class ServeApp:
         link: The master–slave link model of every session (``serve --link``): the slave's
             commands cross it, the fixtures stay on the master side; its statistics go in the
             session's report and log (None: no link).
+        bilateral: The arm's bilateral mode for every session (``serve --bilateral``; the
+            page draws the felt force beside the fixture force); None: as each task file's
+            ``[bilateral]`` table says; False: off.
 
     Raises:
         InvalidInput: the task file is missing or malformed.
@@ -164,10 +169,13 @@ class ServeApp:
         record: bool = True,
         light_graphics: bool = False,
         link: LinkParams | None = None,
+        bilateral: bool | None = None,
     ) -> None:
         self.host = host
         self.link = link
         """The master–slave link model of every session (None: no link)."""
+        self.bilateral = bilateral
+        """The bilateral mode of every session (None: as each task file says)."""
         self.render_mode: RenderMode = LIGHT if light_graphics else FULL
         """How the scene is drawn now (scene-wide)."""
         self.render_auto = not light_graphics
@@ -266,6 +274,7 @@ class ServeApp:
             # results are bitwise the same either way, and the physics thread's cost is
             # dominated by the session's Python around the step.
             compiled_step=False,
+            bilateral=self.bilateral,
         )
 
     @property
@@ -746,12 +755,16 @@ class ServeApp:
             self.scene_view.update(replay.pose_at(t))
             master = replay.sample("master", t)
             force = replay.sample("fixture_force", t)
+            felt = replay.sample("felt_force", t)  # None in a log from before bilateral mode
             if self.stylus_view is not None and master is not None:
                 with self.lock:
                     stylus, f_world = self.session.world_stylus(
                         master, force if force is not None else np.zeros(3)
                     )
-                self.stylus_view.update(stylus, f_world)
+                    felt_world = self.session.world_stylus(
+                        master, felt if felt is not None else np.zeros(3)
+                    )[1]
+                self.stylus_view.update(stylus, f_world, felt_world)
             tip = replay.sample("tip", t)
             if self.fixture_view is not None and tip is not None:
                 self.fixture_view.update(tip, self._replay_active_fixtures(replay, t))
@@ -851,6 +864,7 @@ class ServeApp:
                     xquat=snap.xquat,
                     stylus=snap.stylus,
                     force=snap.force,
+                    felt_force=snap.felt_force,
                     tip=snap.tip,
                     revision=session.run_revision,
                     step=(self.pacer.steps if self.pacer is not None else 0),
@@ -928,7 +942,7 @@ class ServeApp:
                 return
             moved = self.scene_view.update(frame)  # duck-typed: xpos / xquat
             if self.stylus_view is not None:
-                moved += int(self.stylus_view.update(frame.stylus, frame.force))
+                moved += int(self.stylus_view.update(frame.stylus, frame.force, frame.felt_force))
         if moved == 0:
             return
         now = time.perf_counter()

@@ -9,8 +9,11 @@ only draws the points and vectors it is given:
 * the stylus: a blue pen whose tip is the device position (stylus dynamics (3.1) plus the fixture
   force, so it lags the gizmo and is pulled by the fixtures);
 * the device workspace (160 × 120 × 120 mm, scaled by the mapping) as a wireframe box;
-* the haptic force on the stylus as an arrow (``arrow_scale`` m per N in the scene) with a label
-  giving its magnitude in newtons.
+* the fixtures' haptic force on the stylus as an arrow (``arrow_scale`` m per N in the scene)
+  with a label giving its magnitude in newtons;
+* in the bilateral mode, the felt environment force (estimated from the chamber pressures,
+  scaled) as a second, orange arrow with its own label ("felt |F| = … N"), so the trainee sees
+  which part of the force is the guidance and which is the work.
 """
 
 from __future__ import annotations
@@ -30,6 +33,8 @@ ARROW_SCALE = 0.05
 STYLUS_COLOUR = (40, 90, 230)
 WORKSPACE_COLOUR = (90, 120, 200)
 FORCE_COLOUR = (230, 40, 200)
+#: RGB of the felt-force arrow (bilateral mode).
+FELT_COLOUR = (245, 140, 20)
 
 
 class StylusView:
@@ -87,40 +92,70 @@ class StylusView:
             self.label = scene.add_label(
                 f"{root}/stylus/force_label", "|F| = 0.00 N", position=(0.0, 0.0, 0.2)
             )
+            self.felt_arrow = scene.add_arrows(
+                f"{root}/stylus/felt_force",
+                points=np.zeros((1, 2, 3), dtype=np.float32),
+                colors=np.array(FELT_COLOUR, dtype=np.uint8),
+                shaft_radius=0.006,
+                head_radius=0.014,
+                head_length=0.03,
+            )
+            self.felt_label = scene.add_label(
+                f"{root}/stylus/felt_label", "felt |F| = 0.00 N", position=(0.0, 0.0, 0.26)
+            )
         self.position: FloatArray = start
         self.force_magnitude = 0.0
+        self.felt_magnitude = 0.0
         self._force = np.zeros(3)
+        self._felt = np.zeros(3)
         self._sent = False
 
-    def update(self, stylus: ArrayLike, force: ArrayLike) -> bool:
-        """Place the stylus at ``stylus`` [m, world] and draw the force [N, world direction].
+    def update(self, stylus: ArrayLike, force: ArrayLike, felt: ArrayLike | None = None) -> bool:
+        """Place the stylus at ``stylus`` [m, world] and draw the fixture force and the felt
+        environment force (bilateral mode; None: zero) [N, world direction].
 
         Returns:
-            True if anything was sent (the stylus moved by > 1 µm or the force changed).
+            True if anything was sent (the stylus moved by > 1 µm or a force changed).
         """
         pos = np.asarray(stylus, dtype=float)
         f = np.asarray(force, dtype=float)
+        g = np.zeros(3) if felt is None else np.asarray(felt, dtype=float)
         magnitude = float(np.linalg.norm(f))
+        felt_magnitude = float(np.linalg.norm(g))
         if (
             np.abs(pos - self.position).max() < 1e-6
             and np.abs(f - self._force).max() < 1e-4
+            and np.abs(g - self._felt).max() < 1e-4
             and self._sent
         ):
             return False
-        vec = f * self.arrow_scale  # length arrow_scale per N
         with self.server.atomic():
             self.stylus.position = pos
-            self.arrow.points = np.array([[np.zeros(3), vec]], dtype=np.float32)
+            self.arrow.points = np.array([[np.zeros(3), f * self.arrow_scale]], dtype=np.float32)
+            self.felt_arrow.points = np.array(
+                [[np.zeros(3), g * self.arrow_scale]], dtype=np.float32
+            )
             if abs(magnitude - self.force_magnitude) > 0.005:
                 self.label.text = f"|F| = {magnitude:.2f} N"
+            if abs(felt_magnitude - self.felt_magnitude) > 0.005:
+                self.felt_label.text = f"felt |F| = {felt_magnitude:.2f} N"
         self.position = pos
         self.force_magnitude = magnitude
+        self.felt_magnitude = felt_magnitude
         self._force = f
+        self._felt = g
         self._sent = True
         return True
 
     def remove(self) -> None:
         """Remove every node."""
         with self.server.atomic():
-            for h in (self.arrow, self.label, self.stylus, self.workspace):
+            for h in (
+                self.arrow,
+                self.label,
+                self.felt_arrow,
+                self.felt_label,
+                self.stylus,
+                self.workspace,
+            ):
                 h.remove()

@@ -1,0 +1,142 @@
+"""The arm's bilateral mode in sessions: the task-file key, --bilateral, the scripted hand that
+holds against the felt force, the check JSON's port energy, and exact replays."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hapto_sim.hydraulics import installed
+from hapto_sim.paths import TASKS_DIR
+from hapto_sim.session import ScriptedInputs, Session, TaskRun, replay_log
+from hapto_sim.session.inputs import HOLD_REACTION_TIME
+from hapto_sim.tasks import load_task
+from hapto_sim.tasks.bilateral_spec import BilateralSpec
+from hapto_sim.tasks.spec import TaskFileError
+from hapto_sim.teleop.force_feedback import BilateralArmParams
+
+PIN = TASKS_DIR / "c_pull_upper_pin.toml"
+
+
+def _task_with(tmp_path: Path, table: str) -> Path:
+    """c_pull_upper_pin with ``table`` appended, in a copy of tasks/ (its includes)."""
+    shutil.copytree(TASKS_DIR / "shared", tmp_path / "shared", dirs_exist_ok=True)
+    path = tmp_path / "pin.toml"
+    path.write_text(PIN.read_text() + "\n" + table)
+    return path
+
+
+def test_bilateral_table_defaults_are_the_modes() -> None:
+    assert BilateralSpec().params() == BilateralArmParams()
+
+
+def test_the_task_file_key_sets_and_validates_the_mode(tmp_path: Path) -> None:
+    task = load_task(_task_with(tmp_path, "[bilateral]\nforce_scale = 0.01\n"))
+    assert task.bilateral is not None and task.bilateral.enabled
+    assert task.bilateral.params().force_scale == 0.01
+    assert load_task(PIN).bilateral is None
+    for bad, what in (
+        ("[bilateral]\nforce_scal = 0.01\n", "did you mean 'force_scale'"),
+        ("[bilateral]\nforce_scale = -1\n", "bilateral.force_scale"),
+        ("[bilateral]\npassivity = 1\n", "bilateral.passivity"),
+    ):
+        with pytest.raises(TaskFileError, match=what):
+            load_task(_task_with(tmp_path, bad))
+
+
+def test_session_resolves_the_mode_per_step(tmp_path: Path) -> None:
+    off = load_task(_task_with(tmp_path, "[bilateral]\nenabled = false\nforce_scale = 0.02\n"))
+    on = load_task(_task_with(tmp_path, "[bilateral]\nforce_scale = 0.02\n"))
+    plain = load_task(PIN)
+    cases = [
+        (off, None, None),
+        (off, True, 0.02),  # --bilateral: the table's settings
+        (on, None, 0.02),
+        (on, False, None),  # --no-bilateral
+        (plain, True, BilateralArmParams().force_scale),  # no table: the defaults
+        (plain, None, None),
+    ]
+    for task, flag, scale in cases:
+        session = Session(task, bilateral=flag)
+        try:
+            got = session.run.bilateral
+            assert (got is None) == (scale is None), (task.bilateral, flag)
+            if scale is not None:
+                assert got.force_scale == scale
+                assert session.run.loop.feedback is not None
+            else:
+                assert session.run.loop.feedback is None
+        finally:
+            session.close()
+
+
+def test_the_scripted_hand_holds_against_the_felt_force() -> None:
+    """A felt force F on the stylus: after the reaction time the scripted hand target is
+    offset by −F/k_h, so the operator's own force cancels it (the stylus stays on the path)."""
+    run = TaskRun(load_task(PIN), bilateral=BilateralArmParams())
+    try:
+        source = ScriptedInputs(run)
+        plain = ScriptedInputs(run)
+        plain_feedback, run.loop.feedback = run.loop.feedback, None
+        reference = [plain(run).hand for _ in range(3000)]
+        run.loop.feedback = plain_feedback
+        felt = np.array([0.5, 0.0, -2.0])
+        run.loop.feedback.felt = felt  # type: ignore[union-attr]
+        held = [source(run).hand for _ in range(3000)]
+        k_h = run.loop.config.device.stiffness
+        offset = held[-1] - reference[-1]
+        np.testing.assert_allclose(offset, -felt / k_h, rtol=1e-6)
+        k = int(HOLD_REACTION_TIME / 1e-3)  # one time constant: 63 %
+        np.testing.assert_allclose(held[k] - reference[k], -0.632 * felt / k_h, rtol=0.01)
+    finally:
+        run.close()
+
+
+def test_a_bilateral_log_replays_identically(tmp_path: Path) -> None:
+    """The log header holds the mode's settings; the replay re-enables it and reproduces the
+    states bit for bit (the held hand is the recorded input)."""
+    task = load_task(TASKS_DIR / "d_disconnect_upper.toml")
+    session = Session(task, bilateral=True, log_dir=tmp_path)
+    session.start()
+    source = ScriptedInputs(session.run)
+    with installed():
+        for _ in range(1500):
+            session.step(source(session.run))  # type: ignore[arg-type]
+    felt_seen = session.run.max_felt_force
+    session.close("closed")
+    log = next(tmp_path.glob("*.hslog"))
+    replayed = replay_log(log)
+    assert replayed.meta["bilateral"] == {
+        "force_scale": 0.005,
+        "passivity": True,
+        "energy_bound": 0.01,
+    }
+    assert replayed.identical and replayed.max_state_difference == 0.0
+    assert replayed.result.bilateral is not None
+    assert replayed.result.bilateral["max_felt_force_n"] == felt_seen
+
+
+def test_check_bilateral_reports_the_master_port_energy(tmp_path: Path) -> None:
+    """``check --bilateral --json``: the upper disconnect (the reflected string weight pushed
+    last round's scripted hand off its path) completes, the felt force is the string's weight
+    scaled, and the energy delivered to the operator stays within E_max on every axis."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "hapto_sim.cli", "check", str(TASKS_DIR / "d_disconnect_upper.toml"),
+         "--bilateral", "--json"],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    (entry,) = json.loads(proc.stdout)["tasks"]
+    assert entry["completed"], entry["failure_reason"]
+    b = entry["bilateral"]
+    assert b["force_scale"] == 0.005 and b["passivity"] is True
+    assert 1.0 < b["max_felt_force_n"] < 4.0  # 0.005 × the string's ~470 N (plus transients)
+    assert 0.0 <= b["max_energy_delivered_j"] <= b["energy_bound_j"] + 1e-12
+    assert all(e >= -b["energy_bound_j"] - 1e-12 for e in b["min_port_energy_j"])
+    assert entry["gain_schedule"]["max_payload_kg"] > 30.0  # the string was carried
