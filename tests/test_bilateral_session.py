@@ -15,7 +15,7 @@ import pytest
 from hapto_sim.hydraulics import installed
 from hapto_sim.paths import TASKS_DIR
 from hapto_sim.session import ScriptedInputs, Session, TaskRun, replay_log
-from hapto_sim.session.inputs import HOLD_REACTION_TIME
+from hapto_sim.session.inputs import HOLD_TIME_CONSTANT
 from hapto_sim.tasks import load_task
 from hapto_sim.tasks.bilateral_spec import BilateralSpec
 from hapto_sim.tasks.spec import TaskFileError
@@ -76,26 +76,38 @@ def test_session_resolves_the_mode_per_step(tmp_path: Path) -> None:
             session.close()
 
 
-def test_the_scripted_hand_holds_against_the_felt_force() -> None:
-    """A felt force F on the stylus: after the reaction time the scripted hand target is
-    offset by −F/k_h, so the operator's own force cancels it (the stylus stays on the path)."""
-    run = TaskRun(load_task(PIN), bilateral=BilateralArmParams())
+def test_the_scripted_hand_holds_the_stylus_against_the_felt_force() -> None:
+    """A steady felt force of 0.3 N sideways on the stylus (no fixtures, away from the
+    workspace's walls): with the hold, after a few τ_h the stylus is within a few mm of where
+    the unilateral run has it, the hand pushing back by F/k_h; the felt force alone would have
+    moved it F/k_h = 30 mm."""
+    task = load_task(PIN)
+    felt = np.array([0.3, 0.0, 0.0])  # below the device's 0.88 N continuous limit
+    uni = TaskRun(task, fixtures=False)
+    bil = TaskRun(task, fixtures=False, bilateral=BilateralArmParams(passivity=False, cutoff=0.0))
+    fb = bil.loop.feedback
+    assert fb is not None
+
+    def weight(data: object, dt: float = 1e-3) -> None:
+        fb.reflected = felt
+
+    fb.observe = weight  # type: ignore[method-assign]
     try:
-        source = ScriptedInputs(run)
-        plain = ScriptedInputs(run)
-        plain_feedback, run.loop.feedback = run.loop.feedback, None
-        reference = [plain(run).hand for _ in range(3000)]
-        run.loop.feedback = plain_feedback
-        felt = np.array([0.5, 0.0, -2.0])
-        run.loop.feedback.felt = felt  # type: ignore[union-attr]
-        held = [source(run).hand for _ in range(3000)]
-        k_h = run.loop.config.device.stiffness
-        offset = held[-1] - reference[-1]
-        np.testing.assert_allclose(offset, -felt / k_h, rtol=1e-6)
-        k = int(HOLD_REACTION_TIME / 1e-3)  # one time constant: 63 %
-        np.testing.assert_allclose(held[k] - reference[k], -0.632 * felt / k_h, rtol=0.01)
+        sources = {id(r): ScriptedInputs(r) for r in (uni, bil)}
+        hands = {}
+        with installed():
+            for _ in range(int(8 * HOLD_TIME_CONSTANT / 1e-3)):
+                for r in (uni, bil):
+                    inputs = sources[id(r)](r)
+                    r.step(inputs.hand, inputs.button, inputs.clutch_pressed)
+                    hands[id(r)] = inputs.hand
+        k_h = bil.loop.config.device.stiffness
+        drift = np.linalg.norm(bil.loop.device.position - uni.loop.device.position)
+        assert drift < 0.15 * np.linalg.norm(felt) / k_h  # 30 mm without the hold
+        np.testing.assert_allclose(hands[id(bil)] - hands[id(uni)], -felt / k_h, atol=0.003)
     finally:
-        run.close()
+        uni.close()
+        bil.close()
 
 
 def test_a_bilateral_log_replays_identically(tmp_path: Path) -> None:
@@ -116,6 +128,7 @@ def test_a_bilateral_log_replays_identically(tmp_path: Path) -> None:
         "force_scale": 0.005,
         "passivity": True,
         "energy_bound": 0.01,
+        "cutoff": 10.0,
     }
     assert replayed.identical and replayed.max_state_difference == 0.0
     assert replayed.result.bilateral is not None
@@ -136,7 +149,7 @@ def test_check_bilateral_reports_the_master_port_energy(tmp_path: Path) -> None:
     assert entry["completed"], entry["failure_reason"]
     b = entry["bilateral"]
     assert b["force_scale"] == 0.005 and b["passivity"] is True
-    assert 1.0 < b["max_felt_force_n"] < 4.0  # 0.005 × the string's ~470 N (plus transients)
+    assert 1.0 < b["max_felt_force_n"] <= 7.9 + 1e-9  # the string's weight scaled; device peak
     assert 0.0 <= b["max_energy_delivered_j"] <= b["energy_bound_j"] + 1e-12
     assert all(e >= -b["energy_bound_j"] - 1e-12 for e in b["min_port_energy_j"])
     assert entry["gain_schedule"]["max_payload_kg"] > 30.0  # the string was carried

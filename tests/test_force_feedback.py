@@ -25,7 +25,9 @@ class _Fixed:
 
 def test_felt_force_is_the_scaled_tool_force_in_master_axes() -> None:
     rot = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
-    fb = ForceFeedback(BilateralArmParams(force_scale=0.01), _Fixed(np.array([100.0, 0, -50])), rot)
+    fb = ForceFeedback(
+        BilateralArmParams(force_scale=0.01, cutoff=0.0), _Fixed(np.array([100.0, 0, -50])), rot
+    )
     fb.observe(None)
     np.testing.assert_allclose(fb.reflected, 0.01 * rot.T @ [100.0, 0.0, -50.0])
     # Against the motion (the operator pushes into the load): the port absorbs, no change.
@@ -39,10 +41,12 @@ def test_passivity_controller_bounds_the_energy_given_to_the_operator() -> None:
     bound; the per-axis controller stops each axis at −E_max, and without it the energy runs
     away."""
     on = ForceFeedback(
-        BilateralArmParams(energy_bound=0.01), _Fixed(np.array([400.0, 0, 0])), np.eye(3)
+        BilateralArmParams(energy_bound=0.01, cutoff=0.0),
+        _Fixed(np.array([400.0, 0, 0])),
+        np.eye(3),
     )
     off = ForceFeedback(
-        BilateralArmParams(energy_bound=0.01, passivity=False),
+        BilateralArmParams(energy_bound=0.01, passivity=False, cutoff=0.0),
         _Fixed(np.array([400.0, 0, 0])),
         np.eye(3),
     )

@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 from hapto_sim.exceptions import InvalidInput
 from hapto_sim.logs.layout import StepInputs, replay_items
 from hapto_sim.logs.reader import KeyFrame, LogStream
+from hapto_sim.master import HapticDevice
 from hapto_sim.tasks.operator import ScriptedOperator
 
 if TYPE_CHECKING:
@@ -32,9 +33,9 @@ FloatArray = NDArray[np.float64]
 #: Seconds the scripted operator is given after its last waypoint to finish the last phase.
 SETTLE_TIME = 1.0
 
-#: Reaction time [s] of the scripted operator's hold against the felt force (bilateral mode):
-#: a voluntary correction, 150–250 ms in reaching studies.
-HOLD_REACTION_TIME = 0.2
+#: Time constant [s] of the scripted operator's position hold (bilateral mode): a voluntary
+#: correction, slower than the m_m/k_d = 0.27 s below which it would destabilise the device.
+HOLD_TIME_CONSTANT = 0.5
 
 #: Largest |hand target| component a replayed log may hold [m] (a stylus' workspace is tens of
 #: centimetres).
@@ -78,22 +79,25 @@ class ScriptedInputs:
     """The ``[operator]`` script of a run's task (:class:`ScriptedOperator`); after its last
     waypoint plus :data:`SETTLE_TIME` it sends ``finish`` and then nothing.
 
-    In the bilateral mode the scripted hand also *holds its path against the felt force*, as a
-    human arm does: the device model (3.1) couples the stylus to the hand through the passive
-    arm stiffness k_h = 10 N/m (Table 3.1), so a felt force F_felt alone would push the stylus
-    F_felt/k_h away (the string's 2.75 N: 0.28 m of master travel, 1.4 m at the tool). An
-    operator who feels a load pushes back against it (voluntary force, an internal model of the
-    load), so the hand target is offset by c, with
+    In the bilateral mode the scripted hand also *holds the stylus where it would be without
+    the felt force*, as a human arm does: the device model (3.1) couples the stylus to the hand
+    through the passive arm stiffness k_h = 10 N/m (Table 3.1), so a felt force F_felt alone
+    would push the stylus F_felt/k_h away (the string's ~2.3 N: 0.23 m of master travel, 1.2 m
+    at the tool). An operator who feels the stylus pushed off what he intends corrects it. The
+    intention is the stylus of the unilateral run: a shadow device (the same model (3.1)) driven
+    by the script's hand s(t) and the fixture force actually rendered (the operator yields to
+    the guidance as without feedback), at x_u; the hand target sent is s + c with
 
-        τ_h·ċ = −F_felt/k_h − c,   τ_h = :data:`HOLD_REACTION_TIME`,
+        τ_h·ċ = x_u − x_m,   τ_h = :data:`HOLD_TIME_CONSTANT`,
 
-    i.e. after a reaction time the operator's own force cancels the felt force and the stylus
-    stays on the scripted path; the fixture force is not resisted (the operator follows the
-    guidance, as without feedback). The offset hand is what the session records (replays are
-    exact).
-
-    Raises:
-        InvalidInput: the task has no ``[operator]``.
+    x_m the real stylus: integral action on the displacement the felt force caused, which
+    cancels a steady felt force (a weight) after a few τ_h. A *position* hold: pressing on a
+    stiff contact the operator presses as far as he intends, not ever harder against what he
+    feels; and when the passivity controller cuts the felt force, the hold follows the stylus,
+    not the force. With the stylus m_m·ẍ + k_d·ẋ + k_h·(x − s − c) = F the loop's
+    characteristic polynomial is m_m·λ³ + k_d·λ² + k_h·λ + k_h/τ_h, stable (Routh) for
+    τ_h > m_m/k_d = 0.27 s; fixtures and reflected contacts add stiffness and only widen the
+    margin. The corrected hand is what the session records (replays are exact).
     """
 
     def __init__(self, run: TaskRun) -> None:
@@ -106,8 +110,9 @@ class ScriptedInputs:
         self._dt = run.loop.config.control_period
         self._k = 0
         self._hold = np.zeros(3)
-        self._hold_rate = 1.0 - math.exp(-self._dt / HOLD_REACTION_TIME)
-        self._inv_k = 1.0 / run.loop.config.device.stiffness
+        self._hold_rate = self._dt / HOLD_TIME_CONSTANT
+        self._shadow: HapticDevice | None = None
+        self._last_script = np.zeros(3)
 
     def __call__(self, run: TaskRun) -> Inputs | None:
         t = self._k * self._dt
@@ -115,11 +120,20 @@ class ScriptedInputs:
             return None
         self._k += 1
         s = self.operator.state(t)
-        feedback = run.loop.feedback
-        if feedback is None:
-            return Inputs(s.hand, s.button, s.clutch_pressed, phase=s.phase)
-        self._hold += self._hold_rate * (-self._inv_k * feedback.felt - self._hold)
-        return Inputs(s.hand + self._hold, s.button, s.clutch_pressed, phase=s.phase)
+        return Inputs(self._held(run, s.hand), s.button, s.clutch_pressed, phase=s.phase)
+
+    def _held(self, run: TaskRun, hand: FloatArray) -> FloatArray:
+        """``hand`` plus the position hold's correction (bilateral mode; class docstring)."""
+        loop = run.loop
+        if loop.feedback is None:
+            return hand
+        if self._shadow is None:  # the unilateral stylus, from where the real one is now
+            self._shadow = HapticDevice(loop.config.device, position=loop.device.position)
+        elif run.last is not None:  # the last period: its script hand, its fixture force
+            self._shadow.step(self._last_script, run.force_split(run.last)[0])
+            self._hold += self._hold_rate * (self._shadow.position - loop.device.position)
+        self._last_script = hand
+        return hand + self._hold
 
 
 class MoveAndWaitInputs(ScriptedInputs):
@@ -206,7 +220,7 @@ class MoveAndWaitInputs(ScriptedInputs):
             self._tau += dt
         s = op.state(tau)
         hand = op.hand(t) - op.waypoint_target(t) + op.waypoint_target(tau)  # noise with the clock
-        return Inputs(hand, s.button, s.clutch_pressed, phase=s.phase)
+        return Inputs(self._held(run, hand), s.button, s.clutch_pressed, phase=s.phase)
 
 
 class LogInputs:

@@ -7,6 +7,7 @@
     force_scale = 0.005     # K_fs, master newtons per newton on the tool [-]
     passivity = true        # the energy-bounding passivity controller (on by default)
     energy_bound = 0.01     # E_max per master axis [J]
+    cutoff = 10.0           # low-pass on the reflected force [Hz] (0: none)
 
 The master then feels the environment force estimated from the chamber pressures, scaled by
 ``force_scale``, on top of the fixture force (:mod:`hapto_sim.teleop.force_feedback`).
@@ -40,11 +41,16 @@ class BilateralSpec(SpecModel):
 
     The defaults are :class:`~hapto_sim.teleop.force_feedback.BilateralArmParams`' (a test
     checks that they agree)."""
+    cutoff: Annotated[float, number(0.0, 1000.0, unit="Hz")] = 10.0
+    """Cut-off of the low-pass on the reflected force [Hz]; 0: no filter."""
 
     def params(self) -> BilateralArmParams:
         """The mode's parameters."""
         from hapto_sim.teleop.force_feedback import BilateralArmParams
 
         return BilateralArmParams(
-            force_scale=self.force_scale, passivity=self.passivity, energy_bound=self.energy_bound
+            force_scale=self.force_scale,
+            passivity=self.passivity,
+            energy_bound=self.energy_bound,
+            cutoff=self.cutoff,
         )

@@ -16,7 +16,10 @@ Stability: the reflected force closes a loop through the estimator and the arm, 
 estimated, so each master axis gets its own energy-bounding passivity observer/controller
 (Hannaford & Ryu 2002): the energy the feedback port has delivered to the operator on axis i,
 Σ F_felt,i·ẋ_m,i·Δt, may not exceed the energy it absorbed there plus a bound E_max; when a
-period would exceed it, a damper along ẋ_m,i takes exactly the excess out. The per-axis
+period would exceed it, the axis' felt force is scaled down (F' = k·F, 0 ≤ k ≤ 1) to spend
+exactly the budget left: a damper along ẋ_m,i whose coefficient is at most F/ẋ, so the force is
+never reversed or amplified (an unbounded damper, excess/(ẋ·Δt), would slam the device to its
+force limit at small velocities). The per-axis
 Lyapunov argument is in docs/bilateral-control.md. The port energies are monitored every step;
 their minima and the dissipated energy are reported (:meth:`ForceFeedback.summary`).
 """
@@ -48,9 +51,12 @@ class BilateralArmParams:
     """Energy-bounding passivity controller at the master port (on by default)."""
     energy_bound: float = 0.01
     """E_max, energy the feedback port may deliver beyond what it absorbed, per axis [J]."""
+    cutoff: float = 10.0
+    """Cut-off [Hz] of the first-order low-pass on the reflected force (what a haptic master
+    renders; it keeps the estimate's contact spikes out of the loop); 0: no filter."""
 
     def __post_init__(self) -> None:
-        for name in ("force_scale", "energy_bound"):
+        for name in ("force_scale", "energy_bound", "cutoff"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise InvalidParameter(f"BilateralArmParams.{name} must be a number")
@@ -89,11 +95,18 @@ class ForceFeedback:
         self.dissipated = 0.0
         """Energy the passivity controller took out [J]."""
 
-    def observe(self, data: object) -> None:
-        """After the physics step: estimate the environment force (``data`` the MjData)."""
+    def observe(self, data: object, dt: float = 1e-3) -> None:
+        """After the physics step: estimate the environment force (``data`` the MjData; ``dt``
+        the control period [s])."""
         f_env = self.estimator.update(data)  # type: ignore[arg-type]
         self.environment_force = f_env
-        self.reflected = self.params.force_scale * (self._rot_t @ f_env)
+        target = self.params.force_scale * (self._rot_t @ f_env)
+        cutoff = self.params.cutoff
+        if cutoff > 0.0:
+            target = self.reflected + (1.0 - math.exp(-2.0 * math.pi * cutoff * dt)) * (
+                target - self.reflected
+            )
+        self.reflected = target
 
     def force(self, master_velocity: FloatArray, dt: float) -> FloatArray:
         """The felt force for this period at stylus velocity ẋ_m [m/s] after the per-axis
@@ -103,12 +116,16 @@ class ForceFeedback:
         v = np.asarray(master_velocity, dtype=np.float64).tolist()
         energy = self.port_energy
         for i in range(3):
-            e = energy[i] - f[i] * v[i] * dt
-            if p.passivity and e < -p.energy_bound and v[i] != 0.0:
-                excess = -p.energy_bound - e  # > 0: taken out by a damper along ẋ_m,i
-                f[i] -= excess / (dt * v[i])
-                self.dissipated += excess
-                e = -p.energy_bound
+            out = f[i] * v[i] * dt  # energy delivered to the operator this period
+            e = energy[i] - out
+            if p.passivity and e < -p.energy_bound and out > 0.0:
+                # Scale the force down to spend exactly the budget left: F' = k·F, k in [0, 1],
+                # a damper F − F' = α·ẋ with 0 ≤ α ≤ F/ẋ (never reversed, never amplified).
+                budget = max(energy[i] + p.energy_bound, 0.0)
+                k = budget / out
+                self.dissipated += (1.0 - k) * out
+                f[i] *= k
+                e = energy[i] - budget
             energy[i] = e
             if e < self.min_port_energy[i]:
                 self.min_port_energy[i] = e

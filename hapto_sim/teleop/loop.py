@@ -852,7 +852,7 @@ class TeleopLoop:
             with callbacks.installed():
                 self.hydraulics.step(d, self.physics_steps)
         if feedback is not None:
-            feedback.observe(d)
+            feedback.observe(d, cfg.control_period)
         if self.schedule is not None:
             self.schedule.observe(d)
         tip = d.site_xpos[self._tip_sid].copy()
