@@ -33,9 +33,15 @@ FloatArray = NDArray[np.float64]
 #: Seconds the scripted operator is given after its last waypoint to finish the last phase.
 SETTLE_TIME = 1.0
 
-#: Time constant [s] of the scripted operator's position hold (bilateral mode): a voluntary
-#: correction, slower than the m_m/k_d = 0.27 s below which it would destabilise the device.
+#: Integral time constant τ_h [s] of the scripted operator's position hold (bilateral mode): a
+#: voluntary correction, well above the 0.025 s below which it would destabilise the device.
 HOLD_TIME_CONSTANT = 0.5
+
+#: Proportional gain K of the scripted operator's position hold [-] (hand offset per metre the
+#: stylus is off): with k_h = 10 N/m the arm then holds like a k_h·(1 + K) = 110 N/m spring, at
+#: the soft end of a human arm's endpoint stiffness (a few hundred N/m, Mussa-Ivaldi et al.
+#: 1985).
+HOLD_GAIN = 10.0
 
 #: Largest |hand target| component a replayed log may hold [m] (a stylus' workspace is tens of
 #: centimetres).
@@ -86,18 +92,19 @@ class ScriptedInputs:
     at the tool). An operator who feels the stylus pushed off what he intends corrects it. The
     intention is the stylus of the unilateral run: a shadow device (the same model (3.1)) driven
     by the script's hand s(t) and the fixture force actually rendered (the operator yields to
-    the guidance as without feedback), at x_u; the hand target sent is s + c with
+    the guidance as without feedback), at x_u; the hand target sent is s + K·e + c with
 
-        τ_h·ċ = x_u − x_m,   τ_h = :data:`HOLD_TIME_CONSTANT`,
+        e = x_u − x_m,   τ_h·ċ = e,   K = :data:`HOLD_GAIN`,  τ_h = :data:`HOLD_TIME_CONSTANT`,
 
-    x_m the real stylus: integral action on the displacement the felt force caused, which
-    cancels a steady felt force (a weight) after a few τ_h. A *position* hold: pressing on a
-    stiff contact the operator presses as far as he intends, not ever harder against what he
-    feels; and when the passivity controller cuts the felt force, the hold follows the stylus,
-    not the force. With the stylus m_m·ẍ + k_d·ẋ + k_h·(x − s − c) = F the loop's
-    characteristic polynomial is m_m·λ³ + k_d·λ² + k_h·λ + k_h/τ_h, stable (Routh) for
-    τ_h > m_m/k_d = 0.27 s; fixtures and reflected contacts add stiffness and only widen the
-    margin. The corrected hand is what the session records (replays are exact).
+    x_m the real stylus: proportional and integral action on the displacement the felt force
+    caused (the arm holds like a k_h·(1 + K) spring at once and cancels a steady felt force, a
+    weight, after a few τ_h). A *position* hold: pressing on a stiff contact the operator
+    presses as far as he intends, not ever harder against what he feels; and when the
+    passivity controller cuts the felt force, the hold follows the stylus, not the force. With
+    the stylus m_m·ẍ + k_d·ẋ + k_h·(x − s − c − K·e) = F the loop's characteristic polynomial is
+    m_m·λ³ + k_d·λ² + k_h·(1 + K)·λ + k_h/τ_h, stable (Routh) for
+    τ_h > m_m/(k_d·(1 + K)) = 0.025 s; fixtures and reflected contacts add stiffness and only
+    widen the margin. The corrected hand is what the session records (replays are exact).
     """
 
     def __init__(self, run: TaskRun) -> None:
@@ -112,6 +119,7 @@ class ScriptedInputs:
         self._hold = np.zeros(3)
         self._hold_rate = self._dt / HOLD_TIME_CONSTANT
         self._shadow: HapticDevice | None = None
+        self._error = np.zeros(3)
         self._last_script = np.zeros(3)
 
     def __call__(self, run: TaskRun) -> Inputs | None:
@@ -131,9 +139,10 @@ class ScriptedInputs:
             self._shadow = HapticDevice(loop.config.device, position=loop.device.position)
         elif run.last is not None:  # the last period: its script hand, its fixture force
             self._shadow.step(self._last_script, run.force_split(run.last)[0])
-            self._hold += self._hold_rate * (self._shadow.position - loop.device.position)
+            self._error = self._shadow.position - loop.device.position
+            self._hold += self._hold_rate * self._error
         self._last_script = hand
-        return hand + self._hold
+        return hand + self._hold + HOLD_GAIN * self._error
 
 
 class MoveAndWaitInputs(ScriptedInputs):
