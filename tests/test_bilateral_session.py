@@ -122,7 +122,7 @@ def test_a_bilateral_log_replays_identically(tmp_path: Path) -> None:
             session.step(source(session.run))  # type: ignore[arg-type]
     felt_seen = session.run.max_felt_force
     session.close("closed")
-    log = next(tmp_path.glob("*.hslog"))
+    log = next(tmp_path.glob("*.mcap"))
     replayed = replay_log(log)
     assert replayed.meta["bilateral"] == {
         "force_scale": 0.005,

@@ -603,6 +603,12 @@ class TeleopLoop:
             if self._fast is not None:
                 self._fast.refresh_gains()
 
+    def _observe_schedule(self) -> None:
+        """After a period's physics: the gain schedule's update, copied to the compiled step."""
+        assert self.schedule is not None
+        if self.schedule.observe(self.data) and self._fast is not None:
+            self._fast.refresh_gains()
+
     @property
     def tool_force_estimator(self) -> ToolForceEstimator:
         """The arm's tool-force estimator (built on first use; shared by the gain schedule and
@@ -749,9 +755,8 @@ class TeleopLoop:
         if fast is not None and fast.why_not() is None:
             row = fast.run_one(hand, button, clutch_pressed)
             if row is not None:
-                schedule = self.schedule
-                if schedule is not None and schedule.observe(self.data):
-                    fast.refresh_gains()  # the Python step's order: gains for the next period
+                if self.schedule is not None:  # as the Python step: gains for the next period
+                    self._observe_schedule()
                 return _record_from_row(row.copy())
         return self._step_python(hand, button, clutch_pressed)
 
@@ -854,7 +859,7 @@ class TeleopLoop:
         if feedback is not None:
             feedback.observe(d, cfg.control_period)
         if self.schedule is not None:
-            self.schedule.observe(d)
+            self._observe_schedule()
         tip = d.site_xpos[self._tip_sid].copy()
         if link is not None:
             link.backward.send(t, tip)
