@@ -2,7 +2,7 @@
 
 Many office laptops, and CI, draw WebGL in software (SwiftShader, llvmpipe). There, at
 1920×1080, the pixels are most of the cost (one full-size frame of the light scene costs
-Chromium about 500 ms of CPU, at a quarter of the resolution about 70 ms); then triangles
+Chromium about 420 ms of CPU, at a quarter of the width and height 70–80 ms); then triangles
 (about 2 µs each), draw calls (about 1 ms each) and the page's own main thread (panel and plot
 updates, pose messages).
 
