@@ -197,6 +197,20 @@ class PayloadGainSchedule:
         inertia, arms = self._inertia_and_arms(data, payload, moments, jacobian)
         return payload_scale(self._j_ref, inertia, arms / self._r_ref, self.params)
 
+    def periods_to_update(self) -> int:
+        """Calls of :meth:`observe` until the one that updates the gains (that one included)."""
+        return self.params.period_steps - self._count
+
+    def skip(self, periods: int) -> None:
+        """Count ``periods`` calls of :meth:`observe` that fall before the next update, as a
+        block of periods run in C does (:meth:`TeleopLoop.run`): the same as calling
+        :meth:`observe` that many times."""
+        if not 0 <= periods < self.periods_to_update():
+            raise ValueError(
+                f"skip({periods}): the gains update after {self.periods_to_update()} periods"
+            )
+        self._count += periods
+
     def observe(self, data: mujoco.MjData) -> bool:
         """After a control period's physics step: every ``period_steps`` calls, update m̂ and
         the controllers' gains. Returns True if it updated them."""

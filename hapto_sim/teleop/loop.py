@@ -924,16 +924,25 @@ class TeleopLoop:
         k = 0
         with self:
             while k < n:
-                # A batch in C cannot update the gain schedule between periods: with one, each
-                # period is a step (C when it can, the schedule after it, as in Python).
-                if fast is not None and self.schedule is None and fast.why_not() is None:
-                    code, done = fast.run(hands[k:], btn_f[k:], clu_f[k:], rows[k:])
+                code = fast_step.NEED_PYTHON
+                if fast is not None and fast.why_not() is None:
+                    # A block in C runs up to the period after which the gain schedule updates
+                    # (every period_steps periods), so the gains change between the same
+                    # periods as in the Python step.
+                    sched = self.schedule
+                    end = n if sched is None else min(n, k + sched.periods_to_update())
+                    code, done = fast.run(hands[k:end], btn_f[k:end], clu_f[k:end], rows[k:end])
                     k += done
                     if code == fast_step.DIVERGED:
                         fast.raise_divergence()
-                    if code == fast_step.DONE:
-                        break
-                if k < n:  # a period C does not do (fast_step module docstring)
+                    if sched is not None and done:
+                        if done == sched.periods_to_update():
+                            sched.skip(done - 1)
+                            self._observe_schedule()
+                        else:
+                            sched.skip(done)
+                if code != fast_step.DONE and k < n:
+                    # a period C does not do (fast_step module docstring)
                     rec = self.step(hands[k], bool(btn[k]), bool(clu[k]))
                     rows[k] = _row_from_record(rec, self.device.velocity)
                     k += 1
