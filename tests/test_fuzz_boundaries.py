@@ -14,13 +14,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _hslog import SessionLogWriter
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from hapto_sim.cli import main
 from hapto_sim.exceptions import InvalidInput
 from hapto_sim.paths import MODELS_DIR, TASKS_DIR
-from hapto_sim.session_log import MAX_RECORD_BYTES, ChannelSpec, SessionLog, SessionLogWriter
+from hapto_sim.session_log import MAX_RECORD_BYTES, ChannelSpec, SessionLog
 
 #: Longest answer to one hostile input [s] (in-process; a valid rig run is 0.05 s simulated).
 ANSWER_WITHIN = 20.0

@@ -16,6 +16,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 
 from hapto_sim.cli import main
 from hapto_sim.divergence import DivergenceGuard
@@ -262,6 +263,253 @@ def test_free_practice_logs_replay(tmp_path: Path, capsys: pytest.CaptureFixture
     code, out, err = _cli(capsys, "replay", str(path), "--json")
     assert code == 0, err
     assert json.loads(out)["identical"] is True and json.loads(out)["reproduced"] is True
+
+
+# ------------------------------------------------------------------------ crafted MCAP logs
+@pytest.fixture(scope="module")
+def mcap_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A real 0.3 s task session log of the engine, in small chunks (16 KiB, several chunks)."""
+    import hapto_sim.logs.layout as layout
+    from hapto_sim.hydraulics import installed
+    from hapto_sim.session import TaskRun
+    from hapto_sim.tasks import load_task
+
+    path = tmp_path_factory.mktemp("mcap") / "run.mcap"
+    mp = pytest.MonkeyPatch()
+    mp.setattr(layout, "CHUNK_SIZE", 16 * 1024)
+    try:
+        run = TaskRun(load_task(TASK), log_path=path)
+        with installed():
+            for k in range(300):
+                run.step(np.array([0.0, 1e-4 * k, 0.0]))
+        run.close()  # aborted "closed": no outcome to compare
+    finally:
+        mp.undo()
+    return path
+
+
+def rewrite_mcap(
+    src: Path,
+    dst: Path,
+    *,
+    meta: dict | None = None,
+    meta_text: dict[str, str] | None = None,
+    message: object = None,
+    schema: object = None,
+) -> Path:
+    """Copy a session log record by record with the ``mcap`` package, without the project's
+    writer-side validation: ``meta`` replaces metadata values (``meta_text``: raw JSON text),
+    ``message(topic, body) -> bytes | None`` rewrites (None: drops) each message's JSON,
+    ``schema(topic, schema) -> schema | None`` each channel's JSON Schema (None: no channel)."""
+    from mcap.writer import CompressionType, Writer
+
+    from hapto_sim.logs.writer import CRC_KEY, META_RECORD, metadata_crc
+
+    with open(src, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None
+        records = list(reader.iter_messages(log_time_order=False))
+        metadata = list(reader.iter_metadata())
+        attachments = list(reader.iter_attachments())
+    with open(dst, "wb") as out:
+        w = Writer(out, chunk_size=16 * 1024, compression=CompressionType.ZSTD)
+        w.start()
+        for m in metadata:
+            entries = {k: v for k, v in m.metadata.items() if k != CRC_KEY}
+            if m.name == META_RECORD:
+                entries.update({k: json.dumps(v) for k, v in (meta or {}).items()})
+                entries.update(meta_text or {})
+                entries[CRC_KEY] = metadata_crc(entries)
+                w.add_metadata(m.name, entries)
+        for a in attachments:
+            w.add_attachment(a.log_time, a.create_time, a.name, a.media_type, a.data)
+        ids: dict[int, int | None] = {}
+        for cid, ch in summary.channels.items():
+            sch = summary.schemas[ch.schema_id]
+            body = json.loads(sch.data)
+            if schema is not None:
+                body = schema(ch.topic, body)  # type: ignore[operator]
+            if body is None:
+                ids[cid] = None
+                continue
+            sid = w.register_schema(sch.name, sch.encoding, json.dumps(body).encode())
+            ids[cid] = w.register_channel(ch.topic, ch.message_encoding, sid)
+        for _, ch, msg in records:
+            new = ids[ch.id]
+            data = msg.data if message is None else message(ch.topic, json.loads(msg.data))  # type: ignore[operator]
+            if new is not None and data is not None:
+                w.add_message(new, msg.log_time, data, msg.publish_time, msg.sequence)
+        for m in metadata:
+            if m.name != META_RECORD:
+                w.add_metadata(m.name, dict(m.metadata))
+        w.finish()
+    return dst
+
+
+def _inputs(edit: object) -> object:
+    """A message rewriter that applies ``edit(body)`` to the 6th /inputs message."""
+    seen = {"n": 0}
+
+    def rewrite(topic: str, body: dict) -> bytes | None:
+        if topic == "/inputs":
+            seen["n"] += 1
+            if seen["n"] == 6:
+                text = edit(body)  # type: ignore[operator]
+                return text if isinstance(text, bytes) else json.dumps(body).encode()
+        return json.dumps(body).encode()
+
+    return rewrite
+
+
+@pytest.mark.parametrize(
+    ("what", "message"),
+    [
+        ("seed_text", "meta['seed']"),
+        ("seed_nan", "not strict JSON"),
+        ("seed_negative", "meta['seed']"),
+        ("seed_400_digits", "meta['seed']"),
+        ("fixtures_text", "meta['fixtures']"),
+        ("phase_null", "phase None is not an integer"),
+        ("phase_out_of_range", "phase 99 is not a phase index"),
+        ("button_2", "button and clutch_pressed must be true or false"),
+        ("hand_text", "malformed /inputs"),
+        ("time_nan", "malformed message on /inputs"),
+        ("time_backwards", "malformed message on /inputs"),
+        ("missing_channel", "no /inputs channel"),
+        ("width_huge", "no /inputs channel"),
+        ("not_utf8", "damaged record"),
+    ],
+)
+def test_crafted_mcap_logs_are_bad_input(
+    what: str, message: str, mcap_log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Hostile metadata, messages and schemas in an MCAP session log: `replay` exits 2 with one
+    line naming the problem (a damaged message also names --salvage)."""
+    kw: dict = {}
+    if what == "seed_text":
+        kw["meta"] = {"seed": "seven"}
+    elif what == "seed_nan":
+        kw["meta_text"] = {"seed": "NaN"}
+    elif what == "seed_negative":
+        kw["meta"] = {"seed": -1}
+    elif what == "seed_400_digits":
+        kw["meta_text"] = {"seed": "9" * 400}
+    elif what == "fixtures_text":
+        kw["meta"] = {"fixtures": "yes"}
+    elif what == "phase_null":
+        kw["message"] = _inputs(lambda b: b.update(phase=None))
+    elif what == "phase_out_of_range":
+        kw["message"] = _inputs(lambda b: b.update(phase=99))
+    elif what == "button_2":
+        kw["message"] = _inputs(lambda b: b.update(button=2))
+    elif what == "hand_text":
+        kw["message"] = _inputs(lambda b: b.update(hand=["a", 0, 0]))
+    elif what == "time_nan":
+        kw["message"] = _inputs(
+            lambda b: json.dumps({**b, "t": "T"}).replace('"T"', "NaN").encode()
+        )
+    elif what == "time_backwards":
+        kw["message"] = _inputs(lambda b: b.update(t=0.0))
+    elif what == "missing_channel":
+        kw["schema"] = lambda topic, s: None if topic == "/inputs" else s
+    elif what == "width_huge":
+
+        def huge(topic: str, s: dict) -> dict:
+            if topic == "/inputs":
+                s["properties"]["hand"].update(minItems=10**12, maxItems=10**12)
+            return s
+
+        kw["schema"] = huge
+    elif what == "not_utf8":
+        kw["meta"] = {"scene": "QQQQ"}
+    path = rewrite_mcap(mcap_log, tmp_path / "crafted.mcap", **kw)
+    if what == "not_utf8":
+        raw = path.read_bytes()
+        path.write_bytes(raw.replace(b"QQQQ", b"\xff\xfe\xff\xfe", 1))
+    code, _, err = _cli(capsys, "replay", str(path))
+    assert code == 2, err
+    _one_line(err)
+    assert message in err, err
+    if what.startswith("time_"):
+        assert "--salvage" in err
+
+
+def test_an_unmodified_rewrite_replays_identically(
+    mcap_log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The crafting above changes only what each case changes."""
+    path = rewrite_mcap(mcap_log, tmp_path / "same.mcap")
+    code, out, err = _cli(capsys, "replay", str(path), "--json")
+    summary = json.loads(out)
+    assert code == 0, {k: v for k, v in summary.items() if k != "tasks"}
+    assert summary["identical"] is True and summary["steps"] == 300 and summary["keyframes"] == 1
+
+
+def test_a_zstd_bomb_chunk_cannot_allocate_600_MB(mcap_log: Path, tmp_path: Path) -> None:
+    """A chunk whose zstd data inflates to 600 MB but declares 1 kB: refused while inflating,
+    memory stays bounded, everything before it is read."""
+    import zstandard
+    from mcap.records import Chunk
+
+    from hapto_sim.logs import LogStream
+    from hapto_sim.logs.reader import MAX_CHUNK
+
+    raw = mcap_log.read_bytes()
+    bomb = zstandard.ZstdCompressor(level=19).compress(bytes(600_000_000))
+    assert len(bomb) < 1_000_000
+    chunk = Chunk(message_start_time=0, message_end_time=0, uncompressed_size=1000,
+                  uncompressed_crc=0, compression="zstd", data=bomb)  # fmt: skip
+    from mcap.data_stream import RecordBuilder
+
+    rb = RecordBuilder()
+    chunk.write(rb)
+    with open(mcap_log, "rb") as f:
+        index = make_reader(f).get_summary()
+    assert index is not None
+    first_chunk = index.chunk_indexes[0].chunk_start_offset
+    path = tmp_path / "bomb.mcap"
+    path.write_bytes(raw[:first_chunk] + rb.end() + raw[first_chunk:])
+    tracemalloc.start()
+    try:
+        with LogStream(path) as s:
+            n = sum(1 for _ in s.messages())
+            damage = s.damage
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert n == 0 and "chunk inflates to 1001 bytes, 1000 declared" in str(damage)
+    assert peak < 64 << 20 < MAX_CHUNK, peak
+
+
+def test_mcap_salvage_replays_what_precedes_a_damaged_chunk(
+    mcap_log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """One flipped byte inside the third chunk: replay names the damage and --salvage; with
+    --salvage it replays the steps of the first two chunks identically."""
+
+    from hapto_sim.logs import LogStream
+
+    raw = bytearray(mcap_log.read_bytes())
+    with open(mcap_log, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and len(summary.chunk_indexes) >= 4
+    third = summary.chunk_indexes[2]
+    raw[third.chunk_start_offset + third.chunk_length - 100] ^= 0x40
+    path = tmp_path / "flipped.mcap"
+    path.write_bytes(bytes(raw))
+    with LogStream(path) as s:
+        before = sum(1 for m in s.messages({"inputs"}))
+        assert s.corrupt and "damaged" in str(s.damage)
+    assert 0 < before < 300
+    code, _, err = _cli(capsys, "replay", str(path))
+    assert code == 2 and "--salvage" in err and "damaged" in err
+    _one_line(err)
+    code, out, err = _cli(capsys, "replay", str(path), "--salvage", "--json")
+    assert code == 0, err
+    result = json.loads(out)
+    assert result["identical"] is True and result["steps"] == before
+    assert result["skipped_records"] == 1 and result["damage"]
 
 
 # ------------------------------------------------------------------------ divergence

@@ -10,12 +10,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _hslog import SessionLogWriter as HslogWriter
 
 from hapto_sim.exceptions import InvalidInput
 from hapto_sim.logs import read_log
 from hapto_sim.logs.export import ACTION_COLUMNS, DemoWriter, convert_hslog, export_csv
 from hapto_sim.paths import ROOT
-from hapto_sim.session_log import SessionLogWriter as HslogWriter
 
 TASK_FILE = ROOT / "tasks" / "c_pull_upper_pin.toml"
 

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _hslog import SessionLogWriter
 
 from hapto_sim.cli import main
 from hapto_sim.hydraulics import installed
@@ -26,7 +27,6 @@ from hapto_sim.session import (
     score_result,
 )
 from hapto_sim.session.report import measures_markdown, score_markdown
-from hapto_sim.session_log import SessionLogWriter
 from hapto_sim.tasks import TaskFileError, load_task
 from hapto_sim.tasks.rubric import DEFAULT_RUBRIC
 

@@ -1,21 +1,17 @@
-"""hapto_sim.session_log: round trip, events, crash safety, corruption and input errors."""
+"""hapto_sim.session_log, the reader of the old .hslog format (format 1): round trip with the
+format-1 writer kept in tests/_hslog.py, events, torn files, corruption and errors."""
 
 from __future__ import annotations
 
 import json
-import signal
 import struct
-import subprocess
-import sys
-import textwrap
-import time
 import zlib
-from collections.abc import Iterator
 from pathlib import Path
 
 import mujoco
 import numpy as np
 import pytest
+from _hslog import SessionLogWriter
 
 import hapto_sim
 from hapto_sim.exceptions import InvalidInput
@@ -24,7 +20,6 @@ from hapto_sim.session_log import (
     ChannelSpec,
     Event,
     SessionLog,
-    SessionLogWriter,
     read_log,
 )
 
@@ -168,45 +163,7 @@ def test_events_round_trip_in_order(tmp_path: Path) -> None:
     assert [e.t for e in log.events_of("phase")] == [0.0, 2.1]
 
 
-def test_exception_in_with_block_writes_aborted_footer(tmp_path: Path) -> None:
-    path = tmp_path / "run.hslog"
-    with pytest.raises(RuntimeError), SessionLogWriter(path, {"x": 1}) as w:
-        w.append(0.0, x=1.0)
-        raise RuntimeError("diverged")
-    log = SessionLog.read(path)
-    assert log.complete and log.summary is None
-    assert log.aborted == "RuntimeError: diverged"
-    assert len(log) == 1
-
-
 # -- crash safety -----------------------------------------------------------------------------
-
-
-def test_sigkill_loses_at_most_the_last_second(tmp_path: Path) -> None:
-    path = tmp_path / "killed.hslog"
-    script = textwrap.dedent(
-        f"""
-        import os, signal
-        import numpy as np
-        from hapto_sim.session_log import SessionLogWriter
-        w = SessionLogWriter({str(path)!r}, {{"q": 6, "phase": 1}}, {{"task": "kill"}})
-        for k in range(3500):
-            w.append(k / 1000, q=np.full(6, k, dtype=float), phase=k // 1000)
-            if k == 1700:
-                w.event(k / 1000, "clutch", {{"engaged": True}})
-        os.kill(os.getpid(), signal.SIGKILL)
-        """
-    )
-    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=60)
-    assert proc.returncode == -signal.SIGKILL, proc.stderr.decode()
-    log = SessionLog.read(path)
-    assert log.truncated and not log.complete and log.summary is None
-    assert 2500 <= len(log) <= 3500  # ≤ 1 s of 3.5 s lost
-    assert len(log) == 3000  # every complete second
-    np.testing.assert_array_equal(log.t, np.arange(3000) / 1000)
-    np.testing.assert_array_equal(log.channels["q"][:, 3], np.arange(3000.0))
-    assert log.events == [Event(1.7, "clutch", {"engaged": True})]
-    assert log.meta["task"] == "kill"
 
 
 def test_torn_file_at_random_bytes_recovers_complete_chunks(tmp_path: Path) -> None:
@@ -241,33 +198,6 @@ def test_cut_inside_header_is_a_clear_error(tmp_path: Path) -> None:
     torn.write_bytes(full.read_bytes()[: _record_ends(full)[0] - 3])
     with pytest.raises(InvalidInput, match=r"torn\.hslog.*header"):
         SessionLog.read(torn)
-
-
-@pytest.mark.parametrize("rate", [100.0, 1000.0, 2500.0])
-def test_rows_older_than_one_second_are_always_on_disk(tmp_path: Path, rate: float) -> None:
-    path = tmp_path / "live.hslog"
-    w = SessionLogWriter(path, {"x": 1})
-    n = int(3.2 * rate)
-    for k in range(n):
-        w.append(k / rate, x=k)
-        if k % int(rate / 4) == 0:
-            live = SessionLog.read(path)  # a log still being written reads as truncated
-            assert live.truncated
-            assert live.t.size >= np.count_nonzero(np.arange(k + 1) / rate <= k / rate - 1.0)
-    w.close()
-
-
-def test_wall_clock_flush_when_simulation_is_slow(tmp_path: Path) -> None:
-    path = tmp_path / "slow.hslog"
-    w = SessionLogWriter(path, {"x": 1}, flush_interval=0.2)
-    w.append(0.0, x=1.0)
-    w.event(0.0, "phase", 1)
-    assert len(SessionLog.read(path)) == 0
-    time.sleep(0.25)
-    w.append(0.001, x=2.0)
-    live = SessionLog.read(path)
-    assert len(live) == 2 and len(live.events) == 1
-    w.close()
 
 
 # -- corruption -------------------------------------------------------------------------------
@@ -340,115 +270,3 @@ def test_not_a_log_file(tmp_path: Path, content: bytes) -> None:
 def test_missing_file(tmp_path: Path) -> None:
     with pytest.raises(InvalidInput, match="no such file"):
         SessionLog.read(tmp_path / "nope.hslog")
-
-
-# -- writer validation ------------------------------------------------------------------------
-
-
-@pytest.fixture
-def writer(tmp_path: Path) -> Iterator[SessionLogWriter]:
-    w = SessionLogWriter(
-        tmp_path / "w.hslog", {"q": 3, "obj": ChannelSpec(2, allow_nonfinite=True)}
-    )
-    yield w
-    w.close()
-
-
-@pytest.mark.parametrize(
-    ("row", "match"),
-    [
-        ({"q": [1, 2], "obj": [0, 0]}, r"'q' has width 3, got shape \(2,\)"),
-        ({"q": [[1, 2, 3]], "obj": [0, 0]}, r"'q' has width 3, got shape \(1, 3\)"),
-        ({"q": 1.0, "obj": [0, 0]}, r"'q' has width 3, got shape \(\)"),
-        ({"q": [1, 2, 3], "obj": [0, 0], "zz": 1}, r"unknown channels \['zz'\]"),
-        ({"q": [1, 2, 3]}, r"missing channels \['obj'\]"),
-        ({"q": [1, 2, 3], "ob": [0, 0]}, r"unknown channels \['ob'\].*missing channels \['obj'\]"),
-        ({"q": [1, np.nan, 3], "obj": [0, 0]}, r"'q' has non-finite values"),
-        ({"q": [1, np.inf, 3], "obj": [0, 0]}, r"'q' has non-finite values"),
-        ({"q": ["a", "b", "c"], "obj": [0, 0]}, r"'q' needs numbers"),
-    ],
-)
-def test_bad_rows_raise_and_are_not_recorded(
-    writer: SessionLogWriter, row: dict, match: str
-) -> None:
-    writer.append(0.0, q=[0, 0, 0], obj=[np.nan, np.inf])  # non-finite allowed in obj
-    with pytest.raises(InvalidInput, match=match):
-        writer.append(0.001, row)
-    writer.append(0.001, q=[1, 2, 3], obj=[0, 0])
-    writer.close()
-    log = SessionLog.read(writer.path)
-    assert len(log) == 2
-    np.testing.assert_array_equal(log.channels["q"][1], [1, 2, 3])
-    assert np.isnan(log.channels["obj"][0, 0]) and np.isposinf(log.channels["obj"][0, 1])
-
-
-@pytest.mark.parametrize("t", [0.0, -1.0, np.nan, np.inf])
-def test_time_must_be_finite_and_increasing(writer: SessionLogWriter, t: float) -> None:
-    writer.append(0.0, q=[0, 0, 0], obj=[0, 0])
-    with pytest.raises(InvalidInput, match="strictly increasing"):
-        writer.append(t, q=[0, 0, 0], obj=[0, 0])
-
-
-def test_bad_events(writer: SessionLogWriter) -> None:
-    with pytest.raises(InvalidInput, match="not strict JSON"):
-        writer.event(0.0, "button", {"obj": object()})
-    with pytest.raises(InvalidInput, match="not strict JSON"):
-        writer.event(0.0, "button", {"x": float("nan")})
-    with pytest.raises(InvalidInput, match="non-empty string"):
-        writer.event(0.0, "", None)
-    with pytest.raises(InvalidInput, match="finite"):
-        writer.event(np.nan, "button", None)
-
-
-def test_bad_summary_keeps_the_log_open(writer: SessionLogWriter) -> None:
-    with pytest.raises(InvalidInput, match="summary is not strict JSON"):
-        writer.close({"f": lambda: 0})
-    assert not writer.closed
-    writer.close({"ok": True})
-    assert SessionLog.read(writer.path).summary == {"ok": True}
-    with pytest.raises(InvalidInput, match="closed"):
-        writer.append(1.0, q=[0, 0, 0], obj=[0, 0])
-
-
-@pytest.mark.parametrize(
-    ("channels", "meta", "match"),
-    [
-        ({}, None, "non-empty mapping"),
-        ({"q": 0}, None, "width must be >= 1"),
-        ({"q": 2.5}, None, "width must be an int"),
-        ({"t": 1}, None, "reserved for the time"),
-        ({"bad name": 1}, None, "Python identifier"),
-        ({"q": 1}, {"mujoco_version": "9"}, "filled in by the writer"),
-        ({"q": 1}, {"seed": "7"}, r"meta\['seed'\] must be an int"),
-        ({"q": 1}, {"timestep": 0.0}, r"meta\['timestep'\] must be a positive"),
-        ({"q": 1}, {"task": 3}, r"meta\['task'\] must be a string"),
-        ({"q": 1}, {"gains": {1, 2}}, "meta is not strict JSON"),
-    ],
-)
-def test_bad_declarations(tmp_path: Path, channels: dict, meta: dict | None, match: str) -> None:
-    with pytest.raises(InvalidInput, match=match):
-        SessionLogWriter(tmp_path / "x.hslog", channels, meta)
-    assert not (tmp_path / "x.hslog").exists()
-
-
-def test_refuses_to_overwrite_unless_asked(tmp_path: Path) -> None:
-    path = tmp_path / "run.hslog"
-    SessionLogWriter(path, {"q": 1}).close()
-    with pytest.raises(InvalidInput, match=r"run\.hslog: file exists"):
-        SessionLogWriter(path, {"q": 1})
-    with SessionLogWriter(path, {"q": 2}, overwrite=True) as w:
-        w.append(0.0, q=[1, 2])
-    assert SessionLog.read(path).channels["q"].shape == (1, 2)
-
-
-@pytest.mark.parametrize("fsync", [False, True])
-def test_fsync_once_per_flush_when_asked(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fsync: bool
-) -> None:
-    calls: list[int] = []
-    monkeypatch.setattr("hapto_sim.session_log.os.fsync", calls.append)
-    path = tmp_path / "run.hslog"
-    _write(path, 2500, fsync=fsync)
-    # header, three chunk flushes (1000, 1000, and the last 500 on close), footer
-    assert len(calls) == (5 if fsync else 0)
-    assert SessionLog.read(path).complete

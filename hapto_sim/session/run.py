@@ -671,7 +671,9 @@ class TaskRun:
         self.log = None
 
     def close(self) -> None:
-        """Close an open log (as aborted) and unregister the hydraulics."""
+        """Close an open log (as aborted; the valves closed first, as every end of a run
+        does) and unregister the hydraulics."""
         if self.log is not None:
+            self.close_valves()
             self.close_log(None, aborted="closed")
         self.loop.close()
