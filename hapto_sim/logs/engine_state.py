@@ -170,20 +170,31 @@ def snapshot(root: object, *, skip: Callable[[str], bool] | None = None) -> dict
     return out
 
 
-def restore(root: object, state: dict[str, Any]) -> None:
+def restore(
+    root: object, state: dict[str, Any], *, skip: Callable[[str], bool] | None = None
+) -> None:
     """Write a :func:`snapshot` back into ``root``, a fresh engine of the same kind.
+
+    Args:
+        root: The fresh engine.
+        state: The snapshot.
+        skip: Called with each attribute path; True keeps the fresh engine's value there
+            (whatever the snapshot holds).
 
     Raises:
         EngineStateError: the snapshot does not fit ``root`` (other classes, shapes, ...).
     """
-    _Restorer().dec(root, state, "root")
+    _Restorer(skip or (lambda _p: False)).dec(root, state, "root")
 
 
 class _Restorer:
-    def __init__(self) -> None:
+    def __init__(self, skip: Callable[[str], bool]) -> None:
         self.memo: dict[int, Any] = {}
+        self.skip = skip
 
     def dec(self, fresh: Any, e: Any, path: str) -> Any:
+        if self.skip(path):
+            return fresh
         try:
             out = _decode(self, fresh, e, path)
         except EngineStateError:

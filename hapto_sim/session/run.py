@@ -82,8 +82,13 @@ _NOT_STATE = frozenset({"task", "variation", "log", "log_path", "resolve_site", 
                         "_guidance_key"})  # fmt: skip
 
 
+#: Deeper parts that are not state: the compiled step holds the fresh run's C addresses (it
+#: reloads the loop's state from Python when it next runs; :meth:`TaskRun.restore_engine_state`).
+_NOT_STATE_PATHS = frozenset({"root.loop._fast"})
+
+
 def _not_state(path: str) -> bool:
-    return path.startswith("root.") and path[5:] in _NOT_STATE
+    return (path.startswith("root.") and path[5:] in _NOT_STATE) or path in _NOT_STATE_PATHS
 
 
 @dataclass(frozen=True)
@@ -340,8 +345,12 @@ class TaskRun:
         Raises:
             InvalidInput: the state does not fit this run.
         """
-        _engine_state.restore(self, dict(state))
+        _engine_state.restore(self, dict(state), skip=_not_state)
         self._guidance_key = None
+        fast = getattr(self.loop, "_fast", None)
+        if fast is not None:  # the compiled step reloads the restored state and fixtures
+            fast._synced = None
+            fast._fixture_key = None
 
     # ------------------------------------------------------------------------ events
     def event(self, kind: str, data: Any = None) -> None:
