@@ -348,9 +348,11 @@ class TaskRun:
         _engine_state.restore(self, dict(state), skip=_not_state)
         self._guidance_key = None
         fast = getattr(self.loop, "_fast", None)
-        if fast is not None:  # the compiled step reloads the restored state and fixtures
+        if fast is not None:  # the compiled step reloads the restored state, fixtures, gains
             fast._synced = None
             fast._fixture_key = None
+            if hasattr(fast, "refresh_gains"):
+                fast.refresh_gains()
 
     # ------------------------------------------------------------------------ events
     def event(self, kind: str, data: Any = None) -> None:
