@@ -27,7 +27,6 @@ computes them.
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -117,11 +116,8 @@ def serve_task(
                 got, _ = peer.receive()
                 if isinstance(got, MasterMessage):
                     message = got
-                if peer.bye:
-                    ended_by = "bye"
-                    break
-                if time.monotonic() - peer.last_heard > idle_timeout:
-                    ended_by = "idle"
+                if (reason := peer.end_reason(idle_timeout)) is not None:
+                    ended_by = reason
                     break
                 if not isinstance(message, MasterMessage):  # not a master's packet yet
                     pacer.wait()

@@ -13,7 +13,6 @@ quiet for ``idle_timeout`` seconds, or ``duration`` has passed.
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -70,11 +69,8 @@ def serve_rig(
             for k in range(n):
                 t = k * CONTROL_PERIOD
                 message, fresh = peer.receive()
-                if peer.bye:
-                    ended_by = "bye"
-                    break
-                if time.monotonic() - peer.last_heard > idle_timeout:
-                    ended_by = "idle"
+                if (reason := peer.end_reason(idle_timeout)) is not None:
+                    ended_by = reason
                     break
                 got = None
                 if isinstance(message, MasterMessage):

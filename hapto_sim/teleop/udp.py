@@ -163,6 +163,15 @@ class UdpPeer:
             time.sleep(0.001)
         return False
 
+    def end_reason(self, idle_timeout: float) -> str | None:
+        """``"bye"`` once the peer said goodbye, ``"idle"`` after ``idle_timeout`` [s] without
+        a packet from it, else None (a served session goes on)."""
+        if self.bye:
+            return "bye"
+        if time.monotonic() - self.last_heard > idle_timeout:
+            return "idle"
+        return None
+
     def stats(self) -> dict[str, object]:
         """Both directions as this peer counts them."""
         return {
