@@ -6,7 +6,7 @@ times; the CPU time of the serial pass (``time.thread_time``) is printed beside 
 parallel pass' CPU time is the sum of its workers' per-run ``cpu_time``. The rows of the two
 passes are compared: they must be identical, timings aside.
 
-    python benchmarks/sweep_throughput.py [--jobs 2] [--seeds 16] [--repeats 1] [--json]
+    python benchmarks/sweep_throughput.py [--jobs 2] [--seeds 24] [--repeats 1] [--json]
     → {runs, wall_s, runs_per_min, speedup_vs_serial, serial_wall_s, serial_cpu_s, ...}
 """
 
@@ -44,7 +44,7 @@ def _sweep_file(tmp: Path, seeds: int) -> Path:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--seeds", type=int, default=16)
+    ap.add_argument("--seeds", type=int, default=24)
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()

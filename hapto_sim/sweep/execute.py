@@ -291,12 +291,13 @@ def _ray_init(ray: Any, jobs: int, address: str | None) -> bool:
         "log_to_driver": False,
         "configure_logging": False,
     }
+    saved = os.environ.get("PYTHONPATH")
     if address is None:
         kwargs["num_cpus"] = jobs
-        # The workers import this checkout, not a copy: the driver's sys.path goes along.
-        kwargs["runtime_env"] = {
-            "env_vars": {"PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
-        }
+        # The workers import this checkout, not a copy: the driver's sys.path goes along in
+        # the environment the local raylet starts with (its workers inherit it). A runtime_env
+        # would do the same but makes Ray start a second set of workers for it (~2 s).
+        os.environ["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
     else:
         kwargs["address"] = address
     try:
@@ -304,6 +305,11 @@ def _ray_init(ray: Any, jobs: int, address: str | None) -> bool:
     except Exception as exc:  # Ray raises ConnectionError, RuntimeError, ValueError …
         target = address or "a local Ray"
         raise InvalidInput(f"--address {target}: cannot start or reach Ray ({exc})") from None
+    finally:
+        if saved is None:
+            os.environ.pop("PYTHONPATH", None)
+        else:
+            os.environ["PYTHONPATH"] = saved
     return True
 
 
