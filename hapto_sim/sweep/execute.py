@@ -291,13 +291,17 @@ def _ray_init(ray: Any, jobs: int, address: str | None) -> bool:
         "log_to_driver": False,
         "configure_logging": False,
     }
-    saved = os.environ.get("PYTHONPATH")
+    saved = {k: os.environ.get(k) for k in ("PYTHONPATH", "RAY_worker_niceness")}
     if address is None:
         kwargs["num_cpus"] = jobs
         # The workers import this checkout, not a copy: the driver's sys.path goes along in
         # the environment the local raylet starts with (its workers inherit it). A runtime_env
         # would do the same but makes Ray start a second set of workers for it (~2 s).
         os.environ["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
+        # Ray starts its workers at nice 15 by default: on a shared machine they would then
+        # get a fraction of a core while the serial path runs at full priority. A local sweep
+        # is the user's own foreground job, so its workers run at the driver's priority.
+        os.environ["RAY_worker_niceness"] = "0"
     else:
         kwargs["address"] = address
     try:
@@ -306,10 +310,11 @@ def _ray_init(ray: Any, jobs: int, address: str | None) -> bool:
         target = address or "a local Ray"
         raise InvalidInput(f"--address {target}: cannot start or reach Ray ({exc})") from None
     finally:
-        if saved is None:
-            os.environ.pop("PYTHONPATH", None)
-        else:
-            os.environ["PYTHONPATH"] = saved
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
     return True
 
 
