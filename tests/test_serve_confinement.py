@@ -137,9 +137,12 @@ def test_crafted_websocket_messages_read_nothing_outside_the_allow_list(tmp_path
                               "planted.hslog", "/etc/passwd", "/nonexistent/x.hslog"):  # fmt: skip
                     _send(ws, log_uuid, value)
                     _send(ws, load_uuid, True)
-                # The server handles them in order on its event loop: the last one's refusal
-                # shown means every one was handled (a loaded machine may take seconds).
-                assert wait_for(lambda: "nonexistent" in panel.replay_info.content, 30)
+                    # Each refusal is shown before the next is sent: every one was handled
+                    # (a loaded machine may take seconds), and a failure names the value.
+                    shown = f"Cannot replay `{value[:80]}`"
+                    assert wait_for(lambda s=shown: s in panel.replay_info.content, 60), (
+                        f"no refusal shown for {value!r}: {panel.replay_info.content!r}"
+                    )
             finally:
                 _WATCH.clear()
             assert app.task_label == "Free practice"  # nothing was loaded
