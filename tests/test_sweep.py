@@ -435,3 +435,34 @@ links = [{{delay = 0.0}}, {{delay = 0.1, jitter = 0.002, loss = 0.05, burst = 2}
     assert stats[0]["lost"] == 0 and stats[0]["delay_max"] == 0.0
     assert stats[1]["lost"] > 0 and stats[1]["delay_mean"] > 0.09
     assert rows[0]["max_haptic_force"] == rows[1]["max_haptic_force"]  # master side untouched
+
+
+def test_failed_logs_are_kept_and_passed_runs_leave_nothing(tmp_path: Path) -> None:
+    """``keep_logs = "failed"`` (the default): a failed row keeps its log, a passed row leaves
+    neither a log nor an empty directory."""
+    from hapto_sim.sweep.execute import execute
+
+    short = tmp_path / "short.toml"
+    short.write_text(
+        (TASKS / "c_pull_upper_pin.toml").read_text().replace("timeout = 30.0", "timeout = 2")
+    )
+    spec = load_sweep(
+        _write(
+            tmp_path,
+            f"""[sweep]
+tasks = ["{short}", "{TASKS / "c_pull_upper_pin.toml"}"]
+seeds = [0]
+""",
+        )
+    )
+    assert spec.keep_logs == "failed"
+    logs = tmp_path / "logs"
+    rows = [
+        r for b in execute(expand(spec), {}, jobs=1, log_dir=logs, keep_logs="failed") for r in b
+    ]
+    failed = [r for r in rows if not r["completed"]]
+    passed = [r for r in rows if r["completed"]]
+    assert len(failed) == 1 and len(passed) == 1
+    assert failed[0]["log"] and Path(failed[0]["log"]).is_file()
+    assert passed[0]["log"] is None
+    assert not (logs / passed[0]["run_id"]).exists()

@@ -83,6 +83,8 @@ def run_one(
             for p in logs:
                 Path(p).unlink(missing_ok=True)
             logs = []
+            if out is not None and out.is_dir() and not any(out.iterdir()):
+                out.rmdir()  # a passed row leaves no empty directory behind
         row.update(
             task=result.task,
             completed=bool(result.completed),
