@@ -2,9 +2,10 @@
 headless, with software WebGL (SwiftShader), at 1920×1080.
 
 One walk through the page checks, in order: the page picks the light rendering by itself and,
-with a task running, draws ≥ 30 frames/s, or on a loaded machine at least what a bare full-screen
-quad gets (``benchmarks/browser_fps.py`` measures the absolute figure), every frame counted a
-frame rendered; the latency readout shows "–" before the first drag;
+with a task running, draws ≥ 30 frames/s when the machine is quiet enough (it draws an empty 3D
+page at nearly 60), or on a loaded machine at least what a bare full-screen quad gets
+(``benchmarks/browser_floor.py`` and ``browser_fps.py`` measure the figures), every frame counted
+a frame rendered; the latency readout shows "–" before the first drag;
 the three camera buttons move the camera (the close-up follows the tool tip); two Stylus-button
 presses define the nut's circle ("2 of 2"), which then appears; "Next phase" asks for
 confirmation where the phase is not skippable; the plots' first x tick label is a number of
@@ -45,6 +46,12 @@ from hapto_sim.ui.render_mode import (
 DOC_IMAGES = ROOT / "docs" / "images"
 #: The issue's frame-rate target at 1920×1080 [frames/s].
 FPS_TARGET = 30.0
+#: A machine is quiet enough for the absolute target when it draws the floor page (a canvas
+#: cleared at the light mode's lowest resolution, a panel over it: what any 3D page costs here
+#: before its scene) at this rate or more [frames/s], and its load average was below its
+#: number of cores; the animation-frame rate is 60. On this 2-core machine the floor page drew
+#: 58–60 at load averages up to 8, and the light page 28–34 frames/s at load 7–10.
+QUIET_FLOOR_FPS = 55.0
 #: Triangles drawn in the page's last frame (three.js renderer info, viser's test point).
 TRIANGLES_JS = "() => window.__viserTestpoints.rendererInfo.render.triangles"
 #: The light mode's render-scale controller in the page (scale, measured fps, changes).
@@ -78,6 +85,10 @@ def test_light_mode_draws_less_and_adapts_its_resolution() -> None:
     assert '"min": 1.0' in render_scale_js(FULL)  # the full mode always draws at full size
     assert LIGHT.merge_geoms and LIGHT.max_mesh_faces is not None and FULL.max_mesh_faces is None
     assert LIGHT.panel_rate < FULL.panel_rate and LIGHT.scene_rate <= LIGHT.target_fps
+    # One draw call per body, an unlit floor, a gizmo of three arrows (software WebGL pays per
+    # lit pixel and per draw call).
+    assert LIGHT.vertex_colours and LIGHT.unlit_planes and not LIGHT.gizmo_planes
+    assert not FULL.vertex_colours and not FULL.unlit_planes and FULL.gizmo_planes
 
 
 def test_camera_presets_look_at_the_work() -> None:
@@ -202,8 +213,9 @@ def test_trainer_in_the_browser(tmp_path: Path) -> None:  # noqa: PLR0915 (one w
     text = (TASKS_DIR / "a_loosen_nut.toml").read_text()
     assert "timeout = 40.0" in text
     task.write_text(text.replace("timeout = 40.0", "timeout = 900.0"))
+    load_before = os.getloadavg()[0]
     app = ServeApp(task, port=0, log_dir=tmp_path / "logs", tasks_dir=TASKS_DIR).start()
-    figures: dict[str, object] = {}
+    figures: dict[str, object] = {"load_before": load_before}
     try:
         assert app.render_mode is FULL and app.render_auto  # nothing chosen by hand
         with HeadlessBrowser(viewport=(1920, 1080), timeout_s=90.0) as browser:
@@ -246,6 +258,7 @@ def test_trainer_in_the_browser(tmp_path: Path) -> None:  # noqa: PLR0915 (one w
                 triangles_light=page.evaluate(TRIANGLES_JS),
             )
             figures["fps_reference"] = browser.reference_frame_rate(3.0)
+            figures["fps_floor"] = browser.floor_frame_rate(3.0)
             # The same page in the full rendering, measured alike, shows what the machine gave.
             app.set_render_mode(None, False)
             page.wait_for_function(  # the full scene has arrived and is drawn
@@ -265,13 +278,19 @@ def test_trainer_in_the_browser(tmp_path: Path) -> None:  # noqa: PLR0915 (one w
             # The light mode adapted its resolution: within its bounds, below full size when
             # the page could not hold the target.
             assert LIGHT.min_render_scale <= scale["scale"] <= 1.0, figures
-            # The issue's target (30 frames/s) holds on a quiet machine; benchmarks/browser_fps.py
-            # gives the absolute figure. On this shared machine the test asks for it only up to
-            # what the machine delivered in this run: as many frames as a page drawing one bare
-            # full-screen quad at full resolution (before the adaptive light mode, the light page
-            # drew half of that: 4.0 against 8.7 frames/s on a quiet machine), and more than
-            # twice the full rendering.
-            threshold = min(FPS_TARGET, float(figures["fps_reference"]))
+            # The issue's target: 30 frames/s, asked for outright when the machine is quiet
+            # enough: its load average before this test was below its number of cores, and it
+            # drew the floor page (the fixed cost of any 3D page here) at nearly the
+            # animation-frame rate. On a loaded machine (CI shares it) frame rates say more
+            # about the load than the page, so the test then asks for what the machine
+            # delivered in this run: as many frames as a page drawing one bare full-screen quad
+            # at full resolution. In both cases more than twice the full rendering.
+            # benchmarks/browser_floor.py gives the figures and the CPU per frame.
+            quiet = load_before < (os.cpu_count() or 1)
+            if quiet and figures["fps_floor"] >= QUIET_FLOOR_FPS:
+                threshold = FPS_TARGET
+            else:
+                threshold = min(FPS_TARGET, float(figures["fps_reference"]))
             assert light.fps >= threshold, figures
             assert light.fps >= 2.0 * full.fps, figures
             assert figures["triangles_light"] < figures["triangles_full"], figures

@@ -3,7 +3,9 @@ headless Chromium draws it."""
 
 from __future__ import annotations
 
+import json
 import socket
+import struct
 import time
 import urllib.request
 from collections.abc import Iterator
@@ -18,7 +20,7 @@ import viser
 
 from hapto_sim.paths import MODELS_DIR
 from hapto_sim.ui import MujocoSceneView, geom_rgba, geom_trimesh
-from hapto_sim.ui.mujoco_scene import simplified
+from hapto_sim.ui.mujoco_scene import UP_FACE_SHADE, simplified, srgb_to_linear
 
 # Every primitive type, a mesh, a height field; a material colour; a collision-only geom
 # (group 3) and an invisible one (alpha 0), both to be skipped; a static body, a hinged body
@@ -172,6 +174,59 @@ def test_merged_view_draws_a_bodys_geoms_of_one_colour_as_one_mesh(
     finally:
         merged.remove()
     assert merged.node_count == 1 and not merged.geom_nodes
+
+
+def _glb(handle: object) -> tuple[dict, np.ndarray]:
+    """The glTF JSON of a GLB node and its vertex colours (uint8 rgba, or none)."""
+    glb = handle.glb_data  # type: ignore[attr-defined]
+    (length,) = struct.unpack_from("<I", glb, 12)
+    tree = json.loads(glb[20 : 20 + length])
+    binary = glb[20 + length + 8 :]
+    (primitive,) = tree["meshes"][0]["primitives"]
+    if "COLOR_0" not in primitive["attributes"]:
+        return tree, np.zeros((0, 4), dtype=np.uint8)
+    accessor = tree["accessors"][primitive["attributes"]["COLOR_0"]]
+    assert accessor["componentType"] == 5121 and accessor["type"] == "VEC4"  # uint8 rgba
+    view = tree["bufferViews"][accessor["bufferView"]]
+    start = view.get("byteOffset", 0) + accessor.get("byteOffset", 0)
+    data = np.frombuffer(binary, dtype=np.uint8, count=4 * accessor["count"], offset=start)
+    return tree, data.reshape(-1, 4)
+
+
+def test_vertex_coloured_view_draws_a_bodys_opaque_geoms_as_one_matte_mesh(
+    server: viser.ViserServer, model: mujoco.MjModel
+) -> None:
+    view = MujocoSceneView(
+        server, model, root="/vc", merge_geoms=True, vertex_colours=True, unlit_planes=True
+    )
+    by_colour = MujocoSceneView(server, model, root="/vc_ref", merge_geoms=True)
+    try:
+        node = {model.geom(g).name: h for g, h in view.geom_nodes.items()}
+        can, tetra = node["can"], node["tetra"]
+        assert can is tetra and isinstance(can, viser.GlbHandle)  # two colours, one mesh
+        tree, rgba = _glb(can)
+        (material,) = tree["materials"]
+        pbr = material["pbrMetallicRoughness"]
+        assert pbr["metallicFactor"] == 0.0 and pbr["baseColorFactor"] == [1.0, 1.0, 1.0, 1.0]
+        assert "extensions" not in material  # lit
+        colours = {tuple(c) for c in rgba[:, :3]}
+        blue, grey = (0, 0, 255), (round(255 * float(srgb_to_linear(0.5))),) * 3
+        assert colours == {blue, grey}  # linear, as glTF wants them
+        assert isinstance(node["ball"], viser.MeshHandle)  # transparent: its own mesh
+        assert node["ball"].opacity == pytest.approx(0.5)
+        assert node["pill"] is node["egg"] and isinstance(node["pill"], viser.MeshHandle)
+        # The floors are drawn unlit in their lit shade; the height field stays lit.
+        floor = node["floor"]
+        assert floor is node["ground"] and floor is not node["terrain"]
+        tree, _ = _glb(floor)
+        (material,) = tree["materials"]
+        assert "KHR_materials_unlit" in material["extensions"] and material["doubleSided"]
+        assert material["pbrMetallicRoughness"]["baseColorFactor"][0] == UP_FACE_SHADE
+        assert isinstance(node["terrain"], viser.MeshHandle)  # lit, as before
+        assert len(view.mesh_handles) < len(by_colour.mesh_handles)
+    finally:
+        view.remove()
+        by_colour.remove()
 
 
 def test_simplified_caps_the_triangles_and_keeps_the_shape() -> None:

@@ -384,6 +384,8 @@ class ServeApp:
                     cylinder_sections=mode.cylinder_sections,
                     material=mode.material,
                     merge_geoms=mode.merge_geoms,
+                    vertex_colours=mode.vertex_colours,
+                    unlit_planes=mode.unlit_planes,
                     max_faces=mode.max_mesh_faces,
                 )
                 self._scene_key = key
@@ -461,6 +463,8 @@ class ServeApp:
                 self._build_scene()
         for panel in list(self.panels.values()):
             apply_render_scale(panel.client, mode)
+            if panel.gizmo is not None:
+                panel.gizmo.disable_sliders = not mode.gizmo_planes
         self._refresh_render_info()
 
     def _refresh_render_info(self) -> None:

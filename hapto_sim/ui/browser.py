@@ -18,6 +18,7 @@ a time.
 from __future__ import annotations
 
 import io
+import json
 import os
 import shutil
 import tempfile
@@ -75,6 +76,61 @@ const draw = (ms) => { gl.uniform1f(t, ms / 1000); gl.drawArrays(gl.TRIANGLE_STR
   requestAnimationFrame(draw); };
 requestAnimationFrame(draw);
 </script></body></html>"""
+
+#: A page that costs what any 3D page does here before it draws a scene: a viewport-sized
+#: canvas whose WebGL drawing buffer (``scale`` × its CSS size, with viser's context attributes
+#: when ``viser_ctx``: antialiasing, ``preserveDrawingBuffer``) is cleared every animation frame,
+#: optionally a 400 px panel of buttons, text and three small plots over it, updated at 2.5 Hz
+#: (see :func:`floor_page` and :meth:`HeadlessBrowser.floor_frame_rate`).
+_FLOOR_PAGE = """<!doctype html><html><body style="margin:0;overflow:hidden;font-family:sans-serif">
+<canvas id="c" style="position:absolute;left:0;top:0;width:100vw;height:100vh;display:block">
+</canvas><div id="panel"></div><script>
+const cfg = %CONFIG%;
+let gl = null;
+if (cfg.scale !== null) {
+  const c = document.getElementById("c");
+  c.width = Math.round(innerWidth * cfg.scale); c.height = Math.round(innerHeight * cfg.scale);
+  gl = c.getContext("webgl2", {antialias: cfg.viser_ctx, preserveDrawingBuffer: cfg.viser_ctx});
+}
+if (cfg.panel) {
+  const p = document.getElementById("panel");
+  p.style.cssText = "position:absolute;right:0;top:0;width:400px;height:100vh;" +
+    "background:rgba(255,255,255,0.95);overflow:auto;padding:8px;box-sizing:border-box";
+  let html = "";
+  for (let i = 0; i < 12; i++) html += "<button style='margin:2px'>Button " + i + "</button>";
+  html += "<p id='status'>Status</p>";
+  for (let i = 0; i < 3; i++) html += "<canvas class='plot' width=380 height=120 " +
+    "style='width:380px;height:120px;display:block'></canvas>";
+  for (let i = 0; i < 20; i++) html += "<div>Line " + i + ": some readout text</div>";
+  p.innerHTML = html;
+  let k = 0;
+  setInterval(() => {
+    k++;
+    document.getElementById("status").textContent = "t = " + (k / 2.5).toFixed(1) + " s";
+    for (const c of document.querySelectorAll(".plot")) {
+      const x = c.getContext("2d"); x.clearRect(0, 0, 380, 120); x.beginPath();
+      for (let i = 0; i < 380; i++) x.lineTo(i, 60 + 50 * Math.sin((i + k * 7) / 30));
+      x.stroke();
+    }
+  }, 400);
+}
+const frame = (ms) => {
+  if (gl) { gl.clearColor(0.5 + 0.5 * Math.sin(ms / 300), 0.4, 0.6, 1);
+            gl.clear(gl.COLOR_BUFFER_BIT | gl.DEPTH_BUFFER_BIT); }
+  requestAnimationFrame(frame);
+};
+requestAnimationFrame(frame);
+</script></body></html>"""
+
+
+def floor_page(scale: float | None, *, viser_ctx: bool = True, panel: bool = True) -> str:
+    """HTML of a page with the fixed costs of a 3D page and no scene: a ``requestAnimationFrame``
+    loop; with ``scale``, a viewport-sized WebGL canvas drawn at ``scale`` × its CSS pixel size
+    and cleared every frame (with viser's context attributes when ``viser_ctx``); with
+    ``panel``, a DOM panel of the trainer's size over it."""
+    config = {"scale": scale, "viser_ctx": viser_ctx, "panel": panel}
+    return _FLOOR_PAGE.replace("%CONFIG%", json.dumps(config))
+
 
 #: Default pixel standard deviation (0–255 grey levels) below which an image counts as blank.
 BLANK_STD_THRESHOLD = 2.0
@@ -419,6 +475,21 @@ class HeadlessBrowser:
         page = self.new_page()
         try:
             page.set_content(_REFERENCE_PAGE)
+            rate = ViserPage(page).frame_rate(seconds)
+        finally:
+            page.close()
+        return rate
+
+    def floor_frame_rate(self, seconds: float = 3.0, scale: float = 0.25) -> float:
+        """What this machine gives a 3D page before its scene: the frames per second of
+        :func:`floor_page` (a canvas cleared at ``scale`` of the viewport's pixels with a panel
+        over it; the lowest a light-mode page draws at). About 60 (the animation-frame rate)
+        when the machine has the CPU to spare, less when it is loaded. The tab is closed
+        afterwards."""
+        page = self.new_page()
+        try:
+            page.set_content(floor_page(scale))
+            ViserPage(page).frame_rate(1.0)  # the first frames compile and allocate
             rate = ViserPage(page).frame_rate(seconds)
         finally:
             page.close()

@@ -11,7 +11,8 @@ Scene tree (names are viser node names)::
     /world                       root frame (``root``)
     /world/<body>                one frame per body that has at least one visual geom
     /world/<body>/<geom>         one mesh per visual geom (with ``merge_geoms``: per colour,
-                                 named ``<first geom>_and_<n>`` when it holds n more)
+                                 named ``<first geom>_and_<n>`` when it holds n more; with
+                                 ``vertex_colours`` too, one per body for its opaque geoms)
 
 Geoms are skipped when their group is not in ``groups`` (MuJoCo's convention puts collision
 geoms in group 3), when their alpha is 0, or when their type has no surface to draw (SDF).
@@ -19,7 +20,10 @@ geoms in group 3), when their alpha is 0, or when their type has no surface to d
 
 from __future__ import annotations
 
+import io
+import json
 import re
+import struct
 from collections.abc import Iterable
 from dataclasses import dataclass
 
@@ -132,6 +136,68 @@ def simplified(mesh: trimesh.Trimesh, max_faces: int | None) -> trimesh.Trimesh:
     return out if len(out.faces) > 0 else mesh
 
 
+def srgb_to_linear(rgb: np.ndarray) -> np.ndarray:
+    """sRGB colour components in [0, 1] to linear ones (glTF vertex colours are linear; three.js
+    converts a material's sRGB colour the same way, so both look alike)."""
+    c = np.asarray(rgb, dtype=float)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+#: How bright the light rendering's lights make a face turned up, as a factor on its (linear)
+#: colour before tone mapping: a white floor draws as 235/255 (sRGB, read off a light-mode
+#: frame), i.e. 0.830 linear, which three.js' ACES filmic tone mapping (react-three-fiber's
+#: default, also applied to unlit materials) gives for 1.376. An unlit plane
+#: (:func:`vertex_coloured_glb` with ``unlit``) is drawn with that factor, so it looks as lit.
+UP_FACE_SHADE = 1.376
+
+
+def vertex_coloured_glb(
+    mesh: trimesh.Trimesh, colours: np.ndarray, *, double_sided: bool, unlit: bool = False
+) -> bytes:
+    """A binary glTF of ``mesh`` with per-vertex ``colours`` (sRGB, ``(n, 3)`` in [0, 1]) and one
+    matte material: not metallic (glTF's default material is fully metallic, which draws black
+    without an environment map), roughness 1, white base colour, as viser's "standard" mesh.
+
+    With ``unlit`` the material is unlit (``KHR_materials_unlit``: three.js draws it without
+    lights, the cheapest per pixel) and its base colour is :data:`UP_FACE_SHADE` (above glTF's
+    range; three.js takes it as it is): for a plane facing up, whose lit shade is one colour
+    anyway."""
+    rgba = np.ones((len(mesh.vertices), 4))
+    rgba[:, :3] = srgb_to_linear(colours)
+    out = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
+    out.visual = trimesh.visual.ColorVisuals(
+        out, vertex_colors=np.round(255.0 * rgba).astype(np.uint8)
+    )
+    with io.BytesIO() as buffer:
+        out.export(buffer, file_type="glb")  # viser computes the normals
+        glb = buffer.getvalue()
+    # Give the primitive its material: rewrite the JSON chunk (GLB 2.0: 12-byte header, then
+    # chunks of [length, type, data], the JSON one first, padded with spaces to 4 bytes).
+    (json_len,) = struct.unpack_from("<I", glb, 12)
+    tree = json.loads(glb[20 : 20 + json_len])
+    base = UP_FACE_SHADE if unlit else 1.0
+    material: dict[str, object] = {
+        "pbrMetallicRoughness": {
+            "baseColorFactor": [base, base, base, 1.0],
+            "metallicFactor": 0.0,
+            "roughnessFactor": 1.0,
+        },
+        "doubleSided": bool(double_sided),
+    }
+    if unlit:
+        material["extensions"] = {"KHR_materials_unlit": {}}
+        tree["extensionsUsed"] = sorted({*tree.get("extensionsUsed", []), "KHR_materials_unlit"})
+    tree["materials"] = [material]
+    for gltf_mesh in tree["meshes"]:
+        for primitive in gltf_mesh["primitives"]:
+            primitive["material"] = 0
+    text = json.dumps(tree, separators=(",", ":")).encode()
+    text += b" " * (-len(text) % 4)
+    rest = glb[20 + json_len :]
+    body = struct.pack("<I", len(text)) + b"JSON" + text + rest
+    return struct.pack("<III", 0x46546C67, 2, 12 + len(body)) + body
+
+
 def _hfield_trimesh(model: mujoco.MjModel, hfield_id: int) -> trimesh.Trimesh | None:
     """The top surface of height field ``hfield_id`` (MuJoCo's layout: rows along y)."""
     if hfield_id < 0:
@@ -196,6 +262,14 @@ class MujocoSceneView:
             :attr:`geom_nodes` then maps those geoms to the same handle).
         max_faces: Decimate every geom surface to at most this many triangles
             (:func:`simplified`); None keeps them as they are.
+        vertex_colours: With ``merge_geoms``, merge a body's opaque geoms of every colour
+            into one mesh whose vertices carry the colours (one draw call per body; box and
+            plane faces stay flat). Such meshes are GLB nodes with a matte material
+            (:func:`vertex_coloured_glb`); transparent geoms keep one mesh per colour.
+        unlit_planes: Draw opaque planes (a floor) unlit in the shade a face turned up gets
+            from the light rendering's lights (:data:`UP_FACE_SHADE`): a plane is one shade
+            when lit, and a floor filling half the view costs software WebGL a third of its
+            frame when lit.
 
     Attributes:
         body_nodes: Frame handle per body id that has visual geoms (static ones included).
@@ -221,15 +295,19 @@ class MujocoSceneView:
         material: str = "standard",
         merge_geoms: bool = False,
         max_faces: int | None = None,
+        vertex_colours: bool = False,
+        unlit_planes: bool = False,
     ) -> None:
         self.material = material
+        self.vertex_colours = bool(vertex_colours)
+        self.unlit_planes = bool(unlit_planes)
         self.server = server
         self.tolerance = float(tolerance)
         self.model = model
         self.root = root.rstrip("/") or "/world"
         self.groups = frozenset(int(g) for g in groups)
         self.body_nodes: dict[int, viser.FrameHandle] = {}
-        self.geom_nodes: dict[int, viser.MeshHandle] = {}
+        self.geom_nodes: dict[int, viser.MeshHandle | viser.GlbHandle] = {}
         self.geoms: dict[int, GeomNode] = {}
 
         if data is None:
@@ -317,10 +395,15 @@ class MujocoSceneView:
         return geom_rgba(self.model, geom_id).tobytes(), gtype in _FLAT_TYPES, side
 
     def _mesh_groups(self, geom_ids: list[int]) -> list[list[int]]:
-        """A body's geoms grouped by :meth:`_style` (each group becomes one mesh node)."""
-        groups: dict[tuple[bytes, bool, str], list[int]] = {}
+        """A body's geoms grouped by :meth:`_style` (each group becomes one mesh node); with
+        :attr:`vertex_colours`, opaque geoms only by the faces drawn (and unlit planes apart)."""
+        groups: dict[tuple[bytes, bool, str] | tuple[str], list[int]] = {}
         for geom_id in geom_ids:
-            groups.setdefault(self._style(geom_id), []).append(geom_id)
+            key = self._style(geom_id)
+            if self.vertex_colours and geom_rgba(self.model, geom_id)[3] >= 1.0:
+                plane = int(self.model.geom_type[geom_id]) == mujoco.mjtGeom.mjGEOM_PLANE
+                key = ("plane" if plane and self.unlit_planes else key[2],)
+            groups.setdefault(key, []).append(geom_id)
         return list(groups.values())
 
     def _add_geoms(
@@ -331,9 +414,10 @@ class MujocoSceneView:
         meshes: dict[int, trimesh.Trimesh],
         used: set[str],
     ) -> None:
-        """Add the surfaces of ``geom_ids`` (one style, see :meth:`_style`) as one mesh child
-        of the frame ``body_name``: one draw call however many geoms (software WebGL pays
-        ~0.5 ms per draw call).
+        """Add the surfaces of ``geom_ids`` (one style, see :meth:`_style`, or opaque ones of
+        several colours, see :meth:`_add_vertex_coloured`) as one mesh child of the frame
+        ``body_name``: one draw call however many geoms (software WebGL pays ~1 ms per draw
+        call of a lit mesh here).
 
         A single geom is placed at its local pose; several are merged with their vertices in
         the body frame. ``used`` holds the node names already taken under that frame; the new
@@ -348,25 +432,21 @@ class MujocoSceneView:
             part = f"{part}_{first}"
         used.add(part)
         name = f"{body_name}/{part}"
+        rgba_bytes, flat, side = self._style(first)
+        rgba = np.frombuffer(rgba_bytes, dtype=np.float32).copy()
+        plane = int(mujoco.mjtGeom.mjGEOM_PLANE)
+        planes = all(int(m.geom_type[g]) == plane for g in geom_ids)
+        unlit = self.unlit_planes and rgba[3] >= 1.0 and planes
+        if unlit or len({self._style(g) for g in geom_ids}) > 1:  # several colours
+            self._add_vertex_coloured(name, body_id, geom_ids, meshes, side, unlit=unlit)
+            return
         if len(geom_ids) == 1:
             mesh = meshes[first]
             position = np.array(m.geom_pos[first], dtype=float)
             wxyz = np.array(m.geom_quat[first], dtype=float)
         else:
-            parts = []
-            for geom_id in geom_ids:
-                rot = np.empty(9)
-                mujoco.mju_quat2Mat(rot, m.geom_quat[geom_id])
-                placed = meshes[geom_id].copy()
-                transform = np.eye(4)
-                transform[:3, :3] = rot.reshape(3, 3)
-                transform[:3, 3] = m.geom_pos[geom_id]
-                placed.apply_transform(transform)
-                parts.append(placed)
-            mesh = trimesh.util.concatenate(parts)
+            mesh = trimesh.util.concatenate(self._placed(geom_ids, meshes))
             position, wxyz = np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])
-        rgba_bytes, flat, side = self._style(first)
-        rgba = np.frombuffer(rgba_bytes, dtype=np.float32).copy()
         opacity = float(rgba[3]) if rgba[3] < 1.0 else None
         color = np.clip(np.round(rgba[:3] * 255.0), 0, 255).astype(np.uint8)
         handle = self.server.scene.add_mesh_simple(
@@ -381,6 +461,66 @@ class MujocoSceneView:
             position=position,
             wxyz=wxyz,
         )
+        self._register(handle, name, body_id, geom_ids)
+
+    def _placed(
+        self, geom_ids: list[int], meshes: dict[int, trimesh.Trimesh], *, flat: bool = False
+    ) -> list[trimesh.Trimesh]:
+        """The surfaces of ``geom_ids`` in their body's frame; with ``flat``, the vertices of
+        flat-shaded geoms (boxes, planes) unshared, so that their faces keep their own normals
+        in a smooth-shaded mesh."""
+        m = self.model
+        parts = []
+        for geom_id in geom_ids:
+            rot = np.empty(9)
+            mujoco.mju_quat2Mat(rot, m.geom_quat[geom_id])
+            placed = meshes[geom_id].copy()
+            transform = np.eye(4)
+            transform[:3, :3] = rot.reshape(3, 3)
+            transform[:3, 3] = m.geom_pos[geom_id]
+            placed.apply_transform(transform)
+            if flat and int(m.geom_type[geom_id]) in _FLAT_TYPES:
+                placed.unmerge_vertices()
+            parts.append(placed)
+        return parts
+
+    def _add_vertex_coloured(
+        self,
+        name: str,
+        body_id: int,
+        geom_ids: list[int],
+        meshes: dict[int, trimesh.Trimesh],
+        side: str,
+        *,
+        unlit: bool = False,
+    ) -> None:
+        """One opaque mesh for ``geom_ids`` of any colours, the colours on its vertices (unlit:
+        see :func:`vertex_coloured_glb`)."""
+        parts = self._placed(geom_ids, meshes, flat=True)
+        colours = np.concatenate(
+            [
+                np.tile(geom_rgba(self.model, g)[:3], (len(part.vertices), 1))
+                for g, part in zip(geom_ids, parts, strict=True)
+            ]
+        )
+        mesh = trimesh.util.concatenate(parts)
+        handle = self.server.scene.add_glb(
+            name,
+            vertex_coloured_glb(mesh, colours, double_sided=side == "double", unlit=unlit),
+            cast_shadow=False,
+            receive_shadow=False,
+        )
+        self._register(handle, name, body_id, geom_ids)
+
+    def _register(
+        self,
+        handle: viser.MeshHandle | viser.GlbHandle,
+        name: str,
+        body_id: int,
+        geom_ids: list[int],
+    ) -> None:
+        """Record the node drawing ``geom_ids``."""
+        m = self.model
         for geom_id in geom_ids:
             self.geom_nodes[geom_id] = handle
             self.geoms[geom_id] = GeomNode(
@@ -388,7 +528,7 @@ class MujocoSceneView:
                 body_id=body_id,
                 name=name,
                 type_name=_GEOM_TYPE_NAMES[int(m.geom_type[geom_id])],
-                rgba=rgba,
+                rgba=geom_rgba(m, geom_id),
             )
 
     # -- per frame ---------------------------------------------------------------------------
@@ -399,7 +539,7 @@ class MujocoSceneView:
         return 1 + len(self.body_nodes) + len(self.mesh_handles)
 
     @property
-    def mesh_handles(self) -> list[viser.MeshHandle]:
+    def mesh_handles(self) -> list[viser.MeshHandle | viser.GlbHandle]:
         """The mesh nodes, each once (merged geoms share one)."""
         return list({id(h): h for h in self.geom_nodes.values()}.values())
 

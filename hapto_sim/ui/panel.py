@@ -289,6 +289,7 @@ class ClientPanel:
                 "/hand",
                 scale=0.3,
                 disable_rotations=True,
+                disable_sliders=not self.app.render_mode.gizmo_planes,
                 position=self.app.hand_world_position() + GIZMO_OFFSET,
                 depth_test=False,
             )

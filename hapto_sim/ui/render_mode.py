@@ -1,10 +1,12 @@
 """Rendering that adapts to the browser: full quality on a GPU, a light mode for software WebGL.
 
 Many office laptops, and CI, draw WebGL in software (SwiftShader, llvmpipe). There, at
-1920×1080, the pixels are most of the cost (one full-size frame of the light scene costs
-Chromium about 420 ms of CPU, at a quarter of the width and height 70–80 ms); then triangles
-(about 2 µs each), draw calls (about 1 ms each) and the page's own main thread (panel and plot
-updates, pose messages).
+1920×1080, the pixels are most of the cost: SwiftShader's time grows with the lit pixels drawn
+(viser's canvas is 4× multisampled), and the display compositor stretches the canvas to the
+window (12–15 ms a frame, whatever the scene); then draw calls of lit meshes, triangles (about
+2 µs each) and the page's own main thread (panel and plot updates, pose messages).
+``benchmarks/browser_floor.py`` measures what an empty page, a cleared canvas with a panel and
+the trainer cost, per Chromium process.
 
 :data:`LIGHT` and :data:`FULL` say how each mode draws:
 
@@ -13,9 +15,11 @@ updates, pose messages).
 * **light:** no environment map and no shadows; a hemisphere light and an ambient light beside
   viser's two directional lights, so faces turned away from the key light stay shaded, never
   black; round geoms with 1 subdivision and 12 segments, every mesh decimated to at most 150
-  triangles, a body's geoms of one colour merged into one mesh; a 3D resolution that adapts to
-  hold 30 frames/s (:func:`render_scale_js`, between a quarter and full size); panel and plots
-  at 2.5 Hz, poses at 30 Hz.
+  triangles, a body's opaque geoms merged into one mesh with the colours on its vertices (one
+  draw call per body), the floor drawn unlit in the shade the lights give it (a lit floor
+  filling half the view cost a third of the frame); the hand gizmo without plane handles; a 3D
+  resolution that adapts to hold 30 frames/s (:func:`render_scale_js`, between a quarter and
+  full size); panel and plots at 2.5 Hz, poses at 30 Hz.
 
 The page tells which renderer it has: :data:`WEBGL_PROBE_JS` runs in the page (viser's
 ``RunJavascriptMessage``), reads ``WEBGL_debug_renderer_info`` from a scratch canvas and stores
@@ -100,6 +104,15 @@ class RenderMode:
     merge_geoms: bool = False
     """One mesh per body and colour (fewer draw calls), see
     :class:`~hapto_sim.ui.mujoco_scene.MujocoSceneView`."""
+    vertex_colours: bool = False
+    """With :attr:`merge_geoms`, one mesh per body for its opaque geoms of every colour, the
+    colours on its vertices (one draw call per body)."""
+    unlit_planes: bool = False
+    """Opaque planes (the floor) drawn unlit in their lit shade (see
+    :class:`~hapto_sim.ui.mujoco_scene.MujocoSceneView`)."""
+    gizmo_planes: bool = True
+    """The hand gizmo's plane handles (drag in two axes at once); without them it is three
+    arrows (6 draw calls fewer)."""
     material: str = "standard"
     """viser's mesh material: "standard" (physically based), "toon3" or "toon5"."""
     max_mesh_faces: int | None = None
@@ -123,6 +136,9 @@ LIGHT = RenderMode(
     min_render_scale=0.25,
     start_render_scale=0.5,
     merge_geoms=True,
+    vertex_colours=True,
+    unlit_planes=True,
+    gizmo_planes=False,
     max_mesh_faces=150,
     scene_rate=30.0,
     panel_rate=2.5,
