@@ -35,6 +35,7 @@ def _extension(name: str, source: str) -> Extension:
     return Extension(
         name,
         sources=[source],
+        depends=["hapto_sim/hydraulics/_kernel_params.h"],
         include_dirs=_mujoco_include(),
         # Bitwise agreement with the Python reference: no FMA contraction, no fast-math.
         extra_compile_args=["-std=c99", "-O2", "-ffp-contract=off", "-fvisibility=hidden"]

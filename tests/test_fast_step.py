@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -221,3 +222,40 @@ def test_divergence_raises_as_the_python_step() -> None:
             loop.run(hand_path(10))
         messages.append(str(err.value))
     assert messages[0] == messages[1]
+
+
+def test_gain_schedule_in_c_bitwise_under_a_payload() -> None:
+    """A 300 N load hung on the tool tip (as a constant generalised force) while the arm moves:
+    the gain schedule, run inside the compiled blocks, updates the payload estimate, the gain
+    factors, the estimator's friction model and the NPI constants exactly as the Python step."""
+    n = 2500
+    hands = hand_path(n)
+    loops = [
+        TeleopLoop(compile_work_scene("hook"), None, config=CFG),
+        TeleopLoop(compile_work_scene("hook"), None, config=PYTHON),
+    ]
+    for lp in loops:
+        m, d = lp.model, lp.data
+        tip = m.site(lp.tool_tip_site).id
+        force = np.array([0.0, 0.0, -300.0])
+        mujoco.mj_applyFT(
+            m, d, force, np.zeros(3), d.site_xpos[tip], int(m.site_bodyid[tip]), d.qfrc_applied
+        )
+    fast, ref = loops
+    recs = [[lp.run(hands[k : k + 700]) for k in range(0, n, 700)] for lp in loops]
+    for a, b in zip(*recs, strict=True):
+        assert_same_recording(a, b)
+    assert np.array_equal(state(fast), state(ref))
+    sf, sr = fast.schedule, ref.schedule
+    assert sf is not None and sr is not None
+    assert sr.payload > 20.0 and sr.scales.min() < 0.8  # the schedule did act
+    assert sf.payload == sr.payload and sf.max_payload_seen == sr.max_payload_seen
+    assert sf._count == sr._count
+    assert np.array_equal(sf.scales, sr.scales) and np.array_equal(sf.min_scales, sr.min_scales)
+    ef, er = sf.estimator, sr.estimator
+    assert ef._bristle == er._bristle and ef._t_friction == er._t_friction
+    assert np.array_equal(ef._f_fr, er._f_fr) and np.array_equal(ef._len_prev, er._len_prev)
+    for cf, cr in zip(fast.controllers, ref.controllers, strict=True):
+        assert cf.constants() == cr.constants() and cf.scale == cr.scale
+    assert fast._fast is not None and fast._fast.periods == n  # every period ran in C
+    assert fast._fast.sched[fast_step._G_UPDATES] == n // sf.params.period_steps

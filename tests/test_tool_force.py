@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from hapto_sim.control.tool_force import ToolForceEstimator, tool_bodies, tool_contact_force
@@ -52,3 +53,25 @@ def test_tool_bodies_are_the_head_on_the_stick(loop: TeleopLoop) -> None:
     names = {loop.model.body(b).name for b in tool_bodies(loop.model)}
     assert names == {"hook_hook"}
     assert np.all(tool_contact_force(loop.model, loop.data, tool_bodies(loop.model)) == 0.0)
+
+
+def test_static_force_reads_a_hung_load() -> None:
+    """The quasi-static estimate (MuJoCo's gravity, moments and Jacobian, Cramer's rule) reads
+    a 300 N load hung at the tip, held at rest, within 5 %; its gravity torque is Pinocchio's."""
+    loop = TeleopLoop(compile_work_scene("hook"), None)
+    est = loop.tool_force_estimator
+    m, d = loop.model, loop.data
+    tip = m.site(loop.tool_tip_site).id
+    force = np.array([0.0, 0.0, -300.0])
+    mujoco.mj_applyFT(
+        m, d, force, np.zeros(3), d.site_xpos[tip], int(m.site_bodyid[tip]), d.qfrc_applied
+    )
+    loop.run(np.repeat(loop.device.position[None, :], 3000, axis=0))
+    estimate = loop.tool_force_estimator.static_force(loop.data)
+    probe = mujoco.MjData(m)  # g(q) at the pose: MuJoCo's subtree form against Pinocchio's
+    probe.qpos[est._qadr] = [0.3, 0.2, -0.4, 0.5, 0.2, 0.7]
+    mujoco.mj_forward(m, probe)
+    pinocchio_g = pin.computeGeneralizedGravity(est.pin_model, est.pin_data, probe.qpos[est._qadr])
+    assert np.allclose(est.gravity_torque(probe), pinocchio_g, rtol=1e-12, atol=1e-9)
+    assert estimate[2] == pytest.approx(-300.0, rel=0.05)
+    assert abs(estimate[0]) < 15.0 and abs(estimate[1]) < 15.0

@@ -20,8 +20,9 @@ stays what it was where the gains were tuned. So the gains are scheduled, per jo
 applied to K_pS, K_pL, K_iS and K_iL alike (the integral zero stays where it is;
 :meth:`~hapto_sim.control.npi.NPIController.set_scale`; :func:`payload_scale`), with
 
-* J_j = M_jj(q) + m̂·|∂p_tip/∂q_j|²: the arm's own joint-space inertia (Pinocchio's CRBA, the
-  tool head included) plus the payload m̂ as a point mass at the tool tip;
+* J_j = M_jj(q) + m̂·|∂p_tip/∂q_j|²: the arm's own joint-space inertia (MuJoCo's mass matrix,
+  the tool head and the joints' armature included) plus the payload m̂ as a point mass at the
+  tool tip;
 * r_j the actuator's moment arm (MuJoCo's actuator moment; 1 for the rotary actuators);
 * "ref" the same at the reference pose, unloaded: where the first (unhalved) gains were tuned
   (the tool tip at :data:`REFERENCE_TIP`, the teleoperation tests' line);
@@ -46,7 +47,13 @@ is picked up lowers the gains before a 3–4 Hz oscillation can grow, and a load
 (or a contact transient) restores them only over a second. A downward contact force (the tool
 pressing up against a constraint) counts as payload too, which lowers the gains against a
 stiffer environment, the safe side. The estimate (its friction model included) and the
-gains are updated every ``period_steps`` periods (a few µs of CPU per period).
+gains are updated every ``period_steps`` periods.
+
+Every quantity is MuJoCo's at the state the period's last physics step started from (mass
+matrix, actuator moments, tip and subtree centre-of-mass Jacobians), and the arithmetic is plain
+floats in a fixed order, so the compiled teleoperation step (``hapto_sim/teleop/_fast_step.c``)
+runs the same update bitwise inside its block of periods (about 1 µs per update there; about
+100 µs in Python).
 
 Which joints: the pitch joints and the wrist yaw, the joints whose first gains oscillated
 with the string (3.3 Hz) and the yoke (4 Hz) and had been halved (the wrist yaw cut to 0.4).
@@ -61,7 +68,6 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
-import pinocchio as pin
 
 from hapto_sim.control.npi import NPIController
 from hapto_sim.control.tool_force import ToolForceEstimator
@@ -117,18 +123,27 @@ class GainScheduleParams:
             raise InvalidParameter("GainScheduleParams.period_steps must be an integer >= 1")
 
 
+def gain_factor(
+    reference_inertia: float, inertia: float, arm_ratio: float, exponent: float, min_scale: float
+) -> float:
+    """s = clip(min(r/r_ref, 1)² · (J_ref/J)^n, s_min, 1) [-] for one joint (module
+    docstring), in the operation order of the compiled step's schedule."""
+    a = arm_ratio if arm_ratio < 1.0 else 1.0
+    v = a * a * (reference_inertia / inertia) ** exponent
+    return min_scale if v < min_scale else (1.0 if v > 1.0 else v)
+
+
 def payload_scale(
     reference_inertia: FloatArray | float,
     inertia: FloatArray | float,
     arm_ratio: FloatArray | float = 1.0,
     params: GainScheduleParams | None = None,
 ) -> FloatArray:
-    """s = clip(min(r/r_ref, 1)² · (J_ref/J)^n, s_min, 1) [-] (module docstring), for joint
-    inertias J_ref, J [kg·m²] and moment-arm ratios r/r_ref."""
+    """:func:`gain_factor` elementwise, for joint inertias J_ref, J [kg·m²] and moment-arm
+    ratios r/r_ref."""
     p = params or GainScheduleParams()
-    arm = np.minimum(np.asarray(arm_ratio, dtype=np.float64), 1.0)
-    ratio = np.asarray(reference_inertia, dtype=np.float64) / np.asarray(inertia, dtype=float)
-    return np.clip(arm**2 * ratio**p.inertia_exponent, p.min_scale, 1.0)
+    factor = np.vectorize(gain_factor, otypes=[np.float64])
+    return factor(reference_inertia, inertia, arm_ratio, p.inertia_exponent, p.min_scale)
 
 
 class PayloadGainSchedule:
@@ -155,6 +170,10 @@ class PayloadGainSchedule:
         self._controllers = [controllers[ARM_ACTUATORS.index(j)] for j in p.joints]
         self._idx = np.array([ARM_ACTUATORS.index(j) for j in p.joints])
         self._period = p.period_steps * dt
+        self._attack = 1.0 - math.exp(-self._period / p.attack_time)
+        """Filter gain of m̂ towards a rising estimate, per update [-]."""
+        self._release = 1.0 - math.exp(-self._period / p.release_time)
+        """... towards a falling one [-]."""
         self._count = 0
         self.payload = 0.0
         """m̂, the filtered payload estimate [kg]."""
@@ -165,26 +184,26 @@ class PayloadGainSchedule:
         self.min_scales = np.ones(len(p.joints))
         """Per scheduled joint, the smallest factor so far."""
         model = estimator.model
+        dofs = estimator._dadr[self._idx].tolist()
+        self.mass_matrix_index = [_diagonal_index(model, dof) for dof in dofs]
+        """Per scheduled joint, the address of M_jj in MuJoCo's sparse ``MjData.M``."""
         probe = mujoco.MjData(model)
         probe.qpos[estimator._qadr] = reference
         mujoco.mj_forward(model, probe)
-        self._j_ref, self._r_ref = self._inertia_and_arms(probe, 0.0)
+        moments, jac = estimator.actuator_moments(probe), estimator.tip_jacobian(probe)
+        self.reference_inertia = self._inertias(probe, 0.0, jac.tolist())
+        """J_j,ref [kg·m²] (module docstring)."""
+        self.reference_arm = [abs(moments[j, j]) for j in self._idx.tolist()]
+        """r_j,ref [m] or [-] (module docstring)."""
 
-    def _inertia_and_arms(
-        self,
-        data: mujoco.MjData,
-        payload: float,
-        moments: FloatArray | None = None,
-        jacobian: FloatArray | None = None,
-    ) -> tuple[FloatArray, FloatArray]:
-        est = self.estimator
-        q = data.qpos[est._qadr]
-        mass = pin.crba(est.pin_model, est.pin_data, q)  # upper triangle; the diagonal is full
-        jac = est.tip_jacobian(data) if jacobian is None else jacobian
-        moments = est.actuator_moments(data) if moments is None else moments
-        inertia = np.diag(mass) + payload * np.einsum("ij,ij->j", jac, jac)
-        arms = np.abs(np.diag(moments))
-        return inertia[self._idx], arms[self._idx]
+    def _inertias(self, data: mujoco.MjData, payload: float, jac: list[list[float]]) -> list[float]:
+        """J_j = M_jj + m̂·|J_tip,j|² [kg·m²] of the scheduled joints."""
+        mass = data.M
+        out = []
+        for j, adr in zip(self._idx.tolist(), self.mass_matrix_index, strict=True):
+            jx, jy, jz = jac[0][j], jac[1][j], jac[2][j]
+            out.append(float(mass[adr]) + payload * (jx * jx + jy * jy + jz * jz))
+        return out
 
     def scales_for(
         self,
@@ -194,22 +213,19 @@ class PayloadGainSchedule:
         jacobian: FloatArray | None = None,
     ) -> FloatArray:
         """s_j at ``data``'s pose with a payload of ``payload`` [kg] (module docstring)."""
-        inertia, arms = self._inertia_and_arms(data, payload, moments, jacobian)
-        return payload_scale(self._j_ref, inertia, arms / self._r_ref, self.params)
-
-    def periods_to_update(self) -> int:
-        """Calls of :meth:`observe` until the one that updates the gains (that one included)."""
-        return self.params.period_steps - self._count
-
-    def skip(self, periods: int) -> None:
-        """Count ``periods`` calls of :meth:`observe` that fall before the next update, as a
-        block of periods run in C does (:meth:`TeleopLoop.run`): the same as calling
-        :meth:`observe` that many times."""
-        if not 0 <= periods < self.periods_to_update():
-            raise ValueError(
-                f"skip({periods}): the gains update after {self.periods_to_update()} periods"
+        est, p = self.estimator, self.params
+        moments = est.actuator_moments(data) if moments is None else moments
+        jac = (est.tip_jacobian(data) if jacobian is None else jacobian).tolist()
+        inertia = self._inertias(data, payload, jac)
+        out = []
+        for k, j in enumerate(self._idx.tolist()):
+            arm = abs(float(moments[j, j])) / self.reference_arm[k]
+            out.append(
+                gain_factor(
+                    self.reference_inertia[k], inertia[k], arm, p.inertia_exponent, p.min_scale
+                )
             )
-        self._count += periods
+        return np.array(out)
 
     def observe(self, data: mujoco.MjData) -> bool:
         """After a control period's physics step: every ``period_steps`` calls, update m̂ and
@@ -220,11 +236,14 @@ class PayloadGainSchedule:
         self._count = 0
         p, est = self.params, self.estimator
         moments, jac = est.actuator_moments(data), est.tip_jacobian(data)
-        force = est.static_force(data, moments, jac)
-        raw = min(max(-float(force[2]) / GRAVITY - p.noise_floor, 0.0), p.max_payload)
-        tau = p.attack_time if raw > self.payload else p.release_time
-        self.payload += (1.0 - math.exp(-self._period / tau)) * (raw - self.payload)
-        self.max_payload_seen = max(self.max_payload_seen, self.payload)
+        force_z = float(est.static_force(data, moments, jac)[2])
+        raw = -force_z / GRAVITY - p.noise_floor
+        raw = 0.0 if raw < 0.0 else raw
+        raw = p.max_payload if p.max_payload < raw else raw
+        alpha = self._attack if raw > self.payload else self._release
+        self.payload = self.payload + alpha * (raw - self.payload)
+        if self.payload > self.max_payload_seen:
+            self.max_payload_seen = self.payload
         self.apply(data, moments, jac)
         return True
 
@@ -250,3 +269,13 @@ class PayloadGainSchedule:
                 j: float(s) for j, s in zip(self.params.joints, self.min_scales, strict=True)
             },
         }
+
+
+def _diagonal_index(model: mujoco.MjModel, dof: int) -> int:
+    """Address of M[dof, dof] in MuJoCo's sparse mass matrix (``MjData.M``, rows of the lower
+    triangle in ``M_rowadr``/``M_rownnz``/``M_colind``)."""
+    start, count = int(model.M_rowadr[dof]), int(model.M_rownnz[dof])
+    cols = model.M_colind[start : start + count].tolist()
+    if dof not in cols:
+        raise InvalidParameter(f"MuJoCo's mass matrix has no diagonal entry for dof {dof}")
+    return start + cols.index(dof)

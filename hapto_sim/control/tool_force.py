@@ -112,6 +112,11 @@ class ToolForceEstimator:
         self._moment = np.zeros((model.nu, model.nv))
         self._jacp = np.zeros((3, model.nv))
         self._jacr = np.zeros((3, model.nv))
+        self._jac_com = np.zeros((3, model.nv))
+        self.arm_root = int(model.jnt_bodyid[model.joint(ARM_JOINTS[0]).id])
+        """The arm's first moving body: its kinematic subtree is the arm with the tool head."""
+        self._subtree_mass = float(model.body_subtreemass[self.arm_root])
+        self._gravity = model.opt.gravity.tolist()
         self.external_torque = np.zeros(6)
         """τ_ext of the last update [N·m] (arm joint order)."""
         self.wrench = np.zeros(6)
@@ -213,6 +218,17 @@ class ToolForceEstimator:
         wrench, *_ = np.linalg.lstsq(jac.T, tau_ext, rcond=1e-6)
         return wrench
 
+    def gravity_torque(self, data: mujoco.MjData) -> list[float]:
+        """g(q) of the arm joints [N·m] (arm joint order) at ``data``'s kinematics: the arm's
+        subtree mass M times −g·J_com, J_com the Jacobian of the subtree's centre of mass
+        (MuJoCo's), so g_j = −M·(g_x·J_x,j + g_y·J_y,j + g_z·J_z,j). The same as Pinocchio's
+        generalised gravity of the arm with its tool head, to rounding."""
+        mujoco.mj_jacSubtreeCom(self.model, data, self._jac_com, self.arm_root)
+        gx, gy, gz = self._gravity
+        mass = self._subtree_mass
+        jx, jy, jz = self._jac_com[:, self._dadr].tolist()
+        return [-(mass * (gx * a + gy * b + gz * c)) for a, b, c in zip(jx, jy, jz, strict=True)]
+
     def static_force(
         self,
         data: mujoco.MjData,
@@ -222,16 +238,51 @@ class ToolForceEstimator:
         """Quasi-static estimate of the force on the tool at the tip [N], world: τ_ext =
         g(q) − Mᵀ_act·(f_hyd − f_fr), without the inertia, Coriolis and damping terms, solved
         for a force alone (no moment: a load hanging at the tool) by least squares through the
-        tip Jacobian J, F = (J·Jᵀ)⁻¹·J·τ_ext. Cheap (any call rate: the friction model follows
-        at that rate) and disturbed by the arm's accelerations; for a payload that changes
-        slowly, low-passed, e.g. a gain schedule's (:mod:`hapto_sim.control.gain_schedule`).
+        tip Jacobian J, F = (J·Jᵀ)⁻¹·J·τ_ext (Cramer's rule on the 3×3). Cheap (any call
+        rate: the friction model follows at that rate) and disturbed by the arm's
+        accelerations; for a payload that changes slowly, low-passed, e.g. a gain schedule's
+        (:mod:`hapto_sim.control.gain_schedule`). Everything is MuJoCo's at ``data``'s
+        kinematics (:meth:`gravity_torque`), in plain float arithmetic in a fixed order: the
+        compiled teleoperation step repeats it bitwise (``hapto_sim/teleop/_fast_step.c``).
         ``moments`` (:meth:`actuator_moments`) and ``jacobian`` (:meth:`tip_jacobian`) may be
         passed if already computed at ``data``'s state."""
-        q = data.qpos[self._qadr]
-        tau_g = pin.computeGeneralizedGravity(self.pin_model, self.pin_data, q)
-        forces = self.hydraulics.hydraulic_forces(data) - self.friction(data)
+        tau_g = self.gravity_torque(data)
+        forces = (self.hydraulics.hydraulic_forces(data) - self.friction(data)).tolist()
         if moments is None:
             moments = self.actuator_moments(data)
-        jac = self.tip_jacobian(data) if jacobian is None else jacobian
-        tau_ext = tau_g - moments.T @ forces
-        return np.linalg.solve(jac @ jac.T, jac @ tau_ext)
+        jac = (self.tip_jacobian(data) if jacobian is None else jacobian).tolist()
+        mt = moments.tolist()
+        n = len(tau_g)
+        tau = []
+        for j in range(n):
+            s = 0.0
+            for i in range(n):
+                s += mt[i][j] * forces[i]
+            tau.append(tau_g[j] - s)
+        a = [[0.0] * 3 for _ in range(3)]
+        b = [0.0] * 3
+        for r in range(3):
+            jr = jac[r]
+            for c in range(3):
+                jc, s = jac[c], 0.0
+                for j in range(n):
+                    s += jr[j] * jc[j]
+                a[r][c] = s
+            s = 0.0
+            for j in range(n):
+                s += jr[j] * tau[j]
+            b[r] = s
+        return np.array(_solve3(a, b))
+
+
+def _solve3(a: list[list[float]], b: list[float]) -> list[float]:
+    """x with a·x = b for a 3×3 ``a`` by Cramer's rule (the operation order of the compiled
+    step's ``solve3_z`` for x[2])."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a
+    b0, b1, b2 = b
+    m0, m1, m2 = a11 * a22 - a12 * a21, a10 * a22 - a12 * a20, a10 * a21 - a11 * a20
+    det = a00 * m0 - a01 * m1 + a02 * m2
+    x = b0 * m0 - a01 * (b1 * a22 - a12 * b2) + a02 * (b1 * a21 - a11 * b2)
+    y = a00 * (b1 * a22 - a12 * b2) - b0 * m1 + a02 * (a10 * b2 - b1 * a20)
+    z = a00 * (a11 * b2 - b1 * a21) - a01 * (a10 * b2 - b1 * a20) + b0 * m2
+    return [x / det, y / det, z / det]

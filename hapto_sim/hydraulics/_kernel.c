@@ -28,40 +28,7 @@
 #define HAPTO_API __attribute__((visibility("default")))
 #endif
 
-/* ------------------------------------------------------------------------------ parameters
- * Packed double parameters of one actuator; kernel.py packs them in this order
- * (kernel.PARAM_NAMES). Derived quantities (flow gain, spool travel limit, pressure bounds) are
- * computed in Python, by the same properties the reference uses, so they are bitwise equal. */
-enum {
-  P_SPOOL_GAIN = 0,    /* k_sp [m/V] */
-  P_TIME_CONSTANT,     /* tau [s] */
-  P_MAX_VOLTAGE,       /* [V] */
-  P_SPOOL_LIMIT,       /* spool travel limit [m] */
-  P_OVERLAP,           /* [m] */
-  P_FLOW_GAIN,         /* K_v = c_d sqrt(2/rho) [m^1.5/kg^0.5] */
-  P_AREA_GRADIENT,     /* w [m^2/m] */
-  P_SUPPLY_PRESSURE,   /* P_s [Pa] */
-  P_TANK_PRESSURE,     /* P_r [Pa] */
-  P_P_MIN,             /* [Pa] */
-  P_P_MAX,             /* [Pa] */
-  P_AREA_A,            /* A1 [m^2] or [m^3/rad] */
-  P_AREA_B,            /* A2 [m^2] or [m^3/rad] */
-  P_STROKE,            /* L [m] or [rad] */
-  P_LINE_VOLUME_A,     /* V1 bar [m^3] */
-  P_LINE_VOLUME_B,     /* V2 bar [m^3] */
-  P_BULK_MODULUS,      /* beta_h [Pa] */
-  P_ORIGIN,            /* actuator length at y = 0 [m] or [rad] */
-  P_FRICTION_STATIC,   /* F_S [N] */
-  P_FRICTION_COULOMB,  /* F_C [N] */
-  P_STRIBECK_VELOCITY, /* xdot_sv [m/s] */
-  P_STICK_STIFFNESS,   /* sigma0 [N/m]; 0 when frictionless */
-  P_STICK_DAMPING,     /* sigma1 [N s/m] */
-  P_VALVE_OMEGA,       /* omega_v [rad/s] of a second-order spool; 0 = first-order lag (3.11) */
-  P_VALVE_ZETA,        /* zeta_v [-] */
-  P_MIN_VOLUME_FRACTION, /* cylinder._MIN_VOLUME_FRACTION [-] */
-  P_LAMINAR_PRESSURE,  /* valve.LAMINAR_PRESSURE [Pa] */
-  P_COUNT
-};
+#include "_kernel_params.h"
 
 HAPTO_API int hapto_param_count(void) { return P_COUNT; }
 
@@ -157,34 +124,6 @@ static double clamp_pressure(double pressure, const double* p) {
   double lo = p[P_P_MIN], hi = p[P_P_MAX];
   if (!(pressure >= lo)) return lo; /* also catches NaN */
   return pressure > hi ? hi : pressure;
-}
-
-static double stribeck_curve(double velocity, const double* p) {
-  double r = velocity / p[P_STRIBECK_VELOCITY];
-  return p[P_FRICTION_COULOMB] + (p[P_FRICTION_STATIC] - p[P_FRICTION_COULOMB]) * exp(-r * r);
-}
-
-/* friction.bristle_step: out = (z', F_fr'). */
-static void bristle_step(double z, double velocity, double dt, const double* p, double* z_out,
-                         double* f_out) {
-  if (p[P_FRICTION_STATIC] == 0.0) {
-    *z_out = 0.0;
-    *f_out = 0.0;
-    return;
-  }
-  double k = p[P_STICK_STIFFNESS];
-  double z_max = stribeck_curve(velocity, p) / k;
-  double z_new = z + dt * velocity;
-  if (z_new > z_max) {
-    *z_out = z_max;
-    *f_out = k * z_max;
-  } else if (z_new < -z_max) {
-    *z_out = -z_max;
-    *f_out = -k * z_max;
-  } else {
-    *z_out = z_new;
-    *f_out = k * z_new + p[P_STICK_DAMPING] * velocity;
-  }
 }
 
 /* friction.bristle_rate */

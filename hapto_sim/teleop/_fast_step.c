@@ -14,6 +14,9 @@
  *   mj_step (the MuJoCo C API, called through a pointer handed over by Python, so this library
  *   needs no link against libmujoco), then the kernel's failure flag and the
  *   DivergenceGuard's checks (hapto_sim/divergence.py).
+ *   hapto_sim/control/gain_schedule.py  PayloadGainSchedule.observe / apply, with
+ *   hapto_sim/control/tool_force.py     ToolForceEstimator.static_force, gravity_torque,
+ *                                     friction (mj_jacSite, mj_jacSubtreeCom through pointers)
  *
  * The same math in the same operation order as the Python reference, so both paths give
  * bitwise identical trajectories (compile with -ffp-contract=off, never -ffast-math;
@@ -36,6 +39,8 @@
 #include <mujoco/mjdata.h>
 #include <mujoco/mjmodel.h>
 #include <mujoco/mjtype.h>
+
+#include "../hydraulics/_kernel_params.h"
 
 #if defined(_WIN32)
 #define HAPTO_API __declspec(dllexport)
@@ -144,6 +149,49 @@ enum {
   R_WIDTH
 };
 
+/* The payload gain schedule (PayloadGainSchedule with its ToolForceEstimator): configuration,
+ * then state, all doubles (ids and counts stored exactly). */
+enum {
+  G_ON = 0,                   /* 1: a schedule is configured */
+  G_PERIOD_STEPS,             /* GainScheduleParams.period_steps */
+  G_NJ,                       /* scheduled joints (<= 6) */
+  G_JOINT,                    /* their arm indices (6) */
+  G_MADR = G_JOINT + 6,       /* their M_jj addresses in d->M (6) */
+  G_J_REF = G_MADR + 6,       /* J_j,ref [kg m^2] (6) */
+  G_R_REF = G_J_REF + 6,      /* r_j,ref (6) */
+  G_NPI = G_R_REF + 6,        /* per joint: K_pL, K_pS - K_pL, e_p, K_iL, K_iS - K_iL (6 x 5) */
+  G_NPI_DT = G_NPI + 30,      /* the controllers' period [s] */
+  G_EXPONENT,                 /* n */
+  G_MIN_SCALE,                /* s_min */
+  G_MAX_PAYLOAD,              /* [kg] */
+  G_NOISE_FLOOR,              /* [kg] */
+  G_ATTACK,                   /* filter gains per update (rising, falling) */
+  G_RELEASE,
+  G_GRAV_CONST,               /* gain_schedule.GRAVITY [m/s^2] */
+  G_GRAVITY,                  /* the model's gravity (3) */
+  G_MASS = G_GRAVITY + 3,     /* the arm subtree's mass [kg] */
+  G_ROOT,                     /* its root body */
+  G_TIP,                      /* the estimator's tip site */
+  G_DT_PHYS,                  /* the model's timestep [s] */
+  G_DADR,                     /* arm dof addresses (6) */
+  G_ACT = G_DADR + 6,         /* the hydraulic actuators' ids (6) */
+  G_ACT_ADR = G_ACT + 6,      /* their activation addresses (6) */
+  G_PARAMS = G_ACT_ADR + 6,   /* their kernel parameters (6 x P_COUNT) */
+  G_STATE = G_PARAMS + 6 * P_COUNT,
+  G_COUNT = G_STATE,          /* PayloadGainSchedule._count */
+  G_PAYLOAD,                  /* m^ [kg] */
+  G_MAX_SEEN,                 /* max_payload_seen [kg] */
+  G_SCALES,                   /* s_j (6) */
+  G_MIN_SCALES = G_SCALES + 6, /* (6) */
+  G_UPDATES = G_MIN_SCALES + 6, /* updates run here (Python copies the state back on change) */
+  G_HAS_TF,                   /* ToolForceEstimator._t_friction is not None */
+  G_T_FRICTION,
+  G_BRISTLE,                  /* the estimator's bristles (6) */
+  G_F_FR = G_BRISTLE + 6,     /* its friction forces (6) */
+  G_LEN_PREV = G_F_FR + 6,    /* actuator lengths at its last friction call (6) */
+  G_SIZE = G_LEN_PREV + 6
+};
+
 /* Return codes. */
 #define FAST_DONE 0        /* all n periods done */
 #define FAST_NEED_PYTHON 1 /* period *done is for Python; nothing of it has happened */
@@ -157,11 +205,16 @@ HAPTO_API int hapto_fast_layout(int which) {
     case 3: return FIX_STRIDE;
     case 4: return R_WIDTH;
     case 5: return N_COUNT;
+    case 6: return G_STATE;
+    case 7: return G_SIZE;
+    case 8: return P_COUNT;
     default: return -1;
   }
 }
 
 typedef void (*mj_step_fn)(const mjModel*, mjData*);
+typedef void (*mj_jac_site_fn)(const mjModel*, const mjData*, mjtNum*, mjtNum*, int);
+typedef void (*mj_jac_subtree_fn)(const mjModel*, mjData*, mjtNum*, int);
 
 /* ------------------------------------------------------------------------------ fixtures */
 static double dot3(const double* a, const double* b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
@@ -456,15 +509,144 @@ static int guard_fails(const int* ic, const double* c, const mjData* d) {
   return 0;
 }
 
+/* ------------------------------------------------------------------------------ gain schedule */
+/* ToolForceEstimator.friction: the estimator's bristles stepped at the schedule's rate. */
+static void schedule_friction(double* g, const mjData* d, double* f_fr) {
+  double t = d->time;
+  if (!(g[G_HAS_TF] != 0.0 && t == g[G_T_FRICTION])) {
+    double dt, vel[6];
+    if (g[G_HAS_TF] == 0.0 || fabs(t - g[G_T_FRICTION] - g[G_DT_PHYS]) < 1e-12) {
+      dt = g[G_DT_PHYS];
+      for (int i = 0; i < 6; i++) vel[i] = d->actuator_velocity[(int)g[G_ACT + i]];
+    } else {
+      dt = t - g[G_T_FRICTION];
+      for (int i = 0; i < 6; i++)
+        vel[i] = (d->actuator_length[(int)g[G_ACT + i]] - g[G_LEN_PREV + i]) / dt;
+    }
+    g[G_T_FRICTION] = t;
+    g[G_HAS_TF] = 1.0;
+    for (int i = 0; i < 6; i++) g[G_LEN_PREV + i] = d->actuator_length[(int)g[G_ACT + i]];
+    for (int i = 0; i < 6; i++) {
+      double z, f;
+      bristle_step(g[G_BRISTLE + i], vel[i], dt, g + G_PARAMS + P_COUNT * i, &z, &f);
+      g[G_BRISTLE + i] = z;
+      g[G_F_FR + i] = f;
+    }
+  }
+  for (int i = 0; i < 6; i++) f_fr[i] = g[G_F_FR + i];
+}
+
+/* gain_schedule.gain_factor */
+static double gain_factor(double j_ref, double j, double arm, double exponent, double min_scale) {
+  double a = arm < 1.0 ? arm : 1.0;
+  double v = a * a * pow(j_ref / j, exponent);
+  return v < min_scale ? min_scale : (v > 1.0 ? 1.0 : v);
+}
+
+/* PayloadGainSchedule.observe's update and apply, into the NPI constants of c. */
+static void schedule_update(double* g, double* c, const mjModel* m, mjData* d,
+                            mj_jac_site_fn jac_site, mj_jac_subtree_fn jac_subtree) {
+  const int nv = m->nv;
+  double buf[3 * nv];
+  int dadr[6];
+  for (int j = 0; j < 6; j++) dadr[j] = (int)g[G_DADR + j];
+  /* ToolForceEstimator.gravity_torque */
+  jac_subtree(m, d, buf, (int)g[G_ROOT]);
+  double gx = g[G_GRAVITY], gy = g[G_GRAVITY + 1], gz = g[G_GRAVITY + 2], mass = g[G_MASS];
+  double tau_g[6];
+  for (int j = 0; j < 6; j++)
+    tau_g[j] = -(mass * (gx * buf[dadr[j]] + gy * buf[nv + dadr[j]] + gz * buf[2 * nv + dadr[j]]));
+  /* f_hyd - f_fr */
+  double f_fr[6], forces[6];
+  schedule_friction(g, d, f_fr);
+  for (int i = 0; i < 6; i++) {
+    const double* p = g + G_PARAMS + P_COUNT * i;
+    int a = (int)g[G_ACT_ADR + i];
+    forces[i] = (p[P_AREA_A] * d->act[a + 1] - p[P_AREA_B] * d->act[a + 2]) - f_fr[i];
+  }
+  /* ToolForceEstimator.actuator_moments: actuator x arm joint, from the sparse rows */
+  double mom[6][6];
+  for (int i = 0; i < 6; i++) {
+    for (int j = 0; j < 6; j++) mom[i][j] = 0.0;
+    int a = (int)g[G_ACT + i];
+    int adr = d->moment_rowadr[a], nnz = d->moment_rownnz[a];
+    for (int k = adr; k < adr + nnz; k++) {
+      for (int j = 0; j < 6; j++) {
+        if (d->moment_colind[k] == dadr[j]) mom[i][j] = d->actuator_moment[k];
+      }
+    }
+  }
+  /* ToolForceEstimator.tip_jacobian */
+  jac_site(m, d, buf, NULL, (int)g[G_TIP]);
+  double jac[3][6];
+  for (int r = 0; r < 3; r++)
+    for (int j = 0; j < 6; j++) jac[r][j] = buf[r * nv + dadr[j]];
+  /* ToolForceEstimator.static_force: tau_ext, J J^T, J tau_ext, Cramer's rule for F_z */
+  double tau[6];
+  for (int j = 0; j < 6; j++) {
+    double s = 0.0;
+    for (int i = 0; i < 6; i++) s += mom[i][j] * forces[i];
+    tau[j] = tau_g[j] - s;
+  }
+  double A[3][3], b[3];
+  for (int r = 0; r < 3; r++) {
+    for (int cc = 0; cc < 3; cc++) {
+      double s = 0.0;
+      for (int j = 0; j < 6; j++) s += jac[r][j] * jac[cc][j];
+      A[r][cc] = s;
+    }
+    double s = 0.0;
+    for (int j = 0; j < 6; j++) s += jac[r][j] * tau[j];
+    b[r] = s;
+  }
+  double det = A[0][0] * (A[1][1] * A[2][2] - A[1][2] * A[2][1]) -
+               A[0][1] * (A[1][0] * A[2][2] - A[1][2] * A[2][0]) +
+               A[0][2] * (A[1][0] * A[2][1] - A[1][1] * A[2][0]);
+  double zn = A[0][0] * (A[1][1] * b[2] - b[1] * A[2][1]) -
+              A[0][1] * (A[1][0] * b[2] - b[1] * A[2][0]) +
+              b[0] * (A[1][0] * A[2][1] - A[1][1] * A[2][0]);
+  double force_z = zn / det;
+  /* the payload estimate */
+  double raw = -force_z / g[G_GRAV_CONST] - g[G_NOISE_FLOOR];
+  raw = raw < 0.0 ? 0.0 : raw;
+  raw = g[G_MAX_PAYLOAD] < raw ? g[G_MAX_PAYLOAD] : raw;
+  double payload = g[G_PAYLOAD];
+  double alpha = raw > payload ? g[G_ATTACK] : g[G_RELEASE];
+  payload = payload + alpha * (raw - payload);
+  g[G_PAYLOAD] = payload;
+  if (payload > g[G_MAX_SEEN]) g[G_MAX_SEEN] = payload;
+  /* apply: s_j, then NPIController.set_scale */
+  const double dt = g[G_NPI_DT];
+  for (int k = 0; k < (int)g[G_NJ]; k++) {
+    int j = (int)g[G_JOINT + k];
+    double jx = jac[0][j], jy = jac[1][j], jz = jac[2][j];
+    double inertia = d->M[(int)g[G_MADR + k]] + payload * (jx * jx + jy * jy + jz * jz);
+    double arm = fabs(mom[j][j]) / g[G_R_REF + k];
+    double s = gain_factor(g[G_J_REF + k], inertia, arm, g[G_EXPONENT], g[G_MIN_SCALE]);
+    g[G_SCALES + k] = s;
+    if (s < g[G_MIN_SCALES + k]) g[G_MIN_SCALES + k] = s;
+    const double* base = g + G_NPI + 5 * k;
+    double* npi = c + C_NPI + N_COUNT * j;
+    npi[N_KPL] = s * base[0];
+    npi[N_DKP_EP] = s * base[1] * base[2];
+    npi[N_KIL_DT] = s * base[3] * dt;
+    npi[N_DKI_DT] = s * base[4] * dt;
+  }
+  g[G_UPDATES] += 1.0;
+}
+
 /* ------------------------------------------------------------------------------ the loop */
 /* Run up to n control periods (module comment). hands: n x 3, buttons/clutch: n (0/1),
  * rec: n x R_WIDTH. *done: periods completed and recorded. */
-HAPTO_API int hapto_fast_run(const double* c, const int* ic, const double* fix, const double* segs,
-                             double* st, const mjModel* m, mjData* d, void* mj_step_ptr,
-                             const int* kernel_pending, int n, const double* hands,
-                             const double* buttons, const double* clutch, double* rec,
-                             int* done) {
-  mj_step_fn mj_step = (mj_step_fn)mj_step_ptr;
+HAPTO_API int hapto_fast_run(double* c, const int* ic, const double* fix, const double* segs,
+                             double* st, double* sched, const mjModel* m, mjData* d,
+                             void* const* mj_fns, const int* kernel_pending, int n,
+                             const double* hands, const double* buttons, const double* clutch,
+                             double* rec, int* done) {
+  /* mj_fns: mj_step, mj_jacSite, mj_jacSubtreeCom */
+  mj_step_fn mj_step = (mj_step_fn)mj_fns[0];
+  mj_jac_site_fn jac_site = (mj_jac_site_fn)mj_fns[1];
+  mj_jac_subtree_fn jac_subtree = (mj_jac_subtree_fn)mj_fns[2];
   const int nfix = ic[I_NFIX];
   const double dt = c[C_DT];
   const double p00 = c[C_DEV_P00], p01 = c[C_DEV_P01], p10 = c[C_DEV_P10], p11 = c[C_DEV_P11];
@@ -625,6 +807,14 @@ HAPTO_API int hapto_fast_run(const double* c, const int* ic, const double* fix, 
     row[R_RATE_LIMITED] = rate_limited;
     row[R_IK_REACHED] = 1.0;
     row[R_IK_WRIST_LIMITED] = wrist_limited;
+    /* PayloadGainSchedule.observe: gains for the next period */
+    if (sched[G_ON] != 0.0) {
+      sched[G_COUNT] += 1.0;
+      if (!(sched[G_COUNT] < sched[G_PERIOD_STEPS])) {
+        sched[G_COUNT] = 0.0;
+        schedule_update(sched, c, m, d, jac_site, jac_subtree);
+      }
+    }
     *done = k + 1;
   }
   return FAST_DONE;

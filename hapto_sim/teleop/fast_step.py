@@ -21,6 +21,11 @@ step, on real tasks.
   (:meth:`~hapto_sim.teleop.TeleopLoop.enable_bilateral`), no sensor noise;
 * the closed-form IK is on.
 
+The payload gain schedule (:mod:`hapto_sim.control.gain_schedule`, ``TeleopConfig.gain_schedule``)
+runs in C too, inside the block: every ``period_steps`` periods the payload estimate and the
+NPI gains are updated as :meth:`PayloadGainSchedule.observe` does, and its state (and its
+estimator's friction model) is handed over to the Python objects when the call returns.
+
 Otherwise the loop runs its Python step, unchanged. Within a call, a period that needs what C
 does not do (a rising stylus-button edge, the clutch pressed or released, a target the closed
 form declines so that Newton must run, a non-finite input) ends the call before that period
@@ -32,15 +37,15 @@ from __future__ import annotations
 import ctypes
 import importlib.machinery
 import os
-import sys
 import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from hapto_sim import mujoco_capi
+from hapto_sim.control.gain_schedule import GRAVITY, PayloadGainSchedule
 from hapto_sim.hydraulics import callbacks, kernel
 from hapto_sim.virtual_fixtures import (
     BoxRegion,
@@ -90,6 +95,19 @@ RECORD_WIDTH = 66
 
 # Layout sizes of _fast_step.c (checked against the library when it loads).
 _C_COUNT, _I_COUNT, _S_COUNT, _FIX_STRIDE, _N_NPI = 167, 38, 29, 32, 11
+_P_COUNT = len(kernel.PARAM_NAMES)
+# The gain schedule block (the G_* enum): configuration offsets, then the state.
+_G_ON, _G_PERIOD_STEPS, _G_NJ, _G_JOINT, _G_MADR, _G_J_REF, _G_R_REF = 0, 1, 2, 3, 9, 15, 21
+_G_NPI, _G_NPI_DT, _G_EXPONENT, _G_MIN_SCALE, _G_MAX_PAYLOAD = 27, 57, 58, 59, 60
+_G_NOISE_FLOOR, _G_ATTACK, _G_RELEASE, _G_GRAV_CONST, _G_GRAVITY = 61, 62, 63, 64, 65
+_G_MASS, _G_ROOT, _G_TIP, _G_DT_PHYS, _G_DADR, _G_ACT, _G_ACT_ADR = 68, 69, 70, 71, 72, 78, 84
+_G_PARAMS = 90
+_G_STATE = _G_PARAMS + 6 * _P_COUNT
+_G_COUNT, _G_PAYLOAD, _G_MAX_SEEN, _G_SCALES = _G_STATE, _G_STATE + 1, _G_STATE + 2, _G_STATE + 3
+_G_MIN_SCALES, _G_UPDATES = _G_SCALES + 6, _G_SCALES + 12
+_G_HAS_TF, _G_T_FRICTION = _G_SCALES + 13, _G_SCALES + 14
+_G_BRISTLE, _G_F_FR, _G_LEN_PREV = _G_SCALES + 15, _G_SCALES + 21, _G_SCALES + 27
+_G_SIZE = _G_LEN_PREV + 6
 # Offsets of the configuration doubles (the C_* enum).
 _C_DT, _C_DEV_P, _C_DEV_K, _C_DEV_LO, _C_DEV_HI = 0, 1, 5, 6, 9
 _C_DEV_PEAK, _C_DEV_CONT, _C_DEV_CONT2, _C_DEV_PEAKDUR, _C_DEV_HEATCAP = 12, 13, 14, 15, 16
@@ -116,10 +134,9 @@ _F_HAS_BOX, _F_BOX, _F_SPRING, _F_GEOM, _F_NEW, _F_DELTA = 1, 2, 8, 13, 28, 29
 DONE, NEED_PYTHON, DIVERGED = 0, 1, 2
 
 _lib: ctypes.CDLL | None = None
-_mj_step: int | None = None
+_mj_fns: ctypes.Array[ctypes.c_void_p] | None = None
 _load_error: str | None = None
 _loaded = False
-_same_mujoco: bool | None = None
 
 
 def library_path() -> Path | None:
@@ -132,19 +149,8 @@ def library_path() -> Path | None:
     return None
 
 
-def _libmujoco() -> ctypes.CDLL:
-    """The MuJoCo shared library the ``mujoco`` package has loaded (same file, so the same
-    instance: one ``mjcb_act_dyn``)."""
-    folder = Path(mujoco.__file__).resolve().parent
-    patterns = {"win32": "mujoco*.dll", "darwin": "libmujoco*.dylib"}
-    found = sorted(folder.glob(patterns.get(sys.platform, "libmujoco.so*")))
-    if not found:
-        raise OSError(f"no MuJoCo shared library in {folder}")
-    return ctypes.CDLL(str(found[0]))
-
-
 def _load() -> ctypes.CDLL | None:
-    global _lib, _mj_step, _load_error, _loaded
+    global _lib, _mj_fns, _load_error, _loaded
     if _loaded:
         return _lib
     _loaded = True
@@ -158,16 +164,18 @@ def _load() -> ctypes.CDLL | None:
         lib = ctypes.CDLL(str(path))
         lib.hapto_fast_layout.restype = ctypes.c_int
         lib.hapto_fast_layout.argtypes = [ctypes.c_int]
-        sizes = tuple(lib.hapto_fast_layout(i) for i in range(6))
-        expected = (_C_COUNT, _I_COUNT, _S_COUNT, _FIX_STRIDE, RECORD_WIDTH, _N_NPI)
+        sizes = tuple(lib.hapto_fast_layout(i) for i in range(9))
+        expected = (
+            _C_COUNT, _I_COUNT, _S_COUNT, _FIX_STRIDE, RECORD_WIDTH, _N_NPI, _G_STATE, _G_SIZE,
+            _P_COUNT,
+        )  # fmt: skip
         if sizes != expected:
             raise OSError(f"{path.name} has layout {sizes}, fast_step.py {expected}: rebuild it")
         lib.hapto_fast_run.restype = ctypes.c_int
-        lib.hapto_fast_run.argtypes = [ctypes.c_void_p] * 9 + [ctypes.c_int] + [ctypes.c_void_p] * 5
-        mj = _libmujoco()
-        step = ctypes.cast(mj.mj_step, ctypes.c_void_p).value
-        if not step:
-            raise OSError("mj_step not found in the MuJoCo library")
+        lib.hapto_fast_run.argtypes = (
+            [ctypes.c_void_p] * 10 + [ctypes.c_int] + [ctypes.c_void_p] * 5
+        )
+        fns = mujoco_capi.function_pointers(("mj_step", "mj_jacSite", "mj_jacSubtreeCom"))
     except (OSError, AttributeError) as exc:
         _load_error = str(exc)
         warnings.warn(
@@ -177,7 +185,7 @@ def _load() -> ctypes.CDLL | None:
             stacklevel=3,
         )
         return None
-    _lib, _mj_step = lib, step
+    _lib, _mj_fns = lib, fns
     return lib
 
 
@@ -190,21 +198,6 @@ def load_error() -> str | None:
     """Why the compiled step could not be loaded, or None."""
     _load()
     return _load_error
-
-
-def _shares_callback() -> bool:
-    """Whether the MuJoCo library reached through ctypes is the one the ``mujoco`` package uses
-    (its ``mjcb_act_dyn`` is the kernel callback installed through the package). Checked once,
-    while the compiled callback is installed."""
-    global _same_mujoco
-    if _same_mujoco is None:
-        try:
-            installed = ctypes.c_void_p.in_dll(_libmujoco(), "mjcb_act_dyn").value
-            ours = ctypes.cast(kernel.callback_pointer(), ctypes.c_void_p).value  # type: ignore[arg-type]
-            _same_mujoco = installed is not None and installed == ours
-        except (OSError, ValueError, RuntimeError):
-            _same_mujoco = False
-    return _same_mujoco
 
 
 def _fixture_row(fixture: object, segments: list[float]) -> list[float] | None:
@@ -294,9 +287,14 @@ class FastStep:
         self._done = ctypes.c_int(0)
         self._done_ptr = ctypes.addressof(self._done)
         self._synced: tuple[object, ...] | None = None
+        self.sched = np.zeros(_G_SIZE)
+        self._schedule: PayloadGainSchedule | None = None
+        self._updates = 0.0
         self.periods = 0
         """Control periods run in C so far."""
         self._static_reason = self._pack_static()
+        if self._static_reason is None:
+            self._static_reason = self._pack_schedule()
         self._pointers()
 
     # ------------------------------------------------------------------------ packing
@@ -363,6 +361,104 @@ class FastStep:
         for j, ctl in enumerate(self.loop.controllers):
             self.cfg[_C_NPI + _N_NPI * j : _C_NPI + _N_NPI * (j + 1)] = ctl.constants()
 
+    def _pack_schedule(self) -> str | None:
+        """Pack the loop's gain schedule (its configuration; the state is loaded per call)."""
+        sched = self.loop.schedule
+        self._schedule = sched
+        g = self.sched
+        g[:] = 0.0
+        self._synced = None
+        if sched is None:
+            return None
+        est, p = sched.estimator, sched.params
+        hyd = est.hydraulics
+        if len(est._act) != 6 or len(hyd.act_adrs) != 6:
+            return "the gain schedule's estimator does not drive exactly six actuators"
+        idx = sched._idx.tolist()
+        nj = len(idx)
+        g[_G_ON] = 1.0
+        g[_G_PERIOD_STEPS] = p.period_steps
+        g[_G_NJ] = nj
+        g[_G_JOINT : _G_JOINT + nj] = idx
+        g[_G_MADR : _G_MADR + nj] = sched.mass_matrix_index
+        g[_G_J_REF : _G_J_REF + nj] = sched.reference_inertia
+        g[_G_R_REF : _G_R_REF + nj] = sched.reference_arm
+        dts = {ctl.dt for ctl in sched._controllers}
+        if len(dts) != 1:
+            return "the scheduled controllers have different periods"
+        for k, ctl in enumerate(sched._controllers):
+            gg = ctl.gains
+            g[_G_NPI + 5 * k : _G_NPI + 5 * k + 5] = (
+                gg.kp_large,
+                gg.kp_small - gg.kp_large,
+                gg.kp_width,
+                gg.ki_large,
+                gg.ki_small - gg.ki_large,
+            )
+        g[_G_NPI_DT] = dts.pop()
+        g[_G_EXPONENT] = p.inertia_exponent
+        g[_G_MIN_SCALE] = p.min_scale
+        g[_G_MAX_PAYLOAD] = p.max_payload
+        g[_G_NOISE_FLOOR] = p.noise_floor
+        g[_G_ATTACK] = sched._attack
+        g[_G_RELEASE] = sched._release
+        g[_G_GRAV_CONST] = GRAVITY
+        g[_G_GRAVITY : _G_GRAVITY + 3] = est._gravity
+        g[_G_MASS] = est._subtree_mass
+        g[_G_ROOT] = est.arm_root
+        g[_G_TIP] = est._tip
+        g[_G_DT_PHYS] = est._dt
+        g[_G_DADR : _G_DADR + 6] = est._dadr
+        g[_G_ACT : _G_ACT + 6] = est._act
+        g[_G_ACT_ADR : _G_ACT_ADR + 6] = hyd.act_adrs
+        try:
+            packed = [kernel.pack(ap) for ap in hyd.params]
+        except ValueError as exc:
+            return f"the gain schedule's friction model cannot be packed ({exc})"
+        g[_G_PARAMS:_G_STATE] = np.ravel(packed)
+        return None
+
+    def _load_schedule(self) -> None:
+        sched = self._schedule
+        if sched is None:
+            return
+        est, g = sched.estimator, self.sched
+        g[_G_COUNT] = sched._count
+        g[_G_PAYLOAD] = sched.payload
+        g[_G_MAX_SEEN] = sched.max_payload_seen
+        nj = len(sched.scales)
+        g[_G_SCALES : _G_SCALES + nj] = sched.scales
+        g[_G_MIN_SCALES : _G_MIN_SCALES + nj] = sched.min_scales
+        g[_G_HAS_TF] = est._t_friction is not None
+        g[_G_T_FRICTION] = 0.0 if est._t_friction is None else est._t_friction
+        g[_G_BRISTLE : _G_BRISTLE + 6] = est._bristle
+        g[_G_F_FR : _G_F_FR + 6] = est._f_fr
+        g[_G_LEN_PREV : _G_LEN_PREV + 6] = est._len_prev
+        self._updates = g[_G_UPDATES]
+
+    def _store_schedule(self) -> None:
+        sched = self._schedule
+        if sched is None:
+            return
+        g = self.sched
+        sched._count = int(g[_G_COUNT])
+        if g[_G_UPDATES] == self._updates:
+            return
+        self._updates = g[_G_UPDATES]
+        values = g[_G_STATE:].tolist()
+        nj = len(sched.scales)
+        sched.payload = values[_G_PAYLOAD - _G_STATE]
+        sched.max_payload_seen = values[_G_MAX_SEEN - _G_STATE]
+        sched.scales = g[_G_SCALES : _G_SCALES + nj].copy()
+        sched.min_scales = g[_G_MIN_SCALES : _G_MIN_SCALES + nj].copy()
+        for ctl, k in zip(sched._controllers, sched.scales.tolist(), strict=True):
+            ctl.set_scale(k)  # the same constants C wrote into cfg
+        est = sched.estimator
+        est._t_friction = values[_G_T_FRICTION - _G_STATE]
+        est._bristle = values[_G_BRISTLE - _G_STATE : _G_BRISTLE - _G_STATE + 6]
+        est._f_fr = g[_G_F_FR : _G_F_FR + 6].copy()
+        est._len_prev = g[_G_LEN_PREV : _G_LEN_PREV + 6].copy()
+
     def _pointers(self) -> None:
         """Addresses of the packed arrays (``ndarray.ctypes`` is slow to ask every period)."""
         self._p = (
@@ -371,6 +467,7 @@ class FastStep:
             _address(self.fix),
             _address(self.segs),
             _address(self.state),
+            _address(self.sched),
         )
         self._one = (_address(self._hands), _address(self._flags[0]), _address(self._flags[1]))
         self._row_ptr = _address(self._row)
@@ -426,7 +523,7 @@ class FastStep:
             return "the clutch is open"
         if callbacks.active_backend() != "c":
             return "the compiled hydraulic callback is not installed"
-        if not _shares_callback():
+        if not mujoco_capi.shares_callback():
             return "the MuJoCo library seen through ctypes is not the mujoco package's"
         return self._pack_fixtures()
 
@@ -448,9 +545,20 @@ class FastStep:
             dev.button,
             loop._ramp_start,
             *(c._integral for c in loop.controllers),
+            *self._schedule_key(),
         )
 
+    def _schedule_key(self) -> tuple[object, ...]:
+        """The gain schedule's scalars that change whenever its state does."""
+        sched = self._schedule
+        if sched is None:
+            return ()
+        return (sched._count, sched.payload, sched.estimator._t_friction)
+
     def _load_state(self) -> None:
+        if self.loop.schedule is not self._schedule:  # replaced or removed since packed
+            self._pack_schedule()
+            self.refresh_gains()
         synced = self._synced
         if synced is not None:
             now = self._current()
@@ -471,6 +579,7 @@ class FastStep:
         s[_S_BUTTON] = dev.button
         s[_S_RAMP_ACTIVE] = loop._ramp_new is not None
         s[_S_RAMP_START] = loop._ramp_start
+        self._load_schedule()
 
     def _store_state(self, last_row: FloatArray | None) -> None:
         loop = self.loop
@@ -494,6 +603,7 @@ class FastStep:
             loop._ramp_new = None  # as fixture_weights() does once the ramp is over
         if last_row is not None:
             dev.applied_force = last_row[10:13].copy()
+        self._store_schedule()
         self._synced = self._current()
 
     # ------------------------------------------------------------------------ running
@@ -521,7 +631,7 @@ class FastStep:
             *self._p,
             self._m,
             self._d,
-            _mj_step,
+            _mj_fns,
             self._pending,
             n,
             *inputs,

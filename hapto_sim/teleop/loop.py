@@ -586,7 +586,7 @@ class TeleopLoop:
         self._contexts: list[object] = []
         self.feedback: ForceFeedback | None = None
         """The bilateral mode's force feedback (:meth:`enable_bilateral`), or None."""
-        self._fast: FastStep | None = FastStep(self) if cfg.compiled_step else None
+        self._fast: FastStep | None = None
         self._estimator: ToolForceEstimator | None = None
         self.schedule: PayloadGainSchedule | None = None
         """The payload gain schedule (``TeleopConfig.gain_schedule``), or None."""
@@ -600,8 +600,8 @@ class TeleopLoop:
                 cfg.gain_schedule,
             )
             self.schedule.apply(self.data)
-            if self._fast is not None:
-                self._fast.refresh_gains()
+        if cfg.compiled_step:  # packs the (scheduled) gains and the schedule
+            self._fast = FastStep(self)
 
     def _observe_schedule(self) -> None:
         """After a period's physics: the gain schedule's update, copied to the compiled step."""
@@ -754,9 +754,7 @@ class TeleopLoop:
         fast = self._fast
         if fast is not None and fast.why_not() is None:
             row = fast.run_one(hand, button, clutch_pressed)
-            if row is not None:
-                if self.schedule is not None:  # as the Python step: gains for the next period
-                    self._observe_schedule()
+            if row is not None:  # the gain schedule, if any, observed the period in C
                 return _record_from_row(row.copy())
         return self._step_python(hand, button, clutch_pressed)
 
@@ -926,21 +924,10 @@ class TeleopLoop:
             while k < n:
                 code = fast_step.NEED_PYTHON
                 if fast is not None and fast.why_not() is None:
-                    # A block in C runs up to the period after which the gain schedule updates
-                    # (every period_steps periods), so the gains change between the same
-                    # periods as in the Python step.
-                    sched = self.schedule
-                    end = n if sched is None else min(n, k + sched.periods_to_update())
-                    code, done = fast.run(hands[k:end], btn_f[k:end], clu_f[k:end], rows[k:end])
+                    code, done = fast.run(hands[k:], btn_f[k:], clu_f[k:], rows[k:])
                     k += done
                     if code == fast_step.DIVERGED:
                         fast.raise_divergence()
-                    if sched is not None and done:
-                        if done == sched.periods_to_update():
-                            sched.skip(done - 1)
-                            self._observe_schedule()
-                        else:
-                            sched.skip(done)
                 if code != fast_step.DONE and k < n:
                     # a period C does not do (fast_step module docstring)
                     rec = self.step(hands[k], bool(btn[k]), bool(clu[k]))
