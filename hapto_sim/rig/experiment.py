@@ -34,6 +34,7 @@ from hapto_sim.control.estimators import (
 )
 from hapto_sim.exceptions import InvalidParameter, SimulationDiverged
 from hapto_sim.hydraulics import installed
+from hapto_sim.rig import fast_loop
 from hapto_sim.rig.inputs import OperatorInput
 from hapto_sim.rig.sim import RigConfig, RigSim
 
@@ -295,6 +296,7 @@ def run_rig(
     progress: Callable[[float], None] | None = None,
     link: Link | None = None,
     passivity: PassivityParams | None = None,
+    compiled: bool = True,
 ) -> RigResult:
     """Run the closed loop for ``duration`` [s] from the plant state ``x0`` (3.12).
 
@@ -309,6 +311,8 @@ def run_rig(
         link: Master and slave across this link (:mod:`hapto_sim.teleop.bilateral_link`);
             ``None``: one controller on the common state, as the thesis.
         passivity: The link's passivity method (only with ``link``; default ``none``).
+        compiled: Run the compiled loop where it applies (:mod:`hapto_sim.rig.fast_loop`,
+            bitwise the same run); False: always the Python loop, the reference.
 
     Raises:
         SimulationDiverged: the plant produced a non-finite state (without a link; over a link
@@ -347,9 +351,26 @@ def run_rig(
         rows: list[tuple[float, ...]] = []
         append = rows.append
         every = max(1, int(round(1.0 / dt)))
+        data: np.ndarray | None = None
+        python_periods = n
         wall0 = time.perf_counter()
         with installed():
-            for k in range(n):
+            plain = diff is None and fh_est is None and ks_est is None
+            if compiled and fast_loop.why_not(controller, plain, linked is not None) is None:
+                # The compiled loop (rig/fast_loop.py): the same run, bitwise, in blocks of a
+                # simulated second between the progress calls.
+                loop = fast_loop.CompiledRigLoop(
+                    controller, sim, config, steps_per_control, dt, exact_acceleration
+                )
+                fh_values = np.array([fh_of_t(k * dt) for k in range(n)])
+                data = np.zeros((n, fast_loop.ROW_WIDTH))
+                k = 0
+                while k < n:
+                    start, k = k, loop.run(k, min(n, k + every), fh_values, data)
+                    if progress is not None:
+                        progress(start / (n - 1))  # as the Python loop, once per second
+                python_periods = 0
+            for k in range(python_periods):  # the reference
                 t = k * dt
                 xs, xs_dot, pl, xsp, xm, xm_dot = sim.state()
                 f_l = sim.load_force()
@@ -399,7 +420,8 @@ def run_rig(
         wall = time.perf_counter() - wall0
     finally:
         sim.close()
-    data = np.array(rows)
+    if data is None:
+        data = np.array(rows)
     arrays = {name: data[:, i].copy() for i, name in enumerate(RECORDED[:-1])}
     arrays["V"], notes = _lyapunov_along(controller, config, arrays, operator_input.constant)
     f_final = fh_of_t(float(arrays["t"][-1]))
@@ -412,7 +434,7 @@ def run_rig(
         equilibrium=static_equilibrium(controller, f_final, config),
         conditions=conditions(controller, k_nominal),
         stability=contact_stability(controller, f_final, config),
-        realtime_factor=(len(rows) - 1) * dt / wall if wall > 0 else math.inf,
+        realtime_factor=(len(data) - 1) * dt / wall if wall > 0 else math.inf,
         lyapunov_notes=notes,
         linked=linked,
         diverged_at=diverged_at,
