@@ -10,7 +10,9 @@ then measures over ``--seconds`` each:
 * ``running_physics_cpu``: the physics thread's own CPU share (``Pacer.cpu_fraction``) with the
   session running at 1 kHz, the hand held still (target <= 0.10 of a core);
 * ``running_process_cpu``: the whole process, session running;
-* ``running_realtime_factor``: the pacer's simulated / wall time while running (should be 1).
+* ``running_realtime_factor``: the pacer's simulated / wall time while running (should be 1);
+* ``running_physics_cpu_per_sim_s``: the physics thread's CPU per simulated second (its share
+  divided by the real-time factor: the cost at real time, also when a loaded machine starves it).
 """
 
 from __future__ import annotations
@@ -69,6 +71,9 @@ def main() -> None:
             "running_physics_cpu": round(physics, 4),
             "running_process_cpu": round(running, 4),
             "running_realtime_factor": round(rtf, 3),
+            # per simulated second: what the physics would take at real time (a starved
+            # thread falls behind, and its share of wall time then understates the cost)
+            "running_physics_cpu_per_sim_s": round(physics / rtf, 4) if rtf > 0 else None,
             "task": args.task,
             "core": core,
             "targets": {"idle_process_cpu": 0.02, "running_physics_cpu": 0.10},

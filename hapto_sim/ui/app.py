@@ -268,12 +268,6 @@ class ServeApp:
             log_prefix=_utc_stamp,
             meta={"source": "hapto-sim serve", "free_practice": spec is None},
             link=self.link,
-            # The Python step: with the compiled one, on the loaded 2-core test machine, a
-            # second browser tab did not get its canvas sized within 30 s (tests/test_serve.py,
-            # 5 of 6 runs; 2 of 2 pass with the Python step). Not understood yet (#14); the
-            # results are bitwise the same either way, and the physics thread's cost is
-            # dominated by the session's Python around the step.
-            compiled_step=False,
             bilateral=self.bilateral,
         )
 
