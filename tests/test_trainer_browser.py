@@ -81,7 +81,7 @@ def test_software_renderers_are_recognised() -> None:
 
 
 def test_light_mode_draws_less_and_adapts_its_resolution() -> None:
-    assert '"min": 0.25' in render_scale_js(LIGHT) and '"start": 0.5' in render_scale_js(LIGHT)
+    assert '"min": 0.2' in render_scale_js(LIGHT) and '"start": 0.5' in render_scale_js(LIGHT)
     assert '"min": 1.0' in render_scale_js(FULL)  # the full mode always draws at full size
     assert LIGHT.merge_geoms and LIGHT.max_mesh_faces is not None and FULL.max_mesh_faces is None
     assert LIGHT.panel_rate < FULL.panel_rate and LIGHT.scene_rate <= LIGHT.target_fps

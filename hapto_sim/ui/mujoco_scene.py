@@ -268,8 +268,7 @@ class MujocoSceneView:
             (:func:`vertex_coloured_glb`); transparent geoms keep one mesh per colour.
         unlit_planes: Draw opaque planes (a floor) unlit in the shade a face turned up gets
             from the light rendering's lights (:data:`UP_FACE_SHADE`): a plane is one shade
-            when lit, and a floor filling half the view costs software WebGL a third of its
-            frame when lit.
+            when lit, and unlit pixels are the cheapest for software WebGL.
 
     Attributes:
         body_nodes: Frame handle per body id that has visual geoms (static ones included).

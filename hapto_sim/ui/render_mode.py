@@ -16,10 +16,10 @@ the trainer cost, per Chromium process.
   viser's two directional lights, so faces turned away from the key light stay shaded, never
   black; round geoms with 1 subdivision and 12 segments, every mesh decimated to at most 150
   triangles, a body's opaque geoms merged into one mesh with the colours on its vertices (one
-  draw call per body), the floor drawn unlit in the shade the lights give it (a lit floor
-  filling half the view cost a third of the frame); the hand gizmo without plane handles; a 3D
-  resolution that adapts to hold 30 frames/s (:func:`render_scale_js`, between a quarter and
-  full size); panel and plots at 2.5 Hz, poses at 30 Hz.
+  draw call per body), the floor drawn unlit in the shade the lights give it (a flat floor is
+  one shade anyway); the hand gizmo without plane handles; a 3D resolution that adapts to hold
+  30 frames/s (:func:`render_scale_js`, between a fifth and full size: a fifth draws 4–7
+  frames/s more than a quarter here); panel and plots at 2.5 Hz, poses at 30 Hz.
 
 The page tells which renderer it has: :data:`WEBGL_PROBE_JS` runs in the page (viser's
 ``RunJavascriptMessage``), reads ``WEBGL_debug_renderer_info`` from a scratch canvas and stores
@@ -133,7 +133,7 @@ LIGHT = RenderMode(
     fill_lights=True,
     sphere_subdivisions=1,
     cylinder_sections=12,
-    min_render_scale=0.25,
+    min_render_scale=0.2,
     start_render_scale=0.5,
     merge_geoms=True,
     vertex_colours=True,
