@@ -13,9 +13,11 @@ import numpy as np
 import pytest
 
 from hapto_sim.hydraulics import installed
+from hapto_sim.logs.reader import read_log
 from hapto_sim.paths import TASKS_DIR
 from hapto_sim.session import ScriptedInputs, Session, TaskRun, replay_log
 from hapto_sim.session.inputs import HOLD_TIME_CONSTANT
+from hapto_sim.session.log_poses import LogPoses
 from hapto_sim.tasks import load_task
 from hapto_sim.tasks.bilateral_spec import BilateralSpec
 from hapto_sim.tasks.spec import TaskFileError
@@ -108,6 +110,41 @@ def test_the_scripted_hand_holds_the_stylus_against_the_felt_force() -> None:
     finally:
         uni.close()
         bil.close()
+
+
+def test_the_log_holds_the_felt_force_apart_from_the_total(tmp_path: Path) -> None:
+    """/master logs the total haptic force and its felt part (bilateral mode) apart, and the
+    page's replay samples both (it draws the fixture arrow as the difference)."""
+    task = load_task(PIN)
+    felt = np.array([0.3, 0.0, -0.2])  # below the device's 0.88 N continuous limit
+    run = TaskRun(task, bilateral=BilateralArmParams(passivity=False, cutoff=0.0))
+    fb = run.loop.feedback
+    assert fb is not None
+
+    def weight(data: object, dt: float = 1e-3) -> None:
+        fb.reflected = felt
+
+    fb.observe = weight  # type: ignore[method-assign]
+    log = tmp_path / "felt.mcap"
+    try:
+        run.open_log(log, {})
+        source = ScriptedInputs(run)
+        with installed():
+            for _ in range(300):
+                inputs = source(run)
+                run.step(inputs.hand, inputs.button, inputs.clutch_pressed)
+        run.close_log(None)
+        model = run.loop.model
+    finally:
+        run.close()
+    master = read_log(log)["master"]
+    assert len(master) == 30  # 100 Hz
+    np.testing.assert_allclose(master["felt_force"][1:], np.tile(felt, (29, 1)), atol=1e-5)
+    assert np.abs(master["force"][1:] - master["felt_force"][1:]).max() < 1e-4  # no fixture yet
+    poses = LogPoses(log, model)
+    t = float(master.t[-1])
+    np.testing.assert_allclose(poses.sample("felt_force", t), felt, atol=1e-5)
+    np.testing.assert_allclose(poses.sample("force", t), master["force"][-1])
 
 
 def test_a_bilateral_log_replays_identically(tmp_path: Path) -> None:

@@ -320,6 +320,7 @@ def convert_hslog(
                     position=ch["master"][k],
                     velocity=ch["master_velocity"][k],
                     force=ch["fixture_force"][k],
+                    felt_force=_NO_FELT,  # the old format did not hold it apart
                 )
                 w.append(
                     t,
@@ -372,6 +373,7 @@ _AUTO_OLD = (
     "platform",
 )
 _OLD_SLAVE = {"target": "slave_target"}
+_NO_FELT = np.zeros(3)
 _OLD_OBS = ("master", "master_velocity", "fixture_force", "slave_target", "desired_tip", "tip",
             "q_desired", "q", "valve", "valve_saturated", "pressures", "objects")  # fmt: skip
 

@@ -6,7 +6,9 @@ Topics (MCAP channels, JSON with JSON Schemas):
   ``button``, ``clutch_pressed`` (the stylus moves freely while pressed), ``phase`` (index of
   the phase the step ran in). Exact float64: with the key frames, all a replay needs.
 * ``/master``, :data:`OBS_RATE`: stylus ``position`` [m], ``velocity`` [m/s], haptic ``force``
-  [N].
+  [N] (all the device applied), and ``felt_force`` [N], the part of it that is the bilateral
+  mode's felt environment force (zero when unilateral; the fixtures' part is
+  ``force − felt_force``).
 * ``/slave``, :data:`OBS_RATE`: slave ``target``, ``desired_tip``, tool ``tip`` [m];
   ``q_desired``, ``q`` [rad]; ``valve`` [V], ``valve_saturated``; chamber ``pressures`` p1, p2
   per joint [Pa].
@@ -113,6 +115,9 @@ MASTER = Topic(
         "position": Field(3, unit="m", description="stylus position", decimals=7),
         "velocity": Field(3, unit="m/s", description="stylus velocity", decimals=6),
         "force": Field(3, unit="N", description="haptic force on the hand", decimals=5),
+        "felt_force": Field(
+            3, unit="N", description="felt environment force, part of force", decimals=5
+        ),
     },
     description=f"haptic master, {OBS_RATE:g} Hz",
 )
@@ -160,12 +165,23 @@ def session_topics(object_joints: list[str]) -> dict[str, Topic]:
 
 
 def observations(
-    rec: Any, *, master_velocity: Any, pressures: Any, objects: Any
+    rec: Any,
+    *,
+    master_velocity: Any,
+    pressures: Any,
+    objects: Any,
+    felt_force: Any = (0.0, 0.0, 0.0),
 ) -> dict[str, dict[str, Any]]:
     """The observation topics' fields from a :class:`~hapto_sim.teleop.StepRecord` and the
-    stylus velocity [m/s], chamber pressures [Pa] and hardware joints [m or rad]."""
+    stylus velocity [m/s], chamber pressures [Pa], hardware joints [m or rad] and the felt
+    part of the haptic force [N] (bilateral mode)."""
     return {
-        "master": {"position": rec.master, "velocity": master_velocity, "force": rec.force},
+        "master": {
+            "position": rec.master,
+            "velocity": master_velocity,
+            "force": rec.force,
+            "felt_force": felt_force,
+        },
         "slave": {
             "target": rec.slave_target,
             "desired_tip": rec.desired_tip,

@@ -28,10 +28,12 @@ from hapto_sim.logs.reader import LogStream
 #: Most observations kept in memory (a scrubber needs no more).
 MAX_POSES = 200_000
 #: Samples kept (thinned like the poses) for drawing a replay, as (topic, field): the stylus,
-#: its force, the tool tip, the hand target and the phase.
+#: its force (all of it, and the bilateral mode's felt part, not in older logs), the tool tip,
+#: the hand target and the phase.
 SAMPLED_CHANNELS: dict[str, tuple[str, str, int]] = {
     "master": ("master", "position", 3),
-    "fixture_force": ("master", "force", 3),
+    "force": ("master", "force", 3),
+    "felt_force": ("master", "felt_force", 3),
     "tip": ("slave", "tip", 3),
     "hand": ("inputs", "hand", 3),
     "phase": ("inputs", "phase", 1),
@@ -209,7 +211,7 @@ class LogPoses:
     def _put(self, row: np.ndarray, topic: str, d: dict) -> None:
         col = 1 + self._columns.size
         for t, f, w in SAMPLED_CHANNELS.values():
-            if t == topic:
+            if t == topic and (f in d or f != "felt_force"):  # older logs: no felt part
                 row[col : col + w] = d[f]
             col += w
 

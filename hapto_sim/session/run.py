@@ -331,6 +331,7 @@ class TaskRun:
             master_velocity=self.loop.device.velocity,
             pressures=d.act[self._pressure_idx],
             objects=d.qpos[self._object_qadr] if self._object_qadr.size else _ZERO1,
+            felt_force=self.force_split(rec)[1],
         )
 
     def engine_state(self) -> dict[str, Any]:

@@ -752,13 +752,14 @@ class ServeApp:
                 return
             self.scene_view.update(replay.pose_at(t))
             master = replay.sample("master", t)
-            force = replay.sample("fixture_force", t)
-            felt = replay.sample("felt_force", t)  # None in a log from before bilateral mode
+            force = replay.sample("force", t)
+            felt = replay.sample("felt_force", t)  # None in a log from before it was logged
+            if force is None:
+                force = np.zeros(3)
+            fixture = force if felt is None else force - felt
             if self.stylus_view is not None and master is not None:
                 with self.lock:
-                    stylus, f_world = self.session.world_stylus(
-                        master, force if force is not None else np.zeros(3)
-                    )
+                    stylus, f_world = self.session.world_stylus(master, fixture)
                     felt_world = self.session.world_stylus(
                         master, felt if felt is not None else np.zeros(3)
                     )[1]
