@@ -33,8 +33,9 @@ FloatArray = NDArray[np.float64]
 #: Seconds the scripted operator is given after its last waypoint to finish the last phase.
 SETTLE_TIME = 1.0
 
-#: Integral time constant τ_h [s] of the scripted operator's position hold (bilateral mode): a
-#: voluntary correction, well above the 0.025 s below which it would destabilise the device.
+#: Time constant τ_h [s] in which the scripted operator's position hold (bilateral mode)
+#: cancels a steady felt force, a weight: a voluntary correction, well above the 0.055 s below
+#: which it would destabilise the device (class docstring).
 HOLD_TIME_CONSTANT = 0.5
 
 #: Proportional gain K of the scripted operator's position hold [-] (hand offset per metre the
@@ -42,6 +43,14 @@ HOLD_TIME_CONSTANT = 0.5
 #: the soft end of a human arm's endpoint stiffness (a few hundred N/m, Mussa-Ivaldi et al.
 #: 1985).
 HOLD_GAIN = 10.0
+
+#: Damping b_h [N·s/m] of the scripted operator's position hold (bilateral mode): the hand
+#: also resists the *velocity* the felt force gives the stylus, as a human arm's viscosity does
+#: (5–20 N·s/m at the hand, Tsuji et al. 1995), through the hand target (b_h/k_h)·ė. Without it
+#: the stylus on the 110 N/m hold is a 2.3 Hz resonator damped only by the device's k_d
+#: (ζ = 0.13), and the string bouncing on the U-tool's fork rang it up: the tool swung ±50 mm
+#: and the socket of change_insulator's reconnect missed its ball; with it ζ = 0.65.
+HOLD_DAMPING = 8.0
 
 #: Largest |hand target| component a replayed log may hold [m] (a stylus' workspace is tens of
 #: centimetres).
@@ -92,18 +101,21 @@ class ScriptedInputs:
     at the tool). An operator who feels the stylus pushed off what he intends corrects it. The
     intention is the stylus of the unilateral run: a shadow device (the same model (3.1)) driven
     by the script's hand s(t) and the fixture force actually rendered (the operator yields to
-    the guidance as without feedback), at x_u; the hand target sent is s + K·e + c with
+    the guidance as without feedback), at x_u; the hand target sent is s + K·e + T_d·ė + c with
 
-        e = x_u − x_m,   τ_h·ċ = e,   K = :data:`HOLD_GAIN`,  τ_h = :data:`HOLD_TIME_CONSTANT`,
+        e = x_u − x_m,   τ_h·ċ = (1 + K)·e,   T_d = b_h/k_h,
 
-    x_m the real stylus: proportional and integral action on the displacement the felt force
-    caused (the arm holds like a k_h·(1 + K) spring at once and cancels a steady felt force, a
-    weight, after a few τ_h). A *position* hold: pressing on a stiff contact the operator
-    presses as far as he intends, not ever harder against what he feels; and when the
-    passivity controller cuts the felt force, the hold follows the stylus, not the force. With
-    the stylus m_m·ẍ + k_d·ẋ + k_h·(x − s − c − K·e) = F the loop's characteristic polynomial is
-    m_m·λ³ + k_d·λ² + k_h·(1 + K)·λ + k_h/τ_h, stable (Routh) for
-    τ_h > m_m/(k_d·(1 + K)) = 0.025 s; fixtures and reflected contacts add stiffness and only
+    K = :data:`HOLD_GAIN`, b_h = :data:`HOLD_DAMPING`, τ_h = :data:`HOLD_TIME_CONSTANT`, x_m the
+    real stylus: proportional, derivative and integral action on the displacement the felt
+    force caused (the arm holds like a k_h·(1 + K) spring with a b_h damper at once, and
+    cancels a steady felt force, a weight, with time constant τ_h: the integral's rate carries
+    the 1 + K, since the proportional action alone leaves e = (c·k_h + F)/(k_h·(1 + K))). A
+    *position* hold: pressing on a stiff contact the operator presses as far as he intends, not
+    ever harder against what he feels; and when the passivity controller cuts the felt force,
+    the hold follows the stylus, not the force. With the stylus
+    m_m·ẍ + k_d·ẋ + k_h·(x − s − c − K·e − T_d·ė) = F the loop's characteristic polynomial is
+    m_m·λ³ + (k_d + b_h)·λ² + k_h·(1 + K)·λ + k_h·(1 + K)/τ_h, stable (Routh) for
+    τ_h > m_m/(k_d + b_h) = 0.055 s; fixtures and reflected contacts add stiffness and only
     widen the margin. The corrected hand is what the session records (replays are exact).
     """
 
@@ -117,9 +129,10 @@ class ScriptedInputs:
         self._dt = run.loop.config.control_period
         self._k = 0
         self._hold = np.zeros(3)
-        self._hold_rate = self._dt / HOLD_TIME_CONSTANT
+        self._hold_rate = self._dt * (1.0 + HOLD_GAIN) / HOLD_TIME_CONSTANT
         self._shadow: HapticDevice | None = None
         self._error = np.zeros(3)
+        self._error_rate = np.zeros(3)
         self._last_script = np.zeros(3)
 
     def __call__(self, run: TaskRun) -> Inputs | None:
@@ -140,9 +153,11 @@ class ScriptedInputs:
         elif run.last is not None:  # the last period: its script hand, its fixture force
             self._shadow.step(self._last_script, run.force_split(run.last)[0])
             self._error = self._shadow.position - loop.device.position
+            self._error_rate = self._shadow.velocity - loop.device.velocity
             self._hold += self._hold_rate * self._error
         self._last_script = hand
-        return hand + self._hold + HOLD_GAIN * self._error
+        damping = HOLD_DAMPING / loop.config.device.stiffness
+        return hand + self._hold + HOLD_GAIN * self._error + damping * self._error_rate
 
 
 class MoveAndWaitInputs(ScriptedInputs):
