@@ -42,9 +42,13 @@ The payload m̂ [kg] is the vertical part of the quasi-static tool force estimat
 chamber pressures (:meth:`~hapto_sim.control.tool_force.ToolForceEstimator.static_force`:
 g(q) − Mᵀ_act·(f_hyd − f_fr) through the tip Jacobian, f_fr the estimator's own friction model
 on the measured velocities), m̂_raw = max(0, −F_z/g − ``noise_floor``), clipped to
-``max_payload``, then filtered with a fast attack (50 ms) and a slow release (1 s): a load that
-is picked up lowers the gains before a 3–4 Hz oscillation can grow, and a load that is set down
-(or a contact transient) restores them only over a second. A downward contact force (the tool
+``max_payload``, then filtered with a fast attack (50 ms) and a slower release (0.3 s): a load
+that is picked up lowers the gains before a 3–4 Hz oscillation can grow, and a load that is set
+down (or a contact transient) restores them over the set-down's own transient, while a load
+still carried is re-estimated and lowers them again within the attack time. (A 1 s release
+kept the loaded gains through the withdrawal after a set-down: the unloaded arm then tracked
+the fast return moves at 0.35 of its gains, 27 mm behind, which was most of the 2–6 Hz error
+left on d_disconnect_upper.) A downward contact force (the tool
 pressing up against a constraint) counts as payload too, which lowers the gains against a
 stiffer environment, the safe side. The estimate (its friction model included) and the
 gains are updated every ``period_steps`` periods.
@@ -101,7 +105,7 @@ class GainScheduleParams:
     [kg]: the unloaded estimate's scatter (±20 N while the arm moves)."""
     attack_time: float = 0.05
     """Time constant [s] of m̂ following a rising estimate."""
-    release_time: float = 1.0
+    release_time: float = 0.3
     """Time constant [s] of m̂ following a falling estimate."""
     period_steps: int = 10
     """Control periods between schedule updates [-]."""
