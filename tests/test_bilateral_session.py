@@ -27,10 +27,13 @@ PIN = TASKS_DIR / "c_pull_upper_pin.toml"
 
 
 def _task_with(tmp_path: Path, table: str) -> Path:
-    """c_pull_upper_pin with ``table`` appended, in a copy of tasks/ (its includes)."""
+    """c_pull_upper_pin with its own ``[bilateral]`` table (the file's last) replaced by
+    ``table``, in a copy of tasks/ (its includes)."""
     shutil.copytree(TASKS_DIR / "shared", tmp_path / "shared", dirs_exist_ok=True)
     path = tmp_path / "pin.toml"
-    path.write_text(PIN.read_text() + "\n" + table)
+    text = PIN.read_text()
+    assert "\n[bilateral]" in text
+    path.write_text(text.split("\n[bilateral]")[0] + "\n" + table)
     return path
 
 
@@ -42,7 +45,9 @@ def test_the_task_file_key_sets_and_validates_the_mode(tmp_path: Path) -> None:
     task = load_task(_task_with(tmp_path, "[bilateral]\nforce_scale = 0.01\n"))
     assert task.bilateral is not None and task.bilateral.enabled
     assert task.bilateral.params().force_scale == 0.01
-    assert load_task(PIN).bilateral is None
+    assert load_task(_task_with(tmp_path, "")).bilateral is None
+    own = load_task(PIN).bilateral  # the pin tasks' own: off, a scale the hand can feel
+    assert own is not None and not own.enabled and own.force_scale == 0.1
     for bad, what in (
         ("[bilateral]\nforce_scal = 0.01\n", "did you mean 'force_scale'"),
         ("[bilateral]\nforce_scale = -1\n", "bilateral.force_scale"),
@@ -55,7 +60,7 @@ def test_the_task_file_key_sets_and_validates_the_mode(tmp_path: Path) -> None:
 def test_session_resolves_the_mode_per_step(tmp_path: Path) -> None:
     off = load_task(_task_with(tmp_path, "[bilateral]\nenabled = false\nforce_scale = 0.02\n"))
     on = load_task(_task_with(tmp_path, "[bilateral]\nforce_scale = 0.02\n"))
-    plain = load_task(PIN)
+    plain = load_task(_task_with(tmp_path, ""))
     cases = [
         (off, None, None),
         (off, True, 0.02),  # --bilateral: the table's settings
