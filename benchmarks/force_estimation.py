@@ -10,8 +10,22 @@ head. Both are low-passed at 10 Hz (what a haptic master can render). Per task:
 
 - ``working_load_n``: the 95th percentile of the true force's magnitude (the load the task works
   against: pulling the key, lifting the string, turning the nut);
-- ``rms_error_n``: RMS of |estimate − true| over the whole run;
-- ``relative``: their ratio (target < 0.10).
+- ``rms_error_n``: RMS of |estimate − true| over the whole run, with measured pressures and an
+  identified friction model (below);
+- ``relative``: their ratio (target < 0.10);
+- ``ideal_rms_error_n`` / ``ideal_relative``: the same with the simulator's own pressures and
+  friction parameters.
+
+The ideal estimate agrees with MuJoCo's contact force to round-off (1e-11 N): the estimator
+never reads a contact force, but its model *is* the plant's (Pinocchio from the same MJCF, the
+same stick–slip friction on the same velocities, exact pressures, one physics step per period),
+so it inverts the step exactly. That shows the chain is complete, not how well a real machine
+would do. The headline figure therefore feeds the estimator what a machine has
+(:data:`SENSING`): each chamber pressure through a transducer with white noise of
+:data:`PRESSURE_NOISE_PA` (0.1 % of a 250 bar full scale; a steady offset would add a constant
+bias on top), and a friction model whose F_C and F_S are :data:`FRICTION_ERROR` times the
+plant's (a 10 % identification error); joint angles and velocities stay exact (encoders). Both
+estimators run on the same trajectory.
 """
 
 from __future__ import annotations
@@ -19,6 +33,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +46,17 @@ from hapto_sim.tasks import load_tasks
 
 TASKS = Path(__file__).resolve().parents[1] / "tasks"
 CUTOFF_HZ = 10.0
+#: σ of each chamber-pressure measurement [Pa] (0.1 % of a 250 bar transducer).
+PRESSURE_NOISE_PA = 25e3
+#: The estimator's F_C and F_S over the plant's [-] (a 10 % identification error).
+FRICTION_ERROR = 1.10
+#: Seed of the pressure noise.
+SEED = 0
+SENSING = {
+    "pressure_noise_pa": PRESSURE_NOISE_PA,
+    "friction_error": FRICTION_ERROR,
+    "cutoff_hz": CUTOFF_HZ,
+}
 
 
 def _lowpass(x: np.ndarray, dt: float) -> np.ndarray:
@@ -43,16 +69,38 @@ def _lowpass(x: np.ndarray, dt: float) -> np.ndarray:
     return out
 
 
-def run(task) -> tuple[np.ndarray, np.ndarray, float]:  # type: ignore[no-untyped-def]
-    """(estimates, truths, dt) over every step of ``task`` (composite: all its steps)."""
-    est_rows, true_rows = [], []
+def _measured(hydraulics, rng: np.random.Generator):  # type: ignore[no-untyped-def]
+    """Chamber pressures (P1, P2) per actuator [Pa] as transducers with white noise read them."""
+
+    def read(data) -> np.ndarray:  # type: ignore[no-untyped-def]
+        p = hydraulics.pressures(data).reshape(-1, 2)
+        return p + rng.normal(0.0, PRESSURE_NOISE_PA, p.shape)
+
+    return read
+
+
+def run(task) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:  # type: ignore[no-untyped-def]
+    """(estimates with measured pressures and identified friction, ideal estimates, truths,
+    dt) over every step of ``task`` (composite: all its steps)."""
+    est_rows, ideal_rows, true_rows = [], [], []
     objects = None
     dt = 1.0 / task.control_rate
+    rng = np.random.default_rng(SEED)
     for step in task.steps or (task,):
         run = TaskRun(step, initial_objects=objects)
         try:
             loop = run.loop
-            estimator = ToolForceEstimator(loop.model, loop.hydraulics, loop.tool_tip_site)
+            hyd = loop.hydraulics
+            ideal = ToolForceEstimator(loop.model, hyd, loop.tool_tip_site)
+            identified = [
+                replace(p.friction, coulomb=FRICTION_ERROR * p.friction.coulomb,
+                        static=FRICTION_ERROR * p.friction.static)
+                for p in hyd.params
+            ]  # fmt: skip
+            estimator = ToolForceEstimator(
+                loop.model, hyd, loop.tool_tip_site, friction=identified,
+                pressures=_measured(hyd, rng),
+            )  # fmt: skip
             bodies = tool_bodies(loop.model)
             source = ScriptedInputs(run)  # the script, then SETTLE_TIME
             with installed():
@@ -60,11 +108,17 @@ def run(task) -> tuple[np.ndarray, np.ndarray, float]:  # type: ignore[no-untype
                     run.advance_to(inputs.phase)
                     run.step(inputs.hand, inputs.button, inputs.clutch_pressed)
                     est_rows.append(estimator.update(loop.data))
+                    ideal_rows.append(ideal.update(loop.data))
                     true_rows.append(tool_contact_force(loop.model, loop.data, bodies))
             objects = run.object_positions()
         finally:
             run.close()
-    return np.array(est_rows), np.array(true_rows), dt
+    return np.array(est_rows), np.array(ideal_rows), np.array(true_rows), dt
+
+
+def _rms(est: np.ndarray, true_f: np.ndarray, dt: float) -> float:
+    err = np.linalg.norm(_lowpass(est, dt) - true_f, axis=1)
+    return float(np.sqrt(np.mean(err**2)))
 
 
 def main() -> None:
@@ -73,29 +127,31 @@ def main() -> None:
     parser.add_argument("tasks", nargs="*", help="task names (default: all)")
     args = parser.parse_args()
     tasks = load_tasks(TASKS)
-    result: dict[str, dict[str, float]] = {}
+    result: dict[str, dict[str, float | None]] = {}
     for task in tasks:
         if args.tasks and task.name not in args.tasks:
             continue
         if not args.json:
             print(f"  {task.name} ...", file=sys.stderr)
-        est, true, dt = run(task)
-        est_f, true_f = _lowpass(est, dt), _lowpass(true, dt)
-        err = np.linalg.norm(est_f - true_f, axis=1)
+        est, ideal, true, dt = run(task)
+        true_f = _lowpass(true, dt)
         load = float(np.percentile(np.linalg.norm(true_f, axis=1), 95))
-        rms = float(np.sqrt(np.mean(err**2)))
+        rms, ideal_rms = _rms(est, true_f, dt), _rms(ideal, true_f, dt)
         result[task.name] = {
             "rms_error_n": rms,
             "working_load_n": load,
-            "relative": rms / load if load > 0.0 else float("inf"),
+            "relative": rms / load if load > 0.0 else None,
+            "ideal_rms_error_n": ideal_rms,
+            "ideal_relative": ideal_rms / load if load > 0.0 else None,
         }
     if args.json:
         import json
 
-        print(json.dumps({"tasks": result}, allow_nan=False))
+        print(json.dumps({"sensing": SENSING, "tasks": result}, allow_nan=False))
     else:
-        emit({k: f"{v['rms_error_n']:.2f} N / {v['working_load_n']:.1f} N = "
-              f"{v['relative']:.3f}" for k, v in result.items()}, False)  # fmt: skip
+        emit({k: f"{v['rms_error_n']:.2f} N / {v['working_load_n']:.1f} N = {v['relative']} "
+              f"(ideal sensing {v['ideal_rms_error_n']:.2g} N)" for k, v in result.items()},
+             False)  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import mujoco
 import numpy as np
 import pinocchio as pin
 import pytest
 
 from hapto_sim.control.tool_force import ToolForceEstimator, tool_bodies, tool_contact_force
+from hapto_sim.exceptions import InvalidInput
+from hapto_sim.kinematics.arm_model import ARM_ACTUATORS
 from hapto_sim.teleop import TeleopLoop, compile_work_scene
 
 
@@ -75,3 +79,38 @@ def test_static_force_reads_a_hung_load() -> None:
     assert np.allclose(est.gravity_torque(probe), pinocchio_g, rtol=1e-12, atol=1e-9)
     assert estimate[2] == pytest.approx(-300.0, rel=0.05)
     assert abs(estimate[0]) < 15.0 and abs(estimate[1]) < 15.0
+
+
+def test_measured_pressures_and_identified_friction_feed_the_estimate(loop: TeleopLoop) -> None:
+    """A sensor model and identified friction parameters replace the simulator's own: the
+    same pressures read back give the same estimate bit for bit; a shoulder chamber reading
+    10 kPa high moves it; friction 10 % high moves it while the arm moves."""
+    m, d = loop.model, loop.data
+    hyd = loop.hydraulics
+    shoulder = ARM_ACTUATORS.index("shoulder")
+
+    def offset(data: mujoco.MjData) -> np.ndarray:
+        p = hyd.pressures(data).copy()
+        p[shoulder, 0] += 1e4
+        return p
+
+    high = [replace(p.friction, coulomb=1.1 * p.friction.coulomb, static=1.1 * p.friction.static)
+            for p in hyd.params]  # fmt: skip
+    plain = ToolForceEstimator(m, hyd, loop.tool_tip_site)
+    same = ToolForceEstimator(m, hyd, loop.tool_tip_site, pressures=hyd.pressures)
+    biased = ToolForceEstimator(m, hyd, loop.tool_tip_site, pressures=offset)
+    rough = ToolForceEstimator(m, hyd, loop.tool_tip_site, friction=high)
+    start = np.array(loop.config.start_tip)
+    out = {id(e): [] for e in (plain, same, biased, rough)}
+    with loop:
+        for k in range(600):
+            hand = loop.config.mapping.to_master(start + min(k / 400, 1.0) * np.array([0.1, 0, 0]))
+            loop.step(hand)
+            for e in (plain, same, biased, rough):
+                out[id(e)].append(e.update(d))
+    ref = np.array(out[id(plain)])
+    assert np.array_equal(np.array(out[id(same)]), ref)
+    assert np.abs(np.array(out[id(biased)])[5:] - ref[5:]).max() > 1.0
+    assert np.abs(np.array(out[id(rough)]) - ref).max() > 1.0
+    with pytest.raises(InvalidInput):
+        ToolForceEstimator(m, hyd, loop.tool_tip_site, friction=high[:2])

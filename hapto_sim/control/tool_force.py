@@ -25,7 +25,7 @@ returns its force part.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import mujoco
 import numpy as np
@@ -34,6 +34,7 @@ import pinocchio as pin
 from hapto_sim.exceptions import InvalidInput
 from hapto_sim.hydraulics.adapter import HydraulicActuators
 from hapto_sim.hydraulics.friction import bristle_step
+from hapto_sim.hydraulics.params import FrictionParams
 from hapto_sim.kinematics.arm_model import ARM_JOINTS, load_pinocchio_model
 
 FloatArray = np.ndarray
@@ -81,6 +82,10 @@ class ToolForceEstimator:
         model: The compiled scene (the arm with a tool head).
         hydraulics: Its hydraulic actuators (one per arm joint, in :data:`ARM_JOINTS` order).
         tip_site: The tool-tip site the wrench is expressed at.
+        friction: The friction model the estimator subtracts, per actuator (identified
+            parameters; default: the plant's own, ``hydraulics.params[k].friction``).
+        pressures: Measured chamber pressures (P1, P2) per actuator [Pa] from ``data``
+            (a sensor model); default: the simulated pressures themselves.
     """
 
     def __init__(
@@ -88,6 +93,8 @@ class ToolForceEstimator:
         model: mujoco.MjModel,
         hydraulics: HydraulicActuators,
         tip_site: str,
+        friction: Sequence[FrictionParams] | None = None,
+        pressures: Callable[[mujoco.MjData], FloatArray] | None = None,
     ) -> None:
         self.model = model
         self.hydraulics = hydraulics
@@ -100,7 +107,14 @@ class ToolForceEstimator:
         self.pin_model = self._pinocchio_with_tool(model)
         self.pin_data = self.pin_model.createData()
         self._act = list(hydraulics.actuator_ids)
-        self._friction = [p.friction for p in hydraulics.params]
+        self._friction = (
+            [p.friction for p in hydraulics.params] if friction is None else list(friction)
+        )
+        if len(self._friction) != len(self._act):
+            raise InvalidInput(f"friction: {len(self._act)} actuators, got {len(self._friction)}")
+        self._pressures = pressures
+        self._area_a = np.array([p.area_a for p in hydraulics.params])
+        self._area_b = np.array([p.area_b for p in hydraulics.params])
         self._bristle = [0.0] * len(self._act)
         self._f_fr = np.zeros(len(self._act))
         self._t_friction: float | None = None
@@ -161,7 +175,7 @@ class ToolForceEstimator:
         dt = t - self._t_prev if q0 is not None else self._dt
         self._q_prev, self._v_prev, self._t_prev = q.copy(), v.copy(), t
         # Actuator forces from the chamber pressures, minus the modelled friction.
-        forces = self.hydraulics.hydraulic_forces(data) - self.friction(data)
+        forces = self.hydraulic_forces(data) - self.friction(data)
         if q0 is None or not dt > 0.0:
             return np.zeros(3)  # needs one step of history
         acc = (v - v0) / dt
@@ -172,6 +186,13 @@ class ToolForceEstimator:
         wrench = self._tip_wrench(data, tau_ext)
         self.wrench = wrench
         return wrench[:3].copy()
+
+    def hydraulic_forces(self, data: mujoco.MjData) -> FloatArray:
+        """A1·P1 − A2·P2 per actuator [N] or [N·m] from the (measured) chamber pressures."""
+        if self._pressures is None:
+            return self.hydraulics.hydraulic_forces(data)
+        p = self._pressures(data)
+        return self._area_a * p[:, 0] - self._area_b * p[:, 1]
 
     def friction(self, data: mujoco.MjData) -> FloatArray:
         """The modelled friction F_fr of each actuator at ``data``'s time [N] or [N·m]: the
@@ -247,7 +268,7 @@ class ToolForceEstimator:
         ``moments`` (:meth:`actuator_moments`) and ``jacobian`` (:meth:`tip_jacobian`) may be
         passed if already computed at ``data``'s state."""
         tau_g = self.gravity_torque(data)
-        forces = (self.hydraulics.hydraulic_forces(data) - self.friction(data)).tolist()
+        forces = (self.hydraulic_forces(data) - self.friction(data)).tolist()
         if moments is None:
             moments = self.actuator_moments(data)
         jac = (self.tip_jacobian(data) if jacobian is None else jacobian).tolist()
