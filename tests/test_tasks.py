@@ -91,7 +91,7 @@ def test_logs_replay_identically(
     assert set(read.attachments) == {"task.toml", "model.xml", "hydraulics.toml"}
     assert read.attachments["task.toml"] == (TASKS_DIR / "c_pull_upper_pin.toml").read_bytes()
     assert {"hand", "button", "clutch_pressed", "phase"} == set(read["inputs"].fields)
-    assert {"position", "velocity", "force"} == set(read["master"].fields)
+    assert {"position", "velocity", "force", "felt_force"} == set(read["master"].fields)
     assert {"tip", "q_desired", "q", "valve", "pressures"} <= set(read["slave"].fields)
     assert "objects" in read["hardware"].fields and read.keyframes[-1].final
     png = tmp_path / "fig.png"
