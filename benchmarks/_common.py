@@ -14,6 +14,7 @@ import math
 import os
 import time
 from collections.abc import Callable
+from typing import Any
 
 
 def add_common_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -115,3 +116,18 @@ def emit(result: dict[str, object], as_json: bool) -> None:
     for key, value in result.items():
         shown = f"{value:.4g}" if isinstance(value, float) else value
         print(f"{key:<{width}}  {shown}")
+
+
+def hand_circle(app: Any) -> Callable[[int], None]:
+    """The browser benchmarks' operator: ``move(k)`` puts the controlling tab's hand on a 20 mm
+    circle about where it rests, one 1/30 rad step per call (``app`` a running ``ServeApp``)."""
+    import numpy as np
+
+    cid = app.controller_id
+    rest = app.hand_world_position()
+
+    def move(k: int) -> None:
+        s = k / 30.0
+        app.on_hand_moved(cid, rest + 0.02 * np.array([math.sin(s), math.cos(s) - 1.0, 0.0]))
+
+    return move

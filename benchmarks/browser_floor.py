@@ -31,13 +31,12 @@ running in parallel, and each process under 33 ms (a process runs one frame at a
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import tempfile
 import time
 
 import numpy as np
-from _common import emit
+from _common import emit, hand_circle
 
 from hapto_sim.ui.browser import HeadlessBrowser, ViserPage, floor_page
 
@@ -180,14 +179,7 @@ def trainer_figures(width: int, height: int, seconds: float) -> dict[str, object
                     time.sleep(0.2)
                 time.sleep(1.0)
                 vp.page.get_by_role("button", name="Start", exact=True).click()
-                cid = app.controller_id
-                rest = app.hand_world_position()
-
-                def move(k: int) -> None:
-                    s = k / 30.0
-                    offset = 0.02 * np.array([math.sin(s), math.cos(s) - 1.0, 0.0])
-                    app.on_hand_moved(cid, rest + offset)  # type: ignore[arg-type]
-
+                move = hand_circle(app)
                 vp.frame_stats_while(move, 8.0)  # the render scale settles
                 res = count(browser, vp, seconds, move)
                 # The same, every animation frame rendered (as on a quiet machine, where the

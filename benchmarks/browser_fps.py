@@ -28,13 +28,11 @@ fps_other, renders_per_s_other, mode_other, fps_reference}.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import tempfile
 import time
 
-import numpy as np
-from _common import emit
+from _common import emit, hand_circle
 
 from hapto_sim.paths import TASKS_DIR
 from hapto_sim.ui.app import ServeApp
@@ -100,14 +98,7 @@ def main() -> None:
                     time.sleep(0.2)
                 mode = app.render_mode.name
                 vp.page.get_by_role("button", name="Start", exact=True).click()
-                cid = app.controller_id
-                rest = app.hand_world_position()
-
-                def move(k: int) -> None:
-                    s = k / 30.0
-                    offset = 0.02 * np.array([math.sin(s), math.cos(s) - 1.0, 0.0])
-                    app.on_hand_moved(cid, rest + offset)  # type: ignore[arg-type]
-
+                move = hand_circle(app)
                 auto = measure(vp, browser, move, args.warmup, args.seconds)
                 if args.other:
                     app.set_render_mode(None, mode != "light")

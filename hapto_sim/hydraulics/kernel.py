@@ -20,7 +20,6 @@ given once with :func:`warnings.warn`, and hapto_sim runs on the Python callback
 from __future__ import annotations
 
 import ctypes
-import importlib.machinery
 import warnings
 import weakref
 from collections.abc import Sequence
@@ -29,6 +28,7 @@ from typing import Protocol
 
 import mujoco
 
+from hapto_sim import native
 from hapto_sim.exceptions import SimulationDiverged
 from hapto_sim.hydraulics.cylinder import _MIN_VOLUME_FRACTION
 from hapto_sim.hydraulics.params import ActuatorParams
@@ -101,12 +101,7 @@ _loaded = False
 
 def library_path() -> Path | None:
     """The built ``_kernel`` shared library next to this module, if there is one."""
-    here = Path(__file__).resolve().parent
-    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
-        candidate = here / f"_kernel{suffix}"
-        if candidate.is_file():
-            return candidate
-    return None
+    return native.extension_path(__file__, "_kernel")
 
 
 def _load() -> ctypes.CDLL | None:
@@ -116,12 +111,7 @@ def _load() -> ctypes.CDLL | None:
     _loaded = True
     path = library_path()
     try:
-        if path is None:
-            raise OSError(
-                f"no _kernel{importlib.machinery.EXTENSION_SUFFIXES[0]} next to {__file__} "
-                "(reinstall with `pip install -e .` and a C compiler)"
-            )
-        lib = ctypes.CDLL(str(path))
+        lib = native.open_extension(path, "_kernel", __file__)
         lib.hapto_param_count.restype = ctypes.c_int
         lib.hapto_param_count.argtypes = []
         if lib.hapto_param_count() != len(PARAM_NAMES):

@@ -17,14 +17,12 @@ compiled hydraulic kernel installed, and ``HAPTO_SIM_COMPILED_STEP`` not ``0``.
 from __future__ import annotations
 
 import ctypes
-import importlib.machinery
 import os
 import warnings
-from pathlib import Path
 
 import numpy as np
 
-from hapto_sim import mujoco_capi
+from hapto_sim import mujoco_capi, native
 from hapto_sim.control.bilateral import (
     BilateralController,
     CombinedController,
@@ -57,15 +55,8 @@ def _load() -> ctypes.CDLL | None:
         return _lib
     _loaded = True
     try:
-        here = Path(__file__).resolve().parent
-        paths = [here / f"_rig_loop{s}" for s in importlib.machinery.EXTENSION_SUFFIXES]
-        path = next((p for p in paths if p.is_file()), None)
-        if path is None:
-            raise OSError(
-                f"no _rig_loop{importlib.machinery.EXTENSION_SUFFIXES[0]} next to {__file__} "
-                "(reinstall with `pip install -e .` and a C compiler)"
-            )
-        lib = ctypes.CDLL(str(path))
+        path = native.extension_path(__file__, "_rig_loop")
+        lib = native.open_extension(path, "_rig_loop", __file__)
         lib.hapto_rig_layout.restype = ctypes.c_int
         lib.hapto_rig_layout.argtypes = [ctypes.c_int]
         sizes = tuple(lib.hapto_rig_layout(i) for i in range(3))

@@ -35,7 +35,6 @@ changes any state, and Python runs it; the loop then calls C again.
 from __future__ import annotations
 
 import ctypes
-import importlib.machinery
 import os
 import warnings
 from pathlib import Path
@@ -44,7 +43,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from hapto_sim import mujoco_capi
+from hapto_sim import mujoco_capi, native
 from hapto_sim.control.gain_schedule import GRAVITY, PayloadGainSchedule
 from hapto_sim.hydraulics import callbacks, kernel
 from hapto_sim.virtual_fixtures import (
@@ -141,12 +140,7 @@ _loaded = False
 
 def library_path() -> Path | None:
     """The built ``_fast_step`` shared library next to this module, if there is one."""
-    here = Path(__file__).resolve().parent
-    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
-        candidate = here / f"_fast_step{suffix}"
-        if candidate.is_file():
-            return candidate
-    return None
+    return native.extension_path(__file__, "_fast_step")
 
 
 def _load() -> ctypes.CDLL | None:
@@ -156,12 +150,7 @@ def _load() -> ctypes.CDLL | None:
     _loaded = True
     try:
         path = library_path()
-        if path is None:
-            raise OSError(
-                f"no _fast_step{importlib.machinery.EXTENSION_SUFFIXES[0]} next to {__file__} "
-                "(reinstall with `pip install -e .` and a C compiler)"
-            )
-        lib = ctypes.CDLL(str(path))
+        lib = native.open_extension(path, "_fast_step", __file__)
         lib.hapto_fast_layout.restype = ctypes.c_int
         lib.hapto_fast_layout.argtypes = [ctypes.c_int]
         sizes = tuple(lib.hapto_fast_layout(i) for i in range(9))

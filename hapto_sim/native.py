@@ -1,0 +1,36 @@
+"""The project's compiled extensions (``_kernel``, ``_fast_step``, ``_rig_loop``): where a built
+library sits and how it is opened.
+
+They are plain C shared libraries without the CPython API, opened with :mod:`ctypes`; each
+loader (:mod:`hapto_sim.hydraulics.kernel`, :mod:`hapto_sim.teleop.fast_step`,
+:mod:`hapto_sim.rig.fast_loop`) checks its own layout after opening and falls back to its Python
+reference, with the reason, when a library is missing or stale.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import importlib.machinery
+from pathlib import Path
+
+
+def extension_path(module_file: str, stem: str) -> Path | None:
+    """The built ``stem`` library next to ``module_file`` (any of the interpreter's extension
+    suffixes), or None."""
+    here = Path(module_file).resolve().parent
+    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
+        candidate = here / f"{stem}{suffix}"
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def open_extension(path: Path | None, stem: str, module_file: str) -> ctypes.CDLL:
+    """The library at ``path``; an :class:`OSError` that names the missing file and the fix
+    when ``path`` is None."""
+    if path is None:
+        raise OSError(
+            f"no {stem}{importlib.machinery.EXTENSION_SUFFIXES[0]} next to {module_file} "
+            "(reinstall with `pip install -e .` and a C compiler)"
+        )
+    return ctypes.CDLL(str(path))
