@@ -43,6 +43,14 @@ enum {
   P_COUNT
 };
 
+/* DivergenceGuard's bounds on one hydraulic actuator, b = (length min, length max, |velocity|
+ * max, pressure min, pressure max) [m, m, m/s, Pa, Pa]: 1 if its state is within them. Shared by
+ * the compiled loops (_fast_step.c, _rig_loop.c). */
+static inline int actuator_within(const double* b, double len, double vel, double p1, double p2) {
+  return b[0] <= len && len <= b[1] && -b[2] <= vel && vel <= b[2] && b[3] <= p1 && p1 <= b[4] &&
+         b[3] <= p2 && p2 <= b[4];
+}
+
 static inline double stribeck_curve(double velocity, const double* p) {
   double r = velocity / p[P_STRIBECK_VELOCITY];
   return p[P_FRICTION_COULOMB] + (p[P_FRICTION_STATIC] - p[P_FRICTION_COULOMB]) * exp(-r * r);

@@ -500,10 +500,8 @@ static int guard_fails(const int* ic, const double* c, const mjData* d) {
   for (int j = 0; j < 6; j++) {
     int i = ic[I_GUARD_ID + j], a = ic[I_GUARD_ADR + j];
     const double* b = c + C_GUARD + 6 * j;
-    double len = d->actuator_length[i], vel = d->actuator_velocity[i];
-    double p1 = d->act[a + 1], p2 = d->act[a + 2];
-    if (!(b[0] <= len && len <= b[1] && -b[2] <= vel && vel <= b[2] && b[3] <= p1 &&
-          p1 <= b[4] && b[3] <= p2 && p2 <= b[4]))
+    if (!actuator_within(b, d->actuator_length[i], d->actuator_velocity[i], d->act[a + 1],
+                         d->act[a + 2]))
       return 1;
   }
   return 0;
