@@ -12,7 +12,8 @@ opens it in Debian's Chromium (headless, SwiftShader), presses Start and, while 
 (``renders_per_s_auto``: a page that stopped drawing would still run ``requestAnimationFrame``),
 and the CPU time of Chromium's processes per rendered frame. With ``--other`` it measures the
 other mode too. Last, a page drawing one full-screen quad (what the machine's software WebGL
-gives at all, ``fps_reference``).
+gives at all, ``fps_reference``), and the same at the light mode's lowest resolution
+(``fps_yardstick``, the browser test's yardstick).
 
 The issue's target is >= 30 frames/s at 1920x1080 in the mode the page picks. Wall-clock frame
 rates depend on the load of the machine (``load1`` before and after is printed): take the
@@ -22,7 +23,7 @@ frames/s. Not pinned (Chromium runs its own processes); compare figures measured
 
 Prints {size, load1_before, load1, mode_auto, fps_auto, renders_per_s_auto, render_scale_auto,
 render_fps_page, render_scale_changes, cpu_ms_per_frame, triangles_auto, draw_calls_auto,
-fps_other, renders_per_s_other, mode_other, fps_reference}.
+fps_other, renders_per_s_other, mode_other, fps_reference, fps_yardstick}.
 """
 
 from __future__ import annotations
@@ -105,6 +106,7 @@ def main() -> None:
                     other = measure(vp, browser, move, args.warmup, args.seconds)
                     other["mode"] = app.render_mode.name
                 fps_reference = browser.reference_frame_rate(3.0)
+                fps_yardstick = browser.reference_frame_rate(3.0, scale=LIGHT.min_render_scale)
         finally:
             app.stop()
     out: dict[str, object] = {
@@ -114,6 +116,7 @@ def main() -> None:
         "mode_auto": mode,
         **{f"{k}_auto" if k != "cpu_ms_per_frame" else k: v for k, v in auto.items()},
         "fps_reference": round(fps_reference, 2),
+        "fps_yardstick": round(fps_yardstick, 2),
     }
     if other:
         out.update({f"{k}_other": v for k, v in other.items()})

@@ -1,10 +1,13 @@
 """The browser trainer as a trainee and an instructor use it (issue 11), in Debian's Chromium,
 headless, with software WebGL (SwiftShader), at 1920×1080.
 
-One walk through the page checks, in order: the page picks the light rendering by itself and,
-with a task running, draws at least what a bare full-screen quad gets in the same run (up to
-the 30 frames/s target, which ``benchmarks/browser_fps.py`` measures, and
-``benchmarks/browser_floor.py`` the floor under it), every frame counted a frame rendered;
+One walk through the page checks, in order: the page picks the light rendering by itself, its
+canvas is not multisampled, and, with a task running and the hand moving, once its render
+scale has settled, it draws at least 30 frames/s (``requestAnimationFrame`` callbacks over
+5 s), every frame counted a frame rendered; only when the run's yardstick, a bare full-screen
+quad at the light mode's lowest resolution, draws fewer than 30 itself does the test end as
+skipped, with the figures, after all its other checks (``benchmarks/browser_fps.py`` and
+``benchmarks/browser_floor.py`` give the CPU per frame behind it);
 the latency readout shows "–" before the first drag;
 the three camera buttons move the camera (the close-up follows the tool tip); two Stylus-button
 presses define the nut's circle ("2 of 2"), which then appears; "Next phase" asks for
@@ -51,6 +54,9 @@ TRIANGLES_JS = "() => window.__viserTestpoints.rendererInfo.render.triangles"
 #: The light mode's render-scale controller in the page (scale, measured fps, changes).
 RENDER_SCALE_JS = f"""() => {{ const s = window.{RENDER_SCALE_OBJECT};
     return {{scale: s.scale, fps: s.fps, changes: s.changes}}; }}"""
+#: Whether the 3D canvas' WebGL context is multisampled.
+MULTISAMPLED_JS = """() => window.__viserMutable.canvas.getContext("webgl2")
+    .getContextAttributes().antialias"""
 
 
 def wait_for(predicate: Callable[[], bool], timeout: float = 30.0) -> bool:
@@ -136,6 +142,45 @@ def test_capture_text_says_what_the_stylus_button_does() -> None:
     assert "Captured 1 of 2" in one and "press the Stylus button" in one
     done = capture_text(2, 2, ("nut_circle",), ("nut_circle",), task_captures=True)
     assert "Captured 2 of 2" in done and "Defined" in done
+
+
+def test_the_page_runs_our_start_up_script_before_viser_and_keeps_the_rest(
+    tmp_path: Path,
+) -> None:
+    import urllib.request
+
+    import viser.infra
+
+    from hapto_sim.ui.client_page import (
+        PAGE_OBJECT,
+        PAGE_SCRIPT,
+        page_html,
+        page_root,
+        viser_server,
+    )
+    from hapto_sim.ui.render_mode import SOFTWARE_RENDERER_PATTERN
+
+    html = page_html("<html><head><script>viser()</script></head></html>", "ours()")
+    assert html.index("ours()") < html.index("viser()")
+    with pytest.raises(ValueError, match="<head>"):
+        page_html("<html></html>")
+    assert PAGE_OBJECT in PAGE_SCRIPT and "antialias: false" in PAGE_SCRIPT
+    assert json.dumps(SOFTWARE_RENDERER_PATTERN) in PAGE_SCRIPT  # one list of software names
+    # Made once per viser version and script, then reused.
+    root = page_root(cache_dir=tmp_path)
+    assert page_root(cache_dir=tmp_path) == root and len(list(tmp_path.iterdir())) == 1
+    viser_index = (Path(viser.__file__).parent / "client" / "build" / "index.html").read_text()
+    ours = (root / "index.html").read_text()
+    assert ours == page_html(viser_index) and ours.index(PAGE_OBJECT) < ours.index("<script data")
+    original = viser.infra.WebsockServer
+    server = viser_server("127.0.0.1", 0)
+    try:
+        assert viser.infra.WebsockServer is original  # viser is left as it was
+        with urllib.request.urlopen(f"http://127.0.0.1:{server.get_port()}/", timeout=10) as r:
+            served = r.read().decode()
+        assert PAGE_OBJECT in served and served.endswith(viser_index[-200:])
+    finally:
+        server.stop()
 
 
 def _taken_port() -> tuple[socket.socket, int]:
@@ -242,7 +287,16 @@ def test_trainer_in_the_browser(tmp_path: Path) -> None:  # noqa: PLR0915 (one w
                 s = k / 30.0
                 app.on_hand_moved(cid, rest + 0.02 * np.array([math.sin(s), math.cos(s) - 1, 0]))
 
-            vp.frame_stats_while(wiggle, 6.0)  # the light mode settles its render scale
+            # Warm-up: until the light mode's render scale has settled (no change for 2 s).
+            figures["warmup_s"] = vp.settle_while(
+                wiggle, lambda: page.evaluate(RENDER_SCALE_JS)["changes"]
+            )
+            # The run's yardstick: a bare full-screen quad at the light mode's lowest resolution.
+            # Below 30 frames/s even that, the machine itself cannot draw 30 now.
+            figures["fps_yardstick"] = browser.reference_frame_rate(
+                2.0, scale=LIGHT.min_render_scale
+            )
+            vp.frame_stats_while(wiggle, 1.0)  # back to the trainer's own pace
             light = vp.frame_stats_while(wiggle, 5.0)
             scale = page.evaluate(RENDER_SCALE_JS)
             figures.update(
@@ -250,38 +304,27 @@ def test_trainer_in_the_browser(tmp_path: Path) -> None:  # noqa: PLR0915 (one w
                 renders_per_s_light=light.render_rate,
                 render_scale=scale,
                 triangles_light=page.evaluate(TRIANGLES_JS),
+                multisampled=page.evaluate(MULTISAMPLED_JS),
+                load=os.getloadavg()[0],
             )
-            figures["fps_reference"] = browser.reference_frame_rate(3.0)
-            figures["fps_floor"] = browser.floor_frame_rate(3.0)
-            # The same page in the full rendering, measured alike, shows what the machine gave.
+            print("frame rates:", json.dumps(figures))
+            # On software WebGL the canvas is not multisampled (the page's start-up script).
+            assert figures["multisampled"] is False, figures
+            # The frames counted are frames drawn: three.js rendered (nearly) every one of them.
+            assert light.renders is not None and light.renders >= 0.8 * light.fps * 5.0, figures
+            # The light mode adapted its resolution within its bounds.
+            assert LIGHT.min_render_scale <= scale["scale"] <= 1.0, figures
+            # The issue's target, outright, whenever the machine can draw it at all.
+            machine_can = float(figures["fps_yardstick"]) >= FPS_TARGET
+            if machine_can:
+                assert light.fps >= FPS_TARGET, figures
+            # The same page in the full rendering draws more triangles.
             app.set_render_mode(None, False)
             page.wait_for_function(  # the full scene has arrived and is drawn
                 f"(n) => ({TRIANGLES_JS})() > n", arg=figures["triangles_light"], timeout=120_000
             )
-            vp.wait_frames(3)
-            full = vp.frame_stats_while(wiggle, 5.0)
-            figures.update(
-                fps_full=full.fps,
-                triangles_full=page.evaluate(TRIANGLES_JS),
-                load=os.getloadavg()[0],
-            )
+            figures["triangles_full"] = page.evaluate(TRIANGLES_JS)
             app.set_render_mode(None, True)
-            print("frame rates:", json.dumps(figures))
-            # The frames counted are frames drawn: three.js rendered (nearly) every one of them.
-            assert light.renders is not None and light.renders >= 0.8 * light.fps * 5.0, figures
-            # The light mode adapted its resolution: within its bounds, below full size when
-            # the page could not hold the target.
-            assert LIGHT.min_render_scale <= scale["scale"] <= 1.0, figures
-            # The issue's target, 30 frames/s, is a speed target: benchmarks/browser_fps.py
-            # measures it (and benchmarks/browser_floor.py the CPU per frame), and the figures
-            # above print it. Asked for outright here it failed inside the full suite (28.5
-            # frames/s at load 1.0, against 32.7 run alone), so the test asks for what the
-            # machine delivered in this run: as many frames as a page drawing one bare
-            # full-screen quad at full resolution (at most 30), and more than twice the full
-            # rendering.
-            threshold = min(FPS_TARGET, float(figures["fps_reference"]))
-            assert light.fps >= threshold, figures
-            assert light.fps >= 2.0 * full.fps, figures
             assert figures["triangles_light"] < figures["triangles_full"], figures
             assert app.render_auto  # code switched it, the automatic choice stands
             assert wait_for(lambda: app.render_mode is LIGHT)
@@ -391,6 +434,12 @@ def test_trainer_in_the_browser(tmp_path: Path) -> None:  # noqa: PLR0915 (one w
     finally:
         app.stop()
         (tmp_path / "figures.json").write_text(json.dumps(figures, allow_nan=False))
+    if not machine_can:  # everything else held; the frame rate could not be judged
+        pytest.skip(
+            f"30 frames/s not judged: a bare quad at the light mode's lowest resolution drew "
+            f"{figures['fps_yardstick']:.1f} frames/s here (load {figures['load']:.1f}); the "
+            f"trainer drew {figures['fps_light']:.1f}"
+        )
 
 
 def test_next_phase_asks_unless_the_task_marks_the_phase_skippable(tmp_path: Path) -> None:

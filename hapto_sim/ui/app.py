@@ -66,6 +66,7 @@ from hapto_sim.tasks import TaskSpec, load_task
 from hapto_sim.teleop.link import LinkParams
 from hapto_sim.ui.camera import OPERATOR_VIEW, preset_pose
 from hapto_sim.ui.capture_view import CaptureView, capture_text
+from hapto_sim.ui.client_page import viser_server
 from hapto_sim.ui.fixture_view import FixtureView
 from hapto_sim.ui.latency import HandInput, LatencyMeter
 from hapto_sim.ui.legend import device_rows, fixture_rows, legend_html
@@ -303,7 +304,7 @@ class ServeApp:
         """
         if self.requested_port != 0:
             check_bindable(self.host, self.requested_port)
-        self.server = viser.ViserServer(host=self.host, port=self.requested_port, verbose=False)
+        self.server = viser_server(self.host, self.requested_port)
         srv = self.server
         if self.requested_port != 0 and srv.get_port() != self.requested_port:
             srv.stop()
@@ -312,6 +313,10 @@ class ServeApp:
                 f"cannot listen on {self.host}:{self.requested_port} (taken; try --port 0)"
             )
         srv.gui.configure_theme(control_width="large")
+        # Docked beside the 3D view, not floating over it: the panel hides none of the scene,
+        # and a software-WebGL page composites 20 % fewer pixels a frame (the display
+        # compositor took 7.2–7.6 ms a frame instead of 10.7–11.9 at 1920×1080).
+        srv.gui.main_panel.dock_right()
         self.lighting = SceneLighting(srv)
         self.lighting.apply(self.render_mode)
         work = self.hand_world_position()

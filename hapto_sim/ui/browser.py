@@ -53,13 +53,15 @@ _HIDE_OVERLAYS_CSS = (
     "body * { visibility: hidden !important; } canvas { visibility: visible !important; }"
 )
 
-#: A page drawing one full-screen quad per animation frame (see
+#: A page drawing one full-screen quad per animation frame into a viewport-sized canvas whose
+#: drawing buffer is a scale × its CSS pixel size, not multisampled (see
 #: :meth:`HeadlessBrowser.reference_frame_rate`).
 _REFERENCE_PAGE = """<!doctype html><html><body style="margin:0;overflow:hidden">
 <canvas id="c" style="width:100vw;height:100vh;display:block"></canvas><script>
 const c = document.getElementById("c");
-c.width = innerWidth; c.height = innerHeight;
-const gl = c.getContext("webgl");
+const scale = %SCALE%;
+c.width = Math.round(innerWidth * scale); c.height = Math.round(innerHeight * scale);
+const gl = c.getContext("webgl", {antialias: false});
 const sh = (type, src) => { const s = gl.createShader(type); gl.shaderSource(s, src);
   gl.compileShader(s); return s; };
 const p = gl.createProgram();
@@ -331,6 +333,28 @@ class ViserPage:
             stop.set()
             thread.join(2.0)
 
+    def settle_while(
+        self,
+        move: Callable[[int], None],
+        state: Callable[[], object],
+        *,
+        min_s: float = 4.0,
+        max_s: float = 16.0,
+        step_s: float = 2.0,
+    ) -> float:
+        """Keep the scene moving (``move`` as in :meth:`frame_stats_while`) until ``state()``
+        (e.g. how often the page changed its render scale) is the same after ``step_s`` as
+        before, at least ``min_s`` and at most ``max_s``; returns the seconds it took."""
+        t0 = time.monotonic()
+        before = state()
+        while True:
+            self.frame_stats_while(move, step_s)
+            now = state()
+            took = time.monotonic() - t0
+            if (took >= min_s and now == before) or took >= max_s:
+                return took
+            before = now
+
     def wait_until(
         self,
         predicate: Callable[[], bool],
@@ -468,13 +492,15 @@ class HeadlessBrowser:
             return {}
         return chromium_cpu_seconds(self._user_data_dir)
 
-    def reference_frame_rate(self, seconds: float = 3.0) -> float:
+    def reference_frame_rate(self, seconds: float = 3.0, scale: float = 1.0) -> float:
         """What this machine's software WebGL delivers now: the frames per second of a page
-        that fills a viewport-sized canvas with one full-screen quad per frame (a yardstick for
-        frame-rate thresholds on a loaded machine). The tab is closed afterwards."""
+        that fills a viewport-sized canvas with one full-screen quad per frame, drawn at
+        ``scale`` × the canvas' pixel size and stretched onto it (a yardstick for frame-rate
+        thresholds on a loaded machine). The tab is closed afterwards."""
         page = self.new_page()
         try:
-            page.set_content(_REFERENCE_PAGE)
+            page.set_content(_REFERENCE_PAGE.replace("%SCALE%", repr(float(scale))))
+            ViserPage(page).frame_rate(0.5)  # the first frames compile and allocate
             rate = ViserPage(page).frame_rate(seconds)
         finally:
             page.close()

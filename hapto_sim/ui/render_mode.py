@@ -2,9 +2,11 @@
 
 Many office laptops, and CI, draw WebGL in software (SwiftShader, llvmpipe). There, at
 1920×1080, the pixels are most of the cost: SwiftShader's time grows with the lit pixels drawn
-(viser's canvas is 4× multisampled), and the display compositor stretches the canvas to the
-window (12–15 ms a frame, whatever the scene); then draw calls of lit meshes, triangles (about
-2 µs each) and the page's own main thread (panel and plot updates, pose messages).
+(viser's canvas would be 4× multisampled; on software WebGL the page's start-up script,
+:mod:`hapto_sim.ui.client_page`, creates it without, which halves that time), and the display
+compositor stretches the canvas to the 3D view (7–8 ms a frame with the panel docked beside
+it, whatever the scene); then draw calls of lit meshes, triangles (about 2 µs each) and the
+page's own main thread (panel and plot updates, pose messages).
 ``benchmarks/browser_floor.py`` measures what an empty page, a cleared canvas with a panel and
 the trainer cost, per Chromium process.
 
@@ -61,7 +63,10 @@ WEBGL_PROBE_JS = f"""
 }})();
 """
 
-_SOFTWARE = re.compile(r"swiftshader|llvmpipe|softpipe|software|basic render|no webgl", re.I)
+#: WebGL renderer names (``UNMASKED_RENDERER_WEBGL``) of software rasterisers, case-insensitive
+#: (also used by the page's start-up script, :mod:`hapto_sim.ui.client_page`).
+SOFTWARE_RENDERER_PATTERN = r"swiftshader|llvmpipe|softpipe|software|basic render|no webgl"
+_SOFTWARE = re.compile(SOFTWARE_RENDERER_PATTERN, re.I)
 
 
 def is_software_renderer(name: str | None) -> bool:
