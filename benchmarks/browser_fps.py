@@ -23,7 +23,7 @@ frames/s. Not pinned (Chromium runs its own processes); compare figures measured
 
 Prints {size, load1_before, load1, mode_auto, fps_auto, renders_per_s_auto, render_scale_auto,
 render_fps_page, render_scale_changes, cpu_ms_per_frame, triangles_auto, draw_calls_auto,
-fps_other, renders_per_s_other, mode_other, fps_reference, fps_yardstick}.
+foreign_cpu, fps_other, renders_per_s_other, mode_other, fps_reference}.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ from _common import emit, hand_circle
 
 from hapto_sim.paths import TASKS_DIR
 from hapto_sim.ui.app import ServeApp
-from hapto_sim.ui.browser import HeadlessBrowser, ViserPage
+from hapto_sim.ui.browser import HeadlessBrowser, ViserPage, foreign_cpu
 from hapto_sim.ui.render_mode import LIGHT, RENDER_SCALE_OBJECT
 
 INFO_JS = f"""() => {{
@@ -53,7 +53,8 @@ def measure(
     """Settle for ``warmup`` [s] while moving, then count frames for ``seconds``."""
     vp.frame_stats_while(move, warmup)  # the render scale settles meanwhile
     cpu0 = browser.cpu_seconds()
-    stats = vp.frame_stats_while(move, seconds)
+    with foreign_cpu() as foreign:
+        stats = vp.frame_stats_while(move, seconds)
     cpu1 = browser.cpu_seconds()
     info = vp.page.evaluate(INFO_JS)
     frames = max(stats.renders or 0, 1)
@@ -72,6 +73,7 @@ def measure(
         "cpu_ms_per_frame": cpu,
         "triangles": info["triangles"],
         "draw_calls": info["calls"],
+        "foreign_cpu": round(foreign[0].share, 3) if foreign else None,
     }
 
 
@@ -106,7 +108,6 @@ def main() -> None:
                     other = measure(vp, browser, move, args.warmup, args.seconds)
                     other["mode"] = app.render_mode.name
                 fps_reference = browser.reference_frame_rate(3.0)
-                fps_yardstick = browser.reference_frame_rate(3.0, scale=LIGHT.min_render_scale)
         finally:
             app.stop()
     out: dict[str, object] = {
@@ -116,7 +117,6 @@ def main() -> None:
         "mode_auto": mode,
         **{f"{k}_auto" if k != "cpu_ms_per_frame" else k: v for k, v in auto.items()},
         "fps_reference": round(fps_reference, 2),
-        "fps_yardstick": round(fps_yardstick, 2),
     }
     if other:
         out.update({f"{k}_other": v for k, v in other.items()})

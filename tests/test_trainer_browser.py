@@ -4,10 +4,11 @@ headless, with software WebGL (SwiftShader), at 1920×1080.
 One walk through the page checks, in order: the page picks the light rendering by itself, its
 canvas is not multisampled, and, with a task running and the hand moving, once its render
 scale has settled, it draws at least 30 frames/s (``requestAnimationFrame`` callbacks over
-5 s), every frame counted a frame rendered; only when the run's yardstick, a bare full-screen
-quad at the light mode's lowest resolution, draws fewer than 30 itself does the test end as
-skipped, with the figures, after all its other checks (``benchmarks/browser_fps.py`` and
-``benchmarks/browser_floor.py`` give the CPU per frame behind it);
+5 s), every frame counted a frame rendered. The target is judged when the machine is the
+test's: when other processes used more than a tenth of it while the frames were counted (on a
+shared development machine, even at nice 19, they cost the page a third of its frames), the
+test ends as skipped, with the figures and their names, after all its other checks
+(``benchmarks/browser_fps.py`` and ``benchmarks/browser_floor.py`` give the CPU per frame);
 the latency readout shows "–" before the first drag;
 the three camera buttons move the camera (the close-up follows the tool tip); two Stylus-button
 presses define the nut's circle ("2 of 2"), which then appears; "Next phase" asks for
@@ -49,6 +50,9 @@ from hapto_sim.ui.render_mode import (
 DOC_IMAGES = ROOT / "docs" / "images"
 #: The issue's frame-rate target at 1920×1080 [frames/s].
 FPS_TARGET = 30.0
+#: Share of the machine other processes may use while the frames are counted for the target to
+#: be judged (on a shared machine it is not: see test_trainer_in_the_browser).
+FOREIGN_CPU_MAX = 0.10
 #: Triangles drawn in the page's last frame (three.js renderer info, viser's test point).
 TRIANGLES_JS = "() => window.__viserTestpoints.rendererInfo.render.triangles"
 #: The light mode's render-scale controller in the page (scale, measured fps, changes).
@@ -183,6 +187,33 @@ def test_the_page_runs_our_start_up_script_before_viser_and_keeps_the_rest(
         server.stop()
 
 
+def test_foreign_cpu_counts_other_processes_and_not_this_ones_children() -> None:
+    import signal
+
+    from hapto_sim.ui.browser import foreign_cpu
+
+    def spin(name: str) -> str:
+        return f"nice -n 19 bash -c \"exec -a {name} sh -c 'while :; do :; done'\""
+
+    # A child of this process is its own; an orphan (its parent shell exits at once) is not.
+    child = subprocess.Popen(["bash", "-c", f"exec {spin('hapto-own-spin')}"])
+    orphan_shell = f"({spin('hapto-other-spin')} >/dev/null 2>&1 </dev/null) & echo $!"
+    started = subprocess.run(["bash", "-c", orphan_shell], capture_output=True, text=True)
+    orphan = int(started.stdout.split()[-1])
+    try:
+        with foreign_cpu() as foreign:
+            time.sleep(1.0)
+    finally:
+        child.kill()
+        child.wait(10)
+        os.kill(orphan, signal.SIGKILL)
+    (measured,) = foreign
+    names = dict(measured.by_name)
+    assert "hapto-other-spin" in names and "hapto-own-spin" not in names, measured
+    assert 0.0 < measured.share <= 1.0 and measured.seconds >= 1.0
+    assert "% of the machine (" in measured.describe()
+
+
 def _taken_port() -> tuple[socket.socket, int]:
     sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     sock.bind(("127.0.0.1", 0))
@@ -244,7 +275,7 @@ def _shot(page: object, name: str, tmp_path: Path, clip: dict | None = None) -> 
 
 def test_trainer_in_the_browser(tmp_path: Path) -> None:  # noqa: PLR0915 (one walk-through)
     from hapto_sim.ui.app import ServeApp
-    from hapto_sim.ui.browser import HeadlessBrowser, require_browser
+    from hapto_sim.ui.browser import HeadlessBrowser, foreign_cpu, require_browser
 
     require_browser()
     # The task with a long time-out: a loaded machine's browser is slow, the physics is not.
@@ -291,13 +322,8 @@ def test_trainer_in_the_browser(tmp_path: Path) -> None:  # noqa: PLR0915 (one w
             figures["warmup_s"] = vp.settle_while(
                 wiggle, lambda: page.evaluate(RENDER_SCALE_JS)["changes"]
             )
-            # The run's yardstick: a bare full-screen quad at the light mode's lowest resolution.
-            # Below 30 frames/s even that, the machine itself cannot draw 30 now.
-            figures["fps_yardstick"] = browser.reference_frame_rate(
-                2.0, scale=LIGHT.min_render_scale
-            )
-            vp.frame_stats_while(wiggle, 1.0)  # back to the trainer's own pace
-            light = vp.frame_stats_while(wiggle, 5.0)
+            with foreign_cpu() as foreign:
+                light = vp.frame_stats_while(wiggle, 5.0)
             scale = page.evaluate(RENDER_SCALE_JS)
             figures.update(
                 fps_light=light.fps,
@@ -306,6 +332,8 @@ def test_trainer_in_the_browser(tmp_path: Path) -> None:  # noqa: PLR0915 (one w
                 triangles_light=page.evaluate(TRIANGLES_JS),
                 multisampled=page.evaluate(MULTISAMPLED_JS),
                 load=os.getloadavg()[0],
+                foreign_cpu=foreign[0].share if foreign else None,
+                foreign_top=foreign[0].by_name[:3] if foreign else None,
             )
             print("frame rates:", json.dumps(figures))
             # On software WebGL the canvas is not multisampled (the page's start-up script).
@@ -314,9 +342,11 @@ def test_trainer_in_the_browser(tmp_path: Path) -> None:  # noqa: PLR0915 (one w
             assert light.renders is not None and light.renders >= 0.8 * light.fps * 5.0, figures
             # The light mode adapted its resolution within its bounds.
             assert LIGHT.min_render_scale <= scale["scale"] <= 1.0, figures
-            # The target, outright, whenever the machine can draw it at all.
-            machine_can = float(figures["fps_yardstick"]) >= FPS_TARGET
-            if machine_can:
+            # The target, outright, whenever the machine is the test's: other processes,
+            # even at nice 19, cost a software-WebGL page a third of its frames (each of its
+            # many thread hand-offs a frame may wait out their time slice).
+            judged = not foreign or foreign[0].share <= FOREIGN_CPU_MAX
+            if judged:
                 assert light.fps >= FPS_TARGET, figures
             # The same page in the full rendering draws more triangles.
             app.set_render_mode(None, False)
@@ -434,11 +464,10 @@ def test_trainer_in_the_browser(tmp_path: Path) -> None:  # noqa: PLR0915 (one w
     finally:
         app.stop()
         (tmp_path / "figures.json").write_text(json.dumps(figures, allow_nan=False))
-    if not machine_can:  # everything else held; the frame rate could not be judged
+    if not judged:  # everything else held; the frame rate could not be judged
         pytest.skip(
-            f"30 frames/s not judged: a bare quad at the light mode's lowest resolution drew "
-            f"{figures['fps_yardstick']:.1f} frames/s here (load {figures['load']:.1f}); the "
-            f"trainer drew {figures['fps_light']:.1f}"
+            f"30 frames/s not judged: while the frames were counted, other processes used "
+            f"{foreign[0].describe()}; the trainer drew {light.fps:.1f} frames/s"
         )
 
 

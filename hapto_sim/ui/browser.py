@@ -53,14 +53,12 @@ _HIDE_OVERLAYS_CSS = (
     "body * { visibility: hidden !important; } canvas { visibility: visible !important; }"
 )
 
-#: A page drawing one full-screen quad per animation frame into a viewport-sized canvas whose
-#: drawing buffer is a scale × its CSS pixel size, not multisampled (see
+#: A page drawing one full-screen quad per animation frame, not multisampled (see
 #: :meth:`HeadlessBrowser.reference_frame_rate`).
 _REFERENCE_PAGE = """<!doctype html><html><body style="margin:0;overflow:hidden">
 <canvas id="c" style="width:100vw;height:100vh;display:block"></canvas><script>
 const c = document.getElementById("c");
-const scale = %SCALE%;
-c.width = Math.round(innerWidth * scale); c.height = Math.round(innerHeight * scale);
+c.width = innerWidth; c.height = innerHeight;
 const gl = c.getContext("webgl", {antialias: false});
 const sh = (type, src) => { const s = gl.createShader(type); gl.shaderSource(s, src);
   gl.compileShader(s); return s; };
@@ -492,14 +490,13 @@ class HeadlessBrowser:
             return {}
         return chromium_cpu_seconds(self._user_data_dir)
 
-    def reference_frame_rate(self, seconds: float = 3.0, scale: float = 1.0) -> float:
+    def reference_frame_rate(self, seconds: float = 3.0) -> float:
         """What this machine's software WebGL delivers now: the frames per second of a page
-        that fills a viewport-sized canvas with one full-screen quad per frame, drawn at
-        ``scale`` × the canvas' pixel size and stretched onto it (a yardstick for frame-rate
-        thresholds on a loaded machine). The tab is closed afterwards."""
+        that fills a viewport-sized canvas with one full-screen quad per frame (a yardstick for
+        frame-rate thresholds on a loaded machine). The tab is closed afterwards."""
         page = self.new_page()
         try:
-            page.set_content(_REFERENCE_PAGE.replace("%SCALE%", repr(float(scale))))
+            page.set_content(_REFERENCE_PAGE)
             ViserPage(page).frame_rate(0.5)  # the first frames compile and allocate
             rate = ViserPage(page).frame_rate(seconds)
         finally:
@@ -557,6 +554,16 @@ def _proc_table() -> dict[int, tuple[int, float, list[str]]]:
     return table
 
 
+def _descendants(table: dict[int, tuple[int, float, list[str]]], roots: set[int]) -> set[int]:
+    """``roots`` and every process below them."""
+    tree, grew = set(roots), True
+    while grew:
+        children = {pid for pid, (ppid, _, _) in table.items() if ppid in tree} - tree
+        tree |= children
+        grew = bool(children)
+    return tree
+
+
 def chromium_cpu_seconds(user_data_dir: str) -> dict[str, float]:
     """CPU seconds of the Chromium started with ``--user-data-dir=user_data_dir`` and all its
     child processes, by process type (``--type=``; "browser" for the main process)."""
@@ -564,19 +571,76 @@ def chromium_cpu_seconds(user_data_dir: str) -> dict[str, float]:
         return {}
     table = _proc_table()
     flag = f"--user-data-dir={user_data_dir}"
-    tree = {pid for pid, (_, _, words) in table.items() if flag in words and "--type" not in
-            " ".join(words)}  # fmt: skip
-    grew = True
-    while grew:
-        children = {pid for pid, (ppid, _, _) in table.items() if ppid in tree} - tree
-        tree |= children
-        grew = bool(children)
+    tree = _descendants(table, {pid for pid, (_, _, words) in table.items() if flag in words
+                                and "--type" not in " ".join(words)})  # fmt: skip
     out: dict[str, float] = {}
     for pid in tree:
         _, cpu, words = table[pid]
         kind = next((w.split("=", 1)[1] for w in words if w.startswith("--type=")), "browser")
         out[kind] = out.get(kind, 0.0) + cpu
     return out
+
+
+@dataclass(frozen=True)
+class ForeignCpu:
+    """CPU that processes other than this one and its browser used over a window."""
+
+    share: float
+    """Of the whole machine (all cores), 0–1."""
+    seconds: float
+    """The window [s]."""
+    by_name: tuple[tuple[str, float], ...]
+    """Those processes by command name, busiest first: (name, share of the machine)."""
+
+    def describe(self) -> str:
+        """One line: the share and the three busiest processes."""
+        names = ", ".join(f"{name} {100 * share:.0f} %" for name, share in self.by_name[:3])
+        return f"{100 * self.share:.0f} % of the machine ({names or 'none named'})"
+
+
+def _comm(pid: int) -> str:
+    """A process's command name (kernel threads have no command line)."""
+    try:
+        return Path(f"/proc/{pid}/comm").read_text().strip()
+    except OSError:
+        return f"pid {pid}"
+
+
+def _machine_busy_seconds() -> float:
+    """CPU seconds all cores have spent busy since boot (``/proc/stat``)."""
+    fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]
+    user, nice, system, _idle, _iowait, irq, softirq, steal = (int(v) for v in fields[:8])
+    return (user + nice + system + irq + softirq + steal) / os.sysconf("SC_CLK_TCK")
+
+
+@contextmanager
+def foreign_cpu() -> Iterator[list[ForeignCpu]]:
+    """Measure the CPU that processes other than this one and its children (a browser it
+    started, Playwright's driver) used meanwhile.
+
+    Yields a list that holds one :class:`ForeignCpu` when the block ends (empty where
+    ``/proc`` is not readable): the machine's busy time (``/proc/stat``) less this process
+    tree's, as a share of all cores, and the busiest other processes by name.
+    """
+    out: list[ForeignCpu] = []
+    if not Path("/proc/stat").exists():
+        yield out
+        return
+    t0, busy0, table0 = time.monotonic(), _machine_busy_seconds(), _proc_table()
+    yield out
+    t1, busy1, table1 = time.monotonic(), _machine_busy_seconds(), _proc_table()
+    capacity = max(t1 - t0, 1e-6) * (os.cpu_count() or 1)
+    mine = _descendants(table1, {os.getpid()})
+    used = {pid: cpu - (table0[pid][1] if pid in table0 else 0.0)
+            for pid, (_, cpu, _) in table1.items()}  # fmt: skip
+    share = max(0.0, (busy1 - busy0) - sum(used[pid] for pid in mine)) / capacity
+    by_name: dict[str, float] = {}
+    for pid, (_, _, words) in table1.items():
+        if pid not in mine and used[pid] > 0:
+            name = Path(words[0]).name if words else _comm(pid)
+            by_name[name] = by_name.get(name, 0.0) + used[pid] / capacity
+    busiest = sorted(by_name.items(), key=lambda kv: -kv[1])
+    out.append(ForeignCpu(share, t1 - t0, tuple((n, round(v, 4)) for n, v in busiest)))
 
 
 @contextmanager

@@ -20,8 +20,9 @@ the trainer cost, per Chromium process.
   triangles, a body's opaque geoms merged into one mesh with the colours on its vertices (one
   draw call per body), the floor drawn unlit in the shade the lights give it (a flat floor is
   one shade anyway); the hand gizmo without plane handles; a 3D resolution that adapts to hold
-  30 frames/s (:func:`render_scale_js`, between a fifth and full size: a fifth draws 4–7
-  frames/s more than a quarter here); panel and plots at 2.5 Hz, poses at 30 Hz.
+  36 frames/s, 30 with a fifth to spare (:func:`render_scale_js`, between a fifth and full
+  size: a fifth draws 4–7 frames/s more than a quarter here); panel and plots at 2.5 Hz, poses
+  at 30 Hz.
 
 The page tells which renderer it has: :data:`WEBGL_PROBE_JS` runs in the page (viser's
 ``RunJavascriptMessage``), reads ``WEBGL_debug_renderer_info`` from a scratch canvas and stores
@@ -104,8 +105,9 @@ class RenderMode:
     """Lowest 3D resolution, as a fraction of the canvas' pixel size (1: always full)."""
     start_render_scale: float = 1.0
     """3D resolution the page starts at (the controller then adapts it)."""
-    target_fps: float = 30.0
-    """Frames per second the render scale is adapted to hold [1/s]."""
+    target_fps: float = 36.0
+    """Frames per second the render scale is adapted to hold [1/s]: 30 with a fifth to spare,
+    so that a busy moment still draws 30 (it is raised above 1.4 × this, 50)."""
     merge_geoms: bool = False
     """One mesh per body and colour (fewer draw calls), see
     :class:`~hapto_sim.ui.mujoco_scene.MujocoSceneView`."""
