@@ -27,6 +27,7 @@ import os
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -285,7 +286,11 @@ def test_trainer_in_the_browser(tmp_path: Path) -> None:  # noqa: PLR0915 (one w
     task.write_text(text.replace("timeout = 40.0", "timeout = 900.0"))
     load_before = os.getloadavg()[0]
     app = ServeApp(task, port=0, log_dir=tmp_path / "logs", tasks_dir=TASKS_DIR).start()
-    figures: dict[str, object] = {"load_before": load_before}
+    # Threads other tests may have left running in this process slow the page too: named here.
+    figures: dict[str, object] = {
+        "load_before": load_before,
+        "threads_before": sorted(t.name for t in threading.enumerate()),
+    }
     try:
         assert app.render_mode is FULL and app.render_auto  # nothing chosen by hand
         with HeadlessBrowser(viewport=(1920, 1080), timeout_s=90.0) as browser:
