@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import hapto_sim.session.inputs as inputs_module
 from hapto_sim.hydraulics import installed
 from hapto_sim.logs.reader import read_log
 from hapto_sim.paths import TASKS_DIR
@@ -195,3 +196,58 @@ def test_check_bilateral_reports_the_master_port_energy(tmp_path: Path) -> None:
     assert 0.0 <= b["max_energy_delivered_j"] <= b["energy_bound_j"] + 1e-12
     assert all(e >= -b["energy_bound_j"] - 1e-12 for e in b["min_port_energy_j"])
     assert entry["gain_schedule"]["max_payload_kg"] > 30.0  # the string was carried
+
+
+def _captures(tmp_path: Path, bilateral: bool) -> tuple[list[np.ndarray], np.ndarray, float]:
+    """Run c_pull_upper_pin with a button press at 1.5 s (the hand at rest since 0) up to 3 s,
+    a felt force of 0.5 N across the stylus from 1.2 to 1.4 s in the bilateral run: (captured
+    points [m, slave], the point the operator means at the press (the script's hand and drift
+    at 1.5 s) [m, slave], time waited before presses [s])."""
+    shutil.copytree(TASKS_DIR / "shared", tmp_path / "shared", dirs_exist_ok=True)
+    path = tmp_path / "press.toml"
+    first = "[[operator.waypoints]]\nt = 0.0\nmaster = [0.0, 0.0, 0.0]\n"
+    text = PIN.read_text()
+    assert first in text
+    path.write_text(text.replace(first, first + "\n" + first.replace("0.0\n", "1.5\n", 1)
+                                 + "button = true\n"))  # fmt: skip
+    task = load_task(path)
+    params = BilateralArmParams(passivity=False, cutoff=0.0) if bilateral else None
+    run = TaskRun(task, fixtures=False, bilateral=params)
+    fb = run.loop.feedback
+
+    def jolt(data: object, dt: float = 1e-3) -> None:
+        assert fb is not None
+        fb.reflected = np.array([0.5, 0.0, 0.0]) if 1.2 <= run.time < 1.4 else np.zeros(3)
+
+    if fb is not None:
+        fb.observe = jolt  # type: ignore[method-assign]
+    try:
+        source = ScriptedInputs(run)
+        op = source.operator
+        meant = run.loop.clutched_mapping.mapping.to_slave(op.waypoint_target(1.5) + op.drift(1.5))
+        with installed():
+            while run.time < 3.0 and (inputs := source(run)) is not None:
+                run.step(inputs.hand, inputs.button, inputs.clutch_pressed)
+        points = [np.array(e["data"]["slave"]) for e in run.events if e["kind"] == "capture"]
+        return points, meant, source.waited
+    finally:
+        run.close()
+
+
+def test_the_scripted_operator_presses_on_a_settled_stylus(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A felt-force jolt just before a scripted button press: the bilateral operator's script
+    stops until the stylus has settled back where he means it (the script's hand then) and
+    the press captures that point; pressing on the clock captures the jolted stylus. Without
+    feedback the press is on the clock."""
+    (_,), _, waited = _captures(tmp_path, bilateral=False)
+    assert waited == 0.0
+    (settled,), meant, waited = _captures(tmp_path, bilateral=True)
+    assert 0.0 < waited < inputs_module.PRESS_MAX_WAIT
+    monkeypatch.setattr(inputs_module, "PRESS_MAX_WAIT", 0.0)
+    (clock,), _, no_wait = _captures(tmp_path, bilateral=True)
+    assert no_wait == 0.0
+    scale = load_task(PIN).mapping.scale
+    assert np.linalg.norm(settled - meant) < scale * 3e-4  # 0.3 mm at the stylus
+    assert np.linalg.norm(clock - meant) > scale * 1e-3  # jolted: over 1 mm

@@ -52,6 +52,18 @@ HOLD_GAIN = 10.0
 #: and the socket of change_insulator's reconnect missed its ball; with it ζ = 0.65.
 HOLD_DAMPING = 8.0
 
+#: The scripted operator's button press in the bilateral mode waits for a settled stylus (class
+#: docstring of :class:`ScriptedInputs`): the stylus' speed [m/s, master] must stay below
+#: :data:`PRESS_SETTLE_SPEED` (25 mm/s at the tool at the live-line tasks' scale 5) ...
+PRESS_SETTLE_SPEED = 0.005
+#: ... and the hold error |e| [m, master], the stylus' distance from where the operator means it
+#: to be, below :data:`PRESS_SETTLE_ERROR` (1 mm at the tool) ...
+PRESS_SETTLE_ERROR = 0.0002
+#: ... for :data:`PRESS_SETTLE_TIME` [s] (a glance at a still stylus) ...
+PRESS_SETTLE_TIME = 0.25
+#: ... or the operator presses anyway after :data:`PRESS_MAX_WAIT` [s] of waiting.
+PRESS_MAX_WAIT = 3.0
+
 #: Largest |hand target| component a replayed log may hold [m] (a stylus' workspace is tens of
 #: centimetres).
 MAX_HAND = 10.0
@@ -100,8 +112,13 @@ class ScriptedInputs:
     would push the stylus F_felt/k_h away (the string's ~2.3 N: 0.23 m of master travel, 1.2 m
     at the tool). An operator who feels the stylus pushed off what he intends corrects it. The
     intention is the stylus of the unilateral run: a shadow device (the same model (3.1)) driven
-    by the script's hand s(t) and the fixture force actually rendered (the operator yields to
-    the guidance as without feedback), at x_u; the hand target sent is s + K·e + T_d·ė + c with
+    by the script's hand s(t) and the force the fixtures exert on *it*
+    (:meth:`~hapto_sim.teleop.TeleopLoop.fixture_force` at the shadow: the operator yields to
+    the guidance as without feedback), at x_u. (The force rendered at the real stylus would not
+    do: where the felt force has pushed the stylus to a guidance path's other branch, e.g.
+    below the corner where the lift of d_reconnect_lower turns into the carry, the guidance
+    holds it there, and a shadow given that force was held too, so the hold never carried the
+    stylus on.) The hand target sent is s + K·e + T_d·ė + c with
 
         e = x_u − x_m,   τ_h·ċ = (1 + K)·e,   T_d = b_h/k_h,
 
@@ -117,6 +134,17 @@ class ScriptedInputs:
     m_m·λ³ + (k_d + b_h)·λ² + k_h·(1 + K)·λ + k_h·(1 + K)/τ_h, stable (Routh) for
     τ_h > m_m/(k_d + b_h) = 0.055 s; fixtures and reflected contacts add stiffness and only
     widen the margin. The corrected hand is what the session records (replays are exact).
+
+    A person presses the stylus button (a capture) on a still stylus. In the bilateral mode a
+    contact transient can jolt the stylus just before a scripted press (a_loosen_nut: the socket
+    seating on the nut), so there the script's time τ stops at each press until the stylus has
+    settled: its speed below :data:`PRESS_SETTLE_SPEED` and the hold error |e| below
+    :data:`PRESS_SETTLE_ERROR` for :data:`PRESS_SETTLE_TIME`, or :data:`PRESS_MAX_WAIT` has
+    passed (:attr:`waited` adds up the waits). While τ stops the hand holds still where the
+    script has it at τ: the drift, a slow wander along the task, is taken at τ too (so the
+    press captures the point it would have without the jolt), the tremor goes on with the
+    clock; the phase tag stays, and the script's end comes as late as the waits. Without
+    feedback the stylus follows the script's hand as it was written for, and τ is the clock.
     """
 
     def __init__(self, run: TaskRun) -> None:
@@ -125,7 +153,9 @@ class ScriptedInputs:
             raise InvalidInput(f"{task.path}: [operator] is needed to run the task headless")
         mapping = run.loop.clutched_mapping.mapping
         self.operator = ScriptedOperator(task.operator, mapping, run.resolve_site, run.seed)
-        self.end_time = self.operator.end_time + SETTLE_TIME
+        self._script_end = self.operator.end_time + SETTLE_TIME
+        self.end_time = self._script_end
+        """When the inputs end [s]: the script's end plus the waits so far."""
         self._dt = run.loop.config.control_period
         self._k = 0
         self._hold = np.zeros(3)
@@ -134,14 +164,45 @@ class ScriptedInputs:
         self._error = np.zeros(3)
         self._error_rate = np.zeros(3)
         self._last_script = np.zeros(3)
+        self._presses = self.operator.presses
+        self._next_press = 0
+        self._wait_steps = 0
+        self._press_wait = 0.0
+        self._settled_since: float | None = None
+        self.waited = 0.0
+        """Time spent waiting for a settled stylus before presses so far [s]."""
 
     def __call__(self, run: TaskRun) -> Inputs | None:
-        t = self._k * self._dt
-        if t >= self.end_time - 1e-9:
+        dt = self._dt
+        tau = (self._k - self._wait_steps) * dt  # the script's time
+        if tau >= self._script_end - 1e-9:
             return None
+        t = self._k * dt
         self._k += 1
-        s = self.operator.state(t)
-        return Inputs(self._held(run, s.hand), s.button, s.clutch_pressed, phase=s.phase)
+        presses, i = self._presses, self._next_press
+        if i < len(presses) and tau >= presses[i] - 1e-9:
+            if run.loop.feedback is not None and not self._settled(t):
+                self._wait_steps += 1  # hold τ where it was, just before the press
+                self._press_wait += dt
+                self.waited += dt
+                self.end_time += dt
+                tau = (self._k - 1 - self._wait_steps) * dt
+            else:
+                self._next_press, self._press_wait = i + 1, 0.0
+        op = self.operator
+        s = op.state(tau)
+        hand = s.hand
+        if self._wait_steps:  # the drift (a slow wander along the task) stops with τ
+            hand = op.waypoint_target(tau) + op.drift(tau) + op.tremor(t)
+        return Inputs(self._held(run, hand), s.button, s.clutch_pressed, phase=s.phase)
+
+    def _settled(self, t: float) -> bool:
+        """The stylus has been still and on its intended point for long enough to press, or
+        the wait has run out (class docstring)."""
+        since = self._settled_since
+        return (
+            since is not None and t - since >= PRESS_SETTLE_TIME - 1e-9
+        ) or self._press_wait >= PRESS_MAX_WAIT - 1e-9
 
     def _held(self, run: TaskRun, hand: FloatArray) -> FloatArray:
         """``hand`` plus the position hold's correction (bilateral mode; class docstring)."""
@@ -150,11 +211,23 @@ class ScriptedInputs:
             return hand
         if self._shadow is None:  # the unilateral stylus, from where the real one is now
             self._shadow = HapticDevice(loop.config.device, position=loop.device.position)
-        elif run.last is not None:  # the last period: its script hand, its fixture force
-            self._shadow.step(self._last_script, run.force_split(run.last)[0])
+        elif run.last is not None:  # the last period: its script hand, the fixtures' force on it
+            shadow = self._shadow
+            t0 = run.time - self._dt
+            shadow.step(
+                self._last_script, loop.fixture_force(shadow.position, shadow.velocity, t0)[0]
+            )
             self._error = self._shadow.position - loop.device.position
             self._error_rate = self._shadow.velocity - loop.device.velocity
             self._hold += self._hold_rate * self._error
+            still = (
+                float(np.linalg.norm(loop.device.velocity)) < PRESS_SETTLE_SPEED
+                and float(np.linalg.norm(self._error)) < PRESS_SETTLE_ERROR
+            )
+            if not still:
+                self._settled_since = None
+            elif self._settled_since is None:
+                self._settled_since = run.time
         self._last_script = hand
         damping = HOLD_DAMPING / loop.config.device.stiffness
         return hand + self._hold + HOLD_GAIN * self._error + damping * self._error_rate

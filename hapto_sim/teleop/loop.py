@@ -683,6 +683,23 @@ class TeleopLoop:
         w = s * s * (3.0 - 2.0 * s)
         return 1.0 - self._ramp_new * (1.0 - w)
 
+    def fixture_force(
+        self, position: FloatArray, velocity: FloatArray, t: float | None = None
+    ) -> tuple[FloatArray, bool]:
+        """(force [N], any fixture violated) the active fixtures request at a stylus at
+        ``position`` [m] moving at ``velocity`` [m/s], master coordinates, at time ``t`` [s]
+        (default: now; fixtures engaging as :meth:`fixture_weights` says): what :meth:`step`
+        renders at the device's stylus before the device's saturation (an admittance guide's
+        spring aside), or would at another one's (a scripted operator's shadow stylus)."""
+        if not self._has_fixtures:
+            return _ZERO3, False
+        weights = self.fixture_weights(t) if self._ramp_new is not None else None
+        if weights is None:
+            return self.master_fixtures.force_at(position, velocity)
+        shift = (1.0 - weights)[:, None] * self._ramp_delta  # fixtures engaging
+        fix = self.master_fixtures.evaluate(position, velocity, weights, shift)
+        return fix.force, fix.violated
+
     def _remap_fixtures(self) -> None:
         self._revision = self.clutched_mapping.revision
         self.master_fixtures = self.fixtures.transformed(self.clutched_mapping.mapping.inverse())
@@ -768,16 +785,7 @@ class TeleopLoop:
             if self.clutched_mapping.revision != self._revision:
                 self._remap_fixtures()
         # Fixture force at the stylus (Fig. 4.2), fed back through the device's saturation.
-        weights = self.fixture_weights(t) if self._ramp_new is not None else None
-        if self._has_fixtures:
-            if weights is None:
-                f_req, violated = self.master_fixtures.force_at(dev.position, dev.velocity)
-            else:  # fixtures engaging (fixture_ramp_time)
-                shift = (1.0 - weights)[:, None] * self._ramp_delta
-                fix = self.master_fixtures.evaluate(dev.position, dev.velocity, weights, shift)
-                f_req, violated = fix.force, fix.violated
-        else:
-            f_req, violated = _ZERO3, False
+        f_req, violated = self.fixture_force(dev.position, dev.velocity, t)
         guide = self._force_guide
         if guide is not None:
             # Admittance guidance (Section 2.2): the stylus is held at the slave command by the
@@ -803,6 +811,7 @@ class TeleopLoop:
             target = self.clutched_mapping.slave_target(dev.position)
         if self._has_admittance:
             goal = self.fixtures.constrain(target)
+            weights = self.fixture_weights(t) if self._ramp_new is not None else None
             if weights is not None:  # an admittance fixture engaging: blend its projection in
                 goal = target + float(weights.min()) * (goal - target)
             admittance = goal.tolist() != target.tolist()
