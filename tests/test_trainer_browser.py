@@ -284,13 +284,12 @@ def test_trainer_in_the_browser(tmp_path: Path) -> None:  # noqa: PLR0915 (one w
     text = (TASKS_DIR / "a_loosen_nut.toml").read_text()
     assert "timeout = 40.0" in text
     task.write_text(text.replace("timeout = 40.0", "timeout = 900.0"))
-    load_before = os.getloadavg()[0]
-    app = ServeApp(task, port=0, log_dir=tmp_path / "logs", tasks_dir=TASKS_DIR).start()
     # Threads other tests may have left running in this process slow the page too: named here.
     figures: dict[str, object] = {
-        "load_before": load_before,
+        "load_before": os.getloadavg()[0],
         "threads_before": sorted(t.name for t in threading.enumerate()),
     }
+    app = ServeApp(task, port=0, log_dir=tmp_path / "logs", tasks_dir=TASKS_DIR).start()
     try:
         assert app.render_mode is FULL and app.render_auto  # nothing chosen by hand
         with HeadlessBrowser(viewport=(1920, 1080), timeout_s=90.0) as browser:
