@@ -9,10 +9,12 @@ Opens, one at a time, in Debian's Chromium with the browser tests' flags
 * ``empty``: a page that only runs a ``requestAnimationFrame`` loop;
 * ``clear_s``: one viewport-sized CSS canvas whose WebGL drawing buffer (``s`` × its CSS pixel
   size) is cleared to a new colour every animation frame; ``clear_s_viser`` with the context
-  attributes viser's canvas uses (antialiasing on, ``preserveDrawingBuffer``);
+  attributes viser's own canvas uses (antialiasing on, ``preserveDrawingBuffer``; the
+  trainer's page turns antialiasing off on software WebGL, see ``hapto_sim/ui/client_page.py``);
 * ``clear_s_panel``: ``clear_s_viser`` with a DOM panel of the trainer's size (a 400 px wide
   column of text, buttons and three small plots) over it, its text updated at 2.5 Hz;
-* ``viser_empty``: viser's own client with an empty scene and a panel like the trainer's,
+* ``viser_empty``: viser's own client (multisampled) with an empty scene and a panel like the
+  trainer's (floating over the scene),
   at render scale 0.25 (viser's ``devSettings.fixedDpr``), kept rendering;
 * ``trainer``: the trainer (``hapto-sim serve`` with ``tasks/a_loosen_nut.toml``) in the mode
   it picks by itself, with a task running and the hand moving (as ``browser_fps.py``); then

@@ -91,27 +91,36 @@ def page_root(script: str = PAGE_SCRIPT, cache_dir: Path | None = None) -> Path:
     """A directory to serve: viser's client build with ``script`` added to its ``index.html``.
 
     Made once per viser version and script under ``cache_dir`` (default: the per-user cache
-    directory, ``$XDG_CACHE_HOME/hapto_sim`` on Linux) and reused; written atomically, so
-    servers starting together agree. Other files of viser's build are linked, not copied.
+    directory, ``$XDG_CACHE_HOME/hapto_sim`` on Linux, or the temporary directory when that
+    cannot be written) and reused; written atomically, so servers starting together agree.
+    Other files of viser's build are linked, not copied.
     """
     import platformdirs
 
     build = _viser_build()
-    source = (build / "index.html").read_text(encoding="utf-8")
-    html = page_html(source, script)
-    digest = hashlib.sha256(html.encode()).hexdigest()[:12]
-    if cache_dir is None:
-        cache_dir = Path(platformdirs.user_cache_dir("hapto_sim", appauthor=False))
-    base = Path(cache_dir)
-    root = base / f"viser-{viser.__version__}-{digest}"
+    html = page_html((build / "index.html").read_text(encoding="utf-8"), script)
+    name = f"viser-{viser.__version__}-{hashlib.sha256(html.encode()).hexdigest()[:12]}"
+    if cache_dir is not None:
+        return _write_root(Path(cache_dir) / name, build, html)
+    try:
+        base = Path(platformdirs.user_cache_dir("hapto_sim", appauthor=False))
+        return _write_root(base / name, build, html)
+    except OSError:  # a read-only home
+        base = Path(tempfile.gettempdir()) / f"hapto_sim-{os.getuid()}"
+        return _write_root(base / name, build, html)
+
+
+def _write_root(root: Path, build: Path, html: str) -> Path:
     index = root / "index.html"
     if index.is_file():
         return root
     root.mkdir(parents=True, exist_ok=True)
     for entry in build.iterdir():
-        link = root / entry.name
-        if entry.name != "index.html" and not link.exists():
-            link.symlink_to(entry)
+        if entry.name != "index.html":
+            try:
+                (root / entry.name).symlink_to(entry)
+            except FileExistsError:
+                pass
     fd, tmp = tempfile.mkstemp(dir=root, prefix=".index-", suffix=".html")
     with os.fdopen(fd, "w", encoding="utf-8") as out:
         out.write(html)
