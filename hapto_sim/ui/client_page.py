@@ -28,7 +28,7 @@ from pathlib import Path
 import viser
 import viser.infra
 
-from hapto_sim.ui.render_mode import SOFTWARE_RENDERER_PATTERN
+from hapto_sim.ui.render_mode import RENDERER_NAME_JS, SOFTWARE_RENDERER_PATTERN
 
 #: Where the page's start-up script leaves what it decided (``window.<name>``: ``renderer``,
 #: ``software``, ``antialias``).
@@ -42,23 +42,8 @@ PAGE_SCRIPT = f"""
   const st = {{renderer: null, software: null, antialias: null}};
   window.{PAGE_OBJECT} = st;
   const probe = () => {{
-    let name = "";
-    try {{
-      const gl = getContext.call(document.createElement("canvas"), "webgl");
-      if (!gl) {{
-        name = "no webgl";
-      }} else {{
-        const ext = gl.getExtension("WEBGL_debug_renderer_info");
-        name = String(ext ? gl.getParameter(ext.UNMASKED_RENDERER_WEBGL)
-                          : gl.getParameter(gl.RENDERER));
-        const lose = gl.getExtension("WEBGL_lose_context");
-        if (lose) lose.loseContext();
-      }}
-    }} catch (err) {{
-      name = "error: " + err;
-    }}
-    st.renderer = name;
-    st.software = soft.test(name);
+    st.renderer = ({RENDERER_NAME_JS})(getContext);
+    st.software = soft.test(st.renderer);
   }};
   HTMLCanvasElement.prototype.getContext = function (type, attributes) {{
     if (type === "webgl2" || type === "webgl") {{

@@ -42,24 +42,31 @@ from viser import _messages
 #: localStorage key (viser prefixes it) under which the page stores its WebGL renderer.
 RENDERER_KEY = "hapto_webgl_renderer"
 
-#: Runs in the page: the unmasked WebGL renderer string into localStorage.
-WEBGL_PROBE_JS = f"""
-(() => {{
+#: A JavaScript function, ``(getContext) => name``: the unmasked WebGL renderer string of a
+#: scratch canvas, made with ``getContext`` (``HTMLCanvasElement.prototype.getContext``).
+RENDERER_NAME_JS = """(getContext) => {
   let name = "";
-  try {{
-    const gl = document.createElement("canvas").getContext("webgl");
-    if (!gl) {{
+  try {
+    const gl = getContext.call(document.createElement("canvas"), "webgl");
+    if (!gl) {
       name = "no webgl";
-    }} else {{
+    } else {
       const ext = gl.getExtension("WEBGL_debug_renderer_info");
       name = String(ext ? gl.getParameter(ext.UNMASKED_RENDERER_WEBGL)
                         : gl.getParameter(gl.RENDERER));
       const lose = gl.getExtension("WEBGL_lose_context");
       if (lose) lose.loseContext();
-    }}
-  }} catch (err) {{
+    }
+  } catch (err) {
     name = "error: " + err;
-  }}
+  }
+  return name;
+}"""
+
+#: Runs in the page: the unmasked WebGL renderer string into localStorage.
+WEBGL_PROBE_JS = f"""
+(() => {{
+  const name = ({RENDERER_NAME_JS})(HTMLCanvasElement.prototype.getContext);
   localStorage.setItem("viser-user:" + {json.dumps(RENDERER_KEY)}, name);
 }})();
 """
