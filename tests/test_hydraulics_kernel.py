@@ -384,6 +384,33 @@ def test_backend_from_environment(monkeypatch: pytest.MonkeyPatch) -> None:
     assert mujoco.get_mjcb_act_dyn() is None
 
 
+def test_installed_stills_mujocos_timers_and_leaves_a_foreign_clock_alone() -> None:
+    """While installed, MuJoCo's profiling timers read the kernel's constant clock (no clock
+    reads in mj_step); afterwards the clock is MuJoCo's own again, and another library's
+    ``mjcb_time`` is never replaced or removed."""
+    model, _hydraulics = chain()
+    data = mujoco.MjData(model)
+    with installed():
+        assert mujoco.get_mjcb_time() is kernel.clock_pointer()
+        mujoco.mj_step(model, data, 5)
+        assert data.timer[mujoco.mjtTimer.mjTIMER_STEP].number == 5
+        assert data.timer[mujoco.mjtTimer.mjTIMER_STEP].duration == 0.0
+        with callbacks.suspended():
+            assert mujoco.get_mjcb_time() is None
+        assert mujoco.get_mjcb_time() is kernel.clock_pointer()
+    assert mujoco.get_mjcb_time() is None
+    mujoco.mj_step(model, data)
+    assert data.timer[mujoco.mjtTimer.mjTIMER_STEP].duration > 0.0
+    foreign = kernel.TIME_TYPE(lambda: 1.0)
+    mujoco.set_mjcb_time(foreign)
+    try:
+        with installed():
+            assert mujoco.get_mjcb_time() is foreign
+        assert mujoco.get_mjcb_time() is foreign
+    finally:
+        mujoco.set_mjcb_time(None)
+
+
 def test_compiling_under_the_c_callback() -> None:
     """MuJoCo compiles fine with the C callback set (unlike a Python one); compile_model still
     suspends it, and restores it."""

@@ -215,8 +215,34 @@ def test_mesh_cli(tmp_path: Path) -> None:
     """The CLI entry writes the files."""
     assert insulator_mesh.main([str(tmp_path)]) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
-        f"{k}.stl" for k in insulator_mesh.meshes()
+        f"{k}.stl" for k in {**insulator_mesh.meshes(), **insulator_mesh.visual_meshes()}
     )
+
+
+def test_one_visual_mesh_per_body_and_material() -> None:
+    """Each body shows its visual parts as one closed mesh per material: the parts' volumes add
+    up, and the string's steel is three caps and three pins, 146 mm apart."""
+    parts = insulator_mesh.meshes()
+    merged = insulator_mesh.visual_meshes()
+    for stem, mesh in merged.items():
+        assert mesh.is_watertight, stem
+        assert mesh.volume == pytest.approx(
+            sum(
+                insulator_mesh.part_mesh(k, size, parts).volume
+                for k, size, _, _ in insulator_mesh.VISUAL_PARTS[stem]
+            ),
+            rel=1e-9,
+        ), stem
+    steel = merged["string_steel"].bounds
+    assert steel[0, 2] == pytest.approx(-2 * 0.146 - 0.146 - BALL_RADIUS, abs=1e-6)
+    model = mujoco.MjModel.from_xml_path(str(SCENE))
+    for b in range(model.nbody):
+        visual = [
+            int(model.geom_matid[g])
+            for g in range(model.ngeom)
+            if model.geom_bodyid[g] == b and model.geom_group[g] == 2
+        ]
+        assert len(visual) == len(set(visual)), model.body(b).name
 
 
 # --------------------------------------------------------------------------- model structure

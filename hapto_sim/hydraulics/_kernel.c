@@ -393,6 +393,12 @@ static void record(Entry* e, const mjData* d, int kind, int k, const double* val
   memcpy(e->fail_values, values, sizeof(e->fail_values));
 }
 
+/* --------------------------------------------------------------------------------- clock */
+/* mjcb_time while the callbacks are installed: MuJoCo's profiling timers (mjData.timer) read the
+ * clock about 30 times per mj_step, some 0.5 µs of a 20 µs step. A constant clock turns that
+ * into plain calls; the physics never reads the timers. */
+HAPTO_API mjtNum hapto_no_clock(void) { return 0; }
+
 /* ------------------------------------------------------------------------------ callback */
 /* mjcb_act_dyn: as HydraulicActuators.act_dyn. Does every actuator of the model on the last
  * one's call and writes act_dot; returns 0 (ignored by MuJoCo for actdim > 1). An actuator whose

@@ -20,6 +20,11 @@ Two backends serve the same registry:
 ``HAPTO_SIM_HYDRAULICS_BACKEND``) picks ``"c"`` when the kernel is loaded and every registered
 handler can use it, else ``"python"``; the choice is re-made whenever the registry changes.
 
+While installed, ``mjcb_time`` is the kernel's constant clock too (when the kernel is loaded and
+no other ``mjcb_time`` is set): MuJoCo 4 otherwise reads the clock about 30 times per ``mj_step``
+for its profiling timers (``mjData.timer``, which then read 0), some 0.5 µs of the work scene's
+20 µs step. Nothing in hapto_sim reads those timers, and the physics does not depend on them.
+
 Compiling a model fails while a Python callback is installed (TOOLCHAIN.md); under the C callback
 it works (tests/test_hydraulics_kernel.py), but :func:`compile_model` suspends the callback around
 compilation either way. Use it (or :func:`suspended`) for every ``MjModel.from_xml_*`` /
@@ -140,12 +145,26 @@ def _ours(callback: object) -> bool:
 
 def _apply() -> None:
     active = _install_depth > 0 and _suspend_depth == 0
+    _apply_clock(active)
     if not active:
         mujoco.set_mjcb_act_dyn(None)
         return
     backend = _backend_stack[-1] if _backend_stack else "auto"
     use_c = backend == "c" or (backend == "auto" and _c_usable())
     mujoco.set_mjcb_act_dyn(kernel.callback_pointer() if use_c else _act_dyn)
+
+
+def _apply_clock(active: bool) -> None:
+    """The kernel's constant ``mjcb_time`` while installed (MuJoCo's profiling timers cost
+    nothing then); another library's timer callback is left alone."""
+    if not kernel.available():
+        return
+    ours = kernel.clock_pointer()
+    current = mujoco.get_mjcb_time()
+    if active and current is None:
+        mujoco.set_mjcb_time(ours)
+    elif not active and current is ours:
+        mujoco.set_mjcb_time(None)
 
 
 def is_installed() -> bool:

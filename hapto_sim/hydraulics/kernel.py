@@ -88,6 +88,8 @@ _D = ctypes.POINTER(ctypes.c_double)
 _I = ctypes.POINTER(ctypes.c_int)
 #: ``mjfAct``: mjtNum (*)(const mjModel*, const mjData*, int).
 ACT_DYN_TYPE = ctypes.CFUNCTYPE(ctypes.c_double, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int)
+#: ``mjfTime``: mjtNum (*)(void).
+TIME_TYPE = ctypes.CFUNCTYPE(ctypes.c_double)
 
 _lib: ctypes.CDLL | None = None
 #: One finalizer per registered model address: a freed model leaves the C registry (weakref
@@ -95,6 +97,7 @@ _lib: ctypes.CDLL | None = None
 _finalizers: dict[int, weakref.finalize] = {}
 _pending: ctypes.c_int | None = None
 _callback: object | None = None
+_clock: object | None = None
 _load_error: str | None = None
 _loaded = False
 
@@ -105,7 +108,7 @@ def library_path() -> Path | None:
 
 
 def _load() -> ctypes.CDLL | None:
-    global _lib, _callback, _pending, _load_error, _loaded
+    global _lib, _callback, _clock, _pending, _load_error, _loaded
     if _loaded:
         return _lib
     _loaded = True
@@ -142,6 +145,7 @@ def _load() -> ctypes.CDLL | None:
         lib.hapto_actuator_derivatives.restype = None
         lib.hapto_actuator_derivatives.argtypes = [_D, _D] + [ctypes.c_double] * 3 + [_D]
         callback = ACT_DYN_TYPE(ctypes.cast(lib.hapto_act_dyn, ctypes.c_void_p).value)
+        clock = TIME_TYPE(ctypes.cast(lib.hapto_no_clock, ctypes.c_void_p).value)
         pending = ctypes.c_int.in_dll(lib, "hapto_failure_pending")
     except (OSError, AttributeError) as exc:
         _load_error = str(exc)
@@ -152,7 +156,7 @@ def _load() -> ctypes.CDLL | None:
             stacklevel=3,
         )
         return None
-    _lib, _callback, _pending = lib, callback, pending
+    _lib, _callback, _clock, _pending = lib, callback, clock, pending
     return lib
 
 
@@ -179,6 +183,19 @@ def callback_pointer() -> object:
     if _load() is None:
         raise RuntimeError(f"hydraulic kernel unavailable: {_load_error}")
     return _callback
+
+
+def clock_pointer() -> object:
+    """The C ``hapto_no_clock`` (a constant clock) as a ctypes function pointer, for
+    ``mujoco.set_mjcb_time``: MuJoCo's profiling timers then cost nothing (see
+    :mod:`hapto_sim.hydraulics.callbacks`). Always the same object.
+
+    Raises:
+        RuntimeError: the kernel is not available.
+    """
+    if _load() is None:
+        raise RuntimeError(f"hydraulic kernel unavailable: {_load_error}")
+    return _clock
 
 
 def _require() -> ctypes.CDLL:

@@ -32,8 +32,18 @@
           <geom rgba="0.95 0.85 0.2 1"/>
         </default>
       </default>
+      <!-- Collision bits: the stick and the tool heads (class `stick_collision`, the tools'
+           `collision`) are contype 1 and reach the work: the live-line hardware and the floor
+           (contype 2, conaffinity 1) collide with them. The links from the pedestal to the
+           wrist (contype 4, conaffinity 5) collide with each other and with the stick and
+           tools, never with the hardware or the floor (2 & 5 = 0, 4 & 1 = 0): they cannot
+           reach either (at any joint angle, ≥ 0.5 m from the hardware, ≥ 0.2 m above the
+           floor), and MuJoCo's broad and narrow phases skip the pairs. -->
       <default class="collision">
-        <geom group="3" contype="1" conaffinity="1" density="0"/>
+        <geom group="3" contype="4" conaffinity="5" density="0"/>
+        <default class="stick_collision">
+          <geom contype="1" conaffinity="1"/>
+        </default>
       </default>
       <default class="pin">
         <site group="4" size="0.012" rgba="0.1 0.8 0.1 1"/>
@@ -138,7 +148,8 @@
                           euler="0 1.5708 0"/>
                     <geom class="visual_dark" type="cylinder" size="0.036 0.02" pos="1.18 0 0"
                           euler="0 1.5708 0"/>
-                    <geom class="collision" type="capsule" size="0.035" fromto="0.1 0 0 1.17 0 0"/>
+                    <geom class="stick_collision" type="capsule" size="0.035"
+                          fromto="0.1 0 0 1.17 0 0"/>
                     <site name="hotstick_mount" class="frame" pos="0 0 0"/>
                     <!-- +x along the stick, outward; the tools' `mount` site goes here. -->
                     <site name="tool_mount" class="frame" pos="1.2 0 0"/>

@@ -22,6 +22,9 @@
 
   <worldbody>
     <light pos="1.5 0 4" dir="0 0 -1" directional="true"/>
-    <geom name="floor" size="0 0 0.05" type="plane" material="groundplane"/>
+    <!-- Ground: collides like the hardware (contype 2, conaffinity 1), with the stick
+         and the tools only (arm.xml). -->
+    <geom name="floor" size="0 0 0.05" type="plane" material="groundplane" contype="2"
+          conaffinity="1"/>
   </worldbody>
 </mujoco>

@@ -58,29 +58,30 @@
     <material name="liveline_wood" rgba="0.45 0.33 0.2 1"/>
     <material name="liveline_aluminium" rgba="0.75 0.76 0.78 1" specular="0.5"/>
     <material name="liveline_zinc" rgba="0.8 0.75 0.3 1" specular="0.7"/>
-    <mesh name="insulator_cap" file="assets/insulator_cap.stl"/>
-    <mesh name="insulator_shell" file="assets/insulator_shell.stl"/>
-    <mesh name="insulator_pin" file="assets/insulator_pin.stl"/>
-    <mesh name="cotter_eye" file="assets/cotter_eye.stl"/>
-    <mesh name="hex_nut" file="assets/hex_nut.stl"/>
+    <!-- One visual mesh per body and material (hapto_sim.assets.insulator_mesh): fewer geoms
+         for MuJoCo to pose each step. Their parts (one insulator unit's cap, shell and pin, the
+         nut, the key's eye) are in assets/ too, for the fixtures' mesh regions. -->
+    <mesh name="pole_wood" file="assets/pole_wood.stl"/>
+    <mesh name="crossarm_fitting_steel" file="assets/crossarm_fitting_steel.stl"/>
+    <mesh name="string_steel" file="assets/string_steel.stl"/>
+    <mesh name="string_porcelain" file="assets/string_porcelain.stl"/>
+    <mesh name="cotter_key_zinc" file="assets/cotter_key_zinc.stl"/>
+    <mesh name="yoke_steel" file="assets/yoke_steel.stl"/>
+    <mesh name="yoke_aluminium" file="assets/yoke_aluminium.stl"/>
+    <mesh name="yoke_zinc" file="assets/yoke_zinc.stl"/>
+    <mesh name="nut_zinc" file="assets/nut_zinc.stl"/>
+    <mesh name="nut_steel" file="assets/nut_steel.stl"/>
   </asset>
 
   <worldbody>
     <body name="liveline" pos="2.6 0 0" childclass="liveline">
       <!-- Wood pole (0.3 m) 0.9 m behind the string and a 1.4 m crossarm along x at 1.95 m. -->
-      <geom class="liveline_visual" type="cylinder" size="0.15 1.175" pos="0.9 0 1.175"
-            material="liveline_wood"/>
+      <geom class="liveline_visual" type="mesh" mesh="pole_wood" material="liveline_wood"/>
       <geom class="liveline_collision" type="cylinder" size="0.15 1.175" pos="0.9 0 1.175"/>
-      <geom class="liveline_visual" type="box" size="0.6 0.05 0.05" pos="0.45 0 1.95"
-            material="liveline_wood"/>
       <geom class="liveline_collision" type="box" size="0.6 0.05 0.05" pos="0.45 0 1.95"/>
       <site name="crossarm_center" pos="0 0 1.95"/>
       <!-- Ball-eye fitting under the crossarm: its ball is the upper coupling's ball. -->
-      <geom class="liveline_visual" type="box" size="0.03 0.03 0.005" pos="0 0 1.895"
-            material="liveline_steel"/>
-      <geom class="liveline_visual" type="capsule" size="0.009" fromto="0 0 1.856 0 0 1.89"
-            material="liveline_steel"/>
-      <geom class="liveline_visual" type="mesh" mesh="insulator_pin" pos="0 0 1.946"
+      <geom class="liveline_visual" type="mesh" mesh="crossarm_fitting_steel"
             material="liveline_steel"/>
       <geom name="upper_ball" class="liveline_seat" type="sphere" size="0.017" pos="0 0 1.80"/>
       <site name="upper_ball_center" pos="0 0 1.80"/>
@@ -96,22 +97,9 @@
         <site name="upper_socket_target" pos="0 0 -0.016"/>
         <site name="upper_pin_axis" pos="-0.067 -0.008 -0.020"/>
         <!-- Three units, 146 mm apart. -->
-        <geom class="liveline_visual" type="mesh" mesh="insulator_cap" material="liveline_steel"/>
-        <geom class="liveline_visual" type="mesh" mesh="insulator_shell"
+        <geom class="liveline_visual" type="mesh" mesh="string_steel" material="liveline_steel"/>
+        <geom class="liveline_visual" type="mesh" mesh="string_porcelain"
               material="liveline_porcelain"/>
-        <geom class="liveline_visual" type="mesh" mesh="insulator_pin" material="liveline_steel"/>
-        <geom class="liveline_visual" type="mesh" mesh="insulator_cap" pos="0 0 -0.146"
-              material="liveline_steel"/>
-        <geom class="liveline_visual" type="mesh" mesh="insulator_shell" pos="0 0 -0.146"
-              material="liveline_porcelain"/>
-        <geom class="liveline_visual" type="mesh" mesh="insulator_pin" pos="0 0 -0.146"
-              material="liveline_steel"/>
-        <geom class="liveline_visual" type="mesh" mesh="insulator_cap" pos="0 0 -0.292"
-              material="liveline_steel"/>
-        <geom class="liveline_visual" type="mesh" mesh="insulator_shell" pos="0 0 -0.292"
-              material="liveline_porcelain"/>
-        <geom class="liveline_visual" type="mesh" mesh="insulator_pin" pos="0 0 -0.292"
-              material="liveline_steel"/>
         <!-- Collision: top socket (head r 28 mm; collar r 52 mm at z -10..5 mm, which the U-tool
              lifts; housing r 32 mm, which it pushes sideways), caps, sheds, pins between units. -->
         <geom class="liveline_collision" type="cylinder" size="0.028 0.0105" pos="0 0 0.0155"/>
@@ -156,9 +144,7 @@
           <joint name="upper_pin_slide" class="liveline_cotter"/>
           <inertial pos="-0.03 0 0" mass="0.02" diaginertia="2e-6 2e-5 2e-5"/>
           <site name="upper_pin_eye" pos="-0.067 0 0"/>
-          <geom class="liveline_visual" type="capsule" size="0.003" fromto="0.03 0 0 -0.05 0 0"
-                material="liveline_zinc"/>
-          <geom class="liveline_visual" type="mesh" mesh="cotter_eye" pos="-0.067 0 0"
+          <geom class="liveline_visual" type="mesh" mesh="cotter_key_zinc"
                 material="liveline_zinc"/>
           <geom name="upper_pin_shank" class="liveline_seat" type="capsule" size="0.003"
                 fromto="0.03 0 0 -0.05 0 0"/>
@@ -194,38 +180,24 @@
                centre of the nut's circle fixture. -->
           <site name="bolt_axis" pos="-0.10 0 -0.102"/>
           <!-- Socket-eye (same collar/housing as an insulator cap). -->
-          <geom class="liveline_visual" type="cylinder" size="0.028 0.0105" pos="0 0 0.0155"
-                material="liveline_steel"/>
-          <geom class="liveline_visual" type="cylinder" size="0.052 0.0075" pos="0 0 -0.0025"
-                material="liveline_steel"/>
-          <geom class="liveline_visual" type="cylinder" size="0.032 0.030" pos="0 0 -0.040"
-                material="liveline_steel"/>
+          <geom class="liveline_visual" type="mesh" mesh="yoke_steel" material="liveline_steel"/>
+          <geom class="liveline_visual" type="mesh" mesh="yoke_aluminium"
+                material="liveline_aluminium"/>
+          <geom class="liveline_visual" type="mesh" mesh="yoke_zinc" material="liveline_zinc"/>
           <geom class="liveline_collision" type="cylinder" size="0.028 0.0105" pos="0 0 0.0155"/>
           <geom class="liveline_collision" type="cylinder" size="0.052 0.0075" pos="0 0 -0.0025"/>
           <geom class="liveline_collision" type="cylinder" size="0.032 0.030" pos="0 0 -0.040"/>
           <!-- Clevis tongue and clamp body (keeper over the conductor). -->
-          <geom class="liveline_visual" type="box" size="0.008 0.025 0.0325" pos="0 0 -0.1075"
-                material="liveline_steel"/>
           <geom class="liveline_collision" type="box" size="0.008 0.025 0.0325" pos="0 0 -0.1075"/>
-          <geom class="liveline_visual" type="box" size="0.035 0.07 0.03" pos="0 0 -0.17"
-                material="liveline_aluminium"/>
           <geom class="liveline_collision" type="box" size="0.035 0.07 0.03" pos="0 0 -0.17"/>
           <!-- Bracket on the clamp's arm-side face (10 mm plate, top = nut seat at z -0.137)
                carrying a vertical M16 bolt 0.10 m in front of the string: head under the
                plate, 37 mm of thread above the seat. -->
-          <geom class="liveline_visual" type="box" size="0.0435 0.022 0.005"
-                pos="-0.0785 0 -0.142" material="liveline_steel"/>
           <geom class="liveline_collision" type="box" size="0.0435 0.022 0.005"
                 pos="-0.0785 0 -0.142"/>
-          <geom class="liveline_visual" type="cylinder" size="0.008 0.026" pos="-0.10 0 -0.126"
-                material="liveline_zinc"/>
           <geom class="liveline_collision" type="cylinder" size="0.008 0.026"
                 pos="-0.10 0 -0.126"/>
-          <geom class="liveline_visual" type="cylinder" size="0.012 0.004" pos="-0.10 0 -0.151"
-                material="liveline_zinc"/>
           <!-- Conductor stub along y: 25 mm (e.g. 477 kcmil ACSR class), 4 m long. -->
-          <geom class="liveline_visual" type="capsule" size="0.0125" fromto="0 -2 -0.17 0 2 -0.17"
-                material="liveline_aluminium"/>
           <geom class="liveline_collision" type="capsule" size="0.0125"
                 fromto="0 -2 -0.17 0 2 -0.17"/>
           <!-- Lower socket seat: identical to the upper one. -->
@@ -246,9 +218,7 @@
             <joint name="lower_pin_slide" class="liveline_cotter"/>
             <inertial pos="-0.03 0 0" mass="0.02" diaginertia="2e-6 2e-5 2e-5"/>
             <site name="lower_pin_eye" pos="-0.067 0 0"/>
-            <geom class="liveline_visual" type="capsule" size="0.003" fromto="0.03 0 0 -0.05 0 0"
-                  material="liveline_zinc"/>
-            <geom class="liveline_visual" type="mesh" mesh="cotter_eye" pos="-0.067 0 0"
+            <geom class="liveline_visual" type="mesh" mesh="cotter_key_zinc"
                   material="liveline_zinc"/>
             <geom name="lower_pin_shank" class="liveline_seat" type="capsule" size="0.003"
                   fromto="0.03 0 0 -0.05 0 0"/>
@@ -290,16 +260,8 @@
             <inertial pos="-0.03 0 0.008" mass="0.11" diaginertia="1e-5 8e-5 8e-5"/>
             <site name="nut_center"/>
             <site name="nut_handle" pos="-0.06 0 0.0285"/>
-            <geom class="liveline_visual" type="mesh" mesh="hex_nut" quat="0.7071068 0 -0.7071068 0"
-                  material="liveline_zinc"/>
-            <geom class="liveline_visual" type="cylinder" size="0.018 0.004" pos="0 0 0.0025"
-                  material="liveline_steel"/>
-            <geom class="liveline_visual" type="box" size="0.03 0.006 0.004" pos="-0.03 0 0.0025"
-                  material="liveline_steel"/>
-            <geom class="liveline_visual" type="cylinder" size="0.009 0.004" pos="-0.06 0 0.0025"
-                  material="liveline_steel"/>
-            <geom class="liveline_visual" type="capsule" size="0.006"
-                  fromto="-0.06 0 0.0045 -0.06 0 0.0335" material="liveline_zinc"/>
+            <geom class="liveline_visual" type="mesh" mesh="nut_zinc" material="liveline_zinc"/>
+            <geom class="liveline_visual" type="mesh" mesh="nut_steel" material="liveline_steel"/>
             <!-- The hexagon as the union of three boxes (corners on the hexagon's corners). -->
             <geom class="liveline_nut" type="box" size="0.0069282 0.012 0.0065"/>
             <geom class="liveline_nut" type="box" size="0.0069282 0.012 0.0065"

@@ -22,7 +22,10 @@
 
   <worldbody>
     <light pos="1.5 -1 4" dir="0.3 0.2 -1" directional="true"/>
-    <geom name="floor" size="0 0 0.05" type="plane" material="groundplane"/>
+    <!-- Ground: collides like the hardware (contype 2, conaffinity 1), with the stick
+         and the tools only (arm.xml). -->
+    <geom name="floor" size="0 0 0.05" type="plane" material="groundplane" contype="2"
+          conaffinity="1"/>
     <camera name="work" pos="1.6 -1.0 1.9" xyaxes="0.7 -0.7 0 0.25 0.25 0.93"/>
   </worldbody>
 </mujoco>

@@ -26,7 +26,10 @@
         </default>
       </default>
       <default class="collision">
-        <geom group="3" density="0"/>
+        <geom contype="4" conaffinity="5" group="3" density="0"/>
+        <default class="stick_collision">
+          <geom contype="1" conaffinity="1"/>
+        </default>
       </default>
       <default class="pin">
         <site size="0.012 0.005 0.005" group="4" rgba="0.1 0.8 0.1 1"/>
@@ -91,15 +94,20 @@
     <material name="liveline_zinc" specular="0.7" rgba="0.8 0.75 0.3 1"/>
     <material name="hook_tool_steel" specular="0.6" shininess="0.6" rgba="0.55 0.56 0.6 1"/>
     <material name="hook_tool_fitting" rgba="0.75 0.75 0.78 1"/>
-    <mesh name="insulator_cap" content_type="model/stl" file="assets/insulator_cap.stl"/>
-    <mesh name="insulator_shell" content_type="model/stl" file="assets/insulator_shell.stl"/>
-    <mesh name="insulator_pin" content_type="model/stl" file="assets/insulator_pin.stl"/>
-    <mesh name="cotter_eye" content_type="model/stl" file="assets/cotter_eye.stl"/>
-    <mesh name="hex_nut" content_type="model/stl" file="assets/hex_nut.stl"/>
+    <mesh name="pole_wood" content_type="model/stl" file="assets/pole_wood.stl"/>
+    <mesh name="crossarm_fitting_steel" content_type="model/stl" file="assets/crossarm_fitting_steel.stl"/>
+    <mesh name="string_steel" content_type="model/stl" file="assets/string_steel.stl"/>
+    <mesh name="string_porcelain" content_type="model/stl" file="assets/string_porcelain.stl"/>
+    <mesh name="cotter_key_zinc" content_type="model/stl" file="assets/cotter_key_zinc.stl"/>
+    <mesh name="yoke_steel" content_type="model/stl" file="assets/yoke_steel.stl"/>
+    <mesh name="yoke_aluminium" content_type="model/stl" file="assets/yoke_aluminium.stl"/>
+    <mesh name="yoke_zinc" content_type="model/stl" file="assets/yoke_zinc.stl"/>
+    <mesh name="nut_zinc" content_type="model/stl" file="assets/nut_zinc.stl"/>
+    <mesh name="nut_steel" content_type="model/stl" file="assets/nut_steel.stl"/>
   </asset>
 
   <worldbody>
-    <geom name="floor" size="0 0 0.05" type="plane" material="groundplane"/>
+    <geom name="floor" size="0 0 0.05" type="plane" contype="2" material="groundplane"/>
     <light pos="1.5 0 4" type="directional"/>
     <body name="base_link" childclass="arm">
       <inertial pos="0 0 0.3" mass="80" diaginertia="3.2 3.2 0.9"/>
@@ -157,7 +165,7 @@
                     <geom class="visual_dark" size="0.045 0.04" pos="0.04 0 0" quat="0.707105 0 0.707108 0" type="cylinder"/>
                     <geom class="visual_stick" size="0.032 0.58" pos="0.6 0 0" quat="0.707105 0 0.707108 0" type="cylinder"/>
                     <geom class="visual_dark" size="0.036 0.02" pos="1.18 0 0" quat="0.707105 0 0.707108 0" type="cylinder"/>
-                    <geom class="collision" size="0.035 0.535" pos="0.635 0 0" quat="0.707107 0 -0.707107 0" type="capsule"/>
+                    <geom class="stick_collision" size="0.035 0.535" pos="0.635 0 0" quat="0.707107 0 -0.707107 0" type="capsule"/>
                     <site name="hotstick_mount" class="frame"/>
                     <site name="tool_mount" class="frame" pos="1.2 0 0"/>
                     <site name="hotstick_tip" class="frame" pos="1.2 0 0"/>
@@ -182,13 +190,10 @@
       </body>
     </body>
     <body name="liveline" childclass="liveline" pos="2.6 0 0">
-      <geom class="liveline_visual" size="0.15 1.175" pos="0.9 0 1.175" type="cylinder" material="liveline_wood"/>
+      <geom class="liveline_visual" pos="-2.10942e-15 8.8936e-17 -3.55271e-15" quat="1 0 0 0" type="mesh" material="liveline_wood" mesh="pole_wood"/>
       <geom class="liveline_collision" size="0.15 1.175" pos="0.9 0 1.175" type="cylinder"/>
-      <geom class="liveline_visual" size="0.6 0.05 0.05" pos="0.45 0 1.95" type="box" material="liveline_wood"/>
       <geom class="liveline_collision" size="0.6 0.05 0.05" pos="0.45 0 1.95" type="box"/>
-      <geom class="liveline_visual" size="0.03 0.03 0.005" pos="0 0 1.895" type="box" material="liveline_steel"/>
-      <geom class="liveline_visual" size="0.009 0.017" pos="0 0 1.873" quat="0 1 0 0" type="capsule" material="liveline_steel"/>
-      <geom class="liveline_visual" pos="0 0 1.946" type="mesh" material="liveline_steel" mesh="insulator_pin"/>
+      <geom class="liveline_visual" type="mesh" material="liveline_steel" mesh="crossarm_fitting_steel"/>
       <geom name="upper_ball" class="liveline_seat" size="0.017" pos="0 0 1.8"/>
       <site name="crossarm_center" pos="0 0 1.95"/>
       <site name="upper_ball_center" pos="0 0 1.8"/>
@@ -196,15 +201,8 @@
         <inertial pos="0 0 -0.22" mass="14" diaginertia="0.3 0.3 0.12"/>
         <joint name="string_lift" class="liveline_lift"/>
         <joint name="string_side" class="liveline_side"/>
-        <geom class="liveline_visual" type="mesh" material="liveline_steel" mesh="insulator_cap"/>
-        <geom class="liveline_visual" pos="0 0 5.41234e-16" quat="1 0 0 0" type="mesh" material="liveline_porcelain" mesh="insulator_shell"/>
-        <geom class="liveline_visual" type="mesh" material="liveline_steel" mesh="insulator_pin"/>
-        <geom class="liveline_visual" pos="0 0 -0.146" type="mesh" material="liveline_steel" mesh="insulator_cap"/>
-        <geom class="liveline_visual" pos="0 0 -0.146" quat="1 0 0 0" type="mesh" material="liveline_porcelain" mesh="insulator_shell"/>
-        <geom class="liveline_visual" pos="0 0 -0.146" type="mesh" material="liveline_steel" mesh="insulator_pin"/>
-        <geom class="liveline_visual" pos="0 0 -0.292" type="mesh" material="liveline_steel" mesh="insulator_cap"/>
-        <geom class="liveline_visual" pos="0 0 -0.292" quat="1 0 0 0" type="mesh" material="liveline_porcelain" mesh="insulator_shell"/>
-        <geom class="liveline_visual" pos="0 0 -0.292" type="mesh" material="liveline_steel" mesh="insulator_pin"/>
+        <geom class="liveline_visual" type="mesh" material="liveline_steel" mesh="string_steel"/>
+        <geom class="liveline_visual" type="mesh" material="liveline_porcelain" mesh="string_porcelain"/>
         <geom class="liveline_collision" size="0.028 0.0105" pos="0 0 0.0155" type="cylinder"/>
         <geom class="liveline_collision" size="0.052 0.0075" pos="0 0 -0.0025" type="cylinder"/>
         <geom class="liveline_collision" size="0.032 0.03" pos="0 0 -0.04" type="cylinder"/>
@@ -230,8 +228,7 @@
         <body name="upper_pin" pos="0 -0.008 -0.02">
           <inertial pos="-0.03 0 0" mass="0.02" diaginertia="2e-06 2e-05 2e-05"/>
           <joint name="upper_pin_slide" class="liveline_cotter"/>
-          <geom class="liveline_visual" size="0.003 0.04" pos="-0.01 0 0" quat="0.707107 0 0.707107 0" type="capsule" material="liveline_zinc"/>
-          <geom class="liveline_visual" pos="-0.067 0 0" quat="1 0 0 0" type="mesh" material="liveline_zinc" mesh="cotter_eye"/>
+          <geom class="liveline_visual" pos="4.3715e-16 0 0" quat="1 0 0 0" type="mesh" material="liveline_zinc" mesh="cotter_key_zinc"/>
           <geom name="upper_pin_shank" class="liveline_seat" size="0.003 0.04" pos="-0.01 0 0" quat="0.707107 0 0.707107 0" type="capsule"/>
           <geom class="liveline_collision" size="0.003 0.00650538" pos="-0.05589 0.01111 0" quat="0.707107 0.5 0.5 0" type="capsule"/>
           <geom class="liveline_collision" size="0.003 0.00651" pos="-0.067 0.01571 0" quat="0.707107 0 0.707107 0" type="capsule"/>
@@ -247,22 +244,16 @@
           <inertial pos="0 0 -0.165" mass="33" diaginertia="44 0.2 44"/>
           <joint name="yoke_lift" class="liveline_lift"/>
           <joint name="yoke_side" class="liveline_side"/>
-          <geom class="liveline_visual" size="0.028 0.0105" pos="0 0 0.0155" type="cylinder" material="liveline_steel"/>
-          <geom class="liveline_visual" size="0.052 0.0075" pos="0 0 -0.0025" type="cylinder" material="liveline_steel"/>
-          <geom class="liveline_visual" size="0.032 0.03" pos="0 0 -0.04" type="cylinder" material="liveline_steel"/>
+          <geom class="liveline_visual" quat="1 0 0 0" type="mesh" material="liveline_steel" mesh="yoke_steel"/>
+          <geom class="liveline_visual" pos="0 0 9.15934e-16" quat="1 0 0 0" type="mesh" material="liveline_aluminium" mesh="yoke_aluminium"/>
+          <geom class="liveline_visual" type="mesh" material="liveline_zinc" mesh="yoke_zinc"/>
           <geom class="liveline_collision" size="0.028 0.0105" pos="0 0 0.0155" type="cylinder"/>
           <geom class="liveline_collision" size="0.052 0.0075" pos="0 0 -0.0025" type="cylinder"/>
           <geom class="liveline_collision" size="0.032 0.03" pos="0 0 -0.04" type="cylinder"/>
-          <geom class="liveline_visual" size="0.008 0.025 0.0325" pos="0 0 -0.1075" type="box" material="liveline_steel"/>
           <geom class="liveline_collision" size="0.008 0.025 0.0325" pos="0 0 -0.1075" type="box"/>
-          <geom class="liveline_visual" size="0.035 0.07 0.03" pos="0 0 -0.17" type="box" material="liveline_aluminium"/>
           <geom class="liveline_collision" size="0.035 0.07 0.03" pos="0 0 -0.17" type="box"/>
-          <geom class="liveline_visual" size="0.0435 0.022 0.005" pos="-0.0785 0 -0.142" type="box" material="liveline_steel"/>
           <geom class="liveline_collision" size="0.0435 0.022 0.005" pos="-0.0785 0 -0.142" type="box"/>
-          <geom class="liveline_visual" size="0.008 0.026" pos="-0.1 0 -0.126" type="cylinder" material="liveline_zinc"/>
           <geom class="liveline_collision" size="0.008 0.026" pos="-0.1 0 -0.126" type="cylinder"/>
-          <geom class="liveline_visual" size="0.012 0.004" pos="-0.1 0 -0.151" type="cylinder" material="liveline_zinc"/>
-          <geom class="liveline_visual" size="0.0125 2" pos="0 0 -0.17" quat="0.707107 0.707107 0 0" type="capsule" material="liveline_aluminium"/>
           <geom class="liveline_collision" size="0.0125 2" pos="0 0 -0.17" quat="0.707107 0.707107 0 0" type="capsule"/>
           <geom name="lower_rim_left" class="liveline_seat" size="0.01 0.034 0.006" pos="-0.0205 -0.006 0.01937" type="box"/>
           <geom name="lower_rim_right" class="liveline_seat" size="0.01 0.034 0.006" pos="0.0205 -0.006 0.01937" type="box"/>
@@ -278,8 +269,7 @@
           <body name="lower_pin" pos="0 -0.008 -0.02">
             <inertial pos="-0.03 0 0" mass="0.02" diaginertia="2e-06 2e-05 2e-05"/>
             <joint name="lower_pin_slide" class="liveline_cotter"/>
-            <geom class="liveline_visual" size="0.003 0.04" pos="-0.01 0 0" quat="0.707107 0 0.707107 0" type="capsule" material="liveline_zinc"/>
-            <geom class="liveline_visual" pos="-0.067 0 0" quat="1 0 0 0" type="mesh" material="liveline_zinc" mesh="cotter_eye"/>
+            <geom class="liveline_visual" pos="4.3715e-16 0 0" quat="1 0 0 0" type="mesh" material="liveline_zinc" mesh="cotter_key_zinc"/>
             <geom name="lower_pin_shank" class="liveline_seat" size="0.003 0.04" pos="-0.01 0 0" quat="0.707107 0 0.707107 0" type="capsule"/>
             <geom class="liveline_collision" size="0.003 0.00650538" pos="-0.05589 0.01111 0" quat="0.707107 0.5 0.5 0" type="capsule"/>
             <geom class="liveline_collision" size="0.003 0.00651" pos="-0.067 0.01571 0" quat="0.707107 0 0.707107 0" type="capsule"/>
@@ -295,11 +285,8 @@
             <inertial pos="-0.03 0 0.008" mass="0.11" diaginertia="1e-05 8e-05 8e-05"/>
             <joint name="nut_turn" range="0 94" armature="0.01" damping="0.02" frictionloss="2"/>
             <joint name="nut_slide" type="slide" range="0 0.03" armature="5"/>
-            <geom class="liveline_visual" quat="0.707107 0 -0.707107 0" type="mesh" material="liveline_zinc" mesh="hex_nut"/>
-            <geom class="liveline_visual" size="0.018 0.004" pos="0 0 0.0025" type="cylinder" material="liveline_steel"/>
-            <geom class="liveline_visual" size="0.03 0.006 0.004" pos="-0.03 0 0.0025" type="box" material="liveline_steel"/>
-            <geom class="liveline_visual" size="0.009 0.004" pos="-0.06 0 0.0025" type="cylinder" material="liveline_steel"/>
-            <geom class="liveline_visual" size="0.006 0.0145" pos="-0.06 0 0.019" quat="0 1 0 0" type="capsule" material="liveline_zinc"/>
+            <geom class="liveline_visual" quat="1 0 0 0" type="mesh" material="liveline_zinc" mesh="nut_zinc"/>
+            <geom class="liveline_visual" quat="1 0 0 0" type="mesh" material="liveline_steel" mesh="nut_steel"/>
             <geom class="liveline_nut" size="0.0069282 0.012 0.0065" type="box"/>
             <geom class="liveline_nut" size="0.0069282 0.012 0.0065" quat="0.866025 0 0 0.5" type="box"/>
             <geom class="liveline_nut" size="0.0069282 0.012 0.0065" quat="0.5 0 0 0.866025" type="box"/>
