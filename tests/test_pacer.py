@@ -39,6 +39,7 @@ def test_work_resumes_on_a_fresh_clock_without_a_catch_up_burst() -> None:
     pacer.start()
     time.sleep(0.3)  # idle
     state["busy"] = True
+    pacer.wake()  # the owner's call when work appears: no wait for the idle period's end
     t0 = time.perf_counter()
     time.sleep(0.5)
     wall = time.perf_counter() - t0
@@ -64,6 +65,27 @@ def test_batches_keep_real_time_and_measure_cpu() -> None:
     assert pacer.steps + pacer.dropped == pytest.approx(1000.0 * wall, rel=0.1)
     # The thread's CPU share is the work's 20 % of what the machine delivered.
     assert pacer.cpu_fraction == pytest.approx(0.2 * pacer.realtime_factor, abs=0.1)
+
+
+def test_wake_ends_an_idle_wait_at_once() -> None:
+    """Idle, the pacer sleeps its whole idle period between calls unless woken."""
+    state = {"busy": False, "first": None}
+
+    def step() -> bool:
+        if state["busy"] and state["first"] is None:
+            state["first"] = time.perf_counter()
+        return state["busy"]
+
+    pacer = Pacer(step, rate=1000.0, idle_period=0.9)
+    pacer.start()
+    time.sleep(0.2)  # inside the first idle wait
+    state["busy"] = True
+    woken = time.perf_counter()
+    pacer.wake()
+    time.sleep(0.3)
+    pacer.stop()
+    assert state["first"] is not None and state["first"] - woken < 0.2  # not ~0.7 s later
+    assert pacer.steps > 0
 
 
 def test_bad_periods_raise() -> None:

@@ -102,6 +102,8 @@ FREE_PRACTICE = "Free practice"
 PLOT_WINDOW = 5.0
 #: Plot samples per second (the physics thread samples every 1/PLOT_RATE s of session time).
 PLOT_RATE = 50.0
+#: The UI thread's sleep [s] while no browser is connected (it does no work then).
+UI_IDLE_PERIOD = 0.1
 
 
 @dataclass(frozen=True)
@@ -538,6 +540,8 @@ class ServeApp:
             self._end_replay()
         with self.lock:
             self.session.start()
+        if self.pacer is not None:
+            self.pacer.wake()  # it sleeps while idle: step now, not after its idle period
 
     def pause_session(self, client_id: int | None = None) -> None:
         """Pause button."""
@@ -883,6 +887,12 @@ class ServeApp:
         tick = 0
         next_t = last = time.perf_counter()
         while not self._stop.is_set():
+            if not self.panels and self.replay_clock is None:
+                # Nobody is watching (no browser connected): nothing to pose or refresh. The
+                # next client's panel wakes the ticks within UI_IDLE_PERIOD.
+                self._stop.wait(UI_IDLE_PERIOD)
+                next_t = last = time.perf_counter()
+                continue
             now = time.perf_counter()
             wall_dt, last = now - last, now
             try:

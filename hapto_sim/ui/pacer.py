@@ -9,9 +9,10 @@ up more than ``max_batch`` steps) and runs as fast as it can; :attr:`Pacer.realt
 then falls below 1 and the UI shows it.
 
 **Idle.** ``step()`` may return ``False`` for "nothing to simulate" (no session running, or it
-is paused): the pacer then sleeps ``idle_period`` (20 ms) instead of waking every millisecond,
-and starts its clock afresh when work resumes (no catch-up burst). An idle server thus costs
-almost no CPU.
+is paused): the pacer then sleeps ``idle_period`` (0.1 s) instead of waking every millisecond,
+or until :meth:`Pacer.wake` (the owner calls it when work appears, e.g. on Start, so a long
+idle period delays nothing), and starts its clock afresh when work resumes (no catch-up
+burst). An idle server thus costs almost no CPU: ten calls of ``step()`` per second.
 
 **Batching** (optional, ``wake_period`` > 0): waking a thread costs tens of µs of CPU; the
 pacer can sleep until ``wake_period`` of steps are due and run them back to back. It is off by
@@ -65,7 +66,7 @@ class Pacer:
         window: float = 1.0,
         name: str = "hapto-physics",
         wake_period: float = 0.0,
-        idle_period: float = 0.02,
+        idle_period: float = 0.1,
     ) -> None:
         if not rate > 0.0:
             raise InvalidParameter(f"Pacer rate must be > 0 Hz, got {rate!r}")
@@ -83,6 +84,7 @@ class Pacer:
         self.wake_period = float(wake_period)
         self.idle_period = float(idle_period)
         self._stop = threading.Event()
+        self._wake = threading.Event()
         self._thread: threading.Thread | None = None
         self._samples: deque[tuple[float, int, float]] = deque()
         self.steps = 0
@@ -104,9 +106,15 @@ class Pacer:
     def stop(self, timeout: float = 5.0) -> None:
         """Stop the thread and wait for it (at most ``timeout`` [s])."""
         self._stop.set()
+        self._wake.set()
         if self._thread is not None:
             self._thread.join(timeout)
             self._thread = None
+
+    def wake(self) -> None:
+        """End an idle wait now (call it when ``step()`` has work again, e.g. a session was
+        started): the next step runs at once instead of after the rest of ``idle_period``."""
+        self._wake.set()
 
     @property
     def running(self) -> bool:
@@ -176,7 +184,8 @@ class Pacer:
             self.steps += ran
             if ran < due:
                 self._record(clock())
-                self._stop.wait(self.idle_period)
+                self._wake.wait(self.idle_period)
+                self._wake.clear()
                 start, done = clock(), 0  # resume on a fresh clock: no catch-up burst
                 continue
             done += due
