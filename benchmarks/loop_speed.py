@@ -14,7 +14,10 @@ against bare ``mj_step`` on the same live-line scene in one run.
   what ``serve`` and the session engine pay), and ``teleop_python_us``, the Python reference
   step (``TeleopConfig.compiled_step = False``).
 * **check**: one task of ``tasks/`` with its scripted operator, scoring and the session log (to a
-  temporary file), as ``hapto-sim check`` runs it.
+  temporary file), as ``hapto-sim check`` runs it: the session engine's block step
+  (:meth:`~hapto_sim.session.Session.step_block`, ``--block`` periods, default
+  :data:`~hapto_sim.session.run.BLOCK_PERIODS`; ``--block 1``: period by period, the reference
+  engine).
 * **bare**: after every chunk of ``--chunk`` loop steps, the same number of plain ``mj_step``
   calls (hydraulic callbacks installed, valve commands held) on a copy of the loop's state, so
   both see the same states.
@@ -43,7 +46,9 @@ from teleop_loop import hand_path, make_loop
 
 from hapto_sim.hydraulics import callbacks
 from hapto_sim.paths import TASKS_DIR
-from hapto_sim.session import Command, Inputs, ScriptedInputs, Session
+from hapto_sim.session import Command, Inputs, ScriptedInputs, Session, SessionState
+from hapto_sim.session.headless import step_source
+from hapto_sim.session.run import BLOCK_PERIODS
 from hapto_sim.tasks import load_task
 from hapto_sim.teleop import TeleopConfig
 
@@ -140,10 +145,10 @@ def measure_teleop(seconds: float, chunk: int) -> dict[str, object]:
     return out
 
 
-def measure_check(task_name: str, chunk: int) -> dict[str, object]:
+def measure_check(task_name: str, chunk: int, block: int) -> dict[str, object]:
     task = load_task(TASKS_DIR / f"{task_name}.toml")
     with tempfile.TemporaryDirectory() as tmp:
-        session = Session(task, log_dir=Path(tmp))
+        session = Session(task, log_dir=Path(tmp), block_periods=block)
         session.start()
         run = session.run
         source = ScriptedInputs(run)
@@ -151,14 +156,18 @@ def measure_check(task_name: str, chunk: int) -> dict[str, object]:
         n = int(round(min(source.end_time, task.timeout) / dt))
         meter = Interleaved(run.model, run.data, run.loop.physics_steps)
 
-        def step(k: int) -> None:
-            inputs = source(run)
-            if inputs is not None:
-                session.step(inputs)
+        def steps(k0: int, count: int) -> None:  # as hapto-sim check: drive()'s step_source
+            done = 0
+            while done < count and session.state is SessionState.RUNNING:
+                used = step_source(session, source)
+                if used == 0:
+                    break
+                done += used
 
         with callbacks.installed():
             for k0 in range(0, n, chunk):
-                meter.chunk(step, k0, min(chunk, n - k0))
+                c = min(chunk, n - k0)
+                meter.chunk(lambda k, c=c: steps(k, c), k0, c, block=True)
             session.step(Inputs(np.zeros(3), commands=(Command.FINISH,)))
         result = session.result
         assert result is not None
@@ -171,6 +180,7 @@ def measure_check(task_name: str, chunk: int) -> dict[str, object]:
         "check_task": task_name,
         "check_steps": n,
         "check_completed": result.completed,
+        "check_block_periods": run.block_periods,
     }
 
 
@@ -180,12 +190,15 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=5.0, help="simulated teleop time [s]")
     parser.add_argument("--task", default="b_insert_upper_pin", help="task of tasks/ to check")
     parser.add_argument("--chunk", type=int, default=100, help="steps per interleaved chunk")
+    parser.add_argument(
+        "--block", type=int, default=BLOCK_PERIODS, help="periods per block of the check"
+    )
     args = parser.parse_args()
     core = pin_core(args.core)
     with callbacks.installed():
         backend = callbacks.active_backend()
     teleop = measure_teleop(args.seconds, args.chunk)
-    check = measure_check(args.task, args.chunk)
+    check = measure_check(args.task, args.chunk, args.block)
     period_us = 1e3
     bare = float(teleop["teleop_bare_us"])  # type: ignore[arg-type]
     t_us = float(teleop["teleop_step_us"])  # type: ignore[arg-type]
@@ -208,6 +221,7 @@ def main() -> None:
         "check_overhead_ratio": round(float(check["check_ratio"]), 2),  # type: ignore[arg-type]
         "check_task": check["check_task"],
         "check_completed": check["check_completed"],
+        "check_block_periods": check["check_block_periods"],
         "teleop_steps": teleop["steps"],
         "check_steps": check["check_steps"],
         "backend": backend,

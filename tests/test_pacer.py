@@ -88,6 +88,27 @@ def test_wake_ends_an_idle_wait_at_once() -> None:
     assert pacer.steps > 0
 
 
+def test_a_step_that_runs_a_block_counts_its_periods() -> None:
+    """A step() that runs ten periods (serve's block) returns 10: the pacer counts them and
+    keeps the clock with a tenth of the calls."""
+    calls = [0]
+
+    def block() -> int:
+        calls[0] += 1
+        return 10
+
+    pacer = Pacer(block, rate=1000.0, wake_period=0.01)
+    pacer.start()
+    t0 = time.perf_counter()
+    time.sleep(1.0)
+    wall = time.perf_counter() - t0
+    pacer.stop()
+    assert pacer.error is None
+    assert pacer.steps + pacer.dropped == pytest.approx(1000.0 * wall, rel=0.15)
+    assert pacer.steps == pytest.approx(10 * calls[0], abs=10)
+    assert calls[0] <= 0.15 * (pacer.steps + pacer.dropped)
+
+
 def test_bad_periods_raise() -> None:
     with pytest.raises(InvalidParameter):
         Pacer(lambda: None, idle_period=0.0)

@@ -196,6 +196,24 @@ def observations(
     }
 
 
+#: Record-row columns (:data:`~hapto_sim.teleop.fast_step.RECORD_COLUMNS`) of ``/master``'s
+#: position, velocity, force, and of ``/slave``'s target, desired tip, tip, q_desired, q, valve
+#: and valve_saturated, in the topics' field order (:func:`observation_vector`).
+_MASTER_COLUMNS = np.r_[4:7, 55:58, 10:13]
+_SLAVE_COLUMNS = np.r_[13:22, 25:37, 43:55]
+
+
+def observation_vector(row: Any, *, pressures: Any, objects: Any, felt_force: Any) -> np.ndarray:
+    """The observation topics' fields (``/master``, ``/slave``, ``/hardware``, each in its
+    field order) as one flat vector, from a record row of the compiled step's layout
+    (:data:`~hapto_sim.teleop.fast_step.RECORD_COLUMNS`) and the chamber pressures [Pa],
+    hardware joints and felt force [N]: what :func:`observations` gives, for the recorder's
+    fast path (:meth:`SessionRecorder.steps`)."""
+    return np.concatenate(
+        (row[_MASTER_COLUMNS], felt_force, row[_SLAVE_COLUMNS], pressures, objects)
+    )
+
+
 def model_attachments(
     task_file: str | os.PathLike[str] | None,
     scene: str | os.PathLike[str],
@@ -220,19 +238,30 @@ def model_attachments(
 
 
 class _TopicFormat:
-    """One topic's messages as the JSON :class:`~hapto_sim.logs.topics.TopicEncoder` writes,
-    from one preallocated buffer, one rounding and one format string (the recorder's fast path
-    for the observation topics: a few µs a message instead of tens)."""
+    """One topic's messages with the numbers the JSON
+    :class:`~hapto_sim.logs.topics.TopicEncoder` writes, from one preallocated buffer, one
+    rounding and one format string (the recorder's fast path for the observation topics: a few
+    µs a message instead of tens). A field rounded to ``d`` decimals is written as its integer
+    mantissa, ``12345e-7`` (``d`` = 0: ``101325.0``): the double a JSON reader makes of it is
+    the rounded value's, bit for bit (both are the double nearest to 12345·10⁻⁷), and formatting
+    an integer is several times cheaper than ``repr`` of a double."""
 
     def __init__(self, topic: Topic) -> None:
         parts, scale, slices = [], [], []
         col = 0
         for name, f in topic.fields.items():
-            one = "%s" if f.kind == "boolean" else ("%d" if f.kind == "integer" else "%r")
+            dec = f.decimals if f.kind == "number" and f.decimals is not None else None
+            if f.kind == "boolean":
+                one = "%s"
+            elif f.kind == "integer":
+                one = "%d"
+            elif dec is None:
+                one = "%r"
+            else:
+                one = "%d.0" if dec == 0 else f"%de-{dec}"
             parts.append(
                 f'"{name}":' + (one if f.width == 1 else "[" + ",".join([one] * f.width) + "]")
             )
-            dec = f.decimals if f.kind == "number" and f.decimals is not None else None
             scale += [math.nan if dec is None else 10.0**dec] * f.width
             slices.append((name, col, col + f.width, f.kind))
             col += f.width
@@ -256,12 +285,58 @@ class _TopicFormat:
         if not np.isfinite(buf).all() or len(values) != len(self.slices):
             return None
         out = buf.copy()
-        s = self.scale
-        out[self.rounded] = np.rint(buf[self.rounded] * s) / s  # numpy's round(x, decimals)
+        out[self.rounded] = np.rint(buf[self.rounded] * self.scale)  # the mantissas
         flat: list[Any] = out.tolist()
         for a, b in self.booleans:
             flat[a:b] = [_BOOL[v != 0.0] for v in flat[a:b]]
         return (self.template % (t, *flat)).encode()
+
+
+class _ObservationFormat:
+    """The observation topics' messages from one flat vector (:func:`observation_vector`):
+    one rounding for all of them, then each topic's format string (the same text as
+    :class:`_TopicFormat`'s)."""
+
+    def __init__(self, formats: Mapping[str, _TopicFormat], names: tuple[str, ...]) -> None:
+        self.names = names
+        self.parts: list[tuple[str, str, int, int]] = []
+        scale: list[np.ndarray] = []
+        rounded: list[np.ndarray] = []
+        booleans: list[tuple[int, int]] = []
+        col = 0
+        for name in names:
+            f = formats[name]
+            width = f.buf.shape[0]
+            self.parts.append((name, f.template, col, col + width))
+            full = np.ones(width)
+            full[f.rounded] = f.scale
+            scale.append(full)
+            rounded.append(f.rounded)
+            booleans += [(col + a, col + b) for a, b in f.booleans]
+            col += width
+        self.width = col
+        self._slices = {name: formats[name].slices for name in names}
+        self.scale = np.concatenate(scale)
+        self.rounded = np.concatenate(rounded)
+        self.booleans = booleans
+
+    def encode(self, t: float, flat: np.ndarray) -> list[tuple[str, bytes]] | None:
+        """(topic, message) of each topic, or None if ``flat`` is not finite or of the wrong
+        width (the caller then takes the validating path)."""
+        if flat.shape != (self.width,) or not math.isfinite(float(flat.sum())):
+            return None
+        out = np.where(self.rounded, np.rint(flat * self.scale), flat)  # the mantissas
+        values: list[Any] = out.tolist()
+        for a, b in self.booleans:
+            values[a:b] = [_BOOL[v != 0.0] for v in values[a:b]]
+        return [(name, (tmpl % (t, *values[a:b])).encode()) for name, tmpl, a, b in self.parts]
+
+    def split(self, flat: np.ndarray) -> dict[str, dict[str, Any]]:
+        """The topic → fields mapping of ``flat`` (for the validating path)."""
+        return {
+            name: {field: flat[a0 + a : a0 + b] for field, a, b, _ in self._slices[name]}
+            for name, _, a0, _ in self.parts
+        }
 
 
 class SessionRecorder:
@@ -325,6 +400,7 @@ class SessionRecorder:
         self._formats = {
             name: _TopicFormat(t) for name, t in self.writer.topics.items() if name != "inputs"
         }
+        self._flat = _ObservationFormat(self._formats, ("master", "slave", "hardware"))
         self._last_keyframe = -1
         self._last: tuple[int, float] | None = None
         # /inputs rows wait in preallocated buffers and are encoded in batches (at the next
@@ -368,20 +444,78 @@ class SessionRecorder:
         self._last = (k, t)
         if k % self.obs_every == 0:
             self._drain()
-            obs = observe()
-            w = self.writer
-            tr = round(t, 9)  # the writer's resolution
-            for topic, values in obs.items():
-                fmt = self._formats.get(topic)
-                payload = None if fmt is None else fmt.encode(tr, values)
-                if payload is None:
-                    w.append(t, topic, values)  # validates: names what is wrong
-                else:
-                    w.append_encoded(tr, topic, payload)
-            if k % self.poses_every == 0 and "slave" in obs:
-                self._poses(t, obs["slave"])
+            self._observe(t, observe(), k % self.poses_every == 0)
         if (k + 1) % self.keyframe_every == 0:
             self.keyframe(engine)
+
+    def steps(
+        self,
+        k0: int,
+        t: Any,
+        *,
+        hand: Any,
+        button: Any,
+        clutch_pressed: Any,
+        phase: int,
+        observe: Callable[[], Any],
+        engine: Callable[[], Mapping[str, Any]] | None = None,
+    ) -> None:
+        """Record a block of control steps ``k0`` … ``k0 + n − 1`` at once (the session
+        engine's block step), their start times ``t`` [s] (n,), hand targets (n, 3), buttons
+        and clutch (n,), all run in ``phase``. The state is the one after the block's last
+        step, so the observations are those of an observation period's *last* step (the step
+        with ``(k + 1) % obs_every == 0``, always the end of a block; ``observe()`` gives the
+        topics' fields, or them as one :func:`observation_vector`) and key frames fall where
+        :meth:`step` puts them.
+
+        Raises:
+            InvalidInput: a hand target is not 3 finite numbers.
+        """
+        self._drain()
+        hands = np.asarray(hand, dtype=np.float64)
+        if hands.ndim != 2 or hands.shape[1] != 3 or not np.isfinite(hands).all():
+            raise InvalidInput(f"/inputs: hand targets must be finite (n, 3) [m], got {hand!r}")
+        times = np.asarray(t, dtype=np.float64).tolist()
+        ts = [round(x, 9) for x in times]  # the writer's resolution
+        p = int(phase)
+        payloads = [
+            (_INPUTS_JSON % (tr, x, y, z, _BOOL[b != 0.0], _BOOL[c != 0.0], p)).encode()
+            for tr, (x, y, z), b, c in zip(
+                ts, hands.tolist(), np.asarray(button).tolist(),
+                np.asarray(clutch_pressed).tolist(), strict=True,
+            )
+        ]  # fmt: skip
+        self.writer.append_encoded_batch("inputs", ts, payloads)
+        k = k0 + len(ts) - 1
+        self._last = (k, times[-1])
+        if (k + 1) % self.obs_every == 0:
+            self._observe(times[-1], observe(), (k + 1) % self.poses_every == 0)
+        if (k + 1) % self.keyframe_every == 0:
+            self.keyframe(engine)
+
+    def _observe(self, t: float, obs: Any, poses: bool) -> None:
+        w = self.writer
+        tr = round(t, 9)  # the writer's resolution
+        if isinstance(obs, np.ndarray):  # one observation_vector
+            messages = self._flat.encode(tr, obs)
+            if messages is not None:
+                for topic, payload in messages:
+                    w.append_encoded(tr, topic, payload)
+                if poses:
+                    a = self._flat.parts[1][2]  # the slave topic's first column
+                    self._poses(t, {"target": obs[a : a + 3], "desired_tip": obs[a + 3 : a + 6],
+                                    "tip": obs[a + 6 : a + 9]})  # fmt: skip
+                return
+            obs = self._flat.split(obs)
+        for topic, values in obs.items():
+            fmt = self._formats.get(topic)
+            payload = None if fmt is None else fmt.encode(tr, values)
+            if payload is None:
+                w.append(t, topic, values)  # validates: names what is wrong
+            else:
+                w.append_encoded(tr, topic, payload)
+        if poses and "slave" in obs:
+            self._poses(t, obs["slave"])
 
     def _drain(self) -> None:
         """Write the buffered ``/inputs`` rows (exact float64: ``repr`` is what JSON writes)."""

@@ -374,6 +374,41 @@ class SessionLogWriter:
         if buf.tell() > size:
             finish()
 
+    def _add_batch(self, cid: int, ns: list[int], payloads: list[bytes], seq: int) -> None:
+        """:meth:`_add` for messages of one channel with increasing times, written with one
+        buffer write (the same records and statistics)."""
+        assert self._fast is not None
+        cb, stats, finish, size = self._fast
+        first, last, n = ns[0], ns[-1], len(ns)
+        if stats.message_count == 0 or first < stats.message_start_time:
+            stats.message_start_time = first
+        if last > stats.message_end_time:
+            stats.message_end_time = last
+        stats.channel_message_counts[cid] += n
+        stats.message_count += n
+        if cb.num_messages == 0 or first < cb.message_start_time:
+            cb.message_start_time = first
+        if last > cb.message_end_time:
+            cb.message_end_time = last
+        index = cb.message_indices.get(cid)
+        if index is None:
+            index = cb.message_indices[cid] = MessageIndex(channel_id=cid, records=[])
+        buf = cb.record_writer._buffer
+        pos = buf.tell()
+        parts: list[bytes] = []
+        records = index.records
+        pack, opcode = _MESSAGE_HEAD.pack, Opcode.MESSAGE
+        for i, (t, payload) in enumerate(zip(ns, payloads, strict=True)):
+            records.append((t, pos))
+            head = pack(opcode, 22 + len(payload), cid, seq + i, t, t)
+            parts.append(head)
+            parts.append(payload)
+            pos += len(head) + len(payload)
+        cb.num_messages += n
+        buf.write(b"".join(parts))
+        if buf.tell() > size:
+            finish()
+
     def _write(self, topic: str, t: float, payload: bytes) -> None:
         ns = self.start_ns + int(round(t * 1e9))
         cid = self._channels[topic]
@@ -450,26 +485,28 @@ class SessionLogWriter:
             raise InvalidInput(f"{self.path}: writing to a closed session log")
         if not payloads:
             return
-        ts = np.round(np.asarray(times, dtype=float), 9)
         last = self._last_t.get(topic, -math.inf)
-        if (
-            ts.shape != (len(payloads),)
-            or not np.isfinite(ts).all()
-            or ts[0] < 0
-            or ts[0] <= last
-            or (np.diff(ts) <= 0).any()
-        ):
+        # Plain floats (a block of a control loop is a handful of messages: numpy's per-call
+        # cost would exceed the work).
+        ts = [round(float(t), 9) for t in times]
+        ok = len(ts) == len(payloads) and math.isfinite(ts[0] + ts[-1]) and last < ts[0]
+        ok = ok and ts[0] >= 0 and all(a < b for a, b in zip(ts, ts[1:], strict=False))
+        if not ok:
             raise InvalidInput(
                 f"{self.path}: /{topic} times must be finite, >= 0 and increasing, got "
-                f"{ts[:3].tolist()}... after {last!r}"
+                f"{ts[:3]}... after {last!r}"
             )
-        ns = (self.start_ns + np.rint(ts * 1e9).astype(np.int64)).tolist()
-        cid, seq, add = self._channels[topic], self.counts[topic], self._add
-        for i, (n, payload) in enumerate(zip(ns, payloads, strict=True)):
-            add(cid, n, payload, seq + i)
+        start = self.start_ns
+        ns = [start + round(t * 1e9) for t in ts]
+        cid, seq = self._channels[topic], self.counts[topic]
+        if self._fast is None:
+            for i, (n, payload) in enumerate(zip(ns, payloads, strict=True)):
+                self._add(cid, n, payload, seq + i)
+        else:
+            self._add_batch(cid, ns, payloads, seq)
         self.counts[topic] = seq + len(payloads)
-        self._last_t[topic] = float(ts[-1])
-        self._after_write(float(ts[0]), float(ts[-1]))
+        self._last_t[topic] = ts[-1]
+        self._after_write(ts[0], ts[-1])
 
     def add_channel(self, name: str, schema: Mapping[str, Any]) -> None:
         """Declare a channel ``/<name>`` of JSON messages with a schema of the caller's, e.g. one

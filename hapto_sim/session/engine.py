@@ -32,6 +32,7 @@ Not thread-safe: a caller with several threads (``serve``) holds one lock around
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -43,10 +44,10 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hapto_sim.exceptions import SimulationDiverged
+from hapto_sim.exceptions import InvalidInput, SimulationDiverged
 from hapto_sim.hydraulics import callbacks
 from hapto_sim.master import WorkspaceMapping
-from hapto_sim.session.inputs import Command, Inputs
+from hapto_sim.session.inputs import Command, InputBlock, Inputs
 from hapto_sim.session.result import TaskResult
 from hapto_sim.session.run import TaskRun
 from hapto_sim.session.score import Score, score_result
@@ -208,6 +209,10 @@ class Session:
             ``[bilateral]`` settings, or the defaults), ``False`` off, settings to use on every
             step (a replayed log's), or ``None``: as each task file says
             (:meth:`bilateral_params`).
+        block_periods: Periods per block of the engine's block step (:meth:`step_block`,
+            :data:`~hapto_sim.session.run.BLOCK_PERIODS`); 1 (the default): period by period
+            (:meth:`step`), the reference. Each run records the value it used in its log's
+            header (1 in the bilateral mode).
 
     Raises:
         InvalidInput: the scene cannot be loaded, or a name in the task is not in the model.
@@ -227,8 +232,10 @@ class Session:
         link: LinkParams | None = None,
         compiled_step: bool = True,
         bilateral: bool | BilateralArmParams | None = None,
+        block_periods: int = 1,
     ) -> None:
         self.task = task
+        self.block_periods = block_periods
         self.compiled_step = compiled_step
         self.fixtures_enabled = fixtures
         self.bilateral = bilateral
@@ -294,6 +301,7 @@ class Session:
             link=self.step_link(index),
             compiled_step=self.compiled_step,
             bilateral=self.bilateral_params(self.specs[index]),
+            block_periods=self.block_periods,
         )
         self.run_revision += 1
         return run
@@ -571,6 +579,10 @@ class Session:
             self._stepped_idle = self._stepped_idle or self.state is SessionState.IDLE
             return False
         run = self.run
+        if run.block_periods > 1:
+            raise InvalidInput(
+                "this session steps in blocks (block_periods > 1): use Session.step_block"
+            )
         try:
             if inputs.phase is not None:
                 run.advance_to(inputs.phase)
@@ -586,6 +598,40 @@ class Session:
             return False
         self._check_end()
         return True
+
+    def block_room(self) -> int:
+        """Periods the next :meth:`step_block` can take at most (1: step period by period)."""
+        run = self.run
+        if self.state is not SessionState.RUNNING or run.block_periods == 1:
+            return 1
+        return run.block_periods - run.steps % run.block_periods
+
+    def step_block(self, block: InputBlock) -> int:
+        """A block of control periods with the inputs ``block`` (period 0's commands and
+        phase first, as :meth:`step`); returns how many of its periods were used (≥ 1: the
+        input source consumes them). A run that steps period by period (``block_periods``
+        1), or a session that is not running, takes one period, as :meth:`step`."""
+        for c in block.commands:
+            self.command(c)
+        run = self.run
+        if self.broken or self.state is not SessionState.RUNNING or run.block_periods == 1:
+            self.step(dataclasses.replace(block.inputs(0), commands=()))
+            return 1
+        try:
+            target = int(block.phase[0])
+            if target >= 0:
+                run.advance_to_index(target)
+            used = 1
+            if run.failure is None:
+                used = run.step_block(block.hands, block.buttons, block.clutch, block.phase)
+        except SimulationDiverged as exc:
+            text = str(exc)
+            self.abort(
+                text if text.startswith("simulation diverged") else f"simulation diverged: {text}"
+            )
+            return 1
+        self._check_end()
+        return used
 
     def check_end(self) -> None:
         """End the step in progress if its run has failed or finished its phases (a run just

@@ -21,7 +21,7 @@ from hapto_sim.paths import FREE_PRACTICE_TASK
 from hapto_sim.session.engine import ENDED, Session, SessionState
 from hapto_sim.session.inputs import InputSource, LogInputs, MoveAndWaitInputs, ScriptedInputs
 from hapto_sim.session.result import TaskResult
-from hapto_sim.session.run import TaskRun
+from hapto_sim.session.run import BLOCK_PERIODS, TaskRun
 from hapto_sim.session.variation import Variation
 from hapto_sim.tasks.loader import load_task
 from hapto_sim.tasks.spec import TaskSpec
@@ -58,16 +58,34 @@ def drive(
                 revision, src = session.run_revision, source(session)
                 n, total = 0, max(expected_steps(session) if expected_steps else 1.0, 1.0)
             assert src is not None
-            inputs = src(session.run)
-            if inputs is None:  # the source ran dry: the step ends as it stands
+            used = step_source(session, src)
+            if used == 0:  # the source ran dry: the step ends as it stands
                 session.end_step()
                 continue
-            session.step(inputs)
-            n += 1
-            if progress is not None and n % PROGRESS_EVERY == 0:
-                progress(session.step_task.name, min(n / total, 1.0))
+            if progress is not None and (n + used) // PROGRESS_EVERY > n // PROGRESS_EVERY:
+                progress(session.step_task.name, min((n + used) / total, 1.0))
+            n += used
     assert session.result is not None
     return session.result
+
+
+def step_source(session: Session, src: InputSource) -> int:
+    """Step ``session`` once with the inputs of ``src``: a block
+    (:meth:`~hapto_sim.session.engine.Session.step_block`) when the run steps in blocks,
+    else one period. Returns the periods used (0: the source ran dry)."""
+    room = session.block_room()
+    if room > 1 or session.run.block_periods > 1:
+        block = src.block(session.run, room)  # type: ignore[attr-defined]
+        if block is None:
+            return 0
+        used = session.step_block(block)
+        src.consume(used)  # type: ignore[attr-defined]
+        return used
+    inputs = src(session.run)
+    if inputs is None:
+        return 0
+    session.step(inputs)
+    return 1
 
 
 def run_task(
@@ -81,6 +99,7 @@ def run_task(
     link: LinkParams | None = None,
     wait_for_slave: bool = False,
     bilateral: bool | None = None,
+    block_periods: int = BLOCK_PERIODS,
 ) -> TaskResult:
     """Run ``task`` headless with its scripted operator; composite tasks step by step.
 
@@ -100,6 +119,10 @@ def run_task(
             the log records the hands it gave, so it replays as any log).
         bilateral: The arm's bilateral mode on (True) or off (False) for every step; None: as
             the task files say (``[bilateral]``).
+        block_periods: Periods per block of the engine's block step
+            (:data:`~hapto_sim.session.run.BLOCK_PERIODS`; 1: period by period). The
+            bilateral mode and ``wait_for_slave`` (both react to each period's state) always
+            step period by period.
 
     Raises:
         InvalidInput: a task has no ``[operator]``, or its scene cannot be loaded.
@@ -115,6 +138,7 @@ def run_task(
         variation=variation,
         link=link,
         bilateral=bilateral,
+        block_periods=1 if wait_for_slave else block_periods,
     )
     sources: dict[int, ScriptedInputs] = {}
 
@@ -201,6 +225,10 @@ class _Verifier:
             self.on_step.step(self.run, k, t, record)
         self._compare(self.inputs.take_keyframe(k))
 
+    def steps(self, k0: int, t: Any, **record: Any) -> None:
+        """A block of steps (the run's ``period_hook`` showed ``on_step`` each of them)."""
+        self._compare(self.inputs.take_keyframe(k0 + len(t) - 1))
+
     def event(self, t: float, kind: str, data: object = None) -> None:
         pass
 
@@ -286,6 +314,15 @@ def _replay_bilateral(path: Path | str, meta: Mapping[str, object]) -> Bilateral
         raise InvalidInput(f"{path}: meta['bilateral']: {exc}") from None
 
 
+def _replay_block(path: Path | str, meta: Mapping[str, object]) -> int:
+    """The block size a log was recorded with (its header's ``block_periods``; 1: period by
+    period, also for a log from before the key existed)."""
+    raw = meta.get("block_periods", 1)
+    if isinstance(raw, bool) or not isinstance(raw, int) or not 1 <= raw <= 1000:
+        raise InvalidInput(f"{path}: meta['block_periods'] must be an integer in [1, 1000]")
+    return raw
+
+
 def replay_log(
     path: str | Path,
     *,
@@ -353,6 +390,7 @@ def _replay_mcap(
             variation=None if "variation" not in meta else Variation.from_meta(meta["variation"]),
             link=_replay_link(label, meta),
             bilateral=_replay_bilateral(label, meta),
+            block_periods=_replay_block(label, meta),
         )
         skip = 0 if resume is None else resume.step + 1
         try:
@@ -372,17 +410,20 @@ def _replay_mcap(
             run.log = verifier  # type: ignore[assignment]  # the recorder's methods
             if on_step is not None:
                 on_step.begin(run)
+                if run.block_periods > 1:  # the sink sees every period's state
+                    run.period_hook = lambda k, t, rec: on_step.step(run, k, t, rec)
             with callbacks.installed():
                 if resume is not None:
                     session.check_end()  # the key frame may be the run's last step
                 while session.state not in ENDED:
-                    got = inputs(session.run)
-                    if got is None:
+                    used = step_source(session, inputs)
+                    if used == 0:
                         break
-                    session.step(got)
-                    steps += 1
-                    if progress is not None and steps % PROGRESS_EVERY == 0:
+                    if progress is not None and (steps + used) // PROGRESS_EVERY > (
+                        steps // PROGRESS_EVERY
+                    ):
                         progress(stream.file_position / max(stream.size, 1))
+                    steps += used
                 if stream.corrupt and not salvage:
                     raise InvalidInput(f"{stream.damage}; --salvage replays what precedes it")
                 # The run ended by the operator, or the log ends (torn by a crash).

@@ -96,10 +96,68 @@ class Inputs:
     """UI commands, applied before the period."""
 
 
+@dataclass(frozen=True)
+class InputBlock:
+    """The inputs of up to a block of control periods (the session engine's block step,
+    :meth:`~hapto_sim.session.engine.Session.step_block`), one row per period; the engine
+    takes a leading part of it (:meth:`BlockSource.consume`)."""
+
+    hands: FloatArray
+    """Hand targets [m], master coordinates, (n, 3), C-contiguous."""
+    buttons: FloatArray
+    """Stylus button held down (1.0) or not (0.0), (n,)."""
+    clutch: FloatArray
+    """Clutch pressed (1.0) or not (0.0), (n,)."""
+    phase: NDArray[np.int_]
+    """The phase index each period asks the run to move forward to (a phase tag's index, a
+    replayed log's phase count; −1: none), (n,)."""
+    commands: tuple[Command, ...] = field(default_factory=tuple)
+    """UI commands, applied before the block."""
+
+    def __len__(self) -> int:
+        return int(self.hands.shape[0])
+
+    def inputs(self, j: int = 0) -> Inputs:
+        """Period ``j``'s :class:`Inputs` (the commands with period 0's)."""
+        p = int(self.phase[j])
+        return Inputs(
+            self.hands[j],
+            bool(self.buttons[j]),
+            bool(self.clutch[j]),
+            phase_index=None if p < 0 else p,
+            commands=self.commands if j == 0 else (),
+        )
+
+
+def held_inputs(hand: FloatArray, button: bool, clutch_pressed: bool, n: int) -> InputBlock:
+    """A block of ``n`` periods at one set of inputs (``serve``: the browser's, which change
+    at the UI rate)."""
+    return InputBlock(
+        np.ascontiguousarray(np.broadcast_to(np.asarray(hand, dtype=np.float64), (n, 3))),
+        np.full(n, float(button)),
+        np.full(n, float(clutch_pressed)),
+        np.full(n, -1, dtype=np.int64),
+    )
+
+
 class InputSource(Protocol):
     """Yields the inputs of a run, one per control period, until it has no more."""
 
     def __call__(self, run: TaskRun) -> Inputs | None: ...
+
+
+class BlockSource(InputSource, Protocol):
+    """An input source that can also give the inputs of several periods at once."""
+
+    def block(self, run: TaskRun, n: int) -> InputBlock | None:
+        """The inputs of the next (up to) ``n`` periods, not consumed yet; None: no more."""
+
+    def consume(self, n: int) -> None:
+        """The engine used the first ``n`` periods of the last :meth:`block`."""
+
+
+#: Periods of scripted inputs computed at once (:meth:`ScriptedInputs.block`).
+SCRIPT_WINDOW = 1000
 
 
 class ScriptedInputs:
@@ -171,6 +229,14 @@ class ScriptedInputs:
         self._settled_since: float | None = None
         self.waited = 0.0
         """Time spent waiting for a settled stylus before presses so far [s]."""
+        self._phase_of_tag = np.array(
+            [[p.name for p in task.phases].index(name) if name in
+             [p.name for p in task.phases] else -1 for name, _ in self.operator.phase_starts]
+            + [-1], dtype=np.int64,
+        )  # fmt: skip
+        """Phase index of each tag of :attr:`~ScriptedOperator.phase_starts` (−1: not a phase
+        of the task; last entry: before the first tag)."""
+        self._window: tuple[int, int, FloatArray, FloatArray, FloatArray, np.ndarray] | None = None
 
     def __call__(self, run: TaskRun) -> Inputs | None:
         dt = self._dt
@@ -203,6 +269,43 @@ class ScriptedInputs:
         return (
             since is not None and t - since >= PRESS_SETTLE_TIME - 1e-9
         ) or self._press_wait >= PRESS_MAX_WAIT - 1e-9
+
+    def block(self, run: TaskRun, n: int) -> InputBlock | None:
+        """The script's next (up to) ``n`` periods at once (the same values as ``n`` calls;
+        unilateral runs only: the bilateral mode's position hold needs each period's
+        stylus)."""
+        if run.loop.feedback is not None:
+            raise RuntimeError("ScriptedInputs.block: the bilateral hold runs period by period")
+        k0 = self._k
+        win = self._window
+        if win is None or not (win[0] <= k0 and k0 + n <= win[1]):
+            ks = np.arange(k0, k0 + max(n, SCRIPT_WINDOW))
+            t = ks * self._dt  # as k * dt in __call__ (without feedback τ is the clock)
+            ks = ks[t < self._script_end - 1e-9]
+            t = t[: ks.shape[0]]
+            if not ks.shape[0]:
+                return None
+            op = self.operator
+            win = self._window = (
+                k0,
+                k0 + ks.shape[0],
+                np.ascontiguousarray(op.hands(t)),
+                op.buttons(t).astype(np.float64),
+                op.clutches(t).astype(np.float64),
+                self._phase_of_tag[op.phase_indices(t)],
+            )
+        a = k0 - win[0]
+        b = min(a + n, win[1] - win[0])
+        if b <= a:
+            return None
+        return InputBlock(win[2][a:b], win[3][a:b], win[4][a:b], win[5][a:b])
+
+    def consume(self, n: int) -> None:
+        self._k += n
+        last = (self._k - 1) * self._dt
+        presses = self._presses
+        while self._next_press < len(presses) and last >= presses[self._next_press] - 1e-9:
+            self._next_press += 1  # as __call__ passes them without feedback
 
     def _held(self, run: TaskRun, hand: FloatArray) -> FloatArray:
         """``hand`` plus the position hold's correction (bilateral mode; class docstring)."""
@@ -349,6 +452,8 @@ class LogInputs:
         """Recorded key frames passed without being taken (the replay went another way)."""
         self._ahead: StepInputs | None = None
         self._skip = int(skip)
+        self._queued: deque[StepInputs] = deque()
+        """Steps read by :meth:`block` and not consumed yet (their inputs were checked)."""
         self._pull()
 
     def _pull(self) -> None:
@@ -385,7 +490,10 @@ class LogInputs:
         return None
 
     def _check(self, item: StepInputs) -> None:
-        path, k = self.stream.path, self.step
+        self._check_at(item, self.step)
+
+    def _check_at(self, item: StepInputs, k: int) -> None:
+        path = self.stream.path
         if self.n_phases is not None and not 0 <= item.phase <= self.n_phases:
             raise InvalidInput(
                 f"{path}: step {k}: phase {item.phase!r} is not a phase index in "
@@ -397,6 +505,8 @@ class LogInputs:
             )
 
     def __call__(self, run: TaskRun) -> Inputs | None:
+        if self._queued:
+            raise RuntimeError("LogInputs: a block is pending (consume it first)")
         item = self._ahead
         if item is None:
             return None
@@ -404,3 +514,28 @@ class LogInputs:
         self.step += 1
         self._pull()  # the key frames of this step are queued before it is replayed
         return Inputs(item.hand, item.button, item.clutch_pressed, phase_index=item.phase)
+
+    def block(self, run: TaskRun, n: int) -> InputBlock | None:
+        """The next (up to) ``n`` steps' recorded inputs, checked, not consumed yet (one step
+        beyond them is read, so the key frames taken after them are queued)."""
+        q = self._queued
+        while len(q) < n + 1 and self._ahead is not None:
+            item = self._ahead
+            self._check_at(item, self.step + len(q))
+            q.append(item)
+            self._pull()
+        if not q:
+            return None
+        items = list(q)[:n]
+        return InputBlock(
+            np.array([it.hand for it in items], dtype=np.float64),
+            np.array([it.button for it in items], dtype=np.float64),
+            np.array([it.clutch_pressed for it in items], dtype=np.float64),
+            np.array([it.phase for it in items], dtype=np.int64),
+        )
+
+    def consume(self, n: int) -> None:
+        q = self._queued
+        for _ in range(n):
+            q.popleft()
+        self.step += n

@@ -31,20 +31,28 @@ key frame, so a run restored from one continues bit for bit (``hapto-sim replay 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import mujoco
 import numpy as np
+from numpy.typing import NDArray
 
 from hapto_sim.exceptions import HaptoSimError, InvalidInput
-from hapto_sim.hydraulics import compile_model
+from hapto_sim.hydraulics import callbacks, compile_model
 from hapto_sim.hydraulics.config import load_actuator_params
 from hapto_sim.kinematics.arm_model import ARM_JOINTS
 from hapto_sim.logs import engine_state as _engine_state
-from hapto_sim.logs.layout import SessionRecorder, model_attachments, observations
+from hapto_sim.logs.layout import (
+    KEYFRAME_INTERVAL,
+    OBS_RATE,
+    SessionRecorder,
+    model_attachments,
+    observation_vector,
+    observations,
+)
 from hapto_sim.session.result import TaskResult, finite_or_none
 from hapto_sim.session.variation import Variation
 from hapto_sim.tasks.predicates import PredicateResult, make_predicates
@@ -58,9 +66,10 @@ from hapto_sim.tasks.spec import (
     TimeoutSpec,
 )
 from hapto_sim.teleop import StepRecord, TeleopConfig, TeleopLoop
+from hapto_sim.teleop.fast_step import RECORD_WIDTH
 from hapto_sim.teleop.force_feedback import BilateralArmParams
 from hapto_sim.teleop.link import LinkParams
-from hapto_sim.teleop.loop import ARM_HYDRAULICS_TOML
+from hapto_sim.teleop.loop import ARM_HYDRAULICS_TOML, _record_from_row, _row_from_record
 from hapto_sim.virtual_fixtures import Fixture, GuidanceFixture
 
 #: Path deviations count from this long after a phase with a guidance fixture starts [s]: the
@@ -70,16 +79,24 @@ DEVIATION_SETTLE = 0.5
 #: Control steps between checks for a failure (which ends the run).
 FAILURE_POLL_STEPS = 10
 
+#: Control periods of a block of the engine's block step (:meth:`TaskRun.step_block`, the
+#: default of ``hapto-sim check`` and ``serve``): the phase machine, the state predicates and
+#: the failure poll run once per block, i.e. at 100 Hz (module docstring).
+BLOCK_PERIODS = 10
+
 #: Version of the task-session metadata (``session_format``): 2 has ``clutch_pressed``
 #: (1: pressed); version 1 (no key) had ``clutch`` meaning *engaged*.
 SESSION_FORMAT = 2
 
 _ZERO1 = np.zeros(1)
+_ZERO3 = np.zeros(3)
+
+FloatArray = NDArray[np.float64]
 
 #: Attributes of a :class:`TaskRun` that are configuration or output, not state (left out of
 #: :meth:`TaskRun.engine_state`: a fresh run for the same task already has them).
 _NOT_STATE = frozenset({"task", "variation", "log", "log_path", "resolve_site", "_guidance_cache",
-                        "_guidance_key"})  # fmt: skip
+                        "_guidance_key", "_rows", "period_hook"})  # fmt: skip
 
 
 #: Deeper parts that are not state: the compiled step holds the fresh run's C addresses (it
@@ -107,6 +124,13 @@ class CaptureProgress:
     """Why the last points did not define a fixture (they were dropped), or None."""
 
 
+def _nearest(guidance: list[GuidanceFixture], points: FloatArray) -> float:
+    """The largest over ``points`` (n, 3) of the distance to the nearest of ``guidance``."""
+    if len(guidance) == 1:
+        return float(guidance[0].distances(points).max())
+    return float(np.min([g.distances(points) for g in guidance], axis=0).max())
+
+
 class TaskRun:
     """One run of a non-composite task (module docstring).
 
@@ -126,6 +150,10 @@ class TaskRun:
             applies (``TeleopConfig.compiled_step``; bitwise the same results). False: the
             Python step.
         bilateral: Run in the arm's bilateral mode with these settings (None: unilateral).
+        block_periods: Periods per block of :meth:`step_block` (1: the run steps period by
+            period, :meth:`step`, the reference engine; the bilateral mode always does, its
+            scripted hold needs each period's stylus). Recorded in the log's header, which a
+            replay follows.
 
     Raises:
         InvalidInput: the scene cannot be loaded, or a name in the task is not in the model.
@@ -144,6 +172,7 @@ class TaskRun:
         link: LinkParams | None = None,
         compiled_step: bool = True,
         bilateral: BilateralArmParams | None = None,
+        block_periods: int = 1,
     ) -> None:
         if task.is_composite:
             raise InvalidInput(f"{task.path}: a composite task runs as a Session")
@@ -200,6 +229,13 @@ class TaskRun:
         """The bilateral mode's settings (None: unilateral)."""
         if bilateral is not None:
             self.loop.enable_bilateral(bilateral)
+        self.block_periods = self._block_size(block_periods)
+        """Periods per block of :meth:`step_block` (1: period by period, :meth:`step`)."""
+        self._rows = np.zeros((self.block_periods, RECORD_WIDTH))
+        self.period_hook: Callable[[int, float, dict[str, Any]], None] | None = None
+        """Called after every period of a block with (step, start time, what the log records
+        of it), the state after that period in :attr:`data`: the block then runs period by
+        period (the same results; a replay's per-step sink)."""
         ha = self.loop.hydraulics
         self._hydraulic_ids = np.asarray(ha.actuator_ids, dtype=int)
         self._pressure_idx = np.array([a + k for a in ha.act_adrs for k in (1, 2)], dtype=int)
@@ -263,6 +299,18 @@ class TaskRun:
             self.open_log(log_path, meta or {})
 
     # ------------------------------------------------------------------------ set-up helpers
+    def _block_size(self, wanted: int) -> int:
+        """The block size to use: 1 in the bilateral mode, else ``wanted`` reduced to a divisor
+        of the log's observation and key-frame periods (they then fall at block ends)."""
+        if isinstance(wanted, bool) or not isinstance(wanted, int) or wanted < 1:
+            raise InvalidInput(f"block_periods must be an integer >= 1, got {wanted!r}")
+        if self.bilateral is not None:
+            return 1
+        rate = float(self.task.control_rate)
+        obs = max(1, round(rate / OBS_RATE))
+        key = max(1, round(rate * KEYFRAME_INTERVAL))
+        return math.gcd(wanted, obs, key)
+
     def _set_objects(self, data: mujoco.MjData, values: Mapping[str, float]) -> None:
         for name, v in values.items():
             data.joint(name).qpos[0] = v
@@ -309,6 +357,7 @@ class TaskRun:
             "initial_objects": self.initial_objects,
             "state_layout": {"qpos": m.nq, "qvel": m.nv, "act": m.na},
             "bilateral": None if self.bilateral is None else asdict(self.bilateral),
+            "block_periods": self.block_periods,
             **dict(meta),
         }
         self.log = SessionRecorder(
@@ -452,6 +501,40 @@ class TaskRun:
         if not self.finished_phases:
             self._end_phase()
 
+    def _block_length(self, buttons: FloatArray, clutch: FloatArray, phase: np.ndarray) -> int:
+        """How many of a block's periods (inputs ``buttons``, ``clutch``, ``phase``) run as one
+        block from here: to the next multiple of :attr:`block_periods`, ended before an input
+        changes (button, clutch, a phase it moves forward to), after the period in which a
+        phase's duration runs out or the time-out falls, and a single period for a button
+        press (its point is captured before the next period, as period by period)."""
+        n = min(buttons.shape[0], self.block_periods - self.steps % self.block_periods)
+        b, c, p = buttons[:n].tolist(), clutch[:n].tolist(), phase[:n].tolist()
+        if b[0] != 0.0 and not self.loop.device.button:
+            return 1
+        here = self.phase_index
+        for j in range(1, n):
+            if b[j] != b[0] or c[j] != c[0] or p[j] > here:
+                n = j
+                break
+        # Predict the start time of each period as MuJoCo accumulates it (mj_step adds the
+        # timestep), so that a phase's duration and the time-out end a block exactly where
+        # the period-by-period engine acts on them.
+        spec = None if self.finished_phases else self.task.phases[self.phase_index]
+        duration = (
+            float(spec.duration or 0.0)
+            if spec is not None and spec.until is PhaseEnd.DURATION
+            else None
+        )
+        timeout = self.task.timeout - 1e-9
+        h, steps = float(self.model.opt.timestep), self.loop.physics_steps
+        t = float(self.data.time)
+        for j in range(1, n + 1):
+            for _ in range(steps):
+                t += h
+            if t >= timeout or (duration is not None and t - self.phase_started >= duration):
+                return j
+        return n
+
     def _auto_phase(self) -> None:
         if self.finished_phases:
             return
@@ -461,7 +544,7 @@ class TaskRun:
             self._end_phase()
         elif p.until is PhaseEnd.PREDICATE:
             for pred, spec in zip(self.predicates, self.task.predicates, strict=True):
-                if spec.name == p.predicate and pred.result().holds:
+                if spec.name == p.predicate and pred.holding():
                     self._end_phase()
                     break
 
@@ -493,16 +576,7 @@ class TaskRun:
         rec = self.loop.step(hand, button=button, clutch_pressed=clutch_pressed)
         self.last = rec
         if dev.presses and dev.presses[-1] is not pressed_before:
-            point = self.loop.clutched_mapping.mapping.to_slave(dev.presses[-1].position)
-            self._captures.append(np.asarray(point, dtype=float))
-            self._phase_captures.append(np.asarray(point, dtype=float))
-            if not self.finished_phases:
-                self._build_captured(final=False)  # a fixture appears once it is defined
-            data = {"phase": self.phase, "slave": point.tolist()}
-            self.events.append({"t": t, "kind": "capture", "data": data})
-            if self.log is not None:
-                self.log.event(t, "capture", data)
-            dev.presses.clear()  # the capture is kept here; the device keeps no history
+            self._capture(dev, t)
         self._measure(rec, t)
         k = self.steps
         self.steps += 1
@@ -520,6 +594,144 @@ class TaskRun:
                 observe=self._observations,
                 engine=self.engine_state,
             )
+
+    def step_block(
+        self, hands: FloatArray, buttons: FloatArray, clutch: FloatArray, phase: np.ndarray
+    ) -> int:
+        """A block of running control periods (:attr:`block_periods` > 1): hand targets
+        ``hands`` (n, 3) [m, master], ``buttons`` and ``clutch`` (n,) as 0.0 / 1.0, ``phase``
+        (n,) the phase index each period asks to move forward to (−1: none; period 0's has been
+        applied). Runs the leading part :meth:`_block_length` allows, in one compiled
+        :meth:`~hapto_sim.teleop.TeleopLoop.run_rows` call, and returns how many periods it
+        took (≥ 1; 1 without stepping if the run failed as the block began).
+
+        Once per block: the phase machine (a phase's duration still ends it at its exact
+        period), the state predicates (at the block's last state), clearance, the failure
+        poll. Every period: the haptic force's maximum and sum, the valve saturation count,
+        the path deviations, the tool tip against the forbidden regions, the log's rows.
+        """
+        t = self.time
+        self._auto_phase()
+        if self.failure is not None:
+            return 1
+        n = self._block_length(buttons, clutch, phase)
+        rows = self._rows[:n]
+        loop = self.loop
+        dev = loop.device
+        pressed_before = dev.presses[-1] if dev.presses else None
+        hands = hands[:n]
+        k0 = self.steps
+        if self.period_hook is not None:  # period by period (the same results), the hook
+            self._hooked_periods(hands, buttons[:n], clutch[:n], rows, k0)  # sees each state
+        elif callbacks.is_installed():
+            loop.run_rows(hands, buttons[:n], clutch[:n], rows)
+        else:
+            with callbacks.installed():
+                loop.run_rows(hands, buttons[:n], clutch[:n], rows)
+        self.last = _record_from_row(rows[n - 1].copy())
+        if dev.presses and dev.presses[-1] is not pressed_before:
+            self._capture(dev, t)
+        self._measure_block(rows)
+        self.steps += n
+        if self.failure is None and self.time >= self.task.timeout - 1e-9:
+            where = f" in phase {self.phase!r}" if self.phase else ""
+            self.fail(f"time-out{where} after {self.time:.1f} s (timeout {self.task.timeout:g} s)")
+        if self.log is not None:  # last: a key frame is the state between two steps
+            self.log.steps(
+                k0,
+                rows[:, 0],
+                hand=hands,
+                button=buttons[:n],
+                clutch_pressed=clutch[:n],
+                phase=self.phase_index,
+                observe=lambda: self._observation_vector(rows[n - 1]),
+                engine=self.engine_state,
+            )
+        return n
+
+    def _observation_vector(self, row: FloatArray) -> FloatArray:
+        """The observation topics of the period recorded in ``row``, the state after it in
+        :attr:`data` (:func:`~hapto_sim.logs.layout.observation_vector`; unilateral)."""
+        d = self.data
+        return observation_vector(
+            row,
+            pressures=d.act[self._pressure_idx],
+            objects=d.qpos[self._object_qadr] if self._object_qadr.size else _ZERO1,
+            felt_force=_ZERO3,
+        )
+
+    def _hooked_periods(
+        self, hands: FloatArray, buttons: FloatArray, clutch: FloatArray, rows: FloatArray, k0: int
+    ) -> None:
+        hook = self.period_hook
+        assert hook is not None
+        for j in range(hands.shape[0]):
+            rec = self.loop.step(hands[j], buttons[j] != 0.0, clutch[j] != 0.0)
+            rows[j] = _row_from_record(rec, self.loop.device.velocity)
+            self.last = rec
+            hook(
+                k0 + j,
+                rec.time,
+                {
+                    "hand": hands[j],
+                    "button": rec.button,
+                    "clutch_pressed": rec.clutch_pressed,
+                    "phase": self.phase_index,
+                    "observe": self._observations,
+                },
+            )
+
+    def _measure_block(self, rows: FloatArray) -> None:
+        """:meth:`_measure` over a block's record rows (:meth:`step_block`)."""
+        fx, fy, fz = rows[:, 10], rows[:, 11], rows[:, 12]
+        force = np.sqrt(fx * fx + fy * fy + fz * fz).tolist()
+        self.max_force = max(self.max_force, *force)
+        total = self.force_sum
+        for f in force:  # in period order: the same sum as period by period
+            total += f
+        self.force_sum = total
+        self.saturated_steps += int(np.count_nonzero(rows[:, 49:55].any(axis=1)))
+        times = rows[:, 0]
+        guidance, in_master = self._guidance()
+        settle = max(DEVIATION_SETTLE, self.loop.config.fixture_ramp_time)  # engaged fixtures
+        if guidance:
+            j = int(np.searchsorted(times - self.phase_started >= settle, True))
+            if j < rows.shape[0]:
+                slave = _nearest(guidance, rows[j:, 19:22])
+                master = _nearest(in_master, rows[j:, 4:7])
+                self.max_path_deviation = max(self.max_path_deviation or 0.0, slave)
+                self.max_master_deviation = max(self.max_master_deviation or 0.0, master)
+        regions = {
+            n: self._built[n].region  # type: ignore[attr-defined]
+            for n in self._forbidden
+            if n in self._built
+        }
+        extra = {
+            "phase": self.phase,
+            "valve_voltages": rows[:, 43:49],
+            "tool_tip": rows[:, 19:22],
+            "times": times,
+            "periods": rows.shape[0],
+            "regions": regions,
+        }
+        d, t = self.data, float(times[-1])
+        for p in self.predicates:
+            p.update(d, t, extra)
+        if self.failure is None:
+            self._poll_failures()
+
+    def _capture(self, dev: Any, t: float) -> None:
+        """The stylus button was pressed in the period that started at ``t`` [s]: its point."""
+        point = self.loop.clutched_mapping.mapping.to_slave(dev.presses[-1].position)
+        self._captures.append(np.asarray(point, dtype=float))
+        self._phase_captures.append(np.asarray(point, dtype=float))
+        if not self.finished_phases:
+            self._build_captured(final=False)  # a fixture appears once it is defined
+        data = {"phase": self.phase, "slave": point.tolist()}
+        self.events.append({"t": t, "kind": "capture", "data": data})
+        if self.log is not None:
+            self.log.event(t, "capture", data)
+        dev.presses.clear()  # the capture is kept here; the device keeps no history
 
     def hold(self) -> None:
         """One control period of a run that is not running: valves closed, physics stepped."""
@@ -580,8 +792,8 @@ class TaskRun:
 
     def _poll_failures(self) -> None:
         for p in self._failure_predicates:
-            r = p.result()
-            if r.holds:
+            if p.holding():
+                r = p.result()
                 self.fail(f"{r.name}: {r.detail}")
                 return
 

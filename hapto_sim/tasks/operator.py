@@ -36,6 +36,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+from numpy.typing import NDArray
 
 from hapto_sim.master import WorkspaceMapping
 from hapto_sim.tasks.spec import FloatArray, Interpolation, OperatorSpec, ResolveSite
@@ -204,8 +205,10 @@ class ScriptedOperator:
             if self._drift:
                 noise += self._drift_at(tg)
             self._noise_table: list[list[float]] = noise.tolist()
+            self._noise_array: FloatArray = noise
         else:
             self._noise_table = []
+            self._noise_array = np.zeros((0, 3))
         self._t_list = list(self.times)
         self._p_list = self._p.tolist()
         self._d_list = self._d.tolist()
@@ -273,6 +276,57 @@ class ScriptedOperator:
                 n = self.tremor(t) + self.drift(t)
                 x, y, z = x + n[0], y + n[1], z + n[2]
         return np.array((x, y, z))
+
+    def hands(self, t: FloatArray) -> FloatArray:
+        """:meth:`hand` at each time of ``t`` [s] (n,), as (n, 3) [m]: the same operations in
+        the same order on arrays, so bitwise the same values (tests/test_operator.py); a block
+        of the session engine's periods costs about as much as one :meth:`hand` call."""
+        t = np.asarray(t, dtype=np.float64)
+        times = np.asarray(self.times)
+        i = np.searchsorted(times, t, side="right") - 1
+        nseg = len(self._dt_list)
+        out = np.empty((t.shape[0], 3))
+        if nseg:
+            ic = np.clip(i, 0, nseg - 1)
+            s = (t - times[ic]) / self._dt[ic]
+            if self._minjerk:
+                s = s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+            out[:] = self._p[ic] + s[:, None] * self._d[ic]
+        out[i < 0] = self._p[0]
+        out[i >= nseg] = self._p[-1]
+        if self._noise:
+            inside = (t >= 0.0) & (t < self._noise_end)
+            u = t[inside] / self._noise_dt
+            k = u.astype(np.int64)
+            f = (u - k)[:, None]
+            a, b = self._noise_array[k], self._noise_array[k + 1]
+            out[inside] += a + f * (b - a)
+            for j in np.flatnonzero(~inside).tolist():  # outside the table: the exact sums
+                out[j] = self.hand(float(t[j]))
+        return out
+
+    def buttons(self, t: FloatArray) -> NDArray[np.bool_]:
+        """:meth:`button` at each time of ``t`` [s] (n,)."""
+        t = np.asarray(t, dtype=np.float64)
+        presses = np.asarray(self.presses, dtype=np.float64)
+        i = np.searchsorted(presses, t, side="right") - 1
+        held = np.zeros(t.shape[0], dtype=bool)
+        ok = i >= 0
+        held[ok] = t[ok] < presses[i[ok]] + self._hold
+        return held
+
+    def clutches(self, t: FloatArray) -> NDArray[np.bool_]:
+        """:meth:`clutch_pressed` at each time of ``t`` [s] (n,)."""
+        t = np.asarray(t, dtype=np.float64)
+        i = np.searchsorted(np.asarray(self._clutch_t, dtype=np.float64), t, side="right") - 1
+        values = np.asarray([False, *self._clutch_v], dtype=bool)
+        return values[i + 1]
+
+    def phase_indices(self, t: FloatArray) -> NDArray[np.int_]:
+        """Index into :attr:`phase_starts` of the phase tag in force at each time of ``t`` [s]
+        (−1 before the first tag)."""
+        t = np.asarray(t, dtype=np.float64)
+        return np.searchsorted(np.asarray(self._phase_t, dtype=np.float64), t, side="right") - 1
 
     # -- discrete part -------------------------------------------------------------------------
     def button(self, t: float) -> bool:

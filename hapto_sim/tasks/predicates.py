@@ -173,6 +173,10 @@ class Predicate(ABC):
     def result(self) -> PredicateResult:
         """The verdict so far."""
 
+    def holding(self) -> bool:
+        """``result().holds``, without building the result (the engine polls it)."""
+        return self.result().holds
+
     def _result(
         self, holds: bool, value: float | None, bound: float, detail: str
     ) -> PredicateResult:
@@ -219,6 +223,11 @@ class _Threshold(Predicate):
             self.best = v
         if self._ok(v):
             self.ever = True
+
+    def holding(self) -> bool:
+        if math.isnan(self.value):
+            return False
+        return self.ever if self.spec.when is When.ANY else self._ok(self.value)
 
     def result(self) -> PredicateResult:
         if math.isnan(self.value):
@@ -384,7 +393,7 @@ class Collision(Predicate):
                 hit_k, hit_pen = k, -dist[k]
         if hit_k < 0:
             return
-        self.count += 1
+        self.count += (extra or {}).get("periods", 1)
         self.depth = max(self.depth, hit_pen)
         if self.first is None:
             m = self.model
@@ -392,6 +401,9 @@ class Collision(Predicate):
             na = m.geom(a).name or m.body(m.geom_bodyid[a]).name
             nb = m.geom(b).name or m.body(m.geom_bodyid[b]).name
             self.first = f"{na} vs {nb} at t = {t:.3f} s"
+
+    def holding(self) -> bool:
+        return self.first is not None
 
     def result(self) -> PredicateResult:
         s: CollisionSpec = self.spec  # type: ignore[assignment]
@@ -432,6 +444,53 @@ class ForbiddenEntry(Predicate):
             if tip is None:
                 return
         tip = np.asarray(tip, dtype=np.float64)
+        if tip.ndim == 2:  # a block of periods (the engine's block step): each tip
+            self._observe_block(tip, (extra or {}).get("times"), regions, t)
+            return
+        self._observe_tip(tip, t, regions)
+
+    def _box(self, name: str, region: Any) -> tuple[Any, ...]:
+        box = self._boxes.get(name)
+        if box is None or box[0] is not region:
+            lo, hi = region.bounds()
+            box = self._boxes[name] = (region, *lo.tolist(), *hi.tolist())
+        return box
+
+    def _observe_block(
+        self, tips: FloatArray, times: Any, regions: Mapping[str, Any], t: float
+    ) -> None:
+        # Broad phase of the block: the distance from the tips' bounding box to a region's
+        # bounding box bounds every tip's distance to the region from below.
+        lo, hi = tips.min(axis=0).tolist(), tips.max(axis=0).tolist()
+        for name in self.names:
+            region = regions.get(name)
+            if region is None:
+                continue
+            _, x0, y0, z0, x1, y1, z1 = self._box(name, region)
+            dx = x0 - hi[0] if hi[0] < x0 else (lo[0] - x1 if lo[0] > x1 else 0.0)
+            dy = y0 - hi[1] if hi[1] < y0 else (lo[1] - y1 if lo[1] > y1 else 0.0)
+            dz = z0 - hi[2] if hi[2] < z0 else (lo[2] - z1 if lo[2] > z1 else 0.0)
+            outside2 = dx * dx + dy * dy + dz * dz
+            if outside2 > 0.0 and -math.sqrt(outside2) < self.depth:
+                continue
+            # The signed distance is 1-Lipschitz: every tip of the block lies within r of the
+            # last one, so its depth is at most r − d(last). If that cannot reach the depth so
+            # far, the last tip decides (exact); if it cannot reach the margin, no tip enters
+            # and the depth is the last tip's (the closest approach sampled once per block
+            # while provably outside); otherwise every tip is measured.
+            last = tips[-1]
+            d = float(region.signed_distance(last))
+            r2 = 0.0  # r bounded by the tips' bounding box around the last one
+            for a, b, c in zip(lo, hi, last.tolist(), strict=True):
+                r2 += max(c - a, b - c) ** 2
+            r = math.sqrt(r2)
+            if r - d <= max(self.depth, self.margin):
+                self.depth = max(self.depth, -d)
+                continue
+            for j, tip in enumerate(tips):
+                self._observe_tip(tip, t if times is None else float(times[j]), {name: region})
+
+    def _observe_tip(self, tip: FloatArray, t: float, regions: Mapping[str, Any]) -> None:
         x, y, z = tip.tolist()
         for name in self.names:
             region = regions.get(name)
@@ -440,11 +499,7 @@ class ForbiddenEntry(Predicate):
             # Broad phase: the distance to the region's bounding box bounds the distance to the
             # region from below, so a box farther than the closest approach so far cannot
             # change the result (exact, not an approximation).
-            box = self._boxes.get(name)
-            if box is None or box[0] is not region:
-                lo, hi = region.bounds()
-                box = self._boxes[name] = (region, *lo.tolist(), *hi.tolist())
-            _, x0, y0, z0, x1, y1, z1 = box
+            _, x0, y0, z0, x1, y1, z1 = self._box(name, region)
             dx = x0 - x if x < x0 else (x - x1 if x > x1 else 0.0)
             dy = y0 - y if y < y0 else (y - y1 if y > y1 else 0.0)
             dz = z0 - z if z < z0 else (z - z1 if z > z1 else 0.0)
@@ -456,6 +511,9 @@ class ForbiddenEntry(Predicate):
                 self.depth = depth
             if depth > self.margin and self.first is None:
                 self.first = f"{name!r} at t = {t:.3f} s"
+
+    def holding(self) -> bool:
+        return self.first is not None
 
     def result(self) -> PredicateResult:
         if self.first is None:
@@ -490,6 +548,12 @@ class ValveSaturation(Predicate):
             u = data.ctrl if self._all else data.ctrl[self.ids]
         else:
             u = np.asarray(u)
+        if u.ndim == 2:  # a block of periods (the engine's block step): every period counts
+            self.samples += u.shape[0]
+            if u.size:
+                peak = np.abs(u).max(axis=1)
+                self.saturated += int(np.count_nonzero(peak >= self.threshold))
+            return
         self.samples += 1
         if u.size and float(np.abs(u).max()) >= self.threshold:
             self.saturated += 1
@@ -498,6 +562,9 @@ class ValveSaturation(Predicate):
     def fraction(self) -> float:
         """Saturated fraction of the updates so far [-]."""
         return self.saturated / self.samples if self.samples else 0.0
+
+    def holding(self) -> bool:
+        return self.fraction > self.max_fraction
 
     def result(self) -> PredicateResult:
         f = self.fraction
@@ -522,6 +589,9 @@ class Timeout(Predicate):
         self.t = t
         flag = (extra or {}).get("timed_out")
         self.timed_out = bool(flag) if flag is not None else t >= self.timeout
+
+    def holding(self) -> bool:
+        return self.timed_out
 
     def result(self) -> PredicateResult:
         if self.timed_out:
@@ -568,7 +638,10 @@ class Clearance(Predicate):
         self.samples = 0
 
     def _observe(self, data: mujoco.MjData, t: float, extra: Extra) -> None:
-        if t < self.next_t:
+        # In the engine's block step the sample falls due at a block's last period; the slack
+        # keeps rounding in the accumulated time from skipping a due sample.
+        slack = 1e-9 if extra and "periods" in extra else 0.0
+        if t < self.next_t - slack:
             return
         self.next_t = t + self.every
         self.samples += 1
@@ -591,6 +664,9 @@ class Clearance(Predicate):
                 ni = m.geom(i).name or m.body(m.geom_bodyid[i]).name
                 nj = m.geom(j).name or m.body(m.geom_bodyid[j]).name
                 self.where = f"{ni} to {nj} at t = {t:.3f} s"
+
+    def holding(self) -> bool:
+        return self.samples > 0 and self.value < self.distmax and self.value < self.bound
 
     def result(self) -> PredicateResult:
         s: ClearanceSpec = self.spec  # type: ignore[assignment]

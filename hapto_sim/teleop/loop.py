@@ -925,24 +925,39 @@ class TeleopLoop:
         if btn.shape != (n,) or clu.shape != (n,):
             raise InvalidParameter("buttons and clutch_pressed must have one entry per hand target")
         rows = np.zeros((n, RECORD_WIDTH))
-        hands = np.ascontiguousarray(hands)
-        btn_f, clu_f = btn.astype(np.float64), clu.astype(np.float64)
+        with self:
+            self.run_rows(np.ascontiguousarray(hands), btn.astype(np.float64),
+                          clu.astype(np.float64), rows)  # fmt: skip
+        return TeleopRecording.from_rows(rows)
+
+    def run_rows(
+        self, hands: FloatArray, buttons: FloatArray, clutch: FloatArray, rows: FloatArray
+    ) -> None:
+        """:meth:`run` on plain arrays, without checks or a recording: C-contiguous ``hands``
+        (n, 3) [m], ``buttons`` and ``clutch`` (n,) as 0.0 / 1.0, record rows written into
+        ``rows`` (n, :data:`~hapto_sim.teleop.fast_step.RECORD_WIDTH`, C-contiguous; columns
+        :data:`~hapto_sim.teleop.fast_step.RECORD_COLUMNS`). The session engine's block step
+        (:meth:`~hapto_sim.session.run.TaskRun.step_block`); the caller installs the hydraulic
+        callbacks.
+
+        Raises:
+            SimulationDiverged: the hydraulics produced a non-finite state.
+        """
+        n = hands.shape[0]
         fast = self._fast
         k = 0
-        with self:
-            while k < n:
-                code = fast_step.NEED_PYTHON
-                if fast is not None and fast.why_not() is None:
-                    code, done = fast.run(hands[k:], btn_f[k:], clu_f[k:], rows[k:])
-                    k += done
-                    if code == fast_step.DIVERGED:
-                        fast.raise_divergence()
-                if code != fast_step.DONE and k < n:
-                    # a period C does not do (fast_step module docstring)
-                    rec = self.step(hands[k], bool(btn[k]), bool(clu[k]))
-                    rows[k] = _row_from_record(rec, self.device.velocity)
-                    k += 1
-        return TeleopRecording.from_rows(rows)
+        while k < n:
+            code = fast_step.NEED_PYTHON
+            if fast is not None and fast.why_not() is None:
+                code, done = fast.run(hands[k:], buttons[k:], clutch[k:], rows[k:])
+                k += done
+                if code == fast_step.DIVERGED:
+                    fast.raise_divergence()
+            if code != fast_step.DONE and k < n:
+                # a period C does not do (fast_step module docstring)
+                rec = self.step(hands[k], buttons[k] != 0.0, clutch[k] != 0.0)
+                rows[k] = _row_from_record(rec, self.device.velocity)
+                k += 1
 
 
 def replay(loop: TeleopLoop, recording: TeleopRecording) -> TeleopRecording:

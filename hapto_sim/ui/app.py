@@ -59,9 +59,11 @@ from numpy.typing import NDArray
 from hapto_sim.allow_list import AllowList
 from hapto_sim.exceptions import HaptoSimError, InvalidInput
 from hapto_sim.paths import FREE_PRACTICE_TASK, MODELS_DIR, TASKS_DIR, default_log_dir
-from hapto_sim.session import Command, Inputs, Session, SessionState
+from hapto_sim.session import Command, Session, SessionState
+from hapto_sim.session.inputs import held_inputs
 from hapto_sim.session.log_poses import LogPoses, ReplayClock
 from hapto_sim.session.report import report_markdown, score_markdown, status_markdown
+from hapto_sim.session.run import BLOCK_PERIODS
 from hapto_sim.tasks import TaskSpec, load_task
 from hapto_sim.teleop.link import LinkParams
 from hapto_sim.ui.camera import OPERATOR_VIEW, preset_pose
@@ -272,6 +274,7 @@ class ServeApp:
             meta={"source": "hapto-sim serve", "free_practice": spec is None},
             link=self.link,
             bilateral=self.bilateral,
+            block_periods=BLOCK_PERIODS,
         )
 
     @property
@@ -333,6 +336,7 @@ class ServeApp:
             self._physics_step,
             rate=1.0 / self.session.run.loop.config.control_period,
             thread_context=Session.physics_context,
+            wake_period=BLOCK_PERIODS * self.session.run.loop.config.control_period,
         )
         self.pacer.start()
         self._ui_thread = threading.Thread(target=self._ui_loop, name="hapto-ui", daemon=True)
@@ -822,8 +826,11 @@ class ServeApp:
             panel.move_gizmo(live)  # the gizmo followed the replayed hand
 
     # ============================================================================ physics
-    def _physics_step(self) -> bool:
-        """One control period (the pacer's thread): the latest inputs into the session.
+    def _physics_step(self) -> int | bool:
+        """One block of control periods (the pacer's thread): the latest inputs into the
+        session, held for the block (:meth:`~hapto_sim.session.Session.step_block`, up to
+        :data:`~hapto_sim.session.run.BLOCK_PERIODS` periods; one period when idle, paused or
+        in the bilateral mode). Returns the periods run.
 
         Returns False when there was nothing to simulate (the session idle, paused or ended):
         the pacer then sleeps instead of waking every millisecond. The UI frame is built at the
@@ -832,13 +839,16 @@ class ServeApp:
         """
         with self.lock:
             session = self.session
-            hand, seq, stamp, button, clutch_pressed = self.input.snapshot()
-            try:
-                stepped = session.step(Inputs(hand, button, clutch_pressed))
+            room = session.block_room()
+            hand, seq, stamp, button, clutch_pressed = self.input.snapshot(room)
+            run, before = session.run, session.run.steps
+            try:  # a block of periods at these inputs (they change at the UI rate anyway)
+                used = session.step_block(held_inputs(hand, button, clutch_pressed, room))
+                stepped = session.run is not run or session.run.steps != before
             except Exception as exc:  # a bug, not the physics (the engine reports divergence)
                 _log.exception("session step failed")
                 session.abort(f"internal error: {type(exc).__name__}: {exc}")
-                stepped = False
+                stepped, used = False, 1
             if session.broken and self._reported is not session:  # reported once per session
                 self._reported = session
                 if session.reason.startswith("simulation diverged"):
@@ -852,7 +862,7 @@ class ServeApp:
             frame_every = max(1, round(1.0 / (self.ui_rate * period)))
             steps = session.run.steps
             frame = self._frame
-            plot_due = stepped and steps % plot_every == 0
+            plot_due = stepped and steps // plot_every != (steps - used) // plot_every
             frame_due = (
                 frame is None
                 or frame.revision != session.run_revision
@@ -861,7 +871,7 @@ class ServeApp:
                 or (not stepped and self._frame_stepped)
             )
             if not (plot_due or frame_due):
-                return stepped
+                return used if stepped else False
             snap = session.snapshot(stepped)
             if plot_due and snap.signals is not None:
                 self._plot.append(snap.signals)
@@ -878,7 +888,7 @@ class ServeApp:
                     step=(self.pacer.steps if self.pacer is not None else 0),
                     seq=self._consumed_seq,
                 )
-            return stepped
+            return used if stepped else False
 
     # ============================================================================ UI thread
     def _ui_loop(self) -> None:

@@ -56,22 +56,24 @@ class HandInput:
             self.stamp = time.perf_counter() if stamp is None else stamp
             return self.seq
 
-    def snapshot(self) -> tuple[FloatArray, int, float, bool, bool]:
-        """(hand, seq, stamp, button, clutch_pressed) for one control step (call once per step:
-        a press holds the button for :data:`PRESS_STEPS` steps, then releases it for
-        :data:`RELEASE_STEPS`)."""
+    def snapshot(self, periods: int = 1) -> tuple[FloatArray, int, float, bool, bool]:
+        """(hand, seq, stamp, button, clutch_pressed) for the next ``periods`` control steps
+        (call once per step, or once per block of steps held at these inputs: a press holds
+        the button for :data:`PRESS_STEPS` steps, then releases it for
+        :data:`RELEASE_STEPS`; the session runs a press's first step alone)."""
+        n = max(1, int(periods))
         with self._lock:
             if self._held > 0:
-                self._held -= 1
+                self._held = max(0, self._held - n)
                 button = True
                 if self._held == 0:
                     self._released = RELEASE_STEPS
             elif self._released > 0:
-                self._released -= 1
+                self._released = max(0, self._released - n)
                 button = False
             elif self.pending_presses > 0:
                 self.pending_presses -= 1
-                self._held = PRESS_STEPS - 1
+                self._held = max(1, PRESS_STEPS - n)
                 button = True
             else:
                 button = False

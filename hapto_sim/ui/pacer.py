@@ -1,12 +1,13 @@
 """A physics thread paced to the wall clock at a fixed control rate.
 
 :class:`Pacer` calls ``step()`` once per control period (1 kHz by default) in its own thread,
-independent of the UI. Each time it wakes up it runs every step that is due by the wall clock
-(at most ``max_batch`` at a time), then sleeps until the next one is due; so the simulated time
-follows the wall clock on average even though the OS wakes a sleeping thread only every
-~0.1–1 ms. If the machine cannot keep up, the pacer drops the backlog (it never tries to catch
-up more than ``max_batch`` steps) and runs as fast as it can; :attr:`Pacer.realtime_factor`
-then falls below 1 and the UI shows it.
+independent of the UI; a ``step()`` that runs several periods at once (``serve``'s block of
+the session engine) returns how many, and the pacer counts them. Each time it wakes up it
+runs every step that is due by the wall clock (at most ``max_batch`` at a time), then sleeps
+until the next one is due; so the simulated time follows the wall clock on average even though
+the OS wakes a sleeping thread only every ~0.1–1 ms. If the machine cannot keep up, the pacer
+drops the backlog (it never tries to catch up more than ``max_batch`` steps) and runs as fast
+as it can; :attr:`Pacer.realtime_factor` then falls below 1 and the UI shows it.
 
 **Idle.** ``step()`` may return ``False`` for "nothing to simulate" (no session running, or it
 is paused): the pacer then sleeps ``idle_period`` (0.1 s) instead of waking every millisecond,
@@ -15,9 +16,10 @@ idle period delays nothing), and starts its clock afresh when work resumes (no c
 burst). An idle server thus costs almost no CPU: ten calls of ``step()`` per second.
 
 **Batching** (optional, ``wake_period`` > 0): waking a thread costs tens of µs of CPU; the
-pacer can sleep until ``wake_period`` of steps are due and run them back to back. It is off by
-default: back-to-back steps hold the session lock longer, and the UI thread then sends fewer
-pose updates (tests/test_serve.py asks for 30 per second).
+pacer can sleep until ``wake_period`` of steps are due and run them back to back (``serve``
+wakes once per 10 ms block of the session engine). It is off by default: back-to-back steps
+hold the session lock longer, and the UI thread then sends fewer pose updates
+(tests/test_serve.py asks for 30 per second).
 
 :attr:`Pacer.cpu_fraction` is the thread's own CPU time (``time.thread_time``) per wall-clock
 second over the last ``window``: the share of a core the physics takes.
@@ -42,8 +44,9 @@ class Pacer:
     """Run ``step()`` at ``rate`` [Hz] of wall-clock time in a daemon thread.
 
     Args:
-        step: One control period of work; called from the pacer's thread only. An exception
-            stops the pacer and is kept in :attr:`error`.
+        step: One control period of work, or several (it returns how many); called from the
+            pacer's thread only. False: nothing to simulate. An exception stops the pacer and
+            is kept in :attr:`error`.
         rate: Control rate [Hz] (1000 for the 1 kHz teleop loop).
         max_batch: Most steps run back to back before the pacer re-reads the clock and drops
             the backlog (the "cannot keep up" case).
@@ -58,7 +61,7 @@ class Pacer:
 
     def __init__(
         self,
-        step: Callable[[], bool | None],
+        step: Callable[[], int | bool | None],
         *,
         rate: float = 1000.0,
         max_batch: int = 50,
@@ -176,19 +179,21 @@ class Pacer:
                 self.dropped += due - self.max_batch
                 done += due - self.max_batch
                 due = self.max_batch
-            ran = 0
-            for _ in range(due):
-                if self._step() is False:  # idle: nothing to simulate
+            ran, idle = 0, False
+            while ran < due:
+                got = self._step()
+                if got is False:  # idle: nothing to simulate
+                    idle = True
                     break
-                ran += 1
+                ran += 1 if got is True or got is None else max(1, int(got))
             self.steps += ran
-            if ran < due:
+            if idle:
                 self._record(clock())
                 self._wake.wait(self.idle_period)
                 self._wake.clear()
                 start, done = clock(), 0  # resume on a fresh clock: no catch-up burst
                 continue
-            done += due
+            done += ran
             self._record(clock())
 
     def _record(self, now: float) -> None:

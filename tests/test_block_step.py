@@ -1,0 +1,223 @@
+"""The session engine's block step (TaskRun.step_block) against the period-by-period reference:
+the vectorised pieces it is built from, the same outcome of a task, replays in the log's mode."""
+
+from __future__ import annotations
+
+import math
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hapto_sim.hydraulics import compile_model
+from hapto_sim.logs import LogStream, read_log
+from hapto_sim.logs.layout import observation_vector, observations
+from hapto_sim.paths import TASKS_DIR
+from hapto_sim.session import Session, replay_log
+from hapto_sim.session.headless import _replay_block, run_task
+from hapto_sim.session.inputs import ScriptedInputs
+from hapto_sim.session.run import TaskRun
+from hapto_sim.tasks import load_task
+from hapto_sim.tasks.operator import ScriptedOperator
+from hapto_sim.tasks.predicates import ForbiddenEntry, ValveSaturation
+from hapto_sim.tasks.spec import ForbiddenEntrySpec, ValveSaturationSpec
+from hapto_sim.teleop.loop import _record_from_row
+from hapto_sim.virtual_fixtures import CapsuleRegion, CirclePath, LinePath, PolylinePath
+
+TASK = TASKS_DIR / "b_insert_upper_pin.toml"
+
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in TASKS_DIR.glob("*.toml")))
+def test_the_script_of_a_block_is_bitwise_the_scripts_periods(name: str) -> None:
+    """ScriptedOperator.hands / buttons / clutches / phase_indices give, for a whole block of
+    times, bitwise what hand / button / clutch_pressed / phase give one time at a time."""
+    task = load_task(TASKS_DIR / f"{name}.toml")
+    for spec in task.steps or (task,):
+        if spec.operator is None:
+            continue
+        run = TaskRun(spec)
+        try:
+            op = ScriptedOperator(
+                spec.operator, run.loop.clutched_mapping.mapping, run.resolve_site, run.seed
+            )
+            end = op.end_time + 12.0  # past the noise table too
+            t = np.arange(int(end * 1000)) * 1e-3
+            t = t[::7]
+            hands = op.hands(t)
+            assert np.array_equal(hands, np.array([op.hand(float(x)) for x in t]))
+            assert op.buttons(t).tolist() == [op.button(float(x)) for x in t]
+            assert op.clutches(t).tolist() == [op.clutch_pressed(float(x)) for x in t]
+            tags = [None if i < 0 else op.phase_starts[i][0] for i in op.phase_indices(t)]
+            assert tags == [op.phase(float(x)) for x in t]
+        finally:
+            run.close()
+
+
+def test_path_distances_match_the_closest_point_queries() -> None:
+    rng = np.random.default_rng(3)
+    paths = [
+        LinePath([0.0, 0.0, 0.0], [0.1, 0.02, -0.01]),
+        CirclePath([0.0, 0.1, 0.0], 0.05, normal=[0.2, 0.1, 1.0]),
+        PolylinePath([[0, 0, 0], [0.05, 0, 0], [0.05, 0.04, 0.01], [0.1, 0.04, 0.0]]),
+    ]
+    points = rng.normal(0.0, 0.08, (200, 3))
+    points[0] = [0.0, 0.1, 0.0]  # a circle's centre: every circle point is closest
+    for path in paths:
+        one = []
+        for a in points:
+            delta = path.closest(a)[0] - a
+            one.append(math.sqrt(float(delta @ delta)))
+        assert np.allclose(path.distances(points), one, rtol=0.0, atol=1e-14), type(path)
+
+
+def test_block_predicates_count_every_period() -> None:
+    model = compile_model(load_task(TASK).scene)
+    """The valve saturation and the forbidden entry take a block's rows: every period counts
+    (the Lipschitz bound skips only tips that cannot change the outcome)."""
+    valves = np.zeros((10, 6))
+    valves[[2, 7], 3] = 10.0
+    block = ValveSaturation(ValveSaturationSpec(name="v", max_fraction=0.1), model)
+    block.update(None, 0.0, {"valve_voltages": valves})  # type: ignore[arg-type]
+    one = ValveSaturation(ValveSaturationSpec(name="v", max_fraction=0.1), model)
+    for row in valves:
+        one.update(None, 0.0, {"valve_voltages": row})  # type: ignore[arg-type]
+    assert (block.samples, block.saturated) == (one.samples, one.saturated) == (10, 2)
+    assert block.holding() == one.holding() and block.result() == one.result()
+
+    region = CapsuleRegion([0.0, 0.0, 0.0], [1.0, 0.0, 0.0], 0.1)
+    spec = ForbiddenEntrySpec(name="keep_out", fixtures=["r"])
+    tips = np.column_stack([np.full(10, 0.5), np.linspace(0.3, 0.05, 10), np.zeros(10)])
+    times = np.arange(10) * 1e-3
+    block_fe, one_fe = ForbiddenEntry(spec, model), ForbiddenEntry(spec, model)
+    extra = {"regions": {"r": region}, "times": times}
+    block_fe.update(None, 0.009, {**extra, "tool_tip": tips})  # type: ignore[arg-type]
+    for tip, t in zip(tips, times, strict=True):
+        one_fe.update(None, float(t), {**extra, "tool_tip": tip})  # type: ignore[arg-type]
+    assert block_fe.holding() and one_fe.holding()
+    assert block_fe.first == one_fe.first and block_fe.depth == one_fe.depth
+    far = ForbiddenEntry(spec, model)
+    far.update(None, 0.0, {**extra, "tool_tip": tips + [0.0, 0.5, 0.0]})  # type: ignore[arg-type]
+    assert not far.holding() and far.depth == pytest.approx(-(0.55 - 0.1))
+
+
+@pytest.fixture(scope="module")
+def two_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[int, object]:
+    task = load_task(TASK)
+    out = {}
+    for block in (1, 10):
+        logs = tmp_path_factory.mktemp(f"block{block}")
+        out[block] = (run_task(task, out_dir=logs, block_periods=block), logs / f"{task.name}.mcap")
+    return out
+
+
+def test_a_task_in_blocks_matches_the_period_by_period_run(two_runs: dict) -> None:
+    """The same completion and score, phase times within one block (a phase ended by its
+    duration ends at its exact period), the per-period maxima and sums within 1 %."""
+    (per, _), (blk, _) = two_runs[1], two_runs[10]
+    assert per.completed and blk.completed
+    assert blk.duration == pytest.approx(per.duration, abs=0.0105)
+    for name, t in per.phase_times.items():
+        assert blk.phase_times[name] == pytest.approx(t, abs=0.0105), name
+    for key in ("max_path_deviation", "max_master_deviation", "max_haptic_force"):
+        assert getattr(blk, key) == pytest.approx(getattr(per, key), rel=0.01), key
+    assert blk.mean_haptic_force == pytest.approx(per.mean_haptic_force, rel=0.02)
+    assert blk.valve_saturation_fraction == pytest.approx(per.valve_saturation_fraction, abs=1e-3)
+    assert blk.min_clearance == pytest.approx(per.min_clearance, abs=1e-3)
+    assert blk.score is not None and per.score is not None
+    assert blk.score.total == pytest.approx(per.score.total, abs=0.5)
+
+
+def test_logs_record_their_block_size_and_replay_in_it(two_runs: dict, tmp_path: Path) -> None:
+    """A log records the block size it ran with and replays in it (bitwise, key frame by key
+    frame, also from a key frame); a log without the key replays period by period."""
+    for block in (1, 10):
+        result, log = two_runs[block]
+        with LogStream(log) as stream:
+            assert stream.meta["block_periods"] == block
+        replayed = replay_log(log)
+        assert replayed.identical and replayed.reproduced, block
+        assert replayed.keyframes == int(result.duration) + 1
+        assert replayed.result.max_haptic_force == result.max_haptic_force
+    part = replay_log(two_runs[10][1], start=7.3)
+    assert part.identical and part.reproduced and part.start == pytest.approx(7.0)
+    assert _replay_block(TASK, {}) == 1
+    with pytest.raises(Exception, match="block_periods"):
+        _replay_block(TASK, {"block_periods": 0})
+
+
+def test_a_block_session_is_stepped_in_blocks() -> None:
+    """A session that steps in blocks refuses the per-period step (its log would not replay);
+    the bilateral mode steps period by period whatever is asked."""
+    task = load_task(TASK)
+    session = Session(task, block_periods=10)
+    try:
+        session.start()
+        src = ScriptedInputs(session.run)
+        with pytest.raises(Exception, match="step_block"):
+            session.step(src(session.run))  # type: ignore[arg-type]
+    finally:
+        session.close()
+    bilateral = Session(task, block_periods=10, bilateral=True)
+    try:
+        assert bilateral.run.block_periods == 1
+    finally:
+        bilateral.close()
+
+
+def test_the_recorder_writes_a_block_as_its_steps(tmp_path: Path) -> None:
+    """SessionRecorder.steps writes the same /inputs as step() per period, observations (from
+    an observation_vector) with the numbers observations() gives, rounded as the topics say,
+    and key frames at the same steps."""
+    task = load_task(TASK)
+    rng = np.random.default_rng(5)
+    rows = rng.normal(0.0, 0.3, (2000, 66))
+    rows[:, 49:55] = rows[:, 49:55] > 0.0
+    hands = rng.normal(0.0, 0.05, (2000, 3))
+    buttons = (np.arange(2000) % 13 == 0).astype(float)
+    pressures, objects, felt = np.full(12, 1.5e6), np.array([0.01]), np.zeros(3)
+
+    def as_dict(row: np.ndarray) -> dict:
+        return observations(
+            _record_from_row(row), master_velocity=row[55:58], pressures=pressures,
+            objects=objects, felt_force=felt,
+        )  # fmt: skip
+
+    def as_vector(row: np.ndarray) -> np.ndarray:
+        return observation_vector(row, pressures=pressures, objects=objects, felt_force=felt)
+
+    logs = {}
+    for block in (1, 10):
+        run = TaskRun(task, block_periods=block, log_path=tmp_path / f"b{block}.mcap")
+        rec = run.log
+        assert rec is not None
+        try:
+            for k0 in range(0, 2000, block):
+                t = np.arange(k0, k0 + block) * 1e-3
+                sl = slice(k0, k0 + block)
+                if block == 1:
+                    rec.step(
+                        k0, float(t[0]), hand=hands[k0], button=bool(buttons[k0]),
+                        clutch_pressed=False, phase=1, observe=partial(as_dict, rows[k0]),
+                    )  # fmt: skip
+                else:
+                    rec.steps(
+                        k0, t, hand=hands[sl], button=buttons[sl],
+                        clutch_pressed=np.zeros(block), phase=1,
+                        observe=partial(as_vector, rows[k0 + block - 1]),
+                    )  # fmt: skip
+        finally:
+            run.close_log({})
+            run.close()
+        logs[block] = read_log(tmp_path / f"b{block}.mcap")
+    per, blk = logs[1], logs[10]
+    for key in ("hand", "button", "clutch_pressed", "phase"):
+        np.testing.assert_array_equal(per["inputs"][key], blk["inputs"][key])
+    np.testing.assert_array_equal(per["inputs"].t, blk["inputs"].t)
+    assert [k.step for k in per.keyframes] == [k.step for k in blk.keyframes]
+    # Observations: period by period at k % 10 == 0, in blocks at the block's last period.
+    assert len(per["slave"]) == len(blk["slave"]) == 200
+    np.testing.assert_array_equal(blk["slave"]["tip"], np.round(rows[9::10, 19:22], 7))
+    np.testing.assert_array_equal(per["slave"]["tip"], np.round(rows[0::10, 19:22], 7))
+    np.testing.assert_array_equal(blk["master"]["velocity"], np.round(rows[9::10, 55:58], 6))
+    np.testing.assert_array_equal(blk["slave"]["pressures"][0], pressures)
