@@ -344,8 +344,9 @@ def test_a_simulation_error_ends_the_session_and_keeps_the_log(
         def diverge(*args: object, **kwargs: object) -> None:
             raise SimulationDiverged("simulation diverged: non-finite pressures at t = 1 s")
 
-        with app.lock:
+        with app.lock:  # the per-period step and the session engine's block step
             app.session.run.loop.step = diverge  # type: ignore[method-assign]
+            app.session.run.loop.run_rows = diverge  # type: ignore[method-assign]
         assert wait_for(lambda: app.session.state is SessionState.FAILED)
         assert app.session.reason.startswith("simulation diverged: non-finite pressures")
         assert app.diverged == ["Follow a line: " + app.session.reason]  # serve exits 1
