@@ -98,8 +98,22 @@ POSES_IN_FRAME_SCHEMA: dict[str, Any] = {
 }
 _IDENTITY = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
 #: One ``/inputs`` message (the JSON :class:`~hapto_sim.logs.topics.TopicEncoder` writes).
-_INPUTS_JSON = '{"t":%r,"hand":[%r,%r,%r],"button":%s,"clutch_pressed":%s,"phase":%d}'
+_INPUTS_JSON = '{"t":%r,"hand":[%s],"button":%s,"clutch_pressed":%s,"phase":%d}'
 _BOOL = ("false", "true")
+
+
+def _inputs_payloads(ts: list[float], hands: np.ndarray, flags: list[Any]) -> list[bytes]:
+    """The ``/inputs`` messages of rows (time [s] rounded to 1 ns, hand [m], (button, clutch,
+    phase)); a hand equal to the row before's reuses its text (``serve`` holds one hand for a
+    block: ``repr`` of a double is most of a message's cost)."""
+    out = []
+    last, text = None, ""
+    for t, hand, (b, c, p) in zip(ts, hands.tolist(), flags, strict=True):
+        if hand != last:
+            last, text = hand, ",".join(map(repr, hand))
+        out.append((_INPUTS_JSON % (t, text, _BOOL[b], _BOOL[c], p)).encode())
+    return out
+
 
 INPUTS = Topic(
     {
@@ -478,14 +492,13 @@ class SessionRecorder:
         times = np.asarray(t, dtype=np.float64).tolist()
         ts = [round(x, 9) for x in times]  # the writer's resolution
         p = int(phase)
-        payloads = [
-            (_INPUTS_JSON % (tr, x, y, z, _BOOL[b != 0.0], _BOOL[c != 0.0], p)).encode()
-            for tr, (x, y, z), b, c in zip(
-                ts, hands.tolist(), np.asarray(button).tolist(),
-                np.asarray(clutch_pressed).tolist(), strict=True,
+        flags = [
+            (b != 0.0, c != 0.0, p)
+            for b, c in zip(
+                np.asarray(button).tolist(), np.asarray(clutch_pressed).tolist(), strict=True
             )
-        ]  # fmt: skip
-        self.writer.append_encoded_batch("inputs", ts, payloads)
+        ]
+        self.writer.append_encoded_batch("inputs", ts, _inputs_payloads(ts, hands, flags))
         k = k0 + len(ts) - 1
         self._last = (k, times[-1])
         if (k + 1) % self.obs_every == 0:
@@ -530,13 +543,8 @@ class SessionRecorder:
                 f"/inputs: non-finite hand target {hand[bad].tolist()} at t={self._t[bad]!r}"
             )
         ts = [round(t, 9) for t in self._t[:n].tolist()]  # the writer's resolution
-        payloads = [
-            (_INPUTS_JSON % (t, x, y, z, _BOOL[b], _BOOL[c], p)).encode()
-            for t, (x, y, z), (b, c, p) in zip(
-                ts, hand.tolist(), self._flags[:n].tolist(), strict=True
-            )
-        ]
-        self.writer.append_encoded_batch("inputs", ts, payloads)
+        flags = self._flags[:n].tolist()
+        self.writer.append_encoded_batch("inputs", ts, _inputs_payloads(ts, hand, flags))
 
     def flush(self) -> None:
         """Write everything buffered and close the open chunk now (e.g. on pause)."""

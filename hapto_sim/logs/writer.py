@@ -348,31 +348,10 @@ class SessionLogWriter:
 
     def _add(self, cid: int, ns: int, payload: bytes, seq: int) -> None:
         """``Writer.add_message(cid, ns, payload, ns, seq)``, the same records and statistics."""
-        fast = self._fast
-        if fast is None:
+        if self._fast is None:
             self._mcap.add_message(cid, ns, payload, ns, seq)
             return
-        cb, stats, finish, size = fast
-        if stats.message_count == 0 or ns < stats.message_start_time:
-            stats.message_start_time = ns
-        if ns > stats.message_end_time:
-            stats.message_end_time = ns
-        stats.channel_message_counts[cid] += 1
-        stats.message_count += 1
-        if cb.num_messages == 0 or ns < cb.message_start_time:
-            cb.message_start_time = ns
-        if ns > cb.message_end_time:
-            cb.message_end_time = ns
-        index = cb.message_indices.get(cid)
-        if index is None:
-            index = cb.message_indices[cid] = MessageIndex(channel_id=cid, records=[])
-        buf = cb.record_writer._buffer
-        index.records.append((ns, buf.tell()))
-        cb.num_messages += 1
-        buf.write(_MESSAGE_HEAD.pack(Opcode.MESSAGE, 22 + len(payload), cid, seq, ns, ns))
-        buf.write(payload)
-        if buf.tell() > size:
-            finish()
+        self._add_batch(cid, [ns], [payload], seq)
 
     def _add_batch(self, cid: int, ns: list[int], payloads: list[bytes], seq: int) -> None:
         """:meth:`_add` for messages of one channel with increasing times, written with one

@@ -19,6 +19,15 @@ period, :meth:`TaskRun.step`
    inputs every step, the observations at their rate, a key frame of the full state between two
    steps every second).
 
+:meth:`step_block` runs a block of up to :attr:`TaskRun.block_periods` periods at once (the
+session engine's block step, ``docs/session.md``): the teleoperation loop in one compiled call,
+the phase machine, the state predicates and the failure poll once per block (100 Hz with the
+default :data:`BLOCK_PERIODS`), the measures that must see every period from the block's record
+rows, the log's rows in one batch. A block ends before an input changes, after a phase's
+duration runs out or the time-out falls, and a button press runs alone, so those act at their
+exact period; a phase ended by a success predicate ends up to one block later than period by
+period. The log's header records the block size and a replay steps in the same blocks.
+
 :meth:`hold` is the step of a run that is not running (idle or finished): every valve closed,
 the physics stepped, the arm resting on its oil columns. The run keeps nothing per step in
 memory: the measures are running maxima and sums, the records go to the log file.
@@ -104,7 +113,18 @@ _NOT_STATE = frozenset({"task", "variation", "log", "log_path", "resolve_site", 
 _NOT_STATE_PATHS = frozenset({"root.loop._fast"})
 
 
+#: Attributes of the predicates that are configuration, fixed at construction (their spec, the
+#: ids, masks and geom pairs resolved from it): left out of a key frame's engine state, which
+#: they would otherwise fill by half (a fresh run for the same task already has them).
+_PREDICATE_CONFIG = frozenset(
+    {"spec", "model", "pairs", "_first", "_second", "_reach", "_unbounded", "in_a", "in_b",
+     "_a", "_b", "ids", "names"}
+)  # fmt: skip
+
+
 def _not_state(path: str) -> bool:
+    if path.startswith("root.predicates["):
+        return path.rpartition(".")[2] in _PREDICATE_CONFIG
     return (path.startswith("root.") and path[5:] in _NOT_STATE) or path in _NOT_STATE_PATHS
 
 
@@ -701,11 +721,7 @@ class TaskRun:
                 master = _nearest(in_master, rows[j:, 4:7])
                 self.max_path_deviation = max(self.max_path_deviation or 0.0, slave)
                 self.max_master_deviation = max(self.max_master_deviation or 0.0, master)
-        regions = {
-            n: self._built[n].region  # type: ignore[attr-defined]
-            for n in self._forbidden
-            if n in self._built
-        }
+        regions = self._regions()
         extra = {
             "phase": self.phase,
             "valve_voltages": rows[:, 43:49],
@@ -772,11 +788,7 @@ class TaskRun:
             master = min(g.evaluate(rec.master).distance for g in in_master)
             self.max_path_deviation = max(self.max_path_deviation or 0.0, slave)
             self.max_master_deviation = max(self.max_master_deviation or 0.0, master)
-        regions = {
-            n: self._built[n].region  # type: ignore[attr-defined]
-            for n in self._forbidden
-            if n in self._built
-        }
+        regions = self._regions()
         extra = {
             "phase": self.phase,
             "valve_voltages": rec.valve,
@@ -789,6 +801,14 @@ class TaskRun:
         # Failures are latched by the predicates; looking every 10 ms is enough to stop a run.
         if self.failure is None and self.steps % FAILURE_POLL_STEPS == 0:
             self._poll_failures()
+
+    def _regions(self) -> dict[str, Any]:
+        """The built forbidden fixtures' regions (world), by name."""
+        return {
+            n: self._built[n].region  # type: ignore[attr-defined]
+            for n in self._forbidden
+            if n in self._built
+        }
 
     def _poll_failures(self) -> None:
         for p in self._failure_predicates:
