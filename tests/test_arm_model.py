@@ -383,3 +383,24 @@ def test_steps_5s_with_random_valve_voltages_through_the_adapter(params) -> None
         assert np.linalg.norm(d.qpos - m.key_qpos[m.key("home").id]) > 0.1
     finally:
         act.close()
+
+
+def test_visual_meshes_are_the_generators_and_one_per_link_and_colour(tmp_path) -> None:
+    """The committed arm meshes are arm_mesh's output (deterministic), closed, and each link
+    shows at most one visual geom per colour."""
+    from hapto_sim.assets import arm_mesh
+
+    written = arm_mesh.generate(tmp_path)
+    assert [p.name for p in written] == sorted(f"{k}.stl" for k in arm_mesh.ARM_VISUAL_PARTS)
+    for path in written:
+        committed = ARM_XML.parent / "assets" / path.name
+        assert committed.read_bytes() == path.read_bytes(), f"regenerate {committed}"
+    assert all(m.is_watertight for m in arm_mesh.visual_meshes().values())
+    model = mujoco.MjModel.from_xml_path(str(ARM_XML))
+    for b in range(model.nbody):
+        colours = [
+            tuple(model.geom_rgba[g])
+            for g in range(model.ngeom)
+            if model.geom_bodyid[g] == b and model.geom_group[g] == 2
+        ]
+        assert len(colours) == len(set(colours)), model.body(b).name

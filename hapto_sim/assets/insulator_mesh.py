@@ -29,7 +29,7 @@ byte-for-byte deterministic (binary STL, fixed header, fixed tessellation).
 from __future__ import annotations
 
 import argparse
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -272,24 +272,40 @@ def generate(out_dir: str | Path = DEFAULT_OUT_DIR) -> list[Path]:
     Returns:
         The written paths, sorted by name.
     """
+    return write_stls({**meshes(), **visual_meshes()}, out_dir)
+
+
+def write_stls(
+    named: dict[str, trimesh.Trimesh], out_dir: str | Path, header: bytes = _STL_HEADER
+) -> list[Path]:
+    """Write each mesh as ``<stem>.stl`` (:func:`stl_bytes`) into ``out_dir`` (created if
+    missing); the paths, sorted by name."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written = []
-    for stem, mesh in sorted({**meshes(), **visual_meshes()}.items()):
+    for stem, mesh in sorted(named.items()):
         path = out / f"{stem}.stl"
-        path.write_bytes(stl_bytes(mesh))
+        path.write_bytes(stl_bytes(mesh, header))
         written.append(path)
     return written
 
 
-def main(argv: list[str] | None = None) -> int:
-    """CLI: ``python -m hapto_sim.assets.insulator_mesh [out_dir]``."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("out_dir", nargs="?", default=str(DEFAULT_OUT_DIR), help="output folder")
+def generator_cli(
+    argv: list[str] | None, doc: str, default_out: Path, write: Callable[[Path], list[Path]]
+) -> int:
+    """The generators' command line: ``[out_dir]`` (default ``default_out``), then the written
+    paths, one a line."""
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
+    parser.add_argument("out_dir", nargs="?", default=str(default_out), help="output folder")
     args = parser.parse_args(argv)
-    for path in generate(args.out_dir):
+    for path in write(Path(args.out_dir)):
         print(path)
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI: ``python -m hapto_sim.assets.insulator_mesh [out_dir]``."""
+    return generator_cli(argv, __doc__ or "", DEFAULT_OUT_DIR, generate)
 
 
 if __name__ == "__main__":

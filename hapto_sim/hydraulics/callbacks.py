@@ -157,9 +157,9 @@ def _apply() -> None:
 def _apply_clock(active: bool) -> None:
     """The kernel's constant ``mjcb_time`` while installed (MuJoCo's profiling timers cost
     nothing then); another library's timer callback is left alone."""
-    if not kernel.available():
+    ours = kernel.clock_pointer() if kernel.available() else None
+    if ours is None:
         return
-    ours = kernel.clock_pointer()
     current = mujoco.get_mjcb_time()
     if active and current is None:
         mujoco.set_mjcb_time(ours)

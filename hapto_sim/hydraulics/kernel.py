@@ -145,7 +145,11 @@ def _load() -> ctypes.CDLL | None:
         lib.hapto_actuator_derivatives.restype = None
         lib.hapto_actuator_derivatives.argtypes = [_D, _D] + [ctypes.c_double] * 3 + [_D]
         callback = ACT_DYN_TYPE(ctypes.cast(lib.hapto_act_dyn, ctypes.c_void_p).value)
-        clock = TIME_TYPE(ctypes.cast(lib.hapto_no_clock, ctypes.c_void_p).value)
+        # Optional: a library built before it existed still serves the callbacks.
+        no_clock = getattr(lib, "hapto_no_clock", None)
+        clock = (
+            None if no_clock is None else TIME_TYPE(ctypes.cast(no_clock, ctypes.c_void_p).value)
+        )
         pending = ctypes.c_int.in_dll(lib, "hapto_failure_pending")
     except (OSError, AttributeError) as exc:
         _load_error = str(exc)
@@ -185,10 +189,11 @@ def callback_pointer() -> object:
     return _callback
 
 
-def clock_pointer() -> object:
+def clock_pointer() -> object | None:
     """The C ``hapto_no_clock`` (a constant clock) as a ctypes function pointer, for
     ``mujoco.set_mjcb_time``: MuJoCo's profiling timers then cost nothing (see
-    :mod:`hapto_sim.hydraulics.callbacks`). Always the same object.
+    :mod:`hapto_sim.hydraulics.callbacks`). Always the same object; None from a library built
+    before it existed (rebuild with ``python setup.py build_ext --inplace``).
 
     Raises:
         RuntimeError: the kernel is not available.

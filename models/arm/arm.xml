@@ -63,20 +63,31 @@
     </default>
   </default>
 
+  <!-- Visual meshes, one per link and colour class: the union of that link's boxes and
+       cylinders (written by `python -m hapto_sim.assets.arm_mesh`), fewer geoms for MuJoCo to
+       pose each step. The paths start from the parent folder so that they hold from the scenes
+       elsewhere in models/ that attach this file (models/liveline/scene_*.xml). -->
+  <asset>
+    <mesh name="base_dark" file="../arm/assets/base_dark.stl"/>
+    <mesh name="turret" file="../arm/assets/turret.stl"/>
+    <mesh name="upper_arm" file="../arm/assets/upper_arm.stl"/>
+    <mesh name="forearm" file="../arm/assets/forearm.stl"/>
+    <mesh name="wrist_pitch" file="../arm/assets/wrist_pitch.stl"/>
+    <mesh name="hotstick_dark" file="../arm/assets/hotstick_dark.stl"/>
+  </asset>
+
   <worldbody>
     <!-- Fixed pedestal, 0.6 m. Its mass does not enter the dynamics. -->
     <body name="base_link" childclass="arm">
       <inertial pos="0 0 0.3" mass="80" diaginertia="3.2 3.2 0.9"/>
-      <geom class="visual_dark" type="cylinder" size="0.25 0.02" pos="0 0 0.02"/>
-      <geom class="visual_dark" type="cylinder" size="0.12 0.28" pos="0 0 0.3"/>
+      <geom class="visual_dark" type="mesh" mesh="base_dark"/>
       <geom class="collision" type="cylinder" size="0.14 0.3" pos="0 0 0.3"/>
 
       <!-- theta1: turret, base yaw about z; rotary actuator (vane) on the joint. -->
       <body name="turret_link" pos="0 0 0.6">
         <joint name="base_joint" axis="0 0 1" range="-1.0472 1.0472"/>
         <inertial pos="0.05 0 0.2" mass="35" diaginertia="0.853 1.057 0.729"/>
-        <geom class="visual" type="cylinder" size="0.17 0.05" pos="0 0 0.05"/>
-        <geom class="visual" type="box" size="0.2 0.15 0.2" pos="0.05 0 0.25"/>
+        <geom class="visual" type="mesh" mesh="turret"/>
         <geom class="visual_dark" type="cylinder" size="0.09 0.17" pos="0.15 0 0.4"
               euler="1.5708 0 0"/>
         <geom class="collision" type="box" size="0.2 0.15 0.22" pos="0.05 0 0.23"/>
@@ -86,9 +97,7 @@
         <body name="upper_arm_link" pos="0.15 0 0.4">
           <joint name="shoulder_joint" axis="0 -1 0" range="0.2618 2.1817"/>
           <inertial pos="0.42 0 -0.03" mass="24" diaginertia="0.068 1.659 1.649"/>
-          <geom class="visual" type="box" size="0.4 0.06 0.07" pos="0.45 0 0"/>
-          <geom class="visual" type="box" size="0.06 0.06 0.06" pos="0.6 0 -0.09"/>
-          <geom class="visual" type="box" size="0.06 0.06 0.06" pos="0.15 0 -0.09"/>
+          <geom class="visual" type="mesh" mesh="upper_arm"/>
           <geom class="visual_dark" type="cylinder" size="0.075 0.1" pos="0.9 0 0"
                 euler="1.5708 0 0"/>
           <geom class="collision" type="capsule" size="0.08" fromto="0.1 0 0 0.85 0 0"/>
@@ -99,9 +108,7 @@
           <body name="forearm_link" pos="0.9 0 0">
             <joint name="elbow_joint" axis="0 -1 0" range="-2.7925 -0.6981"/>
             <inertial pos="0.36 0 0.01" mass="16" diaginertia="0.0325 0.8725 0.8667"/>
-            <geom class="visual" type="box" size="0.36 0.05 0.06" pos="0.4 0 0"/>
-            <geom class="visual" type="box" size="0.05 0.05 0.04" pos="0.2 0 0.09"/>
-            <geom class="visual" type="box" size="0.05 0.05 0.04" pos="0.2 0 -0.03"/>
+            <geom class="visual" type="mesh" mesh="forearm"/>
             <geom class="visual_dark" type="cylinder" size="0.06 0.08" pos="0.8 0 0"
                   euler="1.5708 0 0"/>
             <geom class="collision" type="capsule" size="0.065" fromto="0.15 0 0 0.72 0 0"/>
@@ -113,9 +120,7 @@
             <body name="wrist_pitch_link" pos="0.8 0 0">
               <joint name="wrist_pitch_joint" axis="0 -1 0" range="-0.5236 1.3963"/>
               <inertial pos="0.05 0 0" mass="6" diaginertia="0.0196 0.0226 0.0226"/>
-              <geom class="visual" type="box" size="0.07 0.07 0.07" pos="0.05 0 0"/>
-              <geom class="visual" type="box" size="0.03 0.04 0.06" pos="-0.09 0 -0.07"
-                    euler="0 0.785 0"/>
+              <geom class="visual" type="mesh" mesh="wrist_pitch"/>
               <geom class="collision" type="sphere" size="0.085" pos="0.04 0 0"/>
               <site name="wrist_pitch_cylinder_rod" class="pin" pos="-0.12 0 -0.12"/>
 
@@ -142,11 +147,8 @@
                        axis is the roll axis (+x); tool heads attach at `tool_mount`. -->
                   <body name="hotstick_link" pos="0.06 0 0">
                     <inertial pos="0.563 0 0" mass="2.6" diaginertia="0.0022 0.472 0.472"/>
-                    <geom class="visual_dark" type="cylinder" size="0.045 0.04" pos="0.04 0 0"
-                          euler="0 1.5708 0"/>
+                    <geom class="visual_dark" type="mesh" mesh="hotstick_dark"/>
                     <geom class="visual_stick" type="cylinder" size="0.032 0.58" pos="0.6 0 0"
-                          euler="0 1.5708 0"/>
-                    <geom class="visual_dark" type="cylinder" size="0.036 0.02" pos="1.18 0 0"
                           euler="0 1.5708 0"/>
                     <geom class="stick_collision" type="capsule" size="0.035"
                           fromto="0.1 0 0 1.17 0 0"/>

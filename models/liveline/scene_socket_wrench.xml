@@ -94,6 +94,12 @@
     <material name="liveline_zinc" specular="0.7" rgba="0.8 0.75 0.3 1"/>
     <material name="socket_wrench_tool_steel" specular="0.6" shininess="0.6" rgba="0.55 0.56 0.6 1"/>
     <material name="socket_wrench_tool_fitting" rgba="0.75 0.75 0.78 1"/>
+    <mesh name="base_dark" content_type="model/stl" file="../arm/assets/base_dark.stl"/>
+    <mesh name="turret" content_type="model/stl" file="../arm/assets/turret.stl"/>
+    <mesh name="upper_arm" content_type="model/stl" file="../arm/assets/upper_arm.stl"/>
+    <mesh name="forearm" content_type="model/stl" file="../arm/assets/forearm.stl"/>
+    <mesh name="wrist_pitch" content_type="model/stl" file="../arm/assets/wrist_pitch.stl"/>
+    <mesh name="hotstick_dark" content_type="model/stl" file="../arm/assets/hotstick_dark.stl"/>
     <mesh name="pole_wood" content_type="model/stl" file="assets/pole_wood.stl"/>
     <mesh name="crossarm_fitting_steel" content_type="model/stl" file="assets/crossarm_fitting_steel.stl"/>
     <mesh name="string_steel" content_type="model/stl" file="assets/string_steel.stl"/>
@@ -111,23 +117,19 @@
     <light pos="1.5 0 4" type="directional"/>
     <body name="base_link" childclass="arm">
       <inertial pos="0 0 0.3" mass="80" diaginertia="3.2 3.2 0.9"/>
-      <geom class="visual_dark" size="0.25 0.02" pos="0 0 0.02" type="cylinder"/>
-      <geom class="visual_dark" size="0.12 0.28" pos="0 0 0.3" type="cylinder"/>
+      <geom class="visual_dark" type="mesh" mesh="base_dark"/>
       <geom class="collision" size="0.14 0.3" pos="0 0 0.3" type="cylinder"/>
       <body name="turret_link" pos="0 0 0.6">
         <inertial pos="0.05 0 0.2" mass="35" diaginertia="0.853 1.057 0.729"/>
         <joint name="base_joint" range="-1.0472 1.0472"/>
-        <geom class="visual" size="0.17 0.05" pos="0 0 0.05" type="cylinder"/>
-        <geom class="visual" size="0.2 0.15 0.2" pos="0.05 0 0.25" type="box"/>
+        <geom class="visual" pos="-6.93889e-17 -4.33033e-18 -3.60822e-16" quat="1 0 0 0" type="mesh" mesh="turret"/>
         <geom class="visual_dark" size="0.09 0.17" pos="0.15 0 0.4" quat="0.707105 0.707108 0 0" type="cylinder"/>
         <geom class="collision" size="0.2 0.15 0.22" pos="0.05 0 0.23" type="box"/>
         <site name="shoulder_cylinder_base" class="pin" pos="0.27 0 0.3"/>
         <body name="upper_arm_link" pos="0.15 0 0.4">
           <inertial pos="0.42 0 -0.03" mass="24" diaginertia="0.068 1.659 1.649"/>
           <joint name="shoulder_joint" range="0.2618 2.1817" axis="0 -1 0"/>
-          <geom class="visual" size="0.4 0.06 0.07" pos="0.45 0 0" type="box"/>
-          <geom class="visual" size="0.06 0.06 0.06" pos="0.6 0 -0.09" type="box"/>
-          <geom class="visual" size="0.06 0.06 0.06" pos="0.15 0 -0.09" type="box"/>
+          <geom class="visual" pos="-2.05391e-15 0 1.31839e-16" quat="1 0 0 0" type="mesh" mesh="upper_arm"/>
           <geom class="visual_dark" size="0.075 0.1" pos="0.9 0 0" quat="0.707105 0.707108 0 0" type="cylinder"/>
           <geom class="collision" size="0.08 0.375" pos="0.475 0 0" quat="0.707107 0 -0.707107 0" type="capsule"/>
           <site name="shoulder_cylinder_rod" class="pin" pos="0.6 0 -0.15"/>
@@ -135,9 +137,7 @@
           <body name="forearm_link" pos="0.9 0 0">
             <inertial pos="0.36 0 0.01" mass="16" diaginertia="0.0325 0.8725 0.8667"/>
             <joint name="elbow_joint" range="-2.7925 -0.6981" axis="0 -1 0"/>
-            <geom class="visual" size="0.36 0.05 0.06" pos="0.4 0 0" type="box"/>
-            <geom class="visual" size="0.05 0.05 0.04" pos="0.2 0 0.09" type="box"/>
-            <geom class="visual" size="0.05 0.05 0.04" pos="0.2 0 -0.03" type="box"/>
+            <geom class="visual" pos="-1.72085e-15 -1.98027e-17 -3.64292e-17" quat="1 0 0 0" type="mesh" mesh="forearm"/>
             <geom class="visual_dark" size="0.06 0.08" pos="0.8 0 0" quat="0.707105 0.707108 0 0" type="cylinder"/>
             <geom class="collision" size="0.065 0.285" pos="0.435 0 0" quat="0.707107 0 -0.707107 0" type="capsule"/>
             <site name="elbow_cylinder_rod" class="pin" pos="0.2 0 0.05"/>
@@ -145,8 +145,7 @@
             <body name="wrist_pitch_link" pos="0.8 0 0">
               <inertial pos="0.05 0 0" mass="6" diaginertia="0.0196 0.0226 0.0226"/>
               <joint name="wrist_pitch_joint" range="-0.5236 1.3963" axis="0 -1 0"/>
-              <geom class="visual" size="0.07 0.07 0.07" pos="0.05 0 0" type="box"/>
-              <geom class="visual" size="0.03 0.04 0.06" pos="-0.09 0 -0.07" quat="0.923956 0 0.382499 0" type="box"/>
+              <geom class="visual" quat="1 0 0 0" type="mesh" mesh="wrist_pitch"/>
               <geom class="collision" size="0.085" pos="0.04 0 0"/>
               <site name="wrist_pitch_cylinder_rod" class="pin" pos="-0.12 0 -0.12"/>
               <body name="wrist_yaw_link" pos="0.12 0 0">
@@ -162,9 +161,8 @@
                   <site name="tool_flange" class="frame" pos="0.06 0 0"/>
                   <body name="hotstick_link" pos="0.06 0 0">
                     <inertial pos="0.563 0 0" mass="2.6" diaginertia="0.0022 0.472 0.472"/>
-                    <geom class="visual_dark" size="0.045 0.04" pos="0.04 0 0" quat="0.707105 0 0.707108 0" type="cylinder"/>
+                    <geom class="visual_dark" pos="-3.10862e-15 0 0" quat="1 0 0 0" type="mesh" mesh="hotstick_dark"/>
                     <geom class="visual_stick" size="0.032 0.58" pos="0.6 0 0" quat="0.707105 0 0.707108 0" type="cylinder"/>
-                    <geom class="visual_dark" size="0.036 0.02" pos="1.18 0 0" quat="0.707105 0 0.707108 0" type="cylinder"/>
                     <geom class="stick_collision" size="0.035 0.535" pos="0.635 0 0" quat="0.707107 0 -0.707107 0" type="capsule"/>
                     <site name="hotstick_mount" class="frame"/>
                     <site name="tool_mount" class="frame" pos="1.2 0 0"/>
