@@ -899,7 +899,11 @@ class ServeApp:
         while not self._stop.is_set():
             if not self.panels and self.replay_clock is None:
                 # Nobody is watching (no browser connected): nothing to pose or refresh. The
-                # next client's panel wakes the ticks within UI_IDLE_PERIOD.
+                # next client's panel wakes the ticks within UI_IDLE_PERIOD. Only a composite
+                # task's next step still rebuilds the scene, so that client gets its tool head.
+                frame, srv = self._frame, self.server
+                if srv is not None and frame is not None and frame.revision != self._revision:
+                    self._build_scene()
                 self._stop.wait(UI_IDLE_PERIOD)
                 next_t = last = time.perf_counter()
                 continue
