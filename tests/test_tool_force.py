@@ -114,3 +114,47 @@ def test_measured_pressures_and_identified_friction_feed_the_estimate(loop: Tele
     assert np.abs(np.array(out[id(rough)]) - ref).max() > 1.0
     with pytest.raises(InvalidInput):
         ToolForceEstimator(m, hyd, loop.tool_tip_site, friction=high[:2])
+
+
+def test_the_friction_level_is_learnt_while_the_tool_is_free() -> None:
+    """Friction identified 10 % high, the arm moving freely with ``free=True``: each actuator
+    that slides has its level adapted to the plant's (1/1.1), and the estimate of the nothing
+    that pushes falls to a few per cent of the unadapted one's; a 200 N push on the tip during
+    free steps is taken for a contact (those steps are left out, the levels stay)."""
+    lp = TeleopLoop(compile_work_scene("hook"), None)
+    m, d, hyd = lp.model, lp.data, lp.hydraulics
+    high = [replace(p.friction, coulomb=1.1 * p.friction.coulomb, static=1.1 * p.friction.static)
+            for p in hyd.params]  # fmt: skip
+    fixed = ToolForceEstimator(m, hyd, lp.tool_tip_site, friction=high)
+    adapted = ToolForceEstimator(m, hyd, lp.tool_tip_site, friction=high)
+    tip = m.site(lp.tool_tip_site).id
+    body = int(m.site_bodyid[tip])
+    start = np.array(lp.config.start_tip)
+    push = np.array([0.0, 0.0, -200.0])
+    errors: dict[int, list[float]] = {id(fixed): [], id(adapted): []}
+    try:
+        with lp:
+            for k in range(3000):
+                s = 0.5 - 0.5 * np.cos(2 * np.pi * k / 1000)  # there and back, twice
+                lp.step(lp.config.mapping.to_master(start + s * np.array([0.2, -0.15, 0.1])))
+                fixed.update(d)
+                f = adapted.update(d, free=True)
+                if 1500 <= k < 2400:
+                    errors[id(fixed)].append(float(np.linalg.norm(fixed.wrench[:3])))
+                    errors[id(adapted)].append(float(np.linalg.norm(f)))
+                if k == 2399:
+                    learnt, used = adapted.friction_scale.copy(), adapted.free_steps[0]
+                    assert adapted.free_steps[1] < 50  # free motion is not taken for contact
+                    d.qfrc_applied[:] = 0.0
+                    mujoco.mj_applyFT(m, d, push, np.zeros(3), d.site_xpos[tip], body,
+                                      d.qfrc_applied)  # fmt: skip
+    finally:
+        lp.close()
+    moved = learnt != 1.0
+    assert moved.sum() >= 4
+    np.testing.assert_allclose(learnt[moved], 1 / 1.1, rtol=0.01)
+    rms = {k: float(np.sqrt(np.mean(np.square(v)))) for k, v in errors.items()}
+    assert rms[id(fixed)] > 10.0
+    assert rms[id(adapted)] < 0.05 * rms[id(fixed)]
+    assert adapted.free_steps[0] == used  # the pushed steps were all left out
+    np.testing.assert_array_equal(adapted.friction_scale, learnt)

@@ -21,6 +21,21 @@ returns its force part.
 
 :func:`tool_contact_force` gives MuJoCo's true contact force on the tool head, for comparison
 (``benchmarks/force_estimation.py``).
+
+**Friction adaptation.** Identified seal friction is known to perhaps 10 %, and on this arm's
+1–1.5 kN cylinders that error alone is 40–45 N at the tip. While the tool is known to be free
+(``update(data, free=True)``: the caller says so, e.g. in a task's approach phase, as one tares a
+force sensor in free air) the estimator refines the friction level of each actuator on line:
+with no environment force, the actuator forces the model's dynamics need leave the friction,
+y = f_hyd − M_act⁻ᵀ·τ_model, and where the actuator slides faster than its Stribeck velocity
+(3.9) gives y ≈ θ·F_fr,id(ẋ), F_fr,id the identified Tustin friction. θ (:attr:`friction_scale`,
+one per actuator, scaling F_C and F_S) is the least-squares fit Σ y·F_fr,id / Σ F_fr,id², used
+once Σ F_fr,id² > :data:`ADAPT_MIN_EXCITATION`·F_C² (about a hundred sliding steps). A step
+whose residual y − F̂_fr is beyond what friction and the transducers can explain on any
+actuator (> :data:`ADAPT_NOISE_SIGMAS` σ of the pressure noise through the piston areas plus
+:data:`ADAPT_FRICTION_BOUND`·F_S) is taken for a contact and left out: the socket seating on the
+nut in a_loosen_nut's approach. The model's structure, Tustin's law, is assumed right; only its
+level is adapted.
 """
 
 from __future__ import annotations
@@ -33,11 +48,19 @@ import pinocchio as pin
 
 from hapto_sim.exceptions import InvalidInput
 from hapto_sim.hydraulics.adapter import HydraulicActuators
-from hapto_sim.hydraulics.friction import bristle_step
+from hapto_sim.hydraulics.friction import bristle_step, sliding_friction, stribeck_curve
 from hapto_sim.hydraulics.params import FrictionParams
 from hapto_sim.kinematics.arm_model import ARM_JOINTS, load_pinocchio_model
 
 FloatArray = np.ndarray
+
+#: A free step is left out of the friction adaptation (a contact) when any actuator's residual
+#: exceeds this many σ of its pressure noise through the piston areas ...
+ADAPT_NOISE_SIGMAS = 4.0
+#: ... plus this fraction of its identified F_S (the identification's error bound) [-].
+ADAPT_FRICTION_BOUND = 0.2
+#: θ is used once Σ F_fr,id² exceeds this many F_C² [-] (about a hundred sliding steps).
+ADAPT_MIN_EXCITATION = 100.0
 
 
 def tool_bodies(model: mujoco.MjModel, stick_body: str = "hotstick_link") -> tuple[int, ...]:
@@ -86,6 +109,8 @@ class ToolForceEstimator:
             parameters; default: the plant's own, ``hydraulics.params[k].friction``).
         pressures: Measured chamber pressures (P1, P2) per actuator [Pa] from ``data``
             (a sensor model); default: the simulated pressures themselves.
+        pressure_noise: σ of each pressure measurement [Pa] (the transducers' data sheet), for
+            the friction adaptation's contact test (module docstring).
     """
 
     def __init__(
@@ -95,6 +120,7 @@ class ToolForceEstimator:
         tip_site: str,
         friction: Sequence[FrictionParams] | None = None,
         pressures: Callable[[mujoco.MjData], FloatArray] | None = None,
+        pressure_noise: float = 0.0,
     ) -> None:
         self.model = model
         self.hydraulics = hydraulics
@@ -118,6 +144,15 @@ class ToolForceEstimator:
         self._bristle = [0.0] * len(self._act)
         self._f_fr = np.zeros(len(self._act))
         self._t_friction: float | None = None
+        self._vel = np.zeros(len(self._act))
+        self.friction_scale = np.ones(len(self._act))
+        """θ, the adapted level of each actuator's friction over the given one [-]."""
+        self._fit = np.zeros((2, len(self._act)))  # Σ y·F_fr,id and Σ F_fr,id²
+        self._contact_bound = ADAPT_NOISE_SIGMAS * float(pressure_noise) * np.hypot(
+            self._area_a, self._area_b
+        ) + ADAPT_FRICTION_BOUND * np.array([f.static for f in self._friction])
+        self.free_steps = [0, 0]
+        """Free steps [used, left out as contacts] by the friction adaptation."""
         self._len_prev = np.zeros(len(self._act))
         self._dt = float(model.opt.timestep)
         self._q_prev: FloatArray | None = None
@@ -162,11 +197,12 @@ class ToolForceEstimator:
         self._f_fr = np.zeros(len(self._act))
         self._t_friction = None
 
-    def update(self, data: mujoco.MjData) -> FloatArray:
+    def update(self, data: mujoco.MjData, free: bool = False) -> FloatArray:
         """Estimate after a physics step; returns the force on the tool at the tip [N], world.
 
         Call once per control period, after the hydraulics stepped (``data`` then holds the new
-        pressures and the actuator velocities the step used).
+        pressures and the actuator velocities the step used). ``free``: the tool is known to
+        touch nothing; the step then refines the friction level (module docstring).
         """
         q = data.qpos[self._qadr]
         v = data.qvel[self._dadr]
@@ -181,11 +217,38 @@ class ToolForceEstimator:
         acc = (v - v0) / dt
         # At the step's start state; the joint damping acts on the end velocity (implicitfast).
         tau_model = pin.rnea(self.pin_model, self.pin_data, q0, v0, acc) + self._damping * v
-        tau_ext = tau_model - self.actuator_moments(data).T @ forces
+        moments = self.actuator_moments(data)
+        if free:
+            self._adapt(forces + self._f_fr, moments, tau_model)
+        tau_ext = tau_model - moments.T @ forces
         self.external_torque = tau_ext
         wrench = self._tip_wrench(data, tau_ext)
         self.wrench = wrench
         return wrench[:3].copy()
+
+    def _adapt(self, f_hyd: FloatArray, moments: FloatArray, tau_model: FloatArray) -> None:
+        """One free step of the friction adaptation (module docstring)."""
+        try:
+            left = f_hyd - np.linalg.solve(moments.T, tau_model)  # y: friction, if free
+        except np.linalg.LinAlgError:
+            return
+        if np.any(np.abs(left - self._f_fr) > self._contact_bound):
+            self.free_steps[1] += 1  # not friction and noise: a contact
+            return
+        self.free_steps[0] += 1
+        fit, theta = self._fit, self.friction_scale
+        for k, fr in enumerate(self._friction):
+            v = float(self._vel[k])
+            if fr.static == 0.0 or abs(v) <= fr.stribeck_velocity:
+                continue
+            z_max = theta[k] * stribeck_curve(v, fr) / fr.stick_stiffness  # type: ignore[operator]
+            if abs(self._bristle[k]) < (1.0 - 1e-9) * z_max:
+                continue  # sticking: the friction is not the Tustin law's
+            phi = sliding_friction(v, fr)
+            fit[0, k] += float(left[k]) * phi
+            fit[1, k] += phi * phi
+            if fit[1, k] > ADAPT_MIN_EXCITATION * fr.coulomb**2:
+                theta[k] = fit[0, k] / fit[1, k]
 
     def hydraulic_forces(self, data: mujoco.MjData) -> FloatArray:
         """A1·P1 − A2·P2 per actuator [N] or [N·m] from the (measured) chamber pressures."""
@@ -214,8 +277,12 @@ class ToolForceEstimator:
             vel = ((lengths - self._len_prev) / dt).tolist()
         self._t_friction = t
         self._len_prev = lengths.copy()
+        self._vel[:] = vel
+        theta = self.friction_scale.tolist()
         for k, fr in enumerate(self._friction):
-            self._bristle[k], self._f_fr[k] = bristle_step(self._bristle[k], vel[k], dt, fr)
+            self._bristle[k], self._f_fr[k] = bristle_step(
+                self._bristle[k], vel[k], dt, fr, theta[k]
+            )
         return self._f_fr
 
     def actuator_moments(self, data: mujoco.MjData) -> FloatArray:

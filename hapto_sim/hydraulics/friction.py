@@ -67,17 +67,19 @@ def tustin_friction(
 
 
 def bristle_step(
-    z: float, velocity: float, dt: float, friction: FrictionParams
+    z: float, velocity: float, dt: float, friction: FrictionParams, scale: float = 1.0
 ) -> tuple[float, float]:
     """One step of the stick–slip bristle with ẋ held; returns (z' [m], F_fr' [N]).
 
-    z' = clamp(z + dt·ẋ, ±g(ẋ)/σ0); F_fr' = σ0·z' + σ1·ẋ while sticking (z' not clamped), σ0·z'
-    while slipping. Frictionless parameters (F_S = 0) give (0, 0).
+    z' = clamp(z + dt·ẋ, ±s·g(ẋ)/σ0); F_fr' = σ0·z' + σ1·ẋ while sticking (z' not clamped),
+    σ0·z' while slipping. ``scale`` s multiplies F_C and F_S (an estimator's adapted friction
+    level, :class:`~hapto_sim.control.tool_force.ToolForceEstimator`). Frictionless
+    parameters (F_S = 0) give (0, 0).
     """
     if friction.static == 0.0:
         return 0.0, 0.0
     k = friction.stick_stiffness
-    z_max = stribeck_curve(velocity, friction) / k  # type: ignore[operator]
+    z_max = scale * stribeck_curve(velocity, friction) / k  # type: ignore[operator]
     z_new = z + dt * velocity
     if z_new > z_max:
         return z_max, k * z_max  # type: ignore[operator]
