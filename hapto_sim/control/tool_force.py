@@ -40,6 +40,7 @@ level is adapted.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 
 import mujoco
@@ -48,7 +49,7 @@ import pinocchio as pin
 
 from hapto_sim.exceptions import InvalidInput
 from hapto_sim.hydraulics.adapter import HydraulicActuators
-from hapto_sim.hydraulics.friction import bristle_step, sliding_friction, stribeck_curve
+from hapto_sim.hydraulics.friction import bristle_step, stribeck_curve
 from hapto_sim.hydraulics.params import FrictionParams
 from hapto_sim.kinematics.arm_model import ARM_JOINTS, load_pinocchio_model
 
@@ -241,10 +242,13 @@ class ToolForceEstimator:
             v = float(self._vel[k])
             if fr.static == 0.0 or abs(v) <= fr.stribeck_velocity:
                 continue
-            z_max = theta[k] * stribeck_curve(v, fr) / fr.stick_stiffness  # type: ignore[operator]
-            if abs(self._bristle[k]) < (1.0 - 1e-9) * z_max:
+            g = stribeck_curve(v, fr)
+            z = self._bristle[k]
+            if abs(z) < (1.0 - 1e-9) * theta[k] * g / fr.stick_stiffness:  # type: ignore[operator]
                 continue  # sticking: the friction is not the Tustin law's
-            phi = sliding_friction(v, fr)
+            # Sliding: the bristle at its limit, F_fr,id = g(ẋ) against it (3.9); its side, not
+            # ẋ's, right after a reversal where the Stribeck curve shrinks the limit under it.
+            phi = math.copysign(g, z)
             fit[0, k] += float(left[k]) * phi
             fit[1, k] += phi * phi
             if fit[1, k] > ADAPT_MIN_EXCITATION * fr.coulomb**2:
