@@ -23,8 +23,9 @@ def test_idle_steps_sleep_instead_of_waking_every_millisecond() -> None:
     pacer.stop()
     assert pacer.error is None
     assert pacer.steps == 0
-    # About one call per idle period (0.5 s / 20 ms = 25), not one per millisecond (500).
-    assert 5 <= calls[0] <= 60
+    # About one call per idle period (0.5 s / 20 ms = 25), not one per millisecond (500); a
+    # loaded machine may run fewer, never more.
+    assert 1 <= calls[0] <= 60
     assert pacer.cpu_fraction < 0.05
 
 

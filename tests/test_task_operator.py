@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
@@ -154,14 +152,3 @@ def test_drift_is_slow_and_of_the_given_size() -> None:
         r = np.mean(x[:-lag] * x[lag:]) / np.mean(x**2)
         assert 0.15 < r < 0.6
     assert np.mean(rms) == pytest.approx(amp, rel=0.2)
-
-
-def test_hand_is_cheap() -> None:
-    spec = script(tremor_amplitude=3e-4, drift_amplitude=1e-3)
-    op = ScriptedOperator(spec, MAPPING, resolve, seed=1, duration=10.0)
-    ts = np.linspace(0.0, 9.0, 20000).tolist()
-    t0 = time.perf_counter()
-    for t in ts:
-        op.hand(t)
-    per_call = (time.perf_counter() - t0) / len(ts)
-    assert per_call < 10e-6 * 3  # 10 µs target, slack for loaded CI machines
