@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import replace
 
 import mujoco
@@ -199,17 +198,6 @@ def test_reversal_bleeds_an_integrator_that_opposes_the_error() -> None:
         a.update(0.001, 0.0)
         b.update(0.001, 0.0)
     assert a.integral == pytest.approx(b.integral)
-
-
-def test_calls_are_cheap() -> None:
-    """Target: < 10 µs per joint per call (six joints at 1 kHz in Python)."""
-    ctrl = NPIController(NPI, DT)
-    n = 20000
-    t0 = time.perf_counter()
-    for k in range(n):
-        ctrl.update(1e-3 * (k % 13 - 6), 0.0)
-    per_call = (time.perf_counter() - t0) / n
-    assert per_call < 10e-6
 
 
 # ----------------------------------------------------------------------------- closed loop

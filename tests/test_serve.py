@@ -347,7 +347,8 @@ def test_a_simulation_error_ends_the_session_and_keeps_the_log(
         with app.lock:  # the per-period step and the session engine's block step
             app.session.run.loop.step = diverge  # type: ignore[method-assign]
             app.session.run.loop.run_rows = diverge  # type: ignore[method-assign]
-        assert wait_for(lambda: app.session.state is SessionState.FAILED)
+        # The physics thread records the divergence just after it ends the session.
+        assert wait_for(lambda: app.session.state is SessionState.FAILED and app.diverged)
         assert app.session.reason.startswith("simulation diverged: non-finite pressures")
         assert app.diverged == ["Follow a line: " + app.session.reason]  # serve exits 1
         assert app.pacer is not None and app.pacer.running  # still serving

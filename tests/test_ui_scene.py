@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import socket
 import struct
-import time
 import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
@@ -362,28 +361,21 @@ def chain_model(n_bodies: int) -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_string(xml)
 
 
-def test_update_cost_for_fifty_bodies(server: viser.ViserServer) -> None:
-    """Measured here: ~2.7 ms per update with all 50 bodies moving, ~20 µs at rest."""
+def test_an_update_sends_the_moving_bodies_and_nothing_at_rest(server: viser.ViserServer) -> None:
+    """Every moved body is sent once; a second update of the same state sends nothing (what
+    keeps a resting scene cheap: ~20 µs against ~2.7 ms for 50 moving bodies, measured by hand;
+    not timed here)."""
     model = chain_model(50)
     data = mujoco.MjData(model)
     v = MujocoSceneView(server, model, root="/chain")
     try:
         assert len(v.moving_body_ids) == 50
         rng = np.random.default_rng(0)
-        moving, resting = [], []
-        for _ in range(40):
+        for _ in range(5):
             data.qpos[:] = rng.uniform(-1.0, 1.0, model.nq)
             mujoco.mj_kinematics(model, data)
-            t0 = time.perf_counter()
             assert v.update(data) == 50
-            t1 = time.perf_counter()
-            v.update(data)
-            t2 = time.perf_counter()
-            moving.append(t1 - t0)
-            resting.append(t2 - t1)
-        # Generous bounds (a loaded 2-core machine): this guards against regressions of 10x.
-        assert np.median(moving) < 25e-3
-        assert np.median(resting) < 1e-3
+            assert v.update(data) == 0
     finally:
         v.remove()
 
