@@ -75,7 +75,7 @@ from hapto_sim.tasks.spec import (
     TimeoutSpec,
 )
 from hapto_sim.teleop import StepRecord, TeleopConfig, TeleopLoop
-from hapto_sim.teleop.fast_step import RECORD_WIDTH
+from hapto_sim.teleop.fast_step import RECORD_WIDTH, record_slice
 from hapto_sim.teleop.force_feedback import BilateralArmParams
 from hapto_sim.teleop.link import LinkParams
 from hapto_sim.teleop.loop import ARM_HYDRAULICS_TOML, _record_from_row, _row_from_record
@@ -99,6 +99,10 @@ SESSION_FORMAT = 2
 
 _ZERO1 = np.zeros(1)
 _ZERO3 = np.zeros(3)
+
+#: Record-row columns that :meth:`TaskRun._measure_block` reads.
+_TIME, _MASTER, _FORCE, _TIP = (record_slice(n) for n in ("time", "master", "force", "tip"))
+_VALVE, _VALVE_SATURATED = record_slice("valve"), record_slice("valve_saturated")
 
 FloatArray = NDArray[np.float64]
 
@@ -600,9 +604,7 @@ class TaskRun:
         self._measure(rec, t)
         k = self.steps
         self.steps += 1
-        if self.failure is None and self.time >= self.task.timeout - 1e-9:
-            where = f" in phase {self.phase!r}" if self.phase else ""
-            self.fail(f"time-out{where} after {self.time:.1f} s (timeout {self.task.timeout:g} s)")
+        self._check_timeout()
         if self.log is not None:  # last: a key frame is the state between two steps
             self.log.step(
                 k,
@@ -653,13 +655,11 @@ class TaskRun:
             self._capture(dev, t)
         self._measure_block(rows)
         self.steps += n
-        if self.failure is None and self.time >= self.task.timeout - 1e-9:
-            where = f" in phase {self.phase!r}" if self.phase else ""
-            self.fail(f"time-out{where} after {self.time:.1f} s (timeout {self.task.timeout:g} s)")
+        self._check_timeout()
         if self.log is not None:  # last: a key frame is the state between two steps
             self.log.steps(
                 k0,
-                rows[:, 0],
+                rows[:, _TIME.start],
                 hand=hands,
                 button=buttons[:n],
                 clutch_pressed=clutch[:n],
@@ -668,6 +668,12 @@ class TaskRun:
                 engine=self.engine_state,
             )
         return n
+
+    def _check_timeout(self) -> None:
+        """Fail the run once its time reaches the task's time-out (after a step or a block)."""
+        if self.failure is None and self.time >= self.task.timeout - 1e-9:
+            where = f" in phase {self.phase!r}" if self.phase else ""
+            self.fail(f"time-out{where} after {self.time:.1f} s (timeout {self.task.timeout:g} s)")
 
     def _observation_vector(self, row: FloatArray) -> FloatArray:
         """The observation topics of the period recorded in ``row``, the state after it in
@@ -703,29 +709,30 @@ class TaskRun:
 
     def _measure_block(self, rows: FloatArray) -> None:
         """:meth:`_measure` over a block's record rows (:meth:`step_block`)."""
-        fx, fy, fz = rows[:, 10], rows[:, 11], rows[:, 12]
+        f = rows[:, _FORCE]
+        fx, fy, fz = f[:, 0], f[:, 1], f[:, 2]
         force = np.sqrt(fx * fx + fy * fy + fz * fz).tolist()
         self.max_force = max(self.max_force, *force)
         total = self.force_sum
         for f in force:  # in period order: the same sum as period by period
             total += f
         self.force_sum = total
-        self.saturated_steps += int(np.count_nonzero(rows[:, 49:55].any(axis=1)))
-        times = rows[:, 0]
+        self.saturated_steps += int(np.count_nonzero(rows[:, _VALVE_SATURATED].any(axis=1)))
+        times = rows[:, _TIME.start]
         guidance, in_master = self._guidance()
         settle = max(DEVIATION_SETTLE, self.loop.config.fixture_ramp_time)  # engaged fixtures
         if guidance:
             j = int(np.searchsorted(times - self.phase_started >= settle, True))
             if j < rows.shape[0]:
-                slave = _nearest(guidance, rows[j:, 19:22])
-                master = _nearest(in_master, rows[j:, 4:7])
+                slave = _nearest(guidance, rows[j:, _TIP])
+                master = _nearest(in_master, rows[j:, _MASTER])
                 self.max_path_deviation = max(self.max_path_deviation or 0.0, slave)
                 self.max_master_deviation = max(self.max_master_deviation or 0.0, master)
         regions = self._regions()
         extra = {
             "phase": self.phase,
-            "valve_voltages": rows[:, 43:49],
-            "tool_tip": rows[:, 19:22],
+            "valve_voltages": rows[:, _VALVE],
+            "tool_tip": rows[:, _TIP],
             "times": times,
             "periods": rows.shape[0],
             "regions": regions,

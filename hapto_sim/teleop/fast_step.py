@@ -89,6 +89,14 @@ RECORD_COLUMNS: dict[str, tuple[int, int]] = {
     "ik_reached": (64, 1),
     "ik_wrist_limited": (65, 1),
 }
+
+
+def record_slice(name: str) -> slice:
+    """The columns of field ``name`` in a record row (:data:`RECORD_COLUMNS`)."""
+    start, width = RECORD_COLUMNS[name]
+    return slice(start, start + width)
+
+
 #: Doubles per record row.
 RECORD_WIDTH = 66
 

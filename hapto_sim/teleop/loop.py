@@ -95,7 +95,7 @@ from hapto_sim.kinematics.ik import TOOL_MOUNT_SITE, IKParams, StickIK
 from hapto_sim.master import ClutchedMapping, HapticDevice, HapticDeviceParams, WorkspaceMapping
 from hapto_sim.paths import MODELS_DIR
 from hapto_sim.teleop import fast_step
-from hapto_sim.teleop.fast_step import RECORD_COLUMNS, RECORD_WIDTH, FastStep
+from hapto_sim.teleop.fast_step import RECORD_COLUMNS, RECORD_WIDTH, FastStep, record_slice
 from hapto_sim.teleop.force_feedback import BilateralArmParams, ForceFeedback
 from hapto_sim.teleop.link import Link, LinkParams
 from hapto_sim.virtual_fixtures import Fixture, FixtureMode, FixtureSet
@@ -449,10 +449,9 @@ def _row_from_record(rec: StepRecord, velocity: FloatArray | None = None) -> Flo
     """One record row of a :class:`StepRecord` (``velocity``: the stylus velocity column)."""
     row = np.zeros(RECORD_WIDTH)
     for name in StepRecord._fields:
-        start, width = RECORD_COLUMNS[name]
-        row[start : start + width] = getattr(rec, name)
+        row[record_slice(name)] = getattr(rec, name)
     if velocity is not None:
-        row[55:58] = velocity
+        row[record_slice("master_velocity")] = velocity
     return row
 
 
