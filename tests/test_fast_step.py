@@ -259,3 +259,33 @@ def test_gain_schedule_in_c_bitwise_under_a_payload() -> None:
         assert cf.constants() == cr.constants() and cf.scale == cr.scale
     assert fast._fast is not None and fast._fast.periods == n  # every period ran in C
     assert fast._fast.sched[fast_step._G_UPDATES] == n // sf.params.period_steps
+
+
+def test_recording_of_rows_views_or_copies_equal_the_records() -> None:
+    """``TeleopRecording.from_rows`` (views, as ``run`` hands over its buffer, or copies) equals
+    the recording stacked from the records those rows hold."""
+    from hapto_sim.teleop.loop import TeleopRecording, _record_from_row
+
+    loop = TeleopLoop(compile_work_scene("hook"), ALL_KINDS, config=CFG)
+    buttons = np.zeros(300, bool)
+    buttons[100:150] = True
+    rows = np.empty((300, fast_step.RECORD_WIDTH))
+    with loop:
+        loop.run_rows(hand_path(300), buttons.astype(float), np.zeros(300), rows)
+    stacked = TeleopRecording.from_records([_record_from_row(r.copy()) for r in rows])
+    views = TeleopRecording.from_rows(rows, copy=False)
+    copies = TeleopRecording.from_rows(rows)
+    assert_same_recording(views, stacked)
+    assert_same_recording(copies, stacked)
+    assert views.button.sum() == 50
+    assert np.shares_memory(views.q, rows) and not np.shares_memory(copies.q, rows)
+
+
+def test_addresses_of_any_array() -> None:
+    """The fast address lookup agrees with numpy's interface, also where it must fall back
+    (read-only, empty, non-contiguous arrays)."""
+    a = np.arange(12.0).reshape(4, 3)
+    ro = a.copy()
+    ro.flags.writeable = False
+    for arr in (a, a[1:], ro, a[:0], a[:, 1]):
+        assert fast_step._address(arr) == arr.__array_interface__["data"][0]

@@ -260,8 +260,13 @@ def _fixture_row(fixture: object, segments: list[float]) -> list[float] | None:
 
 
 def _address(array: np.ndarray) -> int:
-    """Data address of an array."""
-    return int(array.__array_interface__["data"][0])
+    """Data address of an array (``ctypes.c_char.from_buffer`` is the cheapest way to ask, about
+    0.5 µs against 2–3 µs for ``__array_interface__``; it needs a writable, non-empty,
+    contiguous buffer, else the interface answers)."""
+    try:
+        return ctypes.addressof(ctypes.c_char.from_buffer(array))
+    except (TypeError, ValueError, BufferError):
+        return int(array.__array_interface__["data"][0])
 
 
 class FastStep:

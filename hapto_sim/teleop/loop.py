@@ -400,19 +400,48 @@ class TeleopRecording:
         return cls(**out)
 
     @classmethod
-    def from_rows(cls, rows: FloatArray) -> TeleopRecording:
+    def from_rows(cls, rows: FloatArray, *, copy: bool = True) -> TeleopRecording:
         """The recording of record rows (n, :data:`~hapto_sim.teleop.fast_step.RECORD_WIDTH`),
-        columns as :data:`~hapto_sim.teleop.fast_step.RECORD_COLUMNS`."""
+        columns as :data:`~hapto_sim.teleop.fast_step.RECORD_COLUMNS`.
+
+        Args:
+            rows: The record rows.
+            copy: Copy the float columns (False: they are views of ``rows``, which the
+                recording then owns; :meth:`TeleopLoop.run` hands over its own buffer).
+        """
         out: dict[str, np.ndarray] = {}
-        for name in StepRecord._fields:
-            start, width = RECORD_COLUMNS[name]
-            col = rows[:, start] if name not in _VECTOR_FIELDS else rows[:, start : start + width]
-            out[name] = col != 0.0 if name in _BOOL_FIELDS else col.copy()
-        return cls(**out)
+        flags = rows[:, _FLAG_START:RECORD_WIDTH] != 0.0  # one comparison for the booleans
+        for name, start, width, flag in _ROW_FIELDS:
+            if flag >= 0:
+                out[name] = flags[:, flag]
+            else:
+                col = rows[:, start] if width == 0 else rows[:, start : start + width]
+                out[name] = col.copy() if copy else col
+        out["valve_saturated"] = rows[:, _VALVE_SAT] != 0.0
+        rec = object.__new__(cls)  # the frozen __init__'s 22 object.__setattr__ calls cost ~7 µs
+        rec.__dict__.update(out)
+        return rec
 
     def as_dict(self) -> dict[str, np.ndarray]:
         """Field name → array (e.g. for ``numpy.savez``)."""
         return {name: getattr(self, name) for name in StepRecord._fields}
+
+
+#: The record rows' boolean flag columns start here (button … ik_wrist_limited, one each).
+_FLAG_START = RECORD_COLUMNS["button"][0]
+_VALVE_SAT = record_slice("valve_saturated")
+#: (field, first column, width or 0 for a scalar, index among the flags or -1) per field of
+#: :class:`StepRecord` but ``valve_saturated`` (:meth:`TeleopRecording.from_rows`).
+_ROW_FIELDS: tuple[tuple[str, int, int, int], ...] = tuple(
+    (
+        name,
+        RECORD_COLUMNS[name][0],
+        _VECTOR_FIELDS.get(name, 0),
+        RECORD_COLUMNS[name][0] - _FLAG_START if name in _BOOL_FIELDS else -1,
+    )
+    for name in StepRecord._fields
+    if name != "valve_saturated"
+)
 
 
 def _record_from_row(row: FloatArray) -> StepRecord:
@@ -456,6 +485,14 @@ def _row_from_record(rec: StepRecord, velocity: FloatArray | None = None) -> Flo
 
 
 # ------------------------------------------------------------------------------------ loop
+def _flag_column(flags: ArrayLike | None, n: int) -> FloatArray:
+    """Button or clutch states as the 0.0 / 1.0 column :meth:`TeleopLoop.run_rows` takes
+    (None: all released)."""
+    if flags is None:
+        return np.zeros(n)
+    return np.asarray(flags, dtype=bool).astype(np.float64)
+
+
 def _as_slice(indices: NDArray[np.int_]) -> slice | None:
     """``slice(a, a + n)`` if ``indices`` are a, a + 1, …, else None."""
     a = int(indices[0])
@@ -917,17 +954,18 @@ class TeleopLoop:
         if hands.ndim != 2 or hands.shape[1] != 3:
             raise InvalidParameter(f"hand_targets must have shape (n, 3), got {hands.shape}")
         n = hands.shape[0]
-        btn = np.zeros(n, bool) if buttons is None else np.asarray(buttons, dtype=bool)
-        clu = (
-            np.zeros(n, bool) if clutch_pressed is None else np.asarray(clutch_pressed, dtype=bool)
-        )
+        btn = _flag_column(buttons, n)
+        clu = _flag_column(clutch_pressed, n)
         if btn.shape != (n,) or clu.shape != (n,):
             raise InvalidParameter("buttons and clutch_pressed must have one entry per hand target")
-        rows = np.zeros((n, RECORD_WIDTH))
-        with self:
-            self.run_rows(np.ascontiguousarray(hands), btn.astype(np.float64),
-                          clu.astype(np.float64), rows)  # fmt: skip
-        return TeleopRecording.from_rows(rows)
+        rows = np.empty((n, RECORD_WIDTH))  # every row is written
+        hands = np.ascontiguousarray(hands)
+        if self._contexts or callbacks.is_installed():  # installing again would cost ~14 µs
+            self.run_rows(hands, btn, clu, rows)
+        else:
+            with self:
+                self.run_rows(hands, btn, clu, rows)
+        return TeleopRecording.from_rows(rows, copy=False)  # the buffer is the recording's
 
     def run_rows(
         self, hands: FloatArray, buttons: FloatArray, clutch: FloatArray, rows: FloatArray
