@@ -12,16 +12,24 @@ then measures over ``--seconds`` each:
 * ``running_process_cpu``: the whole process, session running;
 * ``running_realtime_factor``: the pacer's simulated / wall time while running (should be 1);
 * ``running_physics_cpu_per_sim_s``: the physics thread's CPU per simulated second (its share
-  divided by the real-time factor: the cost at real time, also when a loaded machine starves it).
+  divided by the real-time factor: the cost at real time, also when a loaded machine starves it);
+* ``dragging_physics_cpu_per_sim_s``, ``dragging_realtime_factor``: the same while the hand is
+  dragged as a browser drags the gizmo, a new target every 1/60 s through
+  ``ServeApp.on_hand_moved`` (a 2 cm circle at 0.5 Hz, world);
+* ``drag_to_physics_median_ms``, ``drag_to_physics_p95_ms``: over those drags, from the input
+  to the end of the physics block that used it (``ServeApp.drag_to_physics``).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import socket
 import tempfile
+import threading
 import time
 
+import numpy as np
 from _common import add_common_args, emit, pin_core
 
 from hapto_sim.paths import TASKS_DIR
@@ -38,6 +46,41 @@ def _process_cpu(seconds: float) -> float:
     c0, w0 = time.process_time(), time.perf_counter()
     time.sleep(seconds)
     return (time.process_time() - c0) / (time.perf_counter() - w0)
+
+
+#: Hand targets per second of the dragging phase (a browser's gizmo events, ~60 Hz).
+DRAG_RATE = 60.0
+
+
+def _drag(app: ServeApp, seconds: float) -> float:
+    """Drag the hand for ``seconds`` from another thread; returns the physics thread's CPU
+    per simulated second over the drag."""
+    pacer = app.pacer
+    assert pacer is not None
+    centre = app.hand_world_position()
+    stop = threading.Event()
+
+    def drags() -> None:
+        t0 = next_t = time.perf_counter()
+        while not stop.is_set():
+            a = 2.0 * math.pi * 0.5 * (time.perf_counter() - t0)
+            offset = np.array([0.02 * math.cos(a) - 0.02, 0.02 * math.sin(a), 0.0])
+            app.on_hand_moved(app.controller_id, centre + offset)
+            next_t += 1.0 / DRAG_RATE
+            stop.wait(max(next_t - time.perf_counter(), 0.0))
+
+    thread = threading.Thread(target=drags, name="bench-drag", daemon=True)
+    thread.start()
+    try:
+        time.sleep(0.5)  # the drag under way
+        app.drag_to_physics.reset()
+        _, n0, c0 = pacer.last_sample
+        time.sleep(seconds)
+        _, n1, c1 = pacer.last_sample
+    finally:
+        stop.set()
+        thread.join(2.0)
+    return (c1 - c0) / ((n1 - n0) * pacer.period) if n1 > n0 else math.inf
 
 
 def main() -> None:
@@ -59,6 +102,10 @@ def main() -> None:
             assert app.pacer is not None
             physics = app.pacer.cpu_fraction
             rtf = app.pacer.realtime_factor
+            dragging = _drag(app, args.seconds)
+            drag_rtf = app.pacer.realtime_factor
+            latency = app.drag_to_physics
+            drag_median, drag_p95 = latency.median(), latency.p95()
             app.pause_session(None)
             time.sleep(0.5)
             paused = _process_cpu(args.seconds)
@@ -74,12 +121,22 @@ def main() -> None:
             # per simulated second: what the physics would take at real time (a starved
             # thread falls behind, and its share of wall time then understates the cost)
             "running_physics_cpu_per_sim_s": round(physics / rtf, 4) if rtf > 0 else None,
+            "dragging_physics_cpu_per_sim_s": round(dragging, 4)
+            if math.isfinite(dragging)
+            else None,
+            "dragging_realtime_factor": round(drag_rtf, 3),
+            "drag_to_physics_median_ms": _ms(drag_median),
+            "drag_to_physics_p95_ms": _ms(drag_p95),
             "task": args.task,
             "core": core,
             "targets": {"idle_process_cpu": 0.02, "running_physics_cpu": 0.10},
         },
         args.json,
     )
+
+
+def _ms(seconds: float | None) -> float | None:
+    return round(1e3 * seconds, 2) if seconds is not None else None
 
 
 if __name__ == "__main__":

@@ -110,6 +110,28 @@ def test_a_step_that_runs_a_block_counts_its_periods() -> None:
     assert calls[0] <= 0.15 * (pacer.steps + pacer.dropped)
 
 
+def test_wake_runs_the_due_periods_at_once_instead_of_at_the_next_batch() -> None:
+    """Running (not idle), a wake (serve: a new input) runs the periods due now; without it
+    the first call would come only when a whole 0.5 s batch is due."""
+    calls: list[float] = []
+
+    def block() -> int:
+        calls.append(time.perf_counter())
+        return 10
+
+    pacer = Pacer(block, rate=1000.0, wake_period=0.5)
+    pacer.start()
+    time.sleep(0.1)
+    woken = time.perf_counter()
+    pacer.wake()
+    time.sleep(0.15)
+    pacer.stop()
+    assert pacer.error is None
+    assert calls and calls[0] - woken < 0.15  # not ~0.4 s later, at the batch's end
+    # It ran what was due (about 0.1 s of periods), at most one block ahead of the clock.
+    assert 50 <= pacer.steps <= 10 * len(calls) and len(calls) <= 30
+
+
 def test_bad_periods_raise() -> None:
     with pytest.raises(InvalidParameter):
         Pacer(lambda: None, idle_period=0.0)

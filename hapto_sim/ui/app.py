@@ -60,7 +60,7 @@ from hapto_sim.allow_list import AllowList
 from hapto_sim.exceptions import HaptoSimError, InvalidInput
 from hapto_sim.paths import FREE_PRACTICE_TASK, MODELS_DIR, TASKS_DIR, default_log_dir
 from hapto_sim.session import Command, Session, SessionState
-from hapto_sim.session.inputs import held_inputs
+from hapto_sim.session.inputs import InputBlock, held_inputs
 from hapto_sim.session.log_poses import LogPoses, ReplayClock
 from hapto_sim.session.report import report_markdown, score_markdown, status_markdown
 from hapto_sim.session.run import BLOCK_PERIODS
@@ -106,6 +106,13 @@ PLOT_WINDOW = 5.0
 PLOT_RATE = 50.0
 #: The UI thread's sleep [s] while no browser is connected (it does no work then).
 UI_IDLE_PERIOD = 0.1
+#: Blocks of the session engine (:data:`~hapto_sim.session.run.BLOCK_PERIODS` periods each) the
+#: physics thread runs per wake while no input arrives: every 20 ms, the rate at which frames
+#: for the UI were built anyway (every 17 periods, rounded up to whole blocks: 50 Hz). A new
+#: input (gizmo, button, clutch) wakes it at once (:meth:`ServeApp._wake_physics`), so
+#: this adds no latency. Each wake after a sleep of ~10 ms or more runs on cold caches and
+#: costs about a block more than a warm one (docs/performance.md, "serve").
+WAKE_BLOCKS = 2
 
 
 @dataclass(frozen=True)
@@ -239,6 +246,7 @@ class ServeApp:
         self._frame_steps = 0  # run steps when the last frame was built
         self._frame_stepped = False  # whether that frame came from a stepped period
         self._pending_pose: tuple[int, float] | None = None
+        self._held: tuple[tuple[int, bool, bool, int], InputBlock] | None = None
         self.replay_shown = 0.0
         """Log time [s] the replay shows."""
         self.server: viser.ViserServer | None = None
@@ -336,7 +344,7 @@ class ServeApp:
             self._physics_step,
             rate=1.0 / self.session.run.loop.config.control_period,
             thread_context=Session.physics_context,
-            wake_period=BLOCK_PERIODS * self.session.run.loop.config.control_period,
+            wake_period=WAKE_BLOCKS * BLOCK_PERIODS * self.session.run.loop.config.control_period,
         )
         self.pacer.start()
         self._ui_thread = threading.Thread(target=self._ui_loop, name="hapto-ui", daemon=True)
@@ -593,6 +601,7 @@ class ServeApp:
         if self._refuse(client_id):
             return
         self.input.press_button()
+        self._wake_physics()
         _, needed, _, _, task_captures, _ = self.capture_state()
         panel = self.panels.get(client_id)
         if panel is None:
@@ -627,6 +636,7 @@ class ServeApp:
         """Clutch checkbox."""
         if not self._refuse(client_id):
             self.input.clutch_pressed = bool(pressed)
+            self._wake_physics()
 
     def on_hand_moved(
         self, client_id: int, position: FloatArray, stamp: float | None = None
@@ -638,6 +648,13 @@ class ServeApp:
         with self.lock:
             hand = self.session.hand_from_world(position)
         self.input.set_hand(hand, stamp)
+        self._wake_physics()
+
+    def _wake_physics(self) -> None:
+        """A new input: the physics thread runs the periods due now instead of at its next
+        wake (:data:`WAKE_BLOCKS`), so no input waits for it."""
+        if self.pacer is not None:
+            self.pacer.wake()
 
     def select_task(self, client_id: int | None, label: str) -> bool:
         """Task dropdown: load the task (or free practice) as a fresh, idle session.
@@ -843,7 +860,7 @@ class ServeApp:
             hand, seq, stamp, button, clutch_pressed = self.input.snapshot(room)
             run, before = session.run, session.run.steps
             try:  # a block of periods at these inputs (they change at the UI rate anyway)
-                used = session.step_block(held_inputs(hand, button, clutch_pressed, room))
+                used = session.step_block(self._held_block(hand, seq, button, clutch_pressed, room))
                 stepped = session.run is not run or session.run.steps != before
             except Exception as exc:  # a bug, not the physics (the engine reports divergence)
                 _log.exception("session step failed")
@@ -889,6 +906,21 @@ class ServeApp:
                     seq=self._consumed_seq,
                 )
             return used if stepped else False
+
+    def _held_block(
+        self, hand: FloatArray, seq: int, button: bool, clutch_pressed: bool, n: int
+    ) -> InputBlock:
+        """:func:`~hapto_sim.session.inputs.held_inputs`, built again only when an input
+        changed (the hand is held for many blocks between drags); its arrays are read-only."""
+        key = (seq, button, clutch_pressed, n)
+        cached = self._held
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        block = held_inputs(hand, button, clutch_pressed, n)
+        for a in (block.hands, block.buttons, block.clutch, block.phase):
+            a.flags.writeable = False
+        self._held = (key, block)
+        return block
 
     # ============================================================================ UI thread
     def _ui_loop(self) -> None:

@@ -148,6 +148,12 @@ class Pacer:
         return (c1 - c0) / (t1 - t0) if t1 > t0 else 0.0
 
     @property
+    def last_sample(self) -> tuple[float, int, float]:
+        """(wall clock [s], steps, the thread's CPU time [s]) after its latest batch: two of
+        them give the CPU per step over any span (``(0, 0, 0)`` before the first batch)."""
+        return self._samples[-1] if self._samples else (0.0, 0, 0.0)
+
+    @property
     def step_rate(self) -> float:
         """Steps per wall-clock second over the last ``window`` [Hz]."""
         return self.realtime_factor * self.rate
@@ -167,14 +173,19 @@ class Pacer:
         batch = max(1, int(round(self.wake_period / period)))
         start = clock()
         done = 0  # steps run since ``start``
+        urgent = False  # woken (new input): run as soon as one period is due, not a batch
         while not self._stop.is_set():
+            if self._wake.is_set():
+                self._wake.clear()
+                urgent = True
             now = clock()
             due = int((now - start) / period) - done
-            if due < batch:
-                # Sleep until a batch is due (the OS rounds this up by ~0.1 ms).
-                wait = start + (done + batch) * period - now
-                time.sleep(max(wait, 0.0))
+            need = 1 if urgent else batch
+            if due < need:
+                # Sleep until a batch is due (the OS rounds this up by ~0.1 ms), or a wake().
+                self._wake.wait(max(start + (done + need) * period - now, 0.0))
                 continue
+            urgent = False
             if due > self.max_batch:  # cannot keep up: drop the backlog, run flat out
                 self.dropped += due - self.max_batch
                 done += due - self.max_batch
@@ -192,6 +203,7 @@ class Pacer:
                 self._wake.wait(self.idle_period)
                 self._wake.clear()
                 start, done = clock(), 0  # resume on a fresh clock: no catch-up burst
+                urgent = True  # and at once, not a batch later
                 continue
             done += ran
             self._record(clock())
