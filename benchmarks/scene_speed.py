@@ -5,10 +5,13 @@ an earlier commit (its MJCF read from git), on the same states.
 
 The states are those of ``loop_speed.py``'s teleop run (``teleop_loop.py``'s scripted hand on
 ``scene_<tool>.xml``, one every 50 periods over 5 s): the tool in free space, the string seated
-on its four seat contacts. For each state, in shuffled order, each model runs ``--steps`` plain
-``mj_step`` calls (hydraulic callbacks installed, valve commands held) from that state; the
-figures are thread CPU time (``time.thread_time``) per step, medians over the chunks, and
-``ratio`` the median of the per-chunk ratios (robust to a loaded machine).
+on its four seat contacts (and, since the scenes enable MuJoCo's island sleep, the hardware
+asleep on them once it has settled: this checkout's scene starts each chunk from a whole copy of
+the loop's ``MjData``, the baseline's from the state, all awake). For each state, in shuffled
+order, each model runs ``--steps`` plain ``mj_step`` calls (hydraulic callbacks installed, valve
+commands held) from that state; the figures are thread CPU time (``time.thread_time``) per step,
+medians over the chunks, and ``ratio`` the median of the per-chunk ratios (robust to a loaded
+machine).
 
 * ``scene_us``: this checkout's scene, as ``hapto-sim check`` runs it (with the constant
   ``mjcb_time`` that ``hydraulics.callbacks.installed`` sets: MuJoCo's timers cost nothing);
@@ -24,6 +27,7 @@ constant clock) came after ``ccdff85``, the default baseline; a checkout without
 from __future__ import annotations
 
 import argparse
+import copy
 import random
 import subprocess
 import time
@@ -45,20 +49,25 @@ STATE = (
 )
 
 
-def teleop_states(tool: str, seconds: float = 5.0, every: int = 50) -> tuple[object, list]:
-    """The loop (kept alive) and its states along the benchmark hand path."""
+def teleop_states(
+    tool: str, seconds: float = 5.0, every: int = 50
+) -> tuple[object, list, list[mujoco.MjData]]:
+    """The loop (kept alive), its states along the benchmark hand path, and a whole copy of its
+    ``MjData`` at each (what MuJoCo's island sleep keeps beside the state: a sleeping tree's
+    counters and quantities, :mod:`hapto_sim.island_sleep`)."""
     cfg = TeleopConfig()
     steps = int(round(seconds / cfg.control_period))
     loop = make_loop(tool, cfg)
     hand = hand_path(cfg, steps)
     m, d = loop.model, loop.data
-    states = []
+    states, copies = [], []
     for k in range(0, steps, every):
         loop.run(hand[k : k + every])
         s = np.empty(mujoco.mj_stateSize(m, STATE))
         mujoco.mj_getState(m, d, s, STATE)
         states.append(s)
-    return loop, states
+        copies.append(copy.copy(d))
+    return loop, states, copies
 
 
 def baseline_model(rev: str, tool: str, loop: object) -> tuple[mujoco.MjModel, object] | None:
@@ -94,7 +103,7 @@ def main() -> None:
     core = pin_core(args.core)
     clock = kernel.clock_pointer() if kernel.available() else None
     with callbacks.installed():
-        loop, states = teleop_states(args.tool)
+        loop, states, copies = teleop_states(args.tool)
         runs: dict[str, tuple[mujoco.MjModel, object | None]] = {
             "scene": (loop.model, clock),  # type: ignore[attr-defined]
             "scene_clock": (loop.model, None),  # type: ignore[attr-defined]
@@ -107,15 +116,18 @@ def main() -> None:
         rng = random.Random(0)
         try:
             for _ in range(args.rounds):
-                for s in states:
+                for s, whole in zip(states, copies, strict=True):
                     order = list(runs)
                     rng.shuffle(order)
                     for name in order:
                         m, timer = runs[name]
                         d = datas[name]
                         mujoco.set_mjcb_time(timer)
-                        mujoco.mj_setState(m, d, s, STATE)
-                        mujoco.mj_forward(m, d)
+                        if m is loop.model:  # type: ignore[attr-defined]
+                            mujoco.mj_copyData(d, m, whole)  # asleep where the loop's was
+                        else:  # another model: its state (all trees awake)
+                            mujoco.mj_setState(m, d, s, STATE)
+                            mujoco.mj_forward(m, d)
                         c0 = time.thread_time()
                         for _ in range(args.steps):
                             mujoco.mj_step(m, d)

@@ -58,6 +58,7 @@ def build_spec(tool: str) -> mujoco.MjSpec:
     qpos = list(model.qpos0)
     qpos[: len(READY_POSE)] = READY_POSE
     spec.add_key(name="home", qpos=qpos)
+    spec.option.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)  # resting hardware sleeps
     return spec
 
 

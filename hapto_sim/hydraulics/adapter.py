@@ -53,6 +53,7 @@ from hapto_sim.hydraulics import callbacks, kernel
 from hapto_sim.hydraulics.cylinder import holding_pressures, piston_force, piston_position
 from hapto_sim.hydraulics.params import ActuatorParams
 from hapto_sim.hydraulics.step import actuator_derivatives, actuator_step, clamp_pressure
+from hapto_sim.island_sleep import SleepRecord
 
 #: Activation layout of a hydraulic actuator.
 ACT_SPOOL, ACT_P1, ACT_P2, ACT_BRISTLE, ACT_SPOOL_VELOCITY, ACT_FORCE = 0, 1, 2, 3, 4, 5
@@ -118,6 +119,9 @@ class HydraulicActuators:
         self._pending = None
         self._guard: DivergenceGuard | None = None
         self.params: tuple[ActuatorParams, ...] = self._resolve_friction(given)
+        self.sleep = SleepRecord(model)
+        """The model's island sleep state after the last :meth:`step` (kept in a key frame's
+        engine state, :mod:`hapto_sim.island_sleep`)."""
         callbacks.register(model, self)
 
     @property
@@ -389,7 +393,13 @@ class HydraulicActuators:
         Raises:
             SimulationDiverged: naming the actuator or joint and the time.
         """
-        mujoco.mj_step(self.model, data, nstep)
+        model, sleep = self.model, self.sleep
+        if sleep.enabled:
+            sleep.resume(model, data)
+            mujoco.mj_step(model, data, nstep)
+            sleep.record(data)
+        else:
+            mujoco.mj_step(model, data, nstep)
         pending = self._pending
         if pending is not None and pending.value:
             self.check(data)

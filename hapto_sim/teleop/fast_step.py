@@ -353,6 +353,7 @@ class FastStep:
         ic[_I_TIP_SID] = loop._tip_sid
         self._m = int(loop.model._address)
         self._d = int(loop.data._address)
+        self._model, self._data = loop.model, loop.data
         pending = kernel.pending_flag()
         self._pending = 0 if pending is None else ctypes.addressof(pending)
         return None
@@ -629,6 +630,9 @@ class FastStep:
         self._load_state()
         lib = _lib
         assert lib is not None
+        sleep = self.loop.hydraulics.sleep  # (restored in place or anew from a key frame)
+        if sleep.enabled:  # MuJoCo's island sleep across a key frame (hapto_sim.island_sleep)
+            sleep.resume(self._model, self._data)
         code = lib.hapto_fast_run(
             *self._p,
             self._m,
@@ -641,6 +645,8 @@ class FastStep:
             self._done_ptr,
         )
         done = self._done.value
+        if sleep.enabled:
+            sleep.record(self._data)
         self.periods += done
         if done > 0 or code == DIVERGED:
             self._store_state(out[done - 1] if done > 0 else None)

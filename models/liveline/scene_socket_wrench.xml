@@ -2,7 +2,9 @@
 <mujoco model="liveline_work_socket_wrench">
   <compiler angle="radian"/>
 
-  <option timestep="0.001" integrator="implicitfast"/>
+  <option timestep="0.001" integrator="implicitfast">
+    <flag sleep="enable"/>
+  </option>
 
   <size nkey="1"/>
 
