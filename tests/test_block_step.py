@@ -221,3 +221,80 @@ def test_the_recorder_writes_a_block_as_its_steps(tmp_path: Path) -> None:
     np.testing.assert_array_equal(per["slave"]["tip"], np.round(rows[0::10, 19:22], 7))
     np.testing.assert_array_equal(blk["master"]["velocity"], np.round(rows[9::10, 55:58], 6))
     np.testing.assert_array_equal(blk["slave"]["pressures"][0], pressures)
+
+
+def _drive(task, logs: Path, room: str) -> object:
+    """The scripted operator through Session.step_block, each call given up to
+    ``Session.<room>()`` periods (block_room: one block; batch_room: a batch)."""
+    from hapto_sim.hydraulics import callbacks
+    from hapto_sim.session import SessionState
+
+    session = Session(task, log_dir=logs, block_periods=10)
+    try:
+        session.start()
+        src = ScriptedInputs(session.run)
+        with callbacks.installed():
+            while session.state is SessionState.RUNNING:
+                block = src.block(session.run, getattr(session, room)())
+                if block is None:
+                    session.end_step()
+                    break
+                src.consume(session.step_block(block))
+        return session.result
+    finally:
+        session.close()
+
+
+def _timed_phases(tmp_path: Path) -> Path:
+    """b_insert_upper_pin with its approach ended by a duration (not at a block boundary) and
+    its return by a success predicate."""
+    text = TASK.read_text()
+    text = text.replace('include = ["', f'include = ["{TASKS_DIR}/')
+    text = text.replace(
+        'fixtures = ["conductor_keepout"]\n',
+        'fixtures = ["conductor_keepout"]\nuntil = "duration"\nduration = 4.9876\n',
+        1,
+    )
+    text = text.replace(
+        'instructions = "Lift the hook out of the eye and back away."',
+        'instructions = "Lift."\nuntil = "predicate"\npredicate = "lifted"',
+    )
+    text += """
+[[success]]
+name = "lifted"
+kind = "joint_displacement"
+joint = "upper_pin_slide"
+min = -0.05
+when = "any"
+"""
+    path = tmp_path / "timed.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("name", ["b_insert_upper_pin", "a_loosen_nut", "timed"])
+def test_a_batch_of_blocks_is_bitwise_its_blocks_one_by_one(name: str, tmp_path: Path) -> None:
+    """Session.step_block given a batch (up to BATCH_PERIODS, the headless drivers) runs
+    exactly what it runs given one block at a time (serve): the same result, bit for bit, and
+    the same log (inputs, observations, key frames with the engine's state). Also with phases
+    ended by a duration and by a success predicate, and with button captures."""
+    path = _timed_phases(tmp_path) if name == "timed" else TASKS_DIR / f"{name}.toml"
+    task = load_task(path)
+    out = {}
+    for room in ("block_room", "batch_room"):
+        (tmp_path / room).mkdir()
+        res = _drive(task, tmp_path / room, room)
+        out[room] = (res, read_log(tmp_path / room / f"{task.name}.mcap"))
+    (one, log1), (many, log2) = out["block_room"], out["batch_room"]
+    a, b = one.as_dict(), many.as_dict()  # type: ignore[attr-defined]
+    for d in (a, b):
+        d.pop("wall_time"), d.pop("log")
+    assert a == b
+    for topic in ("inputs", "master", "slave", "hardware"):
+        np.testing.assert_array_equal(log1[topic].table, log2[topic].table, err_msg=topic)
+    assert [k.step for k in log1.keyframes] == [k.step for k in log2.keyframes]
+    for k1, k2 in zip(log1.keyframes, log2.keyframes, strict=True):
+        assert k1.engine == k2.engine
+        for c in k1.mujoco:
+            np.testing.assert_array_equal(k1.mujoco[c], k2.mujoco[c])
+    assert [(e.t, e.kind) for e in log1.events] == [(e.t, e.kind) for e in log2.events]

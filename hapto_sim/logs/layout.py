@@ -4,7 +4,9 @@ Topics (MCAP channels, JSON with JSON Schemas):
 
 * ``/inputs``, every control step (1 kHz): ``hand`` target [m, master coordinates], stylus
   ``button``, ``clutch_pressed`` (the stylus moves freely while pressed), ``phase`` (index of
-  the phase the step ran in). Exact float64: with the key frames, all a replay needs.
+  the phase the step ran in). Exact float64: with the key frames, all a replay needs. A packed
+  topic (:mod:`hapto_sim.logs.topics`): one message holds the rows of up to one observation
+  period (a block of the session engine), binary; readers hand out the rows one by one.
 * ``/master``, :data:`OBS_RATE`: stylus ``position`` [m], ``velocity`` [m/s], haptic ``force``
   [N] (all the device applied), and ``felt_force`` [N], the part of it that is the bilateral
   mode's felt environment force (zero when unilateral; the fixtures' part is
@@ -97,22 +99,7 @@ POSES_IN_FRAME_SCHEMA: dict[str, Any] = {
     "required": ["timestamp", "frame_id", "poses"],
 }
 _IDENTITY = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
-#: One ``/inputs`` message (the JSON :class:`~hapto_sim.logs.topics.TopicEncoder` writes).
-_INPUTS_JSON = '{"t":%r,"hand":[%s],"button":%s,"clutch_pressed":%s,"phase":%d}'
 _BOOL = ("false", "true")
-
-
-def _inputs_payloads(ts: list[float], hands: np.ndarray, flags: list[Any]) -> list[bytes]:
-    """The ``/inputs`` messages of rows (time [s] rounded to 1 ns, hand [m], (button, clutch,
-    phase)); a hand equal to the row before's reuses its text (``serve`` holds one hand for a
-    block: ``repr`` of a double is most of a message's cost)."""
-    out = []
-    last, text = None, ""
-    for t, hand, (b, c, p) in zip(ts, hands.tolist(), flags, strict=True):
-        if hand != last:
-            last, text = hand, ",".join(map(repr, hand))
-        out.append((_INPUTS_JSON % (t, text, _BOOL[b], _BOOL[c], p)).encode())
-    return out
 
 
 INPUTS = Topic(
@@ -123,6 +110,7 @@ INPUTS = Topic(
         "phase": Field(kind="integer", description="index of the task phase the step ran in"),
     },
     description="operator inputs, every control step (exact; what a replay feeds back)",
+    packed=True,
 )
 MASTER = Topic(
     {
@@ -150,6 +138,10 @@ SLAVE = Topic(
     },
     description=f"hydraulic slave arm, {OBS_RATE:g} Hz",
 )
+
+
+#: Doubles per ``/inputs`` row: t, hand (3), button, clutch_pressed, phase.
+_INPUT_WIDTH = 7
 
 
 def hardware_topic(object_joints: list[str]) -> Topic:
@@ -417,12 +409,10 @@ class SessionRecorder:
         self._flat = _ObservationFormat(self._formats, ("master", "slave", "hardware"))
         self._last_keyframe = -1
         self._last: tuple[int, float] | None = None
-        # /inputs rows wait in preallocated buffers and are encoded in batches (at the next
-        # observation, key frame, event or flush: at most one observation period later).
-        cap = self.obs_every
-        self._t = np.empty(cap)
-        self._hand = np.empty((cap, 3))
-        self._flags = np.empty((cap, 3), dtype=np.int64)  # button, clutch_pressed, phase
+        # /inputs rows (t, hand, button, clutch_pressed, phase) wait in a preallocated buffer
+        # and are written as one packed message (at the next observation, key frame, event or
+        # flush: at most one observation period later).
+        self._rows = np.empty((self.obs_every, _INPUT_WIDTH))
         self._n = 0
 
     def step(
@@ -445,15 +435,16 @@ class SessionRecorder:
             InvalidInput: the hand target is not 3 finite numbers (when its batch is written).
         """
         n = self._n
-        if n == self._t.shape[0]:
+        if n == self._rows.shape[0]:
             self._drain()
             n = 0
-        self._t[n] = t
+        row = self._rows[n]
+        row[0] = t
         try:
-            self._hand[n] = hand
-        except ValueError:
+            row[1:4] = hand
+        except (ValueError, TypeError):
             raise InvalidInput(f"/inputs: hand must be 3 numbers [m], got {hand!r}") from None
-        self._flags[n] = (bool(button), bool(clutch_pressed), int(phase))
+        row[4:] = (bool(button), bool(clutch_pressed), int(phase))
         self._n = n + 1
         self._last = (k, t)
         if k % self.obs_every == 0:
@@ -477,32 +468,46 @@ class SessionRecorder:
         """Record a block of control steps ``k0`` … ``k0 + n − 1`` at once (the session
         engine's block step), their start times ``t`` [s] (n,), hand targets (n, 3), buttons
         and clutch (n,), all run in ``phase``. The state is the one after the block's last
-        step, so the observations are those of an observation period's *last* step (the step
-        with ``(k + 1) % obs_every == 0``, always the end of a block; ``observe()`` gives the
-        topics' fields, or them as one :func:`observation_vector`) and key frames fall where
-        :meth:`step` puts them.
+        step, so the observations are those of an observation period's *last* step (the steps
+        with ``(k + 1) % obs_every == 0``, each the end of a block): ``observe()`` gives the
+        topics' fields of the last step, or them as one :func:`observation_vector`, or a
+        matrix of such vectors, one row per observation period that ends in the block, in
+        order. Key frames fall where :meth:`step` puts them (at the block's end).
 
         Raises:
             InvalidInput: a hand target is not 3 finite numbers.
         """
         self._drain()
-        hands = np.asarray(hand, dtype=np.float64)
-        if hands.ndim != 2 or hands.shape[1] != 3 or not np.isfinite(hands).all():
-            raise InvalidInput(f"/inputs: hand targets must be finite (n, 3) [m], got {hand!r}")
-        times = np.asarray(t, dtype=np.float64).tolist()
-        ts = [round(x, 9) for x in times]  # the writer's resolution
-        p = int(phase)
-        flags = [
-            (b != 0.0, c != 0.0, p)
-            for b, c in zip(
-                np.asarray(button).tolist(), np.asarray(clutch_pressed).tolist(), strict=True
-            )
-        ]
-        self.writer.append_encoded_batch("inputs", ts, _inputs_payloads(ts, hands, flags))
-        k = k0 + len(ts) - 1
-        self._last = (k, times[-1])
-        if (k + 1) % self.obs_every == 0:
-            self._observe(times[-1], observe(), (k + 1) % self.poses_every == 0)
+        times = np.asarray(t, dtype=np.float64)
+        n = times.shape[0]
+        rows = np.empty((n, _INPUT_WIDTH))
+        rows[:, 0] = times
+        try:
+            rows[:, 1:4] = hand
+            rows[:, 4] = button
+            rows[:, 5] = clutch_pressed
+        except (ValueError, TypeError):
+            raise InvalidInput(f"/inputs: hand targets must be (n, 3) [m], got {hand!r}") from None
+        rows[:, 6] = int(phase)
+        rows[:, 4:6] = rows[:, 4:6] != 0.0
+        self.writer.append_rows("inputs", rows)
+        k = k0 + n - 1
+        self._last = (k, float(times[-1]))
+        every = self.obs_every
+        first = k0 + (-(k0 + 1)) % every  # the first step with (k + 1) % every == 0
+        if first <= k:
+            obs = observe()
+            if isinstance(obs, np.ndarray) and obs.ndim == 2:
+                ends = range(first, k + 1, every)
+                if obs.shape[0] != len(ends):
+                    raise InvalidInput(
+                        f"observe() gave {obs.shape[0]} observations for {len(ends)} periods"
+                    )
+                ts = times[[e - k0 for e in ends]].tolist()
+                for e, te, vec in zip(ends, ts, obs, strict=True):
+                    self._observe(te, vec, (e + 1) % self.poses_every == 0)
+            elif (k + 1) % every == 0:
+                self._observe(self._last[1], obs, (k + 1) % self.poses_every == 0)
         if (k + 1) % self.keyframe_every == 0:
             self.keyframe(engine)
 
@@ -531,20 +536,12 @@ class SessionRecorder:
             self._poses(t, obs["slave"])
 
     def _drain(self) -> None:
-        """Write the buffered ``/inputs`` rows (exact float64: ``repr`` is what JSON writes)."""
+        """Write the buffered ``/inputs`` rows (exact float64) as one packed message."""
         n = self._n
         if not n:
             return
         self._n = 0
-        hand = self._hand[:n]
-        if not np.isfinite(hand).all():
-            bad = int(np.argmax(~np.isfinite(hand).all(axis=1)))
-            raise InvalidInput(
-                f"/inputs: non-finite hand target {hand[bad].tolist()} at t={self._t[bad]!r}"
-            )
-        ts = [round(t, 9) for t in self._t[:n].tolist()]  # the writer's resolution
-        flags = self._flags[:n].tolist()
-        self.writer.append_encoded_batch("inputs", ts, _inputs_payloads(ts, hand, flags))
+        self.writer.append_rows("inputs", self._rows[:n])
 
     def flush(self) -> None:
         """Write everything buffered and close the open chunk now (e.g. on pause)."""

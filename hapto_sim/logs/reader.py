@@ -39,7 +39,7 @@ from mcap.opcode import Opcode
 from mcap.records import Attachment, Channel, Chunk, Header, Message, Metadata, Schema
 
 from hapto_sim.exceptions import InvalidInput
-from hapto_sim.logs.topics import Topic, TopicColumns, topic_from_schema
+from hapto_sim.logs.topics import Topic, TopicColumns, topic_from_schema, unpack_rows
 from hapto_sim.logs.writer import (
     CRC_KEY,
     FORMAT_VERSION,
@@ -383,11 +383,11 @@ class LogStream:
             self._channels[ch.id] = (name, "keyframe")
             return
         try:
-            self.topics[name] = topic_from_schema(parsed)
+            topic = self.topics[name] = topic_from_schema(parsed)
         except InvalidInput:
             self._channels[ch.id] = (name, "foreign")  # not one of ours: skipped
             return
-        self._channels[ch.id] = (name, "topic")
+        self._channels[ch.id] = (name, "packed" if topic.packed else "topic")
 
     def _message(self, body: bytes, length: int) -> None:
         if length < 22:
@@ -482,12 +482,20 @@ class LogStream:
                     before = last.get(name, -math.inf)
                     if t < before or (t == before and kind != "events"):
                         raise ValueError("time goes backwards")
+                    rows = None if kind != "packed" else unpack_rows(self.topics[name], data)
                 except (ValueError, TypeError, KeyError, RecursionError):
                     self.corrupt = True
                     self.damage = f"{self.path}: malformed message on /{name}; read up to " + (
                         f"t={self.last_t:.3f} s" if self.last_t is not None else "nothing"
                     )
                     return
+                if rows is not None:  # a packed block: its rows, each as a message
+                    for row in rows:
+                        t = row["t"]
+                        self.n_messages += 1
+                        yield LogMessage(name, t, row)
+                    last[name] = self.last_t = t
+                    continue
                 last[name] = t
                 self.last_t = t
                 self.n_messages += 1

@@ -6,10 +6,20 @@ step, the slave's state at 100 Hz). Each message of a topic is one JSON object
 (number, boolean or integer), a wider one an array of numbers. :func:`json_schema` turns a topic
 into the JSON Schema MCAP stores with its channel, so Foxglove (or any JSON Schema reader) can
 plot ``/slave.pressures[3]`` without a plugin; :func:`topic_from_schema` reads it back.
+
+A **packed** topic (``Topic(packed=True)``, the session log's 1 kHz ``/inputs``) writes a block
+of rows in one message instead: ``{"t": <first row's time>, "rows": n, "data": "<base64>"}``,
+``data`` the rows as little-endian float64, each row the time [s] then the fields in order
+(booleans 0/1, integers exact), :func:`pack_rows`. Its schema keeps the per-row schema under
+``"rows_schema"``; :class:`~hapto_sim.logs.reader.LogStream` hands the rows out one by one, as
+if each were a message of its own. Exact and about a hundred times cheaper to write than the
+``repr`` of every double (a 1 kHz topic otherwise costs more than the physics).
 """
 
 from __future__ import annotations
 
+import base64
+import binascii
 import json
 import math
 from collections.abc import Mapping
@@ -78,6 +88,9 @@ class Topic:
     """Field name → declaration, in message order; names are identifiers, ``t`` is reserved."""
     description: str = ""
     """What the topic records and at what rate."""
+    packed: bool = False
+    """Write blocks of rows as one binary message each (module docstring); its fields may not
+    be non-finite."""
     _order: tuple[str, ...] = field(default=(), repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -88,6 +101,8 @@ class Topic:
                 raise InvalidInput(f"field name {name!r} must be an identifier other than 't'")
             if not isinstance(f, Field):
                 raise InvalidInput(f"field {name!r} must be a Field, got {f!r}")
+            if self.packed and f.allow_nonfinite:
+                raise InvalidInput(f"field {name!r} of a packed topic must be finite")
         object.__setattr__(self, "fields", dict(self.fields))
         object.__setattr__(self, "_order", tuple(self.fields))
 
@@ -115,7 +130,7 @@ def json_schema(name: str, topic: Topic) -> dict[str, Any]:
         if f.decimals is not None:
             prop["decimals"] = f.decimals
         props[fname] = prop
-    return {
+    rows = {
         "$schema": JSON_SCHEMA_DIALECT,
         "title": f"hapto_sim.{name}",
         "description": topic.description,
@@ -123,6 +138,83 @@ def json_schema(name: str, topic: Topic) -> dict[str, Any]:
         "properties": props,
         "required": ["t", *topic.fields],
     }
+    if not topic.packed:
+        return rows
+    columns = ", ".join(f"{n}[{f.width}]" if f.width > 1 else n for n, f in topic.fields.items())
+    return {
+        "$schema": JSON_SCHEMA_DIALECT,
+        "title": f"hapto_sim.{name}",
+        "description": f"{topic.description} (packed: a block of rows per message)",
+        "type": "object",
+        "properties": {
+            "t": {"type": "number", "description": "simulated time of the first row [s]"},
+            "rows": {"type": "integer", "minimum": 1, "description": "rows in the message"},
+            "data": {
+                "type": "string",
+                "contentEncoding": "base64",
+                "contentMediaType": "application/octet-stream",
+                "description": f"rows of little-endian float64: t, {columns} (rows_schema)",
+            },
+        },
+        "required": ["t", "rows", "data"],
+        "rows_schema": rows,
+    }
+
+
+def row_width(topic: Topic) -> int:
+    """Doubles per row of a topic: the time and every field's values."""
+    return 1 + sum(f.width for f in topic.fields.values())
+
+
+def pack_rows(rows: np.ndarray) -> bytes:
+    """The ``data`` text of a packed message: ``rows`` (n, :func:`row_width`) as base64 of
+    little-endian float64."""
+    return base64.b64encode(np.ascontiguousarray(rows, dtype="<f8").tobytes())
+
+
+def unpack_rows(topic: Topic, msg: Any) -> list[dict[str, Any]]:
+    """The rows of a decoded packed message as the messages they stand for (``t`` and each
+    field: a float, bool or int for width 1, else a list), checked.
+
+    Raises:
+        ValueError: the message is malformed (row count, width, non-finite values, booleans
+            not 0/1, integers not integral, times not increasing).
+    """
+    try:
+        raw = base64.b64decode(msg["data"], validate=True)
+    except (binascii.Error, TypeError) as exc:
+        raise ValueError(f"data is not base64 ({exc})") from None
+    n, width = msg["rows"], row_width(topic)
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1 or len(raw) != 8 * n * width:
+        raise ValueError(f"{len(raw)} bytes are not rows={n!r} rows of {width} doubles")
+    table = np.frombuffer(raw, dtype="<f8").reshape(n, width)
+    if not np.isfinite(table).all():
+        raise ValueError("non-finite values")
+    times = table[:, 0]
+    if times[0] != msg["t"] or (n > 1 and not (np.diff(times) > 0).all()):
+        raise ValueError("row times do not start at t or do not increase")
+    out: list[dict[str, Any]] = [{"t": t} for t in times.tolist()]
+    col = 1
+    for fname, f in topic.fields.items():
+        block = table[:, col : col + f.width]
+        col += f.width
+        if f.kind == "boolean":
+            if not ((block == 0.0) | (block == 1.0)).all():
+                raise ValueError(f"{fname}: booleans must be 0 or 1")
+            values: list[Any] = (block != 0.0).tolist()
+        elif f.kind == "integer":
+            if not (np.abs(block) < 2.0**53).all() or not (block == np.round(block)).all():
+                raise ValueError(f"{fname}: not integers")
+            values = block.astype(np.int64).tolist()
+        else:
+            values = block.tolist()
+        if f.width == 1:
+            for row, v in zip(out, values, strict=True):
+                row[fname] = v[0]
+        else:
+            for row, v in zip(out, values, strict=True):
+                row[fname] = v
+    return out
 
 
 def topic_from_schema(schema: Any) -> Topic:
@@ -132,6 +224,9 @@ def topic_from_schema(schema: Any) -> Topic:
         InvalidInput: the schema is not one this module writes.
     """
     try:
+        packed = "rows_schema" in schema
+        if packed:
+            schema = schema["rows_schema"]
         props = schema["properties"]
         fields: dict[str, Field] = {}
         for fname, prop in props.items():
@@ -161,7 +256,7 @@ def topic_from_schema(schema: Any) -> Topic:
                 allow_nonfinite=nonfinite,
                 decimals=None if decimals is None else int(decimals),
             )
-        return Topic(fields, description=str(schema.get("description", "")))
+        return Topic(fields, description=str(schema.get("description", "")), packed=packed)
     except (TypeError, KeyError, ValueError, AttributeError, InvalidInput) as exc:
         raise InvalidInput(f"not a hapto_sim topic schema ({exc})") from None
 

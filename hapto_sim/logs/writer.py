@@ -66,6 +66,8 @@ from hapto_sim.logs.topics import (
     TopicEncoder,
     check_topic_name,
     json_schema,
+    pack_rows,
+    row_width,
     to_json,
 )
 
@@ -433,7 +435,57 @@ class SessionLogWriter:
             fields = dict(values)
         t = self._time(t, topic)
         payload = enc.encode(t, fields)
+        spec = self.topics[topic]
+        if spec.packed:  # one row: the validated values, packed
+            data = _loads_json(payload)
+            row = [t]
+            for name, f in spec.fields.items():
+                v = data[name]
+                row.extend([float(x) for x in v] if f.width > 1 else [float(v)])
+            self._write_rows(topic, np.array([row]))
+            return
         self._write(topic, t, payload)
+
+    def append_rows(self, topic: str, rows: np.ndarray) -> None:
+        """Record a block of rows of a packed ``topic`` as one message
+        (:mod:`hapto_sim.logs.topics`): ``rows`` (n, 1 + Σ width) float64, column 0 each row's
+        time [s] (stored exact), then the fields in order (booleans 0/1, integers exact).
+
+        Raises:
+            InvalidInput: not a declared packed topic, wrong shape, non-finite values, or times
+                not >= 0 and increasing.
+        """
+        spec = self.topics.get(topic)
+        if spec is None or not spec.packed:
+            raise InvalidInput(f"{self.path}: {topic!r} is not a declared packed topic")
+        if self.closed:
+            raise InvalidInput(f"{self.path}: writing to a closed session log")
+        a = np.asarray(rows, dtype=np.float64)
+        if a.ndim != 2 or a.shape[1] != row_width(spec) or not a.shape[0]:
+            raise InvalidInput(
+                f"{self.path}: /{topic} rows must be (n, {row_width(spec)}), got {a.shape}"
+            )
+        if not np.isfinite(a).all():
+            bad = int(np.argmax(~np.isfinite(a).all(axis=1)))
+            raise InvalidInput(f"{self.path}: /{topic}: non-finite values {a[bad].tolist()}")
+        self._write_rows(topic, a)
+
+    def _write_rows(self, topic: str, a: np.ndarray) -> None:
+        times = a[:, 0]
+        t0, t1 = float(times[0]), float(times[-1])
+        last = self._last_t.get(topic, -math.inf)
+        if not (t0 >= 0.0 and t0 > last and (a.shape[0] == 1 or (np.diff(times) > 0).all())):
+            raise InvalidInput(
+                f"{self.path}: /{topic} times must be >= 0 and increasing, got "
+                f"{times[:3].tolist()}... after {last!r}"
+            )
+        payload = b'{"t":%r,"rows":%d,"data":"%s"}' % (t0, a.shape[0], pack_rows(a))
+        ns = self.start_ns + int(round(t0 * 1e9))
+        seq = self.counts[topic]
+        self._add(self._channels[topic], ns, payload, seq)
+        self.counts[topic] = seq + a.shape[0]  # rows
+        self._last_t[topic] = t1
+        self._after_write(t0, t1)
 
     def append_encoded(self, t: float, topic: str, payload: bytes) -> None:
         """Record one message of a declared ``topic`` whose JSON body the caller has encoded
@@ -442,9 +494,9 @@ class SessionLogWriter:
         Raises:
             InvalidInput: unknown topic or bad time.
         """
-        if topic not in self._encoders:
+        if topic not in self._encoders or self.topics[topic].packed:
             raise InvalidInput(
-                f"{self.path}: unknown topic {topic!r} (declared: {list(self.topics)})"
+                f"{self.path}: unknown or packed topic {topic!r} (declared: {list(self.topics)})"
             )
         self._write(topic, self._time(t, topic), payload)
 
@@ -456,9 +508,9 @@ class SessionLogWriter:
         Raises:
             InvalidInput: unknown topic, bad times or a closed log.
         """
-        if topic not in self._encoders:
+        if topic not in self._encoders or self.topics[topic].packed:
             raise InvalidInput(
-                f"{self.path}: unknown topic {topic!r} (declared: {list(self.topics)})"
+                f"{self.path}: unknown or packed topic {topic!r} (declared: {list(self.topics)})"
             )
         if self.closed:
             raise InvalidInput(f"{self.path}: writing to a closed session log")
@@ -629,6 +681,10 @@ class SessionLogWriter:
     def _sync(self) -> None:
         if self._fsync:
             os.fsync(self._raw.fileno())
+
+
+def _loads_json(payload: bytes) -> Any:
+    return json.loads(payload)
 
 
 def sha256(data: bytes) -> str:

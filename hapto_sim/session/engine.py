@@ -606,11 +606,23 @@ class Session:
             return 1
         return run.block_periods - run.steps % run.block_periods
 
+    def batch_room(self) -> int:
+        """Periods the next :meth:`step_block` can take at most when its inputs are known
+        ahead (a headless driver: up to a batch of blocks,
+        :data:`~hapto_sim.session.run.BATCH_PERIODS`; 1: step period by period)."""
+        run = self.run
+        if self.state is not SessionState.RUNNING or run.block_periods == 1:
+            return 1
+        return run.batch_periods - run.steps % run.batch_periods
+
     def step_block(self, block: InputBlock) -> int:
         """A block of control periods with the inputs ``block`` (period 0's commands and
         phase first, as :meth:`step`); returns how many of its periods were used (≥ 1: the
-        input source consumes them). A run that steps period by period (``block_periods``
-        1), or a session that is not running, takes one period, as :meth:`step`."""
+        input source consumes them). Up to :meth:`block_room` periods make one block; up to
+        :meth:`batch_room`, a batch of blocks
+        (:meth:`~hapto_sim.session.run.TaskRun.step_block`). A run that steps period by
+        period (``block_periods`` 1), or a session that is not running, takes one period, as
+        :meth:`step`."""
         for c in block.commands:
             self.command(c)
         run = self.run

@@ -70,10 +70,11 @@ def drive(
 
 
 def step_source(session: Session, src: InputSource) -> int:
-    """Step ``session`` once with the inputs of ``src``: a block
-    (:meth:`~hapto_sim.session.engine.Session.step_block`) when the run steps in blocks,
-    else one period. Returns the periods used (0: the source ran dry)."""
-    room = session.block_room()
+    """Step ``session`` once with the inputs of ``src``: a batch of blocks
+    (:meth:`~hapto_sim.session.engine.Session.step_block`, up to
+    :meth:`~hapto_sim.session.engine.Session.batch_room` periods) when the run steps in
+    blocks, else one period. Returns the periods used (0: the source ran dry)."""
+    room = session.batch_room()
     if room > 1 or session.run.block_periods > 1:
         block = src.block(session.run, room)  # type: ignore[attr-defined]
         if block is None:

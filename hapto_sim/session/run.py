@@ -64,7 +64,13 @@ from hapto_sim.logs.layout import (
 )
 from hapto_sim.session.result import TaskResult, finite_or_none
 from hapto_sim.session.variation import Variation
-from hapto_sim.tasks.predicates import PredicateResult, make_predicates
+from hapto_sim.tasks.predicates import (
+    Predicate,
+    PredicateResult,
+    Timeout,
+    ValveSaturation,
+    make_predicates,
+)
 from hapto_sim.tasks.spec import (
     ClearanceSpec,
     CollisionSpec,
@@ -93,6 +99,12 @@ FAILURE_POLL_STEPS = 10
 #: the failure poll run once per block, i.e. at 100 Hz (module docstring).
 BLOCK_PERIODS = 10
 
+#: Control periods a headless driver runs in one :meth:`TaskRun.step_block` call at most (a
+#: *batch* of blocks, aligned to multiples of it): the blocks' phase machine, predicates and
+#: failure poll still run once per block; the accumulating measures and the log's rows are
+#: taken once per batch. Divides the log's key-frame period (key frames fall at batch ends).
+BATCH_PERIODS = 100
+
 #: Version of the task-session metadata (``session_format``): 2 has ``clutch_pressed``
 #: (1: pressed); version 1 (no key) had ``clutch`` meaning *engaged*.
 SESSION_FORMAT = 2
@@ -100,7 +112,7 @@ SESSION_FORMAT = 2
 _ZERO1 = np.zeros(1)
 _ZERO3 = np.zeros(3)
 
-#: Record-row columns that :meth:`TaskRun._measure_block` reads.
+#: Record-row columns that :meth:`TaskRun.step_block` reads.
 _TIME, _MASTER, _FORCE, _TIP = (record_slice(n) for n in ("time", "master", "force", "tip"))
 _VALVE, _VALVE_SATURATED = record_slice("valve"), record_slice("valve_saturated")
 
@@ -109,7 +121,8 @@ FloatArray = NDArray[np.float64]
 #: Attributes of a :class:`TaskRun` that are configuration or output, not state (left out of
 #: :meth:`TaskRun.engine_state`: a fresh run for the same task already has them).
 _NOT_STATE = frozenset({"task", "variation", "log", "log_path", "resolve_site", "_guidance_cache",
-                        "_guidance_key", "_rows", "period_hook"})  # fmt: skip
+                        "_guidance_key", "_rows", "_obs_rows", "_plans",
+                        "period_hook"})  # fmt: skip
 
 
 #: Deeper parts that are not state: the compiled step holds the fresh run's C addresses (it
@@ -130,6 +143,19 @@ def _not_state(path: str) -> bool:
     if path.startswith("root.predicates["):
         return path.rpartition(".")[2] in _PREDICATE_CONFIG
     return (path.startswith("root.") and path[5:] in _NOT_STATE) or path in _NOT_STATE_PATHS
+
+
+@dataclass
+class _Plan:
+    """The predicates of a phase and when :meth:`TaskRun.step_block` updates them."""
+
+    phase: str | None
+    regions: dict[str, Any]
+    each_block: list[Predicate]
+    each_batch: list[Predicate]
+    saturation: list[ValveSaturation]
+    last: tuple[float, dict[str, Any]] | None = None
+    """(time, extra) of the batch's last block."""
 
 
 @dataclass(frozen=True)
@@ -255,7 +281,16 @@ class TaskRun:
             self.loop.enable_bilateral(bilateral)
         self.block_periods = self._block_size(block_periods)
         """Periods per block of :meth:`step_block` (1: period by period, :meth:`step`)."""
-        self._rows = np.zeros((self.block_periods, RECORD_WIDTH))
+        self._n_phases = len(task.phases)
+        self._plans: dict[tuple[int, int], _Plan] = {}
+        rate = float(task.control_rate)
+        self._obs_every = max(1, round(rate / OBS_RATE))
+        self.batch_periods = math.gcd(BATCH_PERIODS, max(1, round(rate * KEYFRAME_INTERVAL)))
+        """Periods per batch of :meth:`step_block` at most (key frames fall at batch ends)."""
+        if self.batch_periods % self.block_periods:
+            self.batch_periods = self.block_periods
+        self._rows = np.zeros((self.batch_periods, RECORD_WIDTH))
+        self._obs_rows = np.zeros((self.batch_periods // self._obs_every + 1, 1))  # sized when used
         self.period_hook: Callable[[int, float, dict[str, Any]], None] | None = None
         """Called after every period of a block with (step, start time, what the log records
         of it), the state after that period in :attr:`data`: the block then runs period by
@@ -559,6 +594,20 @@ class TaskRun:
                 return j
         return n
 
+    def _phase_due(self) -> bool:
+        """:meth:`_auto_phase` would end the phase in progress now."""
+        if self.finished_phases:
+            return False
+        p = self.task.phases[self.phase_index]
+        if p.until is PhaseEnd.DURATION:
+            return self.time - self.phase_started >= float(p.duration or 0.0)
+        if p.until is PhaseEnd.PREDICATE:
+            return any(
+                spec.name == p.predicate and pred.holding()
+                for pred, spec in zip(self.predicates, self.task.predicates, strict=True)
+            )
+        return False
+
     def _auto_phase(self) -> None:
         if self.finished_phases:
             return
@@ -620,54 +669,93 @@ class TaskRun:
     def step_block(
         self, hands: FloatArray, buttons: FloatArray, clutch: FloatArray, phase: np.ndarray
     ) -> int:
-        """A block of running control periods (:attr:`block_periods` > 1): hand targets
+        """Blocks of running control periods (:attr:`block_periods` > 1): hand targets
         ``hands`` (n, 3) [m, master], ``buttons`` and ``clutch`` (n,) as 0.0 / 1.0, ``phase``
         (n,) the phase index each period asks to move forward to (−1: none; period 0's has been
-        applied). Runs the leading part :meth:`_block_length` allows, in one compiled
-        :meth:`~hapto_sim.teleop.TeleopLoop.run_rows` call, and returns how many periods it
-        took (≥ 1; 1 without stepping if the run failed as the block began).
+        applied). Runs the blocks :meth:`_block_length` cuts from the leading part, each in one
+        compiled :meth:`~hapto_sim.teleop.TeleopLoop.run_rows` call, up to the next multiple
+        of :data:`BATCH_PERIODS` (a *batch*), and returns how many periods it took (≥ 1; 1
+        without stepping if the run failed as it began). A batch ends after a block that was
+        cut short (an input changes, a phase's duration runs out, the time-out, a button
+        press), that failed the run, or after which the phase machine would end the phase.
 
-        Once per block: the phase machine (a phase's duration still ends it at its exact
-        period), the state predicates (at the block's last state), clearance, the failure
-        poll. Every period: the haptic force's maximum and sum, the valve saturation count,
-        the path deviations, the tool tip against the forbidden regions, the log's rows.
+        Once per block: the state predicates (at the block's last state), clearance, the
+        failure poll. Every period: the haptic force's maximum and sum, the valve saturation
+        count, the path deviations, the tool tip against the forbidden regions, the log's rows
+        (the measures that only accumulate and the log are taken once per batch, from its
+        record rows: the same values as per block).
         """
         t = self.time
         self._auto_phase()
         if self.failure is not None:
             return 1
-        n = self._block_length(buttons, clutch, phase)
-        rows = self._rows[:n]
         loop = self.loop
         dev = loop.device
-        pressed_before = dev.presses[-1] if dev.presses else None
-        hands = hands[:n]
         k0 = self.steps
-        if self.period_hook is not None:  # period by period (the same results), the hook
-            self._hooked_periods(hands, buttons[:n], clutch[:n], rows, k0)  # sees each state
-        elif callbacks.is_installed():
-            loop.run_rows(hands, buttons[:n], clutch[:n], rows)
-        else:
-            with callbacks.installed():
-                loop.run_rows(hands, buttons[:n], clutch[:n], rows)
-        self.last = _record_from_row(rows[n - 1].copy())
-        if dev.presses and dev.presses[-1] is not pressed_before:
-            self._capture(dev, t)
-        self._measure_block(rows)
-        self.steps += n
-        self._check_timeout()
+        room = min(hands.shape[0], self.batch_periods - k0 % self.batch_periods)
+        if self.period_hook is not None:
+            room = 1  # one block at a time: the hook sees every period
+        obs_every = self._obs_every
+        obs = self._obs_rows
+        n_obs = 0
+        done = pending = 0
+        here = self.phase_index
+        plan = self._plan()
+        while True:
+            j = done
+            t_block = t if j == 0 else self.time
+            full = self.block_periods - self.steps % self.block_periods
+            n = self._block_length(buttons[j:room], clutch[j:room], phase[j:room])
+            done = j + n
+            rows = self._rows[j:done]
+            pressed_before = dev.presses[-1] if dev.presses else None
+            if self.period_hook is not None:  # period by period (the same results), the
+                self._hooked_periods(hands[j:done], buttons[j:done], clutch[j:done], rows, k0)
+            elif callbacks.is_installed():
+                loop.run_rows(hands[j:done], buttons[j:done], clutch[j:done], rows)
+            else:
+                with callbacks.installed():
+                    loop.run_rows(hands[j:done], buttons[j:done], clutch[j:done], rows)
+            pressed = bool(dev.presses) and dev.presses[-1] is not pressed_before
+            if pressed:
+                self.last = _record_from_row(rows[n - 1].copy())
+                self._capture(dev, t_block)
+            self.steps += n
+            pending = self._judge_block(rows, plan, pending, done)
+            self._check_timeout()
+            if self.steps % obs_every == 0 and self.log is not None:
+                vec = self._observation_vector(rows[n - 1])
+                if obs.shape[1] != vec.shape[0]:
+                    obs = self._obs_rows = np.zeros((obs.shape[0], vec.shape[0]))
+                obs[n_obs] = vec
+                n_obs += 1
+            if (
+                pressed
+                or n < full
+                or done >= room
+                or self.failure is not None
+                or self.phase_index != here
+                or phase[done] > here
+                or self._phase_due()
+                or (self._n_phases and self.finished_phases)  # the session ends the step
+            ):
+                break
+        self._end_batch(plan, pending, done)
+        rows = self._rows[:done]
+        self.last = _record_from_row(rows[done - 1].copy())
+        self._measure_rows(rows)
         if self.log is not None:  # last: a key frame is the state between two steps
             self.log.steps(
                 k0,
                 rows[:, _TIME.start],
-                hand=hands,
-                button=buttons[:n],
-                clutch_pressed=clutch[:n],
-                phase=self.phase_index,
-                observe=lambda: self._observation_vector(rows[n - 1]),
+                hand=hands[:done],
+                button=buttons[:done],
+                clutch_pressed=clutch[:done],
+                phase=here,
+                observe=lambda: obs[:n_obs],
                 engine=self.engine_state,
             )
-        return n
+        return done
 
     def _check_timeout(self) -> None:
         """Fail the run once its time reaches the task's time-out (after a step or a block)."""
@@ -707,8 +795,10 @@ class TaskRun:
                 },
             )
 
-    def _measure_block(self, rows: FloatArray) -> None:
-        """:meth:`_measure` over a block's record rows (:meth:`step_block`)."""
+    def _measure_rows(self, rows: FloatArray) -> None:
+        """The measures that accumulate over every period, from record rows of the phase in
+        progress (:meth:`step_block`'s batch): the haptic force's maximum and sum (in period
+        order), the valve saturation count, the path deviations."""
         f = rows[:, _FORCE]
         fx, fy, fz = f[:, 0], f[:, 1], f[:, 2]
         force = np.sqrt(fx * fx + fy * fy + fz * fz).tolist()
@@ -718,30 +808,79 @@ class TaskRun:
             total += f
         self.force_sum = total
         self.saturated_steps += int(np.count_nonzero(rows[:, _VALVE_SATURATED].any(axis=1)))
-        times = rows[:, _TIME.start]
         guidance, in_master = self._guidance()
-        settle = max(DEVIATION_SETTLE, self.loop.config.fixture_ramp_time)  # engaged fixtures
         if guidance:
+            settle = max(DEVIATION_SETTLE, self.loop.config.fixture_ramp_time)  # engaged
+            times = rows[:, _TIME.start]
             j = int(np.searchsorted(times - self.phase_started >= settle, True))
             if j < rows.shape[0]:
                 slave = _nearest(guidance, rows[j:, _TIP])
                 master = _nearest(in_master, rows[j:, _MASTER])
                 self.max_path_deviation = max(self.max_path_deviation or 0.0, slave)
                 self.max_master_deviation = max(self.max_master_deviation or 0.0, master)
-        regions = self._regions()
+
+    def _judge_block(self, rows: FloatArray, plan: _Plan, pending: int, done: int) -> int:
+        """The predicates on a block's record rows ``rows`` and the state after it, then the
+        failure poll (:meth:`step_block`, once per block). ``rows`` are ``self._rows[j:done]``;
+        the valve-saturation predicates have not seen ``self._rows[pending:j]`` yet: they see
+        them, with this block's, only when these could make one hold (until then its fraction
+        provably stays within its bound: the same verdicts, the same final count). Returns
+        the new ``pending``."""
+        times = rows[:, _TIME.start]
         extra = {
-            "phase": self.phase,
+            "phase": plan.phase,
             "valve_voltages": rows[:, _VALVE],
             "tool_tip": rows[:, _TIP],
             "times": times,
             "periods": rows.shape[0],
-            "regions": regions,
+            "regions": plan.regions,
         }
         d, t = self.data, float(times[-1])
-        for p in self.predicates:
-            p.update(d, t, extra)
+        for p in plan.each_block:
+            p._observe(d, t, extra)
+        if plan.saturation:
+            n = done - pending
+            if any(p.saturated + n > p.max_fraction * (p.samples + n) for p in plan.saturation):
+                pending = self._flush_saturation(plan, pending, done)
+        plan.last = (t, extra)
         if self.failure is None:
             self._poll_failures()
+        return pending
+
+    def _flush_saturation(self, plan: _Plan, pending: int, done: int) -> int:
+        if done > pending:
+            u = {"valve_voltages": self._rows[pending:done, _VALVE]}
+            for p in plan.saturation:
+                p._observe(self.data, 0.0, u)
+        return done
+
+    def _end_batch(self, plan: _Plan, pending: int, done: int) -> None:
+        """The predicates a batch updates once, at its end (:meth:`step_block`)."""
+        self._flush_saturation(plan, pending, done)
+        if plan.last is not None:
+            t, extra = plan.last
+            for p in plan.each_batch:
+                p._observe(self.data, t, extra)
+
+    def _plan(self) -> _Plan:
+        """Which predicates count in the phase in progress, and when :meth:`step_block`
+        updates them: the time-out once per batch (only its last update matters), valve
+        saturation when it could hold (:meth:`_judge_block`), the others every block."""
+        key = (self.phase_index, len(self._built))
+        plan = self._plans.get(key)
+        if plan is None:
+            phase = self.phase
+            active = [p for p in self.predicates if p.counts({"phase": phase})]
+            plan = _Plan(
+                phase=phase,
+                regions=self._regions(),
+                each_block=[p for p in active if not isinstance(p, (Timeout, ValveSaturation))],
+                each_batch=[p for p in active if isinstance(p, Timeout)],
+                saturation=[p for p in active if isinstance(p, ValveSaturation)],
+            )
+            self._plans = {key: plan}
+        plan.last = None
+        return plan
 
     def _capture(self, dev: Any, t: float) -> None:
         """The stylus button was pressed in the period that started at ``t`` [s]: its point."""
