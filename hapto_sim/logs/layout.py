@@ -99,6 +99,14 @@ POSES_IN_FRAME_SCHEMA: dict[str, Any] = {
     "required": ["timestamp", "frame_id", "poses"],
 }
 _IDENTITY = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
+#: A ``/tool_poses`` message (the text :meth:`SessionRecorder._poses` writes): sec, nsec, then
+#: the tip, desired tip and target [m, 0.1 mm].
+_POSE_JSON = '{"position":{"x":%r,"y":%r,"z":%r},"orientation":{"x":0.0,"y":0.0,"z":0.0,"w":1.0}}'
+_POSES_JSON = (
+    '{"timestamp":{"sec":%d,"nsec":%d},"frame_id":"world","poses":['
+    + ",".join([_POSE_JSON] * 3)
+    + "]}"
+)
 _BOOL = ("false", "true")
 
 
@@ -217,6 +225,17 @@ def observation_vector(row: Any, *, pressures: Any, objects: Any, felt_force: An
     fast path (:meth:`SessionRecorder.steps`)."""
     return np.concatenate(
         (row[_MASTER_COLUMNS], felt_force, row[_SLAVE_COLUMNS], pressures, objects)
+    )
+
+
+def observation_matrix(rows: Any, *, pressures: Any, objects: Any, felt_force: Any) -> np.ndarray:
+    """:func:`observation_vector` of several periods at once: record rows (m, width) and
+    the chamber pressures (m, 12), hardware joints (m, k) and felt forces (m, 3), one row
+    each; one observation vector per row."""
+    rows = np.asarray(rows)
+    return np.concatenate(
+        (rows[:, _MASTER_COLUMNS], felt_force, rows[:, _SLAVE_COLUMNS], pressures, objects),
+        axis=1,
     )
 
 
@@ -504,8 +523,10 @@ class SessionRecorder:
                         f"observe() gave {obs.shape[0]} observations for {len(ends)} periods"
                     )
                 ts = times[[e - k0 for e in ends]].tolist()
-                for e, te, vec in zip(ends, ts, obs, strict=True):
-                    self._observe(te, vec, (e + 1) % self.poses_every == 0)
+                poses = [(e + 1) % self.poses_every == 0 for e in ends]
+                if not self._observe_many(ts, obs, poses):
+                    for te, vec, pose in zip(ts, obs, poses, strict=True):
+                        self._observe(te, vec, pose)
             elif (k + 1) % every == 0:
                 self._observe(self._last[1], obs, (k + 1) % self.poses_every == 0)
         if (k + 1) % self.keyframe_every == 0:
@@ -534,6 +555,36 @@ class SessionRecorder:
                 w.append_encoded(tr, topic, payload)
         if poses and "slave" in obs:
             self._poses(t, obs["slave"])
+
+    def _observe_many(self, ts: list[float], obs: np.ndarray, poses: list[bool]) -> bool:
+        """The observation topics of several steps (rows of observation vectors at times
+        ``ts``) and their ``/tool_poses`` where ``poses``, in one write; False (nothing
+        written) if ``obs`` is not finite or of the wrong width (the caller takes the
+        validating path)."""
+        flat = self._flat
+        if obs.shape[1] != flat.width or not math.isfinite(float(obs.sum())):
+            return False
+        out = np.where(flat.rounded, np.rint(obs * flat.scale), obs)  # the mantissas
+        a = flat.parts[1][2]  # the slave topic's first column: target, desired_tip, tip
+        places = np.round(obs[:, a : a + 9], 4).tolist()
+        messages: list[tuple[str, float, bytes]] = []
+        booleans = flat.booleans
+        start = self.writer.start_ns
+        for t, values, pose, place in zip(ts, out.tolist(), poses, places, strict=True):
+            tr = round(t, 9)  # the writer's resolution
+            for b0, b1 in booleans:
+                values[b0:b1] = [_BOOL[v != 0.0] for v in values[b0:b1]]
+            messages += [
+                (name, tr, (tmpl % (tr, *values[c0:c1])).encode())
+                for name, tmpl, c0, c1 in flat.parts
+            ]
+            if pose:
+                ns = start + int(round(tr * 1e9))
+                text = _POSES_JSON % (ns // 10**9, ns % 10**9, *place[6:9], *place[3:6],
+                                      *place[0:3])  # fmt: skip
+                messages.append(("tool_poses", tr, text.encode()))
+        self.writer.append_encoded_many(messages)
+        return True
 
     def _drain(self) -> None:
         """Write the buffered ``/inputs`` rows (exact float64) as one packed message."""

@@ -390,6 +390,43 @@ class SessionLogWriter:
         if buf.tell() > size:
             finish()
 
+    def _add_records(self, records: list[tuple[int, int, bytes, int]]) -> None:
+        """:meth:`_add` for messages (channel id, time [ns], payload, sequence) of several
+        channels, each channel's in increasing time, written with one buffer write."""
+        if self._fast is None:
+            for cid, ns, payload, seq in records:
+                self._mcap.add_message(cid, ns, payload, ns, seq)
+            return
+        cb, stats, finish, size = self._fast
+        buf = cb.record_writer._buffer
+        pos = buf.tell()
+        parts: list[bytes] = []
+        pack, opcode = _MESSAGE_HEAD.pack, Opcode.MESSAGE
+        indices, counts = cb.message_indices, stats.channel_message_counts
+        for cid, ns, payload, seq in records:
+            if stats.message_count == 0 or ns < stats.message_start_time:
+                stats.message_start_time = ns
+            if ns > stats.message_end_time:
+                stats.message_end_time = ns
+            if cb.num_messages == 0 or ns < cb.message_start_time:
+                cb.message_start_time = ns
+            if ns > cb.message_end_time:
+                cb.message_end_time = ns
+            stats.message_count += 1
+            cb.num_messages += 1
+            counts[cid] += 1
+            index = indices.get(cid)
+            if index is None:
+                index = indices[cid] = MessageIndex(channel_id=cid, records=[])
+            index.records.append((ns, pos))
+            head = pack(opcode, 22 + len(payload), cid, seq, ns, ns)
+            parts.append(head)
+            parts.append(payload)
+            pos += len(head) + len(payload)
+        buf.write(b"".join(parts))
+        if buf.tell() > size:
+            finish()
+
     def _write(self, topic: str, t: float, payload: bytes) -> None:
         ns = self.start_ns + int(round(t * 1e9))
         cid = self._channels[topic]
@@ -499,6 +536,39 @@ class SessionLogWriter:
                 f"{self.path}: unknown or packed topic {topic!r} (declared: {list(self.topics)})"
             )
         self._write(topic, self._time(t, topic), payload)
+
+    def append_encoded_many(self, messages: list[tuple[str, float, bytes]]) -> None:
+        """:meth:`append_encoded` for messages (topic, time [s] rounded to 1 ns, payload) of
+        declared topics (and channels of :meth:`add_channel`), each topic's in increasing
+        time, at once (a recorder's observations of a batch of steps).
+
+        Raises:
+            InvalidInput: an unknown or packed topic, bad times or a closed log (nothing of
+                the call is written then).
+        """
+        if self.closed:
+            raise InvalidInput(f"{self.path}: writing to a closed session log")
+        if not messages:
+            return
+        last = dict(self._last_t)
+        counts = dict(self.counts)
+        start = self.start_ns
+        records = []
+        for topic, t, payload in messages:
+            enc = topic in self._free or (topic in self._encoders and not self.topics[topic].packed)
+            before = last.get(topic, -math.inf)
+            if not enc or not (math.isfinite(t) and t >= 0 and t > before and round(t, 9) == t):
+                raise InvalidInput(
+                    f"{self.path}: /{topic}: unknown or packed topic, or time {t!r} not finite, "
+                    f">= 0, rounded to 1 ns and after {before!r}"
+                )
+            seq = counts[topic]
+            records.append((self._channels[topic], start + round(t * 1e9), payload, seq))
+            counts[topic] = seq + 1
+            last[topic] = t
+        self._add_records(records)
+        self.counts, self._last_t = counts, last
+        self._after_write(min(t for _, t, _ in messages), max(t for _, t, _ in messages))
 
     def append_encoded_batch(self, topic: str, times: list[float], payloads: list[bytes]) -> None:
         """:meth:`append_encoded` for several messages of ``topic`` at once (the times are

@@ -59,7 +59,7 @@ from hapto_sim.logs.layout import (
     OBS_RATE,
     SessionRecorder,
     model_attachments,
-    observation_vector,
+    observation_matrix,
     observations,
 )
 from hapto_sim.session.result import TaskResult, finite_or_none
@@ -121,7 +121,8 @@ FloatArray = NDArray[np.float64]
 #: Attributes of a :class:`TaskRun` that are configuration or output, not state (left out of
 #: :meth:`TaskRun.engine_state`: a fresh run for the same task already has them).
 _NOT_STATE = frozenset({"task", "variation", "log", "log_path", "resolve_site", "_guidance_cache",
-                        "_guidance_key", "_rows", "_obs_rows", "_plans",
+                        "_guidance_key", "_rows", "_obs_at", "_obs_pressures", "_obs_objects",
+                        "_plans",
                         "period_hook"})  # fmt: skip
 
 
@@ -135,7 +136,7 @@ _NOT_STATE_PATHS = frozenset({"root.loop._fast"})
 #: they would otherwise fill by half (a fresh run for the same task already has them).
 _PREDICATE_CONFIG = frozenset(
     {"spec", "model", "pairs", "_first", "_second", "_reach", "_unbounded", "in_a", "in_b",
-     "_a", "_b", "ids", "names"}
+     "_a", "_b", "ids", "names", "_boxes", "_anchors", "_reach2"}
 )  # fmt: skip
 
 
@@ -282,6 +283,7 @@ class TaskRun:
         self.block_periods = self._block_size(block_periods)
         """Periods per block of :meth:`step_block` (1: period by period, :meth:`step`)."""
         self._n_phases = len(task.phases)
+        self._timestep = float(model.opt.timestep)
         self._plans: dict[tuple[int, int], _Plan] = {}
         rate = float(task.control_rate)
         self._obs_every = max(1, round(rate / OBS_RATE))
@@ -290,7 +292,10 @@ class TaskRun:
         if self.batch_periods % self.block_periods:
             self.batch_periods = self.block_periods
         self._rows = np.zeros((self.batch_periods, RECORD_WIDTH))
-        self._obs_rows = np.zeros((self.batch_periods // self._obs_every + 1, 1))  # sized when used
+        most = self.batch_periods // self._obs_every + 1  # observations in a batch
+        self._obs_at = np.zeros(most, dtype=np.intp)
+        self._obs_pressures = np.zeros((most, 2 * len(self.loop.hydraulics.act_adrs)))
+        self._obs_objects = np.zeros((most, max(1, len(self._object_qadr))))
         self.period_hook: Callable[[int, float, dict[str, Any]], None] | None = None
         """Called after every period of a block with (step, start time, what the log records
         of it), the state after that period in :attr:`data`: the block then runs period by
@@ -585,8 +590,11 @@ class TaskRun:
             else None
         )
         timeout = self.task.timeout - 1e-9
-        h, steps = float(self.model.opt.timestep), self.loop.physics_steps
+        h, steps = self._timestep, self.loop.physics_steps
         t = float(self.data.time)
+        end = t + n * steps * h + 1e-6  # beyond the accumulated times (rounding ≪ 1 µs)
+        if end < timeout and (duration is None or end - self.phase_started < duration):
+            return n
         for j in range(1, n + 1):
             for _ in range(steps):
                 t += h
@@ -695,39 +703,45 @@ class TaskRun:
         room = min(hands.shape[0], self.batch_periods - k0 % self.batch_periods)
         if self.period_hook is not None:
             room = 1  # one block at a time: the hook sees every period
-        obs_every = self._obs_every
-        obs = self._obs_rows
+        obs_every, log, data = self._obs_every, self.log, self.data
         n_obs = 0
+        obs_at, pressures, objects = self._obs_at, self._obs_pressures, self._obs_objects
         done = pending = 0
         here = self.phase_index
         plan = self._plan()
+        hooked = self.period_hook is not None
+        installed = callbacks.is_installed()
+        block = self.block_periods
         while True:
             j = done
-            t_block = t if j == 0 else self.time
-            full = self.block_periods - self.steps % self.block_periods
+            t_block = t if j == 0 else float(data.time)
+            steps = self.steps
+            full = block - steps % block
             n = self._block_length(buttons[j:room], clutch[j:room], phase[j:room])
             done = j + n
             rows = self._rows[j:done]
-            pressed_before = dev.presses[-1] if dev.presses else None
-            if self.period_hook is not None:  # period by period (the same results), the
+            presses = dev.presses
+            pressed_before = presses[-1] if presses else None
+            if hooked:  # period by period (the same results): the hook sees each state
                 self._hooked_periods(hands[j:done], buttons[j:done], clutch[j:done], rows, k0)
-            elif callbacks.is_installed():
+            elif installed:
                 loop.run_rows(hands[j:done], buttons[j:done], clutch[j:done], rows)
             else:
                 with callbacks.installed():
                     loop.run_rows(hands[j:done], buttons[j:done], clutch[j:done], rows)
-            pressed = bool(dev.presses) and dev.presses[-1] is not pressed_before
+            presses = dev.presses
+            pressed = bool(presses) and presses[-1] is not pressed_before
             if pressed:
                 self.last = _record_from_row(rows[n - 1].copy())
                 self._capture(dev, t_block)
-            self.steps += n
+            self.steps = steps + n
             pending = self._judge_block(rows, plan, pending, done)
             self._check_timeout()
-            if self.steps % obs_every == 0 and self.log is not None:
-                vec = self._observation_vector(rows[n - 1])
-                if obs.shape[1] != vec.shape[0]:
-                    obs = self._obs_rows = np.zeros((obs.shape[0], vec.shape[0]))
-                obs[n_obs] = vec
+            if log is not None and (steps + n) % obs_every == 0:  # the state after the
+                np.take(data.act, self._pressure_idx, out=pressures[n_obs])  # period
+                if self._object_qadr.size:
+                    np.take(data.qpos, self._object_qadr, out=objects[n_obs])
+                obs_at[n_obs] = done - 1
                 n_obs += 1
             if (
                 pressed
@@ -744,15 +758,20 @@ class TaskRun:
         rows = self._rows[:done]
         self.last = _record_from_row(rows[done - 1].copy())
         self._measure_rows(rows)
-        if self.log is not None:  # last: a key frame is the state between two steps
-            self.log.steps(
+        if log is not None:  # last: a key frame is the state between two steps
+            log.steps(
                 k0,
                 rows[:, _TIME.start],
                 hand=hands[:done],
                 button=buttons[:done],
                 clutch_pressed=clutch[:done],
                 phase=here,
-                observe=lambda: obs[:n_obs],
+                observe=lambda: observation_matrix(
+                    self._rows[obs_at[:n_obs]],
+                    pressures=pressures[:n_obs],
+                    objects=objects[:n_obs],
+                    felt_force=np.zeros((n_obs, 3)),
+                ),
                 engine=self.engine_state,
             )
         return done
@@ -762,17 +781,6 @@ class TaskRun:
         if self.failure is None and self.time >= self.task.timeout - 1e-9:
             where = f" in phase {self.phase!r}" if self.phase else ""
             self.fail(f"time-out{where} after {self.time:.1f} s (timeout {self.task.timeout:g} s)")
-
-    def _observation_vector(self, row: FloatArray) -> FloatArray:
-        """The observation topics of the period recorded in ``row``, the state after it in
-        :attr:`data` (:func:`~hapto_sim.logs.layout.observation_vector`; unilateral)."""
-        d = self.data
-        return observation_vector(
-            row,
-            pressures=d.act[self._pressure_idx],
-            objects=d.qpos[self._object_qadr] if self._object_qadr.size else _ZERO1,
-            felt_force=_ZERO3,
-        )
 
     def _hooked_periods(
         self, hands: FloatArray, buttons: FloatArray, clutch: FloatArray, rows: FloatArray, k0: int

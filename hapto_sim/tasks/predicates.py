@@ -62,6 +62,10 @@ from hapto_sim.tasks.spec import (
 )
 
 Extra = Mapping[str, Any] | None
+_SQRT3 = math.sqrt(3.0)
+#: Slack of the exact skips [m]: a bound must clear its threshold by this much, so rounding in
+#: the bound can never skip a value that would have counted.
+_SLACK = 1e-12
 
 
 @dataclass(frozen=True)
@@ -432,6 +436,8 @@ class ForbiddenEntry(Predicate):
         self.depth = -math.inf
         self.first: str | None = None
         self._boxes: dict[str, tuple[Any, ...]] = {}
+        self._anchors: dict[str, tuple[Any, FloatArray, float]] = {}
+        """Per region: (region, the last block's last tip, its signed distance) [m]."""
 
     def _observe(self, data: mujoco.MjData, t: float, extra: Extra) -> None:
         regions = (extra or {}).get("regions")
@@ -461,11 +467,22 @@ class ForbiddenEntry(Predicate):
     ) -> None:
         # Broad phase of the block: the distance from the tips' bounding box to a region's
         # bounding box bounds every tip's distance to the region from below.
-        lo, hi = tips.min(axis=0).tolist(), tips.max(axis=0).tolist()
+        lo: list[float] | None = None
+        hi: list[float] = []
         for name in self.names:
             region = regions.get(name)
             if region is None:
                 continue
+            anchor = self._anchors.get(name)
+            if anchor is not None and anchor[0] is region:
+                # The last tip measured exactly, at signed distance d: every tip of the block
+                # is within r ≤ √3·max|Δ| of it, so none is deeper than r − d (1-Lipschitz);
+                # if that cannot exceed the depth so far, the block changes nothing (exact).
+                r = _SQRT3 * float(np.abs(tips - anchor[1]).max())
+                if r - anchor[2] + _SLACK <= self.depth:  # the slack covers the rounding
+                    continue
+            if lo is None:
+                lo, hi = tips.min(axis=0).tolist(), tips.max(axis=0).tolist()
             _, x0, y0, z0, x1, y1, z1 = self._box(name, region)
             dx = x0 - hi[0] if hi[0] < x0 else (lo[0] - x1 if lo[0] > x1 else 0.0)
             dy = y0 - hi[1] if hi[1] < y0 else (lo[1] - y1 if lo[1] > y1 else 0.0)
@@ -480,6 +497,7 @@ class ForbiddenEntry(Predicate):
             # while provably outside); otherwise every tip is measured.
             last = tips[-1]
             d = float(region.signed_distance(last))
+            self._anchors[name] = (region, last.copy(), d)
             r2 = 0.0  # r bounded by the tips' bounding box around the last one
             for a, b, c in zip(lo, hi, last.tolist(), strict=True):
                 r2 += max(c - a, b - c) ** 2
@@ -630,12 +648,31 @@ class Clearance(Predicate):
         second = np.array([j for _, j in pairs], dtype=int)
         rb = model.geom_rbound
         self._first, self._second = first, second
-        self._reach = rb[first] + rb[second] + self.distmax + _BROAD_SLACK
+        self._reach = rb[first] + rb[second] + _BROAD_SLACK
         self._unbounded = (rb[first] == 0.0) | (rb[second] == 0.0)
+        self._reach2: tuple[float, np.ndarray] | None = None
+        """(cap, squared reach at that cap) of the broad phase (recomputed when it falls)."""
         self.next_t = -math.inf
         self.value = math.inf
-        self.where: str | None = None
+        self._where: tuple[int, int, float] | str | None = None
         self.samples = 0
+
+    @property
+    def where(self) -> str | None:
+        """Where the minimum clearance was measured: the two geoms (or bodies) and the time
+        (formatted when asked: a run finds a new minimum often)."""
+        w = self._where
+        if w is None or isinstance(w, str):
+            return w
+        i, j, t = w
+        m = self.model
+        ni = m.geom(i).name or m.body(m.geom_bodyid[i]).name
+        nj = m.geom(j).name or m.body(m.geom_bodyid[j]).name
+        return f"{ni} to {nj} at t = {t:.3f} s"
+
+    @where.setter
+    def where(self, text: str | None) -> None:  # a key frame's (engine state) text
+        self._where = text
 
     def _observe(self, data: mujoco.MjData, t: float, extra: Extra) -> None:
         # In the engine's block step the sample falls due at a block's last period; the slack
@@ -646,9 +683,16 @@ class Clearance(Predicate):
         self.next_t = t + self.every
         self.samples += 1
         m, dmax = self.model, self.distmax
+        # Only a pair nearer than the minimum so far can change the result: the broad phase's
+        # cap is the smaller of distmax and that minimum (exact).
+        cap = min(dmax, self.value)
+        reach = self._reach2
+        if reach is None or reach[0] != cap:
+            r = self._reach + cap
+            reach = self._reach2 = (cap, r * r)
         xpos = data.geom_xpos
         gap = xpos[self._first] - xpos[self._second]
-        near = (gap * gap).sum(axis=1) < self._reach * self._reach
+        near = (gap * gap).sum(axis=1) < reach[1]
         near |= self._unbounded
         pairs = self.pairs
         best, arg = dmax, None  # what every pair skipped by the broad phase measures
@@ -660,10 +704,7 @@ class Clearance(Predicate):
         if best < self.value:
             self.value = best
             if arg is not None and best < dmax:
-                i, j = arg
-                ni = m.geom(i).name or m.body(m.geom_bodyid[i]).name
-                nj = m.geom(j).name or m.body(m.geom_bodyid[j]).name
-                self.where = f"{ni} to {nj} at t = {t:.3f} s"
+                self._where = (*arg, t)
 
     def holding(self) -> bool:
         return self.samples > 0 and self.value < self.distmax and self.value < self.bound
