@@ -76,12 +76,47 @@ def _own(obj: object) -> bool:
     return mod == "hapto_sim" or mod.startswith(_PACKAGE)
 
 
+_FROZEN: dict[type, bool] = {}
+
+
+def _frozen(cls: type) -> bool:
+    """A frozen dataclass (its attributes cannot be reassigned)."""
+    hit = _FROZEN.get(cls)
+    if hit is None:
+        params = getattr(cls, "__dataclass_params__", None)
+        hit = _FROZEN[cls] = bool(params is not None and params.frozen)
+    return hit
+
+
+def _immutable(v: Any) -> bool:
+    """``v`` can never change: a scalar, a string, an enum, or a tuple or frozen dataclass of
+    such values (its encoding can be reused as long as the object lives)."""
+    if v is None or isinstance(v, (bool, int, float, str, enum.Enum)):
+        return True
+    if type(v) is tuple:
+        return all(_immutable(x) for x in v)
+    if _frozen(type(v)) and hasattr(v, "__dict__"):
+        return all(_immutable(x) for x in vars(v).values())
+    return False
+
+
+class SnapshotCache:
+    """Encodings of the immutable objects (frozen dataclasses of scalars, e.g. parameters)
+    of one engine's last snapshot, reused by its next (:func:`snapshot`'s ``cache``); holds
+    only what that snapshot walked, so it does not grow."""
+
+    def __init__(self) -> None:
+        self.entries: dict[tuple[int, str], tuple[object, Any, int]] = {}
+
+
 class _Walker:
-    def __init__(self, skip: Callable[[str], bool]) -> None:
+    def __init__(self, skip: Callable[[str], bool], cache: SnapshotCache | None = None) -> None:
         self.skip = skip
         self.seen: dict[int, int] = {}  # id(obj) -> reference number
         self.keep: list[object] = []  # keeps the walked objects alive (ids stay unique)
         self.values = 0
+        self.cache = cache
+        self.fresh: dict[tuple[int, str], tuple[object, Any, int]] = {}
 
     def _ref(self, v: object) -> int:
         n = len(self.seen)
@@ -106,8 +141,10 @@ class _Walker:
             if v.dtype.kind not in "biuf":
                 return {"$skip": 1}
             self._count(v.size, path)
-            flat = v.ravel().tolist()
-            if v.dtype.kind == "f" and not np.isfinite(v).all():
+            flat = v.tolist() if v.ndim == 1 else v.ravel().tolist()
+            # A sum that is not finite: a value is not (or the sum overflowed; then nothing
+            # changes). Cheaper than numpy's test for the small arrays of an engine.
+            if v.dtype.kind == "f" and not math.isfinite(sum(flat)):
                 flat = [_float(x) for x in flat]
             return {"$a": v.dtype.str, "s": list(v.shape), "v": flat}
         if isinstance(v, np.generic):
@@ -142,6 +179,22 @@ class _Walker:
             return {"$t": items, "id": n}
         if not _own(v) or not hasattr(v, "__dict__"):
             return {"$skip": 1}
+        if self.cache is not None and _frozen(type(v)):
+            # An immutable object is encoded without an id (a second reference to it is
+            # encoded again, not as a $ref), so that its encoding can be reused.
+            key = (id(v), path)
+            hit = self.cache.entries.get(key)
+            if hit is None or hit[0] is not v:
+                hit = None
+                if _immutable(v):
+                    before = self.values
+                    attrs = {k: self.enc(x, f"{path}.{k}") for k, x in vars(v).items()}
+                    out = {"$o": _class_name(type(v)), "v": attrs}
+                    hit = (v, out, self.values - before)
+            if hit is not None:
+                self.fresh[key] = hit
+                self.values += hit[2]
+                return hit[1]
         n = self._ref(v)
         attrs = {k: self.enc(x, f"{path}.{k}") for k, x in vars(v).items()}
         return {"$o": _class_name(type(v)), "v": attrs, "id": n}
@@ -154,19 +207,31 @@ class _Walker:
             )
 
 
-def snapshot(root: object, *, skip: Callable[[str], bool] | None = None) -> dict[str, Any]:
+def snapshot(
+    root: object,
+    *,
+    skip: Callable[[str], bool] | None = None,
+    cache: SnapshotCache | None = None,
+) -> dict[str, Any]:
     """The mutable state of ``root`` (an engine object) as strict-JSON-ready data.
 
     Args:
         root: The object to walk.
         skip: Called with each attribute path (``"loop.device.position"``); True leaves it out.
+        cache: The same engine's cache of immutable objects' encodings (an engine snapshots
+            every key frame; its parameters do not change): reused where the same object is
+            at the same path, then refreshed. The result is equal to the walk without it,
+            except that immutable objects carry no ``id``.
 
     Raises:
         InvalidInput: the state holds more than :data:`MAX_VALUES` values.
     """
-    out = _Walker(skip or (lambda _p: False)).enc(root, "root")
+    walker = _Walker(skip or (lambda _p: False), cache)
+    out = walker.enc(root, "root")
     if "$o" not in out:
         raise InvalidInput(f"cannot snapshot a {type(root).__name__}")
+    if cache is not None:
+        cache.entries = walker.fresh
     return out
 
 

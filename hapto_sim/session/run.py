@@ -122,7 +122,7 @@ FloatArray = NDArray[np.float64]
 #: :meth:`TaskRun.engine_state`: a fresh run for the same task already has them).
 _NOT_STATE = frozenset({"task", "variation", "log", "log_path", "resolve_site", "_guidance_cache",
                         "_guidance_key", "_rows", "_obs_at", "_obs_pressures", "_obs_objects",
-                        "_plans",
+                        "_plans", "_snapshot_cache",
                         "period_hook"})  # fmt: skip
 
 
@@ -284,6 +284,7 @@ class TaskRun:
         """Periods per block of :meth:`step_block` (1: period by period, :meth:`step`)."""
         self._n_phases = len(task.phases)
         self._timestep = float(model.opt.timestep)
+        self._snapshot_cache = _engine_state.SnapshotCache()
         self._plans: dict[tuple[int, int], _Plan] = {}
         rate = float(task.control_rate)
         self._obs_every = max(1, round(rate / OBS_RATE))
@@ -450,7 +451,7 @@ class TaskRun:
     def engine_state(self) -> dict[str, Any]:
         """The run's state beyond MuJoCo's, as strict-JSON-ready data (a key frame's
         ``engine``; :mod:`hapto_sim.logs.engine_state`)."""
-        return _engine_state.snapshot(self, skip=_not_state)
+        return _engine_state.snapshot(self, skip=_not_state, cache=self._snapshot_cache)
 
     def restore_engine_state(self, state: Mapping[str, Any]) -> None:
         """Write an :meth:`engine_state` back into this run, freshly built for the same task,
