@@ -7,12 +7,14 @@ then measures over ``--seconds`` each:
 
 * ``idle_process_cpu``: the whole process' CPU time per wall-clock second with the task loaded
   but not started (target: almost nothing, < 0.02 of a core);
-* ``running_physics_cpu``: the physics thread's own CPU share (``Pacer.cpu_fraction``) with the
-  session running at 1 kHz, the hand held still (target <= 0.10 of a core);
+* ``running_physics_cpu``: the physics thread's own CPU share (its ``time.thread_time`` per
+  wall-clock second, from ``Pacer.last_sample``) with the session running at 1 kHz, the hand
+  held still;
 * ``running_process_cpu``: the whole process, session running;
 * ``running_realtime_factor``: the pacer's simulated / wall time while running (should be 1);
 * ``running_physics_cpu_per_sim_s``: the physics thread's CPU per simulated second (its share
-  divided by the real-time factor: the cost at real time, also when a loaded machine starves it);
+  divided by the real-time factor: the cost at real time, also when a loaded machine starves it;
+  target <= 0.10);
 * ``dragging_physics_cpu_per_sim_s``, ``dragging_realtime_factor``: the same while the hand is
   dragged as a browser drags the gizmo, a new target every 1/60 s through
   ``ServeApp.on_hand_moved`` (a 2 cm circle at 0.5 Hz, world);
@@ -52,9 +54,9 @@ def _process_cpu(seconds: float) -> float:
 DRAG_RATE = 60.0
 
 
-def _drag(app: ServeApp, seconds: float) -> float:
+def _drag(app: ServeApp, seconds: float) -> tuple[float, float]:
     """Drag the hand for ``seconds`` from another thread; returns the physics thread's CPU
-    per simulated second over the drag."""
+    per simulated second and the real-time factor over the drag."""
     pacer = app.pacer
     assert pacer is not None
     centre = app.hand_world_position()
@@ -74,13 +76,15 @@ def _drag(app: ServeApp, seconds: float) -> float:
     try:
         time.sleep(0.5)  # the drag under way
         app.drag_to_physics.reset()
-        _, n0, c0 = pacer.last_sample
+        w0, n0, c0 = pacer.last_sample
         time.sleep(seconds)
-        _, n1, c1 = pacer.last_sample
+        w1, n1, c1 = pacer.last_sample
     finally:
         stop.set()
         thread.join(2.0)
-    return (c1 - c0) / ((n1 - n0) * pacer.period) if n1 > n0 else math.inf
+    if n1 <= n0 or w1 <= w0:
+        return math.inf, 0.0
+    return (c1 - c0) / ((n1 - n0) * pacer.period), (n1 - n0) * pacer.period / (w1 - w0)
 
 
 def main() -> None:
@@ -98,12 +102,14 @@ def main() -> None:
             idle = _process_cpu(args.seconds)
             app.start_session(None)
             time.sleep(1.0)
-            running = _process_cpu(args.seconds)
             assert app.pacer is not None
-            physics = app.pacer.cpu_fraction
-            rtf = app.pacer.realtime_factor
-            dragging = _drag(app, args.seconds)
-            drag_rtf = app.pacer.realtime_factor
+            w0, n0, c0 = app.pacer.last_sample
+            running = _process_cpu(args.seconds)
+            w1, n1, c1 = app.pacer.last_sample
+            # over the whole span (the pacer's own measures cover only its last second)
+            physics = (c1 - c0) / (w1 - w0) if w1 > w0 else 0.0
+            rtf = (n1 - n0) * app.pacer.period / (w1 - w0) if w1 > w0 else 0.0
+            dragging, drag_rtf = _drag(app, args.seconds)
             latency = app.drag_to_physics
             drag_median, drag_p95 = latency.median(), latency.p95()
             app.pause_session(None)
@@ -129,7 +135,11 @@ def main() -> None:
             "drag_to_physics_p95_ms": _ms(drag_p95),
             "task": args.task,
             "core": core,
-            "targets": {"idle_process_cpu": 0.02, "running_physics_cpu": 0.10},
+            "targets": {
+                "idle_process_cpu": 0.02,
+                "paused_process_cpu": 0.02,
+                "running_physics_cpu_per_sim_s": 0.10,
+            },
         },
         args.json,
     )

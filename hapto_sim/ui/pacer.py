@@ -15,11 +15,17 @@ or until :meth:`Pacer.wake` (the owner calls it when work appears, e.g. on Start
 idle period delays nothing), and starts its clock afresh when work resumes (no catch-up
 burst). An idle server thus costs almost no CPU: ten calls of ``step()`` per second.
 
-**Batching** (optional, ``wake_period`` > 0): waking a thread costs tens of µs of CPU; the
-pacer can sleep until ``wake_period`` of steps are due and run them back to back (``serve``
-wakes once per 10 ms block of the session engine). It is off by default: back-to-back steps
-hold the session lock longer, and the UI thread then sends fewer pose updates
-(tests/test_serve.py asks for 30 per second).
+**Batching** (optional, ``wake_period`` > 0): waking a thread costs CPU (here ~60–100 µs per
+wake-up of a thread that slept 10–20 ms, and the work after it runs on cold caches, about
+twice its warm cost at first); the pacer can sleep until ``wake_period`` of steps are due and
+run them back to back (``serve`` wakes every two 10 ms blocks of the session engine). It is off
+by default: back-to-back steps hold the session lock longer, and the UI thread then sends fewer
+pose updates (tests/test_serve.py asks for 30 per second).
+
+**Wake while running.** :meth:`Pacer.wake` while steps are running (``serve``: a new input
+from the browser) ends the wait for the next batch: the pacer runs the steps due now, as soon
+as one period is due, so an input never waits for a batch (the simulation may then lead the
+wall clock by up to one step's periods).
 
 :attr:`Pacer.cpu_fraction` is the thread's own CPU time (``time.thread_time``) per wall-clock
 second over the last ``window``: the share of a core the physics takes.
@@ -87,7 +93,7 @@ class Pacer:
         self.wake_period = float(wake_period)
         self.idle_period = float(idle_period)
         self._stop = threading.Event()
-        self._wake = threading.Event()
+        self._wake = _Bell()
         self._thread: threading.Thread | None = None
         self._samples: deque[tuple[float, int, float]] = deque()
         self.steps = 0
@@ -109,15 +115,16 @@ class Pacer:
     def stop(self, timeout: float = 5.0) -> None:
         """Stop the thread and wait for it (at most ``timeout`` [s])."""
         self._stop.set()
-        self._wake.set()
+        self._wake.ring()
         if self._thread is not None:
             self._thread.join(timeout)
             self._thread = None
 
     def wake(self) -> None:
-        """End an idle wait now (call it when ``step()`` has work again, e.g. a session was
-        started): the next step runs at once instead of after the rest of ``idle_period``."""
-        self._wake.set()
+        """End a wait now (call it when ``step()`` has work again, e.g. a session was started,
+        or a new input arrived): idle, the next step runs at once instead of after the rest of
+        ``idle_period``; running, the steps due now run instead of at the next batch."""
+        self._wake.ring()
 
     @property
     def running(self) -> bool:
@@ -175,15 +182,14 @@ class Pacer:
         done = 0  # steps run since ``start``
         urgent = False  # woken (new input): run as soon as one period is due, not a batch
         while not self._stop.is_set():
-            if self._wake.is_set():
-                self._wake.clear()
+            if self._wake.take():
                 urgent = True
             now = clock()
             due = int((now - start) / period) - done
             need = 1 if urgent else batch
             if due < need:
                 # Sleep until a batch is due (the OS rounds this up by ~0.1 ms), or a wake().
-                self._wake.wait(max(start + (done + need) * period - now, 0.0))
+                urgent |= self._wake.wait(start + (done + need) * period - now)
                 continue
             urgent = False
             if due > self.max_batch:  # cannot keep up: drop the backlog, run flat out
@@ -201,7 +207,6 @@ class Pacer:
             if idle:
                 self._record(clock())
                 self._wake.wait(self.idle_period)
-                self._wake.clear()
                 start, done = clock(), 0  # resume on a fresh clock: no catch-up burst
                 urgent = True  # and at once, not a batch later
                 continue
@@ -212,3 +217,29 @@ class Pacer:
         self._samples.append((now, self.steps, time.thread_time()))
         while len(self._samples) > 2 and now - self._samples[0][0] > self._window:
             self._samples.popleft()
+
+
+class _Bell:
+    """A wake-up call a thread waits for with a time-out: a plain lock the waiter holds and
+    :meth:`ring` releases (from any thread). Its wait costs about 70 µs of CPU here against
+    ~115 µs for :meth:`threading.Event.wait`, whose condition variable builds a lock per call
+    (a bare ``time.sleep`` of the same length: ~60 µs)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._lock.acquire()
+
+    def ring(self) -> None:
+        """Wake the waiter (now, or at its next wait); rings before it waits count once."""
+        with contextlib.suppress(RuntimeError):  # already rung
+            self._lock.release()
+
+    def take(self) -> bool:
+        """Whether it was rung since the last wait (and reset it)."""
+        return self._lock.acquire(False)
+
+    def wait(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` [s] for a ring; whether it rang (and reset it)."""
+        if timeout <= 0.0:
+            return self._lock.acquire(False)
+        return self._lock.acquire(True, timeout)
