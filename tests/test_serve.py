@@ -238,6 +238,48 @@ def test_pacer_that_cannot_keep_up_runs_flat_out_and_reports_it() -> None:
     assert pacer.dropped > 0
 
 
+class _CountingPacer:
+    """Stands in for the app's pacer: counts the wake-ups the app asks for."""
+
+    steps = 0
+
+    def __init__(self) -> None:
+        self.wakes = 0
+
+    def wake(self) -> None:
+        self.wakes += 1
+
+
+def test_inputs_wake_the_physics_and_a_held_hand_is_built_once(
+    task_dir: Path, tmp_path: Path
+) -> None:
+    """A gizmo drag, the stylus button and the clutch wake the physics thread at once (it
+    sleeps two blocks otherwise); the block of a held hand is built once, read-only, and again
+    for a new hand."""
+    app = ServeApp(task_dir / "follow_line.toml", port=0, log_dir=tmp_path, tasks_dir=task_dir)
+    pacer = _CountingPacer()
+    app.pacer = pacer  # type: ignore[assignment]
+    try:
+        app.session.start()
+        with Session.physics_context():
+            assert app._physics_step() == 10
+            block = app._held
+            assert block is not None and not block[1].hands.flags.writeable
+            app._physics_step()
+            assert app._held is block  # the same inputs: not built again
+            world = app.hand_world_position() + np.array([0.0, 0.01, 0.0])
+            app.on_hand_moved(app.controller_id, world)
+            assert pacer.wakes == 1
+            app._physics_step()
+            assert app._held is not block
+            np.testing.assert_allclose(app._held[1].hands[0], app.input.hand)  # type: ignore[index]
+        app.press_button(app.controller_id)  # type: ignore[arg-type]
+        app.set_clutch(app.controller_id, True)  # type: ignore[arg-type]
+        assert pacer.wakes == 3
+    finally:
+        app.session.close()
+
+
 # -- session, score, fixtures (headless) ------------------------------------------------------
 
 
