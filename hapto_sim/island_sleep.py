@@ -28,7 +28,6 @@ from __future__ import annotations
 import ctypes
 
 import mujoco
-import numpy as np
 
 #: ``mjData.tree_asleep`` of a fully awake tree (MuJoCo's ``kAwake``).
 AWAKE = -(1 + int(mujoco.mjMINAWAKE))
@@ -61,31 +60,38 @@ class SleepRecord:
 
     def __init__(self, model: mujoco.MjModel) -> None:
         self.enabled = enabled(model)
-        self.asleep = np.full(model.ntree, AWAKE, dtype=np.int32)
-        """``tree_asleep`` after the last recorded step."""
+        self.asleep: list[int] = [AWAKE] * model.ntree
+        """``tree_asleep`` after the last recorded step (a list: cheaper to compare than an
+        array, ~0.3 against ~3 µs, and this runs once per compiled call)."""
         self.time = -1.0
         """The simulation time after that step [s] (-1: none recorded)."""
 
     def record(self, data: mujoco.MjData) -> None:
         """After a step: keep ``data``'s sleep counters."""
         if self.enabled:
-            self.asleep[:] = data.tree_asleep
-            self.time = float(data.time)
+            self.asleep = data.tree_asleep.tolist()
+            self.time = data.time
 
     def resume(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
         """Before a step: if ``data``'s state was set back to the recorded time (a key frame,
         into a run whose trees are all awake) while trees were asleep then, put them back to
-        sleep as they were (module docstring). Returns whether it did."""
+        sleep as they were (module docstring). Returns whether it did.
+
+        Only a restore gives that combination: stepping records the counters, and no code here
+        wakes a tree between steps without stepping (which writing a sleeping tree's ``qpos``
+        and calling ``mj_forward`` would)."""
         if not self.enabled or data.time != self.time:
             return False
-        now = data.tree_asleep
-        if (now == self.asleep).all() or not (now == AWAKE).all():
+        now = data.tree_asleep.tolist()
+        asleep = self.asleep
+        if now == asleep or any(v != AWAKE for v in now):
             return False
         mujoco.mj_forward(model, data)  # every tree's quantities from the restored state
-        now[:] = self.asleep
+        data.tree_asleep[:] = asleep
         update_sleep(model, data)
-        for tree in np.flatnonzero(self.asleep >= 0).tolist():
-            adr = int(model.tree_dofadr[tree])
-            dofs = slice(adr, adr + int(model.tree_dofnum[tree]))
-            data.qacc[dofs] = data.qacc_warmstart[dofs]
+        for tree, value in enumerate(asleep):
+            if value >= 0:  # a sleeping tree's qacc is the one it fell asleep with
+                adr = int(model.tree_dofadr[tree])
+                dofs = slice(adr, adr + int(model.tree_dofnum[tree]))
+                data.qacc[dofs] = data.qacc_warmstart[dofs]
         return True

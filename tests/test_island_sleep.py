@@ -60,7 +60,7 @@ def test_only_the_resting_hardware_sleeps(tool: str) -> None:
     d = loop.data
     assert d.tree_asleep[hardware] >= 0 and d.tree_asleep[arm] < 0
     rec = loop.hydraulics.sleep
-    assert rec.time == d.time and np.array_equal(rec.asleep, d.tree_asleep)
+    assert rec.time == d.time and rec.asleep == d.tree_asleep.tolist()
     loop.close()
 
 
@@ -86,7 +86,7 @@ def test_a_replay_from_a_key_frame_taken_while_the_hardware_slept_is_bitwise(
     frame = _resume_frame(log, ASLEEP_AT)
     assert frame is not None
     records = list(_sleep_records(frame.engine))
-    assert len(records) == 1 and max(records[0]["asleep"]["v"]) >= 0  # a tree slept
+    assert len(records) == 1 and max(records[0]["asleep"]["$l"]) >= 0  # a tree slept
     part = replay_log(log, start=ASLEEP_AT)
     assert part.identical and part.reproduced and part.start == pytest.approx(ASLEEP_AT)
     assert replay_log(log).identical
