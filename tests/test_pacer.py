@@ -132,6 +132,23 @@ def test_wake_runs_the_due_periods_at_once_instead_of_at_the_next_batch() -> Non
     assert 50 <= pacer.steps <= 10 * len(calls) and len(calls) <= 30
 
 
+def test_a_step_can_be_told_how_many_periods_are_due() -> None:
+    """``pass_due``: step(due) gets the periods due now and may run them all in one call."""
+    dues: list[int] = []
+
+    def blocks(due: int) -> int:
+        dues.append(due)
+        return 10 * -(-due // 10)  # the blocks begun
+
+    pacer = Pacer(blocks, rate=1000.0, wake_period=0.02, pass_due=True)
+    pacer.start()
+    time.sleep(0.5)
+    pacer.stop()
+    assert pacer.error is None and dues
+    assert min(dues) >= 1 and max(dues) >= 20  # a whole wake period's periods in one call
+    assert pacer.steps == sum(10 * -(-d // 10) for d in dues)
+
+
 def test_bad_periods_raise() -> None:
     with pytest.raises(InvalidParameter):
         Pacer(lambda: None, idle_period=0.0)

@@ -273,6 +273,12 @@ def test_inputs_wake_the_physics_and_a_held_hand_is_built_once(
             app._physics_step()
             assert app._held is not block
             np.testing.assert_allclose(app._held[1].hands[0], app.input.hand)  # type: ignore[index]
+            # Two blocks due (the pacer's regular wake): both run in one call; one period due
+            # (a wake on input) runs the block it begins, not more.
+            assert app.session.run.steps % 10 == 0
+            assert app._physics_step(20) == 20
+            assert app._physics_step(1) == 10
+            assert app._physics_step(13) == 20
         app.press_button(app.controller_id)  # type: ignore[arg-type]
         app.set_clutch(app.controller_id, True)  # type: ignore[arg-type]
         assert pacer.wakes == 3

@@ -345,6 +345,7 @@ class ServeApp:
             rate=1.0 / self.session.run.loop.config.control_period,
             thread_context=Session.physics_context,
             wake_period=WAKE_BLOCKS * BLOCK_PERIODS * self.session.run.loop.config.control_period,
+            pass_due=True,
         )
         self.pacer.start()
         self._ui_thread = threading.Thread(target=self._ui_loop, name="hapto-ui", daemon=True)
@@ -843,11 +844,13 @@ class ServeApp:
             panel.move_gizmo(live)  # the gizmo followed the replayed hand
 
     # ============================================================================ physics
-    def _physics_step(self) -> int | bool:
-        """One block of control periods (the pacer's thread): the latest inputs into the
-        session, held for the block (:meth:`~hapto_sim.session.Session.step_block`, up to
-        :data:`~hapto_sim.session.run.BLOCK_PERIODS` periods; one period when idle, paused or
-        in the bilateral mode). Returns the periods run.
+    def _physics_step(self, due: int = 1) -> int | bool:
+        """The blocks of control periods the wall clock has begun (the pacer's thread; ``due``
+        periods are due): the latest inputs into the session, held for them, in one call
+        (:meth:`~hapto_sim.session.Session.step_block`: blocks of
+        :data:`~hapto_sim.session.run.BLOCK_PERIODS` periods, up to a batch of them, whose
+        measures and log rows are taken once; one period when idle, paused or in the bilateral
+        mode). Returns the periods run.
 
         Returns False when there was nothing to simulate (the session idle, paused or ended):
         the pacer then sleeps instead of waking every millisecond. The UI frame is built at the
@@ -857,6 +860,9 @@ class ServeApp:
         with self.lock:
             session = self.session
             room = session.block_room()
+            if 1 < room < due:  # every block begun (the pacer would run them one by one)
+                block = session.run.block_periods
+                room = min(session.batch_room(), room + block * -(-(due - room) // block))
             hand, seq, stamp, button, clutch_pressed = self.input.snapshot(room)
             run, before = session.run, session.run.steps
             try:  # a block of periods at these inputs (they change at the UI rate anyway)

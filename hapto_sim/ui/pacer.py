@@ -60,6 +60,8 @@ class Pacer:
             around all steps (e.g. the hydraulic callbacks).
         window: Length of the sliding window [s] over which the real-time factor is measured.
         name: Thread name.
+        pass_due: Call ``step(due)`` with the periods due now (≥ 1) instead of ``step()``: a
+            step that runs blocks can run all that have begun in one call (``serve``).
 
     Raises:
         InvalidParameter: a non-positive rate or batch size.
@@ -67,7 +69,7 @@ class Pacer:
 
     def __init__(
         self,
-        step: Callable[[], int | bool | None],
+        step: Callable[..., int | bool | None],
         *,
         rate: float = 1000.0,
         max_batch: int = 50,
@@ -76,12 +78,14 @@ class Pacer:
         name: str = "hapto-physics",
         wake_period: float = 0.0,
         idle_period: float = 0.1,
+        pass_due: bool = False,
     ) -> None:
         if not rate > 0.0:
             raise InvalidParameter(f"Pacer rate must be > 0 Hz, got {rate!r}")
         if max_batch < 1:
             raise InvalidParameter(f"Pacer max_batch must be >= 1, got {max_batch!r}")
         self._step = step
+        self._pass_due = bool(pass_due)
         self.rate = float(rate)
         self.period = 1.0 / self.rate
         self.max_batch = int(max_batch)
@@ -198,7 +202,7 @@ class Pacer:
                 due = self.max_batch
             ran, idle = 0, False
             while ran < due:
-                got = self._step()
+                got = self._step(due - ran) if self._pass_due else self._step()
                 if got is False:  # idle: nothing to simulate
                     idle = True
                     break
