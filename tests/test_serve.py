@@ -516,6 +516,11 @@ def test_replay_poses_the_scene_from_the_log(task_dir: Path, tmp_path: Path) -> 
         for frame in log.keyframes:  # the full state, every second and as the run ended
             np.testing.assert_allclose(replay.qpos_at(frame.t), frame.mujoco["qpos"], atol=1e-5)
         assert np.linalg.norm(positions[2] - positions[0]) > 0.01  # the scrubber moved it
+        # The hand target is replayed too (the gizmo follows it): the log's /inputs rows come
+        # in packed blocks at MuJoCo's exact times, the observations at rounded ones.
+        hand = replay.sample("hand", 0.5 * (replay.start + replay.end))
+        assert hand is not None
+        np.testing.assert_allclose(hand, [0.02, 0.02, 0.01])
         app.stop_replay(None)
         assert app.replay is None
     finally:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import tempfile
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -38,6 +39,9 @@ SAMPLED_CHANNELS: dict[str, tuple[str, str, int]] = {
     "hand": ("inputs", "hand", 3),
     "phase": ("inputs", "phase", 1),
 }
+#: How far apart [s] an observation's time (rounded in the log) and its period's /inputs row's
+#: (MuJoCo's exact clock) may be to be the same period (the control period is 1 ms).
+INPUT_MATCH = 1e-6
 _OBS = ("master", "slave", "hardware")
 _ONE_VALUE = (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE)
 
@@ -143,12 +147,14 @@ class LogPoses:
             n, stride, group, group_t = 0, 1, -1, None
             kf_t: list[float] = []
             kf_qpos: list[np.ndarray] = []
-            last_inputs: dict | None = None
+            # /inputs rows not yet matched to an observation: a packed block's rows all come
+            # before the observations taken in it (at most a batch of them).
+            inputs: deque[tuple[float, dict]] = deque()
             row: np.ndarray | None = None
             for msg in stream.messages({"inputs", "keyframe", *_OBS}):
                 topic, d = msg.topic, msg.data
                 if topic == "inputs":
-                    last_inputs = d
+                    inputs.append((msg.t, d))
                     continue
                 if topic == "keyframe":
                     q = np.array(d.get("qpos") or (), dtype=float)
@@ -177,8 +183,12 @@ class LogPoses:
                             row[:] = np.nan
                             row[0] = msg.t
                             n += 1
-                            if last_inputs is not None and last_inputs.get("t") == msg.t:
-                                self._put(row, "inputs", last_inputs)
+                            # the period's inputs: their time is MuJoCo's exact clock, the
+                            # observation's is rounded (INPUT_MATCH)
+                            while inputs and inputs[0][0] < msg.t - INPUT_MATCH:
+                                inputs.popleft()
+                            if inputs and inputs[0][0] <= msg.t + INPUT_MATCH:
+                                self._put(row, "inputs", inputs[0][1])
                 if row is None:
                     continue
                 try:
