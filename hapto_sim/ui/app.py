@@ -38,7 +38,9 @@ pose sent after it, :mod:`hapto_sim.ui.latency`).
 
 Threads: viser's event loop and callback pool, the physics thread and the UI thread. Everything
 that touches the session runs under :attr:`ServeApp.lock`; the physics thread publishes a
-:class:`Frame` (a snapshot of the poses and signals) after every step for the UI thread.
+:class:`Frame` (a snapshot of the poses and signals) for the UI thread at the UI rate. It wakes
+every :data:`WAKE_BLOCKS` blocks of the session engine (20 ms) and at once on a new input, and
+runs the blocks due in one call (docs/performance.md, "A running serve").
 """
 
 from __future__ import annotations
@@ -117,7 +119,7 @@ WAKE_BLOCKS = 2
 
 @dataclass(frozen=True)
 class Frame:
-    """A snapshot the physics thread publishes after every step."""
+    """A snapshot the physics thread publishes at the UI rate (and for every new input)."""
 
     xpos: FloatArray
     """Body positions (``data.xpos``) [m]."""
