@@ -245,6 +245,7 @@ class _CountingPacer:
 
     def __init__(self) -> None:
         self.wakes = 0
+        self.wake_period = 0.0
 
     def wake(self) -> None:
         self.wakes += 1
@@ -282,6 +283,12 @@ def test_inputs_wake_the_physics_and_a_held_hand_is_built_once(
         app.press_button(app.controller_id)  # type: ignore[arg-type]
         app.set_clutch(app.controller_id, True)  # type: ignore[arg-type]
         assert pacer.wakes == 3
+        # Two blocks per regular wake; the light rendering (30 poses a second) takes three.
+        assert app._wake_period() == pytest.approx(0.02)
+        app.set_render_mode(None, True)
+        assert pacer.wake_period == pytest.approx(0.03)
+        app.set_render_mode(None, False)
+        assert pacer.wake_period == pytest.approx(0.02)
     finally:
         app.session.close()
 

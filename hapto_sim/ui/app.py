@@ -111,9 +111,11 @@ UI_IDLE_PERIOD = 0.1
 #: Blocks of the session engine (:data:`~hapto_sim.session.run.BLOCK_PERIODS` periods each) the
 #: physics thread runs per wake while no input arrives: every 20 ms, the rate at which frames
 #: for the UI were built anyway (every 17 periods, rounded up to whole blocks: 50 Hz). A new
-#: input (gizmo, button, clutch) wakes it at once (:meth:`ServeApp._wake_physics`), so
-#: this adds no latency. Each wake after a sleep of ~10 ms or more runs on cold caches and
-#: costs about a block more than a warm one (docs/performance.md, "serve").
+#: input (gizmo, button, clutch) wakes it at once (:meth:`ServeApp._wake_physics`), so this
+#: adds no latency. The light rendering, which sends the scene 30 times a second, wakes it every
+#: 3 blocks (:meth:`ServeApp._wake_period`). A wake after a sleep of ~10 ms or more runs on
+#: cold caches and costs about a block more than a warm one (docs/performance.md, "A running
+#: serve").
 WAKE_BLOCKS = 2
 
 
@@ -346,13 +348,21 @@ class ServeApp:
             self._physics_step,
             rate=1.0 / self.session.run.loop.config.control_period,
             thread_context=Session.physics_context,
-            wake_period=WAKE_BLOCKS * BLOCK_PERIODS * self.session.run.loop.config.control_period,
+            wake_period=self._wake_period(),
             pass_due=True,
         )
         self.pacer.start()
         self._ui_thread = threading.Thread(target=self._ui_loop, name="hapto-ui", daemon=True)
         self._ui_thread.start()
         return self
+
+    def _wake_period(self) -> float:
+        """The physics thread's regular wake period [s]: :data:`WAKE_BLOCKS` blocks, or as many
+        whole blocks as fit in the render mode's scene period when that is longer (the light
+        rendering sends 30 poses a second: every 3 blocks, 33 new frames a second)."""
+        block = BLOCK_PERIODS * self.session.run.loop.config.control_period
+        scene = 1.0 / min(self.ui_rate, self.render_mode.scene_rate)
+        return block * max(WAKE_BLOCKS, int(scene / block + 1e-9))
 
     def stop(self) -> None:
         """Stop the threads, close the session (its log is closed as aborted) and the server."""
@@ -469,6 +479,8 @@ class ServeApp:
             return
         with self.lock:
             self.render_mode = mode
+            if self.pacer is not None:
+                self.pacer.wake_period = self._wake_period()
             if self.server is not None:
                 if self.lighting is not None:
                     self.lighting.apply(mode)

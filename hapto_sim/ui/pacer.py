@@ -95,6 +95,8 @@ class Pacer:
         if not (0.0 <= wake_period < 1.0) or not (0.0 < idle_period < 1.0):
             raise InvalidParameter("Pacer wake_period must be in [0, 1) s, idle_period in (0, 1) s")
         self.wake_period = float(wake_period)
+        """Wall-clock time [s] of steps run per regular wake-up (0: every step); it may be
+        changed while the pacer runs."""
         self.idle_period = float(idle_period)
         self._stop = threading.Event()
         self._wake = _Bell()
@@ -181,7 +183,6 @@ class Pacer:
     def _loop(self) -> None:
         period = self.period
         clock = time.perf_counter
-        batch = max(1, int(round(self.wake_period / period)))
         start = clock()
         done = 0  # steps run since ``start``
         urgent = False  # woken (new input): run as soon as one period is due, not a batch
@@ -190,7 +191,8 @@ class Pacer:
                 urgent = True
             now = clock()
             due = int((now - start) / period) - done
-            need = 1 if urgent else batch
+            # (read each turn: the owner may change ``wake_period`` while it runs)
+            need = 1 if urgent else max(1, int(round(self.wake_period / period)))
             if due < need:
                 # Sleep until a batch is due (the OS rounds this up by ~0.1 ms), or a wake().
                 urgent |= self._wake.wait(start + (done + need) * period - now)
