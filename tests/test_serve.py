@@ -293,6 +293,36 @@ def test_inputs_wake_the_physics_and_a_held_hand_is_built_once(
         app.session.close()
 
 
+def test_a_session_stepped_as_serve_wakes_replays_identically(
+    task_dir: Path, tmp_path: Path
+) -> None:
+    """Batches of the blocks due (two a regular wake, one or two on an input's wake), hand
+    moves, a button press and the clutch between them: the log replays bit for bit."""
+    from hapto_sim.session import replay_log
+
+    app = ServeApp(task_dir / "follow_line.toml", port=0, log_dir=tmp_path, tasks_dir=task_dir)
+    app.pacer = _CountingPacer()  # type: ignore[assignment]
+    app.session.start()
+    centre = app.hand_world_position()
+    with Session.physics_context():
+        for k in range(150):
+            if k % 3 == 0:  # a drag: the pacer then runs what is due at once
+                offset = 0.02 * np.array([math.cos(k / 20), math.sin(k / 20), 0.0])
+                app.on_hand_moved(app.controller_id, centre + offset)
+            if k == 40:
+                app.press_button(app.controller_id)  # type: ignore[arg-type]
+            if k in (70, 90):
+                app.set_clutch(app.controller_id, k == 70)  # type: ignore[arg-type]
+            app._physics_step((1, 13, 20, 7, 25)[k % 5])
+    steps = app.session.run.steps
+    assert steps > 2000
+    (log,) = app.session.log_paths
+    app.session.close("done")
+    replayed = replay_log(log)
+    assert replayed.identical and replayed.steps == steps
+    assert replayed.keyframes >= 3  # every second and the last state, compared bit for bit
+
+
 # -- session, score, fixtures (headless) ------------------------------------------------------
 
 
