@@ -298,3 +298,21 @@ def test_a_batch_of_blocks_is_bitwise_its_blocks_one_by_one(name: str, tmp_path:
         for c in k1.mujoco:
             np.testing.assert_array_equal(k1.mujoco[c], k2.mujoco[c])
     assert [(e.t, e.kind) for e in log1.events] == [(e.t, e.kind) for e in log2.events]
+
+
+def test_regions_signed_distances_are_the_pointwise_ones() -> None:
+    """Region.signed_distances (forbidden entry's closest approach, once per batch) equals
+    signed_distance point by point, for the vectorised shapes and the default."""
+    from hapto_sim.virtual_fixtures import BoxRegion, SphereRegion
+
+    rng = np.random.default_rng(8)
+    pts = rng.normal(0.0, 0.3, (64, 3))
+    regions = [
+        CapsuleRegion([0.1, -0.2, 0.0], [0.0, 0.3, 0.1], 0.05),
+        CapsuleRegion([0.1, 0.1, 0.1], [0.1, 0.1, 0.1], 0.05),  # a sphere
+        SphereRegion([0.0, 0.1, -0.1], 0.2),
+        BoxRegion([0.0, 0.0, 0.1], [0.1, 0.2, 0.05]),
+    ]
+    for region in regions:
+        want = np.array([region.signed_distance(p) for p in pts])
+        np.testing.assert_allclose(region.signed_distances(pts), want, rtol=0, atol=1e-15)

@@ -603,3 +603,73 @@ def test_the_writers_fast_message_path_writes_what_mcap_add_message_writes(
                           st.message_start_time, st.message_end_time))  # fmt: skip
     assert summaries[0] == summaries[1]
     assert len(summaries[0][1]) > 10 and summaries[0][2] == 3000 + 429 + 2 + 1
+
+
+def test_a_packed_topic_reads_back_as_its_rows_and_as_the_old_json_rows(tmp_path: Path) -> None:
+    """A packed topic (the session log's /inputs since #14's fourth round) gives back every
+    row exactly, as the same messages an unpacked topic (the old, per-row JSON /inputs) gives
+    (replay_items, read_log): old logs read as before. Its schema validates the packed
+    message, and keeps the rows' schema. Malformed packed messages end the read as damage."""
+    import jsonschema
+
+    from hapto_sim.logs.layout import INPUTS, replay_items
+    from hapto_sim.logs.topics import json_schema, topic_from_schema
+
+    rng = np.random.default_rng(4)
+    n = 250
+    rows = np.zeros((n, 7))
+    rows[:, 0] = np.arange(n) * 1e-3 + 1e-4 * rng.random(n)
+    rows[:, 1:4] = rng.standard_normal((n, 3)) * 0.1
+    rows[:, 4] = np.arange(n) % 3 == 0
+    rows[:, 5] = np.arange(n) % 5 == 0
+    rows[:, 6] = np.arange(n) // 100
+    old = Topic(dict(INPUTS.fields), description=INPUTS.description)  # unpacked
+    paths = {}
+    for name, topic in (("packed", INPUTS), ("json", old)):
+        paths[name] = tmp_path / f"{name}.mcap"
+        with SessionLogWriter(paths[name], {"inputs": topic}, META) as w:
+            if topic.packed:
+                for k0 in range(0, n, 30):
+                    w.append_rows("inputs", rows[k0 : k0 + 30])
+            else:
+                for r in rows:
+                    w.append_encoded(
+                        float(r[0]),
+                        "inputs",
+                        json.dumps(
+                            {"t": float(r[0]), "hand": r[1:4].tolist(), "button": bool(r[4]),
+                             "clutch_pressed": bool(r[5]), "phase": int(r[6])}
+                        ).encode(),
+                    )  # fmt: skip
+    items = {}
+    for name, path in paths.items():
+        with LogStream(path) as stream:
+            items[name] = [(s.t, s.hand.tolist(), s.button, s.clutch_pressed, s.phase)
+                           for s in replay_items(stream)]  # fmt: skip
+    assert items["packed"] == items["json"]
+    assert [i[0] for i in items["packed"]] == rows[:, 0].tolist()  # exact times
+    a, b = read_log(paths["packed"])["inputs"], read_log(paths["json"])["inputs"]
+    np.testing.assert_array_equal(a.table, b.table)
+    np.testing.assert_array_equal(a.table, rows)
+    schema = json_schema("inputs", INPUTS)
+    assert topic_from_schema(schema) == INPUTS
+    with paths["packed"].open("rb") as f:
+        msgs = [(m.data) for _, _, m in make_reader(f).iter_messages(topics=["/inputs"])]
+    assert len(msgs) == 9
+    for data in msgs:
+        jsonschema.validate(json.loads(data), schema)
+    # Malformed: rows that disagree with "rows", bad base64, non-increasing times.
+    for i, bad in enumerate(
+        (b'{"t":0.0,"rows":2,"data":"AAAAAAAAAAA="}', b'{"t":0.0,"rows":1,"data":"not base64!"}')
+    ):
+        p = tmp_path / f"bad{i}.mcap"
+        with SessionLogWriter(p, {"inputs": INPUTS}, META) as w:
+            w._write("inputs", 0.0, bad)  # past the writer's checks
+        with LogStream(p) as stream:
+            assert list(stream.messages()) == [] and stream.damage is not None
+    with pytest.raises(InvalidInput, match="increasing"):
+        with SessionLogWriter(tmp_path / "t.mcap", {"inputs": INPUTS}, META) as w:
+            w.append_rows("inputs", rows[[1, 0]])
+    with pytest.raises(InvalidInput, match="non-finite"):
+        with SessionLogWriter(tmp_path / "f.mcap", {"inputs": INPUTS}, META) as w:
+            w.append_rows("inputs", np.where(rows == rows[3, 2], np.nan, rows)[:5])

@@ -344,6 +344,11 @@ class _ObservationFormat:
         self.scale = np.concatenate(scale)
         self.rounded = np.concatenate(rounded)
         self.booleans = booleans
+        in_bool = np.zeros(col, dtype=bool)
+        for a, b in booleans:
+            in_bool[a:b] = True
+        self.integral = bool((self.rounded | in_bool).all())
+        """Every column is a rounded number (its mantissa) or a boolean."""
 
     def encode(self, t: float, flat: np.ndarray) -> list[tuple[str, bytes]] | None:
         """(topic, message) of each topic, or None if ``flat`` is not finite or of the wrong
@@ -565,6 +570,9 @@ class SessionRecorder:
         if obs.shape[1] != flat.width or not math.isfinite(float(obs.sum())):
             return False
         out = np.where(flat.rounded, np.rint(obs * flat.scale), obs)  # the mantissas
+        if flat.integral and float(np.abs(out).max()) < 2.0**62:
+            out = out.astype(np.int64)  # every field is a mantissa or a boolean: ints format
+            # several times faster than the same values as floats, and to the same text
         a = flat.parts[1][2]  # the slave topic's first column: target, desired_tip, tip
         places = np.round(obs[:, a : a + 9], 4).tolist()
         messages: list[tuple[str, float, bytes]] = []

@@ -65,6 +65,7 @@ from hapto_sim.logs.layout import (
 from hapto_sim.session.result import TaskResult, finite_or_none
 from hapto_sim.session.variation import Variation
 from hapto_sim.tasks.predicates import (
+    ForbiddenEntry,
     Predicate,
     PredicateResult,
     Timeout,
@@ -136,7 +137,8 @@ _NOT_STATE_PATHS = frozenset({"root.loop._fast"})
 #: they would otherwise fill by half (a fresh run for the same task already has them).
 _PREDICATE_CONFIG = frozenset(
     {"spec", "model", "pairs", "_first", "_second", "_reach", "_unbounded", "in_a", "in_b",
-     "_a", "_b", "ids", "names", "_boxes", "_anchors", "_reach2"}
+     "_a", "_b", "ids", "names", "_boxes", "_anchors", "_reach2", "_geoms", "_ends",
+     "_gate", "_ends_a", "_ends_b", "_rbound", "_unbounded_list"}
 )  # fmt: skip
 
 
@@ -155,6 +157,8 @@ class _Plan:
     each_block: list[Predicate]
     each_batch: list[Predicate]
     saturation: list[ValveSaturation]
+    flushed: list[ForbiddenEntry]
+    """Measured once per batch (their ``flush``)."""
     last: tuple[float, dict[str, Any]] | None = None
     """(time, extra) of the batch's last block."""
 
@@ -866,6 +870,8 @@ class TaskRun:
     def _end_batch(self, plan: _Plan, pending: int, done: int) -> None:
         """The predicates a batch updates once, at its end (:meth:`step_block`)."""
         self._flush_saturation(plan, pending, done)
+        for p in plan.flushed:
+            p.flush()
         if plan.last is not None:
             t, extra = plan.last
             for p in plan.each_batch:
@@ -886,6 +892,7 @@ class TaskRun:
                 each_block=[p for p in active if not isinstance(p, (Timeout, ValveSaturation))],
                 each_batch=[p for p in active if isinstance(p, Timeout)],
                 saturation=[p for p in active if isinstance(p, ValveSaturation)],
+                flushed=[p for p in active if isinstance(p, ForbiddenEntry)],
             )
             self._plans = {key: plan}
         plan.last = None

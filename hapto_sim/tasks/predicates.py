@@ -34,7 +34,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import mujoco
@@ -437,7 +437,21 @@ class ForbiddenEntry(Predicate):
         self.first: str | None = None
         self._boxes: dict[str, tuple[Any, ...]] = {}
         self._anchors: dict[str, tuple[Any, FloatArray, float]] = {}
-        """Per region: (region, the last block's last tip, its signed distance) [m]."""
+        """Per region: (region, a block's last tip, its signed distance) [m]."""
+        self._pending: list[tuple[str, Any, FloatArray]] = []
+        """Blocks' last tips whose closest approach is still to be measured (flush())."""
+
+    def flush(self) -> None:
+        """Measure the closest approach of the blocks' last tips kept by :meth:`_observe`
+        (one vectorised query per region; the engine calls it at the end of a batch of
+        blocks, :meth:`result` before it answers)."""
+        pending, self._pending = self._pending, []
+        while pending:
+            name, region = pending[0][0], pending[0][1]
+            mine = [p for p in pending if p[0] == name and p[1] is region]
+            pending = [p for p in pending if not (p[0] == name and p[1] is region)]
+            d = region.signed_distances(np.array([p[2] for p in mine]))
+            self.depth = max(self.depth, -float(d.min()))
 
     def _observe(self, data: mujoco.MjData, t: float, extra: Extra) -> None:
         regions = (extra or {}).get("regions")
@@ -480,6 +494,11 @@ class ForbiddenEntry(Predicate):
                 # if that cannot exceed the depth so far, the block changes nothing (exact).
                 r = _SQRT3 * float(np.abs(tips - anchor[1]).max())
                 if r - anchor[2] + _SLACK <= self.depth:  # the slack covers the rounding
+                    continue
+                if r - anchor[2] + _SLACK <= self.margin:
+                    # No tip can enter: the closest approach is the last tip's, measured with
+                    # the others of the batch (flush()), as below.
+                    self._pending.append((name, region, tips[-1].copy()))
                     continue
             if lo is None:
                 lo, hi = tips.min(axis=0).tolist(), tips.max(axis=0).tolist()
@@ -534,6 +553,7 @@ class ForbiddenEntry(Predicate):
         return self.first is not None
 
     def result(self) -> PredicateResult:
+        self.flush()
         if self.first is None:
             v = self.depth if math.isfinite(self.depth) else 0.0
             return self._result(False, v, self.margin, "tool tip stayed out of forbidden regions")
@@ -624,6 +644,20 @@ class Timeout(Predicate):
 _BROAD_SLACK = 1e-6
 
 
+@dataclass
+class _ClearanceGate:
+    """A broad phase of :class:`Clearance` and what it measured: the geoms' centres and
+    orientations then, by how much every far pair was beyond the reach [m], the cap [m], the
+    near pairs, and their distances then (less a slack) [m]."""
+
+    pos: np.ndarray
+    mat: np.ndarray
+    margin: float
+    cap: float
+    near: list[int]
+    measured: dict[int, float] = field(default_factory=dict)
+
+
 class Clearance(Predicate):
     """Minimum distance between two groups' geoms below ``min`` [m] (mj_geomDistance)."""
 
@@ -652,6 +686,16 @@ class Clearance(Predicate):
         self._unbounded = (rb[first] == 0.0) | (rb[second] == 0.0)
         self._reach2: tuple[float, np.ndarray] | None = None
         """(cap, squared reach at that cap) of the broad phase (recomputed when it falls)."""
+        geoms, where = np.unique(np.concatenate((first, second)), return_inverse=True)
+        self._geoms = geoms
+        """The geoms of the pairs; the pairs' ends index into it (``_ends``)."""
+        self._ends = (where[: len(pairs)], where[len(pairs) :])
+        self._ends_a, self._ends_b = (e.tolist() for e in self._ends)
+        self._rbound = model.geom_rbound[geoms]
+        self._unbounded_list: list[bool] = self._unbounded.tolist()
+        self._gate: _ClearanceGate | None = None
+        """The last broad phase (it holds while no centre has moved half its margin and the
+        cap has not grown) and the near pairs' distances measured with it."""
         self.next_t = -math.inf
         self.value = math.inf
         self._where: tuple[int, int, float] | str | None = None
@@ -686,19 +730,51 @@ class Clearance(Predicate):
         # Only a pair nearer than the minimum so far can change the result: the broad phase's
         # cap is the smaller of distmax and that minimum (exact).
         cap = min(dmax, self.value)
-        reach = self._reach2
-        if reach is None or reach[0] != cap:
-            r = self._reach + cap
-            reach = self._reach2 = (cap, r * r)
-        xpos = data.geom_xpos
-        gap = xpos[self._first] - xpos[self._second]
-        near = (gap * gap).sum(axis=1) < reach[1]
-        near |= self._unbounded
-        pairs = self.pairs
+        pos = data.geom_xpos[self._geoms]
+        gate = self._gate
+        if gate is not None and cap <= gate.cap:
+            # The last broad phase still holds (exact): every pair it found far was farther
+            # than the reach by the margin, and no centre has moved by half of it since.
+            if 2.0 * _SQRT3 * float(np.abs(pos - gate.pos).max()) + _SLACK >= gate.margin:
+                gate = None
+        moved: list[float] | None = None
+        if gate is None:
+            reach = self._reach2
+            if reach is None or reach[0] != cap:
+                r = self._reach + cap
+                reach = self._reach2 = (cap, r * r)
+            a, b = self._ends
+            gap = pos[a] - pos[b]
+            d2 = (gap * gap).sum(axis=1)
+            near = (d2 < reach[1]) | self._unbounded
+            far = ~near
+            margin = float((np.sqrt(d2[far]) - np.sqrt(reach[1][far])).min()) if far.any() else 0.0
+            gate = self._gate = _ClearanceGate(
+                pos, data.geom_xmat[self._geoms], margin, cap, np.flatnonzero(near).tolist()
+            )
+        elif gate.measured:
+            # How far any point of each geom can have moved since the gate's distances were
+            # measured [m]: its centre's displacement plus its bounding radius times the
+            # rotation's (Frobenius ≥ spectral norm of R' − R).
+            dr = data.geom_xmat[self._geoms] - gate.mat
+            dc = pos - gate.pos
+            moved = (
+                np.sqrt((dc * dc).sum(axis=1)) + self._rbound * np.sqrt((dr * dr).sum(axis=1))
+            ).tolist()
+        pairs, ends_a, ends_b = self.pairs, self._ends_a, self._ends_b
+        measured = gate.measured
         best, arg = dmax, None  # what every pair skipped by the broad phase measures
-        for k in np.flatnonzero(near).tolist():
+        for k in gate.near:
+            if moved is not None:
+                # A pair measured at d then is at least d − (its geoms' moves) now; if that
+                # is beyond the cap it cannot change the result (exact, as the broad phase).
+                then = measured.get(k)
+                if then is not None and then - moved[ends_a[k]] - moved[ends_b[k]] >= cap:
+                    continue
             i, j = pairs[k]
             d = mujoco.mj_geomDistance(m, data, i, j, dmax, None)
+            if moved is None and not self._unbounded_list[k]:
+                measured[k] = d - _SLACK
             if d < best:
                 best, arg = d, (i, j)
         if best < self.value:
