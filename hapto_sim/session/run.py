@@ -138,7 +138,7 @@ _NOT_STATE_PATHS = frozenset({"root.loop._fast"})
 _PREDICATE_CONFIG = frozenset(
     {"spec", "model", "pairs", "_first", "_second", "_reach", "_unbounded", "in_a", "in_b",
      "_a", "_b", "ids", "names", "_boxes", "_anchors", "_reach2", "_geoms", "_ends",
-     "_gate", "_ends_a", "_ends_b", "_rbound", "_unbounded_list"}
+     "_gate", "_bounds", "_ends_a", "_ends_b", "_rbound", "_unbounded_list"}
 )  # fmt: skip
 
 

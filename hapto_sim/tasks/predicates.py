@@ -646,16 +646,31 @@ _BROAD_SLACK = 1e-6
 
 @dataclass
 class _ClearanceGate:
-    """A broad phase of :class:`Clearance` and what it measured: the geoms' centres and
-    orientations then, by how much every far pair was beyond the reach [m], the cap [m], the
-    near pairs, and their distances then (less a slack) [m]."""
+    """A broad phase of :class:`Clearance`: the geoms' centres then, by how much every far
+    pair was beyond the reach [m], the cap [m], the near pairs."""
 
     pos: np.ndarray
-    mat: np.ndarray
     margin: float
     cap: float
     near: list[int]
-    measured: dict[int, float] = field(default_factory=dict)
+
+
+@dataclass
+class _PairBounds:
+    """Lower bounds of :class:`Clearance`'s pair distances at reference poses of the geoms
+    (centres, orientations): pair → its distance when measured less its geoms' moves from
+    the reference poses until then (less a slack) [m]."""
+
+    pos: np.ndarray
+    mat: np.ndarray
+    lower: dict[int, float] = field(default_factory=dict)
+
+
+#: Clearance asks a pair measured beyond distmax again up to this many times distmax, once,
+#: for a lower bound that lets it skip the pair while the geoms move less than that.
+_FAR = 4.0
+#: Clearance takes fresh reference poses once a geom may have moved this far [m].
+_REBASE = 0.05
 
 
 class Clearance(Predicate):
@@ -695,7 +710,10 @@ class Clearance(Predicate):
         self._unbounded_list: list[bool] = self._unbounded.tolist()
         self._gate: _ClearanceGate | None = None
         """The last broad phase (it holds while no centre has moved half its margin and the
-        cap has not grown) and the near pairs' distances measured with it."""
+        cap has not grown)."""
+        self._bounds: _PairBounds | None = None
+        """The near pairs' lower bounds (they let a pair be skipped while it is provably
+        beyond the cap)."""
         self.next_t = -math.inf
         self.value = math.inf
         self._where: tuple[int, int, float] | str | None = None
@@ -737,7 +755,6 @@ class Clearance(Predicate):
             # than the reach by the margin, and no centre has moved by half of it since.
             if 2.0 * _SQRT3 * float(np.abs(pos - gate.pos).max()) + _SLACK >= gate.margin:
                 gate = None
-        moved: list[float] | None = None
         if gate is None:
             reach = self._reach2
             if reach is None or reach[0] != cap:
@@ -749,34 +766,46 @@ class Clearance(Predicate):
             near = (d2 < reach[1]) | self._unbounded
             far = ~near
             margin = float((np.sqrt(d2[far]) - np.sqrt(reach[1][far])).min()) if far.any() else 0.0
-            gate = self._gate = _ClearanceGate(
-                pos, data.geom_xmat[self._geoms], margin, cap, np.flatnonzero(near).tolist()
-            )
-        elif gate.measured:
-            # How far any point of each geom can have moved since the gate's distances were
-            # measured [m]: its centre's displacement plus its bounding radius times the
-            # rotation's (Frobenius ≥ spectral norm of R' − R).
-            dr = data.geom_xmat[self._geoms] - gate.mat
-            dc = pos - gate.pos
-            moved = (
-                np.sqrt((dc * dc).sum(axis=1)) + self._rbound * np.sqrt((dr * dr).sum(axis=1))
-            ).tolist()
-        pairs, ends_a, ends_b = self.pairs, self._ends_a, self._ends_b
-        measured = gate.measured
+            gate = self._gate = _ClearanceGate(pos, margin, cap, np.flatnonzero(near).tolist())
+        # How far any point of each geom can have moved since the bounds' reference poses [m]:
+        # its centre's displacement plus its bounding radius times the rotation's (the
+        # Frobenius norm bounds the spectral norm of R' − R).
+        bounds = self._bounds
+        mat = data.geom_xmat[self._geoms]
+        if bounds is None:
+            bounds = self._bounds = _PairBounds(pos, mat)
+            moved = [0.0] * len(self._geoms)
+        else:
+            dr, dc = mat - bounds.mat, pos - bounds.pos
+            rot = np.sqrt((dr * dr).sum(axis=1))
+            moved = (np.sqrt((dc * dc).sum(axis=1)) + self._rbound * rot).tolist()
+        lower = bounds.lower
+        pairs, ends_a, ends_b, unbounded = (
+            self.pairs,
+            self._ends_a,
+            self._ends_b,
+            self._unbounded_list,
+        )
         best, arg = dmax, None  # what every pair skipped by the broad phase measures
         for k in gate.near:
-            if moved is not None:
-                # A pair measured at d then is at least d − (its geoms' moves) now; if that
-                # is beyond the cap it cannot change the result (exact, as the broad phase).
-                then = measured.get(k)
-                if then is not None and then - moved[ends_a[k]] - moved[ends_b[k]] >= cap:
-                    continue
+            ma, mb = moved[ends_a[k]], moved[ends_b[k]]
+            # A pair at least ``lower`` from each other at the reference poses (less their
+            # moves until then) is at least that less their moves since now: beyond the cap,
+            # it cannot change the result (exact, as the broad phase).
+            low = lower.get(k)
+            if low is not None and low - ma - mb >= cap:
+                continue
             i, j = pairs[k]
             d = mujoco.mj_geomDistance(m, data, i, j, dmax, None)
-            if moved is None and not self._unbounded_list[k]:
-                measured[k] = d - _SLACK
+            if not unbounded[k]:
+                far_d = d
+                if d >= dmax and low is None:  # a better bound than distmax, for later
+                    far_d = mujoco.mj_geomDistance(m, data, i, j, _FAR * dmax, None)
+                lower[k] = far_d - _SLACK - ma - mb
             if d < best:
                 best, arg = d, (i, j)
+        if max(moved, default=0.0) > _REBASE:
+            self._bounds = None  # fresh reference poses at the next sample (tighter bounds)
         if best < self.value:
             self.value = best
             if arg is not None and best < dmax:
