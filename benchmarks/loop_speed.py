@@ -16,8 +16,9 @@ against bare ``mj_step`` on the same live-line scene in one run.
 * **check**: one task of ``tasks/`` with its scripted operator, scoring and the session log (to a
   temporary file), as ``hapto-sim check`` runs it: the session engine's block step
   (:meth:`~hapto_sim.session.Session.step_block`, ``--block`` periods, default
-  :data:`~hapto_sim.session.run.BLOCK_PERIODS`; ``--block 1``: period by period, the reference
-  engine).
+  :data:`~hapto_sim.session.run.BLOCK_PERIODS`, driven by ``headless.step_source`` in batches of
+  up to :data:`~hapto_sim.session.run.BATCH_PERIODS`; ``--block 1``: period by period, the
+  reference engine).
 * **bare**: after every chunk of ``--chunk`` loop steps, the same number of plain ``mj_step``
   calls (hydraulic callbacks installed, valve commands held) on a copy of the loop's state, so
   both see the same states.

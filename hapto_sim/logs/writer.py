@@ -276,6 +276,7 @@ class SessionLogWriter:
             self._channel(name, json_schema(name, topic))
         self._channel("events", EVENTS_SCHEMA)
         self._free: set[str] = set()
+        self._widths: dict[str, int] = {}
         self._keyframe_sizes: dict[str, int] | None = None
         self._stream.flush()
         self._sync()
@@ -498,11 +499,10 @@ class SessionLogWriter:
         if self.closed:
             raise InvalidInput(f"{self.path}: writing to a closed session log")
         a = np.asarray(rows, dtype=np.float64)
-        if a.ndim != 2 or a.shape[1] != row_width(spec) or not a.shape[0]:
-            raise InvalidInput(
-                f"{self.path}: /{topic} rows must be (n, {row_width(spec)}), got {a.shape}"
-            )
-        if not np.isfinite(a).all():
+        width = self._widths.get(topic) or self._widths.setdefault(topic, row_width(spec))
+        if a.ndim != 2 or a.shape[1] != width or not a.shape[0]:
+            raise InvalidInput(f"{self.path}: /{topic} rows must be (n, {width}), got {a.shape}")
+        if not math.isfinite(float(a.sum())) and not np.isfinite(a).all():
             bad = int(np.argmax(~np.isfinite(a).all(axis=1)))
             raise InvalidInput(f"{self.path}: /{topic}: non-finite values {a[bad].tolist()}")
         self._write_rows(topic, a)
@@ -511,7 +511,7 @@ class SessionLogWriter:
         times = a[:, 0]
         t0, t1 = float(times[0]), float(times[-1])
         last = self._last_t.get(topic, -math.inf)
-        if not (t0 >= 0.0 and t0 > last and (a.shape[0] == 1 or (np.diff(times) > 0).all())):
+        if not (t0 >= 0.0 and t0 > last and (a.shape[0] == 1 or (times[1:] > times[:-1]).all())):
             raise InvalidInput(
                 f"{self.path}: /{topic} times must be >= 0 and increasing, got "
                 f"{times[:3].tolist()}... after {last!r}"
