@@ -3,6 +3,7 @@ simulation) with one clear line, never a traceback, a hang or a bogus result."""
 
 from __future__ import annotations
 
+import base64
 import json
 import os
 import struct
@@ -21,6 +22,7 @@ from mcap.reader import make_reader
 from hapto_sim.cli import main
 from hapto_sim.divergence import DivergenceGuard
 from hapto_sim.exceptions import InvalidInput, SimulationDiverged
+from hapto_sim.logs.topics import Topic, topic_from_schema, unpack_rows
 from hapto_sim.paths import MODELS_DIR, TASKS_DIR
 from hapto_sim.session_log import (
     _CHUNK,
@@ -296,11 +298,14 @@ def rewrite_mcap(
     meta_text: dict[str, str] | None = None,
     message: object = None,
     schema: object = None,
+    unpack: bool = False,
 ) -> Path:
     """Copy a session log record by record with the ``mcap`` package, without the project's
     writer-side validation: ``meta`` replaces metadata values (``meta_text``: raw JSON text),
     ``message(topic, body) -> bytes | None`` rewrites (None: drops) each message's JSON,
-    ``schema(topic, schema) -> schema | None`` each channel's JSON Schema (None: no channel)."""
+    ``schema(topic, schema) -> schema | None`` each channel's JSON Schema (None: no channel).
+    ``unpack``: the packed /inputs written as one JSON message per row first (the layout of
+    the logs from before #14's fourth round)."""
     from mcap.writer import CompressionType, Writer
 
     from hapto_sim.logs.writer import CRC_KEY, META_RECORD, metadata_crc
@@ -325,9 +330,13 @@ def rewrite_mcap(
         for a in attachments:
             w.add_attachment(a.log_time, a.create_time, a.name, a.media_type, a.data)
         ids: dict[int, int | None] = {}
+        packed: dict[int, Topic] = {}
         for cid, ch in summary.channels.items():
             sch = summary.schemas[ch.schema_id]
             body = json.loads(sch.data)
+            if unpack and "rows_schema" in body:
+                packed[cid] = topic_from_schema(body)
+                body = body["rows_schema"]
             if schema is not None:
                 body = schema(ch.topic, body)  # type: ignore[operator]
             if body is None:
@@ -335,11 +344,22 @@ def rewrite_mcap(
                 continue
             sid = w.register_schema(sch.name, sch.encoding, json.dumps(body).encode())
             ids[cid] = w.register_channel(ch.topic, ch.message_encoding, sid)
+        seq = 0
         for _, ch, msg in records:
             new = ids[ch.id]
-            data = msg.data if message is None else message(ch.topic, json.loads(msg.data))  # type: ignore[operator]
-            if new is not None and data is not None:
-                w.add_message(new, msg.log_time, data, msg.publish_time, msg.sequence)
+            items = [(msg.log_time, msg.data)]
+            if ch.id in packed:  # its rows, each a message at its own time
+                body = json.loads(msg.data)
+                start = msg.log_time - round(body["t"] * 1e9)
+                items = [
+                    (start + round(r["t"] * 1e9), json.dumps(r).encode())
+                    for r in unpack_rows(packed[ch.id], body)
+                ]
+            for log_time, raw in items:
+                data = raw if message is None else message(ch.topic, json.loads(raw))  # type: ignore[operator]
+                if new is not None and data is not None:
+                    w.add_message(new, log_time, data, log_time, seq)
+                    seq += 1
         for m in metadata:
             if m.name != META_RECORD:
                 w.add_metadata(m.name, dict(m.metadata))
@@ -423,7 +443,7 @@ def test_crafted_mcap_logs_are_bad_input(
         kw["schema"] = huge
     elif what == "not_utf8":
         kw["meta"] = {"scene": "QQQQ"}
-    path = rewrite_mcap(mcap_log, tmp_path / "crafted.mcap", **kw)
+    path = rewrite_mcap(mcap_log, tmp_path / "crafted.mcap", unpack=True, **kw)
     if what == "not_utf8":
         raw = path.read_bytes()
         path.write_bytes(raw.replace(b"QQQQ", b"\xff\xfe\xff\xfe", 1))
@@ -435,15 +455,77 @@ def test_crafted_mcap_logs_are_bad_input(
         assert "--salvage" in err
 
 
+def _packed_row(edit: object) -> object:
+    """A message rewriter that applies ``edit(table)`` to the rows of the 2nd packed /inputs
+    message (a (rows, 7) float64 table: t, hand, button, clutch_pressed, phase)."""
+    seen = {"n": 0}
+
+    def rewrite(topic: str, body: dict) -> bytes | None:
+        if topic == "/inputs":
+            seen["n"] += 1
+            if seen["n"] == 2:
+                raw = base64.b64decode(body["data"])
+                table = np.frombuffer(raw, dtype="<f8").reshape(body["rows"], -1).copy()
+                edit(table)  # type: ignore[operator]
+                body["data"] = base64.b64encode(table.astype("<f8").tobytes()).decode()
+        return json.dumps(body).encode()
+
+    return rewrite
+
+
+@pytest.mark.parametrize(
+    ("what", "message"),
+    [
+        ("phase_out_of_range", "phase 99 is not a phase index"),
+        ("button_2", "malformed message on /inputs"),
+        ("hand_nan", "malformed message on /inputs"),
+        ("time_backwards", "malformed message on /inputs"),
+        ("rows_wrong", "malformed message on /inputs"),
+    ],
+)
+def test_crafted_packed_inputs_are_bad_input(
+    what: str, message: str, mcap_log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Hostile rows in the packed /inputs (the layout since #14's fourth round): `replay`
+    exits 2 with one line naming the problem."""
+
+    def edit(table: np.ndarray) -> None:
+        if what == "phase_out_of_range":
+            table[3, 6] = 99.0
+        elif what == "button_2":
+            table[3, 4] = 2.0
+        elif what == "hand_nan":
+            table[3, 2] = np.nan
+        elif what == "time_backwards":
+            table[3, 0] = table[2, 0]
+
+    rewrite = _packed_row(edit)
+    if what == "rows_wrong":
+
+        def rewrite(topic: str, body: dict) -> bytes | None:  # type: ignore[misc]
+            if topic == "/inputs":
+                body["rows"] += 1
+            return json.dumps(body).encode()
+
+    path = rewrite_mcap(mcap_log, tmp_path / "crafted.mcap", message=rewrite)
+    code, _, err = _cli(capsys, "replay", str(path))
+    assert code == 2, err
+    _one_line(err)
+    assert message in err, err
+
+
 def test_an_unmodified_rewrite_replays_identically(
     mcap_log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """The crafting above changes only what each case changes."""
-    path = rewrite_mcap(mcap_log, tmp_path / "same.mcap")
-    code, out, err = _cli(capsys, "replay", str(path), "--json")
-    summary = json.loads(out)
-    assert code == 0, {k: v for k, v in summary.items() if k != "tasks"}
-    assert summary["identical"] is True and summary["steps"] == 300 and summary["keyframes"] == 1
+    """The crafting above changes only what each case changes; a log with the old /inputs
+    (one JSON message per step, before #14's fourth round) replays identically too."""
+    for unpack in (False, True):
+        path = rewrite_mcap(mcap_log, tmp_path / f"same{unpack}.mcap", unpack=unpack)
+        code, out, err = _cli(capsys, "replay", str(path), "--json")
+        summary = json.loads(out)
+        assert code == 0, {k: v for k, v in summary.items() if k != "tasks"}
+        assert summary["identical"] is True and summary["steps"] == 300
+        assert summary["keyframes"] == 1
 
 
 def test_a_zstd_bomb_chunk_cannot_allocate_600_MB(mcap_log: Path, tmp_path: Path) -> None:

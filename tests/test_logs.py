@@ -647,7 +647,7 @@ def test_a_packed_topic_reads_back_as_its_rows_and_as_the_old_json_rows(tmp_path
             items[name] = [(s.t, s.hand.tolist(), s.button, s.clutch_pressed, s.phase)
                            for s in replay_items(stream)]  # fmt: skip
     assert items["packed"] == items["json"]
-    assert [i[0] for i in items["packed"]] == rows[:, 0].tolist()  # exact times
+    assert [i[0] for i in items["packed"]] == rows[:, 0].tolist()  # the times as given
     a, b = read_log(paths["packed"])["inputs"], read_log(paths["json"])["inputs"]
     np.testing.assert_array_equal(a.table, b.table)
     np.testing.assert_array_equal(a.table, rows)

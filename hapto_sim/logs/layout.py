@@ -463,7 +463,7 @@ class SessionRecorder:
             self._drain()
             n = 0
         row = self._rows[n]
-        row[0] = t
+        row[0] = round(t, 9)  # the writer's resolution, as every message's t
         try:
             row[1:4] = hand
         except (ValueError, TypeError):
@@ -505,7 +505,7 @@ class SessionRecorder:
         times = np.asarray(t, dtype=np.float64)
         n = times.shape[0]
         rows = np.empty((n, _INPUT_WIDTH))
-        rows[:, 0] = times
+        rows[:, 0] = [round(x, 9) for x in times.tolist()]  # the writer's resolution
         try:
             rows[:, 1:4] = hand
             rows[:, 4] = button

@@ -487,7 +487,8 @@ class SessionLogWriter:
     def append_rows(self, topic: str, rows: np.ndarray) -> None:
         """Record a block of rows of a packed ``topic`` as one message
         (:mod:`hapto_sim.logs.topics`): ``rows`` (n, 1 + Σ width) float64, column 0 each row's
-        time [s] (stored exact), then the fields in order (booleans 0/1, integers exact).
+        time [s] (stored as given; a session recorder rounds it to 1 ns, as every message's
+        ``t``), then the fields in order (booleans 0/1, integers exact).
 
         Raises:
             InvalidInput: not a declared packed topic, wrong shape, non-finite values, or times
