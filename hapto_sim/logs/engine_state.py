@@ -76,6 +76,10 @@ def _own(obj: object) -> bool:
     return mod == "hapto_sim" or mod.startswith(_PACKAGE)
 
 
+#: Item types a list or tuple is written with as they are (floats through _float), without
+#: asking ``skip`` about each item.
+_PLAIN = frozenset({float, int, str, type(None)})
+
 _FROZEN: dict[type, bool] = {}
 
 
@@ -171,7 +175,10 @@ class _Walker:
             if isinstance(v, tuple) and type(v) is not tuple and not _own(v):
                 return {"$skip": 1}
             n = self._ref(v)
-            items = [self.enc(x, f"{path}[{i}]") for i, x in enumerate(v)]
+            if all(type(x) in _PLAIN for x in v):  # numbers, strings: as enc() writes them
+                items = [_float(x) if type(x) is float else x for x in v]
+            else:
+                items = [self.enc(x, f"{path}[{i}]") for i, x in enumerate(v)]
             if isinstance(v, list):
                 return {"$l": items, "id": n}
             if type(v) is not tuple:
@@ -217,7 +224,8 @@ def snapshot(
 
     Args:
         root: The object to walk.
-        skip: Called with each attribute path (``"loop.device.position"``); True leaves it out.
+        skip: Called with each attribute path (``"loop.device.position"``); True leaves it out
+            (the items of a list or tuple of plain numbers and strings are not asked about).
         cache: The same engine's cache of immutable objects' encodings (an engine snapshots
             every key frame; its parameters do not change): reused where the same object is
             at the same path, then refreshed. The result is equal to the walk without it,
