@@ -83,7 +83,7 @@ class SleepRecord:
         if not self.enabled or data.time != self.time:
             return False
         now = data.tree_asleep.tolist()
-        asleep = self.asleep
+        asleep = [int(v) for v in self.asleep]  # also a key frame that stored an array
         if now == asleep or any(v != AWAKE for v in now):
             return False
         mujoco.mj_forward(model, data)  # every tree's quantities from the restored state

@@ -93,3 +93,35 @@ def test_a_replay_from_a_key_frame_taken_while_the_hardware_slept_is_bitwise(
     # Without putting the trees back to sleep, the resumed run wakes the hardware and differs.
     monkeypatch.setattr(island_sleep.SleepRecord, "resume", lambda self, m, d: False)
     assert not replay_log(log, start=ASLEEP_AT).identical
+
+
+def test_a_log_from_before_the_scenes_slept_replays_awake(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A run with island sleep off (as every run before the work scenes slept) records
+    ``island_sleep: false`` and replays bit for bit with its trees awake; replayed with sleep it
+    would differ. A header without the key (every older log) replays awake."""
+    from hapto_sim.logs import LogStream
+    from hapto_sim.session import ScriptedInputs, Session, SessionState, headless
+
+    task = load_task(TASK)
+    session = Session(task, log_dir=tmp_path, block_periods=10, island_sleep=False)
+    assert not island_sleep.enabled(session.run.model)
+    session.start()
+    source = ScriptedInputs(session.run)
+    with callbacks.installed():
+        while session.state is SessionState.RUNNING:
+            if headless.step_source(session, source) == 0:  # the script ran dry
+                session.end_step()
+    assert session.result is not None and session.result.completed
+    session.close()
+    log = tmp_path / f"{task.name}.mcap"
+    with LogStream(log) as stream:
+        assert stream.meta["island_sleep"] is False
+    assert replay_log(log).identical
+    assert headless._replay_sleep(TASK, {}) is False
+    assert headless._replay_sleep(TASK, {"island_sleep": True}) is True
+    with pytest.raises(Exception, match="island_sleep"):
+        headless._replay_sleep(TASK, {"island_sleep": 1})
+    monkeypatch.setattr(headless, "_replay_sleep", lambda path, meta: True)
+    assert not replay_log(log).identical

@@ -213,6 +213,9 @@ class Session:
             :data:`~hapto_sim.session.run.BLOCK_PERIODS`); 1 (the default): period by period
             (:meth:`step`), the reference. Each run records the value it used in its log's
             header (1 in the bilateral mode).
+        island_sleep: Let the scenes' resting trees sleep (:class:`TaskRun`; False: a replay
+            of a log recorded before the work scenes slept, whose header has no
+            ``island_sleep``).
 
     Raises:
         InvalidInput: the scene cannot be loaded, or a name in the task is not in the model.
@@ -233,9 +236,11 @@ class Session:
         compiled_step: bool = True,
         bilateral: bool | BilateralArmParams | None = None,
         block_periods: int = 1,
+        island_sleep: bool = True,
     ) -> None:
         self.task = task
         self.block_periods = block_periods
+        self.island_sleep = island_sleep
         self.compiled_step = compiled_step
         self.fixtures_enabled = fixtures
         self.bilateral = bilateral
@@ -302,6 +307,7 @@ class Session:
             compiled_step=self.compiled_step,
             bilateral=self.bilateral_params(self.specs[index]),
             block_periods=self.block_periods,
+            island_sleep=self.island_sleep,
         )
         self.run_revision += 1
         return run

@@ -324,6 +324,15 @@ def _replay_block(path: Path | str, meta: Mapping[str, object]) -> int:
     return raw
 
 
+def _replay_sleep(path: Path | str, meta: Mapping[str, object]) -> bool:
+    """Whether the run a log recorded let trees sleep (its header's ``island_sleep``; False
+    for a log from before the work scenes slept, which has no such key)."""
+    raw = meta.get("island_sleep", False)
+    if not isinstance(raw, bool):
+        raise InvalidInput(f"{path}: meta['island_sleep'] must be true or false")
+    return raw
+
+
 def replay_log(
     path: str | Path,
     *,
@@ -392,6 +401,7 @@ def _replay_mcap(
             link=_replay_link(label, meta),
             bilateral=_replay_bilateral(label, meta),
             block_periods=_replay_block(label, meta),
+            island_sleep=_replay_sleep(label, meta),
         )
         skip = 0 if resume is None else resume.step + 1
         try:

@@ -52,6 +52,7 @@ from numpy.typing import NDArray
 from hapto_sim.exceptions import HaptoSimError, InvalidInput
 from hapto_sim.hydraulics import callbacks, compile_model
 from hapto_sim.hydraulics.config import load_actuator_params
+from hapto_sim.island_sleep import enabled as island_sleep_enabled
 from hapto_sim.kinematics.arm_model import ARM_JOINTS
 from hapto_sim.logs import engine_state as _engine_state
 from hapto_sim.logs.layout import (
@@ -209,6 +210,10 @@ class TaskRun:
             period, :meth:`step`, the reference engine; the bilateral mode always does, its
             scripted hold needs each period's stylus). Recorded in the log's header, which a
             replay follows.
+        island_sleep: Let the scene's resting trees sleep as its MJCF asks
+            (:mod:`hapto_sim.island_sleep`); False: every tree stays awake, as in the work
+            scenes before they slept (a replay of a log from then). Recorded in the log's
+            header as ``island_sleep`` (whether the run's model let trees sleep).
 
     Raises:
         InvalidInput: the scene cannot be loaded, or a name in the task is not in the model.
@@ -228,6 +233,7 @@ class TaskRun:
         compiled_step: bool = True,
         bilateral: BilateralArmParams | None = None,
         block_periods: int = 1,
+        island_sleep: bool = True,
     ) -> None:
         if task.is_composite:
             raise InvalidInput(f"{task.path}: a composite task runs as a Session")
@@ -238,6 +244,8 @@ class TaskRun:
         self.model = model = (
             compile_model(task.scene) if variation is None else variation.compile(task.scene)
         )
+        if not island_sleep:
+            model.opt.enableflags &= ~int(mujoco.mjtEnableBit.mjENBL_SLEEP)
         arm = set(ARM_JOINTS)
         self.object_joints = [
             model.joint(i).name for i in range(model.njnt) if model.joint(i).name not in arm
@@ -427,6 +435,7 @@ class TaskRun:
             "state_layout": {"qpos": m.nq, "qvel": m.nv, "act": m.na},
             "bilateral": None if self.bilateral is None else asdict(self.bilateral),
             "block_periods": self.block_periods,
+            "island_sleep": island_sleep_enabled(m),
             **dict(meta),
         }
         self.log = SessionRecorder(
