@@ -56,8 +56,9 @@ def write_hslog(
     path: Path, task: TaskSpec, steps: int, hand: np.ndarray | None = None, **writer: object
 ) -> Path:
     """Run ``task`` for ``steps`` control steps with a fixed hand target and write the
-    ``.hslog`` the engine wrote before MCAP (``writer``: e.g. ``chunk_rows``)."""
-    run = TaskRun(task)
+    ``.hslog`` the engine wrote before MCAP (``writer``: e.g. ``chunk_rows``), with every tree
+    awake as the work scenes were then (a header without ``island_sleep`` replays awake)."""
+    run = TaskRun(task, island_sleep=False)
     m = run.model
     channels = {**CHANNELS, "objects": max(1, len(run.object_joints)), "state": m.nq + m.nv + m.na}
     meta = {
