@@ -223,19 +223,17 @@ def observation_vector(row: Any, *, pressures: Any, objects: Any, felt_force: An
     (:data:`~hapto_sim.teleop.fast_step.RECORD_COLUMNS`) and the chamber pressures [Pa],
     hardware joints and felt force [N]: what :func:`observations` gives, for the recorder's
     fast path (:meth:`SessionRecorder.steps`)."""
-    return np.concatenate(
-        (row[_MASTER_COLUMNS], felt_force, row[_SLAVE_COLUMNS], pressures, objects)
-    )
+    return observation_matrix(row, pressures=pressures, objects=objects, felt_force=felt_force)
 
 
 def observation_matrix(rows: Any, *, pressures: Any, objects: Any, felt_force: Any) -> np.ndarray:
     """:func:`observation_vector` of several periods at once: record rows (m, width) and
     the chamber pressures (m, 12), hardware joints (m, k) and felt forces (m, 3), one row
-    each; one observation vector per row."""
+    each; one observation vector per row (given one row and its parts, 1-D: its vector)."""
     rows = np.asarray(rows)
     return np.concatenate(
-        (rows[:, _MASTER_COLUMNS], felt_force, rows[:, _SLAVE_COLUMNS], pressures, objects),
-        axis=1,
+        (rows[..., _MASTER_COLUMNS], felt_force, rows[..., _SLAVE_COLUMNS], pressures, objects),
+        axis=-1,
     )
 
 

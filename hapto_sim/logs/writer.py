@@ -351,49 +351,12 @@ class SessionLogWriter:
 
     def _add(self, cid: int, ns: int, payload: bytes, seq: int) -> None:
         """``Writer.add_message(cid, ns, payload, ns, seq)``, the same records and statistics."""
-        if self._fast is None:
-            self._mcap.add_message(cid, ns, payload, ns, seq)
-            return
-        self._add_batch(cid, [ns], [payload], seq)
-
-    def _add_batch(self, cid: int, ns: list[int], payloads: list[bytes], seq: int) -> None:
-        """:meth:`_add` for messages of one channel with increasing times, written with one
-        buffer write (the same records and statistics)."""
-        assert self._fast is not None
-        cb, stats, finish, size = self._fast
-        first, last, n = ns[0], ns[-1], len(ns)
-        if stats.message_count == 0 or first < stats.message_start_time:
-            stats.message_start_time = first
-        if last > stats.message_end_time:
-            stats.message_end_time = last
-        stats.channel_message_counts[cid] += n
-        stats.message_count += n
-        if cb.num_messages == 0 or first < cb.message_start_time:
-            cb.message_start_time = first
-        if last > cb.message_end_time:
-            cb.message_end_time = last
-        index = cb.message_indices.get(cid)
-        if index is None:
-            index = cb.message_indices[cid] = MessageIndex(channel_id=cid, records=[])
-        buf = cb.record_writer._buffer
-        pos = buf.tell()
-        parts: list[bytes] = []
-        records = index.records
-        pack, opcode = _MESSAGE_HEAD.pack, Opcode.MESSAGE
-        for i, (t, payload) in enumerate(zip(ns, payloads, strict=True)):
-            records.append((t, pos))
-            head = pack(opcode, 22 + len(payload), cid, seq + i, t, t)
-            parts.append(head)
-            parts.append(payload)
-            pos += len(head) + len(payload)
-        cb.num_messages += n
-        buf.write(b"".join(parts))
-        if buf.tell() > size:
-            finish()
+        self._add_records([(cid, ns, payload, seq)])
 
     def _add_records(self, records: list[tuple[int, int, bytes, int]]) -> None:
-        """:meth:`_add` for messages (channel id, time [ns], payload, sequence) of several
-        channels, each channel's in increasing time, written with one buffer write."""
+        """``Writer.add_message`` for messages (channel id, time [ns], payload, sequence) of
+        one or several channels, each channel's in increasing time, written with one buffer
+        write (the same records and statistics)."""
         if self._fast is None:
             for cid, ns, payload, seq in records:
                 self._mcap.add_message(cid, ns, payload, ns, seq)
@@ -475,7 +438,7 @@ class SessionLogWriter:
         payload = enc.encode(t, fields)
         spec = self.topics[topic]
         if spec.packed:  # one row: the validated values, packed
-            data = _loads_json(payload)
+            data = json.loads(payload)
             row = [t]
             for name, f in spec.fields.items():
                 v = data[name]
@@ -601,11 +564,12 @@ class SessionLogWriter:
         start = self.start_ns
         ns = [start + round(t * 1e9) for t in ts]
         cid, seq = self._channels[topic], self.counts[topic]
-        if self._fast is None:
-            for i, (n, payload) in enumerate(zip(ns, payloads, strict=True)):
-                self._add(cid, n, payload, seq + i)
-        else:
-            self._add_batch(cid, ns, payloads, seq)
+        self._add_records(
+            [
+                (cid, n, payload, seq + i)
+                for i, (n, payload) in enumerate(zip(ns, payloads, strict=True))
+            ]
+        )
         self.counts[topic] = seq + len(payloads)
         self._last_t[topic] = ts[-1]
         self._after_write(ts[0], ts[-1])
@@ -752,10 +716,6 @@ class SessionLogWriter:
     def _sync(self) -> None:
         if self._fsync:
             os.fsync(self._raw.fileno())
-
-
-def _loads_json(payload: bytes) -> Any:
-    return json.loads(payload)
 
 
 def sha256(data: bytes) -> str:
