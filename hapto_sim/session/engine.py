@@ -40,6 +40,7 @@ from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -72,9 +73,9 @@ class Workspace:
     """Master axes in world axes (3×3)."""
 
 
-@dataclass(frozen=True)
-class Snapshot:
-    """What a renderer shows of a session at one instant (copies: safe to hand to a thread)."""
+class Snapshot(NamedTuple):
+    """What a renderer shows of a session at one instant (copies and read-only arrays: safe to
+    hand to a thread; a tuple: the cheapest object to build, 50 times a second)."""
 
     xpos: FloatArray
     """Body positions (``data.xpos``) [m]."""
@@ -102,6 +103,49 @@ class SessionState(StrEnum):
     PAUSED = "paused"
     PASSED = "passed"
     FAILED = "failed"
+
+
+#: A zero force of a :class:`Snapshot` (shared, read-only).
+_NO_FORCE = np.zeros(3)
+_NO_FORCE.flags.writeable = False
+
+Rows3 = tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]
+
+
+@dataclass(frozen=True)
+class _Drawing:
+    """A start mapping as plain floats, for :meth:`Session.snapshot`: p_s = offset + s·R·p_m
+    (Fig. 4.1) and forces turned by R."""
+
+    scaled: Rows3
+    """s·R by rows."""
+    rotation: Rows3
+    """R by rows."""
+    offset: tuple[float, float, float]
+    """The slave position of the master origin [m]."""
+
+    @staticmethod
+    def of(mapping: WorkspaceMapping) -> _Drawing:
+        rot = np.asarray(mapping.rotation, dtype=float)
+        return _Drawing(
+            tuple(map(tuple, (mapping.scale * rot).tolist())),  # type: ignore[arg-type]
+            tuple(map(tuple, rot.tolist())),  # type: ignore[arg-type]
+            tuple(np.asarray(mapping.offset, dtype=float).tolist()),  # type: ignore[arg-type]
+        )
+
+
+def _apply(
+    rows: Rows3, v: list[float], offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+) -> list[float]:
+    """``offset + M·v`` for a 3×3 ``M`` by rows, in plain floats."""
+    x, y, z = v
+    (a, b, c), (d, e, f), (g, h, i) = rows
+    ox, oy, oz = offset
+    return [
+        ox + (a * x + b * y + c * z),
+        oy + (d * x + e * y + f * z),
+        oz + (g * x + h * y + i * z),
+    ]
 
 
 #: The states of a session that has ended.
@@ -272,6 +316,7 @@ class Session:
         """The physics diverged; the run is no longer stepped."""
         self.run = self._new_run(0, self._initial, log=False)
         self._mapping: tuple[int, WorkspaceMapping] = (-1, self.run.loop.config.mapping)
+        self._drawn: tuple[int, _Drawing] = (-1, _Drawing.of(self._mapping[1]))
         self._stepped_idle = False
         self._wall_start = time.perf_counter()
 
@@ -359,10 +404,11 @@ class Session:
     @property
     def elapsed(self) -> float:
         """Session time [s]: the steps done plus the step in progress (stops while paused)."""
-        if self.state is SessionState.IDLE:
+        state = self.state
+        if state is SessionState.IDLE:
             return 0.0
-        done = sum(r.duration for r in self.step_results)
-        return done + (0.0 if self.state in ENDED else self.run.time)
+        done = sum(r.duration for r in self.step_results) if self.step_results else 0
+        return done + (0.0 if state in ENDED else float(self.run.data.time))
 
     @property
     def ended(self) -> bool:
@@ -430,36 +476,60 @@ class Session:
         )
 
     def snapshot(self, stepped: bool) -> Snapshot:
-        """The state to render (``stepped``: the last :meth:`step` stepped the loop)."""
+        """The state to render (``stepped``: the last :meth:`step` stepped the loop).
+
+        ``serve`` takes one at the UI rate (50 a second) right after a block, on caches the
+        block has just filled with other code; so it reads the last record as plain floats
+        and draws the stylus and the forces through the start mapping in plain arithmetic,
+        with two array copies and one array built (about 40 against 120 µs of thread CPU
+        with numpy's small-array calls, which run cold there)."""
         run = self.run
         d = run.data
         rec = run.last
-        rot = np.asarray(self.mapping.rotation, dtype=float)
-        felt = np.zeros(3)
+        m = self._drawing()
         if rec is not None and stepped:
-            master, tip = rec.master, rec.tip
-            fixture, felt = run.force_split(rec)
-            force = rec.force
-            e = rec.tip_error
+            master = rec.master.tolist()
+            tip = rec.tip.tolist()
+            force = rec.force.tolist()
+            fx, fy, fz = force
+            ex, ey, ez = rec.tip_error.tolist()
             signals: tuple[float, ...] | None = (
                 self.elapsed,
-                1e3 * math.sqrt(float(e @ e)),
-                math.sqrt(float(force @ force)),
+                1e3 * math.sqrt(ex * ex + ey * ey + ez * ez),
+                math.sqrt(fx * fx + fy * fy + fz * fz),
                 *rec.valve.tolist(),
             )
+            felt = None
+            if run.loop.feedback is not None:
+                fixture, felt_force = run.force_split(rec)
+                force, felt = fixture.tolist(), felt_force.tolist()
         else:
-            master, fixture = run.loop.device.position, np.zeros(3)
-            tip = d.site_xpos[run.tip_site_id]
-            signals = None
+            master = run.loop.device.position.tolist()
+            tip = d.site_xpos[run.tip_site_id].tolist()
+            force, felt, signals = None, None, None
+        rows = [_apply(m.scaled, master, m.offset), tip]
+        if force is not None:
+            rows.append(_apply(m.rotation, force))
+        if felt is not None:
+            rows.append(_apply(m.rotation, felt))
+        drawn = np.array(rows)
+        drawn.flags.writeable = False
         return Snapshot(
-            xpos=d.xpos.copy(),
-            xquat=d.xquat.copy(),
-            stylus=self.world_from_hand(master),
-            force=rot @ np.asarray(fixture, dtype=float),
-            felt_force=rot @ np.asarray(felt, dtype=float),
-            tip=np.array(tip),
-            signals=signals,
+            d.xpos.copy(),
+            d.xquat.copy(),
+            drawn[0],
+            _NO_FORCE if force is None else drawn[2],
+            _NO_FORCE if felt is None else drawn[3],
+            drawn[1],
+            signals,
         )
+
+    def _drawing(self) -> _Drawing:
+        """The start mapping of the step in progress as plain floats (once per run)."""
+        if self._drawn[0] != self.run_revision:
+            m = self.mapping
+            self._drawn = (self.run_revision, _Drawing.of(m))
+        return self._drawn[1]
 
     @property
     def fixtures(self) -> dict[str, Fixture]:

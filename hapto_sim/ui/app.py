@@ -50,8 +50,8 @@ import logging
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -119,9 +119,9 @@ UI_IDLE_PERIOD = 0.1
 WAKE_BLOCKS = 2
 
 
-@dataclass(frozen=True)
-class Frame:
-    """A snapshot the physics thread publishes at the UI rate (and for every new input)."""
+class Frame(NamedTuple):
+    """A snapshot the physics thread publishes at the UI rate (and for every new input);
+    immutable (a tuple: the cheapest object to build, 50 times a second)."""
 
     xpos: FloatArray
     """Body positions (``data.xpos``) [m]."""
@@ -249,6 +249,7 @@ class ServeApp:
         self._consumed_seq = 0
         self._frame_steps = 0  # run steps when the last frame was built
         self._frame_stepped = False  # whether that frame came from a stepped period
+        self._every = (-1, 1, 1)  # (run revision, plot and frame periods in steps)
         self._pending_pose: tuple[int, float] | None = None
         self._held: tuple[tuple[int, bool, bool, int], InputBlock] | None = None
         self.replay_shown = 0.0
@@ -873,12 +874,13 @@ class ServeApp:
         """
         with self.lock:
             session = self.session
+            run = session.run
+            before = run.steps
             room = session.block_room()
             if 1 < room < due:  # every block begun (the pacer would run them one by one)
-                block = session.run.block_periods
+                block = run.block_periods
                 room = min(session.batch_room(), room + block * -(-(due - room) // block))
             hand, seq, stamp, button, clutch_pressed = self.input.snapshot(room)
-            run, before = session.run, session.run.steps
             try:  # a block of periods at these inputs (they change at the UI rate anyway)
                 used = session.step_block(self._held_block(hand, seq, button, clutch_pressed, room))
                 stepped = session.run is not run or session.run.steps != before
@@ -894,15 +896,21 @@ class ServeApp:
                 if seq > 0 and stamp > 0.0:
                     self.drag_to_physics.add(time.perf_counter() - stamp)
                 self._consumed_seq = seq
-            period = session.run.loop.config.control_period
-            plot_every = max(1, round(1.0 / (PLOT_RATE * period)))
-            frame_every = max(1, round(1.0 / (self.ui_rate * period)))
+            revision = session.run_revision
+            if self._every[0] != revision:  # the run's rates, once per run
+                period = session.run.loop.config.control_period
+                self._every = (
+                    revision,
+                    max(1, round(1.0 / (PLOT_RATE * period))),
+                    max(1, round(1.0 / (self.ui_rate * period))),
+                )
+            _, plot_every, frame_every = self._every
             steps = session.run.steps
             frame = self._frame
             plot_due = stepped and steps // plot_every != (steps - used) // plot_every
             frame_due = (
                 frame is None
-                or frame.revision != session.run_revision
+                or frame.revision != revision
                 or frame.seq != self._consumed_seq
                 or (stepped and steps - self._frame_steps >= frame_every)
                 or (not stepped and self._frame_stepped)
@@ -914,17 +922,8 @@ class ServeApp:
                 self._plot.append(snap.signals)
             if frame_due:
                 self._frame_steps, self._frame_stepped = steps, stepped
-                self._frame = Frame(
-                    xpos=snap.xpos,
-                    xquat=snap.xquat,
-                    stylus=snap.stylus,
-                    force=snap.force,
-                    felt_force=snap.felt_force,
-                    tip=snap.tip,
-                    revision=session.run_revision,
-                    step=(self.pacer.steps if self.pacer is not None else 0),
-                    seq=self._consumed_seq,
-                )
+                step = self.pacer.steps if self.pacer is not None else 0
+                self._frame = Frame(*snap[:6], revision, step, self._consumed_seq)
             return used if stepped else False
 
     def _held_block(
