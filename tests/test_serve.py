@@ -323,6 +323,49 @@ def test_a_session_stepped_as_serve_wakes_replays_identically(
     assert replayed.keyframes >= 3  # every second and the last state, compared bit for bit
 
 
+@pytest.mark.parametrize("bilateral", [False, True])
+def test_a_snapshot_draws_the_last_record_through_the_start_mapping(
+    task_dir: Path, tmp_path: Path, bilateral: bool
+) -> None:
+    """Session.snapshot's plain-float drawing (serve's UI frame) agrees with the mapping's own
+    array transforms: the stylus, the fixture and felt forces, the tip, the plot signals; an
+    unstepped snapshot draws the device at rest with no force."""
+    from hapto_sim.session.inputs import held_inputs
+
+    s = Session(load_task(task_dir / "follow_line.toml"), bilateral=bilateral, block_periods=10)
+    try:
+        with Session.physics_context():
+            rest = s.snapshot(False)
+            np.testing.assert_allclose(
+                rest.stylus, s.world_from_hand(s.run.loop.device.position), rtol=0, atol=1e-15
+            )
+            assert not rest.force.any() and not rest.felt_force.any() and rest.signals is None
+            s.start()
+            hand = s.hand_from_world(s.world_from_hand(s.run.loop.device.position) + 0.02)
+            while s.run.steps < 300:  # bilateral: period by period
+                s.step_block(held_inputs(hand, False, False, s.block_room()))
+            snap = s.snapshot(True)
+        rec = s.run.last
+        assert rec is not None
+        fixture, felt = s.run.force_split(rec)
+        rot = np.asarray(s.mapping.rotation)
+        assert np.linalg.norm(fixture) > 0.01  # the guidance spring pulls
+        assert (np.linalg.norm(felt) > 0.0) == bilateral
+        np.testing.assert_allclose(snap.stylus, s.world_from_hand(rec.master), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(snap.force, rot @ fixture, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(snap.felt_force, rot @ felt, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(snap.tip, rec.tip)
+        np.testing.assert_array_equal(snap.xpos, s.run.data.xpos)
+        assert not np.shares_memory(snap.xpos, s.run.data.xpos)
+        assert snap.signals is not None
+        assert snap.signals[0] == s.elapsed
+        assert snap.signals[1] == pytest.approx(1e3 * np.linalg.norm(rec.tip_error), rel=1e-12)
+        assert snap.signals[2] == pytest.approx(np.linalg.norm(rec.force), rel=1e-12)
+        assert snap.signals[3:] == tuple(rec.valve.tolist())
+    finally:
+        s.close()
+
+
 # -- session, score, fixtures (headless) ------------------------------------------------------
 
 
