@@ -289,3 +289,127 @@ def test_addresses_of_any_array() -> None:
     ro.flags.writeable = False
     for arr in (a, a[1:], ro, a[:0], a[:, 1]):
         assert fast_step._address(arr) == arr.__array_interface__["data"][0]
+
+
+def _mutations() -> dict[str, object]:
+    """Changes made between two calls of the compiled step, each as a function of the loop
+    (applied alike to the compiled loop and the Python reference)."""
+
+    def teleport(loop: TeleopLoop) -> None:  # public attributes, assigned from outside
+        loop.device.position = loop.device.position + np.array([0.004, -0.002, 0.003])
+        loop.device.velocity = np.array([0.01, 0.0, -0.02])
+
+    def heat(loop: TeleopLoop) -> None:  # (no force: it only cools)
+        loop.device.heat = 5.0
+
+    def integrator(loop: TeleopLoop) -> None:
+        loop.controllers[1].reset()
+        loop.controllers[2]._integral = 0.3
+
+    def gains(loop: TeleopLoop) -> None:
+        loop.controllers[0].set_scale(0.5)
+
+    def fixtures(loop: TeleopLoop) -> None:  # ramps in
+        loop.set_fixtures(ALL_KINDS)
+
+    def clutch(loop: TeleopLoop) -> None:  # the clutch's own methods, outside a step
+        loop.clutched_mapping.set_engaged(False, loop.device.position)
+
+    def held(loop: TeleopLoop) -> None:
+        loop._command = (np.array(loop._command) + 0.001).tolist()
+        loop.clutched_mapping._held = loop.clutched_mapping._held + 0.002
+
+    def python_period(loop: TeleopLoop) -> None:  # one period of the Python step between
+        loop._step_python(loop.device.position + 0.001, False, False)
+
+    def no_callbacks(loop: TeleopLoop) -> None:  # the next call runs with Python callbacks
+        loop._contexts.append(callbacks.installed(backend="python"))
+        loop._contexts[-1].__enter__()  # type: ignore[attr-defined]
+
+    return {
+        f.__name__: f
+        for f in (teleport, heat, integrator, gains, fixtures, clutch, held, python_period)
+    } | {"no_callbacks": no_callbacks}
+
+
+MUTATIONS = _mutations()
+
+
+@pytest.mark.parametrize("name", sorted(MUTATIONS))
+def test_a_change_between_two_calls_is_seen_by_the_next(name: str) -> None:
+    """The compiled step keeps the loop's state between calls and loads it again only when
+    something changed it (identity of the objects it handed over, the loop's own change
+    hooks, the clutch, the installed callback): every kind of change made between two
+    ``run_rows`` calls gives, bitwise, what the Python step gives after the same change."""
+    mutate = MUTATIONS[name]
+    n = 400
+    hands = hand_path(2 * n, wobble=0.01)
+    buttons, clutch = np.zeros(2 * n), np.zeros(2 * n)
+    loops = [TeleopLoop(compile_work_scene("hook"), config=c) for c in (CFG, PYTHON)]
+    rows = [np.empty((2 * n, fast_step.RECORD_WIDTH)) for _ in loops]
+    for loop, out in zip(loops, rows, strict=True):
+        with loop:
+            loop.run_rows(hands, buttons, clutch, out, 0, n)
+            mutate(loop)  # type: ignore[operator]
+            loop.run_rows(hands, buttons, clutch, out, n, 2 * n)
+            while len(loop._contexts) > 1:  # no_callbacks' own context
+                loop._contexts.pop().__exit__(None, None, None)  # type: ignore[attr-defined]
+    assert np.array_equal(rows[0], rows[1])
+    assert np.array_equal(state(loops[0]), state(loops[1]))
+    a, b = loops
+    assert a.device.heat == b.device.heat and a.device.time == b.device.time
+    assert np.array_equal(a.device.position, b.device.position)
+    assert [c.integral for c in a.controllers] == [c.integral for c in b.controllers]
+    assert [c.constants() for c in a.controllers] == [c.constants() for c in b.controllers]
+    fast = a._fast
+    assert fast is not None
+    if name == "no_callbacks":
+        assert fast.periods == n  # Python stepped every period after it
+    elif name == "clutch":
+        assert fast.periods == 2 * n - 1  # Python engaged it again (an input released it)
+    else:
+        assert fast.periods == 2 * n  # C ran every period after the change
+
+
+def test_inputs_written_in_place_between_calls_are_read() -> None:
+    """The addresses of the call's arrays are asked once per array object: inputs written into
+    the same arrays between two calls (as serve's and the session's buffers are) are the ones
+    the next call reads."""
+    n = 300
+    loops = [TeleopLoop(compile_work_scene("hook"), config=c) for c in (CFG, PYTHON)]
+    for loop in loops:
+        hands, flags = hand_path(n), np.zeros(n)
+        out = np.empty((n, fast_step.RECORD_WIDTH))
+        with loop:
+            loop.run_rows(hands, flags, flags, out)
+            hands[:] = hand_path(n, vector=-LINE_VECTOR)
+            loop.run_rows(hands, flags, flags, out)
+        loop.recorded = out.copy()  # type: ignore[attr-defined]
+    assert np.array_equal(loops[0].recorded, loops[1].recorded)  # type: ignore[attr-defined]
+    assert np.array_equal(state(loops[0]), state(loops[1]))
+    fast = loops[0]._fast
+    assert fast is not None and fast.periods == 2 * n
+
+
+def test_ready_is_why_not_cached() -> None:
+    """``ready()`` agrees with ``why_not()`` (the callbacks aside, which C tests itself) after
+    each change the loop makes: fixtures the compiled step does not do, and back."""
+    loop = TeleopLoop(compile_work_scene("hook"), config=CFG)
+    fast = loop._fast
+    assert fast is not None
+    with loop:
+        assert fast.ready() and fast.why_not() is None
+        loop.set_fixtures(
+            GuidanceFixture(LinePath(START, START + LINE_VECTOR), mode=FixtureMode.PROJECTION)
+        )
+        assert not fast.ready() and fast.why_not() == "an admittance fixture is active"
+        loop.set_fixtures(ALL_KINDS)
+        assert fast.ready() and fast.why_not() is None
+        loop.clutched_mapping.set_engaged(False, loop.device.position)
+        assert not fast.ready() and fast.why_not() == "the clutch is open"
+        loop.clutched_mapping.set_engaged(True, loop.device.position)  # re-indexed
+        assert not fast.ready() and fast.why_not() == "the clutch is open"
+        loop._remap_fixtures()  # as the Python step does on re-engaging
+        assert fast.ready() and fast.why_not() is None
+        loop.enable_bilateral()
+        assert not fast.ready() and fast.why_not() == "bilateral force feedback is on"

@@ -64,9 +64,13 @@ def test_only_the_resting_hardware_sleeps(tool: str) -> None:
     loop.close()
 
 
-def test_a_step_leaves_a_running_loop_alone() -> None:
-    """In a run stepped on (no key frame set back), :meth:`SleepRecord.resume` never acts."""
-    loop = TeleopLoop(compile_work_scene("hook"), config=TeleopConfig())
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_step_leaves_a_running_loop_alone(compiled: bool) -> None:
+    """In a run stepped on (no key frame set back), :meth:`SleepRecord.resume` never acts: the
+    Python step asks it before every step, the compiled step makes the same test in C and
+    never asks it."""
+    config = TeleopConfig(compiled_step=compiled)
+    loop = TeleopLoop(compile_work_scene("hook"), config=config)
     calls = []
     rec = loop.hydraulics.sleep
     original = rec.resume
@@ -76,7 +80,12 @@ def test_a_step_leaves_a_running_loop_alone() -> None:
         loop.run(hold)
         for k in range(50):
             loop.step(hold[k])
-    assert calls and not any(calls)
+    assert loop.data.tree_asleep.max() >= 0  # the hardware slept
+    assert not any(calls)
+    if compiled:
+        assert loop._fast is not None and loop._fast.periods == 350 and not calls
+    else:
+        assert len(calls) == 350
     loop.close()
 
 

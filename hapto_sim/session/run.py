@@ -477,10 +477,7 @@ class TaskRun:
         self._guidance_key = None
         fast = getattr(self.loop, "_fast", None)
         if fast is not None:  # the compiled step reloads the restored state, fixtures, gains
-            fast._synced = None
-            fast._fixture_key = None
-            if hasattr(fast, "refresh_gains"):
-                fast.refresh_gains()
+            fast.invalidate()
 
     # ------------------------------------------------------------------------ events
     def event(self, kind: str, data: Any = None) -> None:
@@ -738,11 +735,11 @@ class TaskRun:
             pressed_before = presses[-1] if presses else None
             if hooked:  # period by period (the same results): the hook sees each state
                 self._hooked_periods(hands[j:done], buttons[j:done], clutch[j:done], rows, k0)
-            elif installed:
-                loop.run_rows(hands[j:done], buttons[j:done], clutch[j:done], rows)
+            elif installed:  # the batch's arrays, rows j..done-1 (their addresses asked once)
+                loop.run_rows(hands, buttons, clutch, self._rows, j, done)
             else:
                 with callbacks.installed():
-                    loop.run_rows(hands[j:done], buttons[j:done], clutch[j:done], rows)
+                    loop.run_rows(hands, buttons, clutch, self._rows, j, done)
             presses = dev.presses
             pressed = bool(presses) and presses[-1] is not pressed_before
             if pressed:

@@ -29,7 +29,10 @@
  * Everything the period needs that this file does not do (a rising button edge, the clutch,
  * an IK target the closed form declines, a non-finite input) ends the call *before* the period
  * changes any state: Python then runs that period itself and calls again. The layouts of the
- * packed arrays are the enums below; fast_step.py packs them in the same order.
+ * packed arrays are the enums below; fast_step.py packs them in the same order. The entry point
+ * is hapto_fast_call (one pointer block, the A_* enum, and a period range): it also makes the
+ * island-sleep record's resume test and record (hapto_sim/island_sleep.py) and checks that the
+ * hydraulic callback mj_step will call is the compiled kernel's.
  * C99, no CPython API; loaded with ctypes. Not thread-safe (neither is the Python path).
  */
 
@@ -108,7 +111,12 @@ enum {
   S_BUTTON = S_Q_IK + 6,   /* stylus button state (0/1) */
   S_RAMP_ACTIVE,           /* fixtures ramping in (TeleopLoop._ramp_new is not None) */
   S_RAMP_START,            /* the ramp's start time [s] */
-  S_COUNT
+  S_SLEEP_TIME,            /* SleepRecord.time: d->time after the last recorded step [s] */
+  S_FORCE,                 /* the force applied at the stylus in the last period (3) */
+  S_SLEEP_CHANGED = S_FORCE + 3, /* 1: the call changed the sleep record's tree_asleep */
+  S_SCHED,                 /* a copy of the gain schedule's state, sched[G_STATE..G_SIZE), taken
+                              at the end of every call (Python reads it, C never does) */
+  S_COUNT = S_SCHED + 60   /* G_SIZE - G_STATE (hapto_fast_layout refuses otherwise) */
 };
 
 /* Fixtures: FIX_STRIDE doubles each. */
@@ -189,13 +197,32 @@ enum {
   G_BRISTLE,                  /* the estimator's bristles (6) */
   G_F_FR = G_BRISTLE + 6,     /* its friction forces (6) */
   G_LEN_PREV = G_F_FR + 6,    /* actuator lengths at its last friction call (6) */
-  G_SIZE = G_LEN_PREV + 6
+  G_GAINS = G_LEN_PREV + 6,   /* per scheduled joint the NPI constants its update wrote into
+                                 the configuration: K_pL, (K_pS - K_pL) e_p, K_iL dt,
+                                 (K_iS - K_iL) dt (6 x 4; read by Python, never by C) */
+  G_SIZE = G_GAINS + 24
 };
 
-/* Return codes. */
+/* Return codes (hapto_fast_call returns 4 * periods done + code). */
 #define FAST_DONE 0        /* all n periods done */
 #define FAST_NEED_PYTHON 1 /* period *done is for Python; nothing of it has happened */
 #define FAST_DIVERGED 2    /* period *done was stepped but failed a check (not recorded) */
+#define FAST_NEED_RESUME 3 /* nothing done: MuJoCo's state was set back to the sleep record's
+                              time with every tree awake (SleepRecord.resume, then call again) */
+#define FAST_NOT_READY 4   /* nothing done: the hydraulic callback that this library's mj_step
+                              calls is not the compiled kernel's (Python steps instead) */
+
+/* The pointers of hapto_fast_call's first argument (fast_step.py packs them, the inputs' when
+ * they change): the packed arrays, MuJoCo's model, data and functions, the kernel's failure
+ * flag, the sleep record's tree_asleep (NULL if the model does not sleep), the address of
+ * mjcb_act_dyn in the library of mj_step and the kernel callback it must hold, and the inputs
+ * and record rows (hands n x 3, buttons, clutch n, rows n x R_WIDTH; a call runs rows
+ * start..stop-1 of them). */
+enum { A_CFG = 0, A_ICFG, A_FIX, A_SEGS, A_STATE, A_SCHED, A_MODEL, A_DATA, A_MJ_FNS,
+       A_PENDING, A_SLEEP, A_MJCB, A_KERNEL_CB, A_HANDS, A_BUTTONS, A_CLUTCH, A_ROWS, A_COUNT };
+
+/* Layout version: bumped whenever the meaning of an array or an argument changes. */
+#define FAST_LAYOUT_VERSION 3
 
 HAPTO_API int hapto_fast_layout(int which) {
   switch (which) {
@@ -208,6 +235,9 @@ HAPTO_API int hapto_fast_layout(int which) {
     case 6: return G_STATE;
     case 7: return G_SIZE;
     case 8: return P_COUNT;
+    case 9: return FAST_LAYOUT_VERSION;
+    case 10: return A_COUNT;
+    case 11: return S_COUNT - S_SCHED == G_SIZE - G_STATE; /* the schedule's copy fits */
     default: return -1;
   }
 }
@@ -409,13 +439,28 @@ static int fixtures_force(const double* fix, int nfix, const double* segs, int h
 }
 
 /* ------------------------------------------------------------------------------ IK */
-/* StickIK._closed_form: 1 and q[0..2] if inside every limit, else 0. */
-static int ik_closed_form(const double* c, double tx, double ty, double tz, double r, double* q) {
+/* The roll's terms of StickIK._closed_form, the same every period of a call (roll r fixed). */
+typedef struct {
+  double cr, sr; /* cos r, sin r */
+  double d;      /* ky + ey cr - ez sr */
+} ik_roll;
+
+static ik_roll ik_roll_terms(const double* c, double r) {
   const double* g = c + C_IK_G;
-  double p1x = g[0], p1y = g[1], p1z = g[2], kx = g[3], ky = g[4], kz = g[5], ey = g[6];
+  ik_roll k;
+  k.cr = cos(r);
+  k.sr = sin(r);
+  k.d = g[4] + g[6] * k.cr - g[7] * k.sr;
+  return k;
+}
+
+/* StickIK._closed_form: 1 and q[0..2] if inside every limit, else 0. */
+static int ik_closed_form(const double* c, double tx, double ty, double tz, const ik_roll* roll,
+                          double* q) {
+  const double* g = c + C_IK_G;
+  double p1x = g[0], p1y = g[1], p1z = g[2], kx = g[3], kz = g[5], ey = g[6];
   double ez = g[7], big_a = g[8], big_b = g[9], al_a = g[10], al_b = g[11];
-  double cr = cos(r), sr = sin(r);
-  double d = ky + ey * cr - ez * sr;
+  double cr = roll->cr, sr = roll->sr, d = roll->d;
   double vx = tx - p1x, vy = ty - p1y;
   double rho2 = vx * vx + vy * vy - d * d;
   if (rho2 <= 0.0) return 0;
@@ -629,6 +674,11 @@ static void schedule_update(double* g, double* c, const mjModel* m, mjData* d,
     npi[N_DKP_EP] = s * base[1] * base[2];
     npi[N_KIL_DT] = s * base[3] * dt;
     npi[N_DKI_DT] = s * base[4] * dt;
+    double* out = g + G_GAINS + 4 * k;
+    out[0] = npi[N_KPL];
+    out[1] = npi[N_DKP_EP];
+    out[2] = npi[N_KIL_DT];
+    out[3] = npi[N_DKI_DT];
   }
   g[G_UPDATES] += 1.0;
 }
@@ -636,11 +686,11 @@ static void schedule_update(double* g, double* c, const mjModel* m, mjData* d,
 /* ------------------------------------------------------------------------------ the loop */
 /* Run up to n control periods (module comment). hands: n x 3, buttons/clutch: n (0/1),
  * rec: n x R_WIDTH. *done: periods completed and recorded. */
-HAPTO_API int hapto_fast_run(double* c, const int* ic, const double* fix, const double* segs,
-                             double* st, double* sched, const mjModel* m, mjData* d,
-                             void* const* mj_fns, const int* kernel_pending, int n,
-                             const double* hands, const double* buttons, const double* clutch,
-                             double* rec, int* done) {
+static int run_periods(double* c, const int* ic, const double* fix, const double* segs,
+                       double* st, double* sched, const mjModel* m, mjData* d,
+                       void* const* mj_fns, const int* kernel_pending, int n,
+                       const double* hands, const double* buttons, const double* clutch,
+                       double* rec, int* done) {
   /* mj_fns: mj_step, mj_jacSite, mj_jacSubtreeCom */
   mj_step_fn mj_step = (mj_step_fn)mj_fns[0];
   mj_jac_site_fn jac_site = (mj_jac_site_fn)mj_fns[1];
@@ -654,6 +704,7 @@ HAPTO_API int hapto_fast_run(double* c, const int* ic, const double* fix, const 
   const double* srt = c + C_MAP_SRT;
   const double* off = c + C_MAP_OFF;
   const double r = c[C_ROLL];
+  const ik_roll roll = ik_roll_terms(c, r);
   *done = 0;
   for (int k = 0; k < n; k++) {
     const double* hand = hands + 3 * (size_t)k;
@@ -744,7 +795,7 @@ HAPTO_API int hapto_fast_run(double* c, const int* ic, const double* fix, const 
     }
     /* IK, closed form only (Newton is Python's). */
     double x3[3];
-    if (!ik_closed_form(c, command[0], command[1], command[2], r, x3)) return FAST_NEED_PYTHON;
+    if (!ik_closed_form(c, command[0], command[1], command[2], &roll, x3)) return FAST_NEED_PYTHON;
     /* -- from here on the period is committed -- */
     double q_d[6] = {x3[0], x3[1], x3[2], -(x3[1] + x3[2]), 0.0, r};
     const double* b = c + C_IK_B;
@@ -759,6 +810,7 @@ HAPTO_API int hapto_fast_run(double* c, const int* ic, const double* fix, const 
     }
     st[S_HEAT] = new_heat;
     st[S_DEV_TIME] += dt;
+    for (int i = 0; i < 3; i++) st[S_FORCE + i] = f_app[i];
     st[S_BUTTON] = button;
     if (ramp_over) st[S_RAMP_ACTIVE] = 0.0;
     for (int j = 0; j < 6; j++) st[S_Q_IK + j] = q_d[j];
@@ -816,6 +868,57 @@ HAPTO_API int hapto_fast_run(double* c, const int* ic, const double* fix, const 
     *done = k + 1;
   }
   return FAST_DONE;
+}
+
+/* MuJoCo's island sleep across a key frame (hapto_sim/island_sleep.py, SleepRecord): whether
+ * d's state was set back to the recorded time while every tree is awake and the record says
+ * some slept, i.e. SleepRecord.resume has to rebuild the sleeping trees before the next step. */
+static int sleep_needs_resume(const mjModel* m, const mjData* d, const double* st,
+                              const int* asleep) {
+  if (d->time != st[S_SLEEP_TIME]) return 0;
+  const int awake = -(1 + mjMINAWAKE);
+  int differ = 0;
+  for (int t = 0; t < m->ntree; t++) {
+    if (d->tree_asleep[t] != awake) return 0;
+    if (asleep[t] != awake) differ = 1;
+  }
+  return differ;
+}
+
+/* SleepRecord.record: d's sleep counters and time after the last step. */
+static void sleep_record(const mjModel* m, const mjData* d, double* st, int* asleep) {
+  int changed = 0;
+  for (int t = 0; t < m->ntree; t++) {
+    if (asleep[t] != d->tree_asleep[t]) {
+      asleep[t] = d->tree_asleep[t];
+      changed = 1;
+    }
+  }
+  st[S_SLEEP_TIME] = d->time;
+  st[S_SLEEP_CHANGED] = changed;
+}
+
+/* The entry point: periods start..stop-1 (run_periods) on the arrays packed in a (the A_*
+ * enum), with the sleep record's resume test before and its record after. Returns 8 * periods
+ * done + return code. */
+HAPTO_API int hapto_fast_call(void* const* a, int start, int stop) {
+  if (*(void* const*)a[A_MJCB] != a[A_KERNEL_CB]) return FAST_NOT_READY;
+  const mjModel* m = (const mjModel*)a[A_MODEL];
+  mjData* d = (mjData*)a[A_DATA];
+  double* st = (double*)a[A_STATE];
+  double* sched = (double*)a[A_SCHED];
+  int* asleep = (int*)a[A_SLEEP];
+  if (asleep != NULL && sleep_needs_resume(m, d, st, asleep)) return FAST_NEED_RESUME;
+  int done = 0;
+  const size_t k = (size_t)start;
+  int code = run_periods((double*)a[A_CFG], (const int*)a[A_ICFG], (const double*)a[A_FIX],
+                         (const double*)a[A_SEGS], st, sched, m, d, (void* const*)a[A_MJ_FNS],
+                         (const int*)a[A_PENDING], stop - start, (const double*)a[A_HANDS] + 3 * k,
+                         (const double*)a[A_BUTTONS] + k, (const double*)a[A_CLUTCH] + k,
+                         (double*)a[A_ROWS] + R_WIDTH * k, &done);
+  if (asleep != NULL) sleep_record(m, d, st, asleep);
+  for (int i = 0; i < G_SIZE - G_STATE; i++) st[S_SCHED + i] = sched[G_STATE + i];
+  return 8 * done + code;
 }
 
 /* setuptools' build_ext asks the linker to export PyInit_<name> on some platforms. The library is

@@ -30,13 +30,24 @@ Otherwise the loop runs its Python step, unchanged. Within a call, a period that
 does not do (a rising stylus-button edge, the clutch pressed or released, a target the closed
 form declines so that Newton must run, a non-finite input) ends the call before that period
 changes any state, and Python runs it; the loop then calls C again.
+
+**Between calls** C keeps the loop's state (:attr:`FastStep.state`): after a call the state is
+handed over to the Python objects (new objects each time), and before the next it is loaded
+into C again only if one of those objects is no longer the one handed over
+(:meth:`FastStep._current`: a Python period, an assignment from outside, a restore). The
+verdict on the configuration is cached (:meth:`FastStep.ready`) until
+:meth:`FastStep.invalidate`, which the loop calls when it changes its fixtures, mapping or
+force feedback; the clutch is asked every call and the hydraulic callback by C itself.
 """
 
 from __future__ import annotations
 
 import ctypes
+import math
+import operator
 import os
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -101,7 +112,11 @@ def record_slice(name: str) -> slice:
 RECORD_WIDTH = 66
 
 # Layout sizes of _fast_step.c (checked against the library when it loads).
-_C_COUNT, _I_COUNT, _S_COUNT, _FIX_STRIDE, _N_NPI = 167, 38, 29, 32, 11
+_C_COUNT, _I_COUNT, _S_COUNT, _FIX_STRIDE, _N_NPI = 167, 38, 94, 32, 11
+# hapto_fast_call's pointer block (the A_* enum) and the layout version of _fast_step.c.
+_A_COUNT, _LAYOUT_VERSION = 17, 3
+_A_MODEL, _A_DATA, _A_MJ_FNS, _A_PENDING, _A_SLEEP, _A_MJCB, _A_KERNEL_CB = 6, 7, 8, 9, 10, 11, 12
+_A_HANDS = 13  # then buttons, clutch, rows
 _P_COUNT = len(kernel.PARAM_NAMES)
 # The gain schedule block (the G_* enum): configuration offsets, then the state.
 _G_ON, _G_PERIOD_STEPS, _G_NJ, _G_JOINT, _G_MADR, _G_J_REF, _G_R_REF = 0, 1, 2, 3, 9, 15, 21
@@ -114,7 +129,8 @@ _G_COUNT, _G_PAYLOAD, _G_MAX_SEEN, _G_SCALES = _G_STATE, _G_STATE + 1, _G_STATE 
 _G_MIN_SCALES, _G_UPDATES = _G_SCALES + 6, _G_SCALES + 12
 _G_HAS_TF, _G_T_FRICTION = _G_SCALES + 13, _G_SCALES + 14
 _G_BRISTLE, _G_F_FR, _G_LEN_PREV = _G_SCALES + 15, _G_SCALES + 21, _G_SCALES + 27
-_G_SIZE = _G_LEN_PREV + 6
+_G_GAINS = _G_LEN_PREV + 6
+_G_SIZE = _G_GAINS + 24
 # Offsets of the configuration doubles (the C_* enum).
 _C_DT, _C_DEV_P, _C_DEV_K, _C_DEV_LO, _C_DEV_HI = 0, 1, 5, 6, 9
 _C_DEV_PEAK, _C_DEV_CONT, _C_DEV_CONT2, _C_DEV_PEAKDUR, _C_DEV_HEATCAP = 12, 13, 14, 15, 16
@@ -133,12 +149,16 @@ _I_HAS_MAX_STEP, _I_HAS_MAX_FORCE, _I_NWARN, _I_WARN, _I_GUARD_ID, _I_GUARD_ADR 
 )
 # Offsets of the state (the S_* enum).
 _S_POS, _S_VEL, _S_HEAT, _S_DEV_TIME, _S_HELD, _S_COMMAND = 0, 3, 6, 7, 8, 11
-_S_INTEGRAL, _S_Q_IK, _S_BUTTON, _S_RAMP_ACTIVE, _S_RAMP_START = 14, 20, 26, 27, 28
+_S_INTEGRAL, _S_Q_IK, _S_BUTTON, _S_RAMP_ACTIVE = 14, 20, 26, 27
+_S_RAMP_START, _S_SLEEP_TIME, _S_FORCE, _S_SLEEP_CHANGED, _S_SCHED = 28, 29, 30, 33, 34
 # Fixture kinds and fields (the K_* and F_* enums).
 _K_LINE, _K_CIRCLE, _K_POLYLINE, _K_SPHERE, _K_CAPSULE, _K_BOX = 1, 2, 3, 4, 5, 6
 _F_HAS_BOX, _F_BOX, _F_SPRING, _F_GEOM, _F_NEW, _F_DELTA = 1, 2, 8, 13, 28, 29
-#: Return codes of hapto_fast_run.
-DONE, NEED_PYTHON, DIVERGED = 0, 1, 2
+#: Return codes of hapto_fast_call (it returns 8 × periods done + the code). NEED_RESUME: MuJoCo's
+#: state was set back to the sleep record's time (:meth:`SleepRecord.resume
+#: <hapto_sim.island_sleep.SleepRecord.resume>` runs, then the call again); NOT_READY: the
+#: hydraulic callback of the MuJoCo library that C steps is not the compiled kernel's.
+DONE, NEED_PYTHON, DIVERGED, NEED_RESUME, NOT_READY = 0, 1, 2, 3, 4
 
 _lib: ctypes.CDLL | None = None
 _mj_fns: ctypes.Array[ctypes.c_void_p] | None = None
@@ -161,17 +181,15 @@ def _load() -> ctypes.CDLL | None:
         lib = native.open_extension(path, "_fast_step", __file__)
         lib.hapto_fast_layout.restype = ctypes.c_int
         lib.hapto_fast_layout.argtypes = [ctypes.c_int]
-        sizes = tuple(lib.hapto_fast_layout(i) for i in range(9))
+        sizes = tuple(lib.hapto_fast_layout(i) for i in range(12))
         expected = (
             _C_COUNT, _I_COUNT, _S_COUNT, _FIX_STRIDE, RECORD_WIDTH, _N_NPI, _G_STATE, _G_SIZE,
-            _P_COUNT,
+            _P_COUNT, _LAYOUT_VERSION, _A_COUNT, 1,
         )  # fmt: skip
         if sizes != expected:
             raise OSError(f"{path.name} has layout {sizes}, fast_step.py {expected}: rebuild it")
-        lib.hapto_fast_run.restype = ctypes.c_int
-        lib.hapto_fast_run.argtypes = (
-            [ctypes.c_void_p] * 10 + [ctypes.c_int] + [ctypes.c_void_p] * 5
-        )
+        lib.hapto_fast_call.restype = ctypes.c_int
+        lib.hapto_fast_call.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_int]
         fns = mujoco_capi.function_pointers(("mj_step", "mj_jacSite", "mj_jacSubtreeCom"))
     except (OSError, AttributeError) as exc:
         _load_error = str(exc)
@@ -269,9 +287,35 @@ def _address(array: np.ndarray) -> int:
         return int(array.__array_interface__["data"][0])
 
 
+class _Call:
+    """hapto_fast_call and its pointer block (the A_* enum of ``_fast_step.c``): C addresses,
+    not state. Without a ``__dict__``, a key frame's walk (:mod:`hapto_sim.logs.engine_state`)
+    passes it by, so no address of one run is ever written into another."""
+
+    __slots__ = ("args", "fn", "ptr")
+
+    def __init__(self) -> None:
+        self.args = (ctypes.c_void_p * _A_COUNT)()
+        self.ptr = ctypes.addressof(self.args)
+        self.fn: Callable[[int, int, int], int] | None = None
+        """hapto_fast_call, once the library has loaded (:meth:`FastStep._pack_static`)."""
+
+
 class FastStep:
-    """The packed configuration and state of one :class:`TeleopLoop` for ``hapto_fast_run``
-    (built by the loop; module docstring for when it runs)."""
+    """The packed configuration and state of one :class:`TeleopLoop` for ``hapto_fast_call``
+    (built by the loop; module docstring for when it runs).
+
+    It holds C addresses and C's copy of the loop's state, not state of its own: it has no
+    ``__dict__``, so a key frame's walk (:mod:`hapto_sim.logs.engine_state`) passes it by and
+    a run restored from one keeps its fresh compiled step, which loads the restored state
+    before its next call (:meth:`_current`)."""
+
+    __slots__ = (
+        "loop", "_static_reason", "_fixture_reason", "_fixture_key", "cfg", "icfg", "state",
+        "fix", "segs", "_hands", "_buttons", "_clutch", "_row", "_c", "_arrays", "_length",
+        "_verdict", "_handed", "sched", "_schedule", "_updates", "_asleep", "_sleeps",
+        "periods", "_model", "_data",
+    )  # fmt: skip
 
     def __init__(self, loop: TeleopLoop) -> None:
         self.loop = loop
@@ -284,14 +328,21 @@ class FastStep:
         self.fix = np.zeros((1, _FIX_STRIDE))
         self.segs = np.zeros(1)
         self._hands = np.zeros((1, 3))
-        self._flags = np.zeros((2, 1))
+        self._buttons = np.zeros(1)
+        self._clutch = np.zeros(1)
         self._row = np.zeros((1, RECORD_WIDTH))
-        self._done = ctypes.c_int(0)
-        self._done_ptr = ctypes.addressof(self._done)
-        self._synced: tuple[object, ...] | None = None
+        self._c = _Call()
+        self._arrays: tuple[FloatArray, ...] = ()
+        self._length = 0
+        self._verdict: bool | None = None
+        self._handed: tuple[object, ...] | None = None
         self.sched = np.zeros(_G_SIZE)
         self._schedule: PayloadGainSchedule | None = None
         self._updates = 0.0
+        sleep = loop.hydraulics.sleep
+        self._asleep = np.zeros(max(1, len(sleep.asleep)), dtype=np.intc)
+        """The sleep record's ``tree_asleep`` as C keeps it (:mod:`hapto_sim.island_sleep`)."""
+        self._sleeps = sleep.enabled
         self.periods = 0
         """Control periods run in C so far."""
         self._static_reason = self._pack_static()
@@ -351,11 +402,22 @@ class FastStep:
         ic[_I_QADR : _I_QADR + 6] = loop._qidx
         ic[_I_CTRL : _I_CTRL + 6] = loop._act_ids
         ic[_I_TIP_SID] = loop._tip_sid
-        self._m = int(loop.model._address)
-        self._d = int(loop.data._address)
         self._model, self._data = loop.model, loop.data
+        a = self._c.args
+        a[_A_MODEL] = int(loop.model._address)
+        a[_A_DATA] = int(loop.data._address)
+        a[_A_MJ_FNS] = ctypes.addressof(_mj_fns)  # type: ignore[arg-type]
         pending = kernel.pending_flag()
-        self._pending = 0 if pending is None else ctypes.addressof(pending)
+        a[_A_PENDING] = None if pending is None else ctypes.addressof(pending)
+        # C steps only while the library's mjcb_act_dyn holds the kernel's callback.
+        try:
+            lib_mj = mujoco_capi.library()
+            a[_A_MJCB] = ctypes.addressof(ctypes.c_void_p.in_dll(lib_mj, "mjcb_act_dyn"))
+            callback = kernel.callback_pointer()
+            a[_A_KERNEL_CB] = ctypes.cast(callback, ctypes.c_void_p).value  # type: ignore[arg-type]
+        except (OSError, ValueError, RuntimeError) as exc:
+            return f"the MuJoCo library's hydraulic callback cannot be watched ({exc})"
+        self._c.fn = _lib.hapto_fast_call  # type: ignore[union-attr]
         return None
 
     def refresh_gains(self) -> None:
@@ -370,7 +432,7 @@ class FastStep:
         self._schedule = sched
         g = self.sched
         g[:] = 0.0
-        self._synced = None
+        self._handed = None
         if sched is None:
             return None
         est, p = sched.estimator, sched.params
@@ -439,41 +501,51 @@ class FastStep:
         g[_G_LEN_PREV : _G_LEN_PREV + 6] = est._len_prev
         self._updates = g[_G_UPDATES]
 
-    def _store_schedule(self) -> None:
+    def _store_schedule(self, state: FloatArray, v: list[float]) -> None:
+        """The gain schedule's state into its Python objects, from :meth:`_store_state`'s copy
+        ``state`` of C's state array (``v``: as a list), which holds the schedule's state at
+        ``_S_SCHED`` (``_fast_step.c`` copies it there at the end of a call)."""
         sched = self._schedule
         if sched is None:
             return
-        g = self.sched
-        sched._count = int(g[_G_COUNT])
-        if g[_G_UPDATES] == self._updates:
+        o = _S_SCHED - _G_STATE  # a G_* state offset + o: its place in state
+        sched._count = int(v[_G_COUNT + o])
+        updates = v[_G_UPDATES + o]
+        if updates == self._updates:
             return
-        self._updates = g[_G_UPDATES]
-        values = g[_G_STATE:].tolist()
+        self._updates = updates
         nj = len(sched.scales)
-        sched.payload = values[_G_PAYLOAD - _G_STATE]
-        sched.max_payload_seen = values[_G_MAX_SEEN - _G_STATE]
-        sched.scales = g[_G_SCALES : _G_SCALES + nj].copy()
-        sched.min_scales = g[_G_MIN_SCALES : _G_MIN_SCALES + nj].copy()
-        for ctl, k in zip(sched._controllers, sched.scales.tolist(), strict=True):
-            ctl.set_scale(k)  # the same constants C wrote into cfg
+        sched.payload = v[_G_PAYLOAD + o]
+        sched.max_payload_seen = v[_G_MAX_SEEN + o]
+        # The arrays handed over are views of the copy (the Python step replaces them, it
+        # never writes into them; the estimator's friction writes into _f_fr in place, a part
+        # of the copy C never reads).
+        sched.scales = state[_G_SCALES + o : _G_SCALES + o + nj]
+        sched.min_scales = state[_G_MIN_SCALES + o : _G_MIN_SCALES + o + nj]
+        # The NPI constants C wrote into cfg (their G_GAINS copy) are NPIController.set_scale's
+        # for these scales (the same operations, _fast_step.c's schedule_update).
+        k = _G_SCALES + o
+        j = _G_GAINS + o
+        for ctl in sched._controllers:
+            ctl.scale = v[k]
+            ctl._kpl, ctl._dkp_ep, ctl._kil_dt, ctl._dki_dt = v[j : j + 4]
+            k += 1
+            j += 4
         est = sched.estimator
-        est._t_friction = values[_G_T_FRICTION - _G_STATE]
-        est._bristle = values[_G_BRISTLE - _G_STATE : _G_BRISTLE - _G_STATE + 6]
-        est._f_fr = g[_G_F_FR : _G_F_FR + 6].copy()
-        est._len_prev = g[_G_LEN_PREV : _G_LEN_PREV + 6].copy()
+        est._t_friction = v[_G_T_FRICTION + o]
+        est._bristle = v[_G_BRISTLE + o : _G_BRISTLE + o + 6]
+        est._f_fr = state[_G_F_FR + o : _G_F_FR + o + 6]
+        est._len_prev = state[_G_LEN_PREV + o : _G_LEN_PREV + o + 6]
 
     def _pointers(self) -> None:
-        """Addresses of the packed arrays (``ndarray.ctypes`` is slow to ask every period)."""
-        self._p = (
-            _address(self.cfg),
-            _address(self.icfg),
-            _address(self.fix),
-            _address(self.segs),
-            _address(self.state),
-            _address(self.sched),
-        )
-        self._one = (_address(self._hands), _address(self._flags[0]), _address(self._flags[1]))
-        self._row_ptr = _address(self._row)
+        """The packed arrays' addresses in the pointer block (asked once: ``ndarray.ctypes``
+        is slow to ask every period; again after a repack)."""
+        a = self._c.args
+        for i, array in enumerate(
+            (self.cfg, self.icfg, self.fix, self.segs, self.state, self.sched)
+        ):
+            a[i] = _address(array)
+        a[_A_SLEEP] = _address(self._asleep) if self._sleeps else None
 
     def _pack_fixtures(self) -> str | None:
         """(Re)pack the master-space fixtures and the mapping when they changed."""
@@ -511,6 +583,16 @@ class FastStep:
 
     def why_not(self) -> str | None:
         """Why the next period cannot run in C (None: it can)."""
+        reason = self._settled_reason()
+        if reason is not None:
+            return reason
+        reason = self._live_reason()
+        if reason is not None:
+            return reason
+        return self._pack_fixtures()
+
+    def _settled_reason(self) -> str | None:
+        """The reasons that change only through the loop's methods (:meth:`invalidate`)."""
         if self._static_reason is not None:
             return self._static_reason
         loop = self.loop
@@ -522,54 +604,110 @@ class FastStep:
             return "sensor noise is on"
         if loop._has_admittance or loop._force_guide is not None:
             return "an admittance fixture is active"
-        if not loop.clutched_mapping.engaged or loop._revision != loop.clutched_mapping.revision:
+        return None
+
+    def _live_reason(self) -> str | None:
+        """The reasons that change outside the loop (the clutch's own methods, the hydraulic
+        callbacks installed in MuJoCo): asked on every call."""
+        loop = self.loop
+        cm = loop.clutched_mapping
+        if not cm._engaged or loop._revision != cm._revision:
             return "the clutch is open"
         if callbacks.active_backend() != "c":
             return "the compiled hydraulic callback is not installed"
         if not mujoco_capi.shares_callback():
             return "the MuJoCo library seen through ctypes is not the mujoco package's"
-        return self._pack_fixtures()
+        return None
+
+    def ready(self) -> bool:
+        """Whether the next period may run in C: :meth:`why_not`'s verdict on the loop's
+        configuration (link, feedback, sensor noise, the fixtures and their packing) cached
+        until :meth:`invalidate`, and the clutch engaged at the packed mapping (asked every
+        call). The hydraulic callbacks are C's own test: a call while the compiled kernel's is
+        not installed does nothing and returns ``NOT_READY``."""
+        verdict = self._verdict
+        if verdict is None:
+            verdict = self._settled_reason() is None and self._pack_fixtures() is None
+            self._verdict = verdict
+        if not verdict:
+            return False
+        loop = self.loop
+        cm = loop.clutched_mapping
+        return cm._engaged and loop._revision == cm._revision
+
+    def invalidate(self) -> None:
+        """Forget the cached verdict, the fixture packing and the handed-over state: the loop
+        calls it whenever it changes its fixtures, the mapping or the force feedback, the
+        session after a restore from a key frame (the next call packs and loads again)."""
+        self._verdict = None
+        self._fixture_key = None
+        self._handed = None
 
     # ------------------------------------------------------------------------ state
     def _current(self) -> tuple[object, ...]:
-        """What the state was last stored into: the objects the Python step replaces, and the
-        scalars (if all are unchanged the state array is still current)."""
+        """Everything of the loop's Python state that C reads (:meth:`_load_state`), as the
+        objects that hold it. The Python step replaces these objects rather than writing into
+        them, so while every one is the object :meth:`_store_state` or :meth:`_load_state`
+        left there (identity, ``is``), C's copy is current; any other object (a Python
+        period, a restore, an assignment from outside) makes the next call load again."""
         loop = self.loop
         dev = loop.device
+        sleep = loop.hydraulics.sleep
+        c0, c1, c2, c3, c4, c5 = loop.controllers
+        sched = loop.schedule
+        if sched is None:
+            tail: tuple[object, ...] = ()
+        else:
+            est = sched.estimator
+            tail = (
+                sched._count,
+                sched.payload,
+                sched.max_payload_seen,
+                sched.scales,
+                sched.min_scales,
+                est._t_friction,
+                est._bristle,
+                est._f_fr,
+                est._len_prev,
+            )
         return (
             dev.position,
             dev.velocity,
+            dev.heat,
+            dev.time,
+            dev.button,
             loop.clutched_mapping._held,
             loop._command,
             loop._q_ik,
             loop._ramp_new,
-            dev.heat,
-            dev.time,
-            dev.button,
             loop._ramp_start,
-            *(c._integral for c in loop.controllers),
-            *self._schedule_key(),
+            c0._integral,
+            c1._integral,
+            c2._integral,
+            c3._integral,
+            c4._integral,
+            c5._integral,
+            c0.scale,  # NPIController.set_scale (its constants: refresh_gains)
+            c1.scale,
+            c2.scale,
+            c3.scale,
+            c4.scale,
+            c5.scale,
+            sleep,
+            sleep.asleep,
+            sleep.time,
+            sched,
+            *tail,
         )
 
-    def _schedule_key(self) -> tuple[object, ...]:
-        """The gain schedule's scalars that change whenever its state does."""
-        sched = self._schedule
-        if sched is None:
-            return ()
-        return (sched._count, sched.payload, sched.estimator._t_friction)
-
     def _load_state(self) -> None:
-        if self.loop.schedule is not self._schedule:  # replaced or removed since packed
+        """Python's state into C (the state array, the schedule's, the sleep record's, the NPI
+        constants)."""
+        loop = self.loop
+        if loop.schedule is not self._schedule:  # replaced or removed since packed
             self._pack_schedule()
-            self.refresh_gains()
-        synced = self._synced
-        if synced is not None:
-            now = self._current()
-            if all(a is b for a, b in zip(now[:6], synced[:6], strict=True)) and (
-                now[6:] == synced[6:]
-            ):
-                return
-        loop, s = self.loop, self.state
+        self.refresh_gains()
+        s = self.state
         dev = loop.device
         s[_S_POS : _S_POS + 3] = dev.position
         s[_S_VEL : _S_VEL + 3] = dev.velocity
@@ -582,9 +720,23 @@ class FastStep:
         s[_S_BUTTON] = dev.button
         s[_S_RAMP_ACTIVE] = loop._ramp_new is not None
         s[_S_RAMP_START] = loop._ramp_start
+        sleep = loop.hydraulics.sleep
+        if self._sleeps:  # (a key frame may have stored the counters as an array)
+            self._asleep[:] = [int(v) for v in sleep.asleep]
+            s[_S_SLEEP_TIME] = sleep.time
         self._load_schedule()
+        self._handed = self._current()
 
-    def _store_state(self, last_row: FloatArray | None) -> None:
+    def _store_sleep(self, changed: bool, time: float) -> None:
+        """C's sleep record into the loop's :class:`~hapto_sim.island_sleep.SleepRecord` (what
+        ``SleepRecord.record`` keeps after a step; the list only when it changed)."""
+        sleep = self.loop.hydraulics.sleep
+        if changed:
+            sleep.asleep = self._asleep.tolist()
+        sleep.time = time
+
+    def _store_state(self) -> None:
+        """C's state into the Python objects (new objects: :meth:`_current`)."""
         loop = self.loop
         dev = loop.device
         # One copy of the state; the vectors handed over are views of it (the Python step
@@ -596,61 +748,106 @@ class FastStep:
         dev.heat = values[_S_HEAT]
         dev.time = values[_S_DEV_TIME]
         dev.button = values[_S_BUTTON] != 0.0
+        dev.applied_force = s[_S_FORCE : _S_FORCE + 3]  # (of a diverged period too)
         loop.clutched_mapping._held = s[_S_HELD : _S_HELD + 3]
         loop._command = values[_S_COMMAND : _S_COMMAND + 3]
-        for c, value in zip(loop.controllers, values[_S_INTEGRAL : _S_INTEGRAL + 6], strict=True):
-            c._integral = value
+        c0, c1, c2, c3, c4, c5 = loop.controllers
+        (
+            c0._integral,
+            c1._integral,
+            c2._integral,
+            c3._integral,
+            c4._integral,
+            c5._integral,
+        ) = values[_S_INTEGRAL : _S_INTEGRAL + 6]
         loop._q_ik = s[_S_Q_IK : _S_Q_IK + 6]
         loop.ik._last = None  # the closed form ran last: no cached Newton evaluation
         if values[_S_RAMP_ACTIVE] == 0.0:
             loop._ramp_new = None  # as fixture_weights() does once the ramp is over
-        if last_row is not None:
-            dev.applied_force = last_row[10:13].copy()
-        self._store_schedule()
-        self._synced = self._current()
+        if self._sleeps:
+            self._store_sleep(values[_S_SLEEP_CHANGED] != 0.0, values[_S_SLEEP_TIME])
+        if self._schedule is not None:
+            self._store_schedule(s, values)
+        self._handed = self._current()
 
     # ------------------------------------------------------------------------ running
+    def _bind(
+        self, hands: FloatArray, buttons: FloatArray, clutch: FloatArray, out: FloatArray
+    ) -> None:
+        """Check the call's arrays and put their addresses in the pointer block (again only
+        when other arrays come: the session hands the same batch arrays to each of its
+        blocks). Holding them keeps their buffers in place."""
+        arrays = (hands, buttons, clutch, out)
+        for a, shape in zip(arrays, ((3,), (), (), (RECORD_WIDTH,)), strict=True):
+            if a.dtype != np.float64 or a.shape[1:] != shape or not a.flags.c_contiguous:
+                raise ValueError(
+                    "FastStep needs C-contiguous float64 hands (n, 3), buttons and clutch (n,) "
+                    f"and out (n, {RECORD_WIDTH})"
+                )
+        if not out.flags.writeable:
+            raise ValueError("FastStep needs a writable out")
+        for i, a in enumerate(arrays):
+            self._c.args[_A_HANDS + i] = _address(a) or None
+        self._arrays = arrays
+        self._length = min(len(a) for a in arrays)
+
+    def run_span(
+        self,
+        hands: FloatArray,
+        buttons: FloatArray,
+        clutch: FloatArray,
+        out: FloatArray,
+        start: int,
+        stop: int,
+    ) -> tuple[int, int]:
+        """Run periods ``start`` … ``stop - 1`` of the inputs in C (the caller checked
+        :meth:`ready`), each period's record row into the same row of ``out``: C-contiguous
+        float64 ``hands`` (n, 3), ``buttons`` and ``clutch`` (n,) as 0.0 / 1.0, ``out``
+        (n, RECORD_WIDTH). Returns (code, the first period not run: ``stop`` if code is
+        DONE); NOT_READY (the compiled hydraulic callback is not installed) comes back as
+        NEED_PYTHON."""
+        arrays = self._arrays
+        if not (
+            len(arrays) == 4
+            and hands is arrays[0]
+            and buttons is arrays[1]
+            and clutch is arrays[2]
+            and out is arrays[3]
+        ):
+            self._bind(hands, buttons, clutch, out)
+        if not 0 <= start <= stop <= self._length:
+            raise ValueError(f"periods {start}..{stop} outside the arrays (length {self._length})")
+        handed = self._handed
+        if handed is None or not all(map(operator.is_, self._current(), handed)):
+            self._load_state()
+        c = self._c
+        result = c.fn(c.ptr, start, stop)
+        code = result & 7
+        if code == NEED_RESUME:  # MuJoCo's state was set back to a key frame's
+            loop = self.loop
+            if not loop.hydraulics.sleep.resume(loop.model, loop.data):
+                self.state[_S_SLEEP_TIME] = math.nan  # declined: C runs on without it
+            result = c.fn(c.ptr, start, stop)
+            code = result & 7
+        if code == NOT_READY:
+            return NEED_PYTHON, start
+        done = result >> 3
+        self.periods += done
+        if done > 0 or code == DIVERGED:
+            self._store_state()
+        else:  # nothing ran: only the sleep record was taken again
+            if self._sleeps:
+                values = self.state.tolist()
+                self._store_sleep(values[_S_SLEEP_CHANGED] != 0.0, values[_S_SLEEP_TIME])
+            self._handed = None
+        return code, start + done
+
     def run(
         self, hands: FloatArray, buttons: FloatArray, clutch: FloatArray, out: FloatArray
     ) -> tuple[int, int]:
-        """Run up to ``len(hands)`` periods in C (the caller checked :meth:`why_not`), rows into
+        """Run up to ``len(hands)`` periods in C (the caller checked :meth:`ready`), rows into
         ``out`` (C-contiguous, (n, RECORD_WIDTH)). Returns (code, periods recorded)."""
-        n = hands.shape[0]
-        if not (hands.flags.c_contiguous and out.flags.c_contiguous):
-            raise ValueError("FastStep.run needs C-contiguous hands and out")
-        if not (buttons.flags.c_contiguous and clutch.flags.c_contiguous):
-            raise ValueError("FastStep.run needs C-contiguous buttons and clutch")
-        return self._run(
-            n, (_address(hands), _address(buttons), _address(clutch)), _address(out), out
-        )
-
-    def _run(
-        self, n: int, inputs: tuple[int, int, int], out_ptr: int, out: FloatArray
-    ) -> tuple[int, int]:
-        self._load_state()
-        lib = _lib
-        assert lib is not None
-        sleep = self.loop.hydraulics.sleep  # (restored in place or anew from a key frame)
-        if sleep.enabled:  # MuJoCo's island sleep across a key frame (hapto_sim.island_sleep)
-            sleep.resume(self._model, self._data)
-        code = lib.hapto_fast_run(
-            *self._p,
-            self._m,
-            self._d,
-            _mj_fns,
-            self._pending,
-            n,
-            *inputs,
-            out_ptr,
-            self._done_ptr,
-        )
-        done = self._done.value
-        if sleep.enabled:
-            sleep.record(self._data)
-        self.periods += done
-        if done > 0 or code == DIVERGED:
-            self._store_state(out[done - 1] if done > 0 else None)
-        return code, done
+        return self.run_span(hands, buttons, clutch, out, 0, hands.shape[0])
 
     def run_one(self, hand: FloatArray, button: bool, clutch: bool) -> FloatArray | None:
         """One period in C; its record row, or None if Python must run it (nothing changed).
@@ -659,9 +856,9 @@ class FastStep:
             SimulationDiverged: the period failed the hydraulic or divergence checks.
         """
         self._hands[0] = hand
-        self._flags[0, 0] = button
-        self._flags[1, 0] = clutch
-        code, done = self._run(1, self._one, self._row_ptr, self._row)
+        self._buttons[0] = button
+        self._clutch[0] = clutch
+        code, done = self.run_span(self._hands, self._buttons, self._clutch, self._row, 0, 1)
         if code == DIVERGED:
             self.raise_divergence()
         return self._row[0] if done == 1 else None

@@ -591,6 +591,7 @@ class TeleopLoop:
         self.device = HapticDevice(cfg.device)
         self.clutched_mapping = ClutchedMapping(cfg.mapping, master_position=self.device.position)
         self.fixtures = FixtureSet()
+        self._fast: FastStep | None = None
         self._ramp_new: FloatArray | None = None
         self._ramp_delta = np.zeros((0, 3))
         self._ramp_start = 0.0
@@ -622,7 +623,6 @@ class TeleopLoop:
         self._contexts: list[object] = []
         self.feedback: ForceFeedback | None = None
         """The bilateral mode's force feedback (:meth:`enable_bilateral`), or None."""
-        self._fast: FastStep | None = None
         self._estimator: ToolForceEstimator | None = None
         self.schedule: PayloadGainSchedule | None = None
         """The payload gain schedule (``TeleopConfig.gain_schedule``), or None."""
@@ -662,6 +662,7 @@ class TeleopLoop:
             self.tool_force_estimator,
             self.clutched_mapping.mapping.rotation,
         )
+        self._changed()
         return self.feedback
 
     def _pick_tip_site(self, name: str | None) -> str:
@@ -703,6 +704,7 @@ class TeleopLoop:
                     if out.violated:
                         delta[i] = out.target - a
             self._ramp_delta = delta
+        self._changed()
 
     def fixture_weights(self, t: float | None = None) -> FloatArray | None:
         """Engagement of each active fixture in [0, 1] at time ``t`` [s] (default: now), or
@@ -740,6 +742,14 @@ class TeleopLoop:
         self._revision = self.clutched_mapping.revision
         self.master_fixtures = self.fixtures.transformed(self.clutched_mapping.mapping.inverse())
         """The fixtures in master coordinates (re-mapped whenever the clutch re-indexes)."""
+        self._changed()
+
+    def _changed(self) -> None:
+        """The fixtures, the mapping or the force feedback changed: the compiled step decides
+        again whether it runs, and packs again (:meth:`FastStep.invalidate
+        <hapto_sim.teleop.fast_step.FastStep.invalidate>`)."""
+        if self._fast is not None:
+            self._fast.invalidate()
 
     # ------------------------------------------------------------------------ context
     def __enter__(self) -> TeleopLoop:
@@ -805,7 +815,7 @@ class TeleopLoop:
             )
         button, clutch_pressed = bool(button), bool(clutch_pressed)
         fast = self._fast
-        if fast is not None and fast.why_not() is None:
+        if fast is not None and fast.ready():
             row = fast.run_one(hand, button, clutch_pressed)
             if row is not None:  # the gain schedule, if any, observed the period in C
                 return _record_from_row(row.copy())
@@ -968,33 +978,40 @@ class TeleopLoop:
         return TeleopRecording.from_rows(rows, copy=False)  # the buffer is the recording's
 
     def run_rows(
-        self, hands: FloatArray, buttons: FloatArray, clutch: FloatArray, rows: FloatArray
+        self,
+        hands: FloatArray,
+        buttons: FloatArray,
+        clutch: FloatArray,
+        rows: FloatArray,
+        start: int = 0,
+        stop: int | None = None,
     ) -> None:
-        """:meth:`run` on plain arrays, without checks or a recording: C-contiguous ``hands``
-        (n, 3) [m], ``buttons`` and ``clutch`` (n,) as 0.0 / 1.0, record rows written into
-        ``rows`` (n, :data:`~hapto_sim.teleop.fast_step.RECORD_WIDTH`, C-contiguous; columns
+        """:meth:`run` on plain arrays, without checks or a recording: periods ``start`` …
+        ``stop - 1`` (default: all) of C-contiguous float64 ``hands`` (n, 3) [m], ``buttons``
+        and ``clutch`` (n,) as 0.0 / 1.0, each period's record row written into the same row
+        of ``rows`` (n, :data:`~hapto_sim.teleop.fast_step.RECORD_WIDTH`, C-contiguous; columns
         :data:`~hapto_sim.teleop.fast_step.RECORD_COLUMNS`). The session engine's block step
-        (:meth:`~hapto_sim.session.run.TaskRun.step_block`); the caller installs the hydraulic
-        callbacks.
+        (:meth:`~hapto_sim.session.run.TaskRun.step_block`, which hands the same batch arrays
+        to each of its blocks: the compiled step asks their addresses once); the caller
+        installs the hydraulic callbacks.
 
         Raises:
             SimulationDiverged: the hydraulics produced a non-finite state.
         """
-        n = hands.shape[0]
+        stop = hands.shape[0] if stop is None else stop
         fast = self._fast
-        k = 0
-        while k < n:
-            code = fast_step.NEED_PYTHON
-            if fast is not None and fast.why_not() is None:
-                code, done = fast.run(hands[k:], buttons[k:], clutch[k:], rows[k:])
-                k += done
+        k = start
+        while k < stop:
+            if fast is not None and fast.ready():
+                code, k = fast.run_span(hands, buttons, clutch, rows, k, stop)
+                if code == fast_step.DONE:
+                    return
                 if code == fast_step.DIVERGED:
                     fast.raise_divergence()
-            if code != fast_step.DONE and k < n:
-                # a period C does not do (fast_step module docstring)
-                rec = self.step(hands[k], buttons[k] != 0.0, clutch[k] != 0.0)
-                rows[k] = _row_from_record(rec, self.device.velocity)
-                k += 1
+            # a period C does not do (fast_step module docstring)
+            rec = self.step(hands[k], buttons[k] != 0.0, clutch[k] != 0.0)
+            rows[k] = _row_from_record(rec, self.device.velocity)
+            k += 1
 
 
 def replay(loop: TeleopLoop, recording: TeleopRecording) -> TeleopRecording:
