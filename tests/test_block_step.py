@@ -316,3 +316,40 @@ def test_regions_signed_distances_are_the_pointwise_ones() -> None:
     for region in regions:
         want = np.array([region.signed_distance(p) for p in pts])
         np.testing.assert_allclose(region.signed_distances(pts), want, rtol=0, atol=1e-15)
+
+
+def test_a_batchs_block_cuts_are_the_blocks_own(tmp_path: Path) -> None:
+    """TaskRun._next_block (the block lengths from one _batch_cuts per batch) gives every
+    block of a batch the length _block_length gives it from the block's own inputs: input
+    changes (also on a block boundary), a phase asked for, a button press, a phase's duration
+    and the time-out running out, from any period of the block grid."""
+    run = TaskRun(load_task(_timed_phases(tmp_path)), block_periods=10)
+    try:
+        rng = np.random.default_rng(5)
+        plan = run._plan()
+        assert plan.duration == pytest.approx(4.9876)
+        for trial in range(300):
+            room = int(rng.integers(1, 101))
+            buttons, clutch = np.zeros(room), np.zeros(room)
+            phase = np.full(room, -1, dtype=int)
+            for arr, values in (
+                (buttons, (0.0, 1.0)),
+                (clutch, (0.0, 1.0)),
+                (phase, (-1, 0, 1, 2)),
+            ):
+                for _ in range(int(rng.integers(0, 4))):  # changes, some on the block grid
+                    k = int(rng.choice([rng.integers(0, room), 10 * rng.integers(0, 11)]))
+                    arr[min(k, room - 1) :] = rng.choice(values)
+            run.steps = int(rng.integers(0, 10))
+            run.phase_started = float(run.data.time) - 4.9876 + float(rng.uniform(0.0, 0.012))
+            if trial % 7 == 0:
+                run.phase_started = float(run.data.time)  # the duration is far
+            b, c, p = buttons.tolist(), clutch.tolist(), phase.tolist()
+            cuts = run._batch_cuts(b, c, p, room)
+            steps0 = run.steps
+            for j in range(room):
+                run.steps = steps0 + j
+                want = run._block_length(buttons[j:room], clutch[j:room], phase[j:room])
+                assert run._next_block(j, room, b, cuts, plan) == want, (trial, j)
+    finally:
+        run.close()

@@ -390,7 +390,9 @@ def test_forbidden_entry_broad_phase_keeps_the_exact_closest_approach(sim) -> No
 
 def test_clearance_broad_phase_is_exact_on_a_real_task() -> None:
     """The bounding-sphere broad phase of ``clearance`` gives exactly the brute-force minimum
-    over every pair (mj_geomDistance capped at distmax) at every sample of a scripted task."""
+    over every pair (mj_geomDistance capped at distmax) at every sample of a scripted task;
+    and the run's own clearance, which skips pairs by their lower bounds carried from sample
+    to sample, is after every sample exactly the smallest brute-force minimum so far."""
     from hapto_sim.hydraulics import callbacks
     from hapto_sim.paths import TASKS_DIR
     from hapto_sim.session import ScriptedInputs, Session
@@ -403,22 +405,47 @@ def test_clearance_broad_phase_is_exact_on_a_real_task() -> None:
     source = ScriptedInputs(run)
     m, d = run.model, run.data
     near, samples = 0, 0
-    with callbacks.installed():
-        for k in range(9000):
-            inputs = source(run)
-            if inputs is None:
-                break
-            session.step(inputs)
-            if k % 25:
-                continue
-            fresh = make_predicate(clearance.spec, m)
-            fresh.update(d, 0.0)
-            brute = min(
-                mujoco.mj_geomDistance(m, d, i, j, clearance.distmax, None)
-                for i, j in clearance.pairs
-            )
-            assert fresh.value == brute
-            samples += 1
-            near += brute < clearance.distmax
-    session.close()
+    running, seen, skipped = math.inf, 0, 0
+    calls = 0
+    geom_distance = mujoco.mj_geomDistance
+
+    def counted(*args: object) -> float:
+        nonlocal calls
+        calls += 1
+        return geom_distance(*args)  # type: ignore[arg-type]
+
+    mujoco.mj_geomDistance = counted  # the predicate's calls (it imports mujoco itself)
+    try:
+        with callbacks.installed():
+            for k in range(9000):
+                inputs = source(run)
+                if inputs is None:
+                    break
+                before = calls
+                session.step(inputs)
+                if clearance.samples > seen:  # the run sampled: its minimum so far is exact
+                    seen = clearance.samples
+                    skipped += calls - before < 2
+                    running = min(
+                        running,
+                        *(
+                            geom_distance(m, d, i, j, clearance.distmax, None)
+                            for i, j in clearance.pairs
+                        ),
+                    )
+                    assert clearance.value == running
+                if k % 25:
+                    continue
+                fresh = make_predicate(clearance.spec, m)
+                fresh.update(d, 0.0)
+                brute = min(
+                    geom_distance(m, d, i, j, clearance.distmax, None) for i, j in clearance.pairs
+                )
+                assert fresh.value == brute
+                samples += 1
+                near += brute < clearance.distmax
+    finally:
+        mujoco.mj_geomDistance = geom_distance
+        session.close()
     assert samples > 100 and near > 10  # the arm did come near the energised parts
+    assert seen > 800 and skipped > seen // 2  # most samples measured at most one pair

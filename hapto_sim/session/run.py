@@ -40,6 +40,7 @@ key frame, so a run restored from one continues bit for bit (``hapto-sim replay 
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -160,6 +161,10 @@ class _Plan:
     saturation: list[ValveSaturation]
     flushed: list[ForbiddenEntry]
     """Measured once per batch (their ``flush``)."""
+    duration: float | None
+    """The phase's duration when a duration ends it [s] (None: something else does)."""
+    ends_it: list[Predicate]
+    """The success predicates that end the phase when one holds (empty: none does)."""
     last: tuple[float, dict[str, Any]] | None = None
     """(time, extra) of the batch's last block."""
 
@@ -591,15 +596,20 @@ class TaskRun:
             if b[j] != b[0] or c[j] != c[0] or p[j] > here:
                 n = j
                 break
-        # Predict the start time of each period as MuJoCo accumulates it (mj_step adds the
-        # timestep), so that a phase's duration and the time-out end a block exactly where
-        # the period-by-period engine acts on them.
         spec = None if self.finished_phases else self.task.phases[self.phase_index]
         duration = (
             float(spec.duration or 0.0)
             if spec is not None and spec.until is PhaseEnd.DURATION
             else None
         )
+        return self._timed_cut(n, duration)
+
+    def _timed_cut(self, n: int, duration: float | None) -> int:
+        """``n`` periods from here, or fewer: up to the one in which the phase's ``duration``
+        [s] (None: no duration ends it) runs out or the time-out falls."""
+        # Predict the start time of each period as MuJoCo accumulates it (mj_step adds the
+        # timestep), so that a phase's duration and the time-out end a block exactly where
+        # the period-by-period engine acts on them.
         timeout = self.task.timeout - 1e-9
         h, steps = self._timestep, self.loop.physics_steps
         t = float(self.data.time)
@@ -613,19 +623,33 @@ class TaskRun:
                 return j
         return n
 
-    def _phase_due(self) -> bool:
-        """:meth:`_auto_phase` would end the phase in progress now."""
-        if self.finished_phases:
-            return False
-        p = self.task.phases[self.phase_index]
-        if p.until is PhaseEnd.DURATION:
-            return self.time - self.phase_started >= float(p.duration or 0.0)
-        if p.until is PhaseEnd.PREDICATE:
-            return any(
-                spec.name == p.predicate and pred.holding()
-                for pred, spec in zip(self.predicates, self.task.predicates, strict=True)
-            )
-        return False
+    def _batch_cuts(self, b: list[float], c: list[float], p: list[int], room: int) -> list[int]:
+        """Where a batch's inputs (buttons ``b``, clutch ``c``, phases asked for ``p``, its
+        ``room`` periods) cut its blocks: the periods j in [1, room) whose button or clutch
+        differs from period j − 1's or that ask for a later phase, ascending, then ``room``
+        (:meth:`_next_block`; a block from period i ends before the first cut after i, as
+        :meth:`_block_length` ends it before the first input that differs from period i's)."""
+        here = self.phase_index
+        if b.count(b[0]) == room and c.count(c[0]) == room and max(p) <= here:
+            return [room]  # the common case: nothing changes
+        cuts = [j for j in range(1, room) if b[j] != b[j - 1] or c[j] != c[j - 1] or p[j] > here]
+        cuts.append(room)
+        return cuts
+
+    def _next_block(self, j: int, room: int, b: list[float], cuts: list[int], plan: _Plan) -> int:
+        """:meth:`_block_length` of the block from period ``j`` of a batch of ``room`` periods,
+        from the batch's buttons ``b`` and :meth:`_batch_cuts`."""
+        n = min(room - j, self.block_periods - self.steps % self.block_periods)
+        if b[j] != 0.0 and not self.loop.device.button:
+            return 1
+        n = min(n, cuts[bisect_right(cuts, j)] - j)
+        return self._timed_cut(n, plan.duration)
+
+    def _phase_due(self, plan: _Plan) -> bool:
+        """:meth:`_auto_phase` would end the phase in progress now (``plan``: its plan)."""
+        if plan.duration is not None:
+            return self.time - self.phase_started >= plan.duration
+        return any(p.holding() for p in plan.ends_it)
 
     def _auto_phase(self) -> None:
         if self.finished_phases:
@@ -691,7 +715,8 @@ class TaskRun:
         """Blocks of running control periods (:attr:`block_periods` > 1): hand targets
         ``hands`` (n, 3) [m, master], ``buttons`` and ``clutch`` (n,) as 0.0 / 1.0, ``phase``
         (n,) the phase index each period asks to move forward to (−1: none; period 0's has been
-        applied). Runs the blocks :meth:`_block_length` cuts from the leading part, each in one
+        applied). Runs the blocks :meth:`_block_length` cuts from the leading part (computed
+        once per batch: :meth:`_batch_cuts`, :meth:`_next_block`), each in one
         compiled :meth:`~hapto_sim.teleop.TeleopLoop.run_rows` call, up to the next multiple
         of :data:`BATCH_PERIODS` (a *batch*), and returns how many periods it took (≥ 1; 1
         without stepping if the run failed as it began). A batch ends after a block that was
@@ -712,23 +737,28 @@ class TaskRun:
         dev = loop.device
         k0 = self.steps
         room = min(hands.shape[0], self.batch_periods - k0 % self.batch_periods)
-        if self.period_hook is not None:
+        hooked = self.period_hook is not None
+        if hooked:
             room = 1  # one block at a time: the hook sees every period
         obs_every, log, data = self._obs_every, self.log, self.data
         n_obs = 0
         obs_at, pressures, objects = self._obs_at, self._obs_pressures, self._obs_objects
+        pressure_idx, object_idx = self._pressure_idx, self._object_qadr
         done = pending = 0
         here = self.phase_index
         plan = self._plan()
-        hooked = self.period_hook is not None
         installed = callbacks.is_installed()
         block = self.block_periods
+        b, c, p = buttons[:room].tolist(), clutch[:room].tolist(), phase[:room].tolist()
+        cuts = self._batch_cuts(b, c, p, room)
+        timeout = self.task.timeout - 1e-9
+        ends_step = bool(self._n_phases) and self.finished_phases  # the session ends the step
         while True:
             j = done
             t_block = t if j == 0 else float(data.time)
             steps = self.steps
             full = block - steps % block
-            n = self._block_length(buttons[j:room], clutch[j:room], phase[j:room])
+            n = self._next_block(j, room, b, cuts, plan)
             done = j + n
             rows = self._rows[j:done]
             presses = dev.presses
@@ -747,11 +777,12 @@ class TaskRun:
                 self._capture(dev, t_block)
             self.steps = steps + n
             pending = self._judge_block(rows, plan, pending, done)
-            self._check_timeout()
+            if self.failure is None and data.time >= timeout:
+                self._check_timeout()
             if log is not None and (steps + n) % obs_every == 0:  # the state after the
-                np.take(data.act, self._pressure_idx, out=pressures[n_obs])  # period
-                if self._object_qadr.size:
-                    np.take(data.qpos, self._object_qadr, out=objects[n_obs])
+                data.act.take(pressure_idx, out=pressures[n_obs])  # period
+                if object_idx.size:
+                    data.qpos.take(object_idx, out=objects[n_obs])
                 obs_at[n_obs] = done - 1
                 n_obs += 1
             if (
@@ -760,9 +791,9 @@ class TaskRun:
                 or done >= room
                 or self.failure is not None
                 or self.phase_index != here
-                or phase[done] > here
-                or self._phase_due()
-                or (self._n_phases and self.finished_phases)  # the session ends the step
+                or p[done] > here
+                or self._phase_due(plan)
+                or ends_step
             ):
                 break
         self._end_batch(plan, pending, done)
@@ -886,12 +917,15 @@ class TaskRun:
     def _plan(self) -> _Plan:
         """Which predicates count in the phase in progress, and when :meth:`step_block`
         updates them: the time-out once per batch (only its last update matters), valve
-        saturation when it could hold (:meth:`_judge_block`), the others every block."""
+        saturation when it could hold (:meth:`_judge_block`), the others every block; and
+        how the phase ends (:meth:`_phase_due`, :meth:`_timed_cut`)."""
         key = (self.phase_index, len(self._built))
         plan = self._plans.get(key)
         if plan is None:
             phase = self.phase
             active = [p for p in self.predicates if p.counts({"phase": phase})]
+            spec = None if self.finished_phases else self.task.phases[self.phase_index]
+            until = None if spec is None else spec.until
             plan = _Plan(
                 phase=phase,
                 regions=self._regions(),
@@ -899,6 +933,16 @@ class TaskRun:
                 each_batch=[p for p in active if isinstance(p, Timeout)],
                 saturation=[p for p in active if isinstance(p, ValveSaturation)],
                 flushed=[p for p in active if isinstance(p, ForbiddenEntry)],
+                duration=(
+                    float(spec.duration or 0.0)
+                    if spec is not None and until is PhaseEnd.DURATION
+                    else None
+                ),
+                ends_it=[
+                    pred
+                    for pred, s in zip(self.predicates, self.task.predicates, strict=True)
+                    if spec is not None and until is PhaseEnd.PREDICATE and s.name == spec.predicate
+                ],
             )
             self._plans = {key: plan}
         plan.last = None

@@ -35,6 +35,7 @@ import math
 from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from operator import mul as _mul
 from typing import Any
 
 import mujoco
@@ -641,15 +642,16 @@ class Timeout(Predicate):
 
 #: Slack of the clearance broad phase [m]: a pair is skipped only if its lower bound exceeds
 #: ``distmax`` by this much, so rounding in the bound can never skip a pair that is nearer.
+#: Also the slack of a measured pair's lower bound: ``mj_geomDistance`` on meshes converges
+#: to MuJoCo's ``ccd_tolerance`` (1e-6), so two of its answers may disagree by that much.
 _BROAD_SLACK = 1e-6
 
 
 @dataclass
 class _ClearanceGate:
-    """A broad phase of :class:`Clearance`: the geoms' centres then, by how much every far
-    pair was beyond the reach [m], the cap [m], the near pairs."""
+    """A broad phase of :class:`Clearance` at the reference poses (:class:`_PairBounds`): by
+    how much every far pair was beyond the reach [m], the cap [m], the near pairs."""
 
-    pos: np.ndarray
     margin: float
     cap: float
     near: list[int]
@@ -657,12 +659,12 @@ class _ClearanceGate:
 
 @dataclass
 class _PairBounds:
-    """Lower bounds of :class:`Clearance`'s pair distances at reference poses of the geoms
-    (centres, orientations): pair → its distance when measured less its geoms' moves from
-    the reference poses until then (less a slack) [m]."""
+    """Reference poses of :class:`Clearance`'s geoms and their bodies (one array,
+    :class:`_ClearanceGeoms`) and lower bounds of the pair distances at them: pair → its
+    distance when measured less its geoms' moves from the reference poses until then (less a
+    slack) [m]."""
 
-    pos: np.ndarray
-    mat: np.ndarray
+    poses: np.ndarray
     lower: dict[int, float] = field(default_factory=dict)
 
 
@@ -671,6 +673,79 @@ class _PairBounds:
 _FAR = 4.0
 #: Clearance takes fresh reference poses once a geom may have moved this far [m].
 _REBASE = 0.05
+_HALF_SQRT2 = math.sqrt(0.5)
+#: Rounding in ‖ΔR‖₂ ≤ ‖ΔR‖_F / √2 per metre of bounding radius (the orientations are
+#: orthonormal to ~1e-16, so the bound holds to ~1e-15) [-].
+_ROT_SLACK = 1e-12
+
+
+@dataclass(frozen=True)
+class _ClearanceGeoms:
+    """The geoms of :class:`Clearance`'s pairs and what bounds how far they move.
+
+    A point of geom i, at most r_i from its centre c_i, moves by at most |Δc_i| + r_i·‖ΔR‖₂,
+    R its body's orientation. R and R' rotations: R' − R = R(Q − I), Q a rotation by θ,
+    whose singular values are 2 sin(θ/2) twice and 0, so ‖ΔR‖₂ = ‖ΔR‖_F / √2 (plus
+    rounding: :data:`_ROT_SLACK`). One array of poses holds the geoms' centres (first three
+    columns, the rest zero) then their bodies' orientations (one slice of ``data.xmat``), so
+    that every sample takes both moves in a few numpy calls: row k's is the norm of its
+    change.
+    """
+
+    ids: np.ndarray
+    """The geoms' ids."""
+    span: tuple[int, int]
+    """The slice of bodies that carry them."""
+    rows_a: list[int]
+    rows_b: list[int]
+    """The rows in the poses of each pair's geoms' bodies' orientations."""
+    radius_a: list[float]
+    radius_b: list[float]
+    """The bounding radii of each pair's geoms over √2 [m]."""
+    slack: list[float]
+    """Each pair's slack of a lower bound [m]."""
+    arm: list[float]
+    """The largest bounding radius of each body's geoms over √2 [m] (0: none)."""
+    buffer: np.ndarray
+    """The poses of a sample (:meth:`poses`)."""
+
+    @classmethod
+    def of(
+        cls, model: mujoco.MjModel, ids: np.ndarray, ends_a: np.ndarray, ends_b: np.ndarray
+    ) -> _ClearanceGeoms:
+        bodies = model.geom_bodyid[ids]
+        lo = int(bodies.min())
+        span = (lo, int(bodies.max()) + 1)
+        rows = (bodies - lo + len(ids)).tolist()
+        radius = (model.geom_rbound[ids] * _HALF_SQRT2).tolist()
+        ia, ib = ends_a.tolist(), ends_b.tolist()
+        arm = [0.0] * (span[1] - lo)
+        for r, x in zip(rows, radius, strict=True):
+            arm[r - len(ids)] = max(arm[r - len(ids)], x)
+        return cls(
+            ids=ids,
+            span=span,
+            rows_a=[rows[e] for e in ia],
+            rows_b=[rows[e] for e in ib],
+            radius_a=[radius[e] for e in ia],
+            radius_b=[radius[e] for e in ib],
+            slack=[
+                _BROAD_SLACK + 4.0 * _ROT_SLACK * (1.0 + radius[a] + radius[b])
+                for a, b in zip(ia, ib, strict=True)
+            ],
+            arm=arm,
+            buffer=np.zeros((len(ids) + len(arm), 9)),
+        )
+
+    def poses(self, data: mujoco.MjData) -> np.ndarray:
+        """The poses now (in :attr:`buffer`)."""
+        out, n, (lo, hi) = self.buffer, len(self.ids), self.span
+        np.take(data.geom_xpos, self.ids, axis=0, out=out[:n, :3])
+        out[n:] = data.xmat[lo:hi]
+        return out
+
+
+_ONES9 = np.ones(9)
 
 
 class Clearance(Predicate):
@@ -701,19 +776,20 @@ class Clearance(Predicate):
         self._unbounded = (rb[first] == 0.0) | (rb[second] == 0.0)
         self._reach2: tuple[float, np.ndarray] | None = None
         """(cap, squared reach at that cap) of the broad phase (recomputed when it falls)."""
-        geoms, where = np.unique(np.concatenate((first, second)), return_inverse=True)
-        self._geoms = geoms
-        """The geoms of the pairs; the pairs' ends index into it (``_ends``)."""
+        ids, where = np.unique(np.concatenate((first, second)), return_inverse=True)
+        self._geoms = _ClearanceGeoms.of(model, ids, where[: len(pairs)], where[len(pairs) :])
+        """The geoms of the pairs (the pairs' ends index into them, ``_ends``) and what bounds
+        their moves."""
         self._ends = (where[: len(pairs)], where[len(pairs) :])
         self._ends_a, self._ends_b = (e.tolist() for e in self._ends)
-        self._rbound = model.geom_rbound[geoms]
+        self._rbound = rb[ids]
         self._unbounded_list: list[bool] = self._unbounded.tolist()
         self._gate: _ClearanceGate | None = None
-        """The last broad phase (it holds while no centre has moved half its margin and the
-        cap has not grown)."""
+        """The last broad phase (it holds while no centre can have moved half its margin and
+        the cap has not grown)."""
         self._bounds: _PairBounds | None = None
-        """The near pairs' lower bounds (they let a pair be skipped while it is provably
-        beyond the cap)."""
+        """The reference poses and the near pairs' lower bounds (they let a pair be skipped
+        while it is provably beyond the cap)."""
         self.next_t = -math.inf
         self.value = math.inf
         self._where: tuple[int, int, float] | str | None = None
@@ -748,37 +824,45 @@ class Clearance(Predicate):
         # Only a pair nearer than the minimum so far can change the result: the broad phase's
         # cap is the smaller of distmax and that minimum (exact).
         cap = min(dmax, self.value)
-        pos = data.geom_xpos[self._geoms]
-        gate = self._gate
-        if gate is not None and cap <= gate.cap:
-            # The last broad phase still holds (exact): every pair it found far was farther
-            # than the reach by the margin, and no centre has moved by half of it since.
-            if 2.0 * _SQRT3 * float(np.abs(pos - gate.pos).max()) + _SLACK >= gate.margin:
-                gate = None
+        geoms = self._geoms
+        poses = geoms.poses(data)
+        n = len(geoms.ids)
+        bounds, gate = self._bounds, self._gate
+        carried: dict[int, float] = {}
+        moves = None
+        if bounds is not None and gate is not None:
+            # How far each geom's centre has moved from the reference poses [m], then each
+            # body's ‖ΔR‖_F [-] (_ClearanceGeoms).
+            delta = poses - bounds.poses
+            delta *= delta
+            moves = np.sqrt(delta @ _ONES9).tolist()
+            # The broad phase still holds (exact) while the cap has not grown: every pair it
+            # found far was farther than the reach by the margin, and no centre has moved by
+            # half of it since. Past that, or once a geom may have moved _REBASE, the poses
+            # now become the reference poses (tighter bounds) and the broad phase is redone.
+            moved = max(moves[:n])
+            if (
+                cap > gate.cap
+                or 2.0 * moved + _SLACK >= gate.margin
+                or moved + max(map(_mul, geoms.arm, moves[n:])) > _REBASE
+            ):
+                carried = self._carried(bounds, moves)
+                bounds = gate = moves = None
+        if bounds is None:
+            bounds = self._bounds = _PairBounds(poses.copy(), carried)
         if gate is None:
             reach = self._reach2
             if reach is None or reach[0] != cap:
                 r = self._reach + cap
                 reach = self._reach2 = (cap, r * r)
+            pos = poses[:n, :3]
             a, b = self._ends
             gap = pos[a] - pos[b]
             d2 = (gap * gap).sum(axis=1)
             near = (d2 < reach[1]) | self._unbounded
             far = ~near
             margin = float((np.sqrt(d2[far]) - np.sqrt(reach[1][far])).min()) if far.any() else 0.0
-            gate = self._gate = _ClearanceGate(pos, margin, cap, np.flatnonzero(near).tolist())
-        # How far any point of each geom can have moved since the bounds' reference poses [m]:
-        # its centre's displacement plus its bounding radius times the rotation's (the
-        # Frobenius norm bounds the spectral norm of R' − R).
-        bounds = self._bounds
-        mat = data.geom_xmat[self._geoms]
-        if bounds is None:
-            bounds = self._bounds = _PairBounds(pos, mat)
-            moved = [0.0] * len(self._geoms)
-        else:
-            dr, dc = mat - bounds.mat, pos - bounds.pos
-            rot = np.sqrt((dr * dr).sum(axis=1))
-            moved = (np.sqrt((dc * dc).sum(axis=1)) + self._rbound * rot).tolist()
+            gate = self._gate = _ClearanceGate(margin, cap, np.flatnonzero(near).tolist())
         lower = bounds.lower
         pairs, ends_a, ends_b, unbounded = (
             self.pairs,
@@ -786,9 +870,19 @@ class Clearance(Predicate):
             self._ends_b,
             self._unbounded_list,
         )
+        rows_a, rows_b, radius_a, radius_b = (
+            geoms.rows_a,
+            geoms.rows_b,
+            geoms.radius_a,
+            geoms.radius_b,
+        )
         best, arg = dmax, None  # what every pair skipped by the broad phase measures
         for k in gate.near:
-            ma, mb = moved[ends_a[k]], moved[ends_b[k]]
+            if moves is None:  # at the reference poses
+                ma = mb = 0.0
+            else:
+                ma = moves[ends_a[k]] + radius_a[k] * moves[rows_a[k]]
+                mb = moves[ends_b[k]] + radius_b[k] * moves[rows_b[k]]
             # A pair at least ``lower`` from each other at the reference poses (less their
             # moves until then) is at least that less their moves since now: beyond the cap,
             # it cannot change the result (exact, as the broad phase).
@@ -799,17 +893,25 @@ class Clearance(Predicate):
             d = mujoco.mj_geomDistance(m, data, i, j, dmax, None)
             if not unbounded[k]:
                 far_d = d
-                if d >= dmax and low is None:  # a better bound than distmax, for later
+                if d >= dmax:  # a better bound than distmax, for later
                     far_d = mujoco.mj_geomDistance(m, data, i, j, _FAR * dmax, None)
-                lower[k] = far_d - _SLACK - ma - mb
+                lower[k] = far_d - geoms.slack[k] - ma - mb
             if d < best:
                 best, arg = d, (i, j)
-        if max(moved, default=0.0) > _REBASE:
-            self._bounds = None  # fresh reference poses at the next sample (tighter bounds)
         if best < self.value:
             self.value = best
             if arg is not None and best < dmax:
                 self._where = (*arg, t)
+
+    def _carried(self, bounds: _PairBounds, moves: list[float]) -> dict[int, float]:
+        """The pairs' lower bounds at new reference poses, the poses now: a bound at the old
+        ones less the geoms' ``moves`` from them until now."""
+        g, ea, eb = self._geoms, self._ends_a, self._ends_b
+        ra, rb, aa, ab = g.rows_a, g.rows_b, g.radius_a, g.radius_b
+        return {
+            k: low - moves[ea[k]] - aa[k] * moves[ra[k]] - moves[eb[k]] - ab[k] * moves[rb[k]]
+            for k, low in bounds.lower.items()
+        }
 
     def holding(self) -> bool:
         return self.samples > 0 and self.value < self.distmax and self.value < self.bound
