@@ -353,3 +353,24 @@ def test_a_batchs_block_cuts_are_the_blocks_own(tmp_path: Path) -> None:
                 assert run._next_block(j, room, b, cuts, plan) == want, (trial, j)
     finally:
         run.close()
+
+
+def test_the_saturation_room_keeps_every_predicate_within_its_bound() -> None:
+    """_saturation_room: up to that many more periods, all saturated, no valve-saturation
+    predicate can hold (the engine then skips its check); a few more and one can."""
+    from hapto_sim.session.run import _saturation_room
+
+    model = compile_model(load_task(TASK).scene)
+    rng = np.random.default_rng(11)
+    for _ in range(500):
+        f = float(rng.choice([0.0, 0.01, 0.05, 0.3, 0.9, rng.uniform(0.0, 0.99)]))
+        p = ValveSaturation(ValveSaturationSpec(name="v", max_fraction=f), model)
+        p.samples = int(rng.integers(0, 200_000))
+        p.saturated = int(rng.integers(0, p.samples + 1))
+        room = _saturation_room([p])
+        for n in range(max(room - 3, 0), room + 1):
+            assert not p.saturated + n > p.max_fraction * (p.samples + n)
+        if room >= 0:
+            n = room + 4
+            assert p.saturated + n > p.max_fraction * (p.samples + n)
+    assert _saturation_room([]) > 10**9

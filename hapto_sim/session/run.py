@@ -165,6 +165,9 @@ class _Plan:
     """The phase's duration when a duration ends it [s] (None: something else does)."""
     ends_it: list[Predicate]
     """The success predicates that end the phase when one holds (empty: none does)."""
+    saturation_room: int = 0
+    """Periods the valve-saturation predicates may leave unseen (:meth:`TaskRun._judge_block`)
+    that provably keep each within its bound (:func:`_saturation_room`)."""
     last: tuple[float, dict[str, Any]] | None = None
     """(time, extra) of the batch's last block."""
 
@@ -183,6 +186,19 @@ class CaptureProgress:
     """Those already defined (built as soon as they have their points)."""
     error: str | None = None
     """Why the last points did not define a fixture (they were dropped), or None."""
+
+
+def _saturation_room(saturation: list[ValveSaturation]) -> int:
+    """How many more periods, saturated or not, keep each of ``saturation`` within its bound
+    (``saturated + n <= max_fraction * (samples + n)``, with 2 periods to spare for rounding;
+    −1: maybe none)."""
+    room = 1 << 62
+    for p in saturation:
+        f = p.max_fraction
+        if not 0.0 <= f < 1.0 - 1e-6:  # near 1 the margin would not cover the rounding
+            return -1
+        room = min(room, math.floor((f * p.samples - p.saturated) / (1.0 - f)) - 2)
+    return max(room, -1)
 
 
 def _nearest(guidance: list[GuidanceFixture], points: FloatArray) -> float:
@@ -888,7 +904,7 @@ class TaskRun:
         d, t = self.data, float(times[-1])
         for p in plan.each_block:
             p._observe(d, t, extra)
-        if plan.saturation:
+        if plan.saturation and done - pending > plan.saturation_room:
             n = done - pending
             if any(p.saturated + n > p.max_fraction * (p.samples + n) for p in plan.saturation):
                 pending = self._flush_saturation(plan, pending, done)
@@ -902,6 +918,7 @@ class TaskRun:
             u = {"valve_voltages": self._rows[pending:done, _VALVE]}
             for p in plan.saturation:
                 p._observe(self.data, 0.0, u)
+            plan.saturation_room = _saturation_room(plan.saturation)
         return done
 
     def _end_batch(self, plan: _Plan, pending: int, done: int) -> None:
@@ -946,6 +963,7 @@ class TaskRun:
             )
             self._plans = {key: plan}
         plan.last = None
+        plan.saturation_room = _saturation_room(plan.saturation)
         return plan
 
     def _capture(self, dev: Any, t: float) -> None:

@@ -686,10 +686,10 @@ class _ClearanceGeoms:
     A point of geom i, at most r_i from its centre c_i, moves by at most |Δc_i| + r_i·‖ΔR‖₂,
     R its body's orientation. R and R' rotations: R' − R = R(Q − I), Q a rotation by θ,
     whose singular values are 2 sin(θ/2) twice and 0, so ‖ΔR‖₂ = ‖ΔR‖_F / √2 (plus
-    rounding: :data:`_ROT_SLACK`). One array of poses holds the geoms' centres (first three
-    columns, the rest zero) then their bodies' orientations (one slice of ``data.xmat``), so
-    that every sample takes both moves in a few numpy calls: row k's is the norm of its
-    change.
+    rounding: :data:`_ROT_SLACK`). One flat array of poses holds the geoms' centres (3 numbers
+    each) then their bodies' orientations (9 each, one slice of ``data.xmat``), so that every
+    sample takes both moves in a few numpy calls: move k is the norm of the change of group k
+    (:attr:`starts`).
     """
 
     ids: np.ndarray
@@ -706,6 +706,10 @@ class _ClearanceGeoms:
     """Each pair's slack of a lower bound [m]."""
     arm: list[float]
     """The largest bounding radius of each body's geoms over √2 [m] (0: none)."""
+    coords: np.ndarray
+    """The geoms' centres' indices into ``data.geom_xpos`` flattened."""
+    starts: np.ndarray
+    """Where each group of the poses starts (a centre, then an orientation)."""
     buffer: np.ndarray
     """The poses of a sample (:meth:`poses`)."""
 
@@ -734,18 +738,26 @@ class _ClearanceGeoms:
                 for a, b in zip(ia, ib, strict=True)
             ],
             arm=arm,
-            buffer=np.zeros((len(ids) + len(arm), 9)),
+            coords=(3 * ids[:, None] + np.arange(3)).ravel(),
+            starts=np.concatenate(
+                (np.arange(0, 3 * len(ids), 3), np.arange(len(arm)) * 9 + 3 * len(ids))
+            ),
+            buffer=np.zeros(3 * len(ids) + 9 * len(arm)),
         )
 
     def poses(self, data: mujoco.MjData) -> np.ndarray:
         """The poses now (in :attr:`buffer`)."""
-        out, n, (lo, hi) = self.buffer, len(self.ids), self.span
-        np.take(data.geom_xpos, self.ids, axis=0, out=out[:n, :3])
-        out[n:] = data.xmat[lo:hi]
+        out, n, (lo, hi) = self.buffer, 3 * len(self.ids), self.span
+        data.geom_xpos.take(self.coords, out=out[:n])
+        out[n:] = data.xmat[lo:hi].ravel()
         return out
 
-
-_ONES9 = np.ones(9)
+    def moves(self, poses: np.ndarray, reference: np.ndarray) -> list[float]:
+        """How far each geom's centre has moved from ``reference`` [m], then each body's
+        ‖ΔR‖_F [-]."""
+        delta = poses - reference
+        delta *= delta
+        return np.sqrt(np.add.reduceat(delta, self.starts)).tolist()
 
 
 class Clearance(Predicate):
@@ -831,11 +843,7 @@ class Clearance(Predicate):
         carried: dict[int, float] = {}
         moves = None
         if bounds is not None and gate is not None:
-            # How far each geom's centre has moved from the reference poses [m], then each
-            # body's ‖ΔR‖_F [-] (_ClearanceGeoms).
-            delta = poses - bounds.poses
-            delta *= delta
-            moves = np.sqrt(delta @ _ONES9).tolist()
+            moves = geoms.moves(poses, bounds.poses)
             # The broad phase still holds (exact) while the cap has not grown: every pair it
             # found far was farther than the reach by the margin, and no centre has moved by
             # half of it since. Past that, or once a geom may have moved _REBASE, the poses
@@ -855,7 +863,7 @@ class Clearance(Predicate):
             if reach is None or reach[0] != cap:
                 r = self._reach + cap
                 reach = self._reach2 = (cap, r * r)
-            pos = poses[:n, :3]
+            pos = poses[: 3 * n].reshape(n, 3)
             a, b = self._ends
             gap = pos[a] - pos[b]
             d2 = (gap * gap).sum(axis=1)
