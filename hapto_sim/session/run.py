@@ -204,7 +204,7 @@ def _saturation_room(saturation: list[ValveSaturation]) -> int:
 def _nearest(guidance: list[GuidanceFixture], points: FloatArray) -> float:
     """The largest over ``points`` (n, 3) of the distance to the nearest of ``guidance``."""
     if len(guidance) == 1:
-        return float(guidance[0].distances(points).max())
+        return float(np.maximum.reduce(guidance[0].distances(points)))
     return float(np.min([g.distances(points) for g in guidance], axis=0).max())
 
 
@@ -873,7 +873,8 @@ class TaskRun:
         for f in force:  # in period order: the same sum as period by period
             total += f
         self.force_sum = total
-        self.saturated_steps += int(np.count_nonzero(rows[:, _VALVE_SATURATED].any(axis=1)))
+        saturated = np.logical_or.reduce(rows[:, _VALVE_SATURATED], axis=1)
+        self.saturated_steps += int(np.count_nonzero(saturated))
         guidance, in_master = self._guidance()
         if guidance:
             settle = max(DEVIATION_SETTLE, self.loop.config.fixture_ramp_time)  # engaged

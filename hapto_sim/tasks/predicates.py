@@ -64,6 +64,8 @@ from hapto_sim.tasks.spec import (
 
 Extra = Mapping[str, Any] | None
 _SQRT3 = math.sqrt(3.0)
+#: The ufuncs' reductions, without ndarray.max's and .min's Python wrappers (per block).
+_MAX, _MIN = np.maximum.reduce, np.minimum.reduce
 #: Slack of the exact skips [m]: a bound must clear its threshold by this much, so rounding in
 #: the bound can never skip a value that would have counted.
 _SLACK = 1e-12
@@ -452,7 +454,7 @@ class ForbiddenEntry(Predicate):
             mine = [p for p in pending if p[0] == name and p[1] is region]
             pending = [p for p in pending if not (p[0] == name and p[1] is region)]
             d = region.signed_distances(np.array([p[2] for p in mine]))
-            self.depth = max(self.depth, -float(d.min()))
+            self.depth = max(self.depth, -float(_MIN(d)))
 
     def _observe(self, data: mujoco.MjData, t: float, extra: Extra) -> None:
         regions = (extra or {}).get("regions")
@@ -493,7 +495,7 @@ class ForbiddenEntry(Predicate):
                 # The last tip measured exactly, at signed distance d: every tip of the block
                 # is within r ≤ √3·max|Δ| of it, so none is deeper than r − d (1-Lipschitz);
                 # if that cannot exceed the depth so far, the block changes nothing (exact).
-                r = _SQRT3 * float(np.abs(tips - anchor[1]).max())
+                r = _SQRT3 * float(_MAX(np.abs(tips - anchor[1]), axis=None))
                 if r - anchor[2] + _SLACK <= self.depth:  # the slack covers the rounding
                     continue
                 if r - anchor[2] + _SLACK <= self.margin:
@@ -502,7 +504,7 @@ class ForbiddenEntry(Predicate):
                     self._pending.append((name, region, tips[-1].copy()))
                     continue
             if lo is None:
-                lo, hi = tips.min(axis=0).tolist(), tips.max(axis=0).tolist()
+                lo, hi = _MIN(tips, axis=0).tolist(), _MAX(tips, axis=0).tolist()
             _, x0, y0, z0, x1, y1, z1 = self._box(name, region)
             dx = x0 - hi[0] if hi[0] < x0 else (lo[0] - x1 if lo[0] > x1 else 0.0)
             dy = y0 - hi[1] if hi[1] < y0 else (lo[1] - y1 if lo[1] > y1 else 0.0)
@@ -590,7 +592,7 @@ class ValveSaturation(Predicate):
         if u.ndim == 2:  # a block of periods (the engine's block step): every period counts
             self.samples += u.shape[0]
             if u.size:
-                peak = np.abs(u).max(axis=1)
+                peak = _MAX(np.abs(u), axis=1)
                 self.saturated += int(np.count_nonzero(peak >= self.threshold))
             return
         self.samples += 1
