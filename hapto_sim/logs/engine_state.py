@@ -15,12 +15,18 @@ The encoding is tagged JSON: ``{"$a": dtype, "s": shape, "v": [...]}`` for array
 objects, ``{"$e": "module:Class", "v": value}`` enums, ``{"$rng": state}`` numpy generators,
 ``{"$skip": 1}`` skipped values; containers and objects carry an ``"id"``, and a second
 reference to one is ``{"$ref": id}`` (shared objects stay shared).
+
+:func:`encode` writes a snapshot as strict JSON text (orjson, about ten times the speed of the
+``json`` module on this nesting of small dicts). A walk keeps, per attribute path, the plan of
+an object's attributes (which the ``skip`` rule leaves out; scalars are written inline) in its
+:class:`SnapshotCache`, so the next snapshot of the same engine asks ``skip`` nothing again.
 """
 
 from __future__ import annotations
 
 import enum
 import importlib
+import json
 import math
 import types
 import weakref
@@ -28,6 +34,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+import orjson
 
 from hapto_sim.exceptions import InvalidInput
 
@@ -79,6 +86,16 @@ def _own(obj: object) -> bool:
 #: Item types a list or tuple is written with as they are (floats through _float), without
 #: asking ``skip`` about each item.
 _PLAIN = frozenset({float, int, str, type(None)})
+#: Attribute value types written inline (as :meth:`_Walker.enc` writes them) by an object's plan.
+_INLINE = frozenset({int, bool, str, type(None)})
+#: A value left out (shared: encodings are only read).
+_SKIP: dict[str, int] = {"$skip": 1}
+
+
+class _Verbatim(dict):  # type: ignore[type-arg]
+    """A JSON object :func:`encode` writes through the ``json`` module (a generator's state:
+    its integers exceed the 64 bits orjson takes)."""
+
 
 _FROZEN: dict[type, bool] = {}
 
@@ -104,13 +121,55 @@ def _immutable(v: Any) -> bool:
     return False
 
 
+# What the walker makes of a value, by its type (:func:`_kind`).
+_SCALAR, _FLOAT, _ARRAY, _ENUM, _GENERIC, _RNG, _SKIPPED = range(7)
+_DICT, _SEQUENCE, _OBJECT, _FROZEN_OBJECT = range(7, 11)
+_KINDS: dict[type, int] = {}
+
+
+def _kind(v: Any) -> int:
+    """How :meth:`_Walker.enc` writes values of ``type(v)`` (in the order of its tests: an enum
+    before a string, a float before a numpy scalar, ...); kept per type."""
+    if isinstance(v, enum.Enum):  # before str: a StrEnum is a str too
+        kind = _ENUM if _own(v) else _SKIPPED
+    elif v is None or isinstance(v, (bool, str, int)):
+        kind = _SCALAR
+    elif isinstance(v, float):
+        kind = _FLOAT
+    elif isinstance(v, np.ndarray):
+        kind = _ARRAY
+    elif isinstance(v, np.generic):
+        kind = _GENERIC
+    elif isinstance(v, np.random.Generator):
+        kind = _RNG
+    elif (
+        isinstance(v, (types.FunctionType, types.MethodType, types.ModuleType, type, weakref.ref))
+        or callable(v)
+        and not hasattr(v, "__dict__")
+    ):
+        kind = _SKIPPED
+    elif isinstance(v, dict):
+        kind = _DICT
+    elif isinstance(v, (list, tuple)):
+        foreign = isinstance(v, tuple) and type(v) is not tuple and not _own(v)
+        kind = _SKIPPED if foreign else _SEQUENCE
+    elif not _own(v) or not hasattr(v, "__dict__"):
+        kind = _SKIPPED
+    else:
+        kind = _FROZEN_OBJECT if _frozen(type(v)) else _OBJECT
+    _KINDS[type(v)] = kind
+    return kind
+
+
 class SnapshotCache:
     """Encodings of the immutable objects (frozen dataclasses of scalars, e.g. parameters)
-    of one engine's last snapshot, reused by its next (:func:`snapshot`'s ``cache``); holds
-    only what that snapshot walked, so it does not grow."""
+    of one engine's last snapshot, reused by its next (:func:`snapshot`'s ``cache``), and the
+    attribute plans of its objects by path; holds only what that snapshot walked, so it does
+    not grow."""
 
     def __init__(self) -> None:
         self.entries: dict[tuple[int, str], tuple[object, Any, int]] = {}
+        self.plans: dict[str, tuple[tuple[str, ...], list[tuple[str, str, bool]]]] = {}
 
 
 class _Walker:
@@ -121,6 +180,12 @@ class _Walker:
         self.values = 0
         self.cache = cache
         self.fresh: dict[tuple[int, str], tuple[object, Any, int]] = {}
+        self.plans = {} if cache is None else cache.plans
+        self.fresh_plans: dict[str, tuple[tuple[str, ...], list[tuple[str, str, bool]]]] = {}
+        self.inside_immutable = 0
+        """Depth in immutable objects being encoded for the cache: their tuples get no id and
+        are not shared by reference (their encoding is reused by later walks, whose ids are
+        others), so ids stay unique in every snapshot."""
 
     def _ref(self, v: object) -> int:
         n = len(self.seen)
@@ -131,17 +196,14 @@ class _Walker:
     def enc(self, v: Any, path: str) -> Any:
         if self.skip(path):
             return {"$skip": 1}
-        if isinstance(v, enum.Enum):  # before str: a StrEnum is a str too
-            if not _own(v):
-                return {"$skip": 1}
-            return {"$e": _class_name(type(v)), "v": self.enc(v.value, path)}
-        if v is None or isinstance(v, (bool, str)):
-            return v
-        if isinstance(v, int):
-            return v
-        if isinstance(v, float):
-            return _float(v)
-        if isinstance(v, np.ndarray):
+        return self._enc(v, path)
+
+    def _enc(self, v: Any, path: str) -> Any:  # noqa: C901
+        """:meth:`enc` of a value whose path ``skip`` keeps."""
+        kind = _KINDS.get(type(v))
+        if kind is None:
+            kind = _kind(v)
+        if kind is _ARRAY:
             if v.dtype.kind not in "biuf":
                 return {"$skip": 1}
             self._count(v.size, path)
@@ -151,42 +213,43 @@ class _Walker:
             if v.dtype.kind == "f" and not math.isfinite(sum(flat)):
                 flat = [_float(x) for x in flat]
             return {"$a": v.dtype.str, "s": list(v.shape), "v": flat}
-        if isinstance(v, np.generic):
-            return self.enc(v.item(), path)
-        if isinstance(v, np.random.Generator):
-            return {"$rng": v.bit_generator.state}
-        if (
-            isinstance(
-                v, (types.FunctionType, types.MethodType, types.ModuleType, type, weakref.ref)
-            )
-            or callable(v)
-            and not hasattr(v, "__dict__")
-        ):
+        if kind is _SCALAR:
+            return v
+        if kind is _FLOAT:
+            return _float(v)
+        if kind is _SKIPPED:
             return {"$skip": 1}
-        if id(v) in self.seen:  # a second reference to an object: the same object again
-            return {"$ref": self.seen[id(v)]}
-        if isinstance(v, (list, tuple, dict)):
+        if kind is _ENUM:
+            return {"$e": _class_name(type(v)), "v": self._enc(v.value, path)}
+        if kind is _GENERIC:
+            return self._enc(v.item(), path)
+        if kind is _RNG:
+            return {"$rng": _Verbatim(v.bit_generator.state)}
+        if id(v) in self.seen and not self.inside_immutable:
+            return {"$ref": self.seen[id(v)]}  # a second reference: the same object again
+        if kind is _DICT:
             self._count(len(v), path)
-            if isinstance(v, dict):
-                if not all(isinstance(k, str) for k in v):
-                    return {"$skip": 1}
-                n = self._ref(v)
-                return {"$d": {k: self.enc(x, f"{path}.{k}") for k, x in v.items()}, "id": n}
-            if isinstance(v, tuple) and type(v) is not tuple and not _own(v):
+            if not all(isinstance(k, str) for k in v):
                 return {"$skip": 1}
             n = self._ref(v)
+            return {"$d": {k: self.enc(x, f"{path}.{k}") for k, x in v.items()}, "id": n}
+        if kind is _SEQUENCE:
+            self._count(len(v), path)
+            n = None if self.inside_immutable else self._ref(v)
             if all(type(x) in _PLAIN for x in v):  # numbers, strings: as enc() writes them
                 items = [_float(x) if type(x) is float else x for x in v]
             else:
                 items = [self.enc(x, f"{path}[{i}]") for i, x in enumerate(v)]
             if isinstance(v, list):
-                return {"$l": items, "id": n}
-            if type(v) is not tuple:
-                return {"$nt": _class_name(type(v)), "v": items, "id": n}
-            return {"$t": items, "id": n}
-        if not _own(v) or not hasattr(v, "__dict__"):
-            return {"$skip": 1}
-        if self.cache is not None and _frozen(type(v)):
+                out = {"$l": items, "id": n}
+            elif type(v) is not tuple:
+                out = {"$nt": _class_name(type(v)), "v": items, "id": n}
+            else:
+                out = {"$t": items, "id": n}
+            if n is None:
+                del out["id"]
+            return out
+        if kind is _FROZEN_OBJECT and self.cache is not None:
             # An immutable object is encoded without an id (a second reference to it is
             # encoded again, not as a $ref), so that its encoding can be reused.
             key = (id(v), path)
@@ -195,16 +258,43 @@ class _Walker:
                 hit = None
                 if _immutable(v):
                     before = self.values
-                    attrs = {k: self.enc(x, f"{path}.{k}") for k, x in vars(v).items()}
-                    out = {"$o": _class_name(type(v)), "v": attrs}
+                    self.inside_immutable += 1
+                    try:
+                        out = {"$o": _class_name(type(v)), "v": self._attrs(v, path)}
+                    finally:
+                        self.inside_immutable -= 1
                     hit = (v, out, self.values - before)
             if hit is not None:
                 self.fresh[key] = hit
                 self.values += hit[2]
                 return hit[1]
         n = self._ref(v)
-        attrs = {k: self.enc(x, f"{path}.{k}") for k, x in vars(v).items()}
-        return {"$o": _class_name(type(v)), "v": attrs, "id": n}
+        return {"$o": _class_name(type(v)), "v": self._attrs(v, path), "id": n}
+
+    def _attrs(self, v: object, path: str) -> dict[str, Any]:
+        """An object's attributes, by its plan for ``path`` (which attributes ``skip`` leaves
+        out, made once per path and attribute names); ints, bools, strings, None and finite
+        floats written inline, as :meth:`enc` would."""
+        d = vars(v)
+        keys = tuple(d)
+        plan = self.plans.get(path)
+        if plan is None or plan[0] != keys:
+            plan = (keys, [(k, p, self.skip(p)) for k in keys for p in (f"{path}.{k}",)])
+        self.fresh_plans[path] = plan
+        out: dict[str, Any] = {}
+        inline = _INLINE
+        for k, p, skipped in plan[1]:
+            x = d[k]
+            t = type(x)
+            if skipped:
+                out[k] = _SKIP
+            elif t is float:
+                out[k] = x if x - x == 0.0 else _float(x)
+            elif t in inline:
+                out[k] = x
+            else:
+                out[k] = self._enc(x, p)
+        return out
 
     def _count(self, n: int, path: str) -> None:
         self.values += n
@@ -240,7 +330,47 @@ def snapshot(
         raise InvalidInput(f"cannot snapshot a {type(root).__name__}")
     if cache is not None:
         cache.entries = walker.fresh
+        cache.plans = walker.fresh_plans
     return out
+
+
+def encode(state: Any) -> bytes:
+    """The strict JSON text of a :func:`snapshot` (for a session log's key frame).
+
+    The snapshot is strict by construction (non-finite floats are tagged); orjson writes it,
+    a generator's state through the ``json`` module, and a value orjson refuses (an integer
+    beyond 64 bits) sends the whole through the ``json`` module.
+
+    Raises:
+        InvalidInput: ``state`` is not JSON.
+    """
+    try:
+        return orjson.dumps(state, option=_ORJSON, default=_verbatim)
+    except orjson.JSONEncodeError:
+        pass
+    try:
+        return json.dumps(state, allow_nan=False, separators=(",", ":")).encode()
+    except (TypeError, ValueError) as exc:
+        raise InvalidInput(f"engine state is not strict JSON ({exc})") from None
+
+
+_ORJSON = orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_PASSTHROUGH_SUBCLASS
+
+
+def _verbatim(obj: Any) -> Any:
+    """orjson's hook for what it does not write itself: a :class:`_Verbatim` object as the
+    ``json`` module's text, other subclasses of builtins as their base (an enum is tagged by
+    the walker, so this is a plain value of another kind)."""
+    if isinstance(obj, _Verbatim):
+        return orjson.Fragment(json.dumps(obj, allow_nan=False, separators=(",", ":")))
+    for base in (bool, int, float, str):
+        if isinstance(obj, base):
+            return base(obj)
+    if isinstance(obj, dict):
+        return dict(obj)
+    if isinstance(obj, (list, tuple)):
+        return list(obj)
+    raise TypeError(f"{type(obj).__name__} is not JSON")
 
 
 def restore(
@@ -275,7 +405,11 @@ class _Restorer:
         except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
             raise EngineStateError(f"engine state at {path} does not fit ({exc})") from None
         if isinstance(e, dict) and "id" in e and isinstance(e["id"], int):
-            self.memo.setdefault(e["id"], out)
+            # The latest object with an id is the one a later reference means: the key frames
+            # of logs written with 6f9ca9d's cache, before the walker kept ids unique, reuse
+            # ids inside the cached encodings of immutable objects, ahead of the object that
+            # has the id in that walk.
+            self.memo[e["id"]] = out
         return out
 
     def early(self, e: dict[str, Any], obj: object) -> None:

@@ -42,12 +42,14 @@ from typing import Any, NamedTuple
 
 import mujoco
 import numpy as np
+import orjson
 
 from hapto_sim.exceptions import InvalidInput
+from hapto_sim.logs.engine_state import encode as encode_engine_state
 from hapto_sim.logs.keyframe import capture
 from hapto_sim.logs.reader import KeyFrame, LogStream
 from hapto_sim.logs.topics import Field, Topic
-from hapto_sim.logs.writer import SessionLogWriter, sha256
+from hapto_sim.logs.writer import SessionLogWriter, round_ns, sha256
 
 #: Rate of the observation topics ``/master``, ``/slave``, ``/hardware`` [Hz].
 OBS_RATE = 100.0
@@ -57,6 +59,10 @@ KEYFRAME_INTERVAL = 1.0
 POSES_RATE = 20.0
 #: A chunk is closed at this many uncompressed bytes [B] (or after 1 s, see the writer).
 CHUNK_SIZE = 256 * 1024
+#: Control periods :meth:`SessionRecorder.steps` gathers before it writes them (their
+#: ``/inputs`` as one message, their observations at once): a headless check's batch, five of
+#: serve's 20-period wakes. A key frame, an event or a flush writes what is gathered first.
+BUFFER_PERIODS = 100
 
 #: Foxglove's ``foxglove.PosesInFrame`` JSON Schema (the 3D panel draws it as arrows).
 POSES_IN_FRAME_SCHEMA: dict[str, Any] = {
@@ -107,7 +113,6 @@ _POSES_JSON = (
     + ",".join([_POSE_JSON] * 3)
     + "]}"
 )
-_BOOL = ("false", "true")
 
 
 INPUTS = Topic(
@@ -148,6 +153,8 @@ SLAVE = Topic(
 )
 
 
+#: The observation topics, in the order of an observation vector's parts.
+_OBSERVED = ("master", "slave", "hardware")
 #: Doubles per ``/inputs`` row: t, hand (3), button, clutch_pressed, phase.
 _INPUT_WIDTH = 7
 
@@ -260,111 +267,128 @@ def model_attachments(
     return out
 
 
-class _TopicFormat:
-    """One topic's messages with the numbers the JSON
-    :class:`~hapto_sim.logs.topics.TopicEncoder` writes, from one preallocated buffer, one
-    rounding and one format string (the recorder's fast path for the observation topics: a few
-    µs a message instead of tens). A field rounded to ``d`` decimals is written as its integer
-    mantissa, ``12345e-7`` (``d`` = 0: ``101325.0``): the double a JSON reader makes of it is
-    the rounded value's, bit for bit (both are the double nearest to 12345·10⁻⁷), and formatting
-    an integer is several times cheaper than ``repr`` of a double."""
+class _MessageFormat:
+    """The messages of one or more topics from rows of their values side by side (the
+    recorder's fast path for the observation topics), with the numbers the JSON
+    :class:`~hapto_sim.logs.topics.TopicEncoder` writes. All rows at once, without Python per
+    row or value: one rounding, one orjson call that writes every number of every row as an
+    integer, one format string for all the messages, cut at their line breaks.
 
-    def __init__(self, topic: Topic) -> None:
-        parts, scale, slices = [], [], []
-        col = 0
-        for name, f in topic.fields.items():
-            dec = f.decimals if f.kind == "number" and f.decimals is not None else None
-            if f.kind == "boolean":
-                one = "%s"
-            elif f.kind == "integer":
-                one = "%d"
-            elif dec is None:
-                one = "%r"
-            else:
-                one = "%d.0" if dec == 0 else f"%de-{dec}"
-            parts.append(
-                f'"{name}":' + (one if f.width == 1 else "[" + ",".join([one] * f.width) + "]")
-            )
-            scale += [math.nan if dec is None else 10.0**dec] * f.width
-            slices.append((name, col, col + f.width, f.kind))
-            col += f.width
-        self.template = '{"t":%r,' + ",".join(parts) + "}"
-        self.slices = slices
-        self.buf = np.empty(col)
-        scale_a = np.array(scale)
-        self.rounded = ~np.isnan(scale_a)
-        self.scale = scale_a[self.rounded]
-        self.booleans = [(a, b) for _, a, b, kind in slices if kind == "boolean"]
+    A field rounded to ``d`` decimals is written as its integer mantissa, ``12345e-7`` (``d``
+    = 0: ``101325.0``), and so is the time, in nanoseconds (``9000000e-9``): the double a JSON
+    reader makes of it is the rounded value's, bit for bit (both are the double nearest to
+    12345·10⁻⁷), and writing an integer is far cheaper than ``repr`` of a double. Booleans are
+    ``true`` where the value is not 0 (written as a marked 0 or 1, then replaced). Only for
+    topics whose numbers are all rounded (:attr:`usable`)."""
 
-    def encode(self, t: float, values: Mapping[str, Any]) -> bytes | None:
-        """The message, or None if a value is missing, of the wrong width or not finite (the
-        caller then takes the validating path, which names the problem)."""
-        buf = self.buf
+    def __init__(self, topics: Mapping[str, Topic]) -> None:
+        self.names = tuple(topics)
+        self.parts: list[tuple[str, int, int]] = []
+        """(topic, first and end column of its values)."""
+        self.fields: dict[str, list[tuple[str, int, int]]] = {}
+        templates, scale, value_cells, time_cells, bool_cols = [], [], [], [], []
+        col = cell = 0
+        usable = True
+        for topic, spec in topics.items():
+            parts, fields, start = [], [], col
+            time_cells.append(cell)
+            cell += 1
+            for name, f in spec.fields.items():
+                if f.kind == "boolean":
+                    one, s = _MARK + "%s", 1.0
+                    bool_cols += range(col, col + f.width)
+                elif f.kind == "integer":
+                    one, s = "%s", 1.0
+                elif f.decimals is None or f.decimals < 0:
+                    one, s, usable = "%s", 1.0, False
+                else:
+                    one, s = "%s.0" if f.decimals == 0 else f"%se-{f.decimals}", 10.0**f.decimals
+                parts.append(
+                    f'"{name}":' + (one if f.width == 1 else "[" + ",".join([one] * f.width) + "]")
+                )
+                fields.append((name, col - start, col - start + f.width))
+                scale += [s] * f.width
+                value_cells += range(cell, cell + f.width)
+                col += f.width
+                cell += f.width
+            templates.append('{"t":%se-9,' + ",".join(parts) + "}")
+            self.parts.append((topic, start, col))
+            self.fields[topic] = fields
+        self.width = col
+        self.usable = usable
+        """Every number is rounded to decimals >= 0 (else :meth:`encode_rows` gives None)."""
+        self._row = "\n".join(templates).encode()
+        self._templates: dict[int, bytes] = {}
+        self._cells = cell
+        self._value_cells = np.array(value_cells, dtype=np.intp)
+        self._time_cells = np.array(time_cells, dtype=np.intp)
+        self._bool_cols = np.array(bool_cols, dtype=np.intp)
+        self.scale = np.array(scale)
+        self._buf = np.empty(col)
+
+    def encode_rows(self, ns: np.ndarray, values: np.ndarray) -> list[bytes] | None:
+        """The messages of ``values`` (m, :attr:`width`), row by row, each row's topics in
+        order, at the times ``ns`` (m,) [ns since the run's start, int64]; None where a value
+        is not finite or a mantissa is out of range (the caller then takes the validating
+        path, which names the problem)."""
+        if not self.usable or not math.isfinite(float(values.sum())):
+            return None
+        mantissas = np.rint(values * self.scale)
+        if self._bool_cols.size:
+            mantissas[:, self._bool_cols] = values[:, self._bool_cols] != 0.0
+        if not float(np.abs(mantissas).max()) < 2.0**62:
+            return None
+        m = values.shape[0]
+        cells = np.empty((m, self._cells), dtype=np.int64)
+        cells[:, self._value_cells] = mantissas
+        cells[:, self._time_cells] = ns[:, None]
+        text = orjson.dumps(cells, option=orjson.OPT_SERIALIZE_NUMPY)  # [[...],[...]]
+        template = self._templates.get(m)
+        if template is None:
+            if len(self._templates) > 64:
+                self._templates.clear()
+            template = self._templates[m] = b"\n".join([self._row] * m)
+        out = template % tuple(text[2:-2].replace(b"],[", b",").split(b","))
+        if self._bool_cols.size:
+            out = out.replace(_MARKED_TRUE, b"true").replace(_MARKED_FALSE, b"false")
+        return out.split(b"\n")
+
+    def encode(self, t: float, topic: str, values: Mapping[str, Any]) -> bytes | None:
+        """One message of ``topic`` (this format's only topic) at ``t`` [s] (rounded to
+        1 ns) from its fields, or None if a value is missing, of the wrong width or not
+        finite."""
+        buf = self._buf
+        fields = self.fields[topic]
         try:
-            for name, a, b, _ in self.slices:
+            for name, a, b in fields:
                 buf[a:b] = values[name]
         except (KeyError, ValueError, TypeError):
             return None
-        if not np.isfinite(buf).all() or len(values) != len(self.slices):
+        if len(values) != len(fields):
             return None
-        out = buf.copy()
-        out[self.rounded] = np.rint(buf[self.rounded] * self.scale)  # the mantissas
-        flat: list[Any] = out.tolist()
-        for a, b in self.booleans:
-            flat[a:b] = [_BOOL[v != 0.0] for v in flat[a:b]]
-        return (self.template % (t, *flat)).encode()
-
-
-class _ObservationFormat:
-    """The observation topics' messages from one flat vector (:func:`observation_vector`):
-    one rounding for all of them, then each topic's format string (the same text as
-    :class:`_TopicFormat`'s)."""
-
-    def __init__(self, formats: Mapping[str, _TopicFormat], names: tuple[str, ...]) -> None:
-        self.names = names
-        self.parts: list[tuple[str, str, int, int]] = []
-        scale: list[np.ndarray] = []
-        rounded: list[np.ndarray] = []
-        booleans: list[tuple[int, int]] = []
-        col = 0
-        for name in names:
-            f = formats[name]
-            width = f.buf.shape[0]
-            self.parts.append((name, f.template, col, col + width))
-            full = np.ones(width)
-            full[f.rounded] = f.scale
-            scale.append(full)
-            rounded.append(f.rounded)
-            booleans += [(col + a, col + b) for a, b in f.booleans]
-            col += width
-        self.width = col
-        self._slices = {name: formats[name].slices for name in names}
-        self.scale = np.concatenate(scale)
-        self.rounded = np.concatenate(rounded)
-        self.booleans = booleans
-        in_bool = np.zeros(col, dtype=bool)
-        for a, b in booleans:
-            in_bool[a:b] = True
-        self.integral = bool((self.rounded | in_bool).all())
-        """Every column is a rounded number (its mantissa) or a boolean."""
-
-    def encode(self, t: float, flat: np.ndarray) -> list[tuple[str, bytes]] | None:
-        """(topic, message) of each topic, or None if ``flat`` is not finite or of the wrong
-        width (the caller then takes the validating path)."""
-        if flat.shape != (self.width,) or not math.isfinite(float(flat.sum())):
-            return None
-        out = np.where(self.rounded, np.rint(flat * self.scale), flat)  # the mantissas
-        values: list[Any] = out.tolist()
-        for a, b in self.booleans:
-            values[a:b] = [_BOOL[v != 0.0] for v in values[a:b]]
-        return [(name, (tmpl % (t, *values[a:b])).encode()) for name, tmpl, a, b in self.parts]
+        rows = self.encode_rows(np.array([round(t * 1e9)], dtype=np.int64), buf[None])
+        return None if rows is None else rows[0]
 
     def split(self, flat: np.ndarray) -> dict[str, dict[str, Any]]:
-        """The topic → fields mapping of ``flat`` (for the validating path)."""
+        """The topic → fields mapping of a row ``flat`` (for the validating path)."""
         return {
-            name: {field: flat[a0 + a : a0 + b] for field, a, b, _ in self._slices[name]}
-            for name, _, a0, _ in self.parts
+            topic: {name: flat[a0 + a : a0 + b] for name, a, b in self.fields[topic]}
+            for topic, a0, _ in self.parts
         }
+
+
+def _rounded_rows(rows: np.ndarray) -> np.ndarray:
+    """``/inputs`` rows as written, in place: times rounded to 1 ns (:func:`round_ns`),
+    button and clutch 0 or 1."""
+    rows[:, 0] = round_ns(rows[:, 0])
+    rows[:, 4:6] = rows[:, 4:6] != 0.0
+    return rows
+
+
+#: Marks a boolean's 0 or 1 in :class:`_MessageFormat`'s text until it is replaced (a byte no
+#: JSON text of these topics holds).
+_MARK = "\x01"
+_MARKED_TRUE, _MARKED_FALSE = (_MARK + "1").encode(), (_MARK + "0").encode()
 
 
 class SessionRecorder:
@@ -425,17 +449,19 @@ class SessionRecorder:
             chunk_size=CHUNK_SIZE,
         )
         self.writer.add_channel("tool_poses", POSES_IN_FRAME_SCHEMA)
-        self._formats = {
-            name: _TopicFormat(t) for name, t in self.writer.topics.items() if name != "inputs"
-        }
-        self._flat = _ObservationFormat(self._formats, ("master", "slave", "hardware"))
+        topics = self.writer.topics
+        self._formats = {n: _MessageFormat({n: t}) for n, t in topics.items() if not t.packed}
+        self._flat = _MessageFormat({name: topics[name] for name in _OBSERVED})
+        self._tip_col = self._flat.parts[1][1]  # /slave's first column: target, desired, tip
         self._last_keyframe = -1
         self._last: tuple[int, float] | None = None
         # /inputs rows (t, hand, button, clutch_pressed, phase) wait in a preallocated buffer
-        # and are written as one packed message (at the next observation, key frame, event or
-        # flush: at most one observation period later).
-        self._rows = np.empty((self.obs_every, _INPUT_WIDTH))
+        # and are written as one packed message (step(): at the next observation; steps():
+        # when BUFFER_PERIODS have gathered; either: at a key frame, event or flush), and so do
+        # steps()' observations (times, observation matrix, /tool_poses due), after the rows.
+        self._rows = np.empty((max(self.obs_every, BUFFER_PERIODS), _INPUT_WIDTH))
         self._n = 0
+        self._pending: list[tuple[np.ndarray, np.ndarray, list[bool]]] = []
 
     def step(
         self,
@@ -494,25 +520,41 @@ class SessionRecorder:
         with ``(k + 1) % obs_every == 0``, each the end of a block): ``observe()`` gives the
         topics' fields of the last step, or them as one :func:`observation_vector`, or a
         matrix of such vectors, one row per observation period that ends in the block, in
-        order. Key frames fall where :meth:`step` puts them (at the block's end).
+        order (the recorder keeps the matrix until it writes it). Key frames fall where
+        :meth:`step` puts them (at the block's end), with ``engine()``'s
+        :func:`~hapto_sim.logs.engine_state.snapshot`.
+
+        The rows and a matrix's observations are gathered up to :data:`BUFFER_PERIODS` and
+        written together (a key frame, an event or :meth:`flush` writes them at once).
 
         Raises:
             InvalidInput: a hand target is not 3 finite numbers.
         """
-        self._drain()
         times = np.asarray(t, dtype=np.float64)
         n = times.shape[0]
-        rows = np.empty((n, _INPUT_WIDTH))
-        rows[:, 0] = [round(x, 9) for x in times.tolist()]  # the writer's resolution
+        i = self._n
+        cap = self._rows.shape[0]
+        if i + n > cap:
+            self._drain()
+            i = 0
+        # The rows wait in the buffer as given; _drain rounds the times to the writer's
+        # resolution (1 ns, as every message's t) and the flags to 0/1.
+        rows = self._rows[i : i + n] if n <= cap else np.empty((n, _INPUT_WIDTH))
         try:
+            rows[:, 0] = times
             rows[:, 1:4] = hand
             rows[:, 4] = button
             rows[:, 5] = clutch_pressed
         except (ValueError, TypeError):
             raise InvalidInput(f"/inputs: hand targets must be (n, 3) [m], got {hand!r}") from None
         rows[:, 6] = int(phase)
-        rows[:, 4:6] = rows[:, 4:6] != 0.0
-        self.writer.append_rows("inputs", rows)
+        if n > cap or not math.isfinite(float(rows[:, 1:4].sum())):
+            self._drain()
+            self.writer.append_rows("inputs", _rounded_rows(rows))  # validates: names what
+            direct = True  # is wrong; a block larger than the buffer is written at once
+        else:
+            self._n = i + n
+            direct = False
         k = k0 + n - 1
         self._last = (k, float(times[-1]))
         every = self.obs_every
@@ -525,33 +567,36 @@ class SessionRecorder:
                     raise InvalidInput(
                         f"observe() gave {obs.shape[0]} observations for {len(ends)} periods"
                     )
-                ts = times[[e - k0 for e in ends]].tolist()
+                at = range(first - k0, n, every)
                 poses = [(e + 1) % self.poses_every == 0 for e in ends]
-                if not self._observe_many(ts, obs, poses):
-                    for te, vec, pose in zip(ts, obs, poses, strict=True):
-                        self._observe(te, vec, pose)
+                if (
+                    direct
+                    or obs.shape[1] != self._flat.width
+                    or not math.isfinite(float(obs.sum()))
+                ):  # at once (the validating path names what is wrong)
+                    self._drain()
+                    self._observe_many(round_ns(times[list(at)]), obs, poses)
+                else:  # the rows of the buffer they were taken at (their times)
+                    self._pending.append(([i + j for j in at], obs.copy(), poses))
             elif (k + 1) % every == 0:
+                self._drain()
                 self._observe(self._last[1], obs, (k + 1) % self.poses_every == 0)
         if (k + 1) % self.keyframe_every == 0:
             self.keyframe(engine)
+        elif self._n == self._rows.shape[0]:
+            self._drain()
 
     def _observe(self, t: float, obs: Any, poses: bool) -> None:
         w = self.writer
         tr = round(t, 9)  # the writer's resolution
         if isinstance(obs, np.ndarray):  # one observation_vector
-            messages = self._flat.encode(tr, obs)
-            if messages is not None:
-                for topic, payload in messages:
-                    w.append_encoded(tr, topic, payload)
-                if poses:
-                    a = self._flat.parts[1][2]  # the slave topic's first column
-                    self._poses(t, {"target": obs[a : a + 3], "desired_tip": obs[a + 3 : a + 6],
-                                    "tip": obs[a + 6 : a + 9]})  # fmt: skip
+            if obs.shape == (self._flat.width,) and math.isfinite(float(obs.sum())):
+                self._observe_many(np.array([tr]), obs[None], [poses])
                 return
             obs = self._flat.split(obs)
         for topic, values in obs.items():
             fmt = self._formats.get(topic)
-            payload = None if fmt is None else fmt.encode(tr, values)
+            payload = None if fmt is None else fmt.encode(tr, topic, values)
             if payload is None:
                 w.append(t, topic, values)  # validates: names what is wrong
             else:
@@ -559,46 +604,52 @@ class SessionRecorder:
         if poses and "slave" in obs:
             self._poses(t, obs["slave"])
 
-    def _observe_many(self, ts: list[float], obs: np.ndarray, poses: list[bool]) -> bool:
-        """The observation topics of several steps (rows of observation vectors at times
-        ``ts``) and their ``/tool_poses`` where ``poses``, in one write; False (nothing
-        written) if ``obs`` is not finite or of the wrong width (the caller takes the
-        validating path)."""
-        flat = self._flat
-        if obs.shape[1] != flat.width or not math.isfinite(float(obs.sum())):
-            return False
-        out = np.where(flat.rounded, np.rint(obs * flat.scale), obs)  # the mantissas
-        if flat.integral and float(np.abs(out).max()) < 2.0**62:
-            out = out.astype(np.int64)  # every field is a mantissa or a boolean: ints format
-            # several times faster than the same values as floats, and to the same text
-        a = flat.parts[1][2]  # the slave topic's first column: target, desired_tip, tip
-        places = np.round(obs[:, a : a + 9], 4).tolist()
-        messages: list[tuple[str, float, bytes]] = []
-        booleans = flat.booleans
-        start = self.writer.start_ns
-        for t, values, pose, place in zip(ts, out.tolist(), poses, places, strict=True):
-            tr = round(t, 9)  # the writer's resolution
-            for b0, b1 in booleans:
-                values[b0:b1] = [_BOOL[v != 0.0] for v in values[b0:b1]]
-            messages += [
-                (name, tr, (tmpl % (tr, *values[c0:c1])).encode())
-                for name, tmpl, c0, c1 in flat.parts
-            ]
-            if pose:
-                ns = start + int(round(tr * 1e9))
-                text = _POSES_JSON % (ns // 10**9, ns % 10**9, *place[6:9], *place[3:6],
-                                      *place[0:3])  # fmt: skip
-                messages.append(("tool_poses", tr, text.encode()))
-        self.writer.append_encoded_many(messages)
-        return True
+    def _observe_many(self, ts: np.ndarray, obs: np.ndarray, poses: list[bool]) -> None:
+        """The observation topics of several steps (rows of finite observation vectors at
+        times ``ts``, rounded to 1 ns) and their ``/tool_poses`` where ``poses``, in one
+        write each."""
+        ns = np.rint(ts * 1e9).astype(np.int64)  # exact: ts are rounded to 1 ns
+        payloads = None if obs.shape[1] != self._flat.width else self._flat.encode_rows(ns, obs)
+        w = self.writer
+        if payloads is None:  # the validating path: it names what is wrong
+            for t, vec, pose in zip(ts.tolist(), obs, poses, strict=True):
+                obs_t = self._flat.split(vec)
+                for topic, values in obs_t.items():
+                    w.append(t, topic, values)
+                if pose:
+                    self._poses(t, obs_t["slave"])
+            return
+        w.append_encoded_rows(self._flat.names, ts, payloads)
+        rows = [i for i, pose in enumerate(poses) if pose]
+        if rows:
+            a = self._tip_col
+            places = np.round(obs[rows, a : a + 9], 4).tolist()  # target, desired tip, tip [m]
+            texts = []
+            for i, place in zip(rows, places, strict=True):
+                t_ns = w.start_ns + int(ns[i])
+                texts.append((_POSES_JSON % (t_ns // 10**9, t_ns % 10**9, *place[6:9],
+                                             *place[3:6], *place[0:3])).encode())  # fmt: skip
+            w.append_encoded_rows(("tool_poses",), ts[rows], texts)
 
     def _drain(self) -> None:
-        """Write the buffered ``/inputs`` rows (exact float64) as one packed message."""
+        """Write the gathered ``/inputs`` rows (exact float64) as one packed message, then the
+        gathered observations."""
         n = self._n
         if not n:
             return
         self._n = 0
-        self.writer.append_rows("inputs", self._rows[:n])
+        rows = _rounded_rows(self._rows[:n])
+        self.writer.append_rows("inputs", rows)
+        pending = self._pending
+        if pending:
+            self._pending = []
+            if len(pending) == 1:
+                at, obs, poses = pending[0]
+            else:
+                at = [j for p in pending for j in p[0]]
+                obs = np.concatenate([p[1] for p in pending])
+                poses = [x for p in pending for x in p[2]]
+            self._observe_many(rows[at, 0], obs, poses)
 
     def flush(self) -> None:
         """Write everything buffered and close the open chunk now (e.g. on pause)."""
@@ -634,7 +685,7 @@ class SessionRecorder:
             t + self.control_period,
             capture(self.model, self.data),
             step=k,
-            engine=None if engine is None else engine(),
+            engine=None if engine is None else encode_engine_state(engine()),
             final=final,
         )
         self._last_keyframe = k

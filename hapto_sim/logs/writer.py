@@ -26,6 +26,9 @@ File contents (see ``docs/session-log.md``):
 * At :meth:`SessionLogWriter.close`, a metadata record ``hapto_sim.summary`` (the run's result,
   message counts) and MCAP's summary section and footer.
 
+Chunks are zstd at :data:`CHUNK_LEVEL` (1): on these logs half the CPU of mcap's default level
+(3) for a slightly smaller file (``docs/session-log.md``, "Compression").
+
 Crash safety: a chunk is closed and handed to the kernel when it reaches ``chunk_size`` bytes, or
 when it spans ``flush_interval`` of simulated time, or when ``flush_interval`` of wall-clock time
 has passed since the last flush (checked on every call). A killed process keeps every complete
@@ -35,6 +38,7 @@ same holds for a power cut.
 
 from __future__ import annotations
 
+import contextvars
 import datetime as _dt
 import hashlib
 import io
@@ -46,16 +50,19 @@ import struct
 import sys
 import time
 import zlib
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
+from itertools import repeat
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
 import mcap
+import mcap.writer as _mcap_writer
 import mujoco
 import numpy as np
+import orjson
+import zstandard
 from mcap.opcode import Opcode
-from mcap.records import MessageIndex
 from mcap.writer import CompressionType, IndexType, Writer
 
 from hapto_sim.exceptions import InvalidInput
@@ -93,6 +100,10 @@ AUTO_META_KEYS = (
     "numpy_version",
     "platform",
 )
+#: zstd level of a log's chunks [-] (``SessionLogWriter(compression_level=)``): zstd's fastest
+#: regular level. Measured on a check's log (``docs/session-log.md``, "Compression"): 0.44 ms
+#: against 0.79 ms per 190 kB chunk at mcap's default level 3, and 1.6 % smaller.
+CHUNK_LEVEL = 1
 #: An MCAP Message record's head: opcode, length, channel id, sequence, log and publish time.
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")
 
@@ -108,6 +119,58 @@ EVENTS_SCHEMA: dict[str, Any] = {
     },
     "required": ["t", "kind", "data"],
 }
+
+
+#: The compressor of the :class:`SessionLogWriter` closing a chunk in this thread (None: none).
+_COMPRESSOR: contextvars.ContextVar[zstandard.ZstdCompressor | None] = contextvars.ContextVar(
+    "hapto_sim_chunk_compressor", default=None
+)
+
+
+class _LevelledZstd:
+    """Stands in for the ``zstandard`` module inside ``mcap.writer``, whose ``Writer`` compresses
+    a chunk with ``zstandard.compress(data)`` (zstd's default level) and has no level option:
+    while a :class:`SessionLogWriter` closes a chunk (:data:`_COMPRESSOR` set, this thread
+    only), with that writer's compressor; otherwise exactly as ``zstandard.compress``. Every
+    other name is the module's."""
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(zstandard, name)
+
+    @staticmethod
+    def compress(data: Any, level: int = 3) -> bytes:
+        own = _COMPRESSOR.get()
+        return zstandard.compress(data, level) if own is None else own.compress(data)
+
+
+def _levelled_chunks() -> bool:
+    """Put :class:`_LevelledZstd` into ``mcap.writer`` (once); False if this ``mcap`` does not
+    compress through its module global ``zstandard`` (then chunks get mcap's default level;
+    tests/test_logs.py checks that this version does)."""
+    mod = getattr(_mcap_writer, "zstandard", None)
+    if isinstance(mod, _LevelledZstd):
+        return True
+    if mod is not zstandard:
+        return False
+    _mcap_writer.zstandard = _LevelledZstd()  # type: ignore[attr-defined]
+    return True
+
+
+def round_ns(times: np.ndarray) -> np.ndarray:
+    """``round(t, 9)`` of each time [s] (Python's correctly rounded ``round``: the writer's
+    resolution, 1 ns), vectorised. Where ``t``·10⁹ is below 2⁵⁰ and more than 1/4 from a
+    half-integer (a control loop's clock always is), the nearest integer ``m`` of the product
+    is that of the exact value, and ``m / 1e9``, one correctly rounded division, is the double
+    nearest to m·10⁻⁹, which is ``round``'s result; other times go through ``round``."""
+    t = np.asarray(times, dtype=np.float64)
+    scaled = t * 1e9
+    m = np.rint(scaled)
+    out = m / 1e9
+    odd = ~((np.abs(scaled - m) <= 0.25) & (np.abs(scaled) < 2.0**50))
+    if odd.any():
+        idx = np.flatnonzero(odd)
+        out[idx] = [round(x, 9) for x in t[idx].tolist()]
+    return out
 
 
 def metadata_crc(entries: Mapping[str, str]) -> str:
@@ -190,6 +253,7 @@ class SessionLogWriter:
         attachments: Name → content, or (media type, content), e.g. the task file and the
             model XML, so the log is self-contained.
         chunk_size: Close a chunk at this many uncompressed bytes [B].
+        compression_level: zstd level of the chunks, -5 to 22 (:data:`CHUNK_LEVEL`).
         flush_interval: Longest span of simulated time in one chunk, and longest wall-clock
             time between flushes [s].
         fsync: Also ``os.fsync`` after every flush (survives power loss).
@@ -207,6 +271,7 @@ class SessionLogWriter:
         *,
         attachments: Mapping[str, Attachment] | None = None,
         chunk_size: int = 256 * 1024,
+        compression_level: int = CHUNK_LEVEL,
         flush_interval: float = 1.0,
         fsync: bool = False,
         overwrite: bool = False,
@@ -222,6 +287,9 @@ class SessionLogWriter:
                 raise InvalidInput(f"topic {name!r} must be a Topic, got {topic!r}")
         if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1024:
             raise InvalidInput(f"chunk_size must be an int >= 1024 [B], got {chunk_size!r}")
+        level = compression_level
+        if isinstance(level, bool) or not isinstance(level, int) or not -5 <= level <= 22:
+            raise InvalidInput(f"compression_level must be an int in -5..22, got {level!r}")
         if not (isinstance(flush_interval, (int, float)) and 0 < flush_interval < math.inf):
             raise InvalidInput(f"flush_interval must be > 0 [s], got {flush_interval!r}")
         meta = dict(meta or {})
@@ -256,6 +324,9 @@ class SessionLogWriter:
             raise InvalidInput(f"{self.path}: cannot create the log ({exc.strerror})") from None
         self._raw = raw
         self._stream = io.BufferedWriter(raw, buffer_size=1 << 16)
+        self.compression_level = level if _levelled_chunks() else 3
+        """zstd level the chunks are written at (3, mcap's, if it cannot be chosen)."""
+        self._zstd = zstandard.ZstdCompressor(level=self.compression_level)
         # No message indexes: 16 uncompressed bytes per message, and readers (Foxglove, mcap)
         # find messages through the chunk indexes.
         self._mcap = Writer(
@@ -276,6 +347,8 @@ class SessionLogWriter:
             self._channel(name, json_schema(name, topic))
         self._channel("events", EVENTS_SCHEMA)
         self._free: set[str] = set()
+        self._encoded_topics = {name for name, topic in topics.items() if not topic.packed}
+        """Topics :meth:`append_encoded_many` writes to (and :meth:`add_channel`'s)."""
         self._widths: dict[str, int] = {}
         self._keyframe_sizes: dict[str, int] | None = None
         self._stream.flush()
@@ -355,41 +428,53 @@ class SessionLogWriter:
 
     def _add_records(self, records: list[tuple[int, int, bytes, int]]) -> None:
         """``Writer.add_message`` for messages (channel id, time [ns], payload, sequence) of
-        one or several channels, each channel's in increasing time, written with one buffer
-        write (the same records and statistics)."""
+        one or several channels, each channel's in increasing time (:meth:`_add_columns`)."""
+        cids, ns, payloads, seqs = (list(c) for c in zip(*records, strict=True))
+        self._add_columns(cids, ns, payloads, seqs)
+
+    def _add_columns(
+        self, cids: list[int], ns: list[int], payloads: list[bytes], seqs: list[int]
+    ) -> None:
+        """``Writer.add_message(cid, t, payload, t, seq)`` for each message given by its
+        channel id, time [ns], payload and sequence number (each channel's in increasing
+        time), written with one buffer write: the same records and statistics."""
         if self._fast is None:
-            for cid, ns, payload, seq in records:
-                self._mcap.add_message(cid, ns, payload, ns, seq)
+            add = self._mcap.add_message
+            each = zip(cids, ns, payloads, seqs, strict=True)
+            self._chunks(lambda: [add(c, t, p, t, q) for c, t, p, q in each])
             return
         cb, stats, finish, size = self._fast
-        buf = cb.record_writer._buffer
-        pos = buf.tell()
-        parts: list[bytes] = []
-        pack, opcode = _MESSAGE_HEAD.pack, Opcode.MESSAGE
-        indices, counts = cb.message_indices, stats.channel_message_counts
-        for cid, ns, payload, seq in records:
-            if stats.message_count == 0 or ns < stats.message_start_time:
-                stats.message_start_time = ns
-            if ns > stats.message_end_time:
-                stats.message_end_time = ns
-            if cb.num_messages == 0 or ns < cb.message_start_time:
-                cb.message_start_time = ns
-            if ns > cb.message_end_time:
-                cb.message_end_time = ns
-            stats.message_count += 1
-            cb.num_messages += 1
+        lo, hi, n = min(ns), max(ns), len(payloads)
+        if stats.message_count == 0 or lo < stats.message_start_time:
+            stats.message_start_time = lo
+        if hi > stats.message_end_time:
+            stats.message_end_time = hi
+        if cb.num_messages == 0 or lo < cb.message_start_time:
+            cb.message_start_time = lo
+        if hi > cb.message_end_time:
+            cb.message_end_time = hi
+        stats.message_count += n
+        cb.num_messages += n
+        counts = stats.channel_message_counts
+        for cid in cids:
             counts[cid] += 1
-            index = indices.get(cid)
-            if index is None:
-                index = indices[cid] = MessageIndex(channel_id=cid, records=[])
-            index.records.append((ns, pos))
-            head = pack(opcode, 22 + len(payload), cid, seq, ns, ns)
-            parts.append(head)
-            parts.append(payload)
-            pos += len(head) + len(payload)
+        # (No message index: the file has none, IndexType.MESSAGE is off.)
+        parts: list[bytes] = [b""] * (2 * n)
+        lengths = [22 + len(p) for p in payloads]
+        parts[::2] = map(_MESSAGE_HEAD.pack, repeat(Opcode.MESSAGE, n), lengths, cids, seqs, ns, ns)
+        parts[1::2] = payloads
+        buf = cb.record_writer._buffer
         buf.write(b"".join(parts))
         if buf.tell() > size:
-            finish()
+            self._chunks(finish)
+
+    def _chunks(self, close: Callable[[], object]) -> None:
+        """Call ``close`` (mcap's, which may close a chunk) with this writer's compressor."""
+        token = _COMPRESSOR.set(self._zstd)
+        try:
+            close()
+        finally:
+            _COMPRESSOR.reset(token)
 
     def _write(self, topic: str, t: float, payload: bytes) -> None:
         ns = self.start_ns + int(round(t * 1e9))
@@ -516,23 +601,70 @@ class SessionLogWriter:
             return
         last = dict(self._last_t)
         counts = dict(self.counts)
-        start = self.start_ns
+        start, channels, allowed = self.start_ns, self._channels, self._encoded_topics
         records = []
+        checked, ns = math.nan, 0  # the last time checked (a step's messages share theirs)
         for topic, t, payload in messages:
-            enc = topic in self._free or (topic in self._encoders and not self.topics[topic].packed)
-            before = last.get(topic, -math.inf)
-            if not enc or not (math.isfinite(t) and t >= 0 and t > before and round(t, 9) == t):
+            if t != checked and math.isfinite(t) and t >= 0 and round(t, 9) == t:
+                checked, ns = t, start + round(t * 1e9)
+            if t != checked or topic not in allowed or not t > last.get(topic, -math.inf):
                 raise InvalidInput(
                     f"{self.path}: /{topic}: unknown or packed topic, or time {t!r} not finite, "
-                    f">= 0, rounded to 1 ns and after {before!r}"
+                    f">= 0, rounded to 1 ns and after {last.get(topic, -math.inf)!r}"
                 )
             seq = counts[topic]
-            records.append((self._channels[topic], start + round(t * 1e9), payload, seq))
+            records.append((channels[topic], ns, payload, seq))
             counts[topic] = seq + 1
             last[topic] = t
         self._add_records(records)
         self.counts, self._last_t = counts, last
         self._after_write(min(t for _, t, _ in messages), max(t for _, t, _ in messages))
+
+    def append_encoded_rows(
+        self, topics: Sequence[str], times: np.ndarray, payloads: list[bytes]
+    ) -> None:
+        """Rows of messages whose JSON bodies the caller has encoded (a recorder's fast
+        path): at each of ``times`` [s] (increasing, each rounded to 1 ns, after every earlier
+        message of these topics), one message of each of ``topics`` (declared and not packed,
+        or channels of :meth:`add_channel`); ``payloads`` row by row, each row's in the order
+        of ``topics``.
+
+        Raises:
+            InvalidInput: an unknown or packed topic, the wrong number of payloads, bad times
+                or a closed log (nothing is written then).
+        """
+        if self.closed:
+            raise InvalidInput(f"{self.path}: writing to a closed session log")
+        ts = np.asarray(times, dtype=np.float64)
+        m, k = ts.shape[0], len(topics)
+        if not m:
+            return
+        before = max(self._last_t.get(t, -math.inf) for t in topics)
+        first, last = float(ts[0]), float(ts[-1])
+        rel = np.rint(ts * 1e9)  # [ns]; ts rounded to 1 ns if and only if rel / 1e9 == ts
+        if (
+            not all(t in self._encoded_topics for t in topics)
+            or len(payloads) != m * k
+            or not (0.0 <= first and before < first and last < 2.0**50 / 1e9)
+            or (m > 1 and not (ts[1:] > ts[:-1]).all())
+            or not (rel / 1e9 == ts).all()
+        ):
+            raise InvalidInput(
+                f"{self.path}: {list(topics)}: unknown or packed topics, {len(payloads)} "
+                f"payloads for {m} times, or times {ts[:3].tolist()}... not >= 0, increasing, "
+                f"rounded to 1 ns and after {before!r}"
+            )
+        start, seqs = self.start_ns, [self.counts[t] for t in topics]
+        self._add_columns(
+            [self._channels[t] for t in topics] * m,
+            [start + x for x in rel.astype(np.int64).tolist() for _ in range(k)],
+            payloads,
+            [seq + i for i in range(m) for seq in seqs],
+        )
+        for t in topics:
+            self.counts[t] += m
+            self._last_t[t] = last
+        self._after_write(first, last)
 
     def append_encoded_batch(self, topic: str, times: list[float], payloads: list[bytes]) -> None:
         """:meth:`append_encoded` for several messages of ``topic`` at once (the times are
@@ -589,6 +721,7 @@ class SessionLogWriter:
             raise InvalidInput(f"{self.path}: the schema of /{name} needs a title")
         self._channel(name, schema)
         self._free.add(name)
+        self._encoded_topics.add(name)
 
     def write(self, t: float, name: str, message: Mapping[str, Any]) -> None:
         """Write one message, as given, to a channel declared with :meth:`add_channel`.
@@ -619,7 +752,7 @@ class SessionLogWriter:
         state: Mapping[str, np.ndarray],
         *,
         step: int,
-        engine: Mapping[str, Any] | None = None,
+        engine: Mapping[str, Any] | bytes | None = None,
         final: bool = False,
     ) -> None:
         """Record a key frame on ``/keyframe``: the MuJoCo state by component (from
@@ -628,8 +761,11 @@ class SessionLogWriter:
         Args:
             t: Simulated time [s] of the state (after control step ``step``).
             state: Component name → values; every key frame of a log has the same components.
+                Non-finite values are written as ``null``.
             step: Index of the control step the state follows.
-            engine: JSON state of whatever drives MuJoCo (controllers, phase, ...), or None.
+            engine: JSON state of whatever drives MuJoCo (controllers, phase, ...), or the
+                strict JSON text of such an object (a recorder's fast path,
+                :func:`hapto_sim.logs.engine_state.encode`), or None.
             final: The state as the run ended (after it was closed), not between two steps.
 
         Raises:
@@ -648,21 +784,22 @@ class SessionLogWriter:
             )
         t = self._time(t, "keyframe")
         msg: dict[str, Any] = {"t": t, "step": int(step), "final": bool(final)}
-        for name, values in state.items():
-            a = np.asarray(values, dtype=float).ravel()
-            if np.isfinite(a).all():
-                msg[name] = a.tolist()
-            else:
-                msg[name] = [x if math.isfinite(x) else None for x in a.tolist()]
-        msg["engine"] = None if engine is None else dict(engine)
-        self._write("keyframe", t, to_json(msg, f"{self.path}: key frame").encode())
+        for name, values in state.items():  # orjson writes NaN and ±inf as null
+            msg[name] = np.ascontiguousarray(values, dtype=np.float64).ravel()
+        if engine is None:
+            msg["engine"] = None
+        elif isinstance(engine, bytes):
+            msg["engine"] = orjson.Fragment(engine)
+        else:
+            msg["engine"] = orjson.Fragment(to_json(dict(engine), f"{self.path}: key frame"))
+        self._write("keyframe", t, orjson.dumps(msg, option=orjson.OPT_SERIALIZE_NUMPY))
 
     def flush(self) -> None:
         """Close the open chunk and hand it to the kernel now (and ``fsync`` if configured)."""
         if self.closed:
             return
         if self._chunk_t0 is not None:
-            self._mcap.flush()
+            self._chunks(self._mcap.flush)
             self.n_chunks += 1
         self._stream.flush()
         self._sync()
@@ -692,7 +829,7 @@ class SessionLogWriter:
         try:
             self.flush()
             self._mcap.add_metadata(SUMMARY_RECORD, _sealed(entries))
-            self._mcap.finish()
+            self._chunks(self._mcap.finish)
             self._stream.flush()
             self._sync()
         finally:

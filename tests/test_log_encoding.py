@@ -1,0 +1,269 @@
+"""The session log's fast encodings agree with their references: the vectorised time
+rounding with Python's ``round``, the observation messages with the rounded values (bit for
+bit) and their schemas, the engine-state walker's plans with a plain walk, the orjson text with
+the ``json`` module's, the chunks' zstd level, and the recorder's gathering of small blocks with
+one block per batch."""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import struct
+from pathlib import Path
+
+import jsonschema
+import mujoco
+import numpy as np
+import pytest
+import zstandard
+from mcap.records import Chunk
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from hapto_sim.exceptions import InvalidInput
+from hapto_sim.hydraulics import compile_model
+from hapto_sim.logs import Field, SessionLogWriter, Topic, read_log
+from hapto_sim.logs import engine_state as es
+from hapto_sim.logs.layout import (
+    MASTER,
+    SLAVE,
+    SessionRecorder,
+    _MessageFormat,
+    hardware_topic,
+)
+from hapto_sim.logs.topics import json_schema
+from hapto_sim.logs.writer import CHUNK_LEVEL, round_ns
+from hapto_sim.paths import MODELS_DIR
+
+
+def _bits(x: float) -> int:
+    return struct.unpack("<q", struct.pack("<d", x))[0]
+
+
+def test_round_ns_is_pythons_round_to_nine_decimals() -> None:
+    """round_ns gives round(t, 9) bit for bit: a control clock, random times, times a
+    quarter of a nanosecond from a half, huge and signed values."""
+    rng = np.random.default_rng(3)
+    clock = np.cumsum(np.full(20000, 1e-3))
+    halves = (np.arange(1, 4000) + 0.5) * 1e-9 + rng.normal(0.0, 1e-18, 3999)
+    special = [0.0, -0.0, 5e-10, 1.5e-9, 2.5e-9, 1e-10, 3e6, 2.0**40, -1.25e-9, 123.4567890125]
+    t = np.concatenate([clock, rng.random(20000) * 500.0, halves, special])
+    got = round_ns(t)
+    want = [round(x, 9) for x in t.tolist()]
+    assert [_bits(x) for x in got.tolist()] == [_bits(x) for x in want]
+
+
+def test_observation_messages_hold_the_rounded_values_bit_for_bit() -> None:
+    """_MessageFormat's messages (all rows at once) are strict JSON that validates against each
+    topic's schema, and read back as the time rounded to 1 ns and each field rounded to its
+    decimals (rint(x·10^d) / 10^d, never -0), bit for bit; booleans are true where the value
+    is not 0. A non-finite row gives None (the validating path names it)."""
+    topics = {"master": MASTER, "slave": SLAVE, "hardware": hardware_topic(["a", "b"])}
+    fmt = _MessageFormat(topics)
+    rng = np.random.default_rng(11)
+    m = 9
+    values = rng.normal(0.0, 0.4, (m, fmt.width)) * rng.choice([1e-6, 1.0, 1e6], (m, fmt.width))
+    values[0, :] = -1e-12  # rounds to 0, written as 0 (not -0)
+    sat = [c for c, (n, a, b) in _columns(fmt) if n == "slave.valve_saturated"][0]
+    values[:, sat] = rng.choice([0.0, 1.0, 0.25], (m, sat.stop - sat.start))
+    t = round_ns(np.arange(m) * 0.01 + 0.009)
+    ns = np.rint(t * 1e9).astype(np.int64)
+    texts = fmt.encode_rows(ns, values)
+    assert texts is not None and len(texts) == 3 * m
+    schemas = {name: json_schema(name, topic) for name, topic in topics.items()}
+    for i in range(m):
+        for j, (name, topic) in enumerate(topics.items()):
+            raw = texts[3 * i + j]
+            msg = json.loads(raw, parse_constant=_refuse)
+            jsonschema.validate(msg, schemas[name])
+            assert _bits(msg["t"]) == _bits(round(float(t[i]), 9))
+            a0 = fmt.parts[j][1]
+            for field, a, b in fmt.fields[name]:
+                f = topic.fields[field]
+                got = np.atleast_1d(np.array(msg[field], dtype=object))
+                x = values[i, a0 + a : a0 + b]
+                if f.kind == "boolean":
+                    assert got.tolist() == (x != 0.0).tolist()
+                    continue
+                want = np.rint(x * 10.0**f.decimals) / 10.0**f.decimals + 0.0
+                assert [_bits(float(v)) for v in got] == [_bits(v) for v in want.tolist()]
+    bad = values.copy()
+    bad[2, 5] = np.nan
+    assert fmt.encode_rows(ns, bad) is None
+
+
+def _columns(fmt: _MessageFormat) -> list[tuple[slice, tuple[str, int, int]]]:
+    out = []
+    for topic, a0, _ in fmt.parts:
+        for name, a, b in fmt.fields[topic]:
+            out.append((slice(a0 + a, a0 + b), (f"{topic}.{name}", a, b)))
+    return out
+
+
+def _refuse(name: str) -> None:
+    raise ValueError(f"not strict JSON: {name}")
+
+
+def test_the_walkers_plans_give_the_plain_walk_and_orjson_the_json_text(tmp_path: Path) -> None:
+    """A task run's engine state: the second snapshot of an engine (its attribute plans and
+    immutable encodings reused from the first) is the first one's, after the engine moved; the
+    orjson text of a snapshot reads back as the json module's (a generator's 128-bit state
+    included); and restoring it into a fresh run gives the same snapshot again."""
+    from hapto_sim.hydraulics import callbacks
+    from hapto_sim.paths import TASKS_DIR
+    from hapto_sim.session import ScriptedInputs, Session
+    from hapto_sim.session.headless import step_source
+    from hapto_sim.session.run import _not_state
+    from hapto_sim.tasks import load_task
+
+    task = load_task(TASKS_DIR / "b_insert_upper_pin.toml")
+    session = Session(task, log_dir=tmp_path, block_periods=10)
+    try:
+        session.start()
+        run = session.run
+        src = ScriptedInputs(run)
+        cache = es.SnapshotCache()
+        with callbacks.installed():
+            for _ in range(3):
+                step_source(session, src)
+            first = es.snapshot(run, skip=_not_state, cache=cache)
+            assert cache.plans
+            for _ in range(3):
+                step_source(session, src)
+        plain = es.snapshot(run, skip=_not_state, cache=es.SnapshotCache())  # fresh plans
+        planned = es.snapshot(run, skip=_not_state, cache=cache)
+        assert planned == plain and _without_ids(planned) != _without_ids(first)
+        bare = es.snapshot(run, skip=_not_state)  # no cache: immutable objects shared by $ref
+        assert json.loads(json.dumps(bare))["v"]["loop"]["v"]["device"] is not None
+        text = es.encode(planned)
+        assert json.loads(text, parse_constant=_refuse) == json.loads(json.dumps(planned))
+        assert '"$rng"' in text.decode() and b"NaN" not in text
+        fresh = Session(task, log_dir=tmp_path / "fresh", block_periods=10)
+        try:
+            fresh.start()
+            fresh.run.restore_engine_state(json.loads(text))
+            again = es.snapshot(fresh.run, skip=_not_state, cache=es.SnapshotCache())
+            assert json.loads(es.encode(again)) == json.loads(es.encode(plain))
+        finally:
+            fresh.close()
+    finally:
+        session.close()
+
+
+def _without_ids(e: object) -> object:
+    if isinstance(e, dict):
+        return {k: _without_ids(v) for k, v in e.items() if k not in ("id", "$ref")}
+    if isinstance(e, list):
+        return [_without_ids(v) for v in e]
+    return e
+
+
+def test_encode_tags_what_orjson_cannot_write() -> None:
+    """encode() writes ints beyond 64 bits (through json) and refuses what is not JSON."""
+    assert json.loads(es.encode({"a": 2**100, "b": [1.5]})) == {"a": 2**100, "b": [1.5]}
+    with pytest.raises(InvalidInput, match="not strict JSON"):
+        es.encode({"a": object(), "b": 2**100})
+
+
+def test_chunks_are_zstd_at_the_chosen_level_and_other_mcap_writers_keep_theirs(
+    tmp_path: Path,
+) -> None:
+    """A session log's chunks are zstd at CHUNK_LEVEL (1) or at compression_level; an mcap
+    Writer of anyone else in the process still compresses at zstd's default (3)."""
+    topics = {"a": Topic({"x": Field(3)})}
+    rng = np.random.default_rng(0)
+    for level in (CHUNK_LEVEL, 5):
+        path = tmp_path / f"l{level}.mcap"
+        with SessionLogWriter(path, topics, {}, compression_level=level) as w:
+            assert w.compression_level == level
+            for k in range(3000):
+                w.append(k * 1e-3, "a", x=rng.standard_normal(3))
+        chunks = _chunks(path.read_bytes())
+        assert len(chunks) >= 3
+        for c in chunks:
+            raw = zstandard.decompress(c.data, max_output_size=c.uncompressed_size)
+            assert c.data == zstandard.ZstdCompressor(level=level).compress(raw)
+    buf = io.BytesIO()
+    other = Writer(buf, compression=CompressionType.ZSTD)
+    other.start()
+    cid = other.register_channel("/x", "json", 0)
+    for k in range(2000):
+        other.add_message(cid, k, json.dumps({"k": k, "v": math.sin(k)}).encode(), k)
+    other.finish()
+    (c,) = _chunks(buf.getvalue())
+    raw = zstandard.decompress(c.data, max_output_size=c.uncompressed_size)
+    assert c.data == zstandard.compress(raw) != zstandard.compress(raw, 1)
+    with pytest.raises(InvalidInput, match="compression_level"):
+        SessionLogWriter(tmp_path / "bad.mcap", topics, {}, compression_level=30)
+
+
+def _chunks(data: bytes) -> list[Chunk]:
+    return [r for r in StreamReader(io.BytesIO(data), emit_chunks=True).records
+            if isinstance(r, Chunk)]  # fmt: skip
+
+
+def test_append_encoded_rows_checks_topics_counts_and_times(tmp_path: Path) -> None:
+    topics = {"a": Topic({"x": Field()}), "p": Topic({"x": Field()}, packed=True)}
+    with SessionLogWriter(tmp_path / "r.mcap", topics, {}) as w:
+        pay = [b'{"t":0.001,"x":1.0}', b'{"t":0.002,"x":2.0}']
+        w.append_encoded_rows(("a",), np.array([0.001, 0.002]), pay)
+        for topics_, times, n in (
+            (("p",), [0.003], 1),  # packed
+            (("nope",), [0.003], 1),  # unknown
+            (("a",), [0.003, 0.004], 1),  # payload count
+            (("a",), [0.002], 1),  # not after the last
+            (("a",), [0.004, 0.003], 2),  # not increasing
+            (("a",), [0.0030000001], 1),  # not rounded to 1 ns
+        ):
+            with pytest.raises(InvalidInput):
+                w.append_encoded_rows(topics_, np.array(times), [b"{}"] * n)
+        assert w.counts["a"] == 2
+    log = read_log(tmp_path / "r.mcap")
+    assert log["a"].t.tolist() == [0.001, 0.002] and log["a"]["x"].ravel().tolist() == [1.0, 2.0]
+
+
+def test_the_recorder_gathers_small_blocks_into_the_log_of_one_block_a_batch(
+    tmp_path: Path,
+) -> None:
+    """serve's 20-period blocks and a check's 100-period batches give the same log (tables,
+    key frames, events), and /inputs in as many messages: the recorder gathers up to
+    BUFFER_PERIODS; an event writes what is gathered first, so it follows its step's rows."""
+    model = compile_model(MODELS_DIR / "liveline" / "scene_hook.xml")
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(2)
+    n = 2000
+    hands = rng.normal(0.0, 0.05, (n, 3))
+    buttons = (np.arange(n) % 37 == 0).astype(float)
+    fmt_width = _MessageFormat(
+        {"master": MASTER, "slave": SLAVE, "hardware": hardware_topic(["a"])}
+    ).width
+    obs = rng.normal(0.0, 0.3, (n // 10, fmt_width))
+    logs = {}
+    for block in (20, 100):
+        path = tmp_path / f"b{block}.mcap"
+        rec = SessionRecorder(path, model=model, data=data, control_rate=1000.0,
+                              object_joints=["a"], meta={})  # fmt: skip
+        for k0 in range(0, n, block):
+            sl = slice(k0, k0 + block)
+            rec.steps(
+                k0, np.arange(k0, k0 + block) * 1e-3, hand=hands[sl], button=buttons[sl],
+                clutch_pressed=np.zeros(block), phase=k0 // 1000,
+                observe=lambda k0=k0, block=block: obs[k0 // 10 : (k0 + block) // 10],
+                engine=lambda k0=k0: {"k": k0},
+            )  # fmt: skip
+            if k0 == 1000:
+                rec.event(1.1, "mark", {"k": k0})
+        rec.close({"done": True})
+        logs[block] = read_log(path)
+    a, b = logs[20], logs[100]
+    for topic in ("inputs", "master", "slave", "hardware"):
+        np.testing.assert_array_equal(a[topic].table, b[topic].table)
+    assert [k.step for k in a.keyframes] == [k.step for k in b.keyframes] == [999, 1999]
+    assert a.events == b.events
+    with open(tmp_path / "b20.mcap", "rb") as f:
+        from mcap.reader import make_reader
+
+        sizes = [json.loads(m.data)["rows"]
+                 for _, _, m in make_reader(f).iter_messages(topics=["/inputs"])]  # fmt: skip
+    assert sizes[:11] == [100] * 10 + [20] and sum(sizes) == n  # the event wrote 1000..1019
