@@ -405,11 +405,7 @@ class _Restorer:
         except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
             raise EngineStateError(f"engine state at {path} does not fit ({exc})") from None
         if isinstance(e, dict) and "id" in e and isinstance(e["id"], int):
-            # The latest object with an id is the one a later reference means: the key frames
-            # of logs written with 6f9ca9d's cache, before the walker kept ids unique, reuse
-            # ids inside the cached encodings of immutable objects, ahead of the object that
-            # has the id in that walk.
-            self.memo[e["id"]] = out
+            self.memo.setdefault(e["id"], out)
         return out
 
     def early(self, e: dict[str, Any], obj: object) -> None:
