@@ -675,6 +675,8 @@ class _PairBounds:
 _FAR = 4.0
 #: Clearance takes fresh reference poses once a geom may have moved this far [m].
 _REBASE = 0.05
+#: Clearance's broad phase counts as near the pairs within this much beyond the reach [m].
+_NEAR = 0.01
 _HALF_SQRT2 = math.sqrt(0.5)
 #: Rounding in ‖ΔR‖₂ ≤ ‖ΔR‖_F / √2 per metre of bounding radius (the orientations are
 #: orthonormal to ~1e-16, so the bound holds to ~1e-15) [-].
@@ -788,8 +790,9 @@ class Clearance(Predicate):
         self._first, self._second = first, second
         self._reach = rb[first] + rb[second] + _BROAD_SLACK
         self._unbounded = (rb[first] == 0.0) | (rb[second] == 0.0)
-        self._reach2: tuple[float, np.ndarray] | None = None
-        """(cap, squared reach at that cap) of the broad phase (recomputed when it falls)."""
+        self._reach2: tuple[float, np.ndarray, np.ndarray] | None = None
+        """(cap, reach at that cap, squared reach of a near pair) of the broad phase
+        (recomputed when the cap falls)."""
         ids, where = np.unique(np.concatenate((first, second)), return_inverse=True)
         self._geoms = _ClearanceGeoms.of(model, ids, where[: len(pairs)], where[len(pairs) :])
         """The geoms of the pairs (the pairs' ends index into them, ``_ends``) and what bounds
@@ -864,14 +867,17 @@ class Clearance(Predicate):
             reach = self._reach2
             if reach is None or reach[0] != cap:
                 r = self._reach + cap
-                reach = self._reach2 = (cap, r * r)
+                wide = r + _NEAR
+                reach = self._reach2 = (cap, r, wide * wide)
             pos = poses[: 3 * n].reshape(n, 3)
             a, b = self._ends
             gap = pos[a] - pos[b]
-            d2 = (gap * gap).sum(axis=1)
-            near = (d2 < reach[1]) | self._unbounded
+            d2 = np.add.reduce(gap * gap, axis=1)
+            # Near: within the reach and _NEAR more (so that the far pairs' margin, and with
+            # it the broad phase, lasts while the geoms move up to _NEAR / 2).
+            near = (d2 < reach[2]) | self._unbounded
             far = ~near
-            margin = float((np.sqrt(d2[far]) - np.sqrt(reach[1][far])).min()) if far.any() else 0.0
+            margin = float(_MIN(np.sqrt(d2[far]) - reach[1][far])) if far.any() else 0.0
             gate = self._gate = _ClearanceGate(margin, cap, np.flatnonzero(near).tolist())
         lower = bounds.lower
         pairs, ends_a, ends_b, unbounded = (
