@@ -12,6 +12,8 @@ then measures over ``--seconds`` each:
   held still;
 * ``running_process_cpu``: the whole process, session running;
 * ``running_realtime_factor``: the pacer's simulated / wall time while running (should be 1);
+* ``running_dropped_periods``: periods the pacer dropped meanwhile (a backlog it could not
+  catch up: should be 0);
 * ``running_physics_cpu_per_sim_s``: the physics thread's CPU per simulated second (its share
   divided by the real-time factor: the cost at real time, also when a loaded machine starves it;
   target <= 0.10);
@@ -104,8 +106,10 @@ def main() -> None:
             time.sleep(1.0)
             assert app.pacer is not None
             w0, n0, c0 = app.pacer.last_sample
+            dropped = app.pacer.dropped
             running = _process_cpu(args.seconds)
             w1, n1, c1 = app.pacer.last_sample
+            dropped = app.pacer.dropped - dropped
             # over the whole span (the pacer's own measures cover only its last second)
             physics = (c1 - c0) / (w1 - w0) if w1 > w0 else 0.0
             rtf = (n1 - n0) * app.pacer.period / (w1 - w0) if w1 > w0 else 0.0
@@ -124,6 +128,7 @@ def main() -> None:
             "running_physics_cpu": round(physics, 4),
             "running_process_cpu": round(running, 4),
             "running_realtime_factor": round(rtf, 3),
+            "running_dropped_periods": dropped,
             # per simulated second: what the physics would take at real time (a starved
             # thread falls behind, and its share of wall time then understates the cost)
             "running_physics_cpu_per_sim_s": round(physics / rtf, 4) if rtf > 0 else None,

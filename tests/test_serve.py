@@ -255,7 +255,7 @@ def test_inputs_wake_the_physics_and_a_held_hand_is_built_once(
     task_dir: Path, tmp_path: Path
 ) -> None:
     """A gizmo drag, the stylus button and the clutch wake the physics thread at once (it
-    sleeps two blocks otherwise); the block of a held hand is built once, read-only, and again
+    sleeps four blocks otherwise); the block of a held hand is built once, read-only, and again
     for a new hand."""
     app = ServeApp(task_dir / "follow_line.toml", port=0, log_dir=tmp_path, tasks_dir=task_dir)
     pacer = _CountingPacer()
@@ -274,21 +274,54 @@ def test_inputs_wake_the_physics_and_a_held_hand_is_built_once(
             app._physics_step()
             assert app._held is not block
             np.testing.assert_allclose(app._held[1].hands[0], app.input.hand)  # type: ignore[index]
-            # Two blocks due (the pacer's regular wake): both run in one call; one period due
-            # (a wake on input) runs the block it begins, not more.
+            # Two blocks due: both run in one call; one period due (a wake on input) runs the
+            # block it begins, not more; four due (the pacer's regular wake) run a frame's two
+            # blocks per call (the pacer calls again for the rest).
             assert app.session.run.steps % 10 == 0
             assert app._physics_step(20) == 20
             assert app._physics_step(1) == 10
             assert app._physics_step(13) == 20
+            assert app._physics_step(40) == 20
+            app.set_render_mode(None, True)  # the light rendering: three blocks a frame
+            assert app._physics_step(60) == 30
+            app.set_render_mode(None, False)
         app.press_button(app.controller_id)  # type: ignore[arg-type]
         app.set_clutch(app.controller_id, True)  # type: ignore[arg-type]
         assert pacer.wakes == 3
-        # Two blocks per regular wake; the light rendering (30 poses a second) takes three.
-        assert app._wake_period() == pytest.approx(0.02)
+        # Two frames per regular wake: four blocks; the light rendering (30 poses a second)
+        # takes three blocks a frame.
+        assert app._wake_period() == pytest.approx(0.04)
         app.set_render_mode(None, True)
-        assert pacer.wake_period == pytest.approx(0.03)
+        assert pacer.wake_period == pytest.approx(0.06)
         app.set_render_mode(None, False)
-        assert pacer.wake_period == pytest.approx(0.02)
+        assert pacer.wake_period == pytest.approx(0.04)
+    finally:
+        app.session.close()
+
+
+def test_the_frames_of_a_wake_reach_the_ui_one_frame_period_apart(
+    task_dir: Path, tmp_path: Path
+) -> None:
+    """Frames built back to back (a regular wake runs two frames' blocks in a row) reach the UI
+    one frame period (20 ms) apart, the first at once; a new input's frame is shown at once
+    and drops those still waiting."""
+    app = ServeApp(task_dir / "follow_line.toml", port=0, log_dir=tmp_path, tasks_dir=task_dir)
+    app.pacer = _CountingPacer()  # type: ignore[assignment]
+    try:
+        app.session.start()
+        with Session.physics_context():
+            for _ in range(3):
+                app._physics_step(20)
+            (t0, f0), (t1, f1), (t2, f2) = app._shown
+            assert f2 is app._frame
+            assert (t1 - t0, t2 - t1) == (pytest.approx(0.02), pytest.approx(0.02))
+            assert app._ui_frame(t0) is f0 and app._ui_frame(t1 - 1e-4) is f0
+            assert app._ui_frame(t1) is f1 and app._ui_frame(t2 + 1.0) is f2
+            world = app.hand_world_position() + np.array([0.0, 0.01, 0.0])
+            app.on_hand_moved(app.controller_id, world)
+            app._physics_step(1)
+            assert len(app._shown) == 1 and app._ui_frame() is app._frame
+            assert app._frame.seq == app.input.seq
     finally:
         app.session.close()
 
@@ -313,7 +346,7 @@ def test_a_session_stepped_as_serve_wakes_replays_identically(
                 app.press_button(app.controller_id)  # type: ignore[arg-type]
             if k in (70, 90):
                 app.set_clutch(app.controller_id, k == 70)  # type: ignore[arg-type]
-            app._physics_step((1, 13, 20, 7, 25)[k % 5])
+            app._physics_step((1, 13, 20, 7, 25, 40)[k % 6])
     steps = app.session.run.steps
     assert steps > 2000
     (log,) = app.session.log_paths

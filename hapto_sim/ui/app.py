@@ -38,9 +38,10 @@ pose sent after it, :mod:`hapto_sim.ui.latency`).
 
 Threads: viser's event loop and callback pool, the physics thread and the UI thread. Everything
 that touches the session runs under :attr:`ServeApp.lock`; the physics thread publishes a
-:class:`Frame` (a snapshot of the poses and signals) for the UI thread at the UI rate. It wakes
-every :data:`WAKE_BLOCKS` blocks of the session engine (20 ms) and at once on a new input, and
-runs the blocks due in one call (docs/performance.md, "A running serve").
+:class:`Frame` (a snapshot of the poses and signals) for the UI thread every
+:data:`FRAME_BLOCKS` blocks of the session engine (20 ms). It wakes every :data:`WAKE_FRAMES`
+frames (40 ms) and at once on a new input, runs a frame's blocks per call, and the UI shows
+the frames one frame period apart (docs/performance.md, "A running serve").
 """
 
 from __future__ import annotations
@@ -108,15 +109,24 @@ PLOT_WINDOW = 5.0
 PLOT_RATE = 50.0
 #: The UI thread's sleep [s] while no browser is connected (it does no work then).
 UI_IDLE_PERIOD = 0.1
-#: Blocks of the session engine (:data:`~hapto_sim.session.run.BLOCK_PERIODS` periods each) the
-#: physics thread runs per wake while no input arrives: every 20 ms, the rate at which frames
-#: for the UI were built anyway (every 17 periods, rounded up to whole blocks: 50 Hz). A new
-#: input (gizmo, button, clutch) wakes it at once (:meth:`ServeApp._wake_physics`), so this
-#: adds no latency. The light rendering, which sends the scene 30 times a second, wakes it every
-#: 3 blocks (:meth:`ServeApp._wake_period`). A wake after a sleep of ~10 ms or more runs on
-#: cold caches and costs about a block more than a warm one (docs/performance.md, "A running
-#: serve").
-WAKE_BLOCKS = 2
+#: Blocks of the session engine (:data:`~hapto_sim.session.run.BLOCK_PERIODS` periods each)
+#: between two frames for the UI: 20 ms, 50 new frames a second (the UI's 60 Hz rounded to
+#: whole blocks). The light rendering, which sends the scene 30 times a second, takes as many
+#: whole blocks as fit its scene period: 3 (:meth:`ServeApp._frame_blocks`).
+FRAME_BLOCKS = 2
+#: Frames the physics thread builds per regular wake (while no input arrives): it wakes every
+#: ``WAKE_FRAMES`` × :data:`FRAME_BLOCKS` blocks (40 ms), runs them a frame's blocks per
+#: ``Session.step_block`` call, and the UI shows the frames one frame period apart
+#: (:meth:`ServeApp._publish`): still 50 new frames a second, shown 20 ms after their
+#: simulated time. A wake after a sleep of ~10 ms or more runs on cold caches and costs about
+#: a block more than a warm one, so halving the wakes saves about that much per frame
+#: (docs/performance.md, "A running serve"). A new input (gizmo, button, clutch) wakes it at
+#: once (:meth:`ServeApp._wake_physics`) and its frame is shown at once: no input waits.
+WAKE_FRAMES = 2
+#: Periods of backlog the physics thread still catches up in one wake (0.2 s; more is dropped:
+#: the machine cannot keep up). Five regular wakes of the light rendering, so that a wake the
+#: OS delays on a loaded machine does not lose simulated time.
+MAX_BACKLOG = 200
 
 
 class Frame(NamedTuple):
@@ -250,6 +260,8 @@ class ServeApp:
         self._frame_steps = 0  # run steps when the last frame was built
         self._frame_stepped = False  # whether that frame came from a stepped period
         self._every = (-1, 1, 1)  # (run revision, plot and frame periods in steps)
+        self._shown: tuple[tuple[float, Frame], ...] = ()  # (when to show [s], frame), by time
+        self._frame_blocks_now = self._frame_blocks()
         self._pending_pose: tuple[int, float] | None = None
         self._held: tuple[tuple[int, bool, bool, int], InputBlock] | None = None
         self.replay_shown = 0.0
@@ -351,19 +363,25 @@ class ServeApp:
             thread_context=Session.physics_context,
             wake_period=self._wake_period(),
             pass_due=True,
+            max_batch=MAX_BACKLOG,
         )
         self.pacer.start()
         self._ui_thread = threading.Thread(target=self._ui_loop, name="hapto-ui", daemon=True)
         self._ui_thread.start()
         return self
 
-    def _wake_period(self) -> float:
-        """The physics thread's regular wake period [s]: :data:`WAKE_BLOCKS` blocks, or as many
-        whole blocks as fit in the render mode's scene period when that is longer (the light
-        rendering sends 30 poses a second: every 3 blocks, 33 new frames a second)."""
+    def _frame_blocks(self) -> int:
+        """Blocks between two UI frames: :data:`FRAME_BLOCKS`, or as many whole blocks as fit
+        in the render mode's scene period when that is longer (the light rendering sends 30
+        poses a second: every 3 blocks, 33 new frames a second)."""
         block = BLOCK_PERIODS * self.session.run.loop.config.control_period
         scene = 1.0 / min(self.ui_rate, self.render_mode.scene_rate)
-        return block * max(WAKE_BLOCKS, int(scene / block + 1e-9))
+        return max(FRAME_BLOCKS, int(scene / block + 1e-9))
+
+    def _wake_period(self) -> float:
+        """The physics thread's regular wake period [s]: :data:`WAKE_FRAMES` frames."""
+        block = BLOCK_PERIODS * self.session.run.loop.config.control_period
+        return block * self._frame_blocks() * WAKE_FRAMES
 
     def stop(self) -> None:
         """Stop the threads, close the session (its log is closed as aborted) and the server."""
@@ -480,6 +498,7 @@ class ServeApp:
             return
         with self.lock:
             self.render_mode = mode
+            self._frame_blocks_now = self._frame_blocks()
             if self.pacer is not None:
                 self.pacer.wake_period = self._wake_period()
             if self.server is not None:
@@ -518,7 +537,7 @@ class ServeApp:
         panel = self.panels.get(client_id)
         if panel is None:
             return
-        frame = self._frame
+        frame = self._ui_frame()
         tip = frame.tip if frame is not None else self.hand_world_position()
         with self.lock:
             centre = self.session.world_from_hand(np.zeros(3))
@@ -668,7 +687,7 @@ class ServeApp:
 
     def _wake_physics(self) -> None:
         """A new input: the physics thread runs the periods due now instead of at its next
-        wake (:data:`WAKE_BLOCKS`), so no input waits for it."""
+        wake (:data:`WAKE_FRAMES`), so no input waits for it."""
         if self.pacer is not None:
             self.pacer.wake()
 
@@ -715,6 +734,7 @@ class ServeApp:
             self._pending_pose = None
             self._plot.clear()
             self._frame = None
+            self._shown = ()
             if self.server is not None:
                 self._build_scene()
         labels = self.task_labels()
@@ -877,9 +897,10 @@ class ServeApp:
             run = session.run
             before = run.steps
             room = session.block_room()
-            if 1 < room < due:  # every block begun (the pacer would run them one by one)
+            if 1 < room < due:  # every block begun, up to a frame's (the pacer calls again)
                 block = run.block_periods
-                room = min(session.batch_room(), room + block * -(-(due - room) // block))
+                more = min(-(-(due - room) // block), self._frame_blocks_now - 1)
+                room = min(session.batch_room(), room + block * more)
             hand, seq, stamp, button, clutch_pressed = self.input.snapshot(room)
             try:  # a block of periods at these inputs (they change at the UI rate anyway)
                 used = session.step_block(self._held_block(hand, seq, button, clutch_pressed, room))
@@ -921,10 +942,44 @@ class ServeApp:
             if plot_due and snap.signals is not None:
                 self._plot.append(snap.signals)
             if frame_due:
+                # shown the simulated time after the frame before, or now (a new input's
+                # frame, a new run, a pause: nothing waits)
+                gap = (steps - self._frame_steps) * session.run.loop.config.control_period
+                at_once = (
+                    frame is None
+                    or frame.seq != self._consumed_seq
+                    or frame.revision != revision
+                    or not stepped
+                )
                 self._frame_steps, self._frame_stepped = steps, stepped
                 step = self.pacer.steps if self.pacer is not None else 0
                 self._frame = Frame(*snap[:6], revision, step, self._consumed_seq)
+                self._publish(self._frame, time.perf_counter(), None if at_once else gap)
             return used if stepped else False
+
+    def _publish(self, frame: Frame, now: float, spacing: float | None) -> None:
+        """Hand ``frame`` to the UI thread: shown ``spacing`` [s] (its simulated time) after
+        the frame before it, so that the frames a wake builds back to back reach the pose
+        stream one frame period apart, or now (``spacing`` None)."""
+        shown = self._shown
+        at = now if spacing is None or not shown else max(now, shown[-1][0] + spacing)
+        if at <= now:
+            self._shown = ((now, frame),)  # shown now; anything still waiting was older
+            return
+        due = [entry for entry in shown if entry[0] <= now]
+        self._shown = (*due[-1:], *(e for e in shown if e[0] > now), (at, frame))
+
+    def _ui_frame(self, now: float | None = None) -> Frame | None:
+        """The frame the UI shows now: the latest one whose time has come."""
+        shown = self._shown
+        if not shown:
+            return None
+        now = time.perf_counter() if now is None else now
+        frame = shown[0][1]
+        for at, later in shown[1:]:
+            if at <= now:
+                frame = later
+        return frame
 
     def _held_block(
         self, hand: FloatArray, seq: int, button: bool, clutch_pressed: bool, n: int
@@ -999,18 +1054,19 @@ class ServeApp:
     def _camera_tick(self) -> None:
         """The close-up cameras follow the tool tip (live or replayed)."""
         tip = None
+        frame = self._ui_frame()
         if self.replay is not None:
             tip = self.replay.sample("tip", self.replay_shown)
-        elif self._frame is not None:
-            tip = self._frame.tip
+        elif frame is not None:
+            tip = frame.tip
         if tip is None:
             return
         for panel in list(self.panels.values()):
             panel.camera.follow(tip)
 
     def _scene_tick(self) -> None:
-        """Pose the scene and the stylus from the latest frame; count what was sent."""
-        frame = self._frame
+        """Pose the scene and the stylus from the frame due now; count what was sent."""
+        frame = self._ui_frame()
         if frame is None or self.server is None:
             return
         if frame.revision != self._revision:  # a composite task's next step: a new scene
@@ -1041,7 +1097,7 @@ class ServeApp:
 
     def _fixture_tick(self) -> None:
         """Colour the fixtures by their state at the tool tip."""
-        frame = self._frame
+        frame = self._ui_frame()
         if frame is None:
             return
         with self.lock:
