@@ -1,8 +1,7 @@
-"""The session log's fast encodings agree with their references: the vectorised time
-rounding with Python's ``round``, the observation messages with the rounded values (bit for
-bit) and their schemas, the engine-state walker's plans with a plain walk, the orjson text with
-the ``json`` module's, the chunks' zstd level, and the recorder's gathering of small blocks with
-one block per batch."""
+"""The session log's fast encodings agree with their references: the observation messages
+with the rounded values (bit for bit) and their schemas, the engine-state walker's plans with
+a plain walk, the orjson text with the json module's, the chunks' zstd level, and the
+recorder's gathering of small blocks with one block per batch."""
 
 from __future__ import annotations
 
@@ -33,25 +32,12 @@ from hapto_sim.logs.layout import (
     hardware_topic,
 )
 from hapto_sim.logs.topics import json_schema
-from hapto_sim.logs.writer import CHUNK_LEVEL, round_ns
+from hapto_sim.logs.writer import CHUNK_LEVEL
 from hapto_sim.paths import MODELS_DIR
 
 
 def _bits(x: float) -> int:
     return struct.unpack("<q", struct.pack("<d", x))[0]
-
-
-def test_round_ns_is_pythons_round_to_nine_decimals() -> None:
-    """round_ns gives round(t, 9) bit for bit: a control clock, random times, times a
-    quarter of a nanosecond from a half, huge and signed values."""
-    rng = np.random.default_rng(3)
-    clock = np.cumsum(np.full(20000, 1e-3))
-    halves = (np.arange(1, 4000) + 0.5) * 1e-9 + rng.normal(0.0, 1e-18, 3999)
-    special = [0.0, -0.0, 5e-10, 1.5e-9, 2.5e-9, 1e-10, 3e6, 2.0**40, -1.25e-9, 123.4567890125]
-    t = np.concatenate([clock, rng.random(20000) * 500.0, halves, special])
-    got = round_ns(t)
-    want = [round(x, 9) for x in t.tolist()]
-    assert [_bits(x) for x in got.tolist()] == [_bits(x) for x in want]
 
 
 def test_observation_messages_hold_the_rounded_values_bit_for_bit() -> None:
@@ -67,8 +53,8 @@ def test_observation_messages_hold_the_rounded_values_bit_for_bit() -> None:
     values[0, :] = -1e-12  # rounds to 0, written as 0 (not -0)
     sat = [c for c, (n, a, b) in _columns(fmt) if n == "slave.valve_saturated"][0]
     values[:, sat] = rng.choice([0.0, 1.0, 0.25], (m, sat.stop - sat.start))
-    t = round_ns(np.arange(m) * 0.01 + 0.009)
-    ns = np.rint(t * 1e9).astype(np.int64)
+    t = np.array([round(x, 9) for x in (np.arange(m) * 0.01 + 0.009).tolist()])
+    ns = [round(x * 1e9) for x in t.tolist()]
     texts = fmt.encode_rows(ns, values)
     assert texts is not None and len(texts) == 3 * m
     schemas = {name: json_schema(name, topic) for name, topic in topics.items()}

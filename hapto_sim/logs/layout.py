@@ -37,6 +37,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable, Iterator, Mapping
+from itertools import repeat
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -49,7 +50,7 @@ from hapto_sim.logs.engine_state import encode as encode_engine_state
 from hapto_sim.logs.keyframe import capture
 from hapto_sim.logs.reader import KeyFrame, LogStream
 from hapto_sim.logs.topics import Field, Topic
-from hapto_sim.logs.writer import SessionLogWriter, round_ns, sha256
+from hapto_sim.logs.writer import SessionLogWriter, sha256
 
 #: Rate of the observation topics ``/master``, ``/slave``, ``/hardware`` [Hz].
 OBS_RATE = 100.0
@@ -326,22 +327,22 @@ class _MessageFormat:
         self.scale = np.array(scale)
         self._buf = np.empty(col)
 
-    def encode_rows(self, ns: np.ndarray, values: np.ndarray) -> list[bytes] | None:
+    def encode_rows(self, ns: list[int], values: np.ndarray) -> list[bytes] | None:
         """The messages of ``values`` (m, :attr:`width`), row by row, each row's topics in
-        order, at the times ``ns`` (m,) [ns since the run's start, int64]; None where a value
+        order, at the times ``ns`` (m) [ns, the times rounded to 1 ns]; None where a value
         is not finite or a mantissa is out of range (the caller then takes the validating
         path, which names the problem)."""
-        if not self.usable or not math.isfinite(float(values.sum())):
+        if not self.usable:
             return None
         mantissas = np.rint(values * self.scale)
         if self._bool_cols.size:
             mantissas[:, self._bool_cols] = values[:, self._bool_cols] != 0.0
-        if not float(np.abs(mantissas).max()) < 2.0**62:
+        if not float(np.abs(mantissas).max()) < 2.0**62:  # (not NaN either)
             return None
         m = values.shape[0]
         cells = np.empty((m, self._cells), dtype=np.int64)
         cells[:, self._value_cells] = mantissas
-        cells[:, self._time_cells] = ns[:, None]
+        cells[:, self._time_cells] = np.array(ns, dtype=np.int64).reshape(m, 1)
         text = orjson.dumps(cells, option=orjson.OPT_SERIALIZE_NUMPY)  # [[...],[...]]
         template = self._templates.get(m)
         if template is None:
@@ -366,7 +367,7 @@ class _MessageFormat:
             return None
         if len(values) != len(fields):
             return None
-        rows = self.encode_rows(np.array([round(t * 1e9)], dtype=np.int64), buf[None])
+        rows = self.encode_rows([round(t * 1e9)], buf[None])
         return None if rows is None else rows[0]
 
     def split(self, flat: np.ndarray) -> dict[str, dict[str, Any]]:
@@ -375,14 +376,6 @@ class _MessageFormat:
             topic: {name: flat[a0 + a : a0 + b] for name, a, b in self.fields[topic]}
             for topic, a0, _ in self.parts
         }
-
-
-def _rounded_rows(rows: np.ndarray) -> np.ndarray:
-    """``/inputs`` rows as written, in place: times rounded to 1 ns (:func:`round_ns`),
-    button and clutch 0 or 1."""
-    rows[:, 0] = round_ns(rows[:, 0])
-    rows[:, 4:6] = rows[:, 4:6] != 0.0
-    return rows
 
 
 #: Marks a boolean's 0 or 1 in :class:`_MessageFormat`'s text until it is replaced (a byte no
@@ -461,7 +454,7 @@ class SessionRecorder:
         # steps()' observations (times, observation matrix, /tool_poses due), after the rows.
         self._rows = np.empty((max(self.obs_every, BUFFER_PERIODS), _INPUT_WIDTH))
         self._n = 0
-        self._pending: list[tuple[np.ndarray, np.ndarray, list[bool]]] = []
+        self._pending: list[tuple[list[int], np.ndarray, list[bool]]] = []
 
     def step(
         self,
@@ -548,9 +541,11 @@ class SessionRecorder:
         except (ValueError, TypeError):
             raise InvalidInput(f"/inputs: hand targets must be (n, 3) [m], got {hand!r}") from None
         rows[:, 6] = int(phase)
-        if n > cap or not math.isfinite(float(rows[:, 1:4].sum())):
+        if n > cap or not math.isfinite(float(rows.sum())):
             self._drain()
-            self.writer.append_rows("inputs", _rounded_rows(rows))  # validates: names what
+            rows[:, 0] = list(map(round, times.tolist(), repeat(9)))
+            rows[:, 4:6] = rows[:, 4:6] != 0.0
+            self.writer.append_rows("inputs", rows)  # validates: names what
             direct = True  # is wrong; a block larger than the buffer is written at once
         else:
             self._n = i + n
@@ -575,9 +570,10 @@ class SessionRecorder:
                     or not math.isfinite(float(obs.sum()))
                 ):  # at once (the validating path names what is wrong)
                     self._drain()
-                    self._observe_many(round_ns(times[list(at)]), obs, poses)
+                    ts = times[list(at)].tolist()
+                    self._observe_many(list(map(round, ts, repeat(9))), obs, poses)
                 else:  # the rows of the buffer they were taken at (their times)
-                    self._pending.append(([i + j for j in at], obs.copy(), poses))
+                    self._pending.append(([i + j for j in at], obs, poses))
             elif (k + 1) % every == 0:
                 self._drain()
                 self._observe(self._last[1], obs, (k + 1) % self.poses_every == 0)
@@ -591,7 +587,7 @@ class SessionRecorder:
         tr = round(t, 9)  # the writer's resolution
         if isinstance(obs, np.ndarray):  # one observation_vector
             if obs.shape == (self._flat.width,) and math.isfinite(float(obs.sum())):
-                self._observe_many(np.array([tr]), obs[None], [poses])
+                self._observe_many([tr], obs[None], [poses])
                 return
             obs = self._flat.split(obs)
         for topic, values in obs.items():
@@ -604,15 +600,15 @@ class SessionRecorder:
         if poses and "slave" in obs:
             self._poses(t, obs["slave"])
 
-    def _observe_many(self, ts: np.ndarray, obs: np.ndarray, poses: list[bool]) -> None:
+    def _observe_many(self, ts: list[float], obs: np.ndarray, poses: list[bool]) -> None:
         """The observation topics of several steps (rows of finite observation vectors at
         times ``ts``, rounded to 1 ns) and their ``/tool_poses`` where ``poses``, in one
         write each."""
-        ns = np.rint(ts * 1e9).astype(np.int64)  # exact: ts are rounded to 1 ns
+        ns = [round(t * 1e9) for t in ts]  # exact: ts are rounded to 1 ns
         payloads = None if obs.shape[1] != self._flat.width else self._flat.encode_rows(ns, obs)
         w = self.writer
         if payloads is None:  # the validating path: it names what is wrong
-            for t, vec, pose in zip(ts.tolist(), obs, poses, strict=True):
+            for t, vec, pose in zip(ts, obs, poses, strict=True):
                 obs_t = self._flat.split(vec)
                 for topic, values in obs_t.items():
                     w.append(t, topic, values)
@@ -626,10 +622,10 @@ class SessionRecorder:
             places = np.round(obs[rows, a : a + 9], 4).tolist()  # target, desired tip, tip [m]
             texts = []
             for i, place in zip(rows, places, strict=True):
-                t_ns = w.start_ns + int(ns[i])
+                t_ns = w.start_ns + ns[i]
                 texts.append((_POSES_JSON % (t_ns // 10**9, t_ns % 10**9, *place[6:9],
                                              *place[3:6], *place[0:3])).encode())  # fmt: skip
-            w.append_encoded_rows(("tool_poses",), ts[rows], texts)
+            w.append_encoded_rows(("tool_poses",), [ts[i] for i in rows], texts)
 
     def _drain(self) -> None:
         """Write the gathered ``/inputs`` rows (exact float64) as one packed message, then the
@@ -638,7 +634,10 @@ class SessionRecorder:
         if not n:
             return
         self._n = 0
-        rows = _rounded_rows(self._rows[:n])
+        rows = self._rows[:n]
+        ts = list(map(round, rows[:, 0].tolist(), repeat(9)))  # the writer's resolution
+        rows[:, 0] = ts
+        rows[:, 4:6] = rows[:, 4:6] != 0.0
         self.writer.append_rows("inputs", rows)
         pending = self._pending
         if pending:
@@ -649,7 +648,7 @@ class SessionRecorder:
                 at = [j for p in pending for j in p[0]]
                 obs = np.concatenate([p[1] for p in pending])
                 poses = [x for p in pending for x in p[2]]
-            self._observe_many(rows[at, 0], obs, poses)
+            self._observe_many([ts[j] for j in at], obs, poses)
 
     def flush(self) -> None:
         """Write everything buffered and close the open chunk now (e.g. on pause)."""

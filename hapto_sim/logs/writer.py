@@ -44,6 +44,7 @@ import hashlib
 import io
 import json
 import math
+import operator
 import os
 import platform
 import struct
@@ -154,23 +155,6 @@ def _levelled_chunks() -> bool:
         return False
     _mcap_writer.zstandard = _LevelledZstd()  # type: ignore[attr-defined]
     return True
-
-
-def round_ns(times: np.ndarray) -> np.ndarray:
-    """``round(t, 9)`` of each time [s] (Python's correctly rounded ``round``: the writer's
-    resolution, 1 ns), vectorised. Where ``t``·10⁹ is below 2⁵⁰ and more than 1/4 from a
-    half-integer (a control loop's clock always is), the nearest integer ``m`` of the product
-    is that of the exact value, and ``m / 1e9``, one correctly rounded division, is the double
-    nearest to m·10⁻⁹, which is ``round``'s result; other times go through ``round``."""
-    t = np.asarray(times, dtype=np.float64)
-    scaled = t * 1e9
-    m = np.rint(scaled)
-    out = m / 1e9
-    odd = ~((np.abs(scaled - m) <= 0.25) & (np.abs(scaled) < 2.0**50))
-    if odd.any():
-        idx = np.flatnonzero(odd)
-        out[idx] = [round(x, 9) for x in t[idx].tolist()]
-    return out
 
 
 def metadata_crc(entries: Mapping[str, str]) -> str:
@@ -557,13 +541,14 @@ class SessionLogWriter:
         self._write_rows(topic, a)
 
     def _write_rows(self, topic: str, a: np.ndarray) -> None:
-        times = a[:, 0]
-        t0, t1 = float(times[0]), float(times[-1])
+        # Plain floats: a few numpy calls cost more than this on a batch's rows.
+        times = a[:, 0].tolist()
+        t0, t1 = times[0], times[-1]
         last = self._last_t.get(topic, -math.inf)
-        if not (t0 >= 0.0 and t0 > last and (a.shape[0] == 1 or (times[1:] > times[:-1]).all())):
+        if not (t0 >= 0.0 and t0 > last and all(map(operator.lt, times, times[1:]))):
             raise InvalidInput(
                 f"{self.path}: /{topic} times must be >= 0 and increasing, got "
-                f"{times[:3].tolist()}... after {last!r}"
+                f"{times[:3]}... after {last!r}"
             )
         payload = b'{"t":%r,"rows":%d,"data":"%s"}' % (t0, a.shape[0], pack_rows(a))
         ns = self.start_ns + int(round(t0 * 1e9))
@@ -621,7 +606,7 @@ class SessionLogWriter:
         self._after_write(min(t for _, t, _ in messages), max(t for _, t, _ in messages))
 
     def append_encoded_rows(
-        self, topics: Sequence[str], times: np.ndarray, payloads: list[bytes]
+        self, topics: Sequence[str], times: Sequence[float] | np.ndarray, payloads: list[bytes]
     ) -> None:
         """Rows of messages whose JSON bodies the caller has encoded (a recorder's fast
         path): at each of ``times`` [s] (increasing, each rounded to 1 ns, after every earlier
@@ -635,29 +620,30 @@ class SessionLogWriter:
         """
         if self.closed:
             raise InvalidInput(f"{self.path}: writing to a closed session log")
-        ts = np.asarray(times, dtype=np.float64)
-        m, k = ts.shape[0], len(topics)
+        # Plain floats and lists: the rows of a batch are a handful, and numpy's per-call
+        # cost (several µs each right after the physics) would exceed the work.
+        ts = times.tolist() if isinstance(times, np.ndarray) else [float(t) for t in times]
+        m, k = len(ts), len(topics)
         if not m:
             return
         before = max(self._last_t.get(t, -math.inf) for t in topics)
-        first, last = float(ts[0]), float(ts[-1])
-        rel = np.rint(ts * 1e9)  # [ns]; ts rounded to 1 ns if and only if rel / 1e9 == ts
+        first, last = ts[0], ts[-1]
         if (
             not all(t in self._encoded_topics for t in topics)
             or len(payloads) != m * k
-            or not (0.0 <= first and before < first and last < 2.0**50 / 1e9)
-            or (m > 1 and not (ts[1:] > ts[:-1]).all())
-            or not (rel / 1e9 == ts).all()
+            or not (0.0 <= first and before < first and math.isfinite(last))
+            or not all(map(operator.lt, ts, ts[1:]))
+            or list(map(round, ts, repeat(9))) != ts
         ):
             raise InvalidInput(
                 f"{self.path}: {list(topics)}: unknown or packed topics, {len(payloads)} "
-                f"payloads for {m} times, or times {ts[:3].tolist()}... not >= 0, increasing, "
-                f"rounded to 1 ns and after {before!r}"
+                f"payloads for {m} times, or times {ts[:3]}... not >= 0, increasing, rounded "
+                f"to 1 ns and after {before!r}"
             )
         start, seqs = self.start_ns, [self.counts[t] for t in topics]
         self._add_columns(
             [self._channels[t] for t in topics] * m,
-            [start + x for x in rel.astype(np.int64).tolist() for _ in range(k)],
+            [start + round(t * 1e9) for t in ts for _ in range(k)],
             payloads,
             [seq + i for i in range(m) for seq in seqs],
         )
