@@ -413,3 +413,37 @@ def test_ready_is_why_not_cached() -> None:
         assert fast.ready() and fast.why_not() is None
         loop.enable_bilateral()
         assert not fast.ready() and fast.why_not() == "bilateral force feedback is on"
+
+
+def test_the_state_stays_in_c_between_calls(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A task stepped in blocks (one compiled call each; the gain schedule updating, the
+    phases changing the fixtures, the hardware falling asleep and waking) loads the loop's
+    state into C only when Python ran a period or the session changed the fixtures, not
+    before every call."""
+    from hapto_sim.session.headless import step_source
+
+    counts = {"load": 0, "call": 0}
+    load, span = fast_step.FastStep._load_state, fast_step.FastStep.run_span
+
+    def counted_load(self: fast_step.FastStep) -> None:
+        counts["load"] += 1
+        load(self)
+
+    def counted_span(self: fast_step.FastStep, *args: object) -> tuple[int, int]:
+        counts["call"] += 1
+        return span(self, *args)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(fast_step.FastStep, "_load_state", counted_load)
+    monkeypatch.setattr(fast_step.FastStep, "run_span", counted_span)
+    task = load_task(TASKS_DIR / "b_insert_upper_pin.toml")
+    session = Session(task, block_periods=10)
+    session.start()
+    source = ScriptedInputs(session.run)
+    with callbacks.installed():
+        while session.run.steps < 6000 and step_source(session, source):
+            pass
+    fast = session.run.loop._fast
+    assert fast is not None and fast.periods > 0.99 * session.run.steps
+    assert 590 <= counts["call"] <= 700  # ~ one per 10-period block
+    assert counts["load"] <= 10  # the first call, phase changes (new fixtures)
+    session.close()
