@@ -287,6 +287,9 @@ def _address(array: np.ndarray) -> int:
         return int(array.__array_interface__["data"][0])
 
 
+_INTEGRAL, _SCALE = operator.attrgetter("_integral"), operator.attrgetter("scale")
+
+
 class _Call:
     """hapto_fast_call and its pointer block (the A_* enum of ``_fast_step.c``): C addresses,
     not state. Without a ``__dict__``, a key frame's walk (:mod:`hapto_sim.logs.engine_state`)
@@ -653,7 +656,7 @@ class FastStep:
         loop = self.loop
         dev = loop.device
         sleep = loop.hydraulics.sleep
-        c0, c1, c2, c3, c4, c5 = loop.controllers
+        controllers = loop.controllers
         sched = loop.schedule
         if sched is None:
             tail: tuple[object, ...] = ()
@@ -681,18 +684,8 @@ class FastStep:
             loop._q_ik,
             loop._ramp_new,
             loop._ramp_start,
-            c0._integral,
-            c1._integral,
-            c2._integral,
-            c3._integral,
-            c4._integral,
-            c5._integral,
-            c0.scale,  # NPIController.set_scale (its constants: refresh_gains)
-            c1.scale,
-            c2.scale,
-            c3.scale,
-            c4.scale,
-            c5.scale,
+            *map(_INTEGRAL, controllers),
+            *map(_SCALE, controllers),  # NPIController.set_scale (constants: refresh_gains)
             sleep,
             sleep.asleep,
             sleep.time,
