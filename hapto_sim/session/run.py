@@ -665,7 +665,10 @@ class TaskRun:
         """:meth:`_auto_phase` would end the phase in progress now (``plan``: its plan)."""
         if plan.duration is not None:
             return self.time - self.phase_started >= plan.duration
-        return any(p.holding() for p in plan.ends_it)
+        for p in plan.ends_it:  # (a loop: no generator to build once per block)
+            if p.holding():
+                return True
+        return False
 
     def _auto_phase(self) -> None:
         if self.finished_phases:
