@@ -274,14 +274,18 @@ def test_inputs_wake_the_physics_and_a_held_hand_is_built_once(
             app._physics_step()
             assert app._held is not block
             np.testing.assert_allclose(app._held[1].hands[0], app.input.hand)  # type: ignore[index]
-            # Two blocks due: both run in one call; one period due (a wake on input) runs the
-            # block it begins, not more; four due (the pacer's regular wake) run a frame's two
-            # blocks per call (the pacer calls again for the rest).
+            # One period due (a wake on input) runs the block it begins, not more; the blocks
+            # begun run in one call up to the next frame's end (two blocks after the last
+            # frame): four due (the pacer's regular wake) run two blocks per call, the pacer
+            # calls again for the rest.
             assert app.session.run.steps % 10 == 0
-            assert app._physics_step(20) == 20
+            assert app._physics_step(20) == 20  # a frame
             assert app._physics_step(1) == 10
-            assert app._physics_step(13) == 20
-            assert app._physics_step(40) == 20
+            assert app._physics_step(13) == 10  # the next frame's end
+            assert app._physics_step(40) == 20  # a frame at 90
+            assert app._physics_step(40) == 10  # the batch ends at 100
+            assert app._physics_step(30) == 10  # the frame's end at 110
+            assert app._physics_step(20) == 20
             app.set_render_mode(None, True)  # the light rendering: three blocks a frame
             assert app._physics_step(60) == 30
             app.set_render_mode(None, False)

@@ -897,9 +897,15 @@ class ServeApp:
             run = session.run
             before = run.steps
             room = session.block_room()
-            if 1 < room < due:  # every block begun, up to a frame's (the pacer calls again)
+            if 1 < room < due:  # every block begun, up to the next frame's (it calls again)
                 block = run.block_periods
-                more = min(-(-(due - room) // block), self._frame_blocks_now - 1)
+                frames = self._frame_blocks_now * block
+                frame = self._frame
+                if frame is not None and frame.revision == session.run_revision:
+                    left = self._frame_steps + frames - before  # (a batch's end cut the last)
+                    if room <= left < frames:
+                        frames = left
+                more = min(-(-(due - room) // block), (frames - room) // block)
                 room = min(session.batch_room(), room + block * more)
             hand, seq, stamp, button, clutch_pressed = self.input.snapshot(room)
             try:  # a block of periods at these inputs (they change at the UI rate anyway)
