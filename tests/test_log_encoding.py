@@ -213,8 +213,9 @@ def test_the_recorder_gathers_small_blocks_into_the_log_of_one_block_a_batch(
     tmp_path: Path,
 ) -> None:
     """serve's 20-period blocks and a check's 100-period batches give the same log (tables,
-    key frames, events), and /inputs in as many messages: the recorder gathers up to
-    BUFFER_PERIODS; an event writes what is gathered first, so it follows its step's rows."""
+    key frames, events), and /inputs in as many messages: the recorder gathers a key frame's
+    worth and writes it before the key frame; an event writes what is gathered first, so it
+    follows its step's rows."""
     model = compile_model(MODELS_DIR / "liveline" / "scene_hook.xml")
     data = mujoco.MjData(model)
     rng = np.random.default_rng(2)
@@ -252,4 +253,4 @@ def test_the_recorder_gathers_small_blocks_into_the_log_of_one_block_a_batch(
 
         sizes = [json.loads(m.data)["rows"]
                  for _, _, m in make_reader(f).iter_messages(topics=["/inputs"])]  # fmt: skip
-    assert sizes[:11] == [100] * 10 + [20] and sum(sizes) == n  # the event wrote 1000..1019
+    assert sizes == [1000, 20, 980]  # the event wrote 1000..1019

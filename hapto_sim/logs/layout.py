@@ -5,8 +5,9 @@ Topics (MCAP channels, JSON with JSON Schemas):
 * ``/inputs``, every control step (1 kHz): ``hand`` target [m, master coordinates], stylus
   ``button``, ``clutch_pressed`` (the stylus moves freely while pressed), ``phase`` (index of
   the phase the step ran in). Exact float64: with the key frames, all a replay needs. A packed
-  topic (:mod:`hapto_sim.logs.topics`): one message holds the rows of up to one observation
-  period (a block of the session engine), binary; readers hand out the rows one by one.
+  topic (:mod:`hapto_sim.logs.topics`): one message holds the rows of up to a key frame's
+  period (:meth:`SessionRecorder.steps` gathers them; one observation period when stepped
+  period by period), binary; readers hand out the rows one by one.
 * ``/master``, :data:`OBS_RATE`: stylus ``position`` [m], ``velocity`` [m/s], haptic ``force``
   [N] (all the device applied), and ``felt_force`` [N], the part of it that is the bilateral
   mode's felt environment force (zero when unilateral; the fixtures' part is
@@ -36,6 +37,7 @@ from __future__ import annotations
 
 import math
 import os
+import time
 from collections.abc import Callable, Iterator, Mapping
 from itertools import repeat
 from pathlib import Path
@@ -60,10 +62,9 @@ KEYFRAME_INTERVAL = 1.0
 POSES_RATE = 20.0
 #: A chunk is closed at this many uncompressed bytes [B] (or after 1 s, see the writer).
 CHUNK_SIZE = 256 * 1024
-#: Control periods :meth:`SessionRecorder.steps` gathers before it writes them (their
-#: ``/inputs`` as one message, their observations at once): a headless check's batch, five of
-#: serve's 20-period wakes. A key frame, an event or a flush writes what is gathered first.
-BUFFER_PERIODS = 100
+#: Longest wall-clock time :meth:`SessionRecorder.steps` keeps what it gathers [s] (the
+#: writer's flush interval: a slow or paused run loses no more than a chunk's span).
+GATHER_WALL_TIME = 1.0
 
 #: Foxglove's ``foxglove.PosesInFrame`` JSON Schema (the 3D panel draws it as arrows).
 POSES_IN_FRAME_SCHEMA: dict[str, Any] = {
@@ -272,58 +273,50 @@ class _MessageFormat:
     """The messages of one or more topics from rows of their values side by side (the
     recorder's fast path for the observation topics), with the numbers the JSON
     :class:`~hapto_sim.logs.topics.TopicEncoder` writes. All rows at once, without Python per
-    row or value: one rounding, one orjson call that writes every number of every row as an
-    integer, one format string for all the messages, cut at their line breaks.
+    value: one rounding, one orjson call that writes each field's rows (numbers as integers,
+    booleans), a few byte replacements per field, and one format string per message.
 
     A field rounded to ``d`` decimals is written as its integer mantissa, ``12345e-7`` (``d``
     = 0: ``101325.0``), and so is the time, in nanoseconds (``9000000e-9``): the double a JSON
     reader makes of it is the rounded value's, bit for bit (both are the double nearest to
     12345·10⁻⁷), and writing an integer is far cheaper than ``repr`` of a double. Booleans are
-    ``true`` where the value is not 0 (written as a marked 0 or 1, then replaced). Only for
-    topics whose numbers are all rounded (:attr:`usable`)."""
+    ``true`` where the value is not 0. Only for topics whose numbers are all rounded
+    (:attr:`usable`)."""
 
     def __init__(self, topics: Mapping[str, Topic]) -> None:
         self.names = tuple(topics)
         self.parts: list[tuple[str, int, int]] = []
         """(topic, first and end column of its values)."""
         self.fields: dict[str, list[tuple[str, int, int]]] = {}
-        templates, scale, value_cells, time_cells, bool_cols = [], [], [], [], []
-        col = cell = 0
+        self._columns: list[tuple[int, int, bool, bytes]] = []  # a, b, boolean, suffix
+        self._templates: list[tuple[bytes, list[int]]] = []  # per topic: its fields' columns
+        scale = []
+        col = 0
         usable = True
         for topic, spec in topics.items():
-            parts, fields, start = [], [], col
-            time_cells.append(cell)
-            cell += 1
+            parts, fields, index, start = [], [], [], col
             for name, f in spec.fields.items():
-                if f.kind == "boolean":
-                    one, s = _MARK + "%s", 1.0
-                    bool_cols += range(col, col + f.width)
-                elif f.kind == "integer":
-                    one, s = "%s", 1.0
-                elif f.decimals is None or f.decimals < 0:
-                    one, s, usable = "%s", 1.0, False
-                else:
-                    one, s = "%s.0" if f.decimals == 0 else f"%se-{f.decimals}", 10.0**f.decimals
-                parts.append(
-                    f'"{name}":' + (one if f.width == 1 else "[" + ",".join([one] * f.width) + "]")
-                )
+                s, suffix = 1.0, b""
+                if f.kind == "number":
+                    if f.decimals is None or f.decimals < 0:
+                        usable = False
+                    else:
+                        s = 10.0**f.decimals
+                        suffix = b".0" if f.decimals == 0 else b"e-%d" % f.decimals
+                one = b"%s" + suffix
+                key = b'"%s":' % name.encode()
+                parts.append(key + (one if f.width == 1 else b"[" + one + b"]"))
                 fields.append((name, col - start, col - start + f.width))
+                index.append(len(self._columns))
+                self._columns.append((col, col + f.width, f.kind == "boolean", suffix))
                 scale += [s] * f.width
-                value_cells += range(cell, cell + f.width)
                 col += f.width
-                cell += f.width
-            templates.append('{"t":%se-9,' + ",".join(parts) + "}")
+            self._templates.append((b'{"t":%se-9,' + b",".join(parts) + b"}", index))
             self.parts.append((topic, start, col))
             self.fields[topic] = fields
         self.width = col
         self.usable = usable
         """Every number is rounded to decimals >= 0 (else :meth:`encode_rows` gives None)."""
-        self._row = "\n".join(templates).encode()
-        self._templates: dict[int, bytes] = {}
-        self._cells = cell
-        self._value_cells = np.array(value_cells, dtype=np.intp)
-        self._time_cells = np.array(time_cells, dtype=np.intp)
-        self._bool_cols = np.array(bool_cols, dtype=np.intp)
         self.scale = np.array(scale)
         self._buf = np.empty(col)
 
@@ -335,24 +328,28 @@ class _MessageFormat:
         if not self.usable:
             return None
         mantissas = np.rint(values * self.scale)
-        if self._bool_cols.size:
-            mantissas[:, self._bool_cols] = values[:, self._bool_cols] != 0.0
         if not float(np.abs(mantissas).max()) < 2.0**62:  # (not NaN either)
             return None
-        m = values.shape[0]
-        cells = np.empty((m, self._cells), dtype=np.int64)
-        cells[:, self._value_cells] = mantissas
-        cells[:, self._time_cells] = np.array(ns, dtype=np.int64).reshape(m, 1)
-        text = orjson.dumps(cells, option=orjson.OPT_SERIALIZE_NUMPY)  # [[...],[...]]
-        template = self._templates.get(m)
-        if template is None:
-            if len(self._templates) > 64:
-                self._templates.clear()
-            template = self._templates[m] = b"\n".join([self._row] * m)
-        out = template % tuple(text[2:-2].replace(b"],[", b",").split(b","))
-        if self._bool_cols.size:
-            out = out.replace(_MARKED_TRUE, b"true").replace(_MARKED_FALSE, b"false")
-        return out.split(b"\n")
+        mantissas = mantissas.astype(np.int64)
+        arrays = [
+            np.ascontiguousarray(values[:, a:b] != 0.0 if boolean else mantissas[:, a:b])
+            for a, b, boolean, _ in self._columns
+        ]
+        arrays.append(np.array(ns, dtype=np.int64))
+        # [[[row 0 of field 0],[row 1 ...]],[[row 0 of field 1] ...] ... ,[t0,t1,...]]
+        text = orjson.dumps(arrays, option=orjson.OPT_SERIALIZE_NUMPY)
+        head, _, times = text[3:-1].rpartition(b"]],[")
+        columns = []
+        for (a, b, _, suffix), block in zip(self._columns, head.split(b"]],[["), strict=True):
+            if suffix and b - a > 1:  # every value but a row's last gets its suffix here
+                block = block.replace(b",", suffix + b",").replace(b"]" + suffix + b",[", b"],[")
+            columns.append(block.split(b"],["))
+        stamps = times[:-1].split(b",")
+        topics = [
+            [template % row for row in zip(stamps, *[columns[j] for j in index], strict=True)]
+            for template, index in self._templates
+        ]
+        return [message for row in zip(*topics, strict=True) for message in row]
 
     def encode(self, t: float, topic: str, values: Mapping[str, Any]) -> bytes | None:
         """One message of ``topic`` (this format's only topic) at ``t`` [s] (rounded to
@@ -376,12 +373,6 @@ class _MessageFormat:
             topic: {name: flat[a0 + a : a0 + b] for name, a, b in self.fields[topic]}
             for topic, a0, _ in self.parts
         }
-
-
-#: Marks a boolean's 0 or 1 in :class:`_MessageFormat`'s text until it is replaced (a byte no
-#: JSON text of these topics holds).
-_MARK = "\x01"
-_MARKED_TRUE, _MARKED_FALSE = (_MARK + "1").encode(), (_MARK + "0").encode()
 
 
 class SessionRecorder:
@@ -450,10 +441,11 @@ class SessionRecorder:
         self._last: tuple[int, float] | None = None
         # /inputs rows (t, hand, button, clutch_pressed, phase) wait in a preallocated buffer
         # and are written as one packed message (step(): at the next observation; steps():
-        # when BUFFER_PERIODS have gathered; either: at a key frame, event or flush), and so do
-        # steps()' observations (times, observation matrix, /tool_poses due), after the rows.
-        self._rows = np.empty((max(self.obs_every, BUFFER_PERIODS), _INPUT_WIDTH))
+        # at the key frame, or after GATHER_WALL_TIME; either: at an event or flush), and so
+        # do steps()' observations (times, observation matrix, /tool_poses due), after the rows.
+        self._rows = np.empty((max(self.obs_every, self.keyframe_every), _INPUT_WIDTH))
         self._n = 0
+        self._drained = time.monotonic()
         self._pending: list[tuple[list[int], np.ndarray, list[bool]]] = []
 
     def step(
@@ -517,8 +509,10 @@ class SessionRecorder:
         :meth:`step` puts them (at the block's end), with ``engine()``'s
         :func:`~hapto_sim.logs.engine_state.snapshot`.
 
-        The rows and a matrix's observations are gathered up to :data:`BUFFER_PERIODS` and
-        written together (a key frame, an event or :meth:`flush` writes them at once).
+        The rows and a matrix's observations are gathered until the next key frame (a key
+        frame's worth of periods; at most :data:`GATHER_WALL_TIME` of wall-clock time) and
+        written together, just before it: the writer closes a chunk there anyway, so a crash
+        loses no more than before. An event or :meth:`flush` writes them at once.
 
         Raises:
             InvalidInput: a hand target is not 3 finite numbers.
@@ -579,7 +573,7 @@ class SessionRecorder:
                 self._observe(self._last[1], obs, (k + 1) % self.poses_every == 0)
         if (k + 1) % self.keyframe_every == 0:
             self.keyframe(engine)
-        elif self._n == self._rows.shape[0]:
+        elif self._n == self._rows.shape[0] or time.monotonic() - self._drained >= GATHER_WALL_TIME:
             self._drain()
 
     def _observe(self, t: float, obs: Any, poses: bool) -> None:
@@ -634,6 +628,7 @@ class SessionRecorder:
         if not n:
             return
         self._n = 0
+        self._drained = time.monotonic()
         rows = self._rows[:n]
         ts = list(map(round, rows[:, 0].tolist(), repeat(9)))  # the writer's resolution
         rows[:, 0] = ts
