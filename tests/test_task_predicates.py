@@ -449,3 +449,82 @@ def test_clearance_broad_phase_is_exact_on_a_real_task() -> None:
         session.close()
     assert samples > 100 and near > 10  # the arm did come near the energised parts
     assert seen > 800 and skipped > seen // 2  # most samples measured at most one pair
+
+
+TUMBLER = """
+<mujoco>
+  <option gravity="0 0 0"/>
+  <worldbody>
+    <geom name="floor" type="plane" size="0 0 1" pos="0 0 -0.4"/>
+    <body name="post" pos="0.1 0 0">
+      <geom name="post_box" type="box" size="0.03 0.05 0.2"/>
+      <geom name="post_cap" type="capsule" fromto="0 0 0.25 0 0.3 0.25" size="0.02"/>
+    </body>
+    <body name="tumbler" pos="-0.3 0 0">
+      <freejoint/>
+      <geom name="arm_box" type="box" size="0.02 0.02 0.15" pos="0 0.2 0" euler="30 0 10"/>
+      <geom name="arm_cap" type="capsule" fromto="0 0 0 0.25 0 0.1" size="0.015"/>
+      <geom name="arm_ell" type="ellipsoid" size="0.04 0.02 0.03" pos="0.05 -0.15 0.05"/>
+      <geom name="arm_rod" type="capsule" fromto="-0.2 0 -0.05 0.2 0 -0.05" size="0.01"/>
+      <body name="tumbler_tip" pos="0.2 0 -0.1">
+        <joint name="tip_hinge" type="hinge" axis="0 1 0"/>
+        <geom name="tip_cyl" type="cylinder" size="0.01 0.06" pos="0.06 0 0"/>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+
+def test_clearance_bounds_stay_exact_while_the_geoms_tumble() -> None:
+    """Geoms off their body's origin on a free body that turns (and a hinge on it), a plane in
+    the other group: after every sample the clearance is exactly the smallest brute-force
+    minimum (mj_geomDistance over every pair, capped at distmax) so far, so the movement
+    bound |Δc| + r·‖ΔR‖_F/√2 and the carried lower bounds never skip a nearer pair. Episodes
+    of 150 samples, each with a fresh predicate, keep the minimum from settling early."""
+    m = mujoco.MjModel.from_xml_string(TUMBLER)
+    d = mujoco.MjData(m)
+    spec = ClearanceSpec(
+        **common("clearance", Role.FAILURE),
+        group_a=GroupSpec("tumbler", ("tumbler*",)),
+        group_b=GroupSpec("fixed", ("post", "floor")),
+        min=0.02,
+        every=0.01,
+    )
+    rng = np.random.default_rng(21)
+    pos, quat, hinge = np.array([-0.4, 0.0, 0.0]), np.array([1.0, 0.0, 0.0, 0.0]), 0.0
+    calls, samples, near = 0, 0, 0
+    geom_distance = mujoco.mj_geomDistance
+
+    def counted(*args: object) -> float:
+        nonlocal calls
+        calls += 1
+        return geom_distance(*args)  # type: ignore[arg-type]
+
+    for k in range(3000):
+        if k % 150 == 0:
+            p, running = make_predicate(spec, m), math.inf
+        big = k % 97 == 0  # now and then a jump
+        pos = pos + rng.normal(0.0, 0.03 if big else 0.002, 3)
+        pos = np.clip(pos, [-0.32, -0.1, -0.15], [-0.15, 0.1, 0.2])
+        omega = rng.normal(0.0, 0.5 if big else 0.02, 3)  # [rad] this step
+        angle = float(np.linalg.norm(omega))
+        dq = np.zeros(4)
+        mujoco.mju_axisAngle2Quat(dq, omega / max(angle, 1e-12), angle)
+        mujoco.mju_mulQuat(quat, dq, quat.copy())
+        mujoco.mju_normalize4(quat)
+        hinge += float(rng.normal(0.0, 0.05))
+        d.qpos[:3], d.qpos[3:7], d.qpos[7] = pos, quat, hinge
+        mujoco.mj_forward(m, d)
+        mujoco.mj_geomDistance = counted
+        try:
+            p.update(d, float(k))  # 1 s apart: every update is a sample
+        finally:
+            mujoco.mj_geomDistance = geom_distance
+        brute = min(geom_distance(m, d, i, j, p.distmax, None) for i, j in p.pairs)
+        running = min(running, brute)
+        assert p.value == running, k
+        samples += 1
+        near += 0.0 < brute < p.distmax
+    assert near > samples // 4  # it came near, not into
+    assert calls < 0.5 * samples * len(p.pairs)  # and the bounds did skip pairs
