@@ -254,3 +254,52 @@ def test_the_recorder_gathers_small_blocks_into_the_log_of_one_block_a_batch(
         sizes = [json.loads(m.data)["rows"]
                  for _, _, m in make_reader(f).iter_messages(topics=["/inputs"])]  # fmt: skip
     assert sizes == [1000, 20, 980]  # the event wrote 1000..1019
+
+
+def test_every_chunk_has_message_indexes_that_point_at_its_messages(tmp_path: Path) -> None:
+    """The TypeScript reader Foxglove uses (@mcap/core's McapIndexedReader) refuses a chunk
+    index without message indexes: each chunk of a session log has one per channel in it,
+    and every entry points at a Message record of that channel and time in the chunk."""
+    from mcap.reader import make_reader
+    from mcap.records import MessageIndex
+    from mcap.stream_reader import breakup_chunk
+
+    path = tmp_path / "m.mcap"
+    model = compile_model(MODELS_DIR / "liveline" / "scene_hook.xml")
+    rec = SessionRecorder(path, model=model, data=mujoco.MjData(model), control_rate=1000.0,
+                          object_joints=["a"], meta={})  # fmt: skip
+    width = _MessageFormat(
+        {"master": MASTER, "slave": SLAVE, "hardware": hardware_topic(["a"])}
+    ).width
+    obs = np.random.default_rng(0).normal(0.0, 0.1, (300, width))
+    for k0 in range(0, 3000, 100):
+        rec.steps(k0, np.arange(k0, k0 + 100) * 1e-3, hand=np.zeros((100, 3)),
+                  button=np.zeros(100), clutch_pressed=np.zeros(100), phase=0,
+                  observe=lambda k0=k0: obs[k0 // 10 : k0 // 10 + 10])  # fmt: skip
+    rec.close({})
+    data = path.read_bytes()
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and len(summary.chunk_indexes) >= 3
+    total = 0
+    for ci in summary.chunk_indexes:
+        chunk = next(iter(StreamReader(io.BytesIO(data[ci.chunk_start_offset :]),
+                                       skip_magic=True, emit_chunks=True).records))  # fmt: skip
+        assert isinstance(chunk, Chunk)
+        records = zstandard.decompress(chunk.data, max_output_size=chunk.uncompressed_size)
+        messages = {}
+        offset = 0
+        for r in breakup_chunk(chunk):
+            size = 9 + struct.unpack_from("<Q", records, offset + 1)[0]
+            if type(r).__name__ == "Message":
+                messages[offset] = (r.channel_id, r.log_time)
+            offset += size
+        assert ci.message_index_offsets and set(ci.message_index_offsets) == {
+            c for c, _ in messages.values()}  # fmt: skip
+        for cid, at in ci.message_index_offsets.items():
+            index = next(iter(StreamReader(io.BytesIO(data[at:]), skip_magic=True).records))
+            assert isinstance(index, MessageIndex) and index.channel_id == cid
+            for log_time, position in index.records:
+                assert messages[position] == (cid, log_time)
+                total += 1
+    assert total == sum(summary.statistics.channel_message_counts.values())

@@ -52,7 +52,7 @@ import sys
 import time
 import zlib
 from collections.abc import Callable, Mapping, Sequence
-from itertools import repeat
+from itertools import accumulate, repeat
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -64,6 +64,7 @@ import numpy as np
 import orjson
 import zstandard
 from mcap.opcode import Opcode
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType, IndexType, Writer
 
 from hapto_sim.exceptions import InvalidInput
@@ -155,6 +156,11 @@ def _levelled_chunks() -> bool:
         return False
     _mcap_writer.zstandard = _LevelledZstd()  # type: ignore[attr-defined]
     return True
+
+
+def _plus_head(offset: int, length: int) -> int:
+    """The offset of the next Message record: this one's, plus its opcode, length and body."""
+    return offset + 9 + length
 
 
 def metadata_crc(entries: Mapping[str, str]) -> str:
@@ -311,13 +317,14 @@ class SessionLogWriter:
         self.compression_level = level if _levelled_chunks() else 3
         """zstd level the chunks are written at (3, mcap's, if it cannot be chosen)."""
         self._zstd = zstandard.ZstdCompressor(level=self.compression_level)
-        # No message indexes: 16 uncompressed bytes per message, and readers (Foxglove, mcap)
-        # find messages through the chunk indexes.
+        # Message indexes too (16 uncompressed bytes a message, a few hundred messages a
+        # second): the TypeScript reader Foxglove uses (@mcap/core's McapIndexedReader) refuses
+        # a chunk index without them ("Encountered a chunk index without message indexes").
         self._mcap = Writer(
             self._stream,
             chunk_size=chunk_size,
             compression=CompressionType.ZSTD,
-            index_types=IndexType.CHUNK | IndexType.ATTACHMENT | IndexType.METADATA,
+            index_types=IndexType.ALL,
         )
         import hapto_sim
 
@@ -440,14 +447,19 @@ class SessionLogWriter:
         stats.message_count += n
         cb.num_messages += n
         counts = stats.channel_message_counts
-        for cid in cids:
-            counts[cid] += 1
-        # (No message index: the file has none, IndexType.MESSAGE is off.)
-        parts: list[bytes] = [b""] * (2 * n)
+        buf = cb.record_writer._buffer
         lengths = [22 + len(p) for p in payloads]
+        indices = cb.message_indices  # each message's time and offset in the chunk, by channel
+        offsets = accumulate(lengths, _plus_head, initial=buf.tell())  # (one more than needed)
+        for cid, t, offset in zip(cids, ns, offsets, strict=False):
+            counts[cid] += 1
+            index = indices.get(cid)
+            if index is None:
+                index = indices[cid] = MessageIndex(channel_id=cid, records=[])
+            index.records.append((t, offset))
+        parts: list[bytes] = [b""] * (2 * n)
         parts[::2] = map(_MESSAGE_HEAD.pack, repeat(Opcode.MESSAGE, n), lengths, cids, seqs, ns, ns)
         parts[1::2] = payloads
-        buf = cb.record_writer._buffer
         buf.write(b"".join(parts))
         if buf.tell() > size:
             self._chunks(finish)
