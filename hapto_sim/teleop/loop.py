@@ -591,7 +591,6 @@ class TeleopLoop:
         self.device = HapticDevice(cfg.device)
         self.clutched_mapping = ClutchedMapping(cfg.mapping, master_position=self.device.position)
         self.fixtures = FixtureSet()
-        self._fast: FastStep | None = None
         self._ramp_new: FloatArray | None = None
         self._ramp_delta = np.zeros((0, 3))
         self._ramp_start = 0.0
@@ -623,6 +622,7 @@ class TeleopLoop:
         self._contexts: list[object] = []
         self.feedback: ForceFeedback | None = None
         """The bilateral mode's force feedback (:meth:`enable_bilateral`), or None."""
+        self._fast: FastStep | None = None  # (here: a key frame lists the attributes in order)
         self._estimator: ToolForceEstimator | None = None
         self.schedule: PayloadGainSchedule | None = None
         """The payload gain schedule (``TeleopConfig.gain_schedule``), or None."""
@@ -748,8 +748,9 @@ class TeleopLoop:
         """The fixtures, the mapping or the force feedback changed: the compiled step decides
         again whether it runs, and packs again (:meth:`FastStep.invalidate
         <hapto_sim.teleop.fast_step.FastStep.invalidate>`)."""
-        if self._fast is not None:
-            self._fast.invalidate()
+        fast = getattr(self, "_fast", None)  # (None while __init__ sets the first fixtures)
+        if fast is not None:
+            fast.invalidate()
 
     # ------------------------------------------------------------------------ context
     def __enter__(self) -> TeleopLoop:
