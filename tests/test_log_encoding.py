@@ -209,13 +209,18 @@ def test_append_encoded_rows_checks_topics_counts_and_times(tmp_path: Path) -> N
     assert log["a"].t.tolist() == [0.001, 0.002] and log["a"]["x"].ravel().tolist() == [1.0, 2.0]
 
 
+@pytest.mark.parametrize("wall", [1e9, 0.0])
 def test_the_recorder_gathers_small_blocks_into_the_log_of_one_block_a_batch(
-    tmp_path: Path,
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, wall: float
 ) -> None:
     """serve's 20-period blocks and a check's 100-period batches give the same log (tables,
     key frames, events), and /inputs in as many messages: the recorder gathers a key frame's
     worth and writes it before the key frame; an event writes what is gathered first, so it
-    follows its step's rows."""
+    follows its step's rows. With GATHER_WALL_TIME spent (a real-time run), every block is
+    written at once, and the log's tables are the same."""
+    from hapto_sim.logs import layout
+
+    monkeypatch.setattr(layout, "GATHER_WALL_TIME", wall)
     model = compile_model(MODELS_DIR / "liveline" / "scene_hook.xml")
     data = mujoco.MjData(model)
     rng = np.random.default_rng(2)
@@ -253,7 +258,7 @@ def test_the_recorder_gathers_small_blocks_into_the_log_of_one_block_a_batch(
 
         sizes = [json.loads(m.data)["rows"]
                  for _, _, m in make_reader(f).iter_messages(topics=["/inputs"])]  # fmt: skip
-    assert sizes == [1000, 20, 980]  # the event wrote 1000..1019
+    assert sizes == ([1000, 20, 980] if wall else [20] * 100)  # the event wrote 1000..1019
 
 
 def test_every_chunk_has_message_indexes_that_point_at_its_messages(tmp_path: Path) -> None:

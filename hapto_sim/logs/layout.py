@@ -62,9 +62,11 @@ KEYFRAME_INTERVAL = 1.0
 POSES_RATE = 20.0
 #: A chunk is closed at this many uncompressed bytes [B] (or after 1 s, see the writer).
 CHUNK_SIZE = 256 * 1024
-#: Longest wall-clock time :meth:`SessionRecorder.steps` keeps what it gathers [s] (the
-#: writer's flush interval: a slow or paused run loses no more than a chunk's span).
-GATHER_WALL_TIME = 1.0
+#: Longest wall-clock time :meth:`SessionRecorder.steps` keeps what it gathers [s]: a
+#: headless run gathers a whole second of simulated time (it takes tens of ms), a real-time
+#: one (serve) writes every 0.1 s, so that no wake of its physics thread carries a second's
+#: encoding (its input latency), and a slow or paused run loses no more than before.
+GATHER_WALL_TIME = 0.1
 
 #: Foxglove's ``foxglove.PosesInFrame`` JSON Schema (the 3D panel draws it as arrows).
 POSES_IN_FRAME_SCHEMA: dict[str, Any] = {
@@ -510,9 +512,9 @@ class SessionRecorder:
         :func:`~hapto_sim.logs.engine_state.snapshot`.
 
         The rows and a matrix's observations are gathered until the next key frame (a key
-        frame's worth of periods; at most :data:`GATHER_WALL_TIME` of wall-clock time) and
-        written together, just before it: the writer closes a chunk there anyway, so a crash
-        loses no more than before. An event or :meth:`flush` writes them at once.
+        frame's worth of periods, or :data:`GATHER_WALL_TIME` of wall-clock time) and written
+        together, just before it: the writer closes a chunk there anyway, so a crash loses no
+        more than before. An event or :meth:`flush` writes them at once.
 
         Raises:
             InvalidInput: a hand target is not 3 finite numbers.
