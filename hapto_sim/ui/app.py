@@ -881,16 +881,18 @@ class ServeApp:
     # ============================================================================ physics
     def _physics_step(self, due: int = 1) -> int | bool:
         """The blocks of control periods the wall clock has begun (the pacer's thread; ``due``
-        periods are due): the latest inputs into the session, held for them, in one call
-        (:meth:`~hapto_sim.session.Session.step_block`: blocks of
-        :data:`~hapto_sim.session.run.BLOCK_PERIODS` periods, up to a batch of them, whose
-        measures and log rows are taken once; one period when idle, paused or in the bilateral
-        mode). Returns the periods run.
+        periods are due), up to the next UI frame's period (:data:`FRAME_BLOCKS` blocks after
+        the last frame; the pacer calls again for the rest): the latest inputs into the
+        session, held for them, in one call (:meth:`~hapto_sim.session.Session.step_block`:
+        blocks of :data:`~hapto_sim.session.run.BLOCK_PERIODS` periods, whose measures and log
+        rows are taken once; one period when idle, paused or in the bilateral mode). Returns
+        the periods run.
 
         Returns False when there was nothing to simulate (the session idle, paused or ended):
         the pacer then sleeps instead of waking every millisecond. The UI frame is built at the
         UI rate (every ``control rate / ui_rate`` steps, and when a new input was consumed) and
-        the plot sample at its own rate, not every physics step.
+        handed to the UI thread with the time to show it (:meth:`_publish`); the plot sample
+        at its own rate, not every physics step.
         """
         with self.lock:
             session = self.session
