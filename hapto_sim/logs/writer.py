@@ -424,11 +424,18 @@ class SessionLogWriter:
         self._add_columns(cids, ns, payloads, seqs)
 
     def _add_columns(
-        self, cids: list[int], ns: list[int], payloads: list[bytes], seqs: list[int]
+        self,
+        cids: list[int],
+        ns: list[int],
+        payloads: list[bytes],
+        seqs: list[int],
+        period: int = 0,
     ) -> None:
         """``Writer.add_message(cid, t, payload, t, seq)`` for each message given by its
         channel id, time [ns], payload and sequence number (each channel's in increasing
-        time), written with one buffer write: the same records and statistics."""
+        time), written with one buffer write: the same records and statistics. ``period``:
+        the channel ids repeat with this period (rows of messages), so each channel's index
+        entries are taken by one slice."""
         if self._fast is None:
             add = self._mcap.add_message
             each = zip(cids, ns, payloads, seqs, strict=True)
@@ -450,13 +457,17 @@ class SessionLogWriter:
         buf = cb.record_writer._buffer
         lengths = [22 + len(p) for p in payloads]
         indices = cb.message_indices  # each message's time and offset in the chunk, by channel
-        offsets = accumulate(lengths, _plus_head, initial=buf.tell())  # (one more than needed)
-        for cid, t, offset in zip(cids, ns, offsets, strict=False):
-            counts[cid] += 1
+        offsets = list(accumulate(lengths, _plus_head, initial=buf.tell()))[:n]
+        for j, cid in enumerate(cids[:period] if period else cids):
             index = indices.get(cid)
             if index is None:
                 index = indices[cid] = MessageIndex(channel_id=cid, records=[])
-            index.records.append((t, offset))
+            if period:
+                index.records += zip(ns[j::period], offsets[j::period], strict=True)
+                counts[cid] += n // period
+            else:
+                index.records.append((ns[j], offsets[j]))
+                counts[cid] += 1
         parts: list[bytes] = [b""] * (2 * n)
         parts[::2] = map(_MESSAGE_HEAD.pack, repeat(Opcode.MESSAGE, n), lengths, cids, seqs, ns, ns)
         parts[1::2] = payloads
@@ -658,6 +669,7 @@ class SessionLogWriter:
             [start + round(t * 1e9) for t in ts for _ in range(k)],
             payloads,
             [seq + i for i in range(m) for seq in seqs],
+            period=k,
         )
         for t in topics:
             self.counts[t] += m
