@@ -19,7 +19,10 @@ against bare ``mj_step`` on the same live-line scene in one run.
   :data:`~hapto_sim.session.run.BLOCK_PERIODS`, driven by ``headless.step_source`` in batches of
   up to :data:`~hapto_sim.session.run.BATCH_PERIODS`; ``--block 1``: period by period, the
   reference engine).
-* **bare**: after every chunk of ``--chunk`` loop steps, the same number of plain ``mj_step``
+  Its chunks are ``--check-chunk`` periods, by default the log's key-frame interval (1 s): the
+  session log does most of its encoding once a second (the key frame, the gathered rows, the
+  chunk's compression), so a shorter chunk would leave that work out of the median.
+* **bare**: after every chunk of loop steps, the same number of plain ``mj_step``
   calls (hydraulic callbacks installed, valve commands held) on a copy of the loop's state, so
   both see the same states.
 
@@ -46,6 +49,7 @@ from _common import add_common_args, emit, pin_core
 from teleop_loop import hand_path, make_loop
 
 from hapto_sim.hydraulics import callbacks
+from hapto_sim.logs.layout import KEYFRAME_INTERVAL
 from hapto_sim.paths import TASKS_DIR
 from hapto_sim.session import Command, Inputs, ScriptedInputs, Session, SessionState
 from hapto_sim.session.headless import step_source
@@ -146,8 +150,9 @@ def measure_teleop(seconds: float, chunk: int) -> dict[str, object]:
     return out
 
 
-def measure_check(task_name: str, chunk: int, block: int) -> dict[str, object]:
+def measure_check(task_name: str, chunk: int | None, block: int) -> dict[str, object]:
     task = load_task(TASKS_DIR / f"{task_name}.toml")
+    chunk = chunk or round(task.control_rate * KEYFRAME_INTERVAL)  # one key frame per chunk
     with tempfile.TemporaryDirectory() as tmp:
         session = Session(task, log_dir=Path(tmp), block_periods=block)
         session.start()
@@ -182,6 +187,7 @@ def measure_check(task_name: str, chunk: int, block: int) -> dict[str, object]:
         "check_steps": n,
         "check_completed": result.completed,
         "check_block_periods": run.block_periods,
+        "check_chunk_periods": chunk,
     }
 
 
@@ -190,7 +196,14 @@ def main() -> None:
     add_common_args(parser)
     parser.add_argument("--seconds", type=float, default=5.0, help="simulated teleop time [s]")
     parser.add_argument("--task", default="b_insert_upper_pin", help="task of tasks/ to check")
-    parser.add_argument("--chunk", type=int, default=100, help="steps per interleaved chunk")
+    parser.add_argument("--chunk", type=int, default=100, help="teleop steps per interleaved chunk")
+    parser.add_argument(
+        "--check-chunk",
+        type=int,
+        default=None,
+        help="check periods per interleaved chunk (default: the log's key-frame interval, so "
+        "that every chunk pays its share of the once-a-second log work)",
+    )
     parser.add_argument(
         "--block", type=int, default=BLOCK_PERIODS, help="periods per block of the check"
     )
@@ -199,7 +212,9 @@ def main() -> None:
     with callbacks.installed():
         backend = callbacks.active_backend()
     teleop = measure_teleop(args.seconds, args.chunk)
-    check = measure_check(args.task, args.chunk, args.block)
+    if args.check_chunk is not None and args.check_chunk < 1:
+        parser.error(f"--check-chunk must be at least 1 (got {args.check_chunk})")
+    check = measure_check(args.task, args.check_chunk, args.block)
     period_us = 1e3
     bare = float(teleop["teleop_bare_us"])  # type: ignore[arg-type]
     t_us = float(teleop["teleop_step_us"])  # type: ignore[arg-type]
@@ -223,6 +238,7 @@ def main() -> None:
         "check_task": check["check_task"],
         "check_completed": check["check_completed"],
         "check_block_periods": check["check_block_periods"],
+        "check_chunk_periods": check["check_chunk_periods"],
         "teleop_steps": teleop["steps"],
         "check_steps": check["check_steps"],
         "backend": backend,
