@@ -584,7 +584,7 @@ def test_the_writers_fast_message_path_writes_what_mcap_add_message_writes(
             w.append(k * 1e-3, "a", x=[k, 0.5, -1.0])
             if k % 7 == 0:
                 w.append(k * 1e-3, "b", y=k / 7)
-        w.append_encoded_batch("b", [3.5, 3.6], [b'{"t":3.5,"y":1.0}', b'{"t":3.6,"y":2.0}'])
+        w.append_encoded_rows(("b",), [3.5, 3.6], [b'{"t":3.5,"y":1.0}', b'{"t":3.6,"y":2.0}'])
         w.event(3.7, "done")
         w.close({"ok": True})
         with open(path, "rb") as f:

@@ -339,7 +339,7 @@ class SessionLogWriter:
         self._channel("events", EVENTS_SCHEMA)
         self._free: set[str] = set()
         self._encoded_topics = {name for name, topic in topics.items() if not topic.packed}
-        """Topics :meth:`append_encoded_many` writes to (and :meth:`add_channel`'s)."""
+        """Topics :meth:`append_encoded_rows` writes to (and :meth:`add_channel`'s)."""
         self._widths: dict[str, int] = {}
         self._keyframe_sizes: dict[str, int] | None = None
         self._stream.flush()
@@ -415,13 +415,7 @@ class SessionLogWriter:
 
     def _add(self, cid: int, ns: int, payload: bytes, seq: int) -> None:
         """``Writer.add_message(cid, ns, payload, ns, seq)``, the same records and statistics."""
-        self._add_records([(cid, ns, payload, seq)])
-
-    def _add_records(self, records: list[tuple[int, int, bytes, int]]) -> None:
-        """``Writer.add_message`` for messages (channel id, time [ns], payload, sequence) of
-        one or several channels, each channel's in increasing time (:meth:`_add_columns`)."""
-        cids, ns, payloads, seqs = (list(c) for c in zip(*records, strict=True))
-        self._add_columns(cids, ns, payloads, seqs)
+        self._add_columns([cid], [ns], [payload], [seq])
 
     def _add_columns(
         self,
@@ -594,40 +588,6 @@ class SessionLogWriter:
             )
         self._write(topic, self._time(t, topic), payload)
 
-    def append_encoded_many(self, messages: list[tuple[str, float, bytes]]) -> None:
-        """:meth:`append_encoded` for messages (topic, time [s] rounded to 1 ns, payload) of
-        declared topics (and channels of :meth:`add_channel`), each topic's in increasing
-        time, at once (a recorder's observations of a batch of steps).
-
-        Raises:
-            InvalidInput: an unknown or packed topic, bad times or a closed log (nothing of
-                the call is written then).
-        """
-        if self.closed:
-            raise InvalidInput(f"{self.path}: writing to a closed session log")
-        if not messages:
-            return
-        last = dict(self._last_t)
-        counts = dict(self.counts)
-        start, channels, allowed = self.start_ns, self._channels, self._encoded_topics
-        records = []
-        checked, ns = math.nan, 0  # the last time checked (a step's messages share theirs)
-        for topic, t, payload in messages:
-            if t != checked and math.isfinite(t) and t >= 0 and round(t, 9) == t:
-                checked, ns = t, start + round(t * 1e9)
-            if t != checked or topic not in allowed or not t > last.get(topic, -math.inf):
-                raise InvalidInput(
-                    f"{self.path}: /{topic}: unknown or packed topic, or time {t!r} not finite, "
-                    f">= 0, rounded to 1 ns and after {last.get(topic, -math.inf)!r}"
-                )
-            seq = counts[topic]
-            records.append((channels[topic], ns, payload, seq))
-            counts[topic] = seq + 1
-            last[topic] = t
-        self._add_records(records)
-        self.counts, self._last_t = counts, last
-        self._after_write(min(t for _, t, _ in messages), max(t for _, t, _ in messages))
-
     def append_encoded_rows(
         self, topics: Sequence[str], times: Sequence[float] | np.ndarray, payloads: list[bytes]
     ) -> None:
@@ -675,46 +635,6 @@ class SessionLogWriter:
             self.counts[t] += m
             self._last_t[t] = last
         self._after_write(first, last)
-
-    def append_encoded_batch(self, topic: str, times: list[float], payloads: list[bytes]) -> None:
-        """:meth:`append_encoded` for several messages of ``topic`` at once (the times are
-        checked together: finite, >= 0, increasing; each payload's ``t`` is its time rounded
-        to 1 ns, as the writer stores it).
-
-        Raises:
-            InvalidInput: unknown topic, bad times or a closed log.
-        """
-        if topic not in self._encoders or self.topics[topic].packed:
-            raise InvalidInput(
-                f"{self.path}: unknown or packed topic {topic!r} (declared: {list(self.topics)})"
-            )
-        if self.closed:
-            raise InvalidInput(f"{self.path}: writing to a closed session log")
-        if not payloads:
-            return
-        last = self._last_t.get(topic, -math.inf)
-        # Plain floats (a block of a control loop is a handful of messages: numpy's per-call
-        # cost would exceed the work).
-        ts = [round(float(t), 9) for t in times]
-        ok = len(ts) == len(payloads) and math.isfinite(ts[0] + ts[-1]) and last < ts[0]
-        ok = ok and ts[0] >= 0 and all(a < b for a, b in zip(ts, ts[1:], strict=False))
-        if not ok:
-            raise InvalidInput(
-                f"{self.path}: /{topic} times must be finite, >= 0 and increasing, got "
-                f"{ts[:3]}... after {last!r}"
-            )
-        start = self.start_ns
-        ns = [start + round(t * 1e9) for t in ts]
-        cid, seq = self._channels[topic], self.counts[topic]
-        self._add_records(
-            [
-                (cid, n, payload, seq + i)
-                for i, (n, payload) in enumerate(zip(ns, payloads, strict=True))
-            ]
-        )
-        self.counts[topic] = seq + len(payloads)
-        self._last_t[topic] = ts[-1]
-        self._after_write(ts[0], ts[-1])
 
     def add_channel(self, name: str, schema: Mapping[str, Any]) -> None:
         """Declare a channel ``/<name>`` of JSON messages with a schema of the caller's, e.g. one
