@@ -612,13 +612,15 @@ class TaskRun:
             if b[j] != b[0] or c[j] != c[0] or p[j] > here:
                 n = j
                 break
-        spec = None if self.finished_phases else self.task.phases[self.phase_index]
-        duration = (
-            float(spec.duration or 0.0)
-            if spec is not None and spec.until is PhaseEnd.DURATION
-            else None
-        )
-        return self._timed_cut(n, duration)
+        return self._timed_cut(n, self._phase_duration())
+
+    def _phase_duration(self) -> float | None:
+        """The phase in progress's duration when a duration ends it [s] (None: something
+        else does, or every phase is done)."""
+        if self.finished_phases:
+            return None
+        spec = self.task.phases[self.phase_index]
+        return float(spec.duration or 0.0) if spec.until is PhaseEnd.DURATION else None
 
     def _timed_cut(self, n: int, duration: float | None) -> int:
         """``n`` periods from here, or fewer: up to the one in which the phase's ``duration``
@@ -954,11 +956,7 @@ class TaskRun:
                 each_batch=[p for p in active if isinstance(p, Timeout)],
                 saturation=[p for p in active if isinstance(p, ValveSaturation)],
                 flushed=[p for p in active if isinstance(p, ForbiddenEntry)],
-                duration=(
-                    float(spec.duration or 0.0)
-                    if spec is not None and until is PhaseEnd.DURATION
-                    else None
-                ),
+                duration=self._phase_duration(),
                 ends_it=[
                     pred
                     for pred, s in zip(self.predicates, self.task.predicates, strict=True)
