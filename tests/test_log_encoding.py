@@ -1,7 +1,8 @@
 """The session log's fast encodings agree with their references: the observation messages
 with the rounded values (bit for bit) and their schemas, the engine-state walker's plans with
 a plain walk, the orjson text with the json module's, the chunks' zstd level, and the
-recorder's gathering of small blocks with one block per batch."""
+recorder's gathering of small blocks with one block per batch, the times' rounding with
+Python's and the message indexes with mcap's."""
 
 from __future__ import annotations
 
@@ -32,7 +33,7 @@ from hapto_sim.logs.layout import (
     hardware_topic,
 )
 from hapto_sim.logs.topics import json_schema
-from hapto_sim.logs.writer import CHUNK_LEVEL
+from hapto_sim.logs.writer import CHUNK_LEVEL, round_times
 from hapto_sim.paths import MODELS_DIR
 
 
@@ -308,3 +309,43 @@ def test_every_chunk_has_message_indexes_that_point_at_its_messages(tmp_path: Pa
                 assert messages[position] == (cid, log_time)
                 total += 1
     assert total == sum(summary.statistics.channel_message_counts.values())
+
+
+def test_round_times_is_python_round_to_9_decimals_bit_for_bit() -> None:
+    """round_times (numpy, no Python per value) gives round(t, 9) of every time, bit for bit:
+    control-loop times, random times up to an hour and beyond its numpy range, values a hair
+    on either side of a tie (k + 0.5) ns, negative ones (-0.0 kept), non-finite ones."""
+    rng = np.random.default_rng(5)
+    k = np.concatenate([rng.integers(0, 10**8, 20000), rng.integers(0, 4 * 10**12, 20000)])
+    ties = (k + 0.5) / 1e9  # many are exactly (k + 0.5) ns once multiplied by 1e9
+    times = np.concatenate([
+        np.cumsum(np.full(5000, 5e-4)), rng.uniform(0.0, 3600.0, 20000), k / 1e9, ties,
+        np.nextafter(ties, 0.0), np.nextafter(ties, 1e9), rng.uniform(-2.0, 2.0, 5000),
+        10.0 ** rng.uniform(-13.0, 4.0, 5000), [0.0, -0.0, -1e-12, 5e-10, 1.5e-9, 2.5e-9, 3e4],
+    ])  # fmt: skip
+    beyond = np.array([1e300, np.inf, -np.inf, np.nan, 4e4])  # rounded by round itself
+    for t in (times, beyond, np.concatenate([times[:100], beyond])):
+        got = round_times(t)
+        want = [round(x, 9) for x in t.tolist()]
+        assert [_bits(x) for x in got.tolist()] == [_bits(x) for x in want]
+    assert round_times(np.zeros(0)).shape == (0,)
+
+
+def test_the_message_index_is_written_as_mcap_writes_it() -> None:
+    """The writer's message index record (two struct calls) is mcap's MessageIndex.write,
+    byte for byte, empty or with entries."""
+    from mcap.data_stream import RecordBuilder
+    from mcap.records import MessageIndex
+
+    from hapto_sim.logs.writer import _MessageIndex
+
+    rng = np.random.default_rng(3)
+    for n in (0, 1, 321):
+        records = list(zip(rng.integers(0, 2**63, n).tolist(), rng.integers(0, 2**40, n).tolist(),
+                           strict=True))  # fmt: skip
+        out = []
+        for cls in (MessageIndex, _MessageIndex):
+            rb = RecordBuilder()
+            cls(channel_id=7, records=list(records)).write(rb)
+            out.append(rb.end())
+        assert out[0] == out[1] and len(out[0]) == 15 + 16 * n

@@ -39,7 +39,6 @@ import math
 import os
 import time
 from collections.abc import Callable, Iterator, Mapping
-from itertools import repeat
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -52,7 +51,7 @@ from hapto_sim.logs.engine_state import encode as encode_engine_state
 from hapto_sim.logs.keyframe import capture
 from hapto_sim.logs.reader import KeyFrame, LogStream
 from hapto_sim.logs.topics import Field, Topic
-from hapto_sim.logs.writer import SessionLogWriter, sha256
+from hapto_sim.logs.writer import SessionLogWriter, round_times, sha256
 
 #: Rate of the observation topics ``/master``, ``/slave``, ``/hardware`` [Hz].
 OBS_RATE = 100.0
@@ -539,7 +538,7 @@ class SessionRecorder:
         rows[:, 6] = int(phase)
         if n > cap or not math.isfinite(float(rows.sum())):
             self._drain()
-            rows[:, 0] = list(map(round, times.tolist(), repeat(9)))
+            rows[:, 0] = round_times(times)
             rows[:, 4:6] = rows[:, 4:6] != 0.0
             self.writer.append_rows("inputs", rows)  # validates: names what
             direct = True  # is wrong; a block larger than the buffer is written at once
@@ -566,8 +565,7 @@ class SessionRecorder:
                     or not math.isfinite(float(obs.sum()))
                 ):  # at once (the validating path names what is wrong)
                     self._drain()
-                    ts = times[list(at)].tolist()
-                    self._observe_many(list(map(round, ts, repeat(9))), obs, poses)
+                    self._observe_many(round_times(times[list(at)]).tolist(), obs, poses)
                 else:  # the rows of the buffer they were taken at (their times)
                     self._pending.append(([i + j for j in at], obs, poses))
             elif (k + 1) % every == 0:
@@ -632,8 +630,8 @@ class SessionRecorder:
         self._n = 0
         self._drained = time.monotonic()
         rows = self._rows[:n]
-        ts = list(map(round, rows[:, 0].tolist(), repeat(9)))  # the writer's resolution
-        rows[:, 0] = ts
+        times = round_times(rows[:, 0])  # the writer's resolution
+        rows[:, 0] = times
         rows[:, 4:6] = rows[:, 4:6] != 0.0
         self.writer.append_rows("inputs", rows)
         pending = self._pending
@@ -645,7 +643,7 @@ class SessionRecorder:
                 at = [j for p in pending for j in p[0]]
                 obs = np.concatenate([p[1] for p in pending])
                 poses = [x for p in pending for x in p[2]]
-            self._observe_many([ts[j] for j in at], obs, poses)
+            self._observe_many(times[at].tolist(), obs, poses)
 
     def flush(self) -> None:
         """Write everything buffered and close the open chunk now (e.g. on pause)."""

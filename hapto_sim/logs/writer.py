@@ -52,7 +52,7 @@ import sys
 import time
 import zlib
 from collections.abc import Callable, Mapping, Sequence
-from itertools import accumulate, repeat
+from itertools import accumulate, chain, repeat
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -108,6 +108,8 @@ AUTO_META_KEYS = (
 CHUNK_LEVEL = 1
 #: An MCAP Message record's head: opcode, length, channel id, sequence, log and publish time.
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")
+#: An MCAP Message Index record's head: opcode, length, channel id, length of the entries.
+_INDEX_HEAD = struct.Struct("<BQHI")
 
 EVENTS_SCHEMA: dict[str, Any] = {
     "$schema": "https://json-schema.org/draft/2020-12/schema",
@@ -156,6 +158,50 @@ def _levelled_chunks() -> bool:
         return False
     _mcap_writer.zstandard = _LevelledZstd()  # type: ignore[attr-defined]
     return True
+
+
+#: Largest |t|·10⁹ :func:`round_times` rounds with numpy: ``t·1e9`` is then within 2⁻⁸ of the
+#: exact product (about 9.8 hours; later times are rounded by ``round`` itself).
+_ROUND_NS_LIMIT = 2.0**45
+#: Nearest a product may come to a half-integer for its ``rint`` to be sure (2⁻⁸ from 0.5, and
+#: another 2⁻⁸ to spare).
+_ROUND_NS_SURE = 0.5 - 2.0**-7
+
+
+def round_times(times: np.ndarray) -> np.ndarray:
+    """``times`` [s] rounded to 1 ns, the resolution of MCAP's ``log_time`` (every message's
+    ``t``): bit for bit ``[round(t, 9) for t in times]``, without Python per value (``round``
+    with digits costs about 0.6 µs a value; a second of ``/inputs`` is a thousand).
+
+    Python rounds the exact value of ``t`` to 9 decimals (half to even) and returns the double
+    nearest to that decimal, N·10⁻⁹. Here ``p = t·1e9`` is a double within |p|·2⁻⁵³ ≤ 2⁻⁸ of
+    the exact product (|p| < :data:`_ROUND_NS_LIMIT`), so where ``p`` is farther than
+    :data:`_ROUND_NS_SURE` from its nearest integer, N is ``rint(p)``; and ``N / 1e9``, one
+    correctly rounded division of two exact doubles, is the double nearest to N·10⁻⁹ (with
+    the sign of ``t``: ``rint`` keeps it, as ``round(-1e-12, 9)`` is ``-0.0``). Times near a
+    tie, larger, or not finite are rounded by ``round`` itself."""
+    t = np.asarray(times, dtype=np.float64)
+    if not float(np.abs(t).max(initial=0.0)) < _ROUND_NS_LIMIT / 1e9:  # (or NaN): by round
+        return np.array([round(x, 9) for x in t.ravel().tolist()]).reshape(t.shape)
+    p = t * 1e9
+    n = np.rint(p)
+    out = n / 1e9
+    near = np.abs(p - n) >= _ROUND_NS_SURE
+    if near.any():
+        for i in np.flatnonzero(near).tolist():
+            out.flat[i] = round(float(t.flat[i]), 9)
+    return out
+
+
+class _MessageIndex(MessageIndex):
+    """mcap's ``MessageIndex`` of a chunk, written with two ``struct`` calls instead of two per
+    entry (mcap's ``write``: a chunk's few hundred messages took about 0.3 ms); the same bytes
+    (tests/test_log_encoding.py)."""
+
+    def write(self, stream: Any) -> None:
+        n = len(self.records)
+        stream.write(_INDEX_HEAD.pack(Opcode.MESSAGE_INDEX, 6 + 16 * n, self.channel_id, 16 * n))
+        stream.write(struct.pack(f"<{2 * n}Q", *chain.from_iterable(self.records)))
 
 
 def _plus_head(offset: int, length: int) -> int:
@@ -455,7 +501,7 @@ class SessionLogWriter:
         for j, cid in enumerate(cids[:period] if period else cids):
             index = indices.get(cid)
             if index is None:
-                index = indices[cid] = MessageIndex(channel_id=cid, records=[])
+                index = indices[cid] = _MessageIndex(channel_id=cid, records=[])
             if period:
                 index.records += zip(ns[j::period], offsets[j::period], strict=True)
                 counts[cid] += n // period
@@ -603,9 +649,12 @@ class SessionLogWriter:
         """
         if self.closed:
             raise InvalidInput(f"{self.path}: writing to a closed session log")
-        # Plain floats and lists: the rows of a batch are a handful, and numpy's per-call
-        # cost (several µs each right after the physics) would exceed the work.
-        ts = times.tolist() if isinstance(times, np.ndarray) else [float(t) for t in times]
+        # The rows of a key frame's period (a hundred; a batch's when serve writes): the
+        # times' checks with numpy, the records' columns as lists.
+        given = np.asarray(times, dtype=np.float64)
+        if given.ndim != 1:
+            raise InvalidInput(f"{self.path}: {list(topics)}: times must be a sequence [s]")
+        ts = given.tolist()
         m, k = len(ts), len(topics)
         if not m:
             return
@@ -616,19 +665,20 @@ class SessionLogWriter:
             or len(payloads) != m * k
             or not (0.0 <= first and before < first and math.isfinite(last))
             or not all(map(operator.lt, ts, ts[1:]))
-            or list(map(round, ts, repeat(9))) != ts
+            or not (round_times(given) == given).all()
         ):
             raise InvalidInput(
                 f"{self.path}: {list(topics)}: unknown or packed topics, {len(payloads)} "
                 f"payloads for {m} times, or times {ts[:3]}... not >= 0, increasing, rounded "
                 f"to 1 ns and after {before!r}"
             )
-        start, seqs = self.start_ns, [self.counts[t] for t in topics]
+        ns = np.rint(given * 1e9).astype(np.int64)  # round(t * 1e9) of each, exactly
+        seqs = np.arange(m)[:, None] + np.array([self.counts[t] for t in topics])
         self._add_columns(
             [self._channels[t] for t in topics] * m,
-            [start + round(t * 1e9) for t in ts for _ in range(k)],
+            np.repeat(ns + self.start_ns, k).tolist(),
             payloads,
-            [seq + i for i in range(m) for seq in seqs],
+            seqs.ravel().tolist(),
             period=k,
         )
         for t in topics:
