@@ -47,8 +47,14 @@ class EngineStateError(InvalidInput):
     """A snapshot does not fit the engine it is restored into."""
 
 
+_CLASS_NAMES: dict[type, str] = {}
+
+
 def _class_name(cls: type) -> str:
-    return f"{cls.__module__}:{cls.__qualname__}"
+    name = _CLASS_NAMES.get(cls)
+    if name is None:
+        name = _CLASS_NAMES[cls] = f"{cls.__module__}:{cls.__qualname__}"
+    return name
 
 
 def _lookup(name: str) -> type:
@@ -98,6 +104,8 @@ class _Verbatim(dict):  # type: ignore[type-arg]
 
 
 _FROZEN: dict[type, bool] = {}
+#: An array dtype's kind and its ``str`` (which numpy builds anew on every access).
+_DTYPES: dict[np.dtype[Any], tuple[str, str]] = {}
 
 
 def _frozen(cls: type) -> bool:
@@ -170,6 +178,9 @@ class SnapshotCache:
     def __init__(self) -> None:
         self.entries: dict[tuple[int, str], tuple[object, Any, int]] = {}
         self.plans: dict[str, tuple[tuple[str, ...], list[tuple[str, str, bool]]]] = {}
+        self.items: dict[str, list[tuple[str, bool]]] = {}
+        """Per path of a list or tuple: its items' paths and whether ``skip`` leaves them out
+        (as long as the sequence it was made for)."""
 
 
 class _Walker:
@@ -182,6 +193,8 @@ class _Walker:
         self.fresh: dict[tuple[int, str], tuple[object, Any, int]] = {}
         self.plans = {} if cache is None else cache.plans
         self.fresh_plans: dict[str, tuple[tuple[str, ...], list[tuple[str, str, bool]]]] = {}
+        self.items = {} if cache is None else cache.items
+        self.fresh_items: dict[str, list[tuple[str, bool]]] = {}
         self.inside_immutable = 0
         """Depth in immutable objects being encoded for the cache: their tuples get no id and
         are not shared by reference (their encoding is reused by later walks, whose ids are
@@ -204,15 +217,21 @@ class _Walker:
         if kind is None:
             kind = _kind(v)
         if kind is _ARRAY:
-            if v.dtype.kind not in "biuf":
+            dtype = v.dtype
+            code = _DTYPES.get(dtype)
+            if code is None:
+                code = _DTYPES[dtype] = (dtype.kind, dtype.str)
+            if code[0] not in "biuf":
                 return {"$skip": 1}
-            self._count(v.size, path)
+            self.values += v.size
+            if self.values > MAX_VALUES:
+                self._count(0, path)
             flat = v.tolist() if v.ndim == 1 else v.ravel().tolist()
             # A sum that is not finite: a value is not (or the sum overflowed; then nothing
             # changes). Cheaper than numpy's test for the small arrays of an engine.
-            if v.dtype.kind == "f" and not math.isfinite(sum(flat)):
+            if code[0] == "f" and not math.isfinite(sum(flat)):
                 flat = [_float(x) for x in flat]
-            return {"$a": v.dtype.str, "s": list(v.shape), "v": flat}
+            return {"$a": code[1], "s": list(v.shape), "v": flat}
         if kind is _SCALAR:
             return v
         if kind is _FLOAT:
@@ -236,10 +255,16 @@ class _Walker:
         if kind is _SEQUENCE:
             self._count(len(v), path)
             n = None if self.inside_immutable else self._ref(v)
-            if all(type(x) in _PLAIN for x in v):  # numbers, strings: as enc() writes them
+            if _PLAIN.issuperset(map(type, v)):  # numbers, strings: as enc() writes them
                 items = [_float(x) if type(x) is float else x for x in v]
             else:
-                items = [self.enc(x, f"{path}[{i}]") for i, x in enumerate(v)]
+                plan = self.items.get(path)
+                if plan is None or len(plan) != len(v):
+                    plan = [(p, self.skip(p)) for i in range(len(v)) for p in (f"{path}[{i}]",)]
+                self.fresh_items[path] = plan
+                enc = self._enc
+                pairs = zip(v, plan, strict=True)
+                items = [_SKIP if skipped else enc(x, p) for x, (p, skipped) in pairs]
             if isinstance(v, list):
                 out = {"$l": items, "id": n}
             elif type(v) is not tuple:
@@ -331,6 +356,7 @@ def snapshot(
     if cache is not None:
         cache.entries = walker.fresh
         cache.plans = walker.fresh_plans
+        cache.items = walker.fresh_items
     return out
 
 

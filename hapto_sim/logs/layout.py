@@ -274,22 +274,22 @@ class _MessageFormat:
     """The messages of one or more topics from rows of their values side by side (the
     recorder's fast path for the observation topics), with the numbers the JSON
     :class:`~hapto_sim.logs.topics.TopicEncoder` writes. All rows at once, without Python per
-    value: one rounding, one orjson call that writes each field's rows (numbers as integers,
-    booleans), a few byte replacements per field, and one format string per message.
+    value: one rounding, one orjson call that writes each field's rows (numbers, booleans),
+    and one format string per message.
 
-    A field rounded to ``d`` decimals is written as its integer mantissa, ``12345e-7`` (``d``
-    = 0: ``101325.0``), and so is the time, in nanoseconds (``9000000e-9``): the double a JSON
-    reader makes of it is the rounded value's, bit for bit (both are the double nearest to
-    12345·10⁻⁷), and writing an integer is far cheaper than ``repr`` of a double. Booleans are
-    ``true`` where the value is not 0. Only for topics whose numbers are all rounded
-    (:attr:`usable`)."""
+    A field rounded to ``d`` decimals holds ``rint(x·10^d) / 10^d``: one correctly rounded
+    division, so the double nearest to the decimal m·10⁻ᵈ, which orjson writes as the shortest
+    text that reads back as it (``-0.6975092``; a JSON reader makes the same double of it as
+    of ``-6975092e-7``, the mantissa form of earlier logs). The time is written in nanoseconds
+    (``9000000e-9``). Booleans are ``true`` where the value is not 0. Only for topics whose
+    numbers are all rounded (:attr:`usable`)."""
 
     def __init__(self, topics: Mapping[str, Topic]) -> None:
         self.names = tuple(topics)
         self.parts: list[tuple[str, int, int]] = []
         """(topic, first and end column of its values)."""
         self.fields: dict[str, list[tuple[str, int, int]]] = {}
-        self._columns: list[tuple[int, int, bool, bytes]] = []  # a, b, boolean, suffix
+        self._columns: list[tuple[int, int, bool]] = []  # first and end column, boolean
         self._templates: list[tuple[bytes, list[int]]] = []  # per topic: its fields' columns
         scale = []
         col = 0
@@ -297,19 +297,17 @@ class _MessageFormat:
         for topic, spec in topics.items():
             parts, fields, index, start = [], [], [], col
             for name, f in spec.fields.items():
-                s, suffix = 1.0, b""
+                s = 1.0
                 if f.kind == "number":
                     if f.decimals is None or f.decimals < 0:
                         usable = False
                     else:
                         s = 10.0**f.decimals
-                        suffix = b".0" if f.decimals == 0 else b"e-%d" % f.decimals
-                one = b"%s" + suffix
                 key = b'"%s":' % name.encode()
-                parts.append(key + (one if f.width == 1 else b"[" + one + b"]"))
+                parts.append(key + (b"%s" if f.width == 1 else b"[%s]"))
                 fields.append((name, col - start, col - start + f.width))
                 index.append(len(self._columns))
-                self._columns.append((col, col + f.width, f.kind == "boolean", suffix))
+                self._columns.append((col, col + f.width, f.kind == "boolean"))
                 scale += [s] * f.width
                 col += f.width
             self._templates.append((b'{"t":%se-9,' + b",".join(parts) + b"}", index))
@@ -331,20 +329,16 @@ class _MessageFormat:
         mantissas = np.rint(values * self.scale)
         if not float(np.abs(mantissas).max()) < 2.0**62:  # (not NaN either)
             return None
-        mantissas = mantissas.astype(np.int64)
+        numbers = mantissas / self.scale + 0.0  # (+ 0.0: never -0)
         arrays = [
-            np.ascontiguousarray(values[:, a:b] != 0.0 if boolean else mantissas[:, a:b])
-            for a, b, boolean, _ in self._columns
+            np.ascontiguousarray(values[:, a:b] != 0.0 if boolean else numbers[:, a:b])
+            for a, b, boolean in self._columns
         ]
         arrays.append(np.array(ns, dtype=np.int64))
         # [[[row 0 of field 0],[row 1 ...]],[[row 0 of field 1] ...] ... ,[t0,t1,...]]
         text = orjson.dumps(arrays, option=orjson.OPT_SERIALIZE_NUMPY)
         head, _, times = text[3:-1].rpartition(b"]],[")
-        columns = []
-        for (a, b, _, suffix), block in zip(self._columns, head.split(b"]],[["), strict=True):
-            if suffix and b - a > 1:  # every value but a row's last gets its suffix here
-                block = block.replace(b",", suffix + b",").replace(b"]" + suffix + b",[", b"],[")
-            columns.append(block.split(b"],["))
+        columns = [block.split(b"],[") for block in head.split(b"]],[[")]
         stamps = times[:-1].split(b",")
         topics = [
             [template % row for row in zip(stamps, *[columns[j] for j in index], strict=True)]
