@@ -20,8 +20,11 @@ then measures over ``--seconds`` each:
 * ``dragging_physics_cpu_per_sim_s``, ``dragging_realtime_factor``: the same while the hand is
   dragged as a browser drags the gizmo, a new target every 1/60 s through
   ``ServeApp.on_hand_moved`` (a 2 cm circle at 0.5 Hz, world);
-* ``drag_to_physics_median_ms``, ``drag_to_physics_p95_ms``: over those drags, from the input
-  to the end of the physics block that used it (``ServeApp.drag_to_physics``).
+* ``drag_to_physics_median_ms``, ``drag_to_physics_p95_ms``, ``drag_to_physics_mean_ms``:
+  over those drags (each one), from the input to the end of the physics block that used it
+  (``ServeApp.drag_to_physics``; the physics takes an input within one frame, 20 ms, and the
+  drags in the meantime with it: of two drags a wake takes, the first waited ~20 ms and the
+  second ~3, so the median falls anywhere between the two and the mean says more).
 """
 
 from __future__ import annotations
@@ -115,7 +118,7 @@ def main() -> None:
             rtf = (n1 - n0) * app.pacer.period / (w1 - w0) if w1 > w0 else 0.0
             dragging, drag_rtf = _drag(app, args.seconds)
             latency = app.drag_to_physics
-            drag_median, drag_p95 = latency.median(), latency.p95()
+            drag_median, drag_p95, drag_mean = latency.median(), latency.p95(), latency.mean()
             app.pause_session(None)
             time.sleep(0.5)
             paused = _process_cpu(args.seconds)
@@ -138,12 +141,14 @@ def main() -> None:
             "dragging_realtime_factor": round(drag_rtf, 3),
             "drag_to_physics_median_ms": _ms(drag_median),
             "drag_to_physics_p95_ms": _ms(drag_p95),
+            "drag_to_physics_mean_ms": _ms(drag_mean),
             "task": args.task,
             "core": core,
             "targets": {
                 "idle_process_cpu": 0.02,
                 "paused_process_cpu": 0.02,
                 "running_physics_cpu_per_sim_s": 0.10,
+                "dragging_physics_cpu_per_sim_s": 0.10,
             },
         },
         args.json,

@@ -132,6 +132,58 @@ def test_wake_runs_the_due_periods_at_once_instead_of_at_the_next_batch() -> Non
     assert 50 <= pacer.steps <= 10 * len(calls) and len(calls) <= 30
 
 
+def test_wakes_within_the_coalesce_window_share_one_wake_up() -> None:
+    """``coalesce``: a wake runs the steps due at most that long after it, and the wakes that
+    arrive meanwhile are run by the same wake-up (serve: a drag's inputs, ~17 ms apart)."""
+    calls: list[float] = []
+
+    def blocks(due: int) -> int:
+        calls.append(time.perf_counter())
+        return due
+
+    pacer = Pacer(blocks, rate=1000.0, wake_period=0.9, pass_due=True, coalesce=0.08)
+    pacer.start()
+    try:
+        time.sleep(0.05)  # the first regular wake is 0.9 s away
+        n = len(calls)
+        woken = time.perf_counter()
+        for _ in range(3):  # three inputs within the window
+            pacer.wake()
+            time.sleep(0.02)
+        time.sleep(0.3)
+        served = calls[n:]
+    finally:
+        pacer.stop()
+    assert pacer.error is None
+    # One wake-up for the three (a loaded machine may run it late, never early, and never
+    # more often); not at once, and not at the regular wake.
+    assert len(served) == 1
+    assert 0.08 - 2e-3 <= served[0] - woken < 0.35
+
+
+def test_a_wake_while_the_step_runs_is_served_within_the_window() -> None:
+    """A wake() that comes while the thread is awake (running a step) still ends the wait for
+    the next regular batch."""
+    calls: list[float] = []
+
+    def blocks(due: int) -> int:
+        calls.append(time.perf_counter())
+        if len(calls) == 1:
+            pacer.wake()  # an input while the physics runs
+        return due
+
+    pacer = Pacer(blocks, rate=1000.0, wake_period=0.9, pass_due=True, coalesce=0.03)
+    pacer.start()
+    try:
+        time.sleep(0.05)
+        pacer.wake()
+        time.sleep(0.4)
+    finally:
+        pacer.stop()
+    assert pacer.error is None
+    assert len(calls) >= 2 and calls[1] - calls[0] < 0.3  # not ~0.9 s later
+
+
 def test_a_step_can_be_told_how_many_periods_are_due() -> None:
     """``pass_due``: step(due) gets the periods due now and may run them all in one call."""
     dues: list[int] = []
@@ -154,3 +206,5 @@ def test_bad_periods_raise() -> None:
         Pacer(lambda: None, idle_period=0.0)
     with pytest.raises(InvalidParameter):
         Pacer(lambda: None, wake_period=-1.0)
+    with pytest.raises(InvalidParameter):
+        Pacer(lambda: None, coalesce=-0.01)

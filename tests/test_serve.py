@@ -246,6 +246,7 @@ class _CountingPacer:
     def __init__(self) -> None:
         self.wakes = 0
         self.wake_period = 0.0
+        self.coalesce = 0.0
 
     def wake(self) -> None:
         self.wakes += 1
@@ -254,16 +255,17 @@ class _CountingPacer:
 def test_inputs_wake_the_physics_and_a_held_hand_is_built_once(
     task_dir: Path, tmp_path: Path
 ) -> None:
-    """A gizmo drag, the stylus button and the clutch wake the physics thread at once (it
-    sleeps four blocks otherwise); the block of a held hand is built once, read-only, and again
-    for a new hand."""
+    """A gizmo drag, the stylus button and the clutch wake the physics thread (it sleeps four
+    blocks otherwise); the block of a held hand is built once, read-only, and again for a new
+    hand. Each call runs the rest of the frame in progress (frames at multiples of two
+    blocks), whatever is due: every call ends on the frame grid, so no call is cut short."""
     app = ServeApp(task_dir / "follow_line.toml", port=0, log_dir=tmp_path, tasks_dir=task_dir)
     pacer = _CountingPacer()
     app.pacer = pacer  # type: ignore[assignment]
     try:
         app.session.start()
         with Session.physics_context():
-            assert app._physics_step() == 10
+            assert app._physics_step() == 20
             block = app._held
             assert block is not None and not block[1].hands.flags.writeable
             app._physics_step()
@@ -274,31 +276,34 @@ def test_inputs_wake_the_physics_and_a_held_hand_is_built_once(
             app._physics_step()
             assert app._held is not block
             np.testing.assert_allclose(app._held[1].hands[0], app.input.hand)  # type: ignore[index]
-            # One period due (a wake on input) runs the block it begins, not more; the blocks
-            # begun run in one call up to the next frame's end (two blocks after the last
-            # frame): four due (the pacer's regular wake) run two blocks per call, the pacer
-            # calls again for the rest.
-            assert app.session.run.steps % 10 == 0
-            assert app._physics_step(20) == 20  # a frame
-            assert app._physics_step(1) == 10
-            assert app._physics_step(13) == 10  # the next frame's end
-            assert app._physics_step(40) == 20  # a frame at 90
-            assert app._physics_step(40) == 10  # the batch ends at 100
-            assert app._physics_step(30) == 10  # the frame's end at 110
-            assert app._physics_step(20) == 20
+            # One period due (a wake on input) or forty (the pacer's regular wake): a frame's
+            # two blocks per call, the pacer calls again for the rest; the batch's end (100)
+            # falls on a frame's.
+            for due in (1, 13, 40, 20, 7):
+                assert app._physics_step(due) == 20
+            assert app.session.run.steps == 160
             app.set_render_mode(None, True)  # the light rendering: three blocks a frame
+            assert app._physics_step(60) == 20  # to 180, a multiple of 30
+            assert app._physics_step(60) == 20  # the batch ends at 200
+            assert app._physics_step(60) == 10  # and 210
             assert app._physics_step(60) == 30
             app.set_render_mode(None, False)
+            assert app._physics_step(60) == 20
+            assert app.session.run.steps % 20 == 0
         app.press_button(app.controller_id)  # type: ignore[arg-type]
         app.set_clutch(app.controller_id, True)  # type: ignore[arg-type]
         assert pacer.wakes == 3
         # Two frames per regular wake: four blocks; the light rendering (30 poses a second)
         # takes three blocks a frame.
+        # An input waits at most a frame period.
         assert app._wake_period() == pytest.approx(0.04)
+        assert app._input_wait() == pytest.approx(0.02)
         app.set_render_mode(None, True)
         assert pacer.wake_period == pytest.approx(0.06)
+        assert pacer.coalesce == pytest.approx(0.03)
         app.set_render_mode(None, False)
         assert pacer.wake_period == pytest.approx(0.04)
+        assert pacer.coalesce == pytest.approx(0.02)
     finally:
         app.session.close()
 
@@ -326,6 +331,33 @@ def test_the_frames_of_a_wake_reach_the_ui_one_frame_period_apart(
             app._physics_step(1)
             assert len(app._shown) == 1 and app._ui_frame() is app._frame
             assert app._frame.seq == app.input.seq
+            assert app._frame_steps % 20 == 0  # on the frame grid like every other frame
+    finally:
+        app.session.close()
+
+
+def test_each_drag_a_wake_runs_is_one_latency_sample(task_dir: Path, tmp_path: Path) -> None:
+    """Two drags that wait for the same wake (the pacer coalesces inputs within a frame) are
+    two samples of drag → physics, the older one the longer: the meter does not keep only the
+    newest (which waited least). A target set by code is no drag."""
+    app = ServeApp(task_dir / "follow_line.toml", port=0, log_dir=tmp_path, tasks_dir=task_dir)
+    app.pacer = _CountingPacer()  # type: ignore[assignment]
+    try:
+        app.session.start()
+        centre = app.hand_world_position()
+        with Session.physics_context():
+            app._physics_step(20)
+            now = time.perf_counter()
+            app.on_hand_moved(app.controller_id, centre + 0.01, stamp=now - 0.015)
+            app.on_hand_moved(app.controller_id, centre + 0.02, stamp=now - 0.002)
+            app._physics_step(1)
+            assert app.drag_to_physics.count == 2
+            older, newer = app.drag_to_physics._samples
+            assert older >= 0.015 and newer >= 0.002 and older - newer == pytest.approx(0.013)
+            app._physics_step(20)  # no new drag: no sample
+            app.input.set_hand(np.zeros(3), stamp=0.0)
+            app._physics_step(20)
+            assert app.drag_to_physics.count == 2
     finally:
         app.session.close()
 

@@ -40,8 +40,9 @@ Threads: viser's event loop and callback pool, the physics thread and the UI thr
 that touches the session runs under :attr:`ServeApp.lock`; the physics thread publishes a
 :class:`Frame` (a snapshot of the poses and signals) for the UI thread every
 :data:`FRAME_BLOCKS` blocks of the session engine (20 ms). It wakes every :data:`WAKE_FRAMES`
-frames (40 ms) and at once on a new input, runs a frame's blocks per call, and the UI shows
-the frames one frame period apart (docs/performance.md, "A running serve").
+frames (40 ms), and within one frame (20 ms) of a new input (:data:`INPUT_WAIT_FRAMES`); it runs
+the rest of the frame in progress per call (frames at multiples of :data:`FRAME_BLOCKS` blocks),
+and the UI shows the frames one frame period apart (docs/performance.md, "A running serve").
 """
 
 from __future__ import annotations
@@ -120,9 +121,19 @@ FRAME_BLOCKS = 2
 #: (:meth:`ServeApp._publish`): still 50 new frames a second, shown 20 ms after their
 #: simulated time. A wake after a sleep of ~10 ms or more runs on cold caches and costs about
 #: a block more than a warm one, so halving the wakes saves about that much per frame
-#: (docs/performance.md, "A running serve"). A new input (gizmo, button, clutch) wakes it at
-#: once (:meth:`ServeApp._wake_physics`) and its frame is shown at once: no input waits.
+#: (docs/performance.md, "A running serve"). A new input (gizmo, button, clutch) wakes it
+#: sooner (:data:`INPUT_WAIT_FRAMES`, :meth:`ServeApp._wake_physics`) and its frame is shown
+#: at once.
 WAKE_FRAMES = 2
+#: Frames an input waits at most for the physics thread (the pacer's ``coalesce``): a new
+#: input wakes it at the latest one frame period (20 ms) after it arrived, or earlier if a
+#: wake is due anyway, and the inputs that arrive meanwhile are run by the same wake. A
+#: browser's drag sends a new hand target every ~17 ms; waking for each cost a wake-up every
+#: 17 ms (on this VM the first work after any sleep runs slowly, so wake-ups are what cost);
+#: coalesced, a drag wakes it ~30 times a second, about as often as a held hand (25).
+#: The trade-off: drag → physics ~12 ms median, ≤ 20 ms (+ the block's run), instead of
+#: ~1.5 ms (docs/training.md, "Input latency").
+INPUT_WAIT_FRAMES = 1
 #: Periods of backlog the physics thread still catches up in one wake (0.2 s; more is dropped:
 #: the machine cannot keep up). Five regular wakes of the light rendering, so that a wake the
 #: OS delays on a loaded machine does not lose simulated time.
@@ -362,6 +373,7 @@ class ServeApp:
             rate=1.0 / self.session.run.loop.config.control_period,
             thread_context=Session.physics_context,
             wake_period=self._wake_period(),
+            coalesce=self._input_wait(),
             pass_due=True,
             max_batch=MAX_BACKLOG,
         )
@@ -380,8 +392,17 @@ class ServeApp:
 
     def _wake_period(self) -> float:
         """The physics thread's regular wake period [s]: :data:`WAKE_FRAMES` frames."""
+        return self._frame_period() * WAKE_FRAMES
+
+    def _input_wait(self) -> float:
+        """The longest an input waits for the physics thread [s]: :data:`INPUT_WAIT_FRAMES`
+        frames (the pacer's ``coalesce``)."""
+        return self._frame_period() * INPUT_WAIT_FRAMES
+
+    def _frame_period(self) -> float:
+        """Simulated time between two UI frames [s]."""
         block = BLOCK_PERIODS * self.session.run.loop.config.control_period
-        return block * self._frame_blocks() * WAKE_FRAMES
+        return block * self._frame_blocks()
 
     def stop(self) -> None:
         """Stop the threads, close the session (its log is closed as aborted) and the server."""
@@ -501,6 +522,7 @@ class ServeApp:
             self._frame_blocks_now = self._frame_blocks()
             if self.pacer is not None:
                 self.pacer.wake_period = self._wake_period()
+                self.pacer.coalesce = self._input_wait()
             if self.server is not None:
                 if self.lighting is not None:
                     self.lighting.apply(mode)
@@ -686,8 +708,9 @@ class ServeApp:
         self._wake_physics()
 
     def _wake_physics(self) -> None:
-        """A new input: the physics thread runs the periods due now instead of at its next
-        wake (:data:`WAKE_FRAMES`), so no input waits for it."""
+        """A new input: the physics thread runs it within :data:`INPUT_WAIT_FRAMES` frames
+        instead of at its next regular wake (:data:`WAKE_FRAMES`), with the inputs that
+        arrive meanwhile (the pacer's ``coalesce``)."""
         if self.pacer is not None:
             self.pacer.wake()
 
@@ -880,10 +903,12 @@ class ServeApp:
 
     # ============================================================================ physics
     def _physics_step(self, due: int = 1) -> int | bool:
-        """The blocks of control periods the wall clock has begun (the pacer's thread; ``due``
-        periods are due), up to the next UI frame's period (:data:`FRAME_BLOCKS` blocks after
-        the last frame; the pacer calls again for the rest): the latest inputs into the
-        session, held for them, in one call (:meth:`~hapto_sim.session.Session.step_block`:
+        """The rest of the UI frame in progress (the pacer's thread; ``due`` ≥ 1 periods are
+        due, the pacer calls again while more are): its blocks up to the next multiple of
+        :data:`FRAME_BLOCKS` blocks, so every call ends on a frame's period and none is cut
+        short by a batch's end (a batch is a whole number of frames); the simulation leads
+        the wall clock by less than a frame. The latest inputs into the session, held for
+        them, in one call (:meth:`~hapto_sim.session.Session.step_block`:
         blocks of :data:`~hapto_sim.session.run.BLOCK_PERIODS` periods, whose measures and log
         rows are taken once; one period when idle, paused or in the bilateral mode). Returns
         the periods run.
@@ -899,17 +924,10 @@ class ServeApp:
             run = session.run
             before = run.steps
             room = session.block_room()
-            if 1 < room < due:  # every block begun, up to the next frame's (it calls again)
-                block = run.block_periods
-                frames = self._frame_blocks_now * block
-                frame = self._frame
-                if frame is not None and frame.revision == session.run_revision:
-                    left = self._frame_steps + frames - before  # (a batch's end cut the last)
-                    if room <= left < frames:
-                        frames = left
-                more = min(-(-(due - room) // block), (frames - room) // block)
-                room = min(session.batch_room(), room + block * more)
-            hand, seq, stamp, button, clutch_pressed = self.input.snapshot(room)
+            if room > 1:  # blocks: the rest of the frame in progress (the pacer calls again)
+                frames = self._frame_blocks_now * run.block_periods
+                room = min(session.batch_room(), max(room, frames - before % frames))
+            hand, seq, _, button, clutch_pressed = self.input.snapshot(room)
             try:  # a block of periods at these inputs (they change at the UI rate anyway)
                 used = session.step_block(self._held_block(hand, seq, button, clutch_pressed, room))
                 stepped = session.run is not run or session.run.steps != before
@@ -922,8 +940,9 @@ class ServeApp:
                 if session.reason.startswith("simulation diverged"):
                     self.diverged.append(f"{session.title}: {session.reason}")
             if stepped and seq != self._consumed_seq:
-                if seq > 0 and stamp > 0.0:
-                    self.drag_to_physics.add(time.perf_counter() - stamp)
+                now = time.perf_counter()
+                for drag in self.input.taken(seq):  # each drag this block used
+                    self.drag_to_physics.add(now - drag)
                 self._consumed_seq = seq
             revision = session.run_revision
             if self._every[0] != revision:  # the run's rates, once per run
@@ -1096,12 +1115,15 @@ class ServeApp:
         self.pose_rate = float(len(self._pose_times))
         # Drag → pose: the first pose sent that was computed from the latest hand input.
         seq, stamp = self.input.seq, self.input.stamp
-        if self._pending_pose is None or self._pending_pose[0] != seq:
-            self._pending_pose = (seq, stamp)
-        pend_seq, pend_stamp = self._pending_pose
+        pending = self._pending_pose
+        if pending is None or (pending[1] == 0.0 and seq > pending[0]):
+            # a drag newer than every one posed (a newer one does not replace it while it
+            # waits: the physics may run both in one wake)
+            pending = self._pending_pose = (seq, stamp)
+        pend_seq, pend_stamp = pending
         if pend_seq > 0 and frame.seq >= pend_seq and pend_stamp > 0.0:
             self.drag_to_pose.add(now - pend_stamp)
-            self._pending_pose = (pend_seq, 0.0)
+            self._pending_pose = (frame.seq, 0.0)  # posed, and every drag before the frame's
 
     def _fixture_tick(self) -> None:
         """Colour the fixtures by their state at the tool tip."""

@@ -25,6 +25,8 @@ FloatArray = NDArray[np.float64]
 #: presses are two rising edges however late the physics thread runs).
 PRESS_STEPS = 50
 RELEASE_STEPS = 10
+#: Drags whose stamps are kept until the physics takes them (a paused session takes none).
+PENDING_DRAGS = 256
 
 
 @dataclass
@@ -47,14 +49,34 @@ class HandInput:
     _held: int = 0
     _released: int = 0
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+    # (seq, stamp) of the drags the physics has not taken yet (the newest PENDING_DRAGS)
+    _pending: deque[tuple[int, float]] = field(
+        default_factory=lambda: deque(maxlen=PENDING_DRAGS), repr=False
+    )
 
     def set_hand(self, hand: FloatArray, stamp: float | None = None) -> int:
-        """Set a new hand target; returns its sequence number."""
+        """Set a new hand target; returns its sequence number. A target set by code (stamp 0)
+        is not a drag, and replaces those not taken yet."""
         with self._lock:
             self.hand = np.array(hand, dtype=float)
             self.seq += 1
             self.stamp = time.perf_counter() if stamp is None else stamp
+            if self.stamp > 0.0:
+                self._pending.append((self.seq, self.stamp))
+            else:
+                self._pending.clear()
             return self.seq
+
+    def taken(self, seq: int) -> list[float]:
+        """The stamps of the drags up to ``seq`` not taken before: those the physics has just
+        used (an input that waited for the physics thread, and a newer one that arrived in
+        the meantime, are two drags with their own latencies)."""
+        with self._lock:
+            pending = self._pending
+            stamps = []
+            while pending and pending[0][0] <= seq:
+                stamps.append(pending.popleft()[1])
+            return stamps
 
     def snapshot(self, periods: int = 1) -> tuple[FloatArray, int, float, bool, bool]:
         """(hand, seq, stamp, button, clutch_pressed) for the next ``periods`` control steps
@@ -115,6 +137,10 @@ class LatencyMeter:
     def median(self) -> float | None:
         """Median of the recent samples [s], or None."""
         return float(np.median(list(self._samples))) if self._samples else None
+
+    def mean(self) -> float | None:
+        """Mean of the recent samples [s], or None."""
+        return float(np.mean(list(self._samples))) if self._samples else None
 
     def p95(self) -> float | None:
         """95th percentile of the recent samples [s], or None."""

@@ -25,7 +25,12 @@ pose updates (tests/test_serve.py asks for 30 per second).
 **Wake while running.** :meth:`Pacer.wake` while steps are running (``serve``: a new input
 from the browser) ends the wait for the next batch: the pacer runs the steps due now, as soon
 as one period is due, so an input never waits for a batch (the simulation may then lead the
-wall clock by up to one step's periods).
+wall clock by up to one step's periods). With ``coalesce`` > 0 it runs them ``coalesce`` [s]
+after the first wake not yet served instead of at once (or at the regular batch, if that
+comes first), so wakes that arrive within that window share one wake-up: a browser's drag
+sends a new target every ~17 ms, and ``serve`` (``coalesce`` = one UI frame, 20 ms) wakes
+~30 times a second for them instead of ~60. An input then waits at most ``coalesce``: the
+first of two waits it whole, the second ~3 ms.
 
 :attr:`Pacer.cpu_fraction` is the thread's own CPU time (``time.thread_time``) per wall-clock
 second over the last ``window``: the share of a core the physics takes.
@@ -37,6 +42,7 @@ server and a browser attached.
 from __future__ import annotations
 
 import contextlib
+import math
 import threading
 import time
 from collections import deque
@@ -62,6 +68,8 @@ class Pacer:
         name: Thread name.
         pass_due: Call ``step(due)`` with the periods due now (≥ 1) instead of ``step()``: a
             step that runs blocks can run all that have begun in one call (``serve``).
+        coalesce: Longest wait [s] of a :meth:`wake` while running (0: none, the steps due
+            run at once); the wakes within it are served by one wake-up.
 
     Raises:
         InvalidParameter: a non-positive rate or batch size.
@@ -79,6 +87,7 @@ class Pacer:
         wake_period: float = 0.0,
         idle_period: float = 0.1,
         pass_due: bool = False,
+        coalesce: float = 0.0,
     ) -> None:
         if not rate > 0.0:
             raise InvalidParameter(f"Pacer rate must be > 0 Hz, got {rate!r}")
@@ -94,12 +103,18 @@ class Pacer:
         self._name = name
         if not (0.0 <= wake_period < 1.0) or not (0.0 < idle_period < 1.0):
             raise InvalidParameter("Pacer wake_period must be in [0, 1) s, idle_period in (0, 1) s")
+        if not 0.0 <= coalesce < 1.0:
+            raise InvalidParameter(f"Pacer coalesce must be in [0, 1) s, got {coalesce!r}")
+        self.coalesce = float(coalesce)
+        """Longest wait [s] of a :meth:`wake` while running; it may be changed while the
+        pacer runs."""
         self.wake_period = float(wake_period)
         """Wall-clock time [s] of steps run per regular wake-up (0: every step); it may be
         changed while the pacer runs."""
         self.idle_period = float(idle_period)
         self._stop = threading.Event()
         self._wake = _Bell()
+        self._until = math.inf  # when the thread's sleep ends (−inf: awake; inf: not started)
         self._thread: threading.Thread | None = None
         self._samples: deque[tuple[float, int, float]] = deque()
         self.steps = 0
@@ -129,7 +144,10 @@ class Pacer:
     def wake(self) -> None:
         """End a wait now (call it when ``step()`` has work again, e.g. a session was started,
         or a new input arrived): idle, the next step runs at once instead of after the rest of
-        ``idle_period``; running, the steps due now run instead of at the next batch."""
+        ``idle_period``; running, the steps due run now (or within ``coalesce``) instead of
+        at the next batch."""
+        if self.coalesce > 0.0 and 0.0 <= self._until - time.perf_counter() <= self.coalesce:
+            return  # asleep, and its wake-up comes soon enough
         self._wake.ring()
 
     @property
@@ -185,19 +203,28 @@ class Pacer:
         clock = time.perf_counter
         start = clock()
         done = 0  # steps run since ``start``
-        urgent = False  # woken (new input): run as soon as one period is due, not a batch
+        urgent: float | None = None  # woken (new input): when the steps due must run
         while not self._stop.is_set():
-            if self._wake.take():
-                urgent = True
             now = clock()
+            if urgent is None and self._wake.take():
+                urgent = now + self.coalesce
             due = int((now - start) / period) - done
             # (read each turn: the owner may change ``wake_period`` while it runs)
-            need = 1 if urgent else max(1, int(round(self.wake_period / period)))
+            batch = max(1, int(round(self.wake_period / period)))
+            need = 1 if urgent is not None and now >= urgent else batch
             if due < need:
-                # Sleep until a batch is due (the OS rounds this up by ~0.1 ms), or a wake().
-                urgent |= self._wake.wait(start + (done + need) * period - now)
+                # Sleep until a batch is due (the OS rounds this up by ~0.1 ms), the wait of a
+                # wake() runs out, or a wake().
+                at = start + (done + need) * period
+                if urgent is not None:
+                    at = min(at, max(urgent, start + (done + 1) * period))
+                self._until = at
+                rung = self._wake.wait(at - now)
+                self._until = -math.inf
+                if rung and urgent is None:
+                    urgent = clock() + self.coalesce
                 continue
-            urgent = False
+            urgent = None
             if due > self.max_batch:  # cannot keep up: drop the backlog, run flat out
                 self.dropped += due - self.max_batch
                 done += due - self.max_batch
@@ -212,9 +239,11 @@ class Pacer:
             self.steps += ran
             if idle:
                 self._record(clock())
+                self._until = clock() + self.idle_period
                 self._wake.wait(self.idle_period)
+                self._until = -math.inf
                 start, done = clock(), 0  # resume on a fresh clock: no catch-up burst
-                urgent = True  # and at once, not a batch later
+                urgent = start  # and at once, not a batch later
                 continue
             done += ran
             self._record(clock())
