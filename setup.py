@@ -1,6 +1,7 @@
 """Build of the optional compiled fast paths: the hydraulic callback
 (hapto_sim/hydraulics/_kernel.c), the teleoperation loop's whole step
-(hapto_sim/teleop/_fast_step.c) and the bilateral rig's closed loop (hapto_sim/rig/_rig_loop.c).
+(hapto_sim/teleop/_fast_step.c), the bilateral rig's closed loop (hapto_sim/rig/_rig_loop.c) and
+a mesh region's nearest-point query (hapto_sim/virtual_fixtures/_mesh_query.c).
 
 Everything else about the package is declared in pyproject.toml. The extensions are plain C,
 loaded with ctypes (hapto_sim.hydraulics.kernel, hapto_sim.teleop.fast_step), and need only the
@@ -51,5 +52,8 @@ setup(
         _extension("hapto_sim.hydraulics._kernel", "hapto_sim/hydraulics/_kernel.c"),
         _extension("hapto_sim.teleop._fast_step", "hapto_sim/teleop/_fast_step.c"),
         _extension("hapto_sim.rig._rig_loop", "hapto_sim/rig/_rig_loop.c"),
+        _extension(
+            "hapto_sim.virtual_fixtures._mesh_query", "hapto_sim/virtual_fixtures/_mesh_query.c"
+        ),
     ]
 )
