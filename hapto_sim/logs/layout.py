@@ -225,6 +225,9 @@ def observations(
 #: and valve_saturated, in the topics' field order (:func:`observation_vector`).
 _MASTER_COLUMNS = np.r_[4:7, 55:58, 10:13]
 _SLAVE_COLUMNS = np.r_[13:22, 25:37, 43:55]
+#: Both side by side (:func:`observation_matrix` takes them with one indexing).
+_OBSERVED_COLUMNS = np.r_[_MASTER_COLUMNS, _SLAVE_COLUMNS]
+_N_MASTER = len(_MASTER_COLUMNS)
 
 
 def observation_vector(row: Any, *, pressures: Any, objects: Any, felt_force: Any) -> np.ndarray:
@@ -236,13 +239,21 @@ def observation_vector(row: Any, *, pressures: Any, objects: Any, felt_force: An
     return observation_matrix(row, pressures=pressures, objects=objects, felt_force=felt_force)
 
 
-def observation_matrix(rows: Any, *, pressures: Any, objects: Any, felt_force: Any) -> np.ndarray:
+def observation_matrix(
+    rows: Any, *, pressures: Any, objects: Any, felt_force: Any, at: Any = None
+) -> np.ndarray:
     """:func:`observation_vector` of several periods at once: record rows (m, width) and
     the chamber pressures (m, 12), hardware joints (m, k) and felt forces (m, 3), one row
-    each; one observation vector per row (given one row and its parts, 1-D: its vector)."""
+    each; one observation vector per row (given one row and its parts, 1-D: its vector).
+    ``at``: the indices (m,) of the periods' rows in a larger ``rows`` (taken with the columns
+    in one indexing, as the recorder's fast path wants: few numpy calls)."""
     rows = np.asarray(rows)
+    if at is None:
+        taken = rows[..., _OBSERVED_COLUMNS]
+    else:
+        taken = rows[np.asarray(at)[:, None], _OBSERVED_COLUMNS]
     return np.concatenate(
-        (rows[..., _MASTER_COLUMNS], felt_force, rows[..., _SLAVE_COLUMNS], pressures, objects),
+        (taken[..., :_N_MASTER], felt_force, taken[..., _N_MASTER:], pressures, objects),
         axis=-1,
     )
 
@@ -530,7 +541,7 @@ class SessionRecorder:
         except (ValueError, TypeError):
             raise InvalidInput(f"/inputs: hand targets must be (n, 3) [m], got {hand!r}") from None
         rows[:, 6] = int(phase)
-        if n > cap or not math.isfinite(float(rows.sum())):
+        if n > cap or not math.isfinite(np.add.reduce(rows, axis=None)):  # (no wrapper)
             self._drain()
             rows[:, 0] = round_times(times)
             rows[:, 4:6] = rows[:, 4:6] != 0.0
@@ -556,7 +567,7 @@ class SessionRecorder:
                 if (
                     direct
                     or obs.shape[1] != self._flat.width
-                    or not math.isfinite(float(obs.sum()))
+                    or not math.isfinite(np.add.reduce(obs, axis=None))
                 ):  # at once (the validating path names what is wrong)
                     self._drain()
                     self._observe_many(round_times(times[list(at)]).tolist(), obs, poses)

@@ -204,11 +204,6 @@ class _MessageIndex(MessageIndex):
         stream.write(struct.pack(f"<{2 * n}Q", *chain.from_iterable(self.records)))
 
 
-def _plus_head(offset: int, length: int) -> int:
-    """The offset of the next Message record: this one's, plus its opcode, length and body."""
-    return offset + 9 + length
-
-
 def metadata_crc(entries: Mapping[str, str]) -> str:
     """CRC-32 (8 hex digits) of metadata entries, over ``key=value\\n`` in sorted key order."""
     crc = 0
@@ -495,9 +490,10 @@ class SessionLogWriter:
         cb.num_messages += n
         counts = stats.channel_message_counts
         buf = cb.record_writer._buffer
-        lengths = [22 + len(p) for p in payloads]
+        sizes = list(map(len, payloads))
+        lengths = list(map(operator.add, sizes, repeat(22)))  # a record's, after its opcode
         indices = cb.message_indices  # each message's time and offset in the chunk, by channel
-        offsets = list(accumulate(lengths, _plus_head, initial=buf.tell()))[:n]
+        offsets = list(accumulate(map(operator.add, sizes, repeat(31)), initial=buf.tell()))[:n]
         for j, cid in enumerate(cids[:period] if period else cids):
             index = indices.get(cid)
             if index is None:
@@ -604,14 +600,13 @@ class SessionLogWriter:
         self._write_rows(topic, a)
 
     def _write_rows(self, topic: str, a: np.ndarray) -> None:
-        # Plain floats: a few numpy calls cost more than this on a batch's rows.
-        times = a[:, 0].tolist()
-        t0, t1 = times[0], times[-1]
+        times = a[:, 0]  # (a second's rows in a check: numpy, not a list of a thousand)
+        t0, t1 = float(times[0]), float(times[-1])
         last = self._last_t.get(topic, -math.inf)
-        if not (t0 >= 0.0 and t0 > last and all(map(operator.lt, times, times[1:]))):
+        if not (t0 >= 0.0 and t0 > last and bool(np.greater(times[1:], times[:-1]).all())):
             raise InvalidInput(
                 f"{self.path}: /{topic} times must be >= 0 and increasing, got "
-                f"{times[:3]}... after {last!r}"
+                f"{times[:3].tolist()}... after {last!r}"
             )
         payload = b'{"t":%r,"rows":%d,"data":"%s"}' % (t0, a.shape[0], pack_rows(a))
         ns = self.start_ns + int(round(t0 * 1e9))

@@ -830,7 +830,8 @@ class TaskRun:
                 clutch_pressed=clutch[:done],
                 phase=here,
                 observe=lambda: observation_matrix(
-                    self._rows[obs_at[:n_obs]],
+                    self._rows,
+                    at=obs_at[:n_obs],
                     pressures=pressures[:n_obs],
                     objects=objects[:n_obs],
                     felt_force=np.zeros((n_obs, 3)),
