@@ -349,6 +349,8 @@ def test_a_batchs_block_cuts_are_the_blocks_own(tmp_path: Path) -> None:
             steps0 = run.steps
             for j in range(room):
                 run.steps = steps0 + j
+                if j:  # the device's button as period j - 1 left it (its input)
+                    run.loop.device.button = b[j - 1] != 0.0
                 want = run._block_length(buttons[j:room], clutch[j:room], phase[j:room])
                 assert run._next_block(j, room, b, cuts, plan) == want, (trial, j)
     finally:

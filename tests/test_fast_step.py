@@ -9,6 +9,7 @@ must say why and leave the Python step to run.
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -447,3 +448,88 @@ def test_the_state_stays_in_c_between_calls(monkeypatch: pytest.MonkeyPatch) -> 
     assert 590 <= counts["call"] <= 700  # ~ one per 10-period block
     assert counts["load"] <= 10  # the first call, phase changes (new fixtures)
     session.close()
+
+
+def test_state_held_back_over_a_batch_is_handed_over_as_after_every_call(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """The session's block loop lets C keep the loop's state over a batch's calls (``hold``)
+    and hands it over once, after the batch: after every batch the engine's whole state (a key
+    frame's walk: device, controllers, gain schedule, sleep record, in the key frame's bytes),
+    MuJoCo's and the record rows are bitwise those of handing it over after every call, while
+    the gain schedule updates and the hardware falls asleep and wakes (the sleep record's
+    change is kept over a batch's calls, not only the last call's); so are the logs' key
+    frames, written inside the block step."""
+    from mcap.reader import make_reader
+
+    from hapto_sim.logs import engine_state
+    from hapto_sim.session.headless import step_source
+
+    task = load_task(TASKS_DIR / "b_insert_upper_pin.toml")
+    dirs = [tmp_path / "held", tmp_path / "eager"]
+    sessions = [Session(task, log_dir=d, block_periods=10) for d in dirs]
+    for s in sessions:
+        s.start()
+    sources = [ScriptedInputs(s.run) for s in sessions]
+    span = fast_step.FastStep.run_span
+    held = {"calls": 0, "changed": 0}
+
+    def eager(self: fast_step.FastStep, *args: object) -> tuple[int, int]:
+        return span(self, *args[:6])  # type: ignore[arg-type]
+
+    def counted(self: fast_step.FastStep, *args: object) -> tuple[int, int]:
+        was = self.loop.hydraulics.sleep.asleep
+        out = span(self, *args)  # type: ignore[arg-type]
+        held["calls"] += self._held_back
+        held["changed"] += self._held_back and self.state[fast_step._S_SLEEP_CHANGED] != 0.0
+        assert self.loop.hydraulics.sleep.asleep is was or not self._held_back
+        return out
+
+    asleep_seen = set()
+    with callbacks.installed():
+        while sessions[0].run.steps < 9000:
+            for s, src, f in zip(sessions, sources, (counted, eager), strict=True):
+                monkeypatch.setattr(fast_step.FastStep, "run_span", f)
+                assert step_source(s, src)
+            a, b = (s.run for s in sessions)
+            assert a.steps == b.steps
+            assert np.array_equal(a._rows, b._rows)
+            assert np.array_equal(state(a.loop), state(b.loop))
+            assert engine_state.encode(a.engine_state()) == engine_state.encode(b.engine_state())
+            asleep_seen.add(tuple(a.loop.hydraulics.sleep.asleep))
+    assert held["calls"] > 500 and held["changed"] > 0 and len(asleep_seen) > 1
+    for s in sessions:
+        s.close()
+    frames = []
+    for d in dirs:
+        (path,) = d.glob("*.mcap")
+        with path.open("rb") as f:
+            reader = make_reader(f)
+            frames.append([m.data for _, c, m in reader.iter_messages() if c.topic == "/keyframe"])
+    assert len(frames[0]) >= 9 and frames[0] == frames[1]
+
+
+def test_a_change_while_the_state_is_held_back_is_refused() -> None:
+    """Between calls that hold C's state back, an assignment to the loop's state would be
+    overwritten by C's newer state: the hand-over refuses it (a change through the loop's
+    own methods hands over first and is then seen, as between any two calls)."""
+    n = 200
+    hands, flags = hand_path(3 * n), np.zeros(3 * n)
+    out = np.empty((3 * n, fast_step.RECORD_WIDTH))
+    loops = [TeleopLoop(compile_work_scene("hook"), config=c) for c in (CFG, PYTHON)]
+    rows = [np.empty((3 * n, fast_step.RECORD_WIDTH)) for _ in loops]
+    for loop, r in zip(loops, rows, strict=True):  # fixtures set while held back
+        with loop:
+            loop.run_rows(hands, flags, flags, r, 0, n, hold=True)
+            loop.set_fixtures(ALL_KINDS)
+            loop.run_rows(hands, flags, flags, r, n, 2 * n, hold=True)
+            loop.hand_over()
+    assert np.array_equal(rows[0][: 2 * n], rows[1][: 2 * n])
+    assert np.array_equal(state(loops[0]), state(loops[1]))
+    assert np.array_equal(loops[0].device.position, loops[1].device.position)
+    loop = loops[0]
+    with loop:
+        loop.run_rows(hands, flags, flags, out, 2 * n, 3 * n, hold=True)
+        loop.device.position = loop.device.position + 0.001
+        with pytest.raises(RuntimeError, match="held it back"):
+            loop.hand_over()

@@ -718,6 +718,8 @@ class Session:
                 text if text.startswith("simulation diverged") else f"simulation diverged: {text}"
             )
             return 1
+        finally:  # (a block step that raised may have held the loop's state back in C)
+            run.loop.hand_over()
         self._check_end()
         return used
 

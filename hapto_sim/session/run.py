@@ -658,7 +658,9 @@ class TaskRun:
         """:meth:`_block_length` of the block from period ``j`` of a batch of ``room`` periods,
         from the batch's buttons ``b`` and :meth:`_batch_cuts`."""
         n = min(room - j, self.block_periods - self.steps % self.block_periods)
-        if b[j] != 0.0 and not self.loop.device.button:
+        # a press: the button is up after period j - 1 (its input; the loop's device state
+        # may be held back in the compiled step within a batch: step_block)
+        if b[j] != 0.0 and (b[j - 1] == 0.0 if j else not self.loop.device.button):
             return 1
         n = min(n, cuts[bisect_right(cuts, j)] - j)
         return self._timed_cut(n, plan.duration)
@@ -762,6 +764,7 @@ class TaskRun:
         if hooked:
             room = 1  # one block at a time: the hook sees every period
         obs_every, log, data = self._obs_every, self.log, self.data
+        act, qpos = data.act, data.qpos  # (views of MuJoCo's buffers: asked once a batch)
         n_obs = 0
         obs_at, pressures, objects = self._obs_at, self._obs_pressures, self._obs_objects
         pressure_idx, object_idx = self._pressure_idx, self._object_qadr
@@ -774,9 +777,9 @@ class TaskRun:
         cuts = self._batch_cuts(b, c, p, room)
         timeout = self.task.timeout - 1e-9
         ends_step = bool(self._n_phases) and self.finished_phases  # the session ends the step
+        t_block = t  # the block's start time [s]
         while True:
             j = done
-            t_block = t if j == 0 else float(data.time)
             steps = self.steps
             full = block - steps % block
             n = self._next_block(j, room, b, cuts, plan)
@@ -786,11 +789,13 @@ class TaskRun:
             pressed_before = presses[-1] if presses else None
             if hooked:  # period by period (the same results): the hook sees each state
                 self._hooked_periods(hands[j:done], buttons[j:done], clutch[j:done], rows, k0)
-            elif installed:  # the batch's arrays, rows j..done-1 (their addresses asked once)
-                loop.run_rows(hands, buttons, clutch, self._rows, j, done)
+            elif installed:  # the batch's arrays, rows j..done-1 (their addresses asked once);
+                # the loop's state is handed over once, after the batch (hold: nothing here
+                # reads it, _next_block takes the button from b)
+                loop.run_rows(hands, buttons, clutch, self._rows, j, done, True)
             else:
                 with callbacks.installed():
-                    loop.run_rows(hands, buttons, clutch, self._rows, j, done)
+                    loop.run_rows(hands, buttons, clutch, self._rows, j, done, True)
             presses = dev.presses
             pressed = bool(presses) and presses[-1] is not pressed_before
             if pressed:
@@ -798,12 +803,13 @@ class TaskRun:
                 self._capture(dev, t_block)
             self.steps = steps + n
             pending = self._judge_block(rows, plan, pending, done)
-            if self.failure is None and data.time >= timeout:
+            t_block = data.time  # (the next block's start)
+            if self.failure is None and t_block >= timeout:
                 self._check_timeout()
             if log is not None and (steps + n) % obs_every == 0:  # the state after the
-                data.act.take(pressure_idx, out=pressures[n_obs])  # period
+                act.take(pressure_idx, out=pressures[n_obs])  # period
                 if object_idx.size:
-                    data.qpos.take(object_idx, out=objects[n_obs])
+                    qpos.take(object_idx, out=objects[n_obs])
                 obs_at[n_obs] = done - 1
                 n_obs += 1
             if (
@@ -817,6 +823,7 @@ class TaskRun:
                 or ends_step
             ):
                 break
+        loop.hand_over()
         self._end_batch(plan, pending, done)
         rows = self._rows[:done]
         self.last = _record_from_row(rows[done - 1].copy())

@@ -113,7 +113,8 @@ enum {
   S_RAMP_START,            /* the ramp's start time [s] */
   S_SLEEP_TIME,            /* SleepRecord.time: d->time after the last recorded step [s] */
   S_FORCE,                 /* the force applied at the stylus in the last period (3) */
-  S_SLEEP_CHANGED = S_FORCE + 3, /* 1: the call changed the sleep record's tree_asleep */
+  S_SLEEP_CHANGED = S_FORCE + 3, /* 1: a call changed the sleep record's tree_asleep since
+                                    Python last cleared it (fast_step.py, on every hand-over) */
   S_SCHED,                 /* a copy of the gain schedule's state, sched[G_STATE..G_SIZE), taken
                               at the end of every call (Python reads it, C never does) */
   S_COUNT = S_SCHED + 60   /* G_SIZE - G_STATE (hapto_fast_layout refuses otherwise) */
@@ -203,7 +204,7 @@ enum {
   G_SIZE = G_GAINS + 24
 };
 
-/* Return codes (hapto_fast_call returns 4 * periods done + code). */
+/* Return codes (hapto_fast_call returns 8 * periods done + code). */
 #define FAST_DONE 0        /* all n periods done */
 #define FAST_NEED_PYTHON 1 /* period *done is for Python; nothing of it has happened */
 #define FAST_DIVERGED 2    /* period *done was stepped but failed a check (not recorded) */
@@ -222,7 +223,7 @@ enum { A_CFG = 0, A_ICFG, A_FIX, A_SEGS, A_STATE, A_SCHED, A_MODEL, A_DATA, A_MJ
        A_PENDING, A_SLEEP, A_MJCB, A_KERNEL_CB, A_HANDS, A_BUTTONS, A_CLUTCH, A_ROWS, A_COUNT };
 
 /* Layout version: bumped whenever the meaning of an array or an argument changes. */
-#define FAST_LAYOUT_VERSION 3
+#define FAST_LAYOUT_VERSION 4
 
 HAPTO_API int hapto_fast_layout(int which) {
   switch (which) {
@@ -885,17 +886,16 @@ static int sleep_needs_resume(const mjModel* m, const mjData* d, const double* s
   return differ;
 }
 
-/* SleepRecord.record: d's sleep counters and time after the last step. */
+/* SleepRecord.record: d's sleep counters and time after the last step (S_SLEEP_CHANGED is set,
+ * never cleared: Python may hand several calls' state over at once). */
 static void sleep_record(const mjModel* m, const mjData* d, double* st, int* asleep) {
-  int changed = 0;
   for (int t = 0; t < m->ntree; t++) {
     if (asleep[t] != d->tree_asleep[t]) {
       asleep[t] = d->tree_asleep[t];
-      changed = 1;
+      st[S_SLEEP_CHANGED] = 1.0;
     }
   }
   st[S_SLEEP_TIME] = d->time;
-  st[S_SLEEP_CHANGED] = changed;
 }
 
 /* The entry point: periods start..stop-1 (run_periods) on the arrays packed in a (the A_*

@@ -114,7 +114,7 @@ RECORD_WIDTH = 66
 # Layout sizes of _fast_step.c (checked against the library when it loads).
 _C_COUNT, _I_COUNT, _S_COUNT, _FIX_STRIDE, _N_NPI = 167, 38, 94, 32, 11
 # hapto_fast_call's pointer block (the A_* enum) and the layout version of _fast_step.c.
-_A_COUNT, _LAYOUT_VERSION = 17, 3
+_A_COUNT, _LAYOUT_VERSION = 17, 4
 _A_MODEL, _A_DATA, _A_MJ_FNS, _A_PENDING, _A_SLEEP, _A_MJCB, _A_KERNEL_CB = 6, 7, 8, 9, 10, 11, 12
 _A_HANDS = 13  # then buttons, clutch, rows
 _P_COUNT = len(kernel.PARAM_NAMES)
@@ -189,7 +189,9 @@ def _load() -> ctypes.CDLL | None:
         if sizes != expected:
             raise OSError(f"{path.name} has layout {sizes}, fast_step.py {expected}: rebuild it")
         lib.hapto_fast_call.restype = ctypes.c_int
-        lib.hapto_fast_call.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_int]
+        # No argtypes: the call passes the pointer block (a ctypes array: its address) and two
+        # Python ints as they are, about 0.5 µs a call less than converting each argument.
+        lib.hapto_fast_call.argtypes = None
         fns = mujoco_capi.function_pointers(("mj_step", "mj_jacSite", "mj_jacSubtreeCom"))
     except (OSError, AttributeError) as exc:
         _load_error = str(exc)
@@ -295,13 +297,13 @@ class _Call:
     not state. Without a ``__dict__``, a key frame's walk (:mod:`hapto_sim.logs.engine_state`)
     passes it by, so no address of one run is ever written into another."""
 
-    __slots__ = ("args", "fn", "ptr")
+    __slots__ = ("args", "fn")
 
     def __init__(self) -> None:
         self.args = (ctypes.c_void_p * _A_COUNT)()
-        self.ptr = ctypes.addressof(self.args)
-        self.fn: Callable[[int, int, int], int] | None = None
-        """hapto_fast_call, once the library has loaded (:meth:`FastStep._pack_static`)."""
+        self.fn: Callable[[ctypes.Array[ctypes.c_void_p], int, int], int] | None = None
+        """hapto_fast_call, once the library has loaded (:meth:`FastStep._pack_static`):
+        ``fn(args, start, stop)``, ``start`` and ``stop`` Python ints."""
 
 
 class FastStep:
@@ -317,7 +319,7 @@ class FastStep:
         "loop", "_static_reason", "_fixture_reason", "_fixture_key", "cfg", "icfg", "state",
         "fix", "segs", "_hands", "_buttons", "_clutch", "_row", "_c", "_arrays", "_length",
         "_verdict", "_handed", "sched", "_schedule", "_updates", "_asleep", "_sleeps",
-        "periods", "_model", "_data",
+        "periods", "_model", "_data", "_held_back",
     )  # fmt: skip
 
     def __init__(self, loop: TeleopLoop) -> None:
@@ -348,6 +350,9 @@ class FastStep:
         self._sleeps = sleep.enabled
         self.periods = 0
         """Control periods run in C so far."""
+        self._held_back = False
+        """C's state is newer than the Python objects': a call with ``hold`` left it there
+        (:meth:`run_span`) until :meth:`hand_over`."""
         self._static_reason = self._pack_static()
         if self._static_reason is None:
             self._static_reason = self._pack_schedule()
@@ -642,6 +647,7 @@ class FastStep:
         """Forget the cached verdict, the fixture packing and the handed-over state: the loop
         calls it whenever it changes its fixtures, the mapping or the force feedback, the
         session after a restore from a key frame (the next call packs and loads again)."""
+        self.hand_over()  # (C's newer state first: the next call loads it back)
         self._verdict = None
         self._fixture_key = None
         self._handed = None
@@ -717,6 +723,7 @@ class FastStep:
         if self._sleeps:  # (a key frame may have stored the counters as an array)
             self._asleep[:] = [int(v) for v in sleep.asleep]
             s[_S_SLEEP_TIME] = sleep.time
+        s[_S_SLEEP_CHANGED] = 0.0
         self._load_schedule()
         self._handed = self._current()
 
@@ -736,6 +743,8 @@ class FastStep:
         # replaces them, it never writes into them).
         s = self.state.copy()
         values = s.tolist()
+        self.state[_S_SLEEP_CHANGED] = 0.0  # (C only sets it: changed since this hand-over)
+        self._held_back = False
         dev.position = s[_S_POS : _S_POS + 3]
         dev.velocity = s[_S_VEL : _S_VEL + 3]
         dev.heat = values[_S_HEAT]
@@ -762,6 +771,23 @@ class FastStep:
         if self._schedule is not None:
             self._store_schedule(s, values)
         self._handed = self._current()
+
+    def hand_over(self) -> None:
+        """Hand C's state over to the Python objects if calls with ``hold`` left it newer
+        (:meth:`run_span`); nothing otherwise.
+
+        Raises:
+            RuntimeError: one of the objects C's state replaces (:meth:`_current`) was
+                replaced meanwhile: a write C's newer state would overwrite (a caller that
+                holds the state back must not change the loop in between).
+        """
+        if not self._held_back:
+            return
+        handed = self._handed
+        if handed is None or not all(map(operator.is_, self._current(), handed)):
+            self._held_back = False  # (raised once: the next call loads the Python state)
+            raise RuntimeError("the loop's state was changed while the compiled step held it back")
+        self._store_state()
 
     # ------------------------------------------------------------------------ running
     def _bind(
@@ -792,13 +818,20 @@ class FastStep:
         out: FloatArray,
         start: int,
         stop: int,
+        hold: bool = False,
     ) -> tuple[int, int]:
         """Run periods ``start`` … ``stop - 1`` of the inputs in C (the caller checked
         :meth:`ready`), each period's record row into the same row of ``out``: C-contiguous
         float64 ``hands`` (n, 3), ``buttons`` and ``clutch`` (n,) as 0.0 / 1.0, ``out``
         (n, RECORD_WIDTH). Returns (code, the first period not run: ``stop`` if code is
         DONE); NOT_READY (the compiled hydraulic callback is not installed) comes back as
-        NEED_PYTHON."""
+        NEED_PYTHON.
+
+        ``hold``: when every period ran (DONE), C keeps its newer state without handing it
+        over to the Python objects (nor asking, before the next call, whether they changed)
+        until :meth:`hand_over`, or a call without ``hold``, or one that returns another code
+        (Python is to run a period next). The caller reads none of the loop's state in between
+        and changes none of it (the session's block loop: :meth:`hand_over` checks)."""
         arrays = self._arrays
         if not (
             len(arrays) == 4
@@ -810,27 +843,41 @@ class FastStep:
             self._bind(hands, buttons, clutch, out)
         if not 0 <= start <= stop <= self._length:
             raise ValueError(f"periods {start}..{stop} outside the arrays (length {self._length})")
-        handed = self._handed
-        if handed is None or not all(map(operator.is_, self._current(), handed)):
-            self._load_state()
+        if type(start) is not int or type(stop) is not int:  # (e.g. numpy integers)
+            start, stop = int(start), int(stop)
+        held_back = self._held_back
+        if not held_back:
+            handed = self._handed
+            if handed is None or not all(map(operator.is_, self._current(), handed)):
+                self._load_state()
         c = self._c
-        result = c.fn(c.ptr, start, stop)
+        result = c.fn(c.args, start, stop)
         code = result & 7
+        if code == DONE and hold and result:  # (result >> 3: periods done, > 0)
+            self._held_back = True
+            self.periods += result >> 3
+            return DONE, stop
         if code == NEED_RESUME:  # MuJoCo's state was set back to a key frame's
+            if held_back:  # (resume reads the Python sleep record)
+                self._store_state()
+                held_back = False
             loop = self.loop
             if not loop.hydraulics.sleep.resume(loop.model, loop.data):
                 self.state[_S_SLEEP_TIME] = math.nan  # declined: C runs on without it
-            result = c.fn(c.ptr, start, stop)
+            result = c.fn(c.args, start, stop)
             code = result & 7
         if code == NOT_READY:
+            if held_back:  # (Python runs the next period)
+                self._store_state()
             return NEED_PYTHON, start
         done = result >> 3
         self.periods += done
-        if done > 0 or code == DIVERGED:
+        if done > 0 or code == DIVERGED or held_back:
             self._store_state()
         else:  # nothing ran: only the sleep record was taken again
             if self._sleeps:
                 values = self.state.tolist()
+                self.state[_S_SLEEP_CHANGED] = 0.0
                 self._store_sleep(values[_S_SLEEP_CHANGED] != 0.0, values[_S_SLEEP_TIME])
             self._handed = None
         return code, start + done

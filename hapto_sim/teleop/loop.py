@@ -986,6 +986,7 @@ class TeleopLoop:
         rows: FloatArray,
         start: int = 0,
         stop: int | None = None,
+        hold: bool = False,
     ) -> None:
         """:meth:`run` on plain arrays, without checks or a recording: periods ``start`` …
         ``stop - 1`` (default: all) of C-contiguous float64 ``hands`` (n, 3) [m], ``buttons``
@@ -996,6 +997,12 @@ class TeleopLoop:
         to each of its blocks: the compiled step asks their addresses once); the caller
         installs the hydraulic callbacks.
 
+        ``hold``: the compiled step may keep the state of periods it ran to itself, without
+        handing it over to the loop's Python objects (device, controllers, ...), until
+        :meth:`hand_over` (:meth:`FastStep.run_span
+        <hapto_sim.teleop.fast_step.FastStep.run_span>`): for a caller that runs several
+        ranges of rows in a row and reads or changes none of that state in between.
+
         Raises:
             SimulationDiverged: the hydraulics produced a non-finite state.
         """
@@ -1004,7 +1011,7 @@ class TeleopLoop:
         k = start
         while k < stop:
             if fast is not None and fast.ready():
-                code, k = fast.run_span(hands, buttons, clutch, rows, k, stop)
+                code, k = fast.run_span(hands, buttons, clutch, rows, k, stop, hold)
                 if code == fast_step.DONE:
                     return
                 if code == fast_step.DIVERGED:
@@ -1013,6 +1020,13 @@ class TeleopLoop:
             rec = self.step(hands[k], buttons[k] != 0.0, clutch[k] != 0.0)
             rows[k] = _row_from_record(rec, self.device.velocity)
             k += 1
+
+    def hand_over(self) -> None:
+        """Bring the loop's Python state (device, held target, command, IK, controllers, gain
+        schedule, sleep record) up to date after :meth:`run_rows` calls with ``hold``."""
+        fast = self._fast
+        if fast is not None:
+            fast.hand_over()
 
 
 def replay(loop: TeleopLoop, recording: TeleopRecording) -> TeleopRecording:
