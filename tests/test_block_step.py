@@ -318,6 +318,36 @@ def test_regions_signed_distances_are_the_pointwise_ones() -> None:
         np.testing.assert_allclose(region.signed_distances(pts), want, rtol=0, atol=1e-15)
 
 
+def test_regions_signed_distance_lists_are_bitwise_the_vectorised_ones() -> None:
+    """Region.signed_distance_list (plain floats, forbidden entry's once-a-batch closest
+    approach of a few tips) is bit for bit Region.signed_distances, also at a capsule's ends
+    (the projection clamped, or exactly on an end's plane) and at its axis."""
+    from hapto_sim.virtual_fixtures import BoxRegion, SphereRegion
+
+    rng = np.random.default_rng(9)
+    start, end = np.array([2.6, -1.0, 1.192]), np.array([2.6, 1.0, 1.192])
+    pts = np.concatenate(
+        (
+            rng.normal(0.0, 0.3, (200, 3)),
+            start + rng.normal(0.0, 0.1, (50, 3)),
+            rng.uniform(start, end, (50, 3)),
+            start + [[0.0, 0.0, 0.05], [0.1, 0.0, 0.0], [0.0, 0.0, 0.0]],  # t exactly 0
+            end + [[0.0, 0.0, -0.05], [0.0, 0.0, 0.0]],  # t exactly 1
+        )
+    )
+    regions = [
+        CapsuleRegion(start, end, 0.08),
+        CapsuleRegion([0.1, -0.2, 0.0], [0.0, 0.3, 0.1], 0.05),
+        CapsuleRegion([0.1, 0.1, 0.1], [0.1, 0.1, 0.1], 0.05),  # a sphere
+        SphereRegion([0.0, 0.1, -0.1], 0.2),
+        BoxRegion([0.0, 0.0, 0.1], [0.1, 0.2, 0.05]),
+    ]
+    for region in regions:
+        got = region.signed_distance_list(pts.tolist())
+        assert got == region.signed_distances(pts).tolist()
+        assert all(type(x) is float for x in got)
+
+
 def test_a_batchs_block_cuts_are_the_blocks_own(tmp_path: Path) -> None:
     """TaskRun._next_block (the block lengths from one _batch_cuts per batch) gives every
     block of a batch the length _block_length gives it from the block's own inputs: input

@@ -34,6 +34,7 @@ from hapto_sim.tasks import (
     resolve_group,
     verdict,
 )
+from hapto_sim.tasks.predicates import ForbiddenEntry
 from hapto_sim.virtual_fixtures import SphereRegion
 
 XML = """
@@ -528,3 +529,169 @@ def test_clearance_bounds_stay_exact_while_the_geoms_tumble() -> None:
         near += 0.0 < brute < p.distmax
     assert near > samples // 4  # it came near, not into
     assert calls < 0.5 * samples * len(p.pairs)  # and the bounds did skip pairs
+
+
+class _ReferenceEntry(ForbiddenEntry):
+    """:class:`ForbiddenEntry` with its block step as it was in numpy (the reference of the
+    plain-float one): the anchor test ``√3·max|tips − anchor|`` and the tips' bounding box
+    from numpy's reductions."""
+
+    def _observe_block(self, tips, times, regions, t) -> None:  # type: ignore[no-untyped-def]
+        lo = None
+        hi: list[float] = []
+        for name in self.names:
+            region = regions.get(name)
+            if region is None:
+                continue
+            anchor = self._anchors.get(name)
+            if anchor is not None and anchor[0] is region:
+                r = math.sqrt(3.0) * float(np.max(np.abs(tips - anchor[1])))
+                if r - anchor[2] + 1e-12 <= self.depth:
+                    continue
+                if r - anchor[2] + 1e-12 <= self.margin:
+                    self._pending.append((name, region, tips[-1].copy()))
+                    continue
+            if lo is None:
+                lo, hi = tips.min(axis=0).tolist(), tips.max(axis=0).tolist()
+            _, x0, y0, z0, x1, y1, z1 = self._box(name, region)
+            dx = x0 - hi[0] if hi[0] < x0 else (lo[0] - x1 if lo[0] > x1 else 0.0)
+            dy = y0 - hi[1] if hi[1] < y0 else (lo[1] - y1 if lo[1] > y1 else 0.0)
+            dz = z0 - hi[2] if hi[2] < z0 else (lo[2] - z1 if lo[2] > z1 else 0.0)
+            outside2 = dx * dx + dy * dy + dz * dz
+            if outside2 > 0.0 and -math.sqrt(outside2) < self.depth:
+                continue
+            last = tips[-1]
+            d = float(region.signed_distance(last))
+            self._anchors[name] = (region, last.copy(), d)  # type: ignore[assignment]
+            r2 = 0.0
+            for a, b, c in zip(lo, hi, last.tolist(), strict=True):
+                r2 += max(c - a, b - c) ** 2
+            r = math.sqrt(r2)
+            if r - d <= max(self.depth, self.margin):
+                self.depth = max(self.depth, -d)
+                continue
+            for j, tip in enumerate(tips):
+                self._observe_tip(tip, float(times[j]), {name: region})
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_forbidden_entrys_block_step_is_bitwise_its_numpy_reference(sim, seed: int) -> None:
+    """The engine's block step of ``forbidden_entry`` (plain floats: the tips' bounding box
+    from their coordinates) takes every decision its numpy reference takes: after every
+    block of a tool tip that wanders near, along and into three regions, the same depth, the
+    same entry, the same tips waiting for the batch's closest approach."""
+    from hapto_sim.virtual_fixtures import BoxRegion, CapsuleRegion
+
+    m, _ = sim
+    spec = ForbiddenEntrySpec(
+        **common("forbidden_entry", Role.FAILURE), fixtures=("a", "b", "c"), margin=0.004
+    )
+    fast, ref = ForbiddenEntry(spec, m), _ReferenceEntry(spec, m)
+    regions = {
+        "a": SphereRegion((0.3, 0.0, 1.0), 0.05),
+        "b": CapsuleRegion((-0.3, 0.2, 1.0), (-0.1, 0.3, 1.1), 0.03),
+        "c": BoxRegion((0.0, -0.3, 0.9), (0.05, 0.02, 0.04), (0.9, 0.1, 0.3, 0.2)),
+    }
+    rng = np.random.default_rng(seed)
+    rows = np.zeros((10, 40))  # the tips are a strided view, as the engine's record rows
+    tip = np.array([0.1, 0.1, 1.0])
+    goal = np.array([0.3, 0.0, 1.0])
+    kinds = set()
+    for k in range(3000):
+        if k % 60 == 0:  # a new goal now and then: near, onto or into a region
+            goal = list(regions.values())[k // 60 % 3].bounds()[0] + rng.uniform(-0.05, 0.1, 3)
+        n = int(rng.integers(1, 11)) if k % 7 == 0 else 10
+        for j in range(n):
+            tip = tip + 0.02 * (goal - tip) + rng.normal(0.0, 0.0015, 3)
+            rows[j, 19:22] = tip
+        rows[:n, 0] = 0.01 * k + 0.001 * np.arange(n)
+        tips, times = rows[:n, 19:22], rows[:n, 0]
+        before = len(fast._pending), dict(fast._anchors)
+        fast._observe_block(tips, times, regions, float(times[-1]))
+        ref._observe_block(tips, times, regions, float(times[-1]))
+        kinds.add("pending" if len(fast._pending) > before[0] else "other")
+        moved = any(fast._anchors[n] is not before[1].get(n) for n in fast._anchors)
+        kinds.add("anchor" if moved else "other")
+        assert fast.depth == ref.depth and fast.first == ref.first, k
+        assert [(a, b, list(c)) for a, b, c in fast._pending] == [
+            (a, b, c.tolist()) for a, b, c in ref._pending
+        ]
+        if k % 10 == 9:  # a batch's end
+            fast.flush()
+            ref.flush()
+            assert fast.depth == ref.depth, k
+    assert fast.first is not None and {"pending", "anchor", "other"} <= kinds
+
+
+TWO_MOVERS = """
+<mujoco>
+  <option gravity="0 0 0"/>
+  <worldbody>
+    <body name="left" pos="-0.2 0 0">
+      <freejoint/>
+      <geom name="left_box" type="box" size="0.02 0.02 0.1" pos="0 0.05 0" euler="20 0 10"/>
+      <geom name="left_cap" type="capsule" fromto="0 0 0 0.1 0 0.05" size="0.015"/>
+    </body>
+    <body name="right" pos="0.2 0 0">
+      <freejoint/>
+      <geom name="right_box" type="box" size="0.03 0.02 0.08" pos="0 -0.04 0" euler="0 30 0"/>
+      <geom name="right_ell" type="ellipsoid" size="0.04 0.02 0.03" pos="-0.05 0 0.02"/>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+
+def test_clearance_skips_a_sample_only_while_both_groups_provably_stay_beyond() -> None:
+    """Both groups move, toward each other and apart again (episodes of 200 samples, a fresh
+    predicate each): after every sample the clearance is exactly the smallest brute-force
+    minimum so far, although most samples skip every pair at once (the near pairs' least
+    bound less twice the largest move: it fails with once)."""
+    m = mujoco.MjModel.from_xml_string(TWO_MOVERS)
+    d = mujoco.MjData(m)
+    spec = ClearanceSpec(
+        **common("clearance", Role.FAILURE),
+        group_a=GroupSpec("left", ("left",)),
+        group_b=GroupSpec("right", ("right",)),
+        min=0.02,
+        every=0.01,
+    )
+    rng = np.random.default_rng(5)
+    unit = np.array([1.0, 0.0, 0.0, 0.0])
+    poses = [(np.array([-0.2, 0.0, 0.0]), unit.copy()), (np.array([0.2, 0.0, 0.0]), unit.copy())]
+    geom_distance = mujoco.mj_geomDistance
+    calls, idle, near = 0, 0, 0
+
+    def counted(*args: object) -> float:
+        nonlocal calls
+        calls += 1
+        return geom_distance(*args)  # type: ignore[arg-type]
+
+    for k in range(4000):
+        if k % 200 == 0:
+            p, running = make_predicate(spec, m), math.inf
+        toward = k % 200 < 100
+        for side, (pos, quat) in enumerate(poses):
+            step = 0.0007 if toward == (side == 0) else -0.0007
+            pos += np.array([step, 0.0, 0.0]) + rng.normal(0.0, 0.0003, 3)
+            omega = rng.normal(0.0, 0.004, 3)
+            angle = float(np.linalg.norm(omega))
+            dq = np.zeros(4)
+            mujoco.mju_axisAngle2Quat(dq, omega / max(angle, 1e-12), angle)
+            mujoco.mju_mulQuat(quat, dq, quat.copy())
+            mujoco.mju_normalize4(quat)
+        d.qpos[:3], d.qpos[3:7] = poses[0]
+        d.qpos[7:10], d.qpos[10:14] = poses[1]
+        mujoco.mj_forward(m, d)
+        before = calls
+        mujoco.mj_geomDistance = counted
+        try:
+            p.update(d, float(k))  # 1 s apart: every update is a sample
+        finally:
+            mujoco.mj_geomDistance = geom_distance
+        idle += calls == before
+        brute = min(geom_distance(m, d, i, j, p.distmax, None) for i, j in p.pairs)
+        running = min(running, brute)
+        assert p.value == running, k
+        near += 0.0 < brute < p.distmax
+    assert near > 1000 and idle > 1000  # they came near; many samples asked no pair

@@ -161,6 +161,9 @@ class _Plan:
     saturation: list[ValveSaturation]
     flushed: list[ForbiddenEntry]
     """Measured once per batch (their ``flush``)."""
+    tips: list[ForbiddenEntry]
+    """Those of :attr:`flushed` that judge the record rows' tool tips, every block (the
+    others are in :attr:`each_block`)."""
     duration: float | None
     """The phase's duration when a duration ends it [s] (None: something else does)."""
     ends_it: list[Predicate]
@@ -906,18 +909,20 @@ class TaskRun:
         them, with this block's, only when these could make one hold (until then its fraction
         provably stays within its bound: the same verdicts, the same final count). Returns
         the new ``pending``."""
-        times = rows[:, _TIME.start]
+        times, tips, regions = rows[:, _TIME.start], rows[:, _TIP], plan.regions
         extra = {
             "phase": plan.phase,
-            "valve_voltages": rows[:, _VALVE],
-            "tool_tip": rows[:, _TIP],
+            "tool_tip": tips,
             "times": times,
             "periods": rows.shape[0],
-            "regions": plan.regions,
-        }
+            "regions": regions,
+        }  # (no valve voltages: the saturation predicates see them in _flush_saturation)
         d, t = self.data, float(times[-1])
         for p in plan.each_block:
             p._observe(d, t, extra)
+        if regions:
+            for f in plan.tips:  # what their _observe would do with this extra, directly
+                f._observe_block(tips, times, regions, t)
         if plan.saturation and done - pending > plan.saturation_room:
             n = done - pending
             if any(p.saturated + n > p.max_fraction * (p.samples + n) for p in plan.saturation):
@@ -960,7 +965,13 @@ class TaskRun:
             plan = _Plan(
                 phase=phase,
                 regions=self._regions(),
-                each_block=[p for p in active if not isinstance(p, (Timeout, ValveSaturation))],
+                each_block=[
+                    p
+                    for p in active
+                    if not isinstance(p, (Timeout, ValveSaturation))
+                    and not (isinstance(p, ForbiddenEntry) and p.site is None)
+                ],
+                tips=[p for p in active if isinstance(p, ForbiddenEntry) and p.site is None],
                 each_batch=[p for p in active if isinstance(p, Timeout)],
                 saturation=[p for p in active if isinstance(p, ValveSaturation)],
                 flushed=[p for p in active if isinstance(p, ForbiddenEntry)],

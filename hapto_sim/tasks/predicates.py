@@ -66,6 +66,7 @@ Extra = Mapping[str, Any] | None
 _SQRT3 = math.sqrt(3.0)
 #: The ufuncs' reductions, without ndarray.max's and .min's Python wrappers (per block).
 _MAX, _MIN = np.maximum.reduce, np.minimum.reduce
+_F64 = np.dtype(np.float64)
 #: Slack of the exact skips [m]: a bound must clear its threshold by this much, so rounding in
 #: the bound can never skip a value that would have counted.
 _SLACK = 1e-12
@@ -439,9 +440,9 @@ class ForbiddenEntry(Predicate):
         self.depth = -math.inf
         self.first: str | None = None
         self._boxes: dict[str, tuple[Any, ...]] = {}
-        self._anchors: dict[str, tuple[Any, FloatArray, float]] = {}
-        """Per region: (region, a block's last tip, its signed distance) [m]."""
-        self._pending: list[tuple[str, Any, FloatArray]] = []
+        self._anchors: dict[str, tuple[Any, FloatArray, float, tuple[float, float, float]]] = {}
+        """Per region: (region, a block's last tip, its signed distance, the tip as floats) [m]."""
+        self._pending: list[tuple[str, Any, Sequence[float]]] = []
         """Blocks' last tips whose closest approach is still to be measured (flush())."""
 
     def flush(self) -> None:
@@ -453,8 +454,8 @@ class ForbiddenEntry(Predicate):
             name, region = pending[0][0], pending[0][1]
             mine = [p for p in pending if p[0] == name and p[1] is region]
             pending = [p for p in pending if not (p[0] == name and p[1] is region)]
-            d = region.signed_distances(np.array([p[2] for p in mine]))
-            self.depth = max(self.depth, -float(_MIN(d)))
+            d = region.signed_distance_list([p[2] for p in mine])
+            self.depth = max(self.depth, -min(d))
 
     def _observe(self, data: mujoco.MjData, t: float, extra: Extra) -> None:
         regions = (extra or {}).get("regions")
@@ -466,7 +467,8 @@ class ForbiddenEntry(Predicate):
             tip = (extra or {}).get("tool_tip")
             if tip is None:
                 return
-        tip = np.asarray(tip, dtype=np.float64)
+        if type(tip) is not np.ndarray or tip.dtype is not _F64:  # (the engine's are)
+            tip = np.asarray(tip, dtype=np.float64)
         if tip.ndim == 2:  # a block of periods (the engine's block step): each tip
             self._observe_block(tip, (extra or {}).get("times"), regions, t)
             return
@@ -482,10 +484,11 @@ class ForbiddenEntry(Predicate):
     def _observe_block(
         self, tips: FloatArray, times: Any, regions: Mapping[str, Any], t: float
     ) -> None:
-        # Broad phase of the block: the distance from the tips' bounding box to a region's
-        # bounding box bounds every tip's distance to the region from below.
-        lo: list[float] | None = None
-        hi: list[float] = []
+        # The tips' bounding box, from their coordinates as plain floats (one numpy call per
+        # block; the per-axis extremes are exactly the ones numpy's reductions give).
+        xs, ys, zs = tips.T.tolist()
+        lo = [min(xs), min(ys), min(zs)]
+        hi = [max(xs), max(ys), max(zs)]
         for name in self.names:
             region = regions.get(name)
             if region is None:
@@ -495,16 +498,19 @@ class ForbiddenEntry(Predicate):
                 # The last tip measured exactly, at signed distance d: every tip of the block
                 # is within r ≤ √3·max|Δ| of it, so none is deeper than r − d (1-Lipschitz);
                 # if that cannot exceed the depth so far, the block changes nothing (exact).
-                r = _SQRT3 * float(_MAX(np.abs(tips - anchor[1]), axis=None))
+                # max|Δ| from the box: max_j fl(x_j − a) = fl(max_j x_j − a) (rounding is
+                # monotonic), so it is the largest |tip − anchor| coordinate to the last bit.
+                ax, ay, az = anchor[3]
+                r = _SQRT3 * max(
+                    hi[0] - ax, ax - lo[0], hi[1] - ay, ay - lo[1], hi[2] - az, az - lo[2]
+                )
                 if r - anchor[2] + _SLACK <= self.depth:  # the slack covers the rounding
                     continue
                 if r - anchor[2] + _SLACK <= self.margin:
                     # No tip can enter: the closest approach is the last tip's, measured with
                     # the others of the batch (flush()), as below.
-                    self._pending.append((name, region, tips[-1].copy()))
+                    self._pending.append((name, region, [xs[-1], ys[-1], zs[-1]]))
                     continue
-            if lo is None:
-                lo, hi = _MIN(tips, axis=0).tolist(), _MAX(tips, axis=0).tolist()
             _, x0, y0, z0, x1, y1, z1 = self._box(name, region)
             dx = x0 - hi[0] if hi[0] < x0 else (lo[0] - x1 if lo[0] > x1 else 0.0)
             dy = y0 - hi[1] if hi[1] < y0 else (lo[1] - y1 if lo[1] > y1 else 0.0)
@@ -519,9 +525,9 @@ class ForbiddenEntry(Predicate):
             # while provably outside); otherwise every tip is measured.
             last = tips[-1]
             d = float(region.signed_distance(last))
-            self._anchors[name] = (region, last.copy(), d)
+            self._anchors[name] = (region, last.copy(), d, (xs[-1], ys[-1], zs[-1]))
             r2 = 0.0  # r bounded by the tips' bounding box around the last one
-            for a, b, c in zip(lo, hi, last.tolist(), strict=True):
+            for a, b, c in zip(lo, hi, (xs[-1], ys[-1], zs[-1]), strict=True):
                 r2 += max(c - a, b - c) ** 2
             r = math.sqrt(r2)
             if r - d <= max(self.depth, self.margin):
@@ -657,6 +663,10 @@ class _ClearanceGate:
     margin: float
     cap: float
     near: list[int]
+    floor: float = -math.inf
+    """The least lower bound of the near pairs when they were last gone through (−∞: one
+    has none, or is unbounded): while every geom moves less than half of what it exceeds
+    the cap by, no near pair can be nearer than the cap."""
 
 
 @dataclass
@@ -716,6 +726,11 @@ class _ClearanceGeoms:
     """Where each group of the poses starts (a centre, then an orientation)."""
     buffer: np.ndarray
     """The poses of a sample (:meth:`poses`)."""
+    delta: np.ndarray
+    """Scratch of :meth:`squared_moves`."""
+    views: list[Any]
+    """(data, its ``geom_xpos`` flattened, its orientations of :attr:`span` flattened,
+    :attr:`buffer`'s centres, its orientations): views asked once per ``data``."""
 
     @classmethod
     def of(
@@ -747,21 +762,30 @@ class _ClearanceGeoms:
                 (np.arange(0, 3 * len(ids), 3), np.arange(len(arm)) * 9 + 3 * len(ids))
             ),
             buffer=np.zeros(3 * len(ids) + 9 * len(arm)),
+            delta=np.zeros(3 * len(ids) + 9 * len(arm)),
+            views=[None],
         )
 
     def poses(self, data: mujoco.MjData) -> np.ndarray:
         """The poses now (in :attr:`buffer`)."""
-        out, n, (lo, hi) = self.buffer, 3 * len(self.ids), self.span
-        data.geom_xpos.take(self.coords, out=out[:n])
-        out[n:] = data.xmat[lo:hi].ravel()
-        return out
+        v = self.views
+        if v[0] is not data:  # (the arrays are views of data's memory: asked once)
+            out, n, (lo, hi) = self.buffer, 3 * len(self.ids), self.span
+            v[:] = [data, data.geom_xpos.reshape(-1), data.xmat[lo:hi].reshape(-1)]
+            v += [out[:n], out[n:]]
+            assert np.shares_memory(v[1], data.geom_xpos) and np.shares_memory(v[2], data.xmat)
+        np.take(v[1], self.coords, out=v[3])
+        np.copyto(v[4], v[2])
+        return self.buffer
 
-    def moves(self, poses: np.ndarray, reference: np.ndarray) -> list[float]:
-        """How far each geom's centre has moved from ``reference`` [m], then each body's
-        ‖ΔR‖_F [-]."""
-        delta = poses - reference
-        delta *= delta
-        return np.sqrt(np.add.reduceat(delta, self.starts)).tolist()
+    def squared_moves(self, poses: np.ndarray, reference: np.ndarray) -> list[float]:
+        """The square of how far each geom's centre has moved from ``reference`` [m²], then
+        of each body's ‖ΔR‖_F [-] (the roots are taken in Python, where needed: a sample that
+        skips every pair takes 13 of them)."""
+        delta = self.delta
+        np.subtract(poses, reference, delta)
+        np.multiply(delta, delta, delta)
+        return np.add.reduceat(delta, self.starts).tolist()  # type: ignore[no-any-return]
 
 
 class Clearance(Predicate):
@@ -848,17 +872,23 @@ class Clearance(Predicate):
         carried: dict[int, float] = {}
         moves = None
         if bounds is not None and gate is not None:
-            moves = geoms.moves(poses, bounds.poses)
+            squares = geoms.squared_moves(poses, bounds.poses)
             # The broad phase still holds (exact) while the cap has not grown: every pair it
             # found far was farther than the reach by the margin, and no centre has moved by
             # half of it since. Past that, or once a geom may have moved _REBASE, the poses
             # now become the reference poses (tighter bounds) and the broad phase is redone.
-            moved = max(moves[:n])
-            if (
-                cap > gate.cap
-                or 2.0 * moved + _SLACK >= gate.margin
-                or moved + max(map(_mul, geoms.arm, moves[n:])) > _REBASE
-            ):
+            moved = math.sqrt(max(squares[:n]))  # (the root of the largest is the largest)
+            turns = map(math.sqrt, squares[n:])
+            shift = moved + max(map(_mul, geoms.arm, turns))  # no point moved farther
+            rebase = cap > gate.cap or 2.0 * moved + _SLACK >= gate.margin or shift > _REBASE
+            if not rebase and gate.floor - 2.0 * shift >= cap:
+                # No near pair's bound less its geoms' moves (each at most ``shift``) falls
+                # to the cap: every pair is skipped, as one by one below (exact).
+                if dmax < self.value:
+                    self.value = dmax
+                return
+            moves = list(map(math.sqrt, squares))
+            if rebase:
                 carried = self._carried(bounds, moves)
                 bounds = gate = moves = None
         if bounds is None:
@@ -893,6 +923,7 @@ class Clearance(Predicate):
             geoms.radius_b,
         )
         best, arg = dmax, None  # what every pair skipped by the broad phase measures
+        floor = math.inf  # the least bound of the near pairs after this sample
         for k in gate.near:
             if moves is None:  # at the reference poses
                 ma = mb = 0.0
@@ -904,16 +935,23 @@ class Clearance(Predicate):
             # it cannot change the result (exact, as the broad phase).
             low = lower.get(k)
             if low is not None and low - ma - mb >= cap:
+                if low < floor:
+                    floor = low
                 continue
             i, j = pairs[k]
             d = mujoco.mj_geomDistance(m, data, i, j, dmax, None)
-            if not unbounded[k]:
+            if unbounded[k]:
+                floor = -math.inf
+            else:
                 far_d = d
                 if d >= dmax:  # a better bound than distmax, for later
                     far_d = mujoco.mj_geomDistance(m, data, i, j, _FAR * dmax, None)
-                lower[k] = far_d - geoms.slack[k] - ma - mb
+                low = lower[k] = far_d - geoms.slack[k] - ma - mb
+                if low < floor:
+                    floor = low
             if d < best:
                 best, arg = d, (i, j)
+        gate.floor = floor
         if best < self.value:
             self.value = best
             if arg is not None and best < dmax:
