@@ -754,6 +754,12 @@ class TaskRun:
         count, the path deviations, the tool tip against the forbidden regions, the log's rows
         (the measures that only accumulate and the log are taken once per batch, from its
         record rows: the same values as per block).
+
+        Between two blocks of a batch the loop's Python state (device, held target, command,
+        controllers, gain schedule, sleep record) is not current: the compiled step holds it
+        back and hands it over after the batch (``run_rows(..., hold=True)``,
+        :meth:`~hapto_sim.teleop.TeleopLoop.hand_over`). What runs between blocks reads
+        MuJoCo's state and the record rows, never the loop's objects.
         """
         t = self.time
         self._auto_phase()
