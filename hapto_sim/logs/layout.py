@@ -108,14 +108,16 @@ POSES_IN_FRAME_SCHEMA: dict[str, Any] = {
     "required": ["timestamp", "frame_id", "poses"],
 }
 _IDENTITY = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
-#: A ``/tool_poses`` message (the text :meth:`SessionRecorder._poses` writes): sec, nsec, then
-#: the tip, desired tip and target [m, 0.1 mm].
-_POSE_JSON = '{"position":{"x":%r,"y":%r,"z":%r},"orientation":{"x":0.0,"y":0.0,"z":0.0,"w":1.0}}'
+#: A ``/tool_poses`` message (what :meth:`SessionRecorder._poses` writes): sec, nsec, then the
+#: tip, desired tip and target [m, 0.1 mm], each coordinate's JSON text.
+_POSE_JSON = b'{"position":{"x":%s,"y":%s,"z":%s},"orientation":{"x":0.0,"y":0.0,"z":0.0,"w":1.0}}'
 _POSES_JSON = (
-    '{"timestamp":{"sec":%d,"nsec":%d},"frame_id":"world","poses":['
-    + ",".join([_POSE_JSON] * 3)
-    + "]}"
+    b'{"timestamp":{"sec":%d,"nsec":%d},"frame_id":"world","poses":['
+    + b",".join([_POSE_JSON] * 3)
+    + b"]}"
 )
+#: The columns of ``/slave``'s target, desired tip and tip (9) in a pose message's order.
+_POSE_ORDER = np.r_[6:9, 3:6, 0:3]
 
 
 INPUTS = Topic(
@@ -442,7 +444,7 @@ class SessionRecorder:
         topics = self.writer.topics
         self._formats = {n: _MessageFormat({n: t}) for n, t in topics.items() if not t.packed}
         self._flat = _MessageFormat({name: topics[name] for name in _OBSERVED})
-        self._tip_col = self._flat.parts[1][1]  # /slave's first column: target, desired, tip
+        self._pose_cols = self._flat.parts[1][1] + _POSE_ORDER  # /slave's first: target, ...
         self._last_keyframe = -1
         self._last: tuple[int, float] | None = None
         # /inputs rows (t, hand, button, clutch_pressed, phase) wait in a preallocated buffer
@@ -616,14 +618,13 @@ class SessionRecorder:
             return
         w.append_encoded_rows(self._flat.names, ts, payloads)
         rows = [i for i, pose in enumerate(poses) if pose]
-        if rows:
-            a = self._tip_col
-            places = np.round(obs[rows, a : a + 9], 4).tolist()  # target, desired tip, tip [m]
+        if rows:  # tip, desired tip, target [m, 0.1 mm]: orjson's shortest text of each
+            places = np.round(obs[np.array(rows)[:, None], self._pose_cols], 4)
+            lines = orjson.dumps(places, option=orjson.OPT_SERIALIZE_NUMPY)[2:-2].split(b"],[")
             texts = []
-            for i, place in zip(rows, places, strict=True):
+            for i, line in zip(rows, lines, strict=True):
                 t_ns = w.start_ns + ns[i]
-                texts.append((_POSES_JSON % (t_ns // 10**9, t_ns % 10**9, *place[6:9],
-                                             *place[3:6], *place[0:3])).encode())  # fmt: skip
+                texts.append(_POSES_JSON % (t_ns // 10**9, t_ns % 10**9, *line.split(b",")))
             w.append_encoded_rows(("tool_poses",), [ts[i] for i in rows], texts)
 
     def _drain(self) -> None:
