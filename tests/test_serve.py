@@ -30,7 +30,7 @@ from hapto_sim.paths import FREE_PRACTICE_TASK
 from hapto_sim.session import Command, Inputs, Session, SessionState
 from hapto_sim.session.report import report_markdown
 from hapto_sim.tasks import load_task
-from hapto_sim.ui.app import ServeApp
+from hapto_sim.ui.app import Frame, ServeApp
 from hapto_sim.ui.browser import ViserPage
 from hapto_sim.ui.fixture_view import FixtureState, FixtureView, fixture_state
 from hapto_sim.ui.pacer import Pacer
@@ -257,8 +257,8 @@ def test_inputs_wake_the_physics_and_a_held_hand_is_built_once(
 ) -> None:
     """A gizmo drag, the stylus button and the clutch wake the physics thread (it sleeps four
     blocks otherwise); the block of a held hand is built once, read-only, and again for a new
-    hand. Each call runs the rest of the frame in progress (frames at multiples of two
-    blocks), whatever is due: every call ends on the frame grid, so no call is cut short."""
+    hand. Each call runs every frame begun (frames at multiples of two blocks), whatever is
+    due: every call ends on the frame grid."""
     app = ServeApp(task_dir / "follow_line.toml", port=0, log_dir=tmp_path, tasks_dir=task_dir)
     pacer = _CountingPacer()
     app.pacer = pacer  # type: ignore[assignment]
@@ -276,19 +276,17 @@ def test_inputs_wake_the_physics_and_a_held_hand_is_built_once(
             app._physics_step()
             assert app._held is not block
             np.testing.assert_allclose(app._held[1].hands[0], app.input.hand)  # type: ignore[index]
-            # One period due (a wake on input) or forty (the pacer's regular wake): a frame's
-            # two blocks per call, the pacer calls again for the rest; the batch's end (100)
-            # falls on a frame's.
-            for due in (1, 13, 40, 20, 7):
-                assert app._physics_step(due) == 20
-            assert app.session.run.steps == 160
+            # Every frame begun (frames at multiples of two blocks) in one call, whatever is
+            # due: one period due (a wake on input) runs a frame, forty (the pacer's regular
+            # wake) two; a batch's end (every 100) cuts a call, the pacer calls again.
+            for due, ran in ((1, 20), (40, 20), (40, 40), (13, 20), (21, 40), (60, 60)):
+                assert app._physics_step(due) == ran
+            assert app.session.run.steps == 260
             app.set_render_mode(None, True)  # the light rendering: three blocks a frame
-            assert app._physics_step(60) == 20  # to 180, a multiple of 30
-            assert app._physics_step(60) == 20  # the batch ends at 200
-            assert app._physics_step(60) == 10  # and 210
-            assert app._physics_step(60) == 30
+            assert app._physics_step(60) == 40  # to 300: the batch's end, a multiple of 30
+            assert app._physics_step(60) == 60
             app.set_render_mode(None, False)
-            assert app._physics_step(60) == 20
+            assert app._physics_step(20) == 20
             assert app.session.run.steps % 20 == 0
         app.press_button(app.controller_id)  # type: ignore[arg-type]
         app.set_clutch(app.controller_id, True)  # type: ignore[arg-type]
@@ -311,19 +309,20 @@ def test_inputs_wake_the_physics_and_a_held_hand_is_built_once(
 def test_the_frames_of_a_wake_reach_the_ui_one_frame_period_apart(
     task_dir: Path, tmp_path: Path
 ) -> None:
-    """Frames built back to back (a regular wake runs two frames' blocks in a row) reach the UI
-    one frame period (20 ms) apart, the first at once; a new input's frame is shown at once
-    and drops those still waiting."""
+    """Frames built back to back (a regular wake runs two frames' blocks in one call, the first
+    frame taken inside it) reach the UI one frame period (20 ms) apart, the first at once; a
+    new input's frame is shown at once and drops those still waiting."""
     app = ServeApp(task_dir / "follow_line.toml", port=0, log_dir=tmp_path, tasks_dir=task_dir)
     app.pacer = _CountingPacer()  # type: ignore[assignment]
     try:
         app.session.start()
         with Session.physics_context():
-            for _ in range(3):
-                app._physics_step(20)
+            app._physics_step(20)
+            app._physics_step(40)  # one call, two frames: the second inside it
             (t0, f0), (t1, f1), (t2, f2) = app._shown
-            assert f2 is app._frame
+            assert f2 is app._frame and app._frame_steps == 60
             assert (t1 - t0, t2 - t1) == (pytest.approx(0.02), pytest.approx(0.02))
+            assert len(app._plot) == 3  # a plot sample at every frame too
             assert app._ui_frame(t0) is f0 and app._ui_frame(t1 - 1e-4) is f0
             assert app._ui_frame(t1) is f1 and app._ui_frame(t2 + 1.0) is f2
             world = app.hand_world_position() + np.array([0.0, 0.01, 0.0])
@@ -334,6 +333,36 @@ def test_the_frames_of_a_wake_reach_the_ui_one_frame_period_apart(
             assert app._frame_steps % 20 == 0  # on the frame grid like every other frame
     finally:
         app.session.close()
+
+
+def test_a_frame_inside_a_call_is_the_state_at_its_period(task_dir: Path, tmp_path: Path) -> None:
+    """The frame a call takes at a frame's period inside it (``TaskRun.block_hook``) is the
+    frame a call ending there takes: the same poses, stylus, forces and plot sample, bit for
+    bit; the hook leaves the run as a call without it would (the same next frame)."""
+
+    def frames(dues: tuple[int, ...], log: Path) -> tuple[list[Frame], list[tuple[float, ...]]]:
+        app = ServeApp(task_dir / "follow_line.toml", port=0, log_dir=log, tasks_dir=task_dir)
+        app.pacer = _CountingPacer()  # type: ignore[assignment]
+        app.session.start()
+        centre = app.hand_world_position()
+        app.on_hand_moved(app.controller_id, centre + 0.01, stamp=0.0)
+        got = []
+        try:
+            with Session.physics_context():
+                for due in dues:
+                    app._physics_step(due)
+                    got.extend(f for _, f in app._shown if all(f is not g for g in got))
+        finally:
+            app.session.close()
+        return got, list(app._plot)
+
+    one, plot_one = frames((20, 40, 40), tmp_path / "a")  # a frame inside each 40-period call
+    two, plot_two = frames((20, 20, 20, 20, 20), tmp_path / "b")
+    assert len(one) == len(two) == 5 and len(plot_one) == len(plot_two) == 5
+    for a, b in zip(one, two, strict=True):
+        for x, y in zip(a[:6], b[:6], strict=True):
+            np.testing.assert_array_equal(x, y)
+    assert plot_one == plot_two
 
 
 def test_each_drag_a_wake_runs_is_one_latency_sample(task_dir: Path, tmp_path: Path) -> None:

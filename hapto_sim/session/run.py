@@ -126,7 +126,7 @@ FloatArray = NDArray[np.float64]
 _NOT_STATE = frozenset({"task", "variation", "log", "log_path", "resolve_site", "_guidance_cache",
                         "_guidance_key", "_rows", "_obs_at", "_obs_pressures", "_obs_objects",
                         "_plans", "_snapshot_cache",
-                        "period_hook"})  # fmt: skip
+                        "period_hook", "block_hook"})  # fmt: skip
 
 
 #: Deeper parts that are not state: the compiled step holds the fresh run's C addresses (it
@@ -337,6 +337,9 @@ class TaskRun:
         """Called after every period of a block with (step, start time, what the log records
         of it), the state after that period in :attr:`data`: the block then runs period by
         period (the same results; a replay's per-step sink)."""
+        self.block_hook: Callable[[], None] | None = None
+        """Called after every block of :meth:`step_block` but a call's last (``serve``'s UI
+        frames inside a call), :attr:`last` then the block's last record; it only reads."""
         ha = self.loop.hydraulics
         self._hydraulic_ids = np.asarray(ha.actuator_ids, dtype=int)
         self._pressure_idx = np.array([a + k for a in ha.act_adrs for k in (1, 2)], dtype=int)
@@ -821,6 +824,9 @@ class TaskRun:
                     qpos.take(object_idx, out=objects[n_obs])
                 obs_at[n_obs] = done - 1
                 n_obs += 1
+            if self.block_hook is not None and done < room:
+                self.last = _record_from_row(rows[n - 1].copy())
+                self.block_hook()
             if (
                 pressed
                 or n < full

@@ -41,8 +41,9 @@ that touches the session runs under :attr:`ServeApp.lock`; the physics thread pu
 :class:`Frame` (a snapshot of the poses and signals) for the UI thread every
 :data:`FRAME_BLOCKS` blocks of the session engine (20 ms). It wakes every :data:`WAKE_FRAMES`
 frames (40 ms), and within one frame (20 ms) of a new input (:data:`INPUT_WAIT_FRAMES`); it runs
-the rest of the frame in progress per call (frames at multiples of :data:`FRAME_BLOCKS` blocks),
-and the UI shows the frames one frame period apart (docs/performance.md, "A running serve").
+every frame begun in one call (frames at multiples of :data:`FRAME_BLOCKS` blocks; those inside
+the call taken between its blocks), and the UI shows the frames one frame period apart
+(docs/performance.md, "A running serve").
 """
 
 from __future__ import annotations
@@ -116,14 +117,14 @@ UI_IDLE_PERIOD = 0.1
 #: whole blocks as fit its scene period: 3 (:meth:`ServeApp._frame_blocks`).
 FRAME_BLOCKS = 2
 #: Frames the physics thread builds per regular wake (while no input arrives): it wakes every
-#: ``WAKE_FRAMES`` × :data:`FRAME_BLOCKS` blocks (40 ms), runs them a frame's blocks per
-#: ``Session.step_block`` call, and the UI shows the frames one frame period apart
-#: (:meth:`ServeApp._publish`): still 50 new frames a second, shown 20 ms after their
-#: simulated time. A wake after a sleep of ~10 ms or more runs on cold caches and costs about
-#: a block more than a warm one, so halving the wakes saves about that much per frame
-#: (docs/performance.md, "A running serve"). A new input (gizmo, button, clutch) wakes it
-#: sooner (:data:`INPUT_WAIT_FRAMES`, :meth:`ServeApp._wake_physics`) and its frame is shown
-#: at once.
+#: ``WAKE_FRAMES`` × :data:`FRAME_BLOCKS` blocks (40 ms), runs them in one
+#: ``Session.step_block`` call (a frame taken between its blocks), and the UI shows the
+#: frames one frame period apart (:meth:`ServeApp._publish`): still 50 new frames a second,
+#: shown 20 ms after their simulated time. A wake after a sleep of ~10 ms or more runs on cold
+#: caches and costs about a block more than a warm one, so halving the wakes saves about that
+#: much per frame (docs/performance.md, "A running serve"). A new input (gizmo, button,
+#: clutch) wakes it sooner (:data:`INPUT_WAIT_FRAMES`, :meth:`ServeApp._wake_physics`) and its
+#: frame is shown at once.
 WAKE_FRAMES = 2
 #: Frames an input waits at most for the physics thread (the pacer's ``coalesce``): a new
 #: input wakes it at the latest one frame period (20 ms) after it arrived, or earlier if a
@@ -269,6 +270,9 @@ class ServeApp:
         self._frame: Frame | None = None
         self._consumed_seq = 0
         self._frame_steps = 0  # run steps when the last frame was built
+        self._since = 0  # run steps at the last frame point (_frame_point)
+        self._call_seq = 0  # the input sequence number of the call in progress
+        self._call = (0, 1)  # (run steps at its end, periods per frame)
         self._frame_stepped = False  # whether that frame came from a stepped period
         self._every = (-1, 1, 1)  # (run revision, plot and frame periods in steps)
         self._shown: tuple[tuple[float, Frame], ...] = ()  # (when to show [s], frame), by time
@@ -903,15 +907,16 @@ class ServeApp:
 
     # ============================================================================ physics
     def _physics_step(self, due: int = 1) -> int | bool:
-        """The rest of the UI frame in progress (the pacer's thread; ``due`` ≥ 1 periods are
-        due, the pacer calls again while more are): its blocks up to the next multiple of
-        :data:`FRAME_BLOCKS` blocks, so every call ends on a frame's period and none is cut
-        short by a batch's end (a batch is a whole number of frames); the simulation leads
-        the wall clock by less than a frame. The latest inputs into the session, held for
-        them, in one call (:meth:`~hapto_sim.session.Session.step_block`:
-        blocks of :data:`~hapto_sim.session.run.BLOCK_PERIODS` periods, whose measures and log
-        rows are taken once; one period when idle, paused or in the bilateral mode). Returns
-        the periods run.
+        """Every UI frame the wall clock has begun, in one call (the pacer's thread; ``due`` ≥ 1
+        periods are due): the blocks up to the first multiple of :data:`FRAME_BLOCKS` blocks
+        at or after ``due``, so every call ends on a frame's period; a batch's end (a batch is
+        a whole number of frames) may cut it, and the pacer calls again for the rest. The
+        simulation leads the wall clock by less than a frame. The latest inputs into the
+        session, held for them (:meth:`~hapto_sim.session.Session.step_block`: blocks of
+        :data:`~hapto_sim.session.run.BLOCK_PERIODS` periods, whose measures and log rows are
+        taken once; one period when idle, paused or in the bilateral mode); the frames at the
+        frame periods inside the call are taken by the run's ``block_hook``
+        (:meth:`_block_frame`). Returns the periods run.
 
         Returns False when there was nothing to simulate (the session idle, paused or ended):
         the pacer then sleeps instead of waking every millisecond. The UI frame is built at the
@@ -924,10 +929,17 @@ class ServeApp:
             run = session.run
             before = run.steps
             room = session.block_room()
-            if room > 1:  # blocks: the rest of the frame in progress (the pacer calls again)
+            hook = None
+            if room > 1:  # blocks: every frame begun, in one call (frames inside it: the hook)
                 frames = self._frame_blocks_now * run.block_periods
-                room = min(session.batch_room(), max(room, frames - before % frames))
+                first = frames - before % frames
+                begun = first + frames * max(0, -(-(due - first) // frames))
+                room = min(session.batch_room(), max(room, begun))
+                hook = self._block_frame if room > first else None
+                self._call = (before + room, frames)
+            run.block_hook = hook
             hand, seq, _, button, clutch_pressed = self.input.snapshot(room)
+            self._since, self._call_seq = before, seq
             try:  # a block of periods at these inputs (they change at the UI rate anyway)
                 used = session.step_block(self._held_block(hand, seq, button, clutch_pressed, room))
                 stepped = session.run is not run or session.run.steps != before
@@ -935,54 +947,73 @@ class ServeApp:
                 _log.exception("session step failed")
                 session.abort(f"internal error: {type(exc).__name__}: {exc}")
                 stepped, used = False, 1
+            finally:
+                run.block_hook = None
             if session.broken and self._reported is not session:  # reported once per session
                 self._reported = session
                 if session.reason.startswith("simulation diverged"):
                     self.diverged.append(f"{session.title}: {session.reason}")
-            if stepped and seq != self._consumed_seq:
-                now = time.perf_counter()
-                for drag in self.input.taken(seq):  # each drag this block used
-                    self.drag_to_physics.add(now - drag)
-                self._consumed_seq = seq
-            revision = session.run_revision
-            if self._every[0] != revision:  # the run's rates, once per run
-                period = session.run.loop.config.control_period
-                self._every = (
-                    revision,
-                    max(1, round(1.0 / (PLOT_RATE * period))),
-                    max(1, round(1.0 / (self.ui_rate * period))),
-                )
-            _, plot_every, frame_every = self._every
-            steps = session.run.steps
-            frame = self._frame
-            plot_due = stepped and steps // plot_every != (steps - used) // plot_every
-            frame_due = (
-                frame is None
-                or frame.revision != revision
-                or frame.seq != self._consumed_seq
-                or (stepped and steps - self._frame_steps >= frame_every)
-                or (not stepped and self._frame_stepped)
-            )
-            if not (plot_due or frame_due):
-                return used if stepped else False
-            snap = session.snapshot(stepped)
-            if plot_due and snap.signals is not None:
-                self._plot.append(snap.signals)
-            if frame_due:
-                # shown the simulated time after the frame before, or now (a new input's
-                # frame, a new run, a pause: nothing waits)
-                gap = (steps - self._frame_steps) * session.run.loop.config.control_period
-                at_once = (
-                    frame is None
-                    or frame.seq != self._consumed_seq
-                    or frame.revision != revision
-                    or not stepped
-                )
-                self._frame_steps, self._frame_stepped = steps, stepped
-                step = self.pacer.steps if self.pacer is not None else 0
-                self._frame = Frame(*snap[:6], revision, step, self._consumed_seq)
-                self._publish(self._frame, time.perf_counter(), None if at_once else gap)
+            self._frame_point(session, stepped)
             return used if stepped else False
+
+    def _block_frame(self) -> None:
+        """:attr:`~hapto_sim.session.run.TaskRun.block_hook` of a call that runs more than
+        one frame: the frames at the frame periods inside it."""
+        session = self.session
+        steps = session.run.steps
+        end, frames = self._call
+        if steps % frames == 0 and steps < end:
+            self._frame_point(session, True)
+
+    def _frame_point(self, session: Session, stepped: bool) -> None:
+        """After a call, or at a frame's period inside one (``stepped``: periods were run
+        since the last point): the latency of the drags it used, the plot sample and the UI
+        frame when due."""
+        seq = self._call_seq
+        if stepped and seq != self._consumed_seq:
+            now = time.perf_counter()
+            for drag in self.input.taken(seq):  # each drag this block used
+                self.drag_to_physics.add(now - drag)
+            self._consumed_seq = seq
+        revision = session.run_revision
+        if self._every[0] != revision:  # the run's rates, once per run
+            period = session.run.loop.config.control_period
+            self._every = (
+                revision,
+                max(1, round(1.0 / (PLOT_RATE * period))),
+                max(1, round(1.0 / (self.ui_rate * period))),
+            )
+        _, plot_every, frame_every = self._every
+        steps = session.run.steps
+        since, self._since = self._since, steps
+        frame = self._frame
+        plot_due = stepped and steps // plot_every != since // plot_every
+        frame_due = (
+            frame is None
+            or frame.revision != revision
+            or frame.seq != self._consumed_seq
+            or (stepped and steps - self._frame_steps >= frame_every)
+            or (not stepped and self._frame_stepped)
+        )
+        if not (plot_due or frame_due):
+            return
+        snap = session.snapshot(stepped)
+        if plot_due and snap.signals is not None:
+            self._plot.append(snap.signals)
+        if frame_due:
+            # shown the simulated time after the frame before, or now (a new input's frame,
+            # a new run, a pause: nothing waits)
+            gap = (steps - self._frame_steps) * session.run.loop.config.control_period
+            at_once = (
+                frame is None
+                or frame.seq != self._consumed_seq
+                or frame.revision != revision
+                or not stepped
+            )
+            self._frame_steps, self._frame_stepped = steps, stepped
+            step = self.pacer.steps if self.pacer is not None else 0
+            self._frame = Frame(*snap[:6], revision, step, self._consumed_seq)
+            self._publish(self._frame, time.perf_counter(), None if at_once else gap)
 
     def _publish(self, frame: Frame, now: float, spacing: float | None) -> None:
         """Hand ``frame`` to the UI thread: shown ``spacing`` [s] (its simulated time) after

@@ -114,7 +114,7 @@ class Pacer:
         self.idle_period = float(idle_period)
         self._stop = threading.Event()
         self._wake = _Bell()
-        self._until = math.inf  # when the thread's sleep ends (−inf: awake; inf: not started)
+        self._until = -math.inf  # when the thread's sleep between steps ends (−inf: none)
         self._thread: threading.Thread | None = None
         self._samples: deque[tuple[float, int, float]] = deque()
         self.steps = 0
@@ -239,9 +239,7 @@ class Pacer:
             self.steps += ran
             if idle:
                 self._record(clock())
-                self._until = clock() + self.idle_period
-                self._wake.wait(self.idle_period)
-                self._until = -math.inf
+                self._wake.wait(self.idle_period)  # (a wake() rings it: work at once)
                 start, done = clock(), 0  # resume on a fresh clock: no catch-up burst
                 urgent = start  # and at once, not a batch later
                 continue
