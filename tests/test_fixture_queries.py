@@ -185,6 +185,48 @@ def test_force_violated_is_evaluate_bit_for_bit(mode: FixtureMode) -> None:
     assert hits > 60
 
 
+def _primitive_probes(region: object, rng: np.random.Generator) -> list[np.ndarray]:
+    """Random points around ``region`` and its degenerate ones: a sphere's centre, a capsule's
+    axis, a box's centre, faces, edges and points equally deep below two or three faces."""
+    lo, hi = region.bounds()  # type: ignore[attr-defined]
+    pts = list(rng.uniform(lo - 0.01, hi + 0.01, size=(600, 3)))
+    if isinstance(region, SphereRegion):
+        pts.append(region.centre.copy())
+    elif isinstance(region, CapsuleRegion):
+        pts += [region.start + t * (region.end - region.start) for t in (-0.5, 0.0, 0.3, 1.0, 2)]
+    elif isinstance(region, BoxRegion):
+        h = region.half_extents
+        local = [np.zeros(3), h * (1, 0, 0), h * (1, 1, 0), h, -h, h * (0.5, 0.5, 0.5)]
+        m = float(h.min())
+        local += [np.array([0.5 * m, 0.5 * m, 0.0]) + (h - m) * (1, 1, 0)]
+        local += [(h - 0.25 * m) * (1, -1, 1), (h - 0.25 * m) * (-1, 1, 1)]
+        pts += [region.centre + region.rotation @ q for q in local]
+    return pts
+
+
+@pytest.mark.parametrize(
+    "region",
+    [
+        SphereRegion((0.01, -0.02, 0.03), 0.02),
+        CapsuleRegion((0.0, 0.0, 0.0), (0.03, -0.02, 0.01), 0.01),
+        CapsuleRegion((0.01, 0.0, 0.0), (0.01, 0.0, 0.0), 0.01),
+        BoxRegion((0.01, 0.0, 0.0), (0.02, 0.01, 0.005), quaternion_to_matrix((9, 1, 3, 2))),
+        BoxRegion((0.0, 0.01, 0.0), (0.01, 0.01, 0.01)),
+        BoxRegion((0.0, 0.0, 0.02), (0.02, 0.01, 0.01), quaternion_to_matrix((1, 1, 0, 0))),
+    ],
+    ids=["sphere", "capsule", "ball_capsule", "box", "cube", "box_quarter_turn"],
+)
+def test_primitive_surface_values_are_surface_s(region: object) -> None:
+    """A primitive's float query gives :meth:`surface`'s φ and normal exactly (a zero's sign
+    aside): random points and the degenerate ones (centre, axis, ties between faces)."""
+    rng = np.random.default_rng(13)
+    for p in _primitive_probes(region, rng):
+        _, phi, n = region.surface(p)  # type: ignore[attr-defined]
+        values = region.surface_values(p)  # type: ignore[attr-defined]
+        assert values[0] == phi and list(values[1:]) == n.tolist(), p
+        assert all(type(v) is float for v in values)
+
+
 def _brute_mask(boxes: list[tuple[float, ...] | None], p: tuple[float, float, float]) -> int:
     x, y, z = p
     mask = 0
