@@ -36,7 +36,8 @@ COMPILED = pytest.param(
     True,
     id="compiled",
     marks=pytest.mark.skipif(
-        mesh_region._load() is None, reason=f"_mesh_query not built: {mesh_region._load_error}"
+        mesh_region.compiled_query()[0] is None,
+        reason=f"_mesh_query not built: {mesh_region.compiled_query()[1]}",
     ),
 )
 
