@@ -1,7 +1,8 @@
 """Build of the optional compiled fast paths: the hydraulic callback
 (hapto_sim/hydraulics/_kernel.c), the teleoperation loop's whole step
-(hapto_sim/teleop/_fast_step.c), the bilateral rig's closed loop (hapto_sim/rig/_rig_loop.c) and
-a mesh region's nearest-point query (hapto_sim/virtual_fixtures/_mesh_query.c).
+(hapto_sim/teleop/_fast_step.c), the bilateral rig's closed loop (hapto_sim/rig/_rig_loop.c),
+a mesh region's nearest-point query (hapto_sim/virtual_fixtures/_mesh_query.c) and the per-block
+arithmetic of the task predicates (hapto_sim/tasks/_judge.c).
 
 Everything else about the package is declared in pyproject.toml. The extensions are plain C,
 loaded with ctypes (hapto_sim.hydraulics.kernel, hapto_sim.teleop.fast_step), and need only the
@@ -55,5 +56,6 @@ setup(
         _extension(
             "hapto_sim.virtual_fixtures._mesh_query", "hapto_sim/virtual_fixtures/_mesh_query.c"
         ),
+        _extension("hapto_sim.tasks._judge", "hapto_sim/tasks/_judge.c"),
     ]
 )

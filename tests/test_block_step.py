@@ -406,3 +406,76 @@ def test_the_saturation_room_keeps_every_predicate_within_its_bound() -> None:
             n = room + 4
             assert p.saturated + n > p.max_fraction * (p.samples + n)
     assert _saturation_room([]) > 10**9
+
+
+def test_the_compiled_judging_judges_as_its_references(monkeypatch: pytest.MonkeyPatch) -> None:
+    """On a real task, the engine's compiled per-block arithmetic (tasks/_judge.c: the tips'
+    box, the saturated count, clearance's moves) hands the predicates what their references
+    take from the record rows and the state: every block's box is the tips' own, and the
+    predicates' state after every batch is bit for bit that of a run without the library."""
+    from hapto_sim.hydraulics import callbacks
+    from hapto_sim.session.headless import step_source
+    from hapto_sim.tasks import predicates
+
+    if predicates.judge_kernels() is None:
+        pytest.skip("the compiled judging is not built")
+    boxes = 0
+    observe = ForbiddenEntry._observe_block
+
+    def checked(self, tips, times, regions, t, box=None):  # type: ignore[no-untyped-def]
+        nonlocal boxes
+        if box is not None:
+            want = [*tips.min(axis=0).tolist(), *tips.max(axis=0).tolist(), *tips[-1].tolist()]
+            assert list(box) == want
+            boxes += 1
+        return observe(self, tips, times, regions, t, box)
+
+    def states(compiled: bool) -> list[tuple[object, ...]]:
+        monkeypatch.setattr(predicates, "_kernels", [] if compiled else [None])
+        session = Session(load_task(TASK), block_periods=10)
+        session.start()
+        run, out = session.run, []
+        source = ScriptedInputs(run)
+        with callbacks.installed():
+            while run.steps < 6000 and step_source(session, source):
+                fe = next(p for p in run.predicates if isinstance(p, ForbiddenEntry))
+                sat = next(p for p in run.predicates if isinstance(p, ValveSaturation))
+                cl = next(p for p in run.predicates if type(p).__name__ == "Clearance")
+                out.append((run.steps, fe.depth, fe.first, sat.samples, sat.saturated,
+                            cl.value, cl.samples, cl._where))  # fmt: skip
+        session.close()
+        return out
+
+    monkeypatch.setattr(ForbiddenEntry, "_observe_block", checked)
+    with_c = states(True)
+    assert boxes > 500
+    assert with_c == states(False)
+
+
+def test_the_compiled_saturation_count_takes_the_batchs_valve_columns() -> None:
+    """TaskRun._flush_saturation's compiled count reads rows pending … done − 1 of the record
+    rows at the valve columns: on random rows (each column its own values) it counts what the
+    predicate counts from those rows' voltages."""
+    from types import SimpleNamespace
+
+    from hapto_sim.session.run import _VALVE, RECORD_WIDTH, _saturation_room
+    from hapto_sim.tasks import predicates
+
+    kernels = predicates.judge_kernels()
+    if kernels is None:
+        pytest.skip("the compiled judging is not built")
+    rng = np.random.default_rng(12)
+    model = compile_model(load_task(TASK).scene)
+    spec = ValveSaturationSpec(name="sat", max_fraction=0.5)
+    for trial in range(40):
+        rows = rng.normal(0.0, 8.0, (100, RECORD_WIDTH))
+        fake = SimpleNamespace(_rows=rows, data=None)
+        fast, ref = ValveSaturation(spec, model), ValveSaturation(spec, model)
+        plan = SimpleNamespace(
+            kernels=kernels, rows_at=rows.ctypes.data, saturation=[fast], saturation_room=0
+        )
+        pending, done = sorted(rng.choice(101, 2, replace=False).tolist())
+        assert TaskRun._flush_saturation(fake, plan, pending, done) == done  # type: ignore[arg-type]
+        ref.update(None, 0.0, {"valve_voltages": rows[pending:done, _VALVE]})  # type: ignore[arg-type]
+        assert (fast.samples, fast.saturated) == (ref.samples, ref.saturated), trial
+        assert plan.saturation_room == _saturation_room([ref])

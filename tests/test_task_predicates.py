@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ctypes
 import math
 from pathlib import Path
 
@@ -586,7 +587,11 @@ def test_forbidden_entrys_block_step_is_bitwise_its_numpy_reference(sim, seed: i
     spec = ForbiddenEntrySpec(
         **common("forbidden_entry", Role.FAILURE), fixtures=("a", "b", "c"), margin=0.004
     )
-    fast, ref = ForbiddenEntry(spec, m), _ReferenceEntry(spec, m)
+    from hapto_sim.tasks.predicates import judge_kernels
+
+    fast, ref, boxed = ForbiddenEntry(spec, m), _ReferenceEntry(spec, m), ForbiddenEntry(spec, m)
+    kernels = judge_kernels()  # the engine's compiled box of the tips (when built)
+    box = (ctypes.c_double * 9)()
     regions = {
         "a": SphereRegion((0.3, 0.0, 1.0), 0.05),
         "b": CapsuleRegion((-0.3, 0.2, 1.0), (-0.1, 0.3, 1.1), 0.03),
@@ -609,6 +614,11 @@ def test_forbidden_entrys_block_step_is_bitwise_its_numpy_reference(sim, seed: i
         before = len(fast._pending), dict(fast._anchors)
         fast._observe_block(tips, times, regions, float(times[-1]))
         ref._observe_block(tips, times, regions, float(times[-1]))
+        if kernels is not None:
+            kernels.tip_box(rows.ctypes.data + 8 * 19, rows.shape[1], n, ctypes.addressof(box))
+            boxed._observe_block(tips, times, regions, float(times[-1]), box[:])
+            assert boxed.depth == ref.depth and boxed.first == ref.first, k
+            assert boxed._pending == fast._pending
         kinds.add("pending" if len(fast._pending) > before[0] else "other")
         moved = any(fast._anchors[n] is not before[1].get(n) for n in fast._anchors)
         kinds.add("anchor" if moved else "other")
@@ -619,7 +629,8 @@ def test_forbidden_entrys_block_step_is_bitwise_its_numpy_reference(sim, seed: i
         if k % 10 == 9:  # a batch's end
             fast.flush()
             ref.flush()
-            assert fast.depth == ref.depth, k
+            boxed.flush()
+            assert fast.depth == ref.depth == (boxed.depth if kernels else ref.depth), k
     assert fast.first is not None and {"pending", "anchor", "other"} <= kinds
 
 
@@ -695,3 +706,68 @@ def test_clearance_skips_a_sample_only_while_both_groups_provably_stay_beyond() 
         assert p.value == running, k
         near += 0.0 < brute < p.distmax
     assert near > 1000 and idle > 1000  # they came near; many samples asked no pair
+
+
+def test_clearances_compiled_moves_are_its_numpy_ones() -> None:
+    """The compiled sample of clearance's moves (``_clearance_moves``) gives the poses bit for
+    bit and the squared moves, the largest centre move and the largest point move to rounding,
+    as the numpy reference (poses, squared_moves) does, on turning, moving bodies."""
+    from hapto_sim.tasks import predicates
+
+    if predicates.judge_kernels() is None:
+        pytest.skip("the compiled clearance moves are not built")
+    m = mujoco.MjModel.from_xml_string(TWO_MOVERS)
+    d = mujoco.MjData(m)
+    spec = ClearanceSpec(
+        **common("clearance", Role.FAILURE),
+        group_a=GroupSpec("left", ("left",)),
+        group_b=GroupSpec("right", ("right",)),
+        min=0.02,
+    )
+    geoms = make_predicate(spec, m)._geoms  # type: ignore[attr-defined]
+    rng = np.random.default_rng(4)
+    n = len(geoms.ids)
+    for k in range(200):
+        d.qpos[:] = rng.normal(0.0, 0.3, m.nq)
+        mujoco.mj_forward(m, d)
+        if k % 20 == 0:
+            np.copyto(geoms.reference, geoms.poses(d))
+            continue
+        moved, shift, squares = geoms.sample(d)
+        assert squares is None  # the compiled call ran
+        poses, got = geoms.buffer.copy(), geoms.squares[:]
+        want = geoms.squared_moves(geoms.poses(d), geoms.reference)
+        assert geoms.buffer.tolist() == poses.tolist()
+        np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-300)
+        roots = [math.sqrt(x) for x in want]
+        assert moved == pytest.approx(max(roots[:n]), rel=1e-13)
+        turn = max(a * r for a, r in zip(geoms.arm, roots[n:], strict=True))
+        assert shift == pytest.approx(max(roots[:n]) + turn, rel=1e-13) and turn > 0.0
+
+
+def test_valve_saturations_compiled_count_is_its_numpy_one(sim) -> None:
+    """The engine's compiled count of saturated periods over its record rows (any valve at
+    |u| >= the threshold; NaN, as numpy's maximum, counts as not) equals ``valve_saturation``'s
+    own count of the same rows."""
+    from hapto_sim.tasks.predicates import judge_kernels
+
+    kernels = judge_kernels()
+    if kernels is None:
+        pytest.skip("the compiled judging is not built")
+    m, _ = sim
+    spec = ValveSaturationSpec(**common("valve_saturation", Role.FAILURE), max_fraction=0.1)
+    rng = np.random.default_rng(6)
+    rows = np.zeros((100, 66))
+    for trial in range(50):
+        u = rng.normal(0.0, 6.0, (100, 6))
+        u[rng.random((100, 6)) < 0.05] = 9.9  # exactly at the threshold
+        u[rng.random((100, 6)) < 0.05] = -9.9
+        u[rng.random((100, 6)) < 0.01] = np.nan
+        rows[:, 43:49] = u
+        j, n = int(rng.integers(0, 50)), int(rng.integers(1, 51))
+        ref, fast = make_predicate(spec, m), make_predicate(spec, m)
+        ref.update(None, 0.0, {"valve_voltages": rows[j : j + n, 43:49]})  # type: ignore[arg-type]
+        at = rows.ctypes.data + 8 * (j * 66 + 43)
+        fast.observe_count(n, kernels.count_beyond(at, 66, n, 6, fast.threshold))  # type: ignore[attr-defined]
+        assert (fast.samples, fast.saturated) == (ref.samples, ref.saturated), trial
+        assert 0 < ref.saturated < n or n < 5

@@ -39,6 +39,7 @@ key frame, so a run restored from one continues bit for bit (``hapto-sim replay 
 
 from __future__ import annotations
 
+import ctypes
 import math
 from bisect import bisect_right
 from collections.abc import Callable, Mapping
@@ -68,10 +69,12 @@ from hapto_sim.session.result import TaskResult, finite_or_none
 from hapto_sim.session.variation import Variation
 from hapto_sim.tasks.predicates import (
     ForbiddenEntry,
+    JudgeKernels,
     Predicate,
     PredicateResult,
     Timeout,
     ValveSaturation,
+    judge_kernels,
     make_predicates,
 )
 from hapto_sim.tasks.spec import (
@@ -168,6 +171,13 @@ class _Plan:
     """The phase's duration when a duration ends it [s] (None: something else does)."""
     ends_it: list[Predicate]
     """The success predicates that end the phase when one holds (empty: none does)."""
+    kernels: JudgeKernels | None = None
+    """The compiled per-block arithmetic (None: not built; the numpy paths run)."""
+    rows_at: int = 0
+    """The address of the record rows (``TaskRun._rows``)."""
+    box: Any = None
+    box_at: int = 0
+    """The tips' box of a block (a ctypes array of 9) and its address."""
     saturation_room: int = 0
     """Periods the valve-saturation predicates may leave unseen (:meth:`TaskRun._judge_block`)
     that provably keep each within its bound (:func:`_saturation_room`)."""
@@ -932,9 +942,15 @@ class TaskRun:
         d, t = self.data, float(times[-1])
         for p in plan.each_block:
             p._observe(d, t, extra)
-        if regions:
-            for f in plan.tips:  # what their _observe would do with this extra, directly
-                f._observe_block(tips, times, regions, t)
+        if regions and plan.tips:  # what their _observe would do with this extra, directly
+            k = plan.kernels
+            box = None
+            if k is not None:  # the tips' box in one compiled call (row done - n, column _TIP)
+                at = plan.rows_at + 8 * ((done - rows.shape[0]) * RECORD_WIDTH + _TIP.start)
+                k.tip_box(at, RECORD_WIDTH, rows.shape[0], plan.box_at)
+                box = plan.box[:]
+            for f in plan.tips:
+                f._observe_block(tips, times, regions, t, box)
         if plan.saturation and done - pending > plan.saturation_room:
             n = done - pending
             if any(p.saturated + n > p.max_fraction * (p.samples + n) for p in plan.saturation):
@@ -946,9 +962,17 @@ class TaskRun:
 
     def _flush_saturation(self, plan: _Plan, pending: int, done: int) -> int:
         if done > pending:
-            u = {"valve_voltages": self._rows[pending:done, _VALVE]}
-            for p in plan.saturation:
-                p._observe(self.data, 0.0, u)
+            k = plan.kernels
+            if k is not None:  # the count over rows pending … done − 1 in one compiled call
+                at = plan.rows_at + 8 * (pending * RECORD_WIDTH + _VALVE.start)
+                width = _VALVE.stop - _VALVE.start
+                for p in plan.saturation:
+                    n = k.count_beyond(at, RECORD_WIDTH, done - pending, width, p.threshold)
+                    p.observe_count(done - pending, n)
+            else:
+                u = {"valve_voltages": self._rows[pending:done, _VALVE]}
+                for p in plan.saturation:
+                    p._observe(self.data, 0.0, u)
             plan.saturation_room = _saturation_room(plan.saturation)
         return done
 
@@ -993,7 +1017,11 @@ class TaskRun:
                     for pred, s in zip(self.predicates, self.task.predicates, strict=True)
                     if spec is not None and until is PhaseEnd.PREDICATE and s.name == spec.predicate
                 ],
+                kernels=judge_kernels(),
+                rows_at=self._rows.ctypes.data,
+                box=(ctypes.c_double * 9)(),
             )
+            plan.box_at = ctypes.addressof(plan.box)
             self._plans = {key: plan}
         plan.last = None
         plan.saturation_room = _saturation_room(plan.saturation)

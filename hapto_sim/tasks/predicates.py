@@ -31,16 +31,19 @@ phase: the others would measure ``distmax``).
 
 from __future__ import annotations
 
+import ctypes
 import math
+import warnings
 from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from operator import mul as _mul
-from typing import Any
+from typing import Any, NamedTuple
 
 import mujoco
 import numpy as np
 
+from hapto_sim import native
 from hapto_sim.tasks.fields import suggest as _suggest
 from hapto_sim.tasks.spec import (
     BodyDisplacementSpec,
@@ -482,13 +485,25 @@ class ForbiddenEntry(Predicate):
         return box
 
     def _observe_block(
-        self, tips: FloatArray, times: Any, regions: Mapping[str, Any], t: float
+        self,
+        tips: FloatArray,
+        times: Any,
+        regions: Mapping[str, Any],
+        t: float,
+        box: Sequence[float] | None = None,
     ) -> None:
-        # The tips' bounding box, from their coordinates as plain floats (one numpy call per
-        # block; the per-axis extremes are exactly the ones numpy's reductions give).
-        xs, ys, zs = tips.T.tolist()
-        lo = [min(xs), min(ys), min(zs)]
-        hi = [max(xs), max(ys), max(zs)]
+        """A block of tool tips ``tips`` (n, 3) at ``times`` (the engine's block step);
+        ``box``: their smallest and largest coordinates then the last tip's (9 floats, the
+        engine's compiled :attr:`JudgeKernels.tip_box`; None: taken here)."""
+        # The tips' bounding box as plain floats (the per-axis extremes are exactly the ones
+        # numpy's reductions give: comparisons only).
+        if box is None:
+            xs, ys, zs = tips.T.tolist()
+            lo = [min(xs), min(ys), min(zs)]
+            hi = [max(xs), max(ys), max(zs)]
+            end = (xs[-1], ys[-1], zs[-1])
+        else:
+            lo, hi, end = box[0:3], box[3:6], tuple(box[6:9])
         for name in self.names:
             region = regions.get(name)
             if region is None:
@@ -509,7 +524,7 @@ class ForbiddenEntry(Predicate):
                 if r - anchor[2] + _SLACK <= self.margin:
                     # No tip can enter: the closest approach is the last tip's, measured with
                     # the others of the batch (flush()), as below.
-                    self._pending.append((name, region, [xs[-1], ys[-1], zs[-1]]))
+                    self._pending.append((name, region, end))
                     continue
             _, x0, y0, z0, x1, y1, z1 = self._box(name, region)
             dx = x0 - hi[0] if hi[0] < x0 else (lo[0] - x1 if lo[0] > x1 else 0.0)
@@ -525,9 +540,9 @@ class ForbiddenEntry(Predicate):
             # while provably outside); otherwise every tip is measured.
             last = tips[-1]
             d = float(region.signed_distance(last))
-            self._anchors[name] = (region, last.copy(), d, (xs[-1], ys[-1], zs[-1]))
+            self._anchors[name] = (region, last.copy(), d, end)
             r2 = 0.0  # r bounded by the tips' bounding box around the last one
-            for a, b, c in zip(lo, hi, (xs[-1], ys[-1], zs[-1]), strict=True):
+            for a, b, c in zip(lo, hi, end, strict=True):
                 r2 += max(c - a, b - c) ** 2
             r = math.sqrt(r2)
             if r - d <= max(self.depth, self.margin):
@@ -604,6 +619,13 @@ class ValveSaturation(Predicate):
         self.samples += 1
         if u.size and float(np.abs(u).max()) >= self.threshold:
             self.saturated += 1
+
+    def observe_count(self, samples: int, saturated: int) -> None:
+        """Count ``samples`` periods of which ``saturated`` had a valve at |u| >= the
+        threshold (the engine's compiled count over its record rows; the same as
+        :meth:`update` with those periods' voltages)."""
+        self.samples += samples
+        self.saturated += saturated
 
     @property
     def fraction(self) -> float:
@@ -693,6 +715,58 @@ _HALF_SQRT2 = math.sqrt(0.5)
 _ROT_SLACK = 1e-12
 
 
+#: _judge.c's HAPTO_JUDGE_LAYOUT.
+_JUDGE_LAYOUT = 1
+
+
+class JudgeKernels(NamedTuple):
+    """The compiled per-block arithmetic of judging (``tasks/_judge.c``; ctypes functions)."""
+
+    clearance_moves: Any
+    """:meth:`_ClearanceGeoms.sample`'s (poses, squared moves, the two largest moves)."""
+    tip_box: Any
+    """The smallest and largest of 3 columns over rows, and the last row's
+    (:meth:`ForbiddenEntry._observe_block`'s ``box``)."""
+    count_beyond: Any
+    """How many rows have any of their columns at |u| >= a threshold
+    (:meth:`ValveSaturation.observe_count`)."""
+
+
+_kernels: list[JudgeKernels | None] = []
+
+
+def judge_kernels() -> JudgeKernels | None:
+    """The compiled per-block arithmetic of judging (``_judge``), or None with a warning
+    (once) if it is missing or stale: the numpy and plain-float references run then."""
+    if _kernels:
+        return _kernels[0]
+    _kernels.append(None)
+    try:
+        path = native.extension_path(__file__, "_judge")
+        lib = native.open_extension(path, "_judge", __file__)
+        lib.hapto_judge_layout.restype = ctypes.c_int
+        lib.hapto_judge_layout.argtypes = []
+        if lib.hapto_judge_layout() != _JUDGE_LAYOUT:
+            raise OSError(f"{path.name if path else '_judge'} has another layout: rebuild it")
+        p, i, f = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
+        kernels = JudgeKernels(lib.hapto_clearance_moves, lib.hapto_tip_box, lib.hapto_count_beyond)
+        kernels.clearance_moves.restype = None
+        kernels.clearance_moves.argtypes = [p, p, p, i, i, p, p, p, p, p]
+        kernels.tip_box.restype = None
+        kernels.tip_box.argtypes = [p, i, i, p]
+        kernels.count_beyond.restype = ctypes.c_int
+        kernels.count_beyond.argtypes = [p, i, i, i, f]
+    except (OSError, AttributeError) as exc:
+        warnings.warn(
+            f"hapto_sim: compiled judging unavailable, using numpy ({exc})",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        return None
+    _kernels[0] = kernels
+    return kernels
+
+
 @dataclass(frozen=True)
 class _ClearanceGeoms:
     """The geoms of :class:`Clearance`'s pairs and what bounds how far they move.
@@ -701,9 +775,11 @@ class _ClearanceGeoms:
     R its body's orientation. R and R' rotations: R' − R = R(Q − I), Q a rotation by θ,
     whose singular values are 2 sin(θ/2) twice and 0, so ‖ΔR‖₂ = ‖ΔR‖_F / √2 (plus
     rounding: :data:`_ROT_SLACK`). One flat array of poses holds the geoms' centres (3 numbers
-    each) then their bodies' orientations (9 each, one slice of ``data.xmat``), so that every
-    sample takes both moves in a few numpy calls: move k is the norm of the change of group k
-    (:attr:`starts`).
+    each) then their bodies' orientations (9 each, one slice of ``data.xmat``): move k is the
+    norm of the change of group k (:attr:`starts`). A sample from the reference poses
+    (:meth:`sample`) is one call of the compiled ``_judge`` where it is built (one
+    call instead of five numpy calls, each several µs right after the physics), else
+    :meth:`poses` and :meth:`squared_moves`, the reference.
     """
 
     ids: np.ndarray
@@ -730,7 +806,18 @@ class _ClearanceGeoms:
     """Scratch of :meth:`squared_moves`."""
     views: list[Any]
     """(data, its ``geom_xpos`` flattened, its orientations of :attr:`span` flattened,
-    :attr:`buffer`'s centres, its orientations): views asked once per ``data``."""
+    :attr:`buffer`'s centres, its orientations, the compiled call's arguments or None): views
+    asked once per ``data``."""
+    reference: np.ndarray
+    """The reference poses (:class:`_PairBounds`; one buffer, so that the compiled call's
+    addresses stay)."""
+    squares: Any
+    """The squared moves of a compiled :meth:`sample` (a ctypes array)."""
+    bound: Any
+    """The largest centre move and the largest point move of a compiled :meth:`sample` [m]."""
+    ids32: np.ndarray
+    arm64: np.ndarray
+    """:attr:`ids` and :attr:`arm` as the compiled call takes them."""
 
     @classmethod
     def of(
@@ -764,16 +851,57 @@ class _ClearanceGeoms:
             buffer=np.zeros(3 * len(ids) + 9 * len(arm)),
             delta=np.zeros(3 * len(ids) + 9 * len(arm)),
             views=[None],
+            reference=np.zeros(3 * len(ids) + 9 * len(arm)),
+            squares=(ctypes.c_double * (len(ids) + len(arm)))(),
+            bound=(ctypes.c_double * 2)(),
+            ids32=np.ascontiguousarray(ids, dtype=np.int32),
+            arm64=np.array(arm, dtype=np.float64),
         )
 
-    def poses(self, data: mujoco.MjData) -> np.ndarray:
-        """The poses now (in :attr:`buffer`)."""
+    def _views(self, data: mujoco.MjData) -> list[Any]:
         v = self.views
         if v[0] is not data:  # (the arrays are views of data's memory: asked once)
             out, n, (lo, hi) = self.buffer, 3 * len(self.ids), self.span
             v[:] = [data, data.geom_xpos.reshape(-1), data.xmat[lo:hi].reshape(-1)]
-            v += [out[:n], out[n:]]
+            v += [out[:n], out[n:], None]
             assert np.shares_memory(v[1], data.geom_xpos) and np.shares_memory(v[2], data.xmat)
+            kernels = judge_kernels()
+            if kernels is not None:
+                fn = kernels.clearance_moves
+                address = ctypes.addressof
+                v[5] = (
+                    fn,
+                    v[1].ctypes.data,
+                    v[2].ctypes.data,
+                    self.ids32.ctypes.data,
+                    len(self.ids),
+                    len(self.arm),
+                    self.arm64.ctypes.data,
+                    self.reference.ctypes.data,
+                    out.ctypes.data,
+                    address(self.squares),
+                    address(self.bound),
+                )
+        return v
+
+    def sample(self, data: mujoco.MjData) -> tuple[float, float, list[float] | None]:
+        """The poses now (in :attr:`buffer`) and how far they are from :attr:`reference`:
+        the largest centre move [m], the largest move of any point (the centre's plus the
+        bounding radius over √2 times ‖ΔR‖_F of its body) [m], and :meth:`squared_moves` (None:
+        in :attr:`squares`, the compiled call's)."""
+        call = self._views(data)[5]
+        if call is not None:
+            call[0](*call[1:])
+            moved, shift = self.bound
+            return moved, shift, None
+        squares = self.squared_moves(self.poses(data), self.reference)
+        n = len(self.ids)
+        moved = math.sqrt(max(squares[:n]))  # (the root of the largest is the largest)
+        return moved, moved + max(map(_mul, self.arm, map(math.sqrt, squares[n:]))), squares
+
+    def poses(self, data: mujoco.MjData) -> np.ndarray:
+        """The poses now (in :attr:`buffer`)."""
+        v = self._views(data)
         np.take(v[1], self.coords, out=v[3])
         np.copyto(v[4], v[2])
         return self.buffer
@@ -866,20 +994,19 @@ class Clearance(Predicate):
         # cap is the smaller of distmax and that minimum (exact).
         cap = min(dmax, self.value)
         geoms = self._geoms
-        poses = geoms.poses(data)
         n = len(geoms.ids)
         bounds, gate = self._bounds, self._gate
         carried: dict[int, float] = {}
         moves = None
-        if bounds is not None and gate is not None:
-            squares = geoms.squared_moves(poses, bounds.poses)
+        if bounds is None or gate is None:
+            poses = geoms.poses(data)
+        else:
+            moved, shift, squares = geoms.sample(data)  # no point moved farther than shift
+            poses = geoms.buffer
             # The broad phase still holds (exact) while the cap has not grown: every pair it
             # found far was farther than the reach by the margin, and no centre has moved by
             # half of it since. Past that, or once a geom may have moved _REBASE, the poses
             # now become the reference poses (tighter bounds) and the broad phase is redone.
-            moved = math.sqrt(max(squares[:n]))  # (the root of the largest is the largest)
-            turns = map(math.sqrt, squares[n:])
-            shift = moved + max(map(_mul, geoms.arm, turns))  # no point moved farther
             rebase = cap > gate.cap or 2.0 * moved + _SLACK >= gate.margin or shift > _REBASE
             if not rebase and gate.floor - 2.0 * shift >= cap:
                 # No near pair's bound less its geoms' moves (each at most ``shift``) falls
@@ -887,12 +1014,13 @@ class Clearance(Predicate):
                 if dmax < self.value:
                     self.value = dmax
                 return
-            moves = list(map(math.sqrt, squares))
+            moves = list(map(math.sqrt, geoms.squares[:] if squares is None else squares))
             if rebase:
                 carried = self._carried(bounds, moves)
                 bounds = gate = moves = None
         if bounds is None:
-            bounds = self._bounds = _PairBounds(poses.copy(), carried)
+            np.copyto(geoms.reference, poses)
+            bounds = self._bounds = _PairBounds(geoms.reference, carried)
         if gate is None:
             reach = self._reach2
             if reach is None or reach[0] != cap:
