@@ -266,27 +266,31 @@ def test_inputs_wake_the_physics_and_a_held_hand_is_built_once(
         app.session.start()
         with Session.physics_context():
             assert app._physics_step() == 20
-            block = app._held
-            assert block is not None and not block[1].hands.flags.writeable
+            assert app._held is not None
+            block = app._held[1][20]
+            assert not block.hands.flags.writeable
             app._physics_step()
-            assert app._held is block  # the same inputs: not built again
+            assert app._held[1][20] is block  # the same inputs: not built again
+            app._physics_step(40)  # a longer call: its own block, the first one kept
+            assert app._held[1][20] is block and len(app._held[1][40]) == 40
             world = app.hand_world_position() + np.array([0.0, 0.01, 0.0])
             app.on_hand_moved(app.controller_id, world)
             assert pacer.wakes == 1
             app._physics_step()
-            assert app._held is not block
-            np.testing.assert_allclose(app._held[1].hands[0], app.input.hand)  # type: ignore[index]
+            assert app._held[1][20] is not block and list(app._held[1]) == [20]
+            np.testing.assert_allclose(app._held[1][20].hands[0], app.input.hand)
             # Every frame begun (frames at multiples of two blocks) in one call, whatever is
             # due: one period due (a wake on input) runs a frame, forty (the pacer's regular
             # wake) two; a batch's end (every 100) cuts a call, the pacer calls again.
-            for due, ran in ((1, 20), (40, 20), (40, 40), (13, 20), (21, 40), (60, 60)):
+            for due, ran in ((1, 20), (40, 40), (60, 40), (13, 20), (21, 40), (40, 40)):
                 assert app._physics_step(due) == ran
-            assert app.session.run.steps == 260
+            assert app.session.run.steps == 300
             app.set_render_mode(None, True)  # the light rendering: three blocks a frame
-            assert app._physics_step(60) == 40  # to 300: the batch's end, a multiple of 30
-            assert app._physics_step(60) == 60
+            assert app._physics_step(60) == 60  # to 360, a multiple of 30
+            assert app._physics_step(60) == 40  # the batch's end at 400
+            assert app._physics_step(50) == 50  # every frame begun: to 450 (30 × 15)
             app.set_render_mode(None, False)
-            assert app._physics_step(20) == 20
+            assert app._physics_step(1) == 10  # back on the grid of 20
             assert app.session.run.steps % 20 == 0
         app.press_button(app.controller_id)  # type: ignore[arg-type]
         app.set_clutch(app.controller_id, True)  # type: ignore[arg-type]

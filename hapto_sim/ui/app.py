@@ -278,7 +278,7 @@ class ServeApp:
         self._shown: tuple[tuple[float, Frame], ...] = ()  # (when to show [s], frame), by time
         self._frame_blocks_now = self._frame_blocks()
         self._pending_pose: tuple[int, float] | None = None
-        self._held: tuple[tuple[int, bool, bool, int], InputBlock] | None = None
+        self._held: tuple[tuple[int, bool, bool], dict[int, InputBlock]] | None = None
         self.replay_shown = 0.0
         """Log time [s] the replay shows."""
         self.server: viser.ViserServer | None = None
@@ -1042,16 +1042,19 @@ class ServeApp:
     def _held_block(
         self, hand: FloatArray, seq: int, button: bool, clutch_pressed: bool, n: int
     ) -> InputBlock:
-        """:func:`~hapto_sim.session.inputs.held_inputs`, built again only when an input
-        changed (the hand is held for many blocks between drags); its arrays are read-only."""
-        key = (seq, button, clutch_pressed, n)
+        """:func:`~hapto_sim.session.inputs.held_inputs`, built once per length until an input
+        changes (the hand is held for many calls between drags, whose lengths vary: a wake's
+        frames, a batch's end); its arrays are read-only."""
+        key = (seq, button, clutch_pressed)
         cached = self._held
-        if cached is not None and cached[0] == key:
-            return cached[1]
-        block = held_inputs(hand, button, clutch_pressed, n)
-        for a in (block.hands, block.buttons, block.clutch, block.phase):
-            a.flags.writeable = False
-        self._held = (key, block)
+        if cached is None or cached[0] != key:
+            cached = self._held = (key, {})
+        blocks = cached[1]
+        block = blocks.get(n)
+        if block is None:
+            block = blocks[n] = held_inputs(hand, button, clutch_pressed, n)
+            for a in (block.hands, block.buttons, block.clutch, block.phase):
+                a.flags.writeable = False
         return block
 
     # ============================================================================ UI thread
