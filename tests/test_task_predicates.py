@@ -771,3 +771,12 @@ def test_valve_saturations_compiled_count_is_its_numpy_one(sim) -> None:
         fast.observe_count(n, kernels.count_beyond(at, 66, n, 6, fast.threshold))  # type: ignore[attr-defined]
         assert (fast.samples, fast.saturated) == (ref.samples, ref.saturated), trial
         assert 0 < ref.saturated < n or n < 5
+
+
+def test_state_predicates_norm_is_numpys() -> None:
+    """The state predicates' distances (_norm) are np.linalg.norm's to the last bit."""
+    from hapto_sim.tasks.predicates import _norm
+
+    rng = np.random.default_rng(13)
+    for v in rng.normal(0.0, 1.0, (2000, 3)) * rng.uniform(1e-6, 10.0, (2000, 1)):
+        assert _norm(v) == float(np.linalg.norm(v))

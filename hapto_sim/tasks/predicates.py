@@ -201,6 +201,32 @@ class Predicate(ABC):
         return self._result(False, None, bound, f"not reached ({where})")
 
 
+class _StateViews(NamedTuple):
+    data: mujoco.MjData
+    qpos: FloatArray
+    xpos: FloatArray
+    site_xpos: FloatArray
+
+
+_last_views: list[_StateViews | None] = [None]
+"""The state predicates' views of the last ``data`` they read (:func:`_views`)."""
+
+
+def _views(data: mujoco.MjData) -> _StateViews:
+    """``data``'s ``qpos``, ``xpos`` and ``site_xpos`` (views of its memory, asked once per
+    ``data``: each ask costs µs right after the physics; one tuple, swapped whole)."""
+    v = _last_views[0]
+    if v is None or v.data is not data:
+        v = _last_views[0] = _StateViews(data, data.qpos, data.xpos, data.site_xpos)
+    return v
+
+
+def _norm(v: FloatArray) -> float:
+    """``np.linalg.norm(v)`` of a vector, bit for bit: what it computes, ``sqrt(v.dot(v))``,
+    without its Python checks (several µs a call right after the physics)."""
+    return math.sqrt(v.dot(v))
+
+
 class _Threshold(Predicate):
     """State predicates: a value compared with a bound, at the end (last update) or any time."""
 
@@ -270,7 +296,7 @@ class JointDisplacement(_Threshold):
         self.q0: float | None = None
 
     def measure(self, data: mujoco.MjData) -> float:
-        q = float(data.qpos[self.adr])
+        q = float(_views(data).qpos[self.adr])
         if self.q0 is None:
             self.q0 = q
         d = q - self.q0
@@ -326,8 +352,9 @@ class BodyDistance(_Threshold):
         return (self.lo is None or v >= self.lo) and (self.hi is None or v <= self.hi)
 
     def measure(self, data: mujoco.MjData) -> float:
-        pb = data.site_xpos[self.b] if self.site else data.xpos[self.b]
-        return float(np.linalg.norm(data.xpos[self.a] - pb))
+        v = _views(data)
+        pb = v.site_xpos[self.b] if self.site else v.xpos[self.b]
+        return _norm(v.xpos[self.a] - pb)
 
 
 class BodyDisplacement(_Threshold):
@@ -340,11 +367,11 @@ class BodyDisplacement(_Threshold):
         self.p0: FloatArray | None = None
 
     def measure(self, data: mujoco.MjData) -> float:
-        p = data.xpos[self.body]
+        p = _views(data).xpos[self.body]
         if self.p0 is None:
             self.p0 = p.copy()
         d = p - self.p0
-        return float(np.linalg.norm(d)) if self.axis is None else float(d @ self.axis)
+        return _norm(d) if self.axis is None else float(d @ self.axis)
 
 
 class SiteNear(_Threshold):
@@ -356,7 +383,8 @@ class SiteNear(_Threshold):
         self.b = _name_id(model, mujoco.mjtObj.mjOBJ_SITE, spec.site_b, spec, "site_b")
 
     def measure(self, data: mujoco.MjData) -> float:
-        return float(np.linalg.norm(data.site_xpos[self.a] - data.site_xpos[self.b]))
+        sites = _views(data).site_xpos
+        return _norm(sites[self.a] - sites[self.b])
 
 
 def _group_geoms(model: mujoco.MjModel, spec: PredicateSpec, key: str, g: GroupSpec) -> np.ndarray:
