@@ -653,13 +653,9 @@ TWO_MOVERS = """
 """
 
 
-def test_clearance_skips_a_sample_only_while_both_groups_provably_stay_beyond() -> None:
-    """Both groups move, toward each other and apart again (episodes of 200 samples, a fresh
-    predicate each): after every sample the clearance is exactly the smallest brute-force
-    minimum so far, although most samples skip every pair at once (the near pairs' least
-    bound less twice the largest move: it fails with once)."""
+def _two_movers() -> tuple[mujoco.MjModel, mujoco.MjData, ClearanceSpec]:
+    """TWO_MOVERS, its data and a clearance between its bodies."""
     m = mujoco.MjModel.from_xml_string(TWO_MOVERS)
-    d = mujoco.MjData(m)
     spec = ClearanceSpec(
         **common("clearance", Role.FAILURE),
         group_a=GroupSpec("left", ("left",)),
@@ -667,17 +663,32 @@ def test_clearance_skips_a_sample_only_while_both_groups_provably_stay_beyond() 
         min=0.02,
         every=0.01,
     )
+    return m, mujoco.MjData(m), spec
+
+
+class _Counted:
+    """A function that counts its calls."""
+
+    def __init__(self, fn: object) -> None:
+        self.fn, self.calls = fn, 0
+
+    def __call__(self, *args: object) -> float:
+        self.calls += 1
+        return self.fn(*args)  # type: ignore[operator, no-any-return]
+
+
+def test_clearance_skips_a_sample_only_while_both_groups_provably_stay_beyond() -> None:
+    """Both groups move, toward each other and apart again (episodes of 200 samples, a fresh
+    predicate each): after every sample the clearance is exactly the smallest brute-force
+    minimum so far, although most samples skip every pair at once (the near pairs' least
+    bound less twice the largest move: it fails with once)."""
+    m, d, spec = _two_movers()
     rng = np.random.default_rng(5)
     unit = np.array([1.0, 0.0, 0.0, 0.0])
     poses = [(np.array([-0.2, 0.0, 0.0]), unit.copy()), (np.array([0.2, 0.0, 0.0]), unit.copy())]
     geom_distance = mujoco.mj_geomDistance
-    calls, idle, near = 0, 0, 0
-
-    def counted(*args: object) -> float:
-        nonlocal calls
-        calls += 1
-        return geom_distance(*args)  # type: ignore[arg-type]
-
+    counted = _Counted(geom_distance)
+    idle = near = 0
     for k in range(4000):
         if k % 200 == 0:
             p, running = make_predicate(spec, m), math.inf
@@ -694,13 +705,13 @@ def test_clearance_skips_a_sample_only_while_both_groups_provably_stay_beyond() 
         d.qpos[:3], d.qpos[3:7] = poses[0]
         d.qpos[7:10], d.qpos[10:14] = poses[1]
         mujoco.mj_forward(m, d)
-        before = calls
+        before = counted.calls
         mujoco.mj_geomDistance = counted
         try:
             p.update(d, float(k))  # 1 s apart: every update is a sample
         finally:
             mujoco.mj_geomDistance = geom_distance
-        idle += calls == before
+        idle += counted.calls == before
         brute = min(geom_distance(m, d, i, j, p.distmax, None) for i, j in p.pairs)
         running = min(running, brute)
         assert p.value == running, k
@@ -716,14 +727,7 @@ def test_clearances_compiled_moves_are_its_numpy_ones() -> None:
 
     if predicates.judge_kernels() is None:
         pytest.skip("the compiled clearance moves are not built")
-    m = mujoco.MjModel.from_xml_string(TWO_MOVERS)
-    d = mujoco.MjData(m)
-    spec = ClearanceSpec(
-        **common("clearance", Role.FAILURE),
-        group_a=GroupSpec("left", ("left",)),
-        group_b=GroupSpec("right", ("right",)),
-        min=0.02,
-    )
+    m, d, spec = _two_movers()
     geoms = make_predicate(spec, m)._geoms  # type: ignore[attr-defined]
     rng = np.random.default_rng(4)
     n = len(geoms.ids)
