@@ -663,8 +663,11 @@ def test_replay_poses_the_scene_from_the_log(task_dir: Path, tmp_path: Path) -> 
         task_dir / "follow_line.toml", port=free_port(), log_dir=tmp_path / "logs"
     ).start()
     try:
-        app.start_session()
+        # the hand target before the start: from the first period on, whenever this thread
+        # runs (set after it, a loaded machine could run the physics for a while first, and the
+        # tool then moved less than the centimetre asked below)
         app.input.set_hand(np.array([0.02, 0.02, 0.01]))
+        app.start_session()
         assert wait_for(lambda: app.session.elapsed > 1.0)
         (log_path,) = app.session.log_paths
         app.reset_session()  # closes the log
