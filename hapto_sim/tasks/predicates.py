@@ -834,8 +834,8 @@ class _ClearanceGeoms:
     """Scratch of :meth:`squared_moves`."""
     views: list[Any]
     """(data, its ``geom_xpos`` flattened, its orientations of :attr:`span` flattened,
-    :attr:`buffer`'s centres, its orientations, the compiled call's arguments or None): views
-    asked once per ``data``."""
+    :attr:`buffer`'s centres, its orientations, the compiled call or None, its arguments):
+    views asked once per ``data``."""
     reference: np.ndarray
     """The reference poses (:class:`_PairBounds`; one buffer, so that the compiled call's
     addresses stay)."""
@@ -891,14 +891,14 @@ class _ClearanceGeoms:
         if v[0] is not data:  # (the arrays are views of data's memory: asked once)
             out, n, (lo, hi) = self.buffer, 3 * len(self.ids), self.span
             v[:] = [data, data.geom_xpos.reshape(-1), data.xmat[lo:hi].reshape(-1)]
-            v += [out[:n], out[n:], None]
+            v += [out[:n], out[n:], None, ()]
             assert np.shares_memory(v[1], data.geom_xpos) and np.shares_memory(v[2], data.xmat)
             kernels = judge_kernels()
             if kernels is not None:
                 fn = kernels.clearance_moves
                 address = ctypes.addressof
-                v[5] = (
-                    fn,
+                v[5] = fn
+                v[6] = (
                     v[1].ctypes.data,
                     v[2].ctypes.data,
                     self.ids32.ctypes.data,
@@ -917,9 +917,9 @@ class _ClearanceGeoms:
         the largest centre move [m], the largest move of any point (the centre's plus the
         bounding radius over √2 times ‖ΔR‖_F of its body) [m], and :meth:`squared_moves` (None:
         in :attr:`squares`, the compiled call's)."""
-        call = self._views(data)[5]
-        if call is not None:
-            call[0](*call[1:])
+        v = self._views(data)
+        if v[5] is not None:
+            v[5](*v[6])
             moved, shift = self.bound
             return moved, shift, None
         squares = self.squared_moves(self.poses(data), self.reference)
@@ -1024,7 +1024,7 @@ class Clearance(Predicate):
         geoms = self._geoms
         n = len(geoms.ids)
         bounds, gate = self._bounds, self._gate
-        carried: dict[int, float] = {}
+        carried: dict[int, float] | None = None
         moves = None
         if bounds is None or gate is None:
             poses = geoms.poses(data)
@@ -1048,7 +1048,7 @@ class Clearance(Predicate):
                 bounds = gate = moves = None
         if bounds is None:
             np.copyto(geoms.reference, poses)
-            bounds = self._bounds = _PairBounds(geoms.reference, carried)
+            bounds = self._bounds = _PairBounds(geoms.reference, carried or {})
         if gate is None:
             reach = self._reach2
             if reach is None or reach[0] != cap:
