@@ -653,6 +653,12 @@ class FastStep:
         self._handed = None
 
     # ------------------------------------------------------------------------ state
+    def _replaced(self) -> bool:
+        """Whether an object of :meth:`_current` is not the one handed over last (or nothing
+        was): C's copy of the loop's state is then not the Python objects'."""
+        handed = self._handed
+        return handed is None or not all(map(operator.is_, self._current(), handed))
+
     def _current(self) -> tuple[object, ...]:
         """Everything of the loop's Python state that C reads (:meth:`_load_state`), as the
         objects that hold it. The Python step replaces these objects rather than writing into
@@ -783,8 +789,7 @@ class FastStep:
         """
         if not self._held_back:
             return
-        handed = self._handed
-        if handed is None or not all(map(operator.is_, self._current(), handed)):
+        if self._replaced():
             self._held_back = False  # (raised once: the next call loads the Python state)
             raise RuntimeError("the loop's state was changed while the compiled step held it back")
         self._store_state()
@@ -846,10 +851,8 @@ class FastStep:
         if type(start) is not int or type(stop) is not int:  # (e.g. numpy integers)
             start, stop = int(start), int(stop)
         held_back = self._held_back
-        if not held_back:
-            handed = self._handed
-            if handed is None or not all(map(operator.is_, self._current(), handed)):
-                self._load_state()
+        if not held_back and self._replaced():
+            self._load_state()
         c = self._c
         result = c.fn(c.args, start, stop)
         code = result & 7
