@@ -5,7 +5,7 @@ a mesh region's nearest-point query (hapto_sim/virtual_fixtures/_mesh_query.c) a
 arithmetic of the task predicates (hapto_sim/tasks/_judge.c).
 
 Everything else about the package is declared in pyproject.toml. The extensions are plain C,
-loaded with ctypes (hapto_sim.hydraulics.kernel, hapto_sim.teleop.fast_step), and need only the
+loaded with ctypes (through hapto_sim.native, each by its module), and need only the
 MuJoCo C headers, which the ``mujoco`` wheel ships in ``mujoco/include`` (``mj_step`` is reached
 through a pointer from the loaded ``mujoco`` package, so nothing links against libmujoco). They are
 optional: if they cannot be built the install still succeeds and hapto_sim runs its Python code.

@@ -1,10 +1,12 @@
-"""The project's compiled extensions (``_kernel``, ``_fast_step``, ``_rig_loop``): where a built
-library sits and how it is opened.
+"""The project's compiled extensions (``_kernel``, ``_fast_step``, ``_rig_loop``,
+``_mesh_query``, ``_judge``): where a built library sits and how it is opened.
 
 They are plain C shared libraries without the CPython API, opened with :mod:`ctypes`; each
 loader (:mod:`hapto_sim.hydraulics.kernel`, :mod:`hapto_sim.teleop.fast_step`,
-:mod:`hapto_sim.rig.fast_loop`) checks its own layout after opening and falls back to its Python
-reference, with the reason, when a library is missing or stale.
+:mod:`hapto_sim.rig.fast_loop`, :func:`hapto_sim.virtual_fixtures.mesh_region.compiled_query`,
+:func:`hapto_sim.tasks.predicates.judge_kernels`) checks its own layout after opening and falls
+back to its reference (Python, numpy or coal), with the reason, when a library is missing or
+stale.
 """
 
 from __future__ import annotations
