@@ -682,7 +682,8 @@ class TaskRun:
         return self._timed_cut(n, plan.duration)
 
     def _phase_due(self, plan: _Plan) -> bool:
-        """:meth:`_auto_phase` would end the phase in progress now (``plan``: its plan)."""
+        """Whether the phase in progress ends now (``plan``: its plan): its duration has run
+        out, or a success predicate that ends it holds (:meth:`_auto_phase` ends it then)."""
         if plan.duration is not None:
             return self.time - self.phase_started >= plan.duration
         for p in plan.ends_it:  # (a loop: no generator to build once per block)
@@ -691,17 +692,10 @@ class TaskRun:
         return False
 
     def _auto_phase(self) -> None:
-        if self.finished_phases:
-            return
-        p = self.task.phases[self.phase_index]
-        t = self.time
-        if p.until is PhaseEnd.DURATION and t - self.phase_started >= float(p.duration or 0.0):
+        """End the phase in progress if its duration has run out or the predicate that ends it
+        holds (:meth:`_phase_due` on its plan)."""
+        if not self.finished_phases and self._phase_due(self._plan()):
             self._end_phase()
-        elif p.until is PhaseEnd.PREDICATE:
-            for pred, spec in zip(self.predicates, self.task.predicates, strict=True):
-                if spec.name == p.predicate and pred.holding():
-                    self._end_phase()
-                    break
 
     # ------------------------------------------------------------------------ stepping
     def _guidance(self) -> tuple[list[GuidanceFixture], list[GuidanceFixture]]:
