@@ -719,34 +719,156 @@ def test_clearance_skips_a_sample_only_while_both_groups_provably_stay_beyond() 
     assert near > 1000 and idle > 1000  # they came near; many samples asked no pair
 
 
-def test_clearances_compiled_moves_are_its_numpy_ones() -> None:
-    """The compiled sample of clearance's moves (``_clearance_moves``) gives the poses bit for
-    bit and the squared moves, the largest centre move and the largest point move to rounding,
-    as the numpy reference (poses, squared_moves) does, on turning, moving bodies."""
-    from hapto_sim.tasks import predicates
+def _clearance_state(p: object) -> tuple[object, ...]:
+    """Everything a clearance's sample leaves behind: its result, its time, and the arrays of
+    its samples (the gate's and bounds' numbers, the poses, the moves), as bytes."""
+    g = p._geoms  # type: ignore[attr-defined]
+    counts, numbers = g.arrays
+    return (
+        p.value,  # type: ignore[attr-defined]
+        p._where,  # type: ignore[attr-defined]
+        p.samples,  # type: ignore[attr-defined]
+        p.next_t,  # type: ignore[attr-defined]
+        p._gate.state(),  # type: ignore[attr-defined]
+        *(a.tobytes() for a in (counts, numbers, g.lower, g.reference, g.buffer, g.squares)),
+        g.moves.tobytes(),
+        g.near[: counts[4]].tobytes(),
+    )
 
-    if predicates.judge_kernels() is None:
-        pytest.skip("the compiled clearance moves are not built")
-    m, d, spec = _two_movers()
-    geoms = make_predicate(spec, m)._geoms  # type: ignore[attr-defined]
-    rng = np.random.default_rng(4)
-    n = len(geoms.ids)
-    for k in range(200):
-        d.qpos[:] = rng.normal(0.0, 0.3, m.nq)
+
+class _Twins:
+    """A clearance with its compiled sample and its Python reference (``compiled=False``),
+    fed alike; :meth:`observe` asserts that both are left in the same state, bit for bit, and
+    counts what the samples did (a new broad phase, the near pairs gone through, all skipped
+    at once; an unbounded near pair)."""
+
+    def __init__(self, spec: ClearanceSpec, m: mujoco.MjModel) -> None:
+        from hapto_sim.tasks.predicates import judge_kernels
+
+        if judge_kernels() is None:
+            pytest.skip("the compiled clearance sample is not built")
+        self.spec, self.model = spec, m
+        self.redone = self.gone_through = self.skipped = self.unbounded = 0
+        self.reset()
+
+    def reset(self) -> None:
+        from hapto_sim.tasks.predicates import Clearance
+
+        self.fast = Clearance(self.spec, self.model)
+        self.slow = slow = Clearance(self.spec, self.model, compiled=False)
+        near_pairs = slow._near_pairs
+
+        def counted(*args: object) -> int:
+            self.gone_through += 1
+            return near_pairs(*args)  # type: ignore[arg-type]
+
+        slow._near_pairs = counted  # type: ignore[method-assign]
+
+    def observe(self, d: mujoco.MjData, t: float, extra: object = None) -> None:
+        gate = self.fast._gate
+        before = gate.state()
+        self.fast._observe(d, t, extra)  # type: ignore[arg-type]
+        assert self.fast._geoms.views[5] is not None  # the compiled sample ran
+        gone_through, samples = self.gone_through, self.slow.samples
+        self.slow._observe(d, t, extra)  # type: ignore[arg-type]
+        self.skipped += self.gone_through == gone_through and self.slow.samples > samples
+        assert _clearance_state(self.fast) == _clearance_state(self.slow), self.fast.samples
+        after = gate.state()
+        self.redone += after[:3] != before[:3]
+        self.unbounded += after[3] == -math.inf
+
+
+def test_clearances_compiled_sample_is_its_python_one_while_the_geoms_tumble() -> None:
+    """Geoms that turn and come near a plane (unbounded) and a post, now and then jumping:
+    after every sample the compiled clearance sample and its Python reference hold the same
+    value, place, bounds, broad phase, poses and moves, bit for bit (many new broad phases;
+    the near pairs one by one in every sample, the plane's always among them)."""
+    m = mujoco.MjModel.from_xml_string(TUMBLER)
+    d = mujoco.MjData(m)
+    spec = ClearanceSpec(
+        **common("clearance", Role.FAILURE),
+        group_a=GroupSpec("tumbler", ("tumbler*",)),
+        group_b=GroupSpec("fixed", ("post", "floor")),
+        min=0.02,
+        every=0.01,
+    )
+    twins = _Twins(spec, m)
+    rng = np.random.default_rng(8)
+    pos, quat, hinge = np.array([-0.4, 0.0, 0.0]), np.array([1.0, 0.0, 0.0, 0.0]), 0.0
+    low, high = np.array([-0.32, -0.1, -0.35]), np.array([-0.15, 0.1, 0.2])
+    for k in range(1500):
+        if k % 150 == 0:
+            twins.reset()
+        big = k % 97 == 0  # now and then a jump
+        pos = np.clip(pos + rng.normal(0.0, 0.03 if big else 0.002, 3), low, high)
+        omega = rng.normal(0.0, 0.5 if big else 0.02, 3)
+        angle = float(np.linalg.norm(omega))
+        dq = np.zeros(4)
+        mujoco.mju_axisAngle2Quat(dq, omega / max(angle, 1e-12), angle)
+        mujoco.mju_mulQuat(quat, dq, quat.copy())
+        mujoco.mju_normalize4(quat)
+        hinge += float(rng.normal(0.0, 0.05))
+        d.qpos[:3], d.qpos[3:7], d.qpos[7] = pos, quat, hinge
         mujoco.mj_forward(m, d)
-        if k % 20 == 0:
-            np.copyto(geoms.reference, geoms.poses(d))
-            continue
-        moved, shift, squares = geoms.sample(d)
-        assert squares is None  # the compiled call ran
-        poses, got = geoms.buffer.copy(), geoms.squares[:]
-        want = geoms.squared_moves(geoms.poses(d), geoms.reference)
-        assert geoms.buffer.tolist() == poses.tolist()
-        np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-300)
-        roots = [math.sqrt(x) for x in want]
-        assert moved == pytest.approx(max(roots[:n]), rel=1e-13)
-        turn = max(a * r for a, r in zip(geoms.arm, roots[n:], strict=True))
-        assert shift == pytest.approx(max(roots[:n]) + turn, rel=1e-13) and turn > 0.0
+        twins.observe(d, float(k))
+    # The plane is unbounded (its pairs always near, never bounded): no sample skips all.
+    assert twins.redone > 20 and twins.gone_through == 1500 and twins.unbounded == 1500
+
+
+def test_clearances_compiled_sample_is_its_python_one_between_two_movers() -> None:
+    """Two free bodies moving toward each other and apart (boxes, a capsule, an ellipsoid):
+    the compiled sample and its Python reference stay bit for bit alike after every sample."""
+    m, d, spec = _two_movers()
+    rng = np.random.default_rng(6)
+    twins = _Twins(spec, m)
+    for k in range(1200):
+        if k % 300 == 0:
+            twins.reset()
+            offset = rng.normal(0.0, 0.01, m.nq)
+        phase = (k % 300) / 300.0
+        d.qpos[:] = 0.0
+        d.qpos[3] = d.qpos[10] = 1.0
+        d.qpos[0], d.qpos[7] = -0.2 + 0.15 * phase, 0.2 - 0.15 * phase
+        d.qpos[:] += offset + rng.normal(0.0, 0.0005, m.nq)
+        mujoco.mj_forward(m, d)
+        twins.observe(d, float(k))
+    assert twins.redone > 4 and twins.gone_through > 100 and twins.skipped > 50
+
+
+@pytest.mark.parametrize("task", ["b_insert_upper_pin", "d_disconnect_upper"])
+def test_clearances_compiled_sample_is_its_python_one_on_a_real_task(task: str) -> None:
+    """On a scripted task in the engine's block step, a compiled clearance and its Python
+    reference, fed the blocks the run's own clearance is fed, hold the same state after every
+    block, bit for bit, and the run's own (compiled) ends in that state too."""
+    from hapto_sim.hydraulics import callbacks
+    from hapto_sim.paths import TASKS_DIR
+    from hapto_sim.session import ScriptedInputs, Session
+    from hapto_sim.session.headless import step_source
+    from hapto_sim.tasks.predicates import Clearance
+
+    session = Session(load_task(TASKS_DIR / f"{task}.toml"), block_periods=10)
+    session.start()
+    run = session.run
+    own = next(p for p in run.predicates if isinstance(p, Clearance))
+    twins = _Twins(own.spec, run.model)
+    observe = own._observe
+
+    def both(data: mujoco.MjData, t: float, extra: object) -> None:
+        observe(data, t, extra)  # type: ignore[arg-type]
+        twins.observe(data, t, extra)
+
+    own._observe = both  # type: ignore[method-assign]
+    source = ScriptedInputs(run)
+    try:
+        with callbacks.installed():
+            while run.steps < 9000 and step_source(session, source):
+                pass
+    finally:
+        del own._observe
+        session.close()
+    assert _clearance_state(own) == _clearance_state(twins.slow)
+    assert own.samples > 800 and twins.redone > 10 and twins.gone_through > 100
+    assert twins.skipped > 300
 
 
 def test_valve_saturations_compiled_count_is_its_numpy_one(sim) -> None:

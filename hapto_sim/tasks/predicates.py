@@ -36,8 +36,7 @@ import math
 import warnings
 from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
-from operator import mul as _mul
+from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import mujoco
@@ -705,29 +704,54 @@ class Timeout(Predicate):
 _BROAD_SLACK = 1e-6
 
 
-@dataclass
 class _ClearanceGate:
-    """A broad phase of :class:`Clearance` at the reference poses (:class:`_PairBounds`): by
-    how much every far pair was beyond the reach [m], the cap [m], the near pairs."""
+    """The broad phase of :class:`Clearance` at the reference poses (:class:`_PairBounds`), a
+    view of the numbers that both samples, the compiled and the Python one, read and write
+    (the geoms' ``counts`` and ``numbers``, :class:`_ClearanceGeoms`): whether there is one
+    yet, by how much every far pair was beyond the reach [m], the cap [m], the near pairs, and
+    their least lower bound when they were last gone through [m] (−∞: one has none, or is
+    unbounded; while every geom moves less than half of what it exceeds the cap by, no near
+    pair can be nearer than the cap)."""
 
-    margin: float
-    cap: float
-    near: list[int]
-    floor: float = -math.inf
-    """The least lower bound of the near pairs when they were last gone through (−∞: one
-    has none, or is unbounded): while every geom moves less than half of what it exceeds
-    the cap by, no near pair can be nearer than the cap."""
+    __slots__ = ("_counts", "_numbers", "_near")
+
+    def __init__(self, geoms: _ClearanceGeoms) -> None:
+        self._counts, self._numbers, self._near = geoms.counts, geoms.numbers, geoms.near
+
+    @property
+    def ready(self) -> bool:
+        return bool(self._counts[_CI_READY])
+
+    @property
+    def margin(self) -> float:
+        return self._numbers[_CD_MARGIN]  # type: ignore[no-any-return]
+
+    @property
+    def cap(self) -> float:
+        return self._numbers[_CD_CAP]  # type: ignore[no-any-return]
+
+    @property
+    def floor(self) -> float:
+        return self._numbers[_CD_FLOOR]  # type: ignore[no-any-return]
+
+    @property
+    def near(self) -> list[int]:
+        return self._near[: self._counts[_CI_NEAR]].tolist()  # type: ignore[no-any-return]
+
+    def state(self) -> tuple[bool, float, float, float, list[int]]:
+        """(:attr:`ready`, :attr:`margin`, :attr:`cap`, :attr:`floor`, :attr:`near`)."""
+        return self.ready, self.margin, self.cap, self.floor, self.near
 
 
-@dataclass
+@dataclass(frozen=True)
 class _PairBounds:
     """Reference poses of :class:`Clearance`'s geoms and their bodies (one array,
-    :class:`_ClearanceGeoms`) and lower bounds of the pair distances at them: pair → its
+    :class:`_ClearanceGeoms`) and lower bounds of the pair distances at them: per pair its
     distance when measured less its geoms' moves from the reference poses until then (less a
-    slack) [m]."""
+    slack) [m], −∞ for none. Views of the geoms' arrays, which both samples update in place."""
 
     poses: np.ndarray
-    lower: dict[int, float] = field(default_factory=dict)
+    lower: np.ndarray
 
 
 #: Clearance asks a pair measured beyond distmax again up to this many times distmax, once,
@@ -744,14 +768,29 @@ _ROT_SLACK = 1e-12
 
 
 #: _judge.c's HAPTO_JUDGE_LAYOUT.
-_JUDGE_LAYOUT = 1
+_JUDGE_LAYOUT = 2
+#: _judge.c's hapto_clearance_sample layout: its pointer block (CA_*), its ints (CI_*) and
+#: doubles (CD_*), a pair's ints (CP_*) and doubles (CR_*), and what it did (CLEAR_*).
+(_CA_MODEL, _CA_DATA, _CA_DISTANCE, _CA_INTS, _CA_DOUBLES, _CA_IDS, _CA_ARM, _CA_REFERENCE,
+ _CA_POSES, _CA_SQUARES, _CA_MOVES, _CA_PAIR_INTS, _CA_PAIR_DOUBLES, _CA_LOWER, _CA_NEAR,
+ _CA_COUNT) = range(16)  # fmt: skip
+(_CI_N, _CI_NB, _CI_BODY0, _CI_PAIRS, _CI_READY, _CI_NEAR, _CI_WHERE_I, _CI_WHERE_J,
+ _CI_COUNT) = range(9)  # fmt: skip
+(_CD_VALUE, _CD_DMAX, _CD_FAR, _CD_MARGIN, _CD_CAP, _CD_FLOOR, _CD_SLACK, _CD_REBASE, _CD_NEAR,
+ _CD_MOVED, _CD_SHIFT, _CD_COUNT) = range(12)  # fmt: skip
+_CP_I, _CP_J, _CP_END_A, _CP_END_B, _CP_ROW_A, _CP_ROW_B, _CP_UNBOUNDED, _CP_STRIDE = range(8)
+_CR_RADIUS_A, _CR_RADIUS_B, _CR_SLACK, _CR_REACH, _CR_STRIDE = range(5)
+_CLEAR_SAME, _CLEAR_VALUE, _CLEAR_WHERE = 0, 1, 2
+_CLEARANCE_LAYOUT = (_CA_COUNT, _CI_COUNT, _CD_COUNT, _CP_STRIDE, _CR_STRIDE)
 
 
 class JudgeKernels(NamedTuple):
     """The compiled per-block arithmetic of judging (``tasks/_judge.c``; ctypes functions)."""
 
-    clearance_moves: Any
-    """:meth:`_ClearanceGeoms.sample`'s (poses, squared moves, the two largest moves)."""
+    clearance_sample: Any
+    """:meth:`Clearance._observe`'s common path of a due sample (one pointer block)."""
+    geom_distance: int
+    """The address of MuJoCo's ``mj_geomDistance`` (the clearance sample calls it)."""
     tip_box: Any
     """The smallest and largest of 3 columns over rows, and the last row's
     (:meth:`ForbiddenEntry._observe_block`'s ``box``)."""
@@ -777,9 +816,21 @@ def judge_kernels() -> JudgeKernels | None:
         if lib.hapto_judge_layout() != _JUDGE_LAYOUT:
             raise OSError(f"{path.name if path else '_judge'} has another layout: rebuild it")
         p, i, f = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
-        kernels = JudgeKernels(lib.hapto_clearance_moves, lib.hapto_tip_box, lib.hapto_count_beyond)
-        kernels.clearance_moves.restype = None
-        kernels.clearance_moves.argtypes = [p, p, p, i, i, p, p, p, p, p]
+        lib.hapto_clearance_layout.restype = ctypes.c_int
+        lib.hapto_clearance_layout.argtypes = [i]
+        sizes = tuple(lib.hapto_clearance_layout(k) for k in range(len(_CLEARANCE_LAYOUT)))
+        if sizes != _CLEARANCE_LAYOUT:
+            raise OSError(f"its clearance layout is {sizes}, not {_CLEARANCE_LAYOUT}: rebuild it")
+        from hapto_sim import mujoco_capi
+
+        distance = mujoco_capi.function_pointers(("mj_geomDistance",))[0]
+        # The clearance sample keeps the GIL (a PYFUNCTYPE: a few hundred ns of C and
+        # mj_geomDistance) and has no argtypes: the call passes its pointer block as it is (a
+        # ctypes array: its address). ctypes never unloads the library.
+        address = ctypes.cast(lib.hapto_clearance_sample, ctypes.c_void_p).value
+        sample = ctypes.PYFUNCTYPE(ctypes.c_int)(address)
+        sample.argtypes = None
+        kernels = JudgeKernels(sample, distance, lib.hapto_tip_box, lib.hapto_count_beyond)
         kernels.tip_box.restype = None
         kernels.tip_box.argtypes = [p, i, i, p]
         kernels.count_beyond.restype = ctypes.c_int
@@ -797,157 +848,208 @@ def judge_kernels() -> JudgeKernels | None:
 
 @dataclass(frozen=True)
 class _ClearanceGeoms:
-    """The geoms of :class:`Clearance`'s pairs and what bounds how far they move.
+    """The geoms of :class:`Clearance`'s pairs, what bounds how far they move, and the arrays
+    that its samples (the compiled one and the Python one) read and write.
 
     A point of geom i, at most r_i from its centre c_i, moves by at most |Δc_i| + r_i·‖ΔR‖₂,
     R its body's orientation. R and R' rotations: R' − R = R(Q − I), Q a rotation by θ,
     whose singular values are 2 sin(θ/2) twice and 0, so ‖ΔR‖₂ = ‖ΔR‖_F / √2 (plus
     rounding: :data:`_ROT_SLACK`). One flat array of poses holds the geoms' centres (3 numbers
     each) then their bodies' orientations (9 each, one slice of ``data.xmat``): move k is the
-    norm of the change of group k (:attr:`starts`). A sample from the reference poses
-    (:meth:`sample`) is one call of the compiled ``_judge`` where it is built (one
-    call instead of five numpy calls, each several µs right after the physics), else
-    :meth:`poses` and :meth:`squared_moves`, the reference.
+    norm of the change of group k, its squares summed in order. :meth:`sample` is the
+    reference of the compiled sample's first part (``_judge.c``'s ``clearance_moves``).
+    The compiled sample is one call of ``hapto_clearance_sample`` on the arrays here (one
+    pointer block, built once per ``data``: :meth:`compiled_sample`).
     """
 
+    model: mujoco.MjModel
     ids: np.ndarray
     """The geoms' ids."""
     span: tuple[int, int]
     """The slice of bodies that carry them."""
     rows_a: list[int]
     rows_b: list[int]
-    """The rows in the poses of each pair's geoms' bodies' orientations."""
+    """The rows in the moves of each pair's geoms' bodies' orientations."""
     radius_a: list[float]
     radius_b: list[float]
     """The bounding radii of each pair's geoms over √2 [m]."""
     slack: list[float]
     """Each pair's slack of a lower bound [m]."""
+    reach: list[float]
+    """Each pair's reach, its geoms' bounding radii plus :data:`_BROAD_SLACK` [m]."""
     arm: list[float]
     """The largest bounding radius of each body's geoms over √2 [m] (0: none)."""
     coords: np.ndarray
     """The geoms' centres' indices into ``data.geom_xpos`` flattened."""
-    starts: np.ndarray
-    """Where each group of the poses starts (a centre, then an orientation)."""
     buffer: np.ndarray
     """The poses of a sample (:meth:`poses`)."""
-    delta: np.ndarray
-    """Scratch of :meth:`squared_moves`."""
-    views: list[Any]
-    """(data, its ``geom_xpos`` flattened, its orientations of :attr:`span` flattened,
-    :attr:`buffer`'s centres, its orientations, the compiled call or None, its arguments):
-    views asked once per ``data``."""
     reference: np.ndarray
-    """The reference poses (:class:`_PairBounds`; one buffer, so that the compiled call's
-    addresses stay)."""
-    squares: Any
-    """The squared moves of a compiled :meth:`sample` (a ctypes array)."""
-    bound: Any
-    """The largest centre move and the largest point move of a compiled :meth:`sample` [m]."""
+    """The reference poses (:class:`_PairBounds`)."""
+    squares: np.ndarray
+    """The compiled sample's squared moves: each centre's [m²], then each body's ‖ΔR‖_F² [-]."""
+    moves: np.ndarray
+    """Their roots [m, -] (the compiled sample's, where it needs them)."""
+    lower: np.ndarray
+    """The pairs' lower bounds [m] (:class:`_PairBounds`; −∞: none)."""
+    near: np.ndarray
+    """The broad phase's near pairs (the first ``counts[_CI_NEAR]``; :class:`_ClearanceGate`)."""
+    counts: memoryview
+    """The samples' ints (the ``_CI_*`` layout), as Python ints."""
+    numbers: memoryview
+    """The samples' doubles (the ``_CD_*`` layout), as Python floats."""
+    pair_ints: np.ndarray
+    pair_doubles: np.ndarray
+    """Each pair's ints (``_CP_*``) and doubles (``_CR_*``), for the compiled sample."""
     ids32: np.ndarray
     arm64: np.ndarray
     """:attr:`ids` and :attr:`arm` as the compiled call takes them."""
+    compiled: bool
+    """Whether the compiled sample may run (False: the Python one, its reference, always)."""
+    views: list[Any]
+    """(data, its ``geom_xpos`` flattened, its orientations of :attr:`span` flattened,
+    :attr:`buffer`'s centres, its orientations, the compiled sample or None, its pointer
+    block): asked once per ``data``."""
+    arrays: tuple[np.ndarray, np.ndarray]
+    """The arrays of :attr:`counts` and :attr:`numbers`."""
 
     @classmethod
     def of(
-        cls, model: mujoco.MjModel, ids: np.ndarray, ends_a: np.ndarray, ends_b: np.ndarray
+        cls,
+        model: mujoco.MjModel,
+        pairs: list[tuple[int, int]],
+        ids: np.ndarray,
+        ends: tuple[np.ndarray, np.ndarray],
+        reach: np.ndarray,
+        unbounded: list[bool],
+        compiled: bool = True,
     ) -> _ClearanceGeoms:
         bodies = model.geom_bodyid[ids]
         lo = int(bodies.min())
         span = (lo, int(bodies.max()) + 1)
         rows = (bodies - lo + len(ids)).tolist()
         radius = (model.geom_rbound[ids] * _HALF_SQRT2).tolist()
-        ia, ib = ends_a.tolist(), ends_b.tolist()
+        ia, ib = ends[0].tolist(), ends[1].tolist()
         arm = [0.0] * (span[1] - lo)
         for r, x in zip(rows, radius, strict=True):
             arm[r - len(ids)] = max(arm[r - len(ids)], x)
+        rows_a, rows_b = [rows[e] for e in ia], [rows[e] for e in ib]
+        radius_a, radius_b = [radius[e] for e in ia], [radius[e] for e in ib]
+        slack = [
+            _BROAD_SLACK + 4.0 * _ROT_SLACK * (1.0 + radius[a] + radius[b])
+            for a, b in zip(ia, ib, strict=True)
+        ]
+        reaches = reach.tolist()
+        size, groups = 3 * len(ids) + 9 * len(arm), len(ids) + len(arm)
+        counts = np.zeros(_CI_COUNT, dtype=np.int32)
+        counts[[_CI_N, _CI_NB, _CI_BODY0, _CI_PAIRS]] = len(ids), len(arm), lo, len(pairs)
+        numbers = np.zeros(_CD_COUNT)
+        firsts, seconds = [i for i, _ in pairs], [j for _, j in pairs]
+        columns = (firsts, seconds, ia, ib, rows_a, rows_b, [int(u) for u in unbounded])
         return cls(
+            model=model,
             ids=ids,
             span=span,
-            rows_a=[rows[e] for e in ia],
-            rows_b=[rows[e] for e in ib],
-            radius_a=[radius[e] for e in ia],
-            radius_b=[radius[e] for e in ib],
-            slack=[
-                _BROAD_SLACK + 4.0 * _ROT_SLACK * (1.0 + radius[a] + radius[b])
-                for a, b in zip(ia, ib, strict=True)
-            ],
+            rows_a=rows_a,
+            rows_b=rows_b,
+            radius_a=radius_a,
+            radius_b=radius_b,
+            slack=slack,
+            reach=reaches,
             arm=arm,
             coords=(3 * ids[:, None] + np.arange(3)).ravel(),
-            starts=np.concatenate(
-                (np.arange(0, 3 * len(ids), 3), np.arange(len(arm)) * 9 + 3 * len(ids))
-            ),
-            buffer=np.zeros(3 * len(ids) + 9 * len(arm)),
-            delta=np.zeros(3 * len(ids) + 9 * len(arm)),
-            views=[None],
-            reference=np.zeros(3 * len(ids) + 9 * len(arm)),
-            squares=(ctypes.c_double * (len(ids) + len(arm)))(),
-            bound=(ctypes.c_double * 2)(),
+            buffer=np.zeros(size),
+            reference=np.zeros(size),
+            squares=np.zeros(groups),
+            moves=np.zeros(groups),
+            lower=np.full(len(pairs), -math.inf),
+            near=np.zeros(len(pairs), dtype=np.int32),
+            counts=memoryview(counts),
+            numbers=memoryview(numbers),
+            pair_ints=np.array(columns, dtype=np.int32).T.copy(),
+            pair_doubles=np.array([radius_a, radius_b, slack, reaches]).T.copy(),
             ids32=np.ascontiguousarray(ids, dtype=np.int32),
             arm64=np.array(arm, dtype=np.float64),
+            compiled=compiled,
+            views=[None],
+            arrays=(counts, numbers),
         )
 
-    def _views(self, data: mujoco.MjData) -> list[Any]:
+    def compiled_sample(self, data: mujoco.MjData) -> list[Any]:
+        """:attr:`views` for ``data`` (the compiled sample ``[5]`` and its pointer block
+        ``[6]``, or None: the Python sample runs)."""
         v = self.views
         if v[0] is not data:  # (the arrays are views of data's memory: asked once)
             out, n, (lo, hi) = self.buffer, 3 * len(self.ids), self.span
             v[:] = [data, data.geom_xpos.reshape(-1), data.xmat[lo:hi].reshape(-1)]
-            v += [out[:n], out[n:], None, ()]
+            v += [out[:n], out[n:], None, None]
             assert np.shares_memory(v[1], data.geom_xpos) and np.shares_memory(v[2], data.xmat)
-            kernels = judge_kernels()
+            kernels = judge_kernels() if self.compiled else None
             if kernels is not None:
-                fn = kernels.clearance_moves
-                address = ctypes.addressof
-                v[5] = fn
-                v[6] = (
-                    v[1].ctypes.data,
-                    v[2].ctypes.data,
-                    self.ids32.ctypes.data,
-                    len(self.ids),
-                    len(self.arm),
-                    self.arm64.ctypes.data,
-                    self.reference.ctypes.data,
-                    out.ctypes.data,
-                    address(self.squares),
-                    address(self.bound),
-                )
+                block = (ctypes.c_void_p * _CA_COUNT)()
+                arrays = {
+                    _CA_INTS: self.arrays[0],
+                    _CA_DOUBLES: self.arrays[1],
+                    _CA_IDS: self.ids32,
+                    _CA_ARM: self.arm64,
+                    _CA_REFERENCE: self.reference,
+                    _CA_POSES: out,
+                    _CA_SQUARES: self.squares,
+                    _CA_MOVES: self.moves,
+                    _CA_PAIR_INTS: self.pair_ints,
+                    _CA_PAIR_DOUBLES: self.pair_doubles,
+                    _CA_LOWER: self.lower,
+                    _CA_NEAR: self.near,
+                }
+                for k, array in arrays.items():
+                    assert array.flags.c_contiguous
+                    block[k] = array.ctypes.data
+                block[_CA_MODEL] = self.model._address
+                block[_CA_DATA] = data._address
+                block[_CA_DISTANCE] = kernels.geom_distance
+                v[5], v[6] = kernels.clearance_sample, block
         return v
 
-    def sample(self, data: mujoco.MjData) -> tuple[float, float, list[float] | None]:
+    def sample(self, data: mujoco.MjData) -> tuple[float, float, list[float]]:
         """The poses now (in :attr:`buffer`) and how far they are from :attr:`reference`:
         the largest centre move [m], the largest move of any point (the centre's plus the
-        bounding radius over √2 times ‖ΔR‖_F of its body) [m], and :meth:`squared_moves` (None:
-        in :attr:`squares`, the compiled call's)."""
-        v = self._views(data)
-        if v[5] is not None:
-            v[5](*v[6])
-            moved, shift = self.bound
-            return moved, shift, None
-        squares = self.squared_moves(self.poses(data), self.reference)
+        bounding radius over √2 times ‖ΔR‖_F of its body) [m], and the squared moves (each
+        centre's [m²], then each body's ‖ΔR‖_F² [-]). Plain floats, in the compiled sample's
+        order: bit for bit its ``squares`` and its two moves."""
+        now, ref = self.poses(data).tolist(), self.reference.tolist()
         n = len(self.ids)
-        moved = math.sqrt(max(squares[:n]))  # (the root of the largest is the largest)
-        return moved, moved + max(map(_mul, self.arm, map(math.sqrt, squares[n:]))), squares
+        squares: list[float] = []
+        moved2 = turn = 0.0
+        for g in range(n + len(self.arm)):
+            at, width = (3 * g, 3) if g < n else (3 * n + 9 * (g - n), 9)
+            s = 0.0
+            for k in range(at, at + width):
+                d = now[k] - ref[k]
+                s += d * d
+            squares.append(s)
+            if g < n:
+                if s > moved2:
+                    moved2 = s
+            else:
+                a = self.arm[g - n] * math.sqrt(s)
+                if a > turn:
+                    turn = a
+        moved = math.sqrt(moved2)
+        return moved, moved + turn, squares
 
     def poses(self, data: mujoco.MjData) -> np.ndarray:
         """The poses now (in :attr:`buffer`)."""
-        v = self._views(data)
+        v = self.compiled_sample(data)
         np.take(v[1], self.coords, out=v[3])
         np.copyto(v[4], v[2])
         return self.buffer
-
-    def squared_moves(self, poses: np.ndarray, reference: np.ndarray) -> list[float]:
-        """The square of how far each geom's centre has moved from ``reference`` [m²], then
-        of each body's ‖ΔR‖_F [-] (the roots are taken in Python, where needed: a sample that
-        skips every pair takes 13 of them)."""
-        delta = self.delta
-        np.subtract(poses, reference, delta)
-        np.multiply(delta, delta, delta)
-        return np.add.reduceat(delta, self.starts).tolist()  # type: ignore[no-any-return]
 
 
 class Clearance(Predicate):
     """Minimum distance between two groups' geoms below ``min`` [m] (mj_geomDistance)."""
 
-    def __init__(self, spec: ClearanceSpec, model: mujoco.MjModel) -> None:
+    def __init__(self, spec: ClearanceSpec, model: mujoco.MjModel, compiled: bool = True) -> None:
+        """``compiled``: whether a due sample may take the compiled common path (False: the
+        Python one, its reference, always; both give the same numbers bit for bit)."""
         super().__init__(spec)
         a = _group_geoms(model, spec, "group_a", spec.group_a)
         b = _group_geoms(model, spec, "group_b", spec.group_b)
@@ -970,23 +1072,30 @@ class Clearance(Predicate):
         self._first, self._second = first, second
         self._reach = rb[first] + rb[second] + _BROAD_SLACK
         self._unbounded = (rb[first] == 0.0) | (rb[second] == 0.0)
-        self._reach2: tuple[float, np.ndarray, np.ndarray] | None = None
-        """(cap, reach at that cap, squared reach of a near pair) of the broad phase
-        (recomputed when the cap falls)."""
+        self._reach2 = None
+        """Unused (a key frame lists every attribute, skipped ones too: kept, so that key frames
+        stay as they were)."""
         ids, where = np.unique(np.concatenate((first, second)), return_inverse=True)
-        self._geoms = _ClearanceGeoms.of(model, ids, where[: len(pairs)], where[len(pairs) :])
-        """The geoms of the pairs (the pairs' ends index into them, ``_ends``) and what bounds
-        their moves."""
-        self._ends = (where[: len(pairs)], where[len(pairs) :])
-        self._ends_a, self._ends_b = (e.tolist() for e in self._ends)
+        ends = (where[: len(pairs)], where[len(pairs) :])
+        unbounded: list[bool] = self._unbounded.tolist()
+        geoms = self._geoms = _ClearanceGeoms.of(
+            model, pairs, ids, ends, self._reach, unbounded, compiled
+        )
+        """The geoms of the pairs (the pairs' ends index into them, ``_ends``), what bounds
+        their moves, and the arrays of the samples."""
+        self._ends = ends
+        self._ends_a, self._ends_b = (e.tolist() for e in ends)
         self._rbound = rb[ids]
-        self._unbounded_list: list[bool] = self._unbounded.tolist()
-        self._gate: _ClearanceGate | None = None
-        """The last broad phase (it holds while no centre can have moved half its margin and
-        the cap has not grown)."""
-        self._bounds: _PairBounds | None = None
-        """The reference poses and the near pairs' lower bounds (they let a pair be skipped
-        while it is provably beyond the cap)."""
+        self._unbounded_list = unbounded
+        numbers = geoms.numbers
+        numbers[_CD_DMAX], numbers[_CD_FAR] = self.distmax, _FAR * self.distmax
+        numbers[_CD_SLACK], numbers[_CD_REBASE], numbers[_CD_NEAR] = _SLACK, _REBASE, _NEAR
+        self._gate = _ClearanceGate(geoms)
+        """The broad phase (it holds while no centre can have moved half its margin and the
+        cap has not grown)."""
+        self._bounds = _PairBounds(geoms.reference, geoms.lower)
+        """The reference poses and the pairs' lower bounds (they let a pair be skipped while
+        it is provably beyond the cap)."""
         self.next_t = -math.inf
         self.value = math.inf
         self._where: tuple[int, int, float] | str | None = None
@@ -1017,55 +1126,111 @@ class Clearance(Predicate):
             return
         self.next_t = t + self.every
         self.samples += 1
-        m, dmax = self.model, self.distmax
-        # Only a pair nearer than the minimum so far can change the result: the broad phase's
-        # cap is the smaller of distmax and that minimum (exact).
-        cap = min(dmax, self.value)
         geoms = self._geoms
+        v = geoms.views
+        if v[0] is not data:
+            v = geoms.compiled_sample(data)
+        numbers = geoms.numbers
+        numbers[_CD_VALUE] = self.value
+        done = self._sample(data) if v[5] is None else v[5](v[6])
+        if done:
+            self.value = numbers[_CD_VALUE]
+            if done == _CLEAR_WHERE:
+                counts = geoms.counts
+                self._where = (counts[_CI_WHERE_I], counts[_CI_WHERE_J], t)
+
+    def _sample(self, data: mujoco.MjData) -> int:
+        """A due sample in Python, the reference of the compiled one (``_judge.c``'s
+        ``hapto_clearance_sample``: the same operations in the same order, on the same
+        arrays). The minimum so far comes in and goes out as ``numbers[_CD_VALUE]``, the
+        nearest pair's geoms as ``counts[_CI_WHERE_*]``; returns a ``_CLEAR_*`` code.
+
+        Only a pair nearer than the minimum so far can change the result: the broad phase's
+        cap is the smaller of distmax and that minimum (exact). The broad phase still holds
+        (exact) while the cap has not grown: every pair it found far was farther than its
+        reach + cap by the margin, and no centre has moved by half of it since. Past that, or
+        once a point may have moved :data:`_REBASE`, the poses now become the reference poses
+        (the bounds carried to them less the moves until now) and the broad phase is redone.
+        A near pair at least ``lower`` from the other at the reference poses is at least that
+        less both geoms' moves since (|Δc| + r·‖ΔR‖_F/√2 each) now; while that stays beyond
+        the cap it cannot change the result and is skipped, and while the near pairs' least
+        bound less twice the largest point move does, every pair is (exact).
+        """
+        geoms = self._geoms
+        counts, numbers, lower = geoms.counts, geoms.numbers, geoms.lower
         n = len(geoms.ids)
-        bounds, gate = self._bounds, self._gate
-        carried: dict[int, float] | None = None
-        moves = None
-        if bounds is None or gate is None:
-            poses = geoms.poses(data)
+        moved, shift, squares = geoms.sample(data)  # no point moved farther than shift
+        numbers[_CD_MOVED], numbers[_CD_SHIFT] = moved, shift
+        geoms.squares[:] = squares
+        value, dmax = numbers[_CD_VALUE], numbers[_CD_DMAX]
+        cap = min(dmax, value)
+        low_of = lower.tolist()
+        if not counts[_CI_READY]:  # the first sample: no bounds yet
+            low_of = [-math.inf] * len(low_of)
+            counts[_CI_READY] = 1
+        elif (
+            cap > numbers[_CD_CAP]
+            or 2.0 * moved + numbers[_CD_SLACK] >= numbers[_CD_MARGIN]
+            or shift > numbers[_CD_REBASE]
+        ):
+            mv = list(map(math.sqrt, squares))
+            geoms.moves[:] = mv
+            ea, eb, ra, rb = self._ends_a, self._ends_b, geoms.rows_a, geoms.rows_b
+            aa, ab = geoms.radius_a, geoms.radius_b
+            low_of = [
+                low - mv[ea[k]] - aa[k] * mv[ra[k]] - mv[eb[k]] - ab[k] * mv[rb[k]]
+                for k, low in enumerate(low_of)
+            ]
+        elif numbers[_CD_FLOOR] - 2.0 * shift >= cap:  # every pair skipped at once
+            if dmax < value:
+                numbers[_CD_VALUE] = dmax
+                return _CLEAR_VALUE
+            return _CLEAR_SAME
         else:
-            moved, shift, squares = geoms.sample(data)  # no point moved farther than shift
-            poses = geoms.buffer
-            # The broad phase still holds (exact) while the cap has not grown: every pair it
-            # found far was farther than the reach by the margin, and no centre has moved by
-            # half of it since. Past that, or once a geom may have moved _REBASE, the poses
-            # now become the reference poses (tighter bounds) and the broad phase is redone.
-            rebase = cap > gate.cap or 2.0 * moved + _SLACK >= gate.margin or shift > _REBASE
-            if not rebase and gate.floor - 2.0 * shift >= cap:
-                # No near pair's bound less its geoms' moves (each at most ``shift``) falls
-                # to the cap: every pair is skipped, as one by one below (exact).
-                if dmax < self.value:
-                    self.value = dmax
-                return
-            moves = list(map(math.sqrt, geoms.squares[:] if squares is None else squares))
-            if rebase:
-                carried = self._carried(bounds, moves)
-                bounds = gate = moves = None
-        if bounds is None:
-            np.copyto(geoms.reference, poses)
-            bounds = self._bounds = _PairBounds(geoms.reference, carried or {})
-        if gate is None:
-            reach = self._reach2
-            if reach is None or reach[0] != cap:
-                r = self._reach + cap
-                wide = r + _NEAR
-                reach = self._reach2 = (cap, r, wide * wide)
-            pos = poses[: 3 * n].reshape(n, 3)
-            a, b = self._ends
-            gap = pos[a] - pos[b]
-            d2 = np.add.reduce(gap * gap, axis=1)
-            # Near: within the reach and _NEAR more (so that the far pairs' margin, and with
-            # it the broad phase, lasts while the geoms move up to _NEAR / 2).
-            near = (d2 < reach[2]) | self._unbounded
-            far = ~near
-            margin = float(_MIN(np.sqrt(d2[far]) - reach[1][far])) if far.any() else 0.0
-            gate = self._gate = _ClearanceGate(margin, cap, np.flatnonzero(near).tolist())
-        lower = bounds.lower
+            mv = list(map(math.sqrt, squares))
+            geoms.moves[:] = mv
+            return self._near_pairs(data, low_of, cap, mv)
+        poses = geoms.buffer
+        np.copyto(geoms.reference, poses)
+        # The broad phase (exact): |c_i − c_j| − reach bounds a pair's distance from below
+        # (reach: the bounding radii and a slack), so a pair whose bound reaches the cap gets
+        # at least that from mj_geomDistance. Near: within reach + cap and _NEAR more (so
+        # that the far pairs' margin, and with it the broad phase, lasts while the geoms move
+        # up to _NEAR / 2). A zero radius (a plane: unbounded) is always near.
+        pos = poses[: 3 * n].tolist()
+        near: list[int] = []
+        margin, far = 0.0, False
+        wide_by = numbers[_CD_NEAR]
+        for k, (a, b, reach, unbounded) in enumerate(
+            zip(self._ends_a, self._ends_b, geoms.reach, self._unbounded_list, strict=True)
+        ):
+            r = reach + cap
+            wide = r + wide_by
+            d2 = 0.0
+            for c in range(3):
+                g = pos[3 * a + c] - pos[3 * b + c]
+                d2 += g * g
+            if d2 < wide * wide or unbounded:
+                near.append(k)
+                continue
+            beyond = math.sqrt(d2) - r
+            if not far:
+                margin, far = beyond, True
+            elif margin == margin and not margin <= beyond:  # (NaN stays, as numpy's minimum)
+                margin = beyond
+        geoms.near[: len(near)] = near
+        counts[_CI_NEAR] = len(near)
+        numbers[_CD_MARGIN], numbers[_CD_CAP] = margin, cap
+        return self._near_pairs(data, low_of, cap, None)
+
+    def _near_pairs(
+        self, data: mujoco.MjData, low_of: list[float], cap: float, moves: list[float] | None
+    ) -> int:
+        """:meth:`_sample`'s near pairs one by one (``moves`` from the reference poses, None
+        at them), from and into the bounds ``low_of`` (then written to the geoms' ``lower``)."""
+        geoms = self._geoms
+        counts, numbers = geoms.counts, geoms.numbers
+        m, value, dmax = self.model, numbers[_CD_VALUE], numbers[_CD_DMAX]
         pairs, ends_a, ends_b, unbounded = (
             self.pairs,
             self._ends_a,
@@ -1080,17 +1245,14 @@ class Clearance(Predicate):
         )
         best, arg = dmax, None  # what every pair skipped by the broad phase measures
         floor = math.inf  # the least bound of the near pairs after this sample
-        for k in gate.near:
+        for k in geoms.near[: counts[_CI_NEAR]].tolist():
             if moves is None:  # at the reference poses
                 ma = mb = 0.0
             else:
                 ma = moves[ends_a[k]] + radius_a[k] * moves[rows_a[k]]
                 mb = moves[ends_b[k]] + radius_b[k] * moves[rows_b[k]]
-            # A pair at least ``lower`` from each other at the reference poses (less their
-            # moves until then) is at least that less their moves since now: beyond the cap,
-            # it cannot change the result (exact, as the broad phase).
-            low = lower.get(k)
-            if low is not None and low - ma - mb >= cap:
+            low = low_of[k]
+            if low - ma - mb >= cap:  # (−∞, no bound: never)
                 if low < floor:
                     floor = low
                 continue
@@ -1101,27 +1263,21 @@ class Clearance(Predicate):
             else:
                 far_d = d
                 if d >= dmax:  # a better bound than distmax, for later
-                    far_d = mujoco.mj_geomDistance(m, data, i, j, _FAR * dmax, None)
-                low = lower[k] = far_d - geoms.slack[k] - ma - mb
+                    far_d = mujoco.mj_geomDistance(m, data, i, j, numbers[_CD_FAR], None)
+                low = low_of[k] = far_d - geoms.slack[k] - ma - mb
                 if low < floor:
                     floor = low
             if d < best:
                 best, arg = d, (i, j)
-        gate.floor = floor
-        if best < self.value:
-            self.value = best
-            if arg is not None and best < dmax:
-                self._where = (*arg, t)
-
-    def _carried(self, bounds: _PairBounds, moves: list[float]) -> dict[int, float]:
-        """The pairs' lower bounds at new reference poses, the poses now: a bound at the old
-        ones less the geoms' ``moves`` from them until now."""
-        g, ea, eb = self._geoms, self._ends_a, self._ends_b
-        ra, rb, aa, ab = g.rows_a, g.rows_b, g.radius_a, g.radius_b
-        return {
-            k: low - moves[ea[k]] - aa[k] * moves[ra[k]] - moves[eb[k]] - ab[k] * moves[rb[k]]
-            for k, low in bounds.lower.items()
-        }
+        geoms.lower[:] = low_of
+        numbers[_CD_FLOOR] = floor
+        if not best < value:
+            return _CLEAR_SAME
+        numbers[_CD_VALUE] = best
+        if arg is None or not best < dmax:
+            return _CLEAR_VALUE
+        counts[_CI_WHERE_I], counts[_CI_WHERE_J] = arg
+        return _CLEAR_WHERE
 
     def holding(self) -> bool:
         return self.samples > 0 and self.value < self.distmax and self.value < self.bound
