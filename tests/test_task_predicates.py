@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+from collections.abc import Iterator
 from pathlib import Path
 
 import mujoco
@@ -478,14 +479,9 @@ TUMBLER = """
 """
 
 
-def test_clearance_bounds_stay_exact_while_the_geoms_tumble() -> None:
-    """Geoms off their body's origin on a free body that turns (and a hinge on it), a plane in
-    the other group: after every sample the clearance is exactly the smallest brute-force
-    minimum (mj_geomDistance over every pair, capped at distmax) so far, so the movement
-    bound |Δc| + r·‖ΔR‖_F/√2 and the carried lower bounds never skip a nearer pair. Episodes
-    of 150 samples, each with a fresh predicate, keep the minimum from settling early."""
+def _tumbler() -> tuple[mujoco.MjModel, mujoco.MjData, ClearanceSpec]:
+    """TUMBLER, its data and a clearance between the tumbler and the post and floor."""
     m = mujoco.MjModel.from_xml_string(TUMBLER)
-    d = mujoco.MjData(m)
     spec = ClearanceSpec(
         **common("clearance", Role.FAILURE),
         group_a=GroupSpec("tumbler", ("tumbler*",)),
@@ -493,22 +489,18 @@ def test_clearance_bounds_stay_exact_while_the_geoms_tumble() -> None:
         min=0.02,
         every=0.01,
     )
-    rng = np.random.default_rng(21)
+    return m, mujoco.MjData(m), spec
+
+
+def _tumble(m: mujoco.MjModel, d: mujoco.MjData, seed: int, n: int, low: float) -> Iterator[int]:
+    """Poses the tumbler for ``n`` steps (small random moves and turns, now and then a jump;
+    its origin kept within a box whose floor is ``low`` [m]) and yields each step's index."""
+    rng = np.random.default_rng(seed)
     pos, quat, hinge = np.array([-0.4, 0.0, 0.0]), np.array([1.0, 0.0, 0.0, 0.0]), 0.0
-    calls, samples, near = 0, 0, 0
-    geom_distance = mujoco.mj_geomDistance
-
-    def counted(*args: object) -> float:
-        nonlocal calls
-        calls += 1
-        return geom_distance(*args)  # type: ignore[arg-type]
-
-    for k in range(3000):
-        if k % 150 == 0:
-            p, running = make_predicate(spec, m), math.inf
+    for k in range(n):
         big = k % 97 == 0  # now and then a jump
         pos = pos + rng.normal(0.0, 0.03 if big else 0.002, 3)
-        pos = np.clip(pos, [-0.32, -0.1, -0.15], [-0.15, 0.1, 0.2])
+        pos = np.clip(pos, [-0.32, -0.1, low], [-0.15, 0.1, 0.2])
         omega = rng.normal(0.0, 0.5 if big else 0.02, 3)  # [rad] this step
         angle = float(np.linalg.norm(omega))
         dq = np.zeros(4)
@@ -518,6 +510,27 @@ def test_clearance_bounds_stay_exact_while_the_geoms_tumble() -> None:
         hinge += float(rng.normal(0.0, 0.05))
         d.qpos[:3], d.qpos[3:7], d.qpos[7] = pos, quat, hinge
         mujoco.mj_forward(m, d)
+        yield k
+
+
+def test_clearance_bounds_stay_exact_while_the_geoms_tumble() -> None:
+    """Geoms off their body's origin on a free body that turns (and a hinge on it), a plane in
+    the other group: after every sample the clearance is exactly the smallest brute-force
+    minimum (mj_geomDistance over every pair, capped at distmax) so far, so the movement
+    bound |Δc| + r·‖ΔR‖_F/√2 and the carried lower bounds never skip a nearer pair. Episodes
+    of 150 samples, each with a fresh predicate, keep the minimum from settling early."""
+    m, d, spec = _tumbler()
+    calls, samples, near = 0, 0, 0
+    geom_distance = mujoco.mj_geomDistance
+
+    def counted(*args: object) -> float:
+        nonlocal calls
+        calls += 1
+        return geom_distance(*args)  # type: ignore[arg-type]
+
+    for k in _tumble(m, d, 21, 3000, -0.15):
+        if k % 150 == 0:
+            p, running = make_predicate(spec, m), math.inf
         mujoco.mj_geomDistance = counted
         try:
             p.update(d, float(k))  # 1 s apart: every update is a sample
@@ -783,33 +796,11 @@ def test_clearances_compiled_sample_is_its_python_one_while_the_geoms_tumble() -
     after every sample the compiled clearance sample and its Python reference hold the same
     value, place, bounds, broad phase, poses and moves, bit for bit (many new broad phases;
     the near pairs one by one in every sample, the plane's always among them)."""
-    m = mujoco.MjModel.from_xml_string(TUMBLER)
-    d = mujoco.MjData(m)
-    spec = ClearanceSpec(
-        **common("clearance", Role.FAILURE),
-        group_a=GroupSpec("tumbler", ("tumbler*",)),
-        group_b=GroupSpec("fixed", ("post", "floor")),
-        min=0.02,
-        every=0.01,
-    )
+    m, d, spec = _tumbler()
     twins = _Twins(spec, m)
-    rng = np.random.default_rng(8)
-    pos, quat, hinge = np.array([-0.4, 0.0, 0.0]), np.array([1.0, 0.0, 0.0, 0.0]), 0.0
-    low, high = np.array([-0.32, -0.1, -0.35]), np.array([-0.15, 0.1, 0.2])
-    for k in range(1500):
+    for k in _tumble(m, d, 8, 1500, -0.35):  # (down to the floor)
         if k % 150 == 0:
             twins.reset()
-        big = k % 97 == 0  # now and then a jump
-        pos = np.clip(pos + rng.normal(0.0, 0.03 if big else 0.002, 3), low, high)
-        omega = rng.normal(0.0, 0.5 if big else 0.02, 3)
-        angle = float(np.linalg.norm(omega))
-        dq = np.zeros(4)
-        mujoco.mju_axisAngle2Quat(dq, omega / max(angle, 1e-12), angle)
-        mujoco.mju_mulQuat(quat, dq, quat.copy())
-        mujoco.mju_normalize4(quat)
-        hinge += float(rng.normal(0.0, 0.05))
-        d.qpos[:3], d.qpos[3:7], d.qpos[7] = pos, quat, hinge
-        mujoco.mj_forward(m, d)
         twins.observe(d, float(k))
     # The plane is unbounded (its pairs always near, never bounded): no sample skips all.
     assert twins.redone > 20 and twins.gone_through == 1500 and twins.unbounded == 1500
