@@ -859,7 +859,7 @@ class _ClearanceGeoms:
     norm of the change of group k, its squares summed in order. :meth:`sample` is the
     reference of the compiled sample's first part (``_judge.c``'s ``clearance_moves``).
     The compiled sample is one call of ``hapto_clearance_sample`` on the arrays here (one
-    pointer block, built once per ``data``: :meth:`compiled_sample`).
+    pointer block, built once per ``data``: :meth:`views_for`).
     """
 
     model: mujoco.MjModel
@@ -974,7 +974,7 @@ class _ClearanceGeoms:
             arrays=(counts, numbers),
         )
 
-    def compiled_sample(self, data: mujoco.MjData) -> list[Any]:
+    def views_for(self, data: mujoco.MjData) -> list[Any]:
         """:attr:`views` for ``data`` (the compiled sample ``[5]`` and its pointer block
         ``[6]``, or None: the Python sample runs)."""
         v = self.views
@@ -1038,7 +1038,7 @@ class _ClearanceGeoms:
 
     def poses(self, data: mujoco.MjData) -> np.ndarray:
         """The poses now (in :attr:`buffer`)."""
-        v = self.compiled_sample(data)
+        v = self.views_for(data)
         np.take(v[1], self.coords, out=v[3])
         np.copyto(v[4], v[2])
         return self.buffer
@@ -1129,7 +1129,7 @@ class Clearance(Predicate):
         geoms = self._geoms
         v = geoms.views
         if v[0] is not data:
-            v = geoms.compiled_sample(data)
+            v = geoms.views_for(data)
         numbers = geoms.numbers
         numbers[_CD_VALUE] = self.value
         done = self._sample(data) if v[5] is None else v[5](v[6])
