@@ -11,6 +11,7 @@ import json
 import math
 import struct
 from pathlib import Path
+from typing import Any
 
 import jsonschema
 import mujoco
@@ -349,3 +350,138 @@ def test_the_message_index_is_written_as_mcap_writes_it() -> None:
             cls(channel_id=7, records=list(records)).write(rb)
             out.append(rb.end())
         assert out[0] == out[1] and len(out[0]) == 15 + 16 * n
+
+
+def _plain(e: object) -> object:
+    """A snapshot with the walker's dict subclasses (cached encodings) as plain dicts, its
+    generator states kept as they are."""
+    if type(e) is es._Verbatim:
+        return e
+    if isinstance(e, dict):
+        return {k: _plain(v) for k, v in e.items()}
+    if isinstance(e, list):
+        return [_plain(v) for v in e]
+    return e
+
+
+def _find(e: object, want: type, path: str = "root") -> list[tuple[str, object]]:
+    """(path, encoding) of the cached encodings (``want``) in a snapshot."""
+    out: list[tuple[str, object]] = []
+    if type(e) is want:
+        return [(path, e)]
+    if isinstance(e, dict):
+        for k, v in e.items():
+            out += _find(v, want, f"{path}.{k}")
+    elif isinstance(e, list):
+        for i, v in enumerate(e):
+            out += _find(v, want, f"{path}[{i}]")
+    return out
+
+
+def test_cached_encodings_are_written_as_orjson_writes_them_and_never_stale(
+    tmp_path: Path,
+) -> None:
+    """A run's engine state with its cache: the immutable parameters' encodings carry their
+    text, and encode() gives byte for byte the text of the same snapshot without them. The
+    cache serves nothing stale: a frozen fixture that holds an array (walked every time, not
+    cached) shows the array's new values, and after restore_engine_state, which writes into
+    the frozen parameters in place, the next snapshot shows the restored values."""
+    from hapto_sim.hydraulics import callbacks
+    from hapto_sim.paths import TASKS_DIR
+    from hapto_sim.session import ScriptedInputs, Session
+    from hapto_sim.session.headless import step_source
+    from hapto_sim.tasks import load_task
+
+    task = load_task(TASKS_DIR / "b_insert_upper_pin.toml")
+    session = Session(task, log_dir=tmp_path, block_periods=10)
+    try:
+        session.start()
+        run = session.run
+        src = ScriptedInputs(run)
+        with callbacks.installed():
+            for _ in range(3):
+                step_source(session, src)
+        first = run.engine_state()
+        again = run.engine_state()  # served from the cache
+        cached = _find(again, es._Encoded)
+        assert len(cached) > 10 and any(".config" in p for p, _ in cached)
+        assert es.encode(again) == es.encode(_plain(again)) == es.encode(_plain(first))
+        # A frozen fixture holding an array: its new values, not the last snapshot's.
+        i, chain, arr = _frozen_array(run.loop.fixtures.fixtures)
+        before = arr.copy()
+        try:
+            arr += 0.25
+            e = json.loads(es.encode(run.engine_state()))
+            e = e["v"]["loop"]["v"]["fixtures"]["v"]["fixtures"]["$t"][i]
+            for name in chain:
+                e = e["v"][name]
+            assert e["v"] == (before + 0.25).ravel().tolist()
+        finally:
+            arr[...] = before
+        # Restoring writes into the frozen parameters in place: no stale encoding after it.
+        state = json.loads(es.encode(run.engine_state()))
+        ik = state["v"]["loop"]["v"]["config"]["v"]["ik"]
+        name = next(k for k, v in ik["v"].items() if type(v) is float)
+        old = ik["v"][name]
+        copies = [e for e in _objects(state) if e["$o"] == ik["$o"]]  # (the IK's own too)
+        for e in copies:
+            e["v"][name] = old + 0.5
+        try:
+            run.restore_engine_state(state)
+            after = json.loads(es.encode(run.engine_state()))
+            assert after["v"]["loop"]["v"]["config"]["v"]["ik"]["v"][name] == old + 0.5
+        finally:
+            for e in copies:
+                e["v"][name] = old
+            run.restore_engine_state(state)
+        assert json.loads(es.encode(run.engine_state())) == json.loads(es.encode(_plain(first)))
+    finally:
+        session.close()
+
+
+def test_the_writers_ns_grid_test_is_pythons_round_to_9_decimals() -> None:
+    """append_encoded_rows' check that times are rounded to 1 ns (rint(t·1e9) / 1e9 gives t
+    back) says what ``round(t, 9) == t`` says, time by time: on the grid, one ulp off it,
+    half-way between two nanoseconds, and beyond the range numpy rounds (through round)."""
+    from hapto_sim.logs.writer import _on_the_ns_grid
+
+    rng = np.random.default_rng(5)
+    on = [round(x, 9) for x in rng.uniform(0.0, 3600.0, 400).tolist()]
+    on += [round(x, 9) for x in rng.uniform(0.0, 2e-6, 50).tolist()]
+    times = on + [math.nextafter(x, math.inf) for x in on] + [math.nextafter(x, 0) for x in on]
+    times += [(k + 0.5) * 1e-9 for k in range(40)] + [0.0, 5e4 + 1e-9, 5e4 + 1.5e-9, 4e4]
+    for t in times:
+        a = np.array([t])
+        want = round(t, 9) == t
+        assert _on_the_ns_grid(a, np.rint(a * 1e9), t) is want, t
+    grid = np.array(sorted(on))
+    assert _on_the_ns_grid(grid, np.rint(grid * 1e9), float(grid[-1]))
+
+
+def _frozen_array(fixtures: Any) -> tuple[int, list[str], np.ndarray]:
+    """A float array held by a frozen fixture (directly or by one of its objects): the
+    fixture's index, the attribute names down to it, the array."""
+    for i, f in enumerate(fixtures):
+        if not es._frozen(type(f)) or es._immutable(f):
+            continue
+        for k, v in vars(f).items():
+            if isinstance(v, np.ndarray) and v.dtype.kind == "f":
+                return i, [k], v
+            for k2, v2 in getattr(v, "__dict__", {}).items():
+                if isinstance(v2, np.ndarray) and v2.dtype.kind == "f" and v2.flags.writeable:
+                    return i, [k, k2], v2
+    raise AssertionError("no frozen fixture holds an array")
+
+
+def _objects(e: Any) -> list[dict[str, Any]]:
+    """Every encoded object (``{"$o": ...}``) in a snapshot."""
+    out = []
+    if isinstance(e, dict):
+        if "$o" in e:
+            out.append(e)
+        for v in e.values():
+            out += _objects(v)
+    elif isinstance(e, list):
+        for v in e:
+            out += _objects(v)
+    return out

@@ -103,6 +103,25 @@ class _Verbatim(dict):  # type: ignore[type-arg]
     its integers exceed the 64 bits orjson takes)."""
 
 
+class _Encoded(dict):  # type: ignore[type-arg]
+    """The encoding of an immutable object with its JSON text, which :func:`encode` writes as
+    it is (a cached encoding is written once, not at every key frame)."""
+
+    __slots__ = ("text",)
+    text: bytes
+
+
+def _encoded(out: dict[str, Any]) -> dict[str, Any]:
+    """``out`` as an :class:`_Encoded` with its text (as it is if orjson cannot write it)."""
+    try:
+        text = orjson.dumps(out, option=_ORJSON, default=_verbatim)
+    except orjson.JSONEncodeError:
+        return out
+    enc = _Encoded(out)
+    enc.text = text
+    return enc
+
+
 _FROZEN: dict[type, bool] = {}
 #: An array dtype's kind and its ``str`` (which numpy builds anew on every access).
 _DTYPES: dict[np.dtype[Any], tuple[str, str]] = {}
@@ -276,21 +295,22 @@ class _Walker:
             return out
         if kind is _FROZEN_OBJECT and self.cache is not None:
             # An immutable object is encoded without an id (a second reference to it is
-            # encoded again, not as a $ref), so that its encoding can be reused.
+            # encoded again, not as a $ref), so that its encoding can be reused; a frozen
+            # object that holds a mutable value is remembered as such (None) and walked.
             key = (id(v), path)
             hit = self.cache.entries.get(key)
             if hit is None or hit[0] is not v:
-                hit = None
+                out = None
+                before = self.values
                 if _immutable(v):
-                    before = self.values
                     self.inside_immutable += 1
                     try:
-                        out = {"$o": _class_name(type(v)), "v": self._attrs(v, path)}
+                        out = _encoded({"$o": _class_name(type(v)), "v": self._attrs(v, path)})
                     finally:
                         self.inside_immutable -= 1
-                    hit = (v, out, self.values - before)
-            if hit is not None:
-                self.fresh[key] = hit
+                hit = (v, out, self.values - before)
+            self.fresh[key] = hit
+            if hit[1] is not None:
                 self.values += hit[2]
                 return hit[1]
         n = self._ref(v)
@@ -387,6 +407,8 @@ def _verbatim(obj: Any) -> Any:
     """orjson's hook for what it does not write itself: a :class:`_Verbatim` object as the
     ``json`` module's text, other subclasses of builtins as their base (an enum is tagged by
     the walker, so this is a plain value of another kind)."""
+    if type(obj) is _Encoded:
+        return orjson.Fragment(obj.text)
     if isinstance(obj, _Verbatim):
         return orjson.Fragment(json.dumps(obj, allow_nan=False, separators=(",", ":")))
     for base in (bool, int, float, str):

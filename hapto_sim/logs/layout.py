@@ -353,11 +353,12 @@ class _MessageFormat:
         head, _, times = text[3:-1].rpartition(b"]],[")
         columns = [block.split(b"],[") for block in head.split(b"]],[[")]
         stamps = times[:-1].split(b",")
-        topics = [
-            [template % row for row in zip(stamps, *[columns[j] for j in index], strict=True)]
-            for template, index in self._templates
-        ]
-        return [message for row in zip(*topics, strict=True) for message in row]
+        k = len(self._templates)
+        out: list[bytes] = [b""] * (len(stamps) * k)  # row by row, each row's topics in order
+        for j, (template, index) in enumerate(self._templates):
+            fields = zip(stamps, *[columns[i] for i in index], strict=True)
+            out[j::k] = map(template.__mod__, fields)
+        return out
 
     def encode(self, t: float, topic: str, values: Mapping[str, Any]) -> bytes | None:
         """One message of ``topic`` (this format's only topic) at ``t`` [s] (rounded to

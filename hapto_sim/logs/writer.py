@@ -193,6 +193,17 @@ def round_times(times: np.ndarray) -> np.ndarray:
     return out
 
 
+def _on_the_ns_grid(times: np.ndarray, p: np.ndarray, largest: float) -> bool:
+    """Every one of ``times`` [s] is rounded to 1 ns (``round(t, 9) == t``), given ``p``,
+    ``rint(times·1e9)``, and the largest |t|: where :func:`round_times` rounds with numpy, a
+    time is its own rounding exactly when ``p / 1e9`` gives it back (a time on the grid is the
+    double nearest to N·10⁻⁹, within far less than half a nanosecond of it); else by
+    :func:`round_times` itself."""
+    if largest < _ROUND_NS_LIMIT / 1e9:
+        return bool((p / 1e9 == times).all())
+    return bool((round_times(times) == times).all())
+
+
 class _MessageIndex(MessageIndex):
     """mcap's ``MessageIndex`` of a chunk, written with two ``struct`` calls instead of two per
     entry (mcap's ``write``: a chunk's few hundred messages took about 0.3 ms); the same bytes
@@ -465,19 +476,22 @@ class SessionLogWriter:
         payloads: list[bytes],
         seqs: list[int],
         period: int = 0,
+        span: tuple[int, int] | None = None,
     ) -> None:
         """``Writer.add_message(cid, t, payload, t, seq)`` for each message given by its
         channel id, time [ns], payload and sequence number (each channel's in increasing
         time), written with one buffer write: the same records and statistics. ``period``:
         the channel ids repeat with this period (rows of messages), so each channel's index
-        entries are taken by one slice."""
+        entries are taken by one slice. ``span``: the least and the largest of ``ns``, if the
+        caller knows them."""
         if self._fast is None:
             add = self._mcap.add_message
             each = zip(cids, ns, payloads, seqs, strict=True)
             self._chunks(lambda: [add(c, t, p, t, q) for c, t, p, q in each])
             return
         cb, stats, finish, size = self._fast
-        lo, hi, n = min(ns), max(ns), len(payloads)
+        lo, hi = (min(ns), max(ns)) if span is None else span
+        n = len(payloads)
         if stats.message_count == 0 or lo < stats.message_start_time:
             stats.message_start_time = lo
         if hi > stats.message_end_time:
@@ -655,26 +669,29 @@ class SessionLogWriter:
             return
         before = max(self._last_t.get(t, -math.inf) for t in topics)
         first, last = ts[0], ts[-1]
+        p = np.rint(given * 1e9)  # round(t * 1e9) of each, exactly (times on the 1 ns grid)
         if (
             not all(t in self._encoded_topics for t in topics)
             or len(payloads) != m * k
             or not (0.0 <= first and before < first and math.isfinite(last))
             or not all(map(operator.lt, ts, ts[1:]))
-            or not (round_times(given) == given).all()
+            or not _on_the_ns_grid(given, p, last)
         ):
             raise InvalidInput(
                 f"{self.path}: {list(topics)}: unknown or packed topics, {len(payloads)} "
                 f"payloads for {m} times, or times {ts[:3]}... not >= 0, increasing, rounded "
                 f"to 1 ns and after {before!r}"
             )
-        ns = np.rint(given * 1e9).astype(np.int64)  # round(t * 1e9) of each, exactly
+        ns = p.astype(np.int64)
+        ns += self.start_ns
         seqs = np.arange(m)[:, None] + np.array([self.counts[t] for t in topics])
         self._add_columns(
             [self._channels[t] for t in topics] * m,
-            np.repeat(ns + self.start_ns, k).tolist(),
+            np.repeat(ns, k).tolist(),
             payloads,
             seqs.ravel().tolist(),
             period=k,
+            span=(int(ns[0]), int(ns[-1])),
         )
         for t in topics:
             self.counts[t] += m

@@ -511,6 +511,9 @@ class TaskRun:
             InvalidInput: the state does not fit this run.
         """
         _engine_state.restore(self, dict(state), skip=_not_state)
+        # Restoring writes into the objects in place, frozen parameters too: the encodings
+        # cached from before would be stale.
+        self._snapshot_cache = _engine_state.SnapshotCache()
         self._guidance_key = None
         fast = getattr(self.loop, "_fast", None)
         if fast is not None:  # the compiled step reloads the restored state, fixtures, gains
