@@ -1,8 +1,9 @@
 """Build of the optional compiled fast paths: the hydraulic callback
 (hapto_sim/hydraulics/_kernel.c), the teleoperation loop's whole step
 (hapto_sim/teleop/_fast_step.c), the bilateral rig's closed loop (hapto_sim/rig/_rig_loop.c),
-a mesh region's nearest-point query (hapto_sim/virtual_fixtures/_mesh_query.c) and the per-block
-arithmetic of the task predicates (hapto_sim/tasks/_judge.c).
+a mesh region's nearest-point query (hapto_sim/virtual_fixtures/_mesh_query.c), the per-block
+arithmetic of the task predicates (hapto_sim/tasks/_judge.c) and the session log's observation
+records (hapto_sim/logs/_splice.c).
 
 Everything else about the package is declared in pyproject.toml. The extensions are plain C,
 loaded with ctypes (through hapto_sim.native, each by its module), and need only the
@@ -57,5 +58,6 @@ setup(
             "hapto_sim.virtual_fixtures._mesh_query", "hapto_sim/virtual_fixtures/_mesh_query.c"
         ),
         _extension("hapto_sim.tasks._judge", "hapto_sim/tasks/_judge.c"),
+        _extension("hapto_sim.logs._splice", "hapto_sim/logs/_splice.c"),
     ]
 )

@@ -50,6 +50,7 @@ from hapto_sim.exceptions import InvalidInput
 from hapto_sim.logs.engine_state import encode as encode_engine_state
 from hapto_sim.logs.keyframe import capture
 from hapto_sim.logs.reader import KeyFrame, LogStream
+from hapto_sim.logs.splice import Splice
 from hapto_sim.logs.topics import Field, Topic
 from hapto_sim.logs.writer import SessionLogWriter, round_times, sha256
 
@@ -331,12 +332,19 @@ class _MessageFormat:
         """Every number is rounded to decimals >= 0 (else :meth:`encode_rows` gives None)."""
         self.scale = np.array(scale)
         self._buf = np.empty(col)
+        self.splice = Splice(
+            [template for template, _ in self._templates],
+            [index for _, index in self._templates],
+            len(self._columns),
+        )
+        """The messages of :meth:`encode_text`'s text (and their MCAP records)."""
 
-    def encode_rows(self, ns: list[int], values: np.ndarray) -> list[bytes] | None:
-        """The messages of ``values`` (m, :attr:`width`), row by row, each row's topics in
-        order, at the times ``ns`` (m) [ns, the times rounded to 1 ns]; None where a value
-        is not finite or a mantissa is out of range (the caller then takes the validating
-        path, which names the problem)."""
+    def encode_text(self, ns: list[int], values: np.ndarray) -> bytes | None:
+        """orjson's text of the rows ``values`` (m, :attr:`width`) at the times ``ns`` (m)
+        [ns, the times rounded to 1 ns]: each field's rows (a block), then the times, which
+        :attr:`splice` makes the messages of; None where a value is not finite or a mantissa
+        is out of range (the caller then takes the validating path, which names the
+        problem)."""
         if not self.usable:
             return None
         mantissas = np.rint(values * self.scale)
@@ -349,16 +357,14 @@ class _MessageFormat:
         ]
         arrays.append(np.array(ns, dtype=np.int64))
         # [[[row 0 of field 0],[row 1 ...]],[[row 0 of field 1] ...] ... ,[t0,t1,...]]
-        text = orjson.dumps(arrays, option=orjson.OPT_SERIALIZE_NUMPY)
-        head, _, times = text[3:-1].rpartition(b"]],[")
-        columns = [block.split(b"],[") for block in head.split(b"]],[[")]
-        stamps = times[:-1].split(b",")
-        k = len(self._templates)
-        out: list[bytes] = [b""] * (len(stamps) * k)  # row by row, each row's topics in order
-        for j, (template, index) in enumerate(self._templates):
-            fields = zip(stamps, *[columns[i] for i in index], strict=True)
-            out[j::k] = map(template.__mod__, fields)
-        return out
+        return orjson.dumps(arrays, option=orjson.OPT_SERIALIZE_NUMPY)
+
+    def encode_rows(self, ns: list[int], values: np.ndarray) -> list[bytes] | None:
+        """The messages of ``values`` (m, :attr:`width`), row by row, each row's topics in
+        order, at the times ``ns`` (m) [ns, the times rounded to 1 ns]; None where a value
+        is not finite or a mantissa is out of range (:meth:`encode_text`)."""
+        text = self.encode_text(ns, values)
+        return None if text is None else self.splice.payloads(text)
 
     def encode(self, t: float, topic: str, values: Mapping[str, Any]) -> bytes | None:
         """One message of ``topic`` (this format's only topic) at ``t`` [s] (rounded to
@@ -607,9 +613,9 @@ class SessionRecorder:
         times ``ts``, rounded to 1 ns) and their ``/tool_poses`` where ``poses``, in one
         write each."""
         ns = [round(t * 1e9) for t in ts]  # exact: ts are rounded to 1 ns
-        payloads = None if obs.shape[1] != self._flat.width else self._flat.encode_rows(ns, obs)
+        text = None if obs.shape[1] != self._flat.width else self._flat.encode_text(ns, obs)
         w = self.writer
-        if payloads is None:  # the validating path: it names what is wrong
+        if text is None:  # the validating path: it names what is wrong
             for t, vec, pose in zip(ts, obs, poses, strict=True):
                 obs_t = self._flat.split(vec)
                 for topic, values in obs_t.items():
@@ -617,7 +623,7 @@ class SessionRecorder:
                 if pose:
                     self._poses(t, obs_t["slave"])
             return
-        w.append_encoded_rows(self._flat.names, ts, payloads)
+        w.append_spliced_rows(self._flat.names, ts, text, self._flat.splice)
         rows = [i for i, pose in enumerate(poses) if pose]
         if rows:  # tip, desired tip, target [m, 0.1 mm]: orjson's shortest text of each
             places = np.round(obs[np.array(rows)[:, None], self._pose_cols], 4)

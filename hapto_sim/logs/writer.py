@@ -68,6 +68,7 @@ from mcap.records import MessageIndex
 from mcap.writer import CompressionType, IndexType, Writer
 
 from hapto_sim.exceptions import InvalidInput
+from hapto_sim.logs.splice import Splice
 from hapto_sim.logs.topics import (
     JSON_SCHEMA_DIALECT,
     RESERVED_TOPICS,
@@ -489,9 +490,33 @@ class SessionLogWriter:
             each = zip(cids, ns, payloads, seqs, strict=True)
             self._chunks(lambda: [add(c, t, p, t, q) for c, t, p, q in each])
             return
-        cb, stats, finish, size = self._fast
-        lo, hi = (min(ns), max(ns)) if span is None else span
         n = len(payloads)
+        sizes = list(map(len, payloads))
+        lengths = list(map(operator.add, sizes, repeat(22)))  # a record's, after its opcode
+        buf = self._fast[0].record_writer._buffer
+        offsets = list(accumulate(map(operator.add, sizes, repeat(31)), initial=buf.tell()))[:n]
+        parts: list[bytes] = [b""] * (2 * n)
+        parts[::2] = map(_MESSAGE_HEAD.pack, repeat(Opcode.MESSAGE, n), lengths, cids, seqs, ns, ns)
+        parts[1::2] = payloads
+        row = cids[:period] if period else cids
+        self._add_records(row, ns, b"".join(parts), offsets, span)
+
+    def _add_records(
+        self,
+        cids: list[int],
+        ns: list[int],
+        records: bytes,
+        offsets: list[int],
+        span: tuple[int, int] | None = None,
+    ) -> None:
+        """Message records (``records``, heads and payloads, starting at ``offsets`` in the
+        chunk) of rows of messages of the channels ``cids`` (one message each a row) at the
+        rows' times ``ns`` [ns]: into the open chunk, with their statistics and index
+        entries (each channel's by one slice). ``span``: the least and the largest time, if
+        the caller knows them."""
+        cb, stats, finish, size = self._fast  # type: ignore[misc]
+        lo, hi = (min(ns), max(ns)) if span is None else span
+        n, k = len(offsets), len(cids)
         if stats.message_count == 0 or lo < stats.message_start_time:
             stats.message_start_time = lo
         if hi > stats.message_end_time:
@@ -503,25 +528,17 @@ class SessionLogWriter:
         stats.message_count += n
         cb.num_messages += n
         counts = stats.channel_message_counts
-        buf = cb.record_writer._buffer
-        sizes = list(map(len, payloads))
-        lengths = list(map(operator.add, sizes, repeat(22)))  # a record's, after its opcode
         indices = cb.message_indices  # each message's time and offset in the chunk, by channel
-        offsets = list(accumulate(map(operator.add, sizes, repeat(31)), initial=buf.tell()))[:n]
-        for j, cid in enumerate(cids[:period] if period else cids):
+        each = len(ns) == n  # a time per message (else one per row)
+        for j, cid in enumerate(cids):
             index = indices.get(cid)
             if index is None:
                 index = indices[cid] = _MessageIndex(channel_id=cid, records=[])
-            if period:
-                index.records += zip(ns[j::period], offsets[j::period], strict=True)
-                counts[cid] += n // period
-            else:
-                index.records.append((ns[j], offsets[j]))
-                counts[cid] += 1
-        parts: list[bytes] = [b""] * (2 * n)
-        parts[::2] = map(_MESSAGE_HEAD.pack, repeat(Opcode.MESSAGE, n), lengths, cids, seqs, ns, ns)
-        parts[1::2] = payloads
-        buf.write(b"".join(parts))
+            times = ns[j::k] if each else ns
+            index.records += zip(times, offsets[j::k], strict=True)
+            counts[cid] += n // k
+        buf = cb.record_writer._buffer
+        buf.write(records)
         if buf.tell() > size:
             self._chunks(finish)
 
@@ -656,6 +673,57 @@ class SessionLogWriter:
             InvalidInput: an unknown or packed topic, the wrong number of payloads, bad times
                 or a closed log (nothing is written then).
         """
+        checked = self._rows_checked(topics, times, len(payloads))
+        if checked is None:
+            return
+        ns, first, last = checked
+        m, k = ns.shape[0], len(topics)
+        seqs = np.arange(m)[:, None] + np.array([self.counts[t] for t in topics])
+        self._add_columns(
+            [self._channels[t] for t in topics] * m,
+            np.repeat(ns, k).tolist(),
+            payloads,
+            seqs.ravel().tolist(),
+            period=k,
+            span=(int(ns[0]), int(ns[-1])),
+        )
+        self._rows_written(topics, m, first, last)
+
+    def append_spliced_rows(
+        self, topics: Sequence[str], times: Sequence[float] | np.ndarray, text: bytes,
+        splice: Splice,
+    ) -> None:  # fmt: skip
+        """:meth:`append_encoded_rows` of the payloads ``splice`` makes of ``text``
+        (:class:`~hapto_sim.logs.splice.Splice`, the recorder's observation topics): their
+        records built in one pass (compiled where built), the same bytes.
+
+        Raises:
+            InvalidInput: as :meth:`append_encoded_rows`, or ``text`` does not hold the rows.
+        """
+        if self._fast is None:  # (an mcap laid out otherwise: message by message)
+            self.append_encoded_rows(topics, times, splice.payloads(text))
+            return
+        m = len(times)
+        checked = self._rows_checked(topics, times, m * len(topics))
+        if checked is None:
+            return
+        ns, first, last = checked
+        cids = [self._channels[t] for t in topics]
+        buf = self._fast[0].record_writer._buffer
+        try:
+            records, offsets = splice.records(
+                text, m, cids, [self.counts[t] for t in topics], ns, buf.tell()
+            )
+        except ValueError as exc:
+            raise InvalidInput(f"{self.path}: {list(topics)}: {exc}") from None
+        self._add_records(cids, ns.tolist(), records, offsets, (int(ns[0]), int(ns[-1])))
+        self._rows_written(topics, m, first, last)
+
+    def _rows_checked(
+        self, topics: Sequence[str], times: Sequence[float] | np.ndarray, n_payloads: int
+    ) -> tuple[np.ndarray, float, float] | None:
+        """The log times [ns] of rows of messages of ``topics`` at ``times`` [s], and the first
+        and last time [s] (None: no rows), after the checks of :meth:`append_encoded_rows`."""
         if self.closed:
             raise InvalidInput(f"{self.path}: writing to a closed session log")
         # The rows of a key frame's period (a hundred; a batch's when serve writes): the
@@ -666,33 +734,27 @@ class SessionLogWriter:
         ts = given.tolist()
         m, k = len(ts), len(topics)
         if not m:
-            return
+            return None
         before = max(self._last_t.get(t, -math.inf) for t in topics)
         first, last = ts[0], ts[-1]
         p = np.rint(given * 1e9)  # round(t * 1e9) of each, exactly (times on the 1 ns grid)
         if (
             not all(t in self._encoded_topics for t in topics)
-            or len(payloads) != m * k
+            or n_payloads != m * k
             or not (0.0 <= first and before < first and math.isfinite(last))
             or not all(map(operator.lt, ts, ts[1:]))
             or not _on_the_ns_grid(given, p, last)
         ):
             raise InvalidInput(
-                f"{self.path}: {list(topics)}: unknown or packed topics, {len(payloads)} "
+                f"{self.path}: {list(topics)}: unknown or packed topics, {n_payloads} "
                 f"payloads for {m} times, or times {ts[:3]}... not >= 0, increasing, rounded "
                 f"to 1 ns and after {before!r}"
             )
         ns = p.astype(np.int64)
         ns += self.start_ns
-        seqs = np.arange(m)[:, None] + np.array([self.counts[t] for t in topics])
-        self._add_columns(
-            [self._channels[t] for t in topics] * m,
-            np.repeat(ns, k).tolist(),
-            payloads,
-            seqs.ravel().tolist(),
-            period=k,
-            span=(int(ns[0]), int(ns[-1])),
-        )
+        return ns, first, last
+
+    def _rows_written(self, topics: Sequence[str], m: int, first: float, last: float) -> None:
         for t in topics:
             self.counts[t] += m
             self._last_t[t] = last
