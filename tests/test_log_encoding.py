@@ -485,3 +485,110 @@ def _objects(e: Any) -> list[dict[str, Any]]:
         for v in e:
             out += _objects(v)
     return out
+
+
+def test_the_compiled_splice_gives_the_references_records_bit_for_bit() -> None:
+    """Splice.records (the compiled library) against records_reference (bytes.split, % and a
+    struct head per record): the same record bytes and offsets, for the recorder's observation
+    topics and for other layouts (one topic, one row, width-1 fields, booleans, long numbers),
+    at several chunk offsets, sequences and times; a text that does not hold the rows is
+    refused by both."""
+    from hapto_sim.logs.splice import Splice, compiled
+
+    if compiled() is None:
+        pytest.skip("the compiled splice (_splice) is not built")
+    rng = np.random.default_rng(3)
+    cases = [
+        {"master": MASTER, "slave": SLAVE, "hardware": hardware_topic(["a", "b", "c"])},
+        {"hardware": hardware_topic([])},
+        {"x": Topic({"v": Field(decimals=3), "ok": Field(kind="boolean")})},
+    ]
+    for topics in cases:
+        fmt = _MessageFormat(topics)
+        k = len(topics)
+        for m in (1, 2, 37, 100):
+            values = rng.normal(0.0, 1.0, (m, fmt.width)) * rng.choice([1e-7, 1.0, 1e9], (m, 1))
+            values[rng.random((m, fmt.width)) < 0.2] = 0.0
+            ns = np.cumsum(rng.integers(1, 10**9, m)) + 10**18
+            text = fmt.encode_text(ns.tolist(), values)
+            assert text is not None
+            cids = rng.integers(1, 60000, k).tolist()
+            seq0 = rng.integers(0, 2**31, k).tolist()
+            base = int(rng.integers(0, 2**40))
+            got = fmt.splice.records(text, m, cids, seq0, ns, base)
+            want = fmt.splice.records_reference(text, m, cids, seq0, ns, base)
+            assert got[0] == want[0] and got[1] == want[1]
+            assert len(got[1]) == m * k and got[1][0] == base
+            with pytest.raises(ValueError):
+                fmt.splice.records(text[:-2], m, cids, seq0, ns, base)
+            with pytest.raises(ValueError):
+                fmt.splice.records_reference(text, m + 1, cids, seq0, ns, base)
+            with pytest.raises(ValueError):
+                fmt.splice.records(text, m + 1, cids, seq0, np.append(ns, ns[-1] + 1), base)
+    with pytest.raises(ValueError, match="one %s"):
+        Splice([b'{"t":%se-9}'], [[0]], 1)
+
+
+def test_a_missing_splice_library_falls_back_with_one_warning(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """Without the _splice library the recorder writes the same messages through the Python
+    reference, after one warning that says so."""
+    from hapto_sim import native
+    from hapto_sim.logs import splice
+
+    model = compile_model(MODELS_DIR / "liveline" / "scene_hook.xml")
+    data = mujoco.MjData(model)
+    with monkeypatch.context() as patch:  # (only the splice's loader: not cached)
+        patch.setattr(native, "extension_path", lambda *_a: None)
+        with pytest.warns(RuntimeWarning, match="compiled log records unavailable"):
+            assert splice.compiled.__wrapped__() is None
+    rng = np.random.default_rng(4)
+    logs = []
+    for name, lib in (("c", True), ("py", False)):
+        rec = SessionRecorder(
+            tmp_path / f"{name}.mcap", model=model, data=data, control_rate=1000.0,
+            object_joints=["a"], meta={},
+        )  # fmt: skip
+        if not lib:
+            rec._flat.splice._lib = None
+        rng = np.random.default_rng(4)
+        for k0 in range(0, 2000, 100):
+            obs = rng.normal(0.0, 0.1, (10, rec._flat.width))
+            t = np.arange(k0, k0 + 100) * 1e-3
+            z = np.zeros(100)
+            rec.steps(k0, t, hand=rng.normal(0, 0.1, (100, 3)), button=z, clutch_pressed=z,
+                      phase=0, observe=lambda obs=obs: obs)  # fmt: skip
+        rec.close({})
+        logs.append(read_log(tmp_path / f"{name}.mcap"))
+    for topic in ("master", "slave", "hardware"):
+        a, b = logs[0][topic], logs[1][topic]
+        assert a.t.tolist() == b.t.tolist() and len(a.t) == 200
+        for field in a.fields:
+            assert a[field].tobytes() == b[field].tobytes()
+
+
+def test_a_key_frame_without_a_regions_float_tuple_restores_it() -> None:
+    """Key frames written before the regions' plain-float tuple (``_floats``) existed restore
+    it from the region's recorded attributes (Region.__setstate__), whether the region is
+    restored into another one of its class or built anew (a region created during the run):
+    the tuple of a region built from those parameters, and the same signed distances."""
+    from hapto_sim.virtual_fixtures.regions import BoxRegion, CapsuleRegion, SphereRegion
+
+    pairs = [
+        (SphereRegion([0.1, 0.2, 0.3], 0.05), SphereRegion([1.0, 1.0, 1.0], 0.2)),
+        (CapsuleRegion([0, 0, 0], [0.3, 0.1, 0.0], 0.04), CapsuleRegion([1, 2, 3], [1, 2, 4], 1)),
+        (
+            BoxRegion([0.2, 0, 0], [0.1, 0.2, 0.3], [1, 0, 0, 0]),
+            BoxRegion([5, 5, 5], [1, 1, 1], [0, 1, 0, 0]),
+        ),  # noqa: E501
+    ]
+    points = [[0.15, 0.22, 0.31], [0.0, 0.05, 0.0], [0.3, 0.3, 0.3]]
+    for region, other in pairs:
+        old = json.loads(es.encode(es.snapshot(region)))
+        del old["v"]["_floats"]  # as written before it existed
+        es.restore(other, old)
+        built = es._Restorer(lambda _p: False).dec(None, old, "root")
+        for got in (other, built):
+            assert type(got) is type(region) and got._floats == region._floats
+            assert got.signed_distance_list(points) == region.signed_distance_list(points)

@@ -8,7 +8,9 @@ back into a freshly built engine for the same task and seed, in place where it c
 their identity, so aliases stay aliases). Objects of other libraries (MuJoCo's model and data,
 Pinocchio, trimesh, coal), functions and classes are taken as configuration and skipped: the
 fresh engine already has them. Objects created during the run are rebuilt from their class
-(looked up only inside :mod:`hapto_sim`) and their recorded attributes.
+(looked up only inside :mod:`hapto_sim`) and their recorded attributes; a class with a
+``__setstate__`` (pickle's) is given them through it, so that it can rebuild what it derives
+from them (a region's plain-float tuple, which older key frames do not hold).
 
 The encoding is tagged JSON: ``{"$a": dtype, "s": shape, "v": [...]}`` for arrays, ``{"$f":
 "nan"}`` for non-finite floats, ``{"$t": [...]}`` tuples, ``{"$o": "module:Class", "v": {...}}``
@@ -522,6 +524,13 @@ def _decode(r: _Restorer, fresh: Any, e: Any, path: str) -> Any:  # noqa: C901
         cls = _lookup(e["$o"])
         obj = fresh if type(fresh) is cls else cls.__new__(cls)
         r.early(e, obj)
+        setstate = getattr(cls, "__setstate__", None)
+        if setstate is not None:  # the class sets its state itself (and what it derives)
+            state = dict(vars(obj))
+            for k, x in e["v"].items():
+                state[k] = _dec(state.get(k), x, f"{path}.{k}")
+            setstate(obj, state)
+            return obj
         for k, x in e["v"].items():
             current = vars(obj).get(k)
             object.__setattr__(obj, k, _dec(current, x, f"{path}.{k}"))
