@@ -1,12 +1,12 @@
 """The project's compiled extensions (``_kernel``, ``_fast_step``, ``_rig_loop``,
-``_mesh_query``, ``_judge``): where a built library sits and how it is opened.
+``_mesh_query``, ``_judge``, ``_splice``): where a built library sits and how it is opened.
 
 They are plain C shared libraries without the CPython API, opened with :mod:`ctypes`; each
 loader (:mod:`hapto_sim.hydraulics.kernel`, :mod:`hapto_sim.teleop.fast_step`,
 :mod:`hapto_sim.rig.fast_loop`, :func:`hapto_sim.virtual_fixtures.mesh_region.compiled_query`,
-:func:`hapto_sim.tasks.predicates.judge_kernels`) checks its own layout after opening and falls
-back to its reference (Python, numpy or coal), with the reason, when a library is missing or
-stale.
+:func:`hapto_sim.tasks.predicates.judge_kernels`, :func:`hapto_sim.logs.splice.compiled`) checks
+its own layout after opening and falls back to its reference (Python, numpy or coal), with the
+reason, when a library is missing or stale.
 """
 
 from __future__ import annotations
