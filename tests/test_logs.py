@@ -15,6 +15,7 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+import orjson
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -25,6 +26,7 @@ from hapto_sim.hydraulics import compile_model
 from hapto_sim.logs import Field, LogStream, SessionLogWriter, Topic, read_log
 from hapto_sim.logs import keyframe as kf
 from hapto_sim.logs.reader import MAGIC
+from hapto_sim.logs.splice import Splice
 from hapto_sim.paths import MODELS_DIR
 
 TOPICS = {
@@ -585,7 +587,11 @@ def test_the_writers_fast_message_path_writes_what_mcap_add_message_writes(
             if k % 7 == 0:
                 w.append(k * 1e-3, "b", y=k / 7)
         w.append_encoded_rows(("b",), [3.5, 3.6], [b'{"t":3.5,"y":1.0}', b'{"t":3.6,"y":2.0}'])
-        w.event(3.7, "done")
+        rows = [np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]), np.array([38, 39])]
+        text = orjson.dumps(rows, option=orjson.OPT_SERIALIZE_NUMPY)
+        splice = Splice([b'{"t":%se-1,"x":[%s]}'], [[0]], 1)  # compiled where built
+        w.append_spliced_rows(("a",), [3.8, 3.9], text, splice)
+        w.event(3.9, "done")
         w.close({"ok": True})
         with open(path, "rb") as f:
             reader = make_reader(f)
@@ -602,7 +608,8 @@ def test_the_writers_fast_message_path_writes_what_mcap_add_message_writes(
         summaries.append((msgs, chunks, st.message_count, dict(st.channel_message_counts),
                           st.message_start_time, st.message_end_time))  # fmt: skip
     assert summaries[0] == summaries[1]
-    assert len(summaries[0][1]) > 10 and summaries[0][2] == 3000 + 429 + 2 + 1
+    assert len(summaries[0][1]) > 10 and summaries[0][2] == 3000 + 429 + 2 + 2 + 1
+    assert [m[3] for m in summaries[0][0] if m[0] == "/a"][-1] == b'{"t":39e-1,"x":[4.0,5.0,6.0]}'
 
 
 def test_a_packed_topic_reads_back_as_its_rows_and_as_the_old_json_rows(tmp_path: Path) -> None:
