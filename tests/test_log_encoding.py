@@ -99,18 +99,14 @@ def test_the_walkers_plans_give_the_plain_walk_and_orjson_the_json_text(tmp_path
     orjson text of a snapshot reads back as the json module's (a generator's 128-bit state
     included); and restoring it into a fresh run gives the same snapshot again."""
     from hapto_sim.hydraulics import callbacks
-    from hapto_sim.paths import TASKS_DIR
-    from hapto_sim.session import ScriptedInputs, Session
+    from hapto_sim.session import Session
     from hapto_sim.session.headless import step_source
     from hapto_sim.session.run import _not_state
-    from hapto_sim.tasks import load_task
 
-    task = load_task(TASKS_DIR / "b_insert_upper_pin.toml")
-    session = Session(task, log_dir=tmp_path, block_periods=10)
+    session, src = _started(tmp_path)
+    task = session.task
     try:
-        session.start()
         run = session.run
-        src = ScriptedInputs(run)
         cache = es.SnapshotCache()
         with callbacks.installed():
             for _ in range(3):
@@ -387,17 +383,11 @@ def test_cached_encodings_are_written_as_orjson_writes_them_and_never_stale(
     cached) shows the array's new values, and after restore_engine_state, which writes into
     the frozen parameters in place, the next snapshot shows the restored values."""
     from hapto_sim.hydraulics import callbacks
-    from hapto_sim.paths import TASKS_DIR
-    from hapto_sim.session import ScriptedInputs, Session
     from hapto_sim.session.headless import step_source
-    from hapto_sim.tasks import load_task
 
-    task = load_task(TASKS_DIR / "b_insert_upper_pin.toml")
-    session = Session(task, log_dir=tmp_path, block_periods=10)
+    session, src = _started(tmp_path)
     try:
-        session.start()
         run = session.run
-        src = ScriptedInputs(run)
         with callbacks.installed():
             for _ in range(3):
                 step_source(session, src)
@@ -592,3 +582,15 @@ def test_a_key_frame_without_a_regions_float_tuple_restores_it() -> None:
         for got in (other, built):
             assert type(got) is type(region) and got._floats == region._floats
             assert got.signed_distance_list(points) == region.signed_distance_list(points)
+
+
+def _started(tmp_path: Path) -> tuple[Any, Any]:
+    """A started session of b_insert_upper_pin (block step) and its scripted operator."""
+    from hapto_sim.paths import TASKS_DIR
+    from hapto_sim.session import ScriptedInputs, Session
+    from hapto_sim.tasks import load_task
+
+    session = Session(load_task(TASKS_DIR / "b_insert_upper_pin.toml"), log_dir=tmp_path,
+                      block_periods=10)  # fmt: skip
+    session.start()
+    return session, ScriptedInputs(session.run)
