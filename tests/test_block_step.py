@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hapto_sim.hydraulics import compile_model
+from hapto_sim.hydraulics import callbacks, compile_model
 from hapto_sim.logs import LogStream, read_log
 from hapto_sim.logs.layout import observation_vector, observations
 from hapto_sim.paths import TASKS_DIR
@@ -46,6 +46,11 @@ def test_the_script_of_a_block_is_bitwise_the_scripts_periods(name: str) -> None
             t = t[::7]
             hands = op.hands(t)
             assert np.array_equal(hands, np.array([op.hand(float(x)) for x in t]))
+            # a window within the noise table (as the session's 1000-period windows mostly
+            # are: no masks), one across a waypoint
+            for window in (t[(t > 1.0) & (t < 2.0)], t[(t > 0.5) & (t < op.times[1] + 0.5)]):
+                want = np.array([op.hand(float(x)) for x in window])
+                assert np.array_equal(op.hands(window), want)
             assert op.buttons(t).tolist() == [op.button(float(x)) for x in t]
             assert op.clutches(t).tolist() == [op.clutch_pressed(float(x)) for x in t]
             tags = [None if i < 0 else op.phase_starts[i][0] for i in op.phase_indices(t)]
@@ -300,6 +305,45 @@ def test_a_batch_of_blocks_is_bitwise_its_blocks_one_by_one(name: str, tmp_path:
     assert [(e.t, e.kind) for e in log1.events] == [(e.t, e.kind) for e in log2.events]
 
 
+def _script_to_its_end(session: Session) -> None:
+    """Start ``session`` and step it with its task's script as the headless tools do
+    (``step_source``) until the script or the session ends."""
+    from hapto_sim.session import SessionState
+    from hapto_sim.session.headless import step_source
+
+    session.start()
+    src = ScriptedInputs(session.run)
+    with callbacks.installed():
+        while session.state is SessionState.RUNNING and step_source(session, src):
+            pass
+
+
+@pytest.mark.parametrize("timeout", [5, 5.0005, 4.9995])
+def test_a_time_out_at_a_batchs_end_fails_the_run_as_period_by_period(
+    timeout: float, tmp_path: Path
+) -> None:
+    """A time-out that falls in a batch's last period (5 s: 5000 periods), one period into
+    the next batch and one period before its end: the block step fails the run after the same
+    period, with the same result, as the period-by-period engine."""
+    text = (TASKS_DIR / "c_pull_upper_pin.toml").read_text()
+    path = tmp_path / "short.toml"
+    path.write_text(text.replace("timeout = 30.0", f"timeout = {timeout}"))
+    task = load_task(path)
+    results = []
+    for block in (1, 10):
+        session = Session(task, block_periods=block)
+        try:
+            _script_to_its_end(session)
+            res = session.result.as_dict()  # type: ignore[union-attr]
+            timeout_result = next(p for p in res["predicates"] if p["kind"] == "timeout")
+            keys = ("completed", "failure_reason", "duration", "phase_times", "events")
+            results.append(({k: res[k] for k in keys}, timeout_result))
+        finally:
+            session.close()
+    assert results[0] == results[1]  # (the other predicates: per block against per period)
+    assert results[0][0]["failure_reason"].startswith("time-out")
+
+
 def test_regions_signed_distances_are_the_pointwise_ones() -> None:
     """Region.signed_distances (forbidden entry's closest approach, once per batch) equals
     signed_distance point by point, for the vectorised shapes and the default."""
@@ -479,3 +523,59 @@ def test_the_compiled_saturation_count_takes_the_batchs_valve_columns() -> None:
         ref.update(None, 0.0, {"valve_voltages": rows[pending:done, _VALVE]})  # type: ignore[arg-type]
         assert (fast.samples, fast.saturated) == (ref.samples, ref.saturated), trial
         assert plan.saturation_room == _saturation_room([ref])
+
+
+def test_the_compiled_measures_are_the_numpy_ones(monkeypatch: pytest.MonkeyPatch) -> None:
+    """TaskRun._measure_rows's compiled call (fast_step.record_measures) gives bit for bit
+    what its numpy reference gives: the haptic force's maximum and its sum in period order and
+    the saturated count, on random rows (saturated valves, equal and zero forces, batches of
+    every length) and on every batch of a real task."""
+    from hapto_sim.teleop import fast_step
+
+    assert fast_step.available()
+    task = load_task(TASK)
+    run = TaskRun(task, block_periods=10)
+    try:
+        rng = np.random.default_rng(3)
+        rows = np.zeros((100, fast_step.RECORD_WIDTH))
+        rows[:, 0] = np.arange(100) * 1e-3
+        rows[:, 10:13] = rng.normal(0.0, 2.0, (100, 3)) * rng.random((100, 1)) ** 4
+        rows[40:50, 10:13] = rows[40, 10:13]  # equal norms
+        rows[60:70, 10:13] = 0.0
+        rows[:, 49:55] = rng.random((100, 6)) < 0.05
+        got = []
+        for reference in (False, True):
+            run.max_force, run.force_sum, run.saturated_steps = 0.5, 1.25, 3
+            for k in range(1, 101, 7):
+                run._measure_rows(rows[:k], reference)
+            got.append((run.max_force.hex(), run.force_sum.hex(), run.saturated_steps))
+            for i in range(100):  # each row's norm alone (a sum hides one that is 1 ulp off)
+                run.max_force, run.force_sum, run.saturated_steps = 0.0, 0.0, 0
+                run._measure_rows(rows[i : i + 1], reference)
+                got.append((run.max_force.hex(), run.force_sum.hex(), run.saturated_steps))
+        assert got[:101] == got[101:]
+        assert got[0][2] > 3 and float.fromhex(got[0][0]) > 0.5
+    finally:
+        run.close()
+    measure = TaskRun._measure_rows
+    names = ("max_force", "force_sum", "saturated_steps", "max_path_deviation")
+    batches = []
+
+    def both(self: TaskRun, rows: np.ndarray, reference: bool = False) -> None:
+        before = [getattr(self, n) for n in names]
+        measure(self, rows, True)
+        want = [getattr(self, n) for n in names]
+        for n, v in zip(names, before, strict=True):
+            setattr(self, n, v)
+        measure(self, rows)
+        assert [getattr(self, n) for n in names] == want
+        batches.append(rows.shape[0])
+
+    monkeypatch.setattr(TaskRun, "_measure_rows", both)
+    session = Session(task, block_periods=10)
+    try:
+        _script_to_its_end(session)
+        run = session.run
+        assert len(batches) >= 150 and run.max_force > 0.0 and run.max_path_deviation
+    finally:
+        session.close()

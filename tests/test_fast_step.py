@@ -424,21 +424,25 @@ def test_the_state_stays_in_c_between_calls(monkeypatch: pytest.MonkeyPatch) -> 
     from hapto_sim.session.headless import step_source
 
     counts = {"load": 0, "call": 0}
-    load, span = fast_step.FastStep._load_state, fast_step.FastStep.run_span
+    load = fast_step.FastStep._load_state
 
     def counted_load(self: fast_step.FastStep) -> None:
         counts["load"] += 1
         load(self)
 
-    def counted_span(self: fast_step.FastStep, *args: object) -> tuple[int, int]:
-        counts["call"] += 1
-        return span(self, *args)  # type: ignore[arg-type]
-
     monkeypatch.setattr(fast_step.FastStep, "_load_state", counted_load)
-    monkeypatch.setattr(fast_step.FastStep, "run_span", counted_span)
     task = load_task(TASKS_DIR / "b_insert_upper_pin.toml")
     session = Session(task, block_periods=10)
     session.start()
+    call = session.run.loop._fast._c  # type: ignore[union-attr]
+    fn = call.fn
+    assert fn is not None
+
+    def counted_call(*args: object) -> int:  # every compiled call (run_span's and held ones)
+        counts["call"] += 1
+        return fn(*args)  # type: ignore[arg-type]
+
+    call.fn = counted_call
     source = ScriptedInputs(session.run)
     with callbacks.installed():
         while session.run.steps < 6000 and step_source(session, source):
@@ -477,18 +481,25 @@ def test_state_held_back_over_a_batch_is_handed_over_as_after_every_call(
     def eager(self: fast_step.FastStep, *args: object) -> tuple[int, int]:
         return span(self, *args[:6])  # type: ignore[arg-type]
 
-    def counted(self: fast_step.FastStep, *args: object) -> tuple[int, int]:
-        was = self.loop.hydraulics.sleep.asleep
-        out = span(self, *args)  # type: ignore[arg-type]
-        held["calls"] += self._held_back
-        held["changed"] += self._held_back and self.state[fast_step._S_SLEEP_CHANGED] != 0.0
-        assert self.loop.hydraulics.sleep.asleep is was or not self._held_back
+    fast = sessions[0].run.loop._fast
+    assert fast is not None and fast._c.fn is not None
+    fn = fast._c.fn
+
+    def counted_call(*args: object) -> int:  # the held session's compiled calls
+        was, held_back = fast.loop.hydraulics.sleep.asleep, fast._held_back
+        out = fn(*args)  # type: ignore[arg-type]
+        if held_back:  # (a call while C held the state back: the sleep record stays C's)
+            held["calls"] += 1
+            held["changed"] += fast.state[fast_step._S_SLEEP_CHANGED] != 0.0
+            assert fast.loop.hydraulics.sleep.asleep is was
         return out
+
+    fast._c.fn = counted_call
 
     asleep_seen = set()
     with callbacks.installed():
         while sessions[0].run.steps < 9000:
-            for s, src, f in zip(sessions, sources, (counted, eager), strict=True):
+            for s, src, f in zip(sessions, sources, (span, eager), strict=True):
                 monkeypatch.setattr(fast_step.FastStep, "run_span", f)
                 assert step_source(s, src)
             a, b = (s.run for s in sessions)
@@ -533,3 +544,50 @@ def test_a_change_while_the_state_is_held_back_is_refused() -> None:
         loop.device.position = loop.device.position + 0.001
         with pytest.raises(RuntimeError, match="held it back"):
             loop.hand_over()
+
+
+def test_the_rows_runner_is_run_rows_with_hold() -> None:
+    """TeleopLoop.rows_runner (the session's blocks: while C holds the state back, the
+    compiled call alone) gives bitwise the rows and the state of run_rows with hold over the
+    same ranges, and of the Python step, also where a range held back meets what C leaves to
+    Python: a button press and a clutch press and release inside a range, and a hand target
+    that is not finite (the divergence error, as run_rows raises it)."""
+    n = 100
+    hands = hand_path(6 * n, wobble=0.01)
+    buttons, clutch = np.zeros(6 * n), np.zeros(6 * n)
+    buttons[n + 37 : n + 60] = 1.0  # a press inside the second range
+    clutch[3 * n + 11 : 3 * n + 70] = 1.0  # the clutch pressed and released inside the fourth
+    ranges = [(k, k + n) for k in range(0, 6 * n, n)]
+
+    def drive(loop: TeleopLoop, hands: np.ndarray, out: np.ndarray, runner: bool) -> None:
+        run = loop.rows_runner(hands, buttons, clutch, out)
+        for start, stop in ranges:
+            if runner:
+                run(start, stop)
+            else:
+                loop.run_rows(hands, buttons, clutch, out, start, stop, hold=True)
+
+    outs = []
+    for config, runner in ((CFG, True), (CFG, False), (PYTHON, False)):
+        loop = TeleopLoop(compile_work_scene("hook"), config=config)
+        out = np.empty((6 * n, fast_step.RECORD_WIDTH))
+        with loop:
+            drive(loop, hands, out, runner)
+            loop.hand_over()
+        outs.append((out, state(loop), loop.device.position.copy()))
+        if runner:
+            assert loop._fast is not None and loop._fast.periods > 4 * n
+    for other in outs[1:]:
+        for a, b in zip(outs[0], other, strict=True):
+            assert np.array_equal(a, b)
+    bad = hands.copy()
+    bad[2 * n + 50] = np.nan
+    errors = []
+    for runner in (True, False):
+        loop = TeleopLoop(compile_work_scene("hook"), config=CFG)
+        out = np.full((6 * n, fast_step.RECORD_WIDTH), -1.0)
+        with loop, pytest.raises(Exception) as error:
+            drive(loop, bad, out, runner)
+        errors.append((type(error.value), str(error.value), out))
+    assert errors[0][:2] == errors[1][:2] and "finite" in errors[0][1]
+    assert np.array_equal(errors[0][2], errors[1][2])

@@ -237,6 +237,10 @@ class ScriptedInputs:
         """Phase index of each tag of :attr:`~ScriptedOperator.phase_starts` (−1: not a phase
         of the task; last entry: before the first tag)."""
         self._window: tuple[int, int, FloatArray, FloatArray, FloatArray, np.ndarray] | None = None
+        self._block: InputBlock | None = None
+        """The arrays :meth:`block` fills (the same ones each call of a length: the compiled
+        step binds a batch's input arrays by their addresses, :meth:`FastStep.run_span
+        <hapto_sim.teleop.fast_step.FastStep.run_span>`)."""
 
     def __call__(self, run: TaskRun) -> Inputs | None:
         dt = self._dt
@@ -273,7 +277,9 @@ class ScriptedInputs:
     def block(self, run: TaskRun, n: int) -> InputBlock | None:
         """The script's next (up to) ``n`` periods at once (the same values as ``n`` calls;
         unilateral runs only: the bilateral mode's position hold needs each period's
-        stylus)."""
+        stylus). The block's arrays are this source's own, filled again by the next call:
+        take what is needed from them before it (the session's block step and its log
+        do)."""
         if run.loop.feedback is not None:
             raise RuntimeError("ScriptedInputs.block: the bilateral hold runs period by period")
         k0 = self._k
@@ -298,7 +304,17 @@ class ScriptedInputs:
         b = min(a + n, win[1] - win[0])
         if b <= a:
             return None
-        return InputBlock(win[2][a:b], win[3][a:b], win[4][a:b], win[5][a:b])
+        out = self._block
+        if out is None or out.hands.shape[0] != b - a:
+            m = b - a
+            out = self._block = InputBlock(
+                np.empty((m, 3)), np.empty(m), np.empty(m), np.empty(m, dtype=np.int64)
+            )
+        out.hands[:] = win[2][a:b]
+        out.buttons[:] = win[3][a:b]
+        out.clutch[:] = win[4][a:b]
+        out.phase[:] = win[5][a:b]
+        return out
 
     def consume(self, n: int) -> None:
         self._k += n

@@ -87,7 +87,7 @@ from hapto_sim.tasks.spec import (
     TimeoutSpec,
 )
 from hapto_sim.teleop import StepRecord, TeleopConfig, TeleopLoop
-from hapto_sim.teleop.fast_step import RECORD_WIDTH, record_slice
+from hapto_sim.teleop.fast_step import RECORD_WIDTH, record_measures, record_slice
 from hapto_sim.teleop.force_feedback import BilateralArmParams
 from hapto_sim.teleop.link import LinkParams
 from hapto_sim.teleop.loop import ARM_HYDRAULICS_TOML, _record_from_row, _row_from_record
@@ -341,8 +341,13 @@ class TaskRun:
         self._rows = np.zeros((self.batch_periods, RECORD_WIDTH))
         most = self.batch_periods // self._obs_every + 1  # observations in a batch
         self._obs_at = np.zeros(most, dtype=np.intp)
-        self._obs_pressures = np.zeros((most, 2 * len(self.loop.hydraulics.act_adrs)))
-        self._obs_objects = np.zeros((most, max(1, len(self._object_qadr))))
+        # The state after each observation period of a batch, as step_block copies it: all of
+        # MuJoCo's act and qpos (one copy each a block), from which it takes the chamber
+        # pressures and the hardware's joints once a batch (the objects: zeros without any).
+        self._obs_pressures = np.zeros((most, self.data.act.shape[0]))
+        self._obs_objects = np.zeros(
+            (most, self.data.qpos.shape[0] if self._object_qadr.size else 1)
+        )
         self.period_hook: Callable[[int, float, dict[str, Any]], None] | None = None
         """Called after every period of a block with (step, start time, what the log records
         of it), the state after that period in :attr:`data`: the block then runs period by
@@ -767,12 +772,16 @@ class TaskRun:
 
         Between two blocks of a batch the loop's Python state (device, held target, command,
         controllers, gain schedule, sleep record) is not current: the compiled step holds it
-        back and hands it over after the batch (``run_rows(..., hold=True)``,
+        back and hands it over after the batch (``run_rows(..., hold=True)``, as
+        :meth:`~hapto_sim.teleop.TeleopLoop.rows_runner` runs it: the compiled call alone while
+        C holds the state;
         :meth:`~hapto_sim.teleop.TeleopLoop.hand_over`). What runs between blocks reads
         MuJoCo's state and the record rows, never the loop's objects.
         """
-        t = self.time
-        self._auto_phase()
+        plan = self._plan()
+        if not self.finished_phases and self._phase_due(plan):  # _auto_phase, on this plan
+            self._end_phase()
+            plan = self._plan()
         if self.failure is not None:
             return 1
         loop = self.loop
@@ -786,50 +795,72 @@ class TaskRun:
         act, qpos = data.act, data.qpos  # (views of MuJoCo's buffers: asked once a batch)
         n_obs = 0
         obs_at, pressures, objects = self._obs_at, self._obs_pressures, self._obs_objects
+        at: list[int] = []  # (the rows of the observation periods: into obs_at once a batch)
         pressure_idx, object_idx = self._pressure_idx, self._object_qadr
+        objects_too = object_idx.size > 0
         done = pending = 0
         here = self.phase_index
-        plan = self._plan()
         installed = callbacks.is_installed()
         block = self.block_periods
         b, c, p = buttons[:room].tolist(), clutch[:room].tolist(), phase[:room].tolist()
         cuts = self._batch_cuts(b, c, p, room)
+        # A plain batch: no input changes, no press at its start, and neither the phase's
+        # duration nor the time-out runs out in any of its periods (the last one included:
+        # room + 1 predicted); its blocks are then full to the next multiple of block_periods
+        # (what _next_block would give every block), and no block ends in the time-out.
+        plain = len(cuts) == 1 and not (b[0] != 0.0 and not dev.button)
+        plain = plain and self._timed_cut(room + 1, plan.duration) > room
+        # (_phase_due: a duration that ends the phase cannot run out in a plain batch, so only
+        # a success predicate that ends it can make it due there)
+        asks_due = not plain
         timeout = self.task.timeout - 1e-9
         ends_step = bool(self._n_phases) and self.finished_phases  # the session ends the step
-        t_block = t  # the block's start time [s]
+        rows_all = self._rows
+        # run_rows(hands, buttons, clutch, rows_all, j, done, hold=True); while C holds the
+        # loop's state back, the compiled call alone
+        run_block = loop.rows_runner(hands, buttons, clutch, rows_all)
+        t_block = 0.0  # the block's start time [s], read when it may capture (b[j] != 0)
+        pressed_before = None
         while True:
             j = done
             steps = self.steps
             full = block - steps % block
-            n = self._next_block(j, room, b, cuts, plan)
+            if plain:
+                n = room - j if room - j < full else full
+            else:
+                n = self._next_block(j, room, b, cuts, plan)
             done = j + n
-            rows = self._rows[j:done]
-            presses = dev.presses
-            pressed_before = presses[-1] if presses else None
+            rows = rows_all[j:done]
+            may_press = b[j] != 0.0  # (a press is a rising edge: blocks are cut at changes)
+            if may_press:
+                t_block = data.time
+                presses = dev.presses
+                pressed_before = presses[-1] if presses else None
             if hooked:  # period by period (the same results): the hook sees each state
                 self._hooked_periods(hands[j:done], buttons[j:done], clutch[j:done], rows, k0)
             elif installed:  # the batch's arrays, rows j..done-1 (their addresses asked once);
                 # the loop's state is handed over once, after the batch (hold: nothing here
                 # reads it, _next_block takes the button from b)
-                loop.run_rows(hands, buttons, clutch, self._rows, j, done, True)
+                run_block(j, done)
             else:
                 with callbacks.installed():
-                    loop.run_rows(hands, buttons, clutch, self._rows, j, done, True)
-            presses = dev.presses
-            pressed = bool(presses) and presses[-1] is not pressed_before
-            if pressed:
-                self.last = _record_from_row(rows[n - 1].copy())
-                self._capture(dev, t_block)
+                    run_block(j, done)
+            pressed = False
+            if may_press:
+                presses = dev.presses
+                pressed = bool(presses) and presses[-1] is not pressed_before
+                if pressed:
+                    self.last = _record_from_row(rows[n - 1].copy())
+                    self._capture(dev, t_block)
             self.steps = steps + n
             pending = self._judge_block(rows, plan, pending, done)
-            t_block = data.time  # (the next block's start)
-            if self.failure is None and t_block >= timeout:
+            if not plain and self.failure is None and data.time >= timeout:
                 self._check_timeout()
             if log is not None and (steps + n) % obs_every == 0:  # the state after the
-                act.take(pressure_idx, out=pressures[n_obs])  # period
-                if object_idx.size:
-                    qpos.take(object_idx, out=objects[n_obs])
-                obs_at[n_obs] = done - 1
+                pressures[n_obs] = act  # period (its pressures and objects: in observe)
+                if objects_too:
+                    objects[n_obs] = qpos
+                at.append(done - 1)
                 n_obs += 1
             if self.block_hook is not None and done < room:
                 self.last = _record_from_row(rows[n - 1].copy())
@@ -841,7 +872,7 @@ class TaskRun:
                 or self.failure is not None
                 or self.phase_index != here
                 or p[done] > here
-                or self._phase_due(plan)
+                or ((asks_due or plan.ends_it) and self._phase_due(plan))
                 or ends_step
             ):
                 break
@@ -851,6 +882,19 @@ class TaskRun:
         self.last = _record_from_row(rows[done - 1].copy())
         self._measure_rows(rows)
         if log is not None:  # last: a key frame is the state between two steps
+
+            def observe() -> np.ndarray:
+                obs_at[:n_obs] = at
+                return observation_matrix(
+                    self._rows,
+                    at=obs_at[:n_obs],
+                    pressures=pressures[:n_obs].take(pressure_idx, axis=1),
+                    objects=objects[:n_obs].take(object_idx, axis=1)
+                    if objects_too
+                    else objects[:n_obs],
+                    felt_force=np.zeros((n_obs, 3)),
+                )
+
             log.steps(
                 k0,
                 rows[:, _TIME.start],
@@ -858,13 +902,7 @@ class TaskRun:
                 button=buttons[:done],
                 clutch_pressed=clutch[:done],
                 phase=here,
-                observe=lambda: observation_matrix(
-                    self._rows,
-                    at=obs_at[:n_obs],
-                    pressures=pressures[:n_obs],
-                    objects=objects[:n_obs],
-                    felt_force=np.zeros((n_obs, 3)),
-                ),
+                observe=observe,
                 engine=self.engine_state,
             )
         return done
@@ -896,26 +934,39 @@ class TaskRun:
                 },
             )
 
-    def _measure_rows(self, rows: FloatArray) -> None:
+    def _measure_rows(self, rows: FloatArray, reference: bool = False) -> None:
         """The measures that accumulate over every period, from record rows of the phase in
         progress (:meth:`step_block`'s batch): the haptic force's maximum and sum (in period
-        order), the valve saturation count, the path deviations."""
-        f = rows[:, _FORCE]
-        fx, fy, fz = f[:, 0], f[:, 1], f[:, 2]
-        force = np.sqrt(fx * fx + fy * fy + fz * fz).tolist()
-        self.max_force = max(self.max_force, *force)
-        total = self.force_sum
-        for f in force:  # in period order: the same sum as period by period
-            total += f
-        self.force_sum = total
-        saturated = np.logical_or.reduce(rows[:, _VALVE_SATURATED], axis=1)
-        self.saturated_steps += int(np.count_nonzero(saturated))
+        order), the valve saturation count (in one compiled call,
+        :func:`~hapto_sim.teleop.fast_step.record_measures`, where the library is built;
+        ``reference``: the numpy path, as without it), the path deviations."""
+        measured = None if reference else record_measures(rows, self.max_force, self.force_sum)
+        if measured is not None:  # one compiled call (the numpy below is its reference)
+            self.max_force, self.force_sum, saturated_rows = measured
+            self.saturated_steps += saturated_rows
+        else:
+            f = rows[:, _FORCE]
+            fx, fy, fz = f[:, 0], f[:, 1], f[:, 2]
+            force = np.sqrt(fx * fx + fy * fy + fz * fz).tolist()
+            self.max_force = max(self.max_force, *force)
+            total = self.force_sum
+            for f in force:  # in period order: the same sum as period by period
+                total += f
+            self.force_sum = total
+            saturated = np.logical_or.reduce(rows[:, _VALVE_SATURATED], axis=1)
+            self.saturated_steps += int(np.count_nonzero(saturated))
         guidance, in_master = self._guidance()
         if guidance:
             settle = max(DEVIATION_SETTLE, self.loop.config.fixture_ramp_time)  # engaged
-            times = rows[:, _TIME.start]
-            j = int(np.searchsorted(times - self.phase_started >= settle, True))
-            if j < rows.shape[0]:
+            # from the first row engaged (the times ascend: the first and last row tell most)
+            n, start = rows.shape[0], self.phase_started
+            if rows[0, 0] - start >= settle:
+                j = 0
+            elif rows[n - 1, 0] - start < settle:
+                j = n
+            else:
+                j = int(np.searchsorted(rows[:, _TIME.start] - start >= settle, True))
+            if j < n:
                 slave = _nearest(guidance, rows[j:, _TIP])
                 master = _nearest(in_master, rows[j:, _MASTER])
                 self.max_path_deviation = max(self.max_path_deviation or 0.0, slave)

@@ -285,24 +285,34 @@ class ScriptedOperator:
         times = np.asarray(self.times)
         i = np.searchsorted(times, t, side="right") - 1
         nseg = len(self._dt_list)
-        out = np.empty((t.shape[0], 3))
         if nseg:
             ic = np.clip(i, 0, nseg - 1)
             s = (t - times[ic]) / self._dt[ic]
             if self._minjerk:
                 s = s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
-            out[:] = self._p[ic] + s[:, None] * self._d[ic]
-        out[i < 0] = self._p[0]
-        out[i >= nseg] = self._p[-1]
+            out = self._p.take(ic, axis=0) + s[:, None] * self._d.take(ic, axis=0)
+        else:
+            out = np.empty((t.shape[0], 3))
+        # (the masks and their copies only where some time needs them: a window of the
+        # session engine's periods mostly lies within one span of the script)
+        before, after = i < 0, i >= nseg
+        if before.any():
+            out[before] = self._p[0]
+        if after.any():
+            out[after] = self._p[-1]
         if self._noise:
             inside = (t >= 0.0) & (t < self._noise_end)
-            u = t[inside] / self._noise_dt
+            every = bool(inside.all())
+            u = (t if every else t[inside]) / self._noise_dt
             k = u.astype(np.int64)
             f = (u - k)[:, None]
-            a, b = self._noise_array[k], self._noise_array[k + 1]
-            out[inside] += a + f * (b - a)
-            for j in np.flatnonzero(~inside).tolist():  # outside the table: the exact sums
-                out[j] = self.hand(float(t[j]))
+            a, b = self._noise_array.take(k, axis=0), self._noise_array.take(k + 1, axis=0)
+            if every:
+                out += a + f * (b - a)
+            else:
+                out[inside] += a + f * (b - a)
+                for j in np.flatnonzero(~inside).tolist():  # outside the table: the exact sums
+                    out[j] = self.hand(float(t[j]))
         return out
 
     def buttons(self, t: FloatArray) -> NDArray[np.bool_]:

@@ -223,7 +223,7 @@ enum { A_CFG = 0, A_ICFG, A_FIX, A_SEGS, A_STATE, A_SCHED, A_MODEL, A_DATA, A_MJ
        A_PENDING, A_SLEEP, A_MJCB, A_KERNEL_CB, A_HANDS, A_BUTTONS, A_CLUTCH, A_ROWS, A_COUNT };
 
 /* Layout version: bumped whenever the meaning of an array or an argument changes. */
-#define FAST_LAYOUT_VERSION 4
+#define FAST_LAYOUT_VERSION 5
 
 HAPTO_API int hapto_fast_layout(int which) {
   switch (which) {
@@ -919,6 +919,30 @@ HAPTO_API int hapto_fast_call(void* const* a, int start, int stop) {
   if (asleep != NULL) sleep_record(m, d, st, asleep);
   for (int i = 0; i < G_SIZE - G_STATE; i++) st[S_SCHED + i] = sched[G_STATE + i];
   return 8 * done + code;
+}
+
+/* The measures of n record rows that only accumulate (the session's TaskRun._measure_rows, whose
+ * numpy path is the reference), in period order: out[0] = the largest haptic force norm
+ * sqrt((fx*fx + fy*fy) + fz*fz) [N] and out[0] before, out[1] += each norm in turn [N] (the sum
+ * period by period), out[2] += the rows with any valve saturated. Not part of the step. */
+HAPTO_API void hapto_record_measures(const double* rows, int n, double* out) {
+  double most = out[0], sum = out[1], saturated = out[2];
+  for (int k = 0; k < n; k++) {
+    const double* r = rows + (size_t)R_WIDTH * (size_t)k;
+    const double fx = r[R_FORCE], fy = r[R_FORCE + 1], fz = r[R_FORCE + 2];
+    const double f = sqrt(fx * fx + fy * fy + fz * fz);
+    if (f > most) most = f;
+    sum += f;
+    for (int j = 0; j < R_MASTER_VEL - R_VALVE_SAT; j++) { /* the six valves */
+      if (r[R_VALVE_SAT + j] != 0.0) {
+        saturated += 1.0;
+        break;
+      }
+    }
+  }
+  out[0] = most;
+  out[1] = sum;
+  out[2] = saturated;
 }
 
 /* setuptools' build_ext asks the linker to export PyInit_<name> on some platforms. The library is

@@ -114,7 +114,7 @@ RECORD_WIDTH = 66
 # Layout sizes of _fast_step.c (checked against the library when it loads).
 _C_COUNT, _I_COUNT, _S_COUNT, _FIX_STRIDE, _N_NPI = 167, 38, 94, 32, 11
 # hapto_fast_call's pointer block (the A_* enum) and the layout version of _fast_step.c.
-_A_COUNT, _LAYOUT_VERSION = 17, 4
+_A_COUNT, _LAYOUT_VERSION = 17, 5
 _A_MODEL, _A_DATA, _A_MJ_FNS, _A_PENDING, _A_SLEEP, _A_MJCB, _A_KERNEL_CB = 6, 7, 8, 9, 10, 11, 12
 _A_HANDS = 13  # then buttons, clutch, rows
 _P_COUNT = len(kernel.PARAM_NAMES)
@@ -192,6 +192,8 @@ def _load() -> ctypes.CDLL | None:
         # No argtypes: the call passes the pointer block (a ctypes array: its address) and two
         # Python ints as they are, about 0.5 µs a call less than converting each argument.
         lib.hapto_fast_call.argtypes = None
+        lib.hapto_record_measures.restype = None
+        lib.hapto_record_measures.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p]
         fns = mujoco_capi.function_pointers(("mj_step", "mj_jacSite", "mj_jacSubtreeCom"))
     except (OSError, AttributeError) as exc:
         _load_error = str(exc)
@@ -215,6 +217,22 @@ def load_error() -> str | None:
     """Why the compiled step could not be loaded, or None."""
     _load()
     return _load_error
+
+
+def record_measures(rows: FloatArray, most: float, total: float) -> tuple[float, float, int] | None:
+    """The measures of record rows ``rows`` (C-contiguous, (n, RECORD_WIDTH)) that only
+    accumulate, in one compiled call (``hapto_record_measures``; the session's
+    ``TaskRun._measure_rows`` has the numpy reference): the larger of ``most`` and the
+    largest haptic force norm [N], ``total`` plus each norm in period order [N], and how many
+    rows have a valve saturated; None without the library (the caller computes them)."""
+    lib = _load()
+    if lib is None:
+        return None
+    if rows.dtype != np.float64 or rows.shape[1:] != (RECORD_WIDTH,) or not rows.flags.c_contiguous:
+        raise ValueError(f"record_measures needs C-contiguous float64 rows (n, {RECORD_WIDTH})")
+    out = (ctypes.c_double * 3)(most, total, 0.0)
+    lib.hapto_record_measures(_address(rows), rows.shape[0], out)
+    return out[0], out[1], int(out[2])
 
 
 def _fixture_row(fixture: object, segments: list[float]) -> list[float] | None:
@@ -860,6 +878,14 @@ class FastStep:
             self._held_back = True
             self.periods += result >> 3
             return DONE, stop
+        return self._after_call(result, start, stop, held_back)
+
+    def _after_call(self, result: int, start: int, stop: int, held_back: bool) -> tuple[int, int]:
+        """:meth:`run_span` after a call on periods ``start`` … ``stop - 1`` that returned
+        ``result`` and did not leave C's state held back (``held_back``: C held it before the
+        call): resume and call again, hand over, as the code asks."""
+        c = self._c
+        code = result & 7
         if code == NEED_RESUME:  # MuJoCo's state was set back to a key frame's
             if held_back:  # (resume reads the Python sleep record)
                 self._store_state()
@@ -884,6 +910,43 @@ class FastStep:
                 self._store_sleep(values[_S_SLEEP_CHANGED] != 0.0, values[_S_SLEEP_TIME])
             self._handed = None
         return code, start + done
+
+    def held_runner(
+        self,
+        arrays: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+        rest: Callable[[int, int, int | None], None],
+    ) -> Callable[[int, int], None]:
+        """``run(start, stop)`` for a caller that runs consecutive ranges of the same
+        ``arrays`` (hands, buttons, clutch, out) with ``hold`` (``TeleopLoop.rows_runner``):
+        while C holds the state back from a call on them (hold: nothing changed since), the
+        call alone, as :meth:`run_span` would make it; otherwise, and for what such a call
+        leaves to Python, ``rest(start, stop, code)`` (the loop's run_rows from ``start``;
+        ``code``: None, or that of the call that ended there, :meth:`run_span`'s)."""
+        c = self._c
+        hands, buttons, clutch, out = arrays
+
+        def run(start: int, stop: int) -> None:
+            bound = self._arrays
+            if (
+                self._held_back
+                and hands is bound[0]
+                and buttons is bound[1]
+                and clutch is bound[2]
+                and out is bound[3]
+                and 0 <= start <= stop <= self._length
+            ):
+                result = c.fn(c.args, start, stop)
+                if result & 7 == DONE and result:  # (result >> 3: periods done, > 0)
+                    self.periods += result >> 3
+                    return
+                code, start = self._after_call(result, start, stop, True)
+                if code == DONE:
+                    return
+                rest(start, stop, code)
+            else:
+                rest(start, stop, None)
+
+        return run
 
     def run(
         self, hands: FloatArray, buttons: FloatArray, clutch: FloatArray, out: FloatArray

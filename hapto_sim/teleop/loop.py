@@ -69,7 +69,7 @@ the arm's joints and hydraulic actuators works.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
@@ -1006,20 +1006,68 @@ class TeleopLoop:
         Raises:
             SimulationDiverged: the hydraulics produced a non-finite state.
         """
-        stop = hands.shape[0] if stop is None else stop
+        self._rows_from(
+            hands,
+            buttons,
+            clutch,
+            rows,
+            start,
+            hands.shape[0] if stop is None else stop,
+            hold,
+            None,
+        )
+
+    def _rows_from(
+        self,
+        hands: FloatArray,
+        buttons: FloatArray,
+        clutch: FloatArray,
+        rows: FloatArray,
+        k: int,
+        stop: int,
+        hold: bool,
+        code: int | None,
+    ) -> None:
+        """:meth:`run_rows` from period ``k``; ``code``: that of a compiled call that ended
+        there (:meth:`FastStep.run_span <hapto_sim.teleop.fast_step.FastStep.run_span>`'s;
+        None: none did, ask C first)."""
         fast = self._fast
-        k = start
         while k < stop:
-            if fast is not None and fast.ready():
+            # (while C holds the state back nothing changed since its last call: still ready)
+            if code is None and fast is not None and (fast._held_back or fast.ready()):
                 code, k = fast.run_span(hands, buttons, clutch, rows, k, stop, hold)
                 if code == fast_step.DONE:
                     return
-                if code == fast_step.DIVERGED:
-                    fast.raise_divergence()
+            if code == fast_step.DIVERGED:
+                assert fast is not None
+                fast.raise_divergence()
+            code = None
             # a period C does not do (fast_step module docstring)
             rec = self.step(hands[k], buttons[k] != 0.0, clutch[k] != 0.0)
             rows[k] = _row_from_record(rec, self.device.velocity)
             k += 1
+
+    def rows_runner(
+        self, hands: FloatArray, buttons: FloatArray, clutch: FloatArray, rows: FloatArray
+    ) -> Callable[[int, int], None]:
+        """``run(start, stop)``: ``run_rows(hands, buttons, clutch, rows, start, stop,
+        hold=True)``, for a caller that runs consecutive ranges of the same arrays (the
+        session's batch of blocks): while the compiled step holds the state back from the
+        previous range, the compiled call alone
+        (:meth:`FastStep.held_runner <hapto_sim.teleop.fast_step.FastStep.held_runner>`)."""
+
+        def rest(start: int, stop: int, code: int | None) -> None:
+            if code is None:  # (through run_rows itself)
+                self.run_rows(hands, buttons, clutch, rows, start, stop, True)
+            else:
+                self._rows_from(hands, buttons, clutch, rows, start, stop, True, code)
+
+        fast = self._fast
+        if fast is None:
+            return lambda start, stop: self.run_rows(
+                hands, buttons, clutch, rows, start, stop, True
+            )
+        return fast.held_runner((hands, buttons, clutch, rows), rest)
 
     def hand_over(self) -> None:
         """Bring the loop's Python state (device, held target, command, IK, controllers, gain
