@@ -3,6 +3,7 @@ the vectorised pieces it is built from, the same outcome of a task, replays in t
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from functools import partial
 from pathlib import Path
@@ -14,10 +15,10 @@ from hapto_sim.hydraulics import callbacks, compile_model
 from hapto_sim.logs import LogStream, read_log
 from hapto_sim.logs.layout import observation_vector, observations
 from hapto_sim.paths import TASKS_DIR
-from hapto_sim.session import Session, replay_log
+from hapto_sim.session import Session, SessionState, replay_log
 from hapto_sim.session.headless import _replay_block, run_task
 from hapto_sim.session.inputs import ScriptedInputs
-from hapto_sim.session.run import TaskRun
+from hapto_sim.session.run import _TIP, TaskRun
 from hapto_sim.tasks import load_task
 from hapto_sim.tasks.operator import ScriptedOperator
 from hapto_sim.tasks.predicates import ForbiddenEntry, ValveSaturation
@@ -452,48 +453,262 @@ def test_the_saturation_room_keeps_every_predicate_within_its_bound() -> None:
     assert _saturation_room([]) > 10**9
 
 
-def test_the_compiled_judging_judges_as_its_references(monkeypatch: pytest.MonkeyPatch) -> None:
-    """On a real task, the engine's compiled per-block arithmetic (tasks/_judge.c: the tips'
-    box, the saturated count, clearance's moves) hands the predicates what their references
-    take from the record rows and the state: every block's box is the tips' own, and the
-    predicates' state after every batch is bit for bit that of a run without the library."""
+#: Extra predicates for test_the_block_judge_judges_every_kind_as_the_predicates_own on
+#: b_insert_upper_pin's scene and script: every state predicate class and verdict rule (the
+#: approach ends when the first holds) and a forbidden-entry predicate on one region twice and
+#: another; with "zone" a region at the pin's eye, which the tip enters at the approach's end;
+#: with "contact" two collision predicates between the hook and the pin, which it pushes.
+_EVERY_KIND = {
+    "plain": """
+[groups]
+hook = ["hook_hook"]
+pin = ["upper_pin"]
+
+[[success]]
+name = "hook_at_eye"
+kind = "site_near"
+site_a = "hook_tool_tip"
+site_b = "upper_pin_eye"
+max = 0.02
+when = "any"
+
+[[success]]
+name = "pin_moved"
+kind = "joint_displacement"
+joint = "upper_pin_slide"
+min = 0.01
+abs = true
+when = "any"
+
+[[success]]
+name = "yaw_turned"
+kind = "joint_rotation"
+joint = "wrist_yaw_joint"
+min_deg = 0.5
+abs = true
+when = "any"
+
+[[success]]
+name = "hook_near_eye"
+kind = "body_distance"
+body_a = "hook_hook"
+site = "upper_pin_eye"
+max = 0.03
+when = "any"
+
+[[success]]
+name = "hook_by_pin"
+kind = "body_distance"
+body_a = "hook_hook"
+body_b = "upper_pin"
+min = 0.01
+max = 0.5
+phase = "task"
+
+[[success]]
+name = "stick_moved"
+kind = "body_displacement"
+body = "hotstick_link"
+min = 0.05
+when = "any"
+
+[[success]]
+name = "stick_back"
+kind = "body_displacement"
+body = "hotstick_link"
+axis = [1.0, 0.0, 0.0]
+min = -0.01
+when = "any"
+
+[[fixtures]]
+name = "far_zone"
+type = "forbidden"
+kind = "sphere"
+points = [[2.2, 0.4, 1.5]]
+radius = 0.05
+
+[[failure]]
+name = "tip_keeps_out"
+kind = "forbidden_entry"
+fixtures = ["conductor_keepout", "far_zone", "conductor_keepout"]
+margin = 0.002
+""",
+    "zone": """
+[[fixtures]]
+name = "eye_zone"
+type = "forbidden"
+kind = "sphere"
+points = [[2.443, -0.008, 1.78]]
+radius = 0.02
+""",
+    "contact": """
+[[failure]]
+name = "hook_on_pin"
+kind = "collision"
+group_a = "hook"
+group_b = "pin"
+
+[[failure]]
+name = "hook_deep_in_pin"
+kind = "collision"
+group_a = "pin"
+group_b = "hook"
+min_depth = 0.0005
+""",
+}
+
+
+def _every_kind(tmp_path: Path, variant: str):  # type: ignore[no-untyped-def]
+    """b_insert_upper_pin with _EVERY_KIND's "plain" predicates and ``variant``'s."""
+    text = TASK.read_text().replace(
+        '"shared/liveline.toml"', f'"{TASK.parent}/shared/liveline.toml"'
+    )
+    text = text.replace(
+        'name = "approach"\n', 'name = "approach"\nuntil = "predicate"\npredicate = "hook_at_eye"\n'
+    )
+    path = tmp_path / f"every_kind_{variant}.toml"
+    extra = _EVERY_KIND["plain"] + (_EVERY_KIND[variant] if variant != "plain" else "")
+    if variant == "zone":
+        extra = extra.replace('"far_zone", "conductor', '"eye_zone", "far_zone", "conductor')
+    path.write_text(text + extra)
+    return load_task(path)
+
+
+_LOADED: list = []  # type: ignore[type-arg]
+
+
+def _compiled_judging() -> bool:
+    """Whether the compiled judging with its block judge is built (kept in _LOADED)."""
+    from hapto_sim.tasks import predicates
+
+    if not _LOADED:
+        _LOADED.append(predicates.judge_kernels())
+    return _LOADED[0] is not None and _LOADED[0].judge_block is not None
+
+
+def _plain(x: object) -> object:
+    """``x`` (a predicate's attributes) with arrays as lists and other objects (regions, the
+    model, specs) as their class's name, for comparing two runs' predicates."""
+    if isinstance(x, dict):
+        return {k: _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if x is None or isinstance(x, (bool, int, float, str)):
+        return x
+    return type(x).__name__
+
+
+def _judged(monkeypatch: pytest.MonkeyPatch, task, mode: str, periods: int) -> list[object]:  # type: ignore[no-untyped-def]
+    """Every predicate's attributes (its state, the forbidden regions' anchors, ...) after
+    every batch, and the results, of ``task`` run ``periods`` periods with the judging
+    ``mode``: "block" the compiled block judge, "box" the library without it (the predicates'
+    own _observe with the compiled tip box), "none" no library (the references)."""
     from hapto_sim.hydraulics import callbacks
     from hapto_sim.session.headless import step_source
     from hapto_sim.tasks import predicates
 
-    if predicates.judge_kernels() is None:
+    kernels = _LOADED[0]
+    use = {"block": kernels, "box": kernels._replace(judge_block=None), "none": None}[mode]
+    monkeypatch.setattr(predicates, "_kernels", [use])
+    session = Session(task, block_periods=10)
+    session.start()
+    run, out = session.run, []
+    source = ScriptedInputs(run)
+    with callbacks.installed():
+        while session.state is SessionState.RUNNING and run.steps < periods:
+            if not step_source(session, source):
+                break
+            out.append((run.steps, run.failure, [_plain(vars(p)) for p in run.predicates]))
+    out.append([dataclasses.astuple(r) for r in run.results()])
+    session.close()
+    return out
+
+
+def test_the_compiled_judging_judges_as_its_references(monkeypatch: pytest.MonkeyPatch) -> None:
+    """On a real task, the engine's compiled judging (tasks/_judge.c: the block judge, or
+    without it the tips' box, and the saturated count, clearance's moves) leaves the
+    predicates where their references do: after every batch the run's engine state (every
+    predicate's attributes), the anchors and the results are bit for bit those of a run
+    without the library; every block's tips' box is the tips' own."""
+    from hapto_sim.tasks import predicates
+
+    if not _compiled_judging():
         pytest.skip("the compiled judging is not built")
-    boxes = 0
-    observe = ForbiddenEntry._observe_block
+    boxes = {"box": 0, "block": 0}
+    observe, block = ForbiddenEntry._observe_block, predicates.BlockJudge.block
 
     def checked(self, tips, times, regions, t, box=None):  # type: ignore[no-untyped-def]
-        nonlocal boxes
         if box is not None:
-            want = [*tips.min(axis=0).tolist(), *tips.max(axis=0).tolist(), *tips[-1].tolist()]
-            assert list(box) == want
-            boxes += 1
+            assert list(box) == [*tips.min(0).tolist(), *tips.max(0).tolist(), *tips[-1].tolist()]
+            boxes["box"] += 1
         return observe(self, tips, times, regions, t, box)
 
-    def states(compiled: bool) -> list[tuple[object, ...]]:
-        monkeypatch.setattr(predicates, "_kernels", [] if compiled else [None])
-        session = Session(load_task(TASK), block_periods=10)
-        session.start()
-        run, out = session.run, []
-        source = ScriptedInputs(run)
-        with callbacks.installed():
-            while run.steps < 6000 and step_source(session, source):
-                fe = next(p for p in run.predicates if isinstance(p, ForbiddenEntry))
-                sat = next(p for p in run.predicates if isinstance(p, ValveSaturation))
-                cl = next(p for p in run.predicates if type(p).__name__ == "Clearance")
-                out.append((run.steps, fe.depth, fe.first, sat.samples, sat.saturated,
-                            cl.value, cl.samples, cl._where))  # fmt: skip
-        session.close()
-        return out
+    def judged(self, row, n):  # type: ignore[no-untyped-def]
+        seen = block(self, row, n)
+        tips = self._keep[2][row : row + n, _TIP]
+        want = [*tips.min(0).tolist(), *tips.max(0).tolist(), *tips[-1].tolist()]
+        assert self.out[:9] == want and self.time == self._keep[2][row + n - 1, 0]
+        boxes["block"] += 1
+        return seen
 
     monkeypatch.setattr(ForbiddenEntry, "_observe_block", checked)
-    with_c = states(True)
-    assert boxes > 500
-    assert with_c == states(False)
+    monkeypatch.setattr(predicates.BlockJudge, "block", judged)
+    task = load_task(TASK)
+    ref = _judged(monkeypatch, task, "none", 6000)
+    assert _judged(monkeypatch, task, "block", 6000) == ref
+    assert _judged(monkeypatch, task, "box", 6000) == ref
+    assert boxes["box"] > 500 and boxes["block"] > 500
+
+
+@pytest.mark.parametrize("variant", ["plain", "zone", "contact"])
+def test_the_block_judge_judges_every_kind_as_the_predicates_own(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, variant: str
+) -> None:
+    """The compiled block judge on every predicate kind it takes (_EVERY_KIND: each state
+    predicate class and verdict rule, a phase ended by a predicate, regions the tip stays out
+    of or enters, collisions with contacts): after every batch the engine state, the anchors
+    and the results are bit for bit those of the predicates' own ``_observe``, and the paths
+    of the judge were taken (references, contacts, regions skipped, kept for the batch,
+    measured)."""
+    from hapto_sim.tasks import predicates
+
+    if not _compiled_judging():
+        pytest.skip("the compiled judging is not built")
+    task = _every_kind(tmp_path, variant)
+    seen: set[tuple[str, int]] = set()
+    settle = predicates.BlockJudge.settle
+
+    def counted(self, flags, rows, tip, time):  # type: ignore[no-untyped-def]
+        seen.update(("flag", f) for f in (1, 2, 4) if flags & f)
+        seen.update(("code", c) for c in self.code[: len(self.slots)])
+        return settle(self, flags, rows, tip, time)
+
+    monkeypatch.setattr(predicates.BlockJudge, "settle", counted)
+    ref = _judged(monkeypatch, task, "none", 30000)
+    assert _judged(monkeypatch, task, "block", 30000) == ref
+    results = {r[0]: r for r in ref[-1]}  # (name, kind, role, holds, value, bound, detail)
+    failure = ref[-2][1]
+    if variant == "plain":  # the whole run: some hold, some not
+        assert failure is None
+        holding = {name for name, r in results.items() if r[3]}
+        assert {
+            "pin_in",
+            "hook_at_eye",
+            "pin_moved",
+            "hook_by_pin",
+            "stick_moved",
+            "stick_back",
+        } <= holding
+        assert not {"yaw_turned", "hook_near_eye"} & holding
+        assert {("flag", 2), ("flag", 4), ("code", 1), ("code", 2)} <= seen
+    elif variant == "zone":
+        assert failure.startswith("keep_out: tool tip entered forbidden region 'eye_zone'")
+        assert {("flag", 2), ("code", 0), ("code", 1), ("code", 2)} <= seen
+    else:
+        assert failure.startswith("hook_on_pin: contact between 'hook' and 'pin'")
+        assert ("flag", 1) in seen
 
 
 def test_the_compiled_saturation_count_takes_the_batchs_valve_columns() -> None:

@@ -68,6 +68,7 @@ from hapto_sim.logs.layout import (
 from hapto_sim.session.result import TaskResult, finite_or_none
 from hapto_sim.session.variation import Variation
 from hapto_sim.tasks.predicates import (
+    BlockJudge,
     ForbiddenEntry,
     JudgeKernels,
     Predicate,
@@ -183,6 +184,15 @@ class _Plan:
     that provably keep each within its bound (:func:`_saturation_room`)."""
     last: tuple[float, dict[str, Any]] | None = None
     """(time, extra) of the batch's last block."""
+    judge: BlockJudge | None = None
+    """The compiled block judge of :attr:`each_block` and :attr:`tips` (None: each
+    predicate's own ``_observe``, the reference; :meth:`TaskRun._judge_block`)."""
+    poll: list[Predicate] | None = None
+    """The failure predicates whose verdict may change in any block (in the poll's order):
+    those :attr:`judge` leaves to their own ``_observe`` and its state predicates."""
+    extra: dict[str, Any] | None = None
+    """The extra of a block that no predicate reads beyond its phase (:attr:`last`'s when
+    :attr:`judge` takes every per-block predicate)."""
 
 
 @dataclass(frozen=True)
@@ -692,8 +702,8 @@ class TaskRun:
     def _phase_due(self, plan: _Plan) -> bool:
         """Whether the phase in progress ends now (``plan``: its plan): its duration has run
         out, or a success predicate that ends it holds (:meth:`_auto_phase` ends it then)."""
-        if plan.duration is not None:
-            return self.time - self.phase_started >= plan.duration
+        if plan.duration is not None:  # (data.time: the loop's time, without two properties)
+            return self.data.time - self.phase_started >= plan.duration
         for p in plan.ends_it:  # (a loop: no generator to build once per block)
             if p.holding():
                 return True
@@ -978,34 +988,70 @@ class TaskRun:
         the valve-saturation predicates have not seen ``self._rows[pending:j]`` yet: they see
         them, with this block's, only when these could make one hold (until then its fraction
         provably stays within its bound: the same verdicts, the same final count). Returns
-        the new ``pending``."""
-        times, tips, regions = rows[:, _TIME.start], rows[:, _TIP], plan.regions
-        extra = {
-            "phase": plan.phase,
-            "tool_tip": tips,
-            "times": times,
-            "periods": rows.shape[0],
-            "regions": regions,
-        }  # (no valve voltages: the saturation predicates see them in _flush_saturation)
-        d, t = self.data, float(times[-1])
-        for p in plan.each_block:
-            p._observe(d, t, extra)
-        if regions and plan.tips:  # what their _observe would do with this extra, directly
-            k = plan.kernels
-            box = None
-            if k is not None:  # the tips' box in one compiled call (row done - n, column _TIP)
-                at = plan.rows_at + 8 * ((done - rows.shape[0]) * RECORD_WIDTH + _TIP.start)
-                k.tip_box(at, RECORD_WIDTH, rows.shape[0], plan.box_at)
-                box = plan.box[:]
-            for f in plan.tips:
-                f._observe_block(tips, times, regions, t, box)
+        the new ``pending``.
+
+        With the compiled block judge (:attr:`_Plan.judge`) one C call measures the state
+        predicates, scans the contacts and makes the forbidden regions' skips; the poll then
+        asks only the failure predicates whose verdict may have changed in the block (after
+        a poll that found none holding, the others still do not), except in a batch's first
+        block, which asks all (between batches anything may have changed: a batch's end, a
+        restored key frame, a phase's end)."""
+        n = rows.shape[0]
+        judge = plan.judge
+        touched: Any = None  # None: poll every failure predicate
+        if judge is None:  # the reference: every predicate's own _observe
+            times, tips, regions = rows[:, _TIME.start], rows[:, _TIP], plan.regions
+            extra = {
+                "phase": plan.phase,
+                "tool_tip": tips,
+                "times": times,
+                "periods": n,
+                "regions": regions,
+            }  # (no valve voltages: the saturation predicates see them in _flush_saturation)
+            d, t = self.data, float(times[-1])
+            for p in plan.each_block:
+                p._observe(d, t, extra)
+            if regions and plan.tips:  # what their _observe would do with this extra, directly
+                k = plan.kernels
+                box = None
+                if k is not None:  # the tips' box in one compiled call (row done - n, col _TIP)
+                    at = plan.rows_at + 8 * ((done - n) * RECORD_WIDTH + _TIP.start)
+                    k.tip_box(at, RECORD_WIDTH, n, plan.box_at)
+                    box = plan.box[:]
+                for f in plan.tips:
+                    f._observe_block(tips, times, regions, t, box)
+        else:
+            seen = judge.block(done - n, n)
+            t = judge.time
+            touched = judge.settle(seen, rows, _TIP, _TIME.start) if seen else ()
+            if judge.rest:  # (clearance, and what the judge does not take)
+                extra = {
+                    "phase": plan.phase,
+                    "tool_tip": rows[:, _TIP],
+                    "times": rows[:, _TIME.start],
+                    "periods": n,
+                    "regions": plan.regions,
+                }
+                d = self.data
+                for p in judge.rest:
+                    p._observe(d, t, extra)
+            else:
+                extra = plan.extra  # type: ignore[assignment]
         if plan.saturation and done - pending > plan.saturation_room:
-            n = done - pending
-            if any(p.saturated + n > p.max_fraction * (p.samples + n) for p in plan.saturation):
+            m = done - pending
+            if any(p.saturated + m > p.max_fraction * (p.samples + m) for p in plan.saturation):
                 pending = self._flush_saturation(plan, pending, done)
+                if touched is not None:
+                    touched = [*touched, *plan.saturation]
         plan.last = (t, extra)
         if self.failure is None:
-            self._poll_failures()
+            if touched is None or done == n:
+                self._poll_failures()
+            elif touched:
+                asked = {*plan.poll, *touched}  # type: ignore[misc]
+                self._poll([p for p in self._failure_predicates if p in asked])
+            else:
+                self._poll(plan.poll)  # type: ignore[arg-type]
         return pending
 
     def _flush_saturation(self, plan: _Plan, pending: int, done: int) -> int:
@@ -1025,7 +1071,10 @@ class TaskRun:
         return done
 
     def _end_batch(self, plan: _Plan, pending: int, done: int) -> None:
-        """The predicates a batch updates once, at its end (:meth:`step_block`)."""
+        """The predicates a batch updates once, at its end (:meth:`step_block`); the state
+        predicates that the compiled block judge held get their state back."""
+        if plan.judge is not None:
+            plan.judge.store()
         self._flush_saturation(plan, pending, done)
         for p in plan.flushed:
             p.flush()
@@ -1070,7 +1119,26 @@ class TaskRun:
                 box=(ctypes.c_double * 9)(),
             )
             plan.box_at = ctypes.addressof(plan.box)
+            k = plan.kernels
+            if k is not None and k.judge_block is not None and self.block_periods > 1:
+                failing = set(self._failure_predicates)
+                judge = plan.judge = BlockJudge(
+                    k.judge_block,
+                    self.model,
+                    self.data,
+                    plan.each_block,
+                    plan.tips,
+                    plan.regions,
+                    self._rows,
+                    (_TIP.start, _TIME.start),
+                    eager={*plan.ends_it, *failing},  # (read between blocks)
+                )
+                every = {*judge.rest, *(p for _, p in judge.states)}
+                plan.poll = [p for p in self._failure_predicates if p in every]
+                plan.extra = {"phase": phase, "regions": plan.regions}
             self._plans = {key: plan}
+        elif plan.judge is not None:
+            plan.judge.load()
         plan.last = None
         plan.saturation_room = _saturation_room(plan.saturation)
         return plan
@@ -1150,7 +1218,11 @@ class TaskRun:
         }
 
     def _poll_failures(self) -> None:
-        for p in self._failure_predicates:
+        self._poll(self._failure_predicates)
+
+    def _poll(self, predicates: list[Predicate]) -> None:
+        """Fail the run for the first of the failure predicates ``predicates`` that holds."""
+        for p in predicates:
             if p.holding():
                 r = p.result()
                 self.fail(f"{r.name}: {r.detail}")
@@ -1169,6 +1241,9 @@ class TaskRun:
         return self.loop.time
 
     def results(self) -> list[PredicateResult]:
+        for plan in self._plans.values():  # (a block step that raised: the state it held)
+            if plan.judge is not None and plan.judge.held:
+                plan.judge.store()
         return [p.result() for p in self.predicates]
 
     def result(self, *, final: bool, wall_time: float = 0.0) -> TaskResult:

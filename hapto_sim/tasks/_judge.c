@@ -28,6 +28,20 @@
  * hapto_count_beyond (valve saturation, ValveSaturation.observe_rows): how many of n rows have
  * any of m consecutive columns at |u| >= threshold.
  *
+ * hapto_judge_block (the engine's block judge, predicates.BlockJudge): one call of (model, data,
+ * a hapto_block_judge) after a block of n periods from record row `row`: every compiled state
+ * predicate's measure (joint displacement, body/site distances, body displacement; the norm is
+ * sqrt of the sum of squares in order, what numpy's 3-vector dot gives: the loader checks that
+ * at load and falls back if not), the contact scan of every collision predicate (its groups'
+ * geom masks; the deepest contact, the first of equals, as Collision._observe), the block's
+ * tool-tip box (as hapto_tip_box) and, per forbidden region of a tip predicate, the exact
+ * skips of ForbiddenEntry._observe_block (0: the block changes nothing; 1: the last tip is kept
+ * for the batch's closest approach, here in `kept` while no region of the block is measured;
+ * 2: Python measures). The state predicates' value, best and
+ * whether they ever held are kept here within a batch (_Threshold._take's rule; Python loads and
+ * stores them at a batch's ends). Returns a bit mask of what Python must look at (HAPTO_SEEN_*);
+ * 0 is the common case.
+ *
  * The Python references are the numpy and plain-float paths next to each caller
  * (tests/test_task_predicates.py compares them). C99, no CPython API; loaded with ctypes. A
  * change of any argument list bumps HAPTO_JUDGE_LAYOUT (the loader refuses another one).
@@ -46,7 +60,7 @@
 #define HAPTO_API __attribute__((visibility("default")))
 #endif
 
-#define HAPTO_JUDGE_LAYOUT 2
+#define HAPTO_JUDGE_LAYOUT 3
 
 HAPTO_API int hapto_judge_layout(void) { return HAPTO_JUDGE_LAYOUT; }
 
@@ -291,6 +305,229 @@ HAPTO_API int hapto_count_beyond(const double* rows, int stride, int n, int m, d
     count += hit;
   }
   return count;
+}
+
+/* ---------------------------------------------------------------- the block judge */
+
+enum { /* a state predicate's measure (state_kind) */
+  HAPTO_JOINT = 0,         /* qpos[ids[0]] − ref[0], |·| if ids[1] */
+  HAPTO_BODY_BODY = 1,     /* |xpos[ids[0]] − xpos[ids[1]]| */
+  HAPTO_BODY_SITE = 2,     /* |xpos[ids[0]] − site_xpos[ids[1]]| */
+  HAPTO_SITE_SITE = 3,     /* |site_xpos[ids[0]] − site_xpos[ids[1]]| */
+  HAPTO_BODY_MOVED = 4,    /* |xpos[ids[0]] − ref| */
+  HAPTO_BODY_ALONG = 5     /* (xpos[ids[0]] − ref) · axis */
+};
+
+enum { /* the bits hapto_judge_block returns */
+  HAPTO_SEEN_CONTACT = 1,  /* a collision predicate has a contact (coll_hit >= 0) */
+  HAPTO_SEEN_REGION = 2,   /* a forbidden region's slot is not skipped (slot_code != 0) */
+  HAPTO_SEEN_REF = 4       /* a state predicate took its reference (state_has_ref set now) */
+};
+
+enum { /* a state predicate's verdict (state_flags[2i + 1]): _Threshold._take's */
+  HAPTO_LO = 1,    /* it holds only at value >= lo */
+  HAPTO_HI = 2,    /* it holds only at value <= hi */
+  HAPTO_LOWER = 4  /* a lower value is better */
+};
+
+/* Slot layout (HAPTO_SLOT doubles each): the anchor (1.0: set), its last tip (3), its signed
+ * distance, the region's bounding box (lo 3, hi 3). */
+#define HAPTO_SLOT 11
+
+typedef struct {
+  const mjModel* model; /* (hapto_judge_block_of's) */
+  const mjData* data;
+  int n_state;
+  const int* state_kind;    /* per state predicate */
+  const int* state_ids;     /* 2 each */
+  const double* state_axis; /* 3 each */
+  double* state_ref;        /* 3 each: the initial q (one) or position */
+  int* state_has_ref;       /* 0 until the first measure takes state_ref */
+  double* state_take;       /* 4 each: the value, the best so far (both in and out), lo, hi */
+  int* state_flags;         /* 2 each: ever held (in and out), HAPTO_LO | HAPTO_HI | HAPTO_LOWER */
+  int n_coll;
+  const unsigned char* coll_in; /* 2 * ngeom each: group a's mask, then group b's */
+  const double* coll_limit;     /* −min_depth each [m] */
+  int* coll_hit;                /* out: the deepest contact (−1: none) */
+  double* coll_pen;             /* out: its penetration [m] */
+  const double* rows;           /* the record rows (row-major) */
+  int stride, tip, time;        /* their width, the tip's first column, the time's column */
+  int n_slot;
+  const int* slot_entry;        /* the tip predicate of each slot */
+  const double* slot;           /* HAPTO_SLOT each */
+  const double* entry;          /* 2 each: depth, margin [m] */
+  double slack;                 /* the skips' slack [m] */
+  int* slot_code;               /* out */
+  double* out;                  /* out: the tips' box (9: lo, hi, last) then the block's last time */
+  int* kept;                    /* 2 each: a slot whose block's last tip is kept (code 1), that row */
+  int kept_room, n_kept;        /* room in kept, the entries so far (Python takes and zeroes them) */
+} hapto_block_judge;
+
+static double dist3(const double* a, const double* b) {
+  double x = a[0] - b[0], y = a[1] - b[1], z = a[2] - b[2];
+  return sqrt(x * x + y * y + z * z);
+}
+
+static double along3(const double* p, const double* ref, const double* a) {
+  return (p[0] - ref[0]) * a[0] + (p[1] - ref[1]) * a[1] + (p[2] - ref[2]) * a[2];
+}
+
+/* The two measures of the state predicates on n triples of 3-vectors (a, b, axis): out[2i]
+ * |a − b|, out[2i + 1] (a − b) · axis (the loader compares them with numpy's at load). */
+HAPTO_API void hapto_judge_norms(const double* v, int n, double* out) {
+  for (int i = 0; i < n; i++) {
+    const double* a = v + 9 * i;
+    out[2 * i] = dist3(a, a + 3);
+    out[2 * i + 1] = along3(a, a + 3, a + 6);
+  }
+}
+
+static int state_measures(const mjData* d, hapto_block_judge* s) {
+  int seen = 0;
+  for (int i = 0; i < s->n_state; i++) {
+    const int* ids = s->state_ids + 2 * i;
+    double* ref = s->state_ref + 3 * i;
+    double v;
+    switch (s->state_kind[i]) {
+      case HAPTO_JOINT: {
+        double q = d->qpos[ids[0]];
+        if (!s->state_has_ref[i]) {
+          ref[0] = q;
+          s->state_has_ref[i] = 1;
+          seen |= HAPTO_SEEN_REF;
+        }
+        v = q - ref[0];
+        if (ids[1]) v = fabs(v);
+        break;
+      }
+      case HAPTO_BODY_BODY:
+        v = dist3(d->xpos + 3 * ids[0], d->xpos + 3 * ids[1]);
+        break;
+      case HAPTO_BODY_SITE:
+        v = dist3(d->xpos + 3 * ids[0], d->site_xpos + 3 * ids[1]);
+        break;
+      case HAPTO_SITE_SITE:
+        v = dist3(d->site_xpos + 3 * ids[0], d->site_xpos + 3 * ids[1]);
+        break;
+      default: { /* HAPTO_BODY_MOVED, HAPTO_BODY_ALONG */
+        const double* p = d->xpos + 3 * ids[0];
+        if (!s->state_has_ref[i]) {
+          ref[0] = p[0], ref[1] = p[1], ref[2] = p[2];
+          s->state_has_ref[i] = 1;
+          seen |= HAPTO_SEEN_REF;
+        }
+        if (s->state_kind[i] == HAPTO_BODY_MOVED) {
+          v = dist3(p, ref);
+        } else {
+          v = along3(p, ref, s->state_axis + 3 * i);
+        }
+      }
+    }
+    /* _Threshold._take: the value now, the best so far, whether it ever held */
+    double* take = s->state_take + 4 * i;
+    int* flags = s->state_flags + 2 * i;
+    int f = flags[1];
+    take[0] = v;
+    double best = take[1];
+    if (isnan(best) || ((f & HAPTO_LOWER) ? v < best : v > best)) take[1] = v;
+    if ((!(f & HAPTO_LO) || v >= take[2]) && (!(f & HAPTO_HI) || v <= take[3])) flags[0] = 1;
+  }
+  return seen;
+}
+
+static int contact_scan(const mjModel* m, const mjData* d, hapto_block_judge* s) {
+  int seen = 0, ng = m->ngeom;
+  for (int c = 0; c < s->n_coll; c++) {
+    const unsigned char* in_a = s->coll_in + (ptrdiff_t)2 * ng * c;
+    const unsigned char* in_b = in_a + ng;
+    double limit = s->coll_limit[c], pen = -INFINITY;
+    int hit = -1;
+    for (int k = 0; k < d->ncon; k++) {
+      double x = d->contact[k].dist;
+      if (!(x < limit)) continue;
+      int g1 = d->contact[k].geom[0], g2 = d->contact[k].geom[1];
+      if (g1 < 0) g1 += ng; /* a flex's −1: the last geom, as Python's index */
+      if (g2 < 0) g2 += ng;
+      if (((in_a[g1] && in_b[g2]) || (in_b[g1] && in_a[g2])) && -x > pen) {
+        hit = k;
+        pen = -x;
+      }
+    }
+    s->coll_hit[c] = hit;
+    s->coll_pen[c] = pen;
+    if (hit >= 0) seen |= HAPTO_SEEN_CONTACT;
+  }
+  return seen;
+}
+
+static int region_skips(hapto_block_judge* s, const double* box, int last) {
+  const double *lo = box, *hi = box + 3;
+  int seen = 0, kept = 0;
+  for (int i = 0; i < s->n_slot; i++) {
+    const double* q = s->slot + HAPTO_SLOT * i;
+    const double* e = s->entry + 2 * s->slot_entry[i];
+    double depth = e[0], margin = e[1];
+    int code = 2;
+    if (q[0] != 0.0) { /* ForbiddenEntry._observe_block's anchor test */
+      double ax = q[1], ay = q[2], az = q[3], r = hi[0] - ax, t;
+      if ((t = ax - lo[0]) > r) r = t;
+      if ((t = hi[1] - ay) > r) r = t;
+      if ((t = ay - lo[1]) > r) r = t;
+      if ((t = hi[2] - az) > r) r = t;
+      if ((t = az - lo[2]) > r) r = t;
+      r = 1.7320508075688772 * r; /* √3, math.sqrt(3.0) */
+      if (r - q[4] + s->slack <= depth) {
+        s->slot_code[i] = 0;
+        continue;
+      }
+      if (r - q[4] + s->slack <= margin) {
+        s->slot_code[i] = 1;
+        kept++;
+        continue;
+      }
+    }
+    { /* its box test */
+      const double* b = q + 5;
+      double dx = hi[0] < b[0] ? b[0] - hi[0] : (lo[0] > b[3] ? lo[0] - b[3] : 0.0);
+      double dy = hi[1] < b[1] ? b[1] - hi[1] : (lo[1] > b[4] ? lo[1] - b[4] : 0.0);
+      double dz = hi[2] < b[2] ? b[2] - hi[2] : (lo[2] > b[5] ? lo[2] - b[5] : 0.0);
+      double outside2 = dx * dx + dy * dy + dz * dz;
+      if (outside2 > 0.0 && -sqrt(outside2) < depth) code = 0;
+    }
+    s->slot_code[i] = code;
+    if (code) seen = HAPTO_SEEN_REGION;
+  }
+  /* Only slots kept (no region measured): keep them here, in order, for Python to take at the
+   * batch's end or before it next measures (else Python acts on every slot of the block). */
+  if (!seen && kept) {
+    if (s->n_kept + kept > s->kept_room) return HAPTO_SEEN_REGION;
+    for (int i = 0; i < s->n_slot; i++) {
+      if (s->slot_code[i] == 1) {
+        s->kept[2 * s->n_kept] = i;
+        s->kept[2 * s->n_kept + 1] = last;
+        s->n_kept++;
+      }
+    }
+  }
+  return seen;
+}
+
+HAPTO_API int hapto_judge_block(const mjModel* m, const mjData* d, hapto_block_judge* s, int row,
+                                int n) {
+  int seen = state_measures(d, s) | contact_scan(m, d, s);
+  const double* rows = s->rows + (ptrdiff_t)row * s->stride;
+  if (s->n_slot) {
+    hapto_tip_box(rows + s->tip, s->stride, n, s->out);
+    seen |= region_skips(s, s->out, row + n - 1);
+  }
+  s->out[9] = rows[(ptrdiff_t)(n - 1) * s->stride + s->time];
+  return seen;
+}
+
+/* hapto_judge_block on the struct's own model and data (ctypes' entry: fewer arguments to
+ * convert). */
+HAPTO_API int hapto_judge_block_of(hapto_block_judge* s, int row, int n) {
+  return hapto_judge_block(s->model, s->data, s, row, n);
 }
 
 HAPTO_API void* PyInit__judge(void) { return NULL; }

@@ -35,7 +35,7 @@ import ctypes
 import math
 import warnings
 from abc import ABC, abstractmethod
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -250,7 +250,11 @@ class _Threshold(Predicate):
     def measure(self, data: mujoco.MjData) -> float: ...
 
     def _observe(self, data: mujoco.MjData, t: float, extra: Extra) -> None:
-        v = self.measure(data)
+        self._take(self.measure(data))
+
+    def _take(self, v: float) -> None:
+        """Take the measure ``v`` (:meth:`measure`'s, or the engine's compiled
+        :class:`BlockJudge`'s): the value now, the best so far, whether it ever held."""
         self.value = v
         better = math.isnan(self.best) or (
             (v < self.best) if (self.upper or self.bound < 0.0) else (v > self.best)
@@ -429,13 +433,18 @@ class Collision(Predicate):
             g1, g2 = geom[k]
             if ((in_a[g1] and in_b[g2]) or (in_b[g1] and in_a[g2])) and -dist[k] > hit_pen:
                 hit_k, hit_pen = k, -dist[k]
-        if hit_k < 0:
-            return
-        self.count += (extra or {}).get("periods", 1)
-        self.depth = max(self.depth, hit_pen)
+        if hit_k >= 0:
+            self._hit(geom[hit_k], hit_pen, t, (extra or {}).get("periods", 1))
+
+    def _hit(self, geoms: Sequence[int], penetration: float, t: float, periods: int) -> None:
+        """The deepest contact between the groups at ``t`` [s] was between ``geoms``,
+        ``penetration`` deep [m] (the scan's, or the engine's compiled :class:`BlockJudge`'s),
+        and counts for ``periods`` periods."""
+        self.count += periods
+        self.depth = max(self.depth, penetration)
         if self.first is None:
             m = self.model
-            a, b = geom[hit_k]
+            a, b = geoms
             na = m.geom(a).name or m.body(m.geom_bodyid[a]).name
             nb = m.geom(b).name or m.body(m.geom_bodyid[b]).name
             self.first = f"{na} vs {nb} at t = {t:.3f} s"
@@ -533,50 +542,64 @@ class ForbiddenEntry(Predicate):
             lo, hi, end = box[0:3], box[3:6], tuple(box[6:9])
         for name in self.names:
             region = regions.get(name)
-            if region is None:
-                continue
-            anchor = self._anchors.get(name)
-            if anchor is not None and anchor[0] is region:
-                # The last tip measured exactly, at signed distance d: every tip of the block
-                # is within r ≤ √3·max|Δ| of it, so none is deeper than r − d (1-Lipschitz);
-                # if that cannot exceed the depth so far, the block changes nothing (exact).
-                # max|Δ| from the box: max_j fl(x_j − a) = fl(max_j x_j − a) (rounding is
-                # monotonic), so it is the largest |tip − anchor| coordinate to the last bit.
-                ax, ay, az = anchor[3]
-                r = _SQRT3 * max(
-                    hi[0] - ax, ax - lo[0], hi[1] - ay, ay - lo[1], hi[2] - az, az - lo[2]
-                )
-                if r - anchor[2] + _SLACK <= self.depth:  # the slack covers the rounding
-                    continue
-                if r - anchor[2] + _SLACK <= self.margin:
-                    # No tip can enter: the closest approach is the last tip's, measured with
-                    # the others of the batch (flush()), as below.
-                    self._pending.append((name, region, end))
-                    continue
-            _, x0, y0, z0, x1, y1, z1 = self._box(name, region)
-            dx = x0 - hi[0] if hi[0] < x0 else (lo[0] - x1 if lo[0] > x1 else 0.0)
-            dy = y0 - hi[1] if hi[1] < y0 else (lo[1] - y1 if lo[1] > y1 else 0.0)
-            dz = z0 - hi[2] if hi[2] < z0 else (lo[2] - z1 if lo[2] > z1 else 0.0)
-            outside2 = dx * dx + dy * dy + dz * dz
-            if outside2 > 0.0 and -math.sqrt(outside2) < self.depth:
-                continue
-            # The signed distance is 1-Lipschitz: every tip of the block lies within r of the
-            # last one, so its depth is at most r − d(last). If that cannot reach the depth so
-            # far, the last tip decides (exact); if it cannot reach the margin, no tip enters
-            # and the depth is the last tip's (the closest approach sampled once per block
-            # while provably outside); otherwise every tip is measured.
-            last = tips[-1]
-            d = float(region.signed_distance(last))
-            self._anchors[name] = (region, last.copy(), d, end)
-            r2 = 0.0  # r bounded by the tips' bounding box around the last one
-            for a, b, c in zip(lo, hi, end, strict=True):
-                r2 += max(c - a, b - c) ** 2
-            r = math.sqrt(r2)
-            if r - d <= max(self.depth, self.margin):
-                self.depth = max(self.depth, -d)
-                continue
-            for j, tip in enumerate(tips):
-                self._observe_tip(tip, t if times is None else float(times[j]), {name: region})
+            if region is not None:
+                self._block_region(name, region, tips, times, t, lo, hi, end)
+
+    def _block_region(
+        self,
+        name: str,
+        region: Any,
+        tips: FloatArray,
+        times: Any,
+        t: float,
+        lo: Sequence[float],
+        hi: Sequence[float],
+        end: tuple[float, ...],
+    ) -> None:
+        """:meth:`_observe_block` for one of its regions, ``region`` (named ``name``): the
+        tips' box ``lo``, ``hi`` and the last tip ``end``. The engine's compiled
+        :class:`BlockJudge` makes the same two skips first and calls this only where
+        neither applies."""
+        anchor = self._anchors.get(name)
+        if anchor is not None and anchor[0] is region:
+            # The last tip measured exactly, at signed distance d: every tip of the block
+            # is within r ≤ √3·max|Δ| of it, so none is deeper than r − d (1-Lipschitz);
+            # if that cannot exceed the depth so far, the block changes nothing (exact).
+            # max|Δ| from the box: max_j fl(x_j − a) = fl(max_j x_j − a) (rounding is
+            # monotonic), so it is the largest |tip − anchor| coordinate to the last bit.
+            ax, ay, az = anchor[3]
+            r = _SQRT3 * max(hi[0] - ax, ax - lo[0], hi[1] - ay, ay - lo[1], hi[2] - az, az - lo[2])
+            if r - anchor[2] + _SLACK <= self.depth:  # the slack covers the rounding
+                return
+            if r - anchor[2] + _SLACK <= self.margin:
+                # No tip can enter: the closest approach is the last tip's, measured with
+                # the others of the batch (flush()), as below.
+                self._pending.append((name, region, end))
+                return
+        _, x0, y0, z0, x1, y1, z1 = self._box(name, region)
+        dx = x0 - hi[0] if hi[0] < x0 else (lo[0] - x1 if lo[0] > x1 else 0.0)
+        dy = y0 - hi[1] if hi[1] < y0 else (lo[1] - y1 if lo[1] > y1 else 0.0)
+        dz = z0 - hi[2] if hi[2] < z0 else (lo[2] - z1 if lo[2] > z1 else 0.0)
+        outside2 = dx * dx + dy * dy + dz * dz
+        if outside2 > 0.0 and -math.sqrt(outside2) < self.depth:
+            return
+        # The signed distance is 1-Lipschitz: every tip of the block lies within r of the
+        # last one, so its depth is at most r − d(last). If that cannot reach the depth so
+        # far, the last tip decides (exact); if it cannot reach the margin, no tip enters
+        # and the depth is the last tip's (the closest approach sampled once per block
+        # while provably outside); otherwise every tip is measured.
+        last = tips[-1]
+        d = float(region.signed_distance(last))
+        self._anchors[name] = (region, last.copy(), d, end)
+        r2 = 0.0  # r bounded by the tips' bounding box around the last one
+        for a, b, c in zip(lo, hi, end, strict=True):
+            r2 += max(c - a, b - c) ** 2
+        r = math.sqrt(r2)
+        if r - d <= max(self.depth, self.margin):
+            self.depth = max(self.depth, -d)
+            return
+        for j, tip in enumerate(tips):
+            self._observe_tip(tip, t if times is None else float(times[j]), {name: region})
 
     def _observe_tip(self, tip: FloatArray, t: float, regions: Mapping[str, Any]) -> None:
         x, y, z = tip.tolist()
@@ -697,6 +720,334 @@ class Timeout(Predicate):
         )
 
 
+class _BlockJudgeArgs(ctypes.Structure):
+    """``hapto_block_judge`` of ``_judge.c`` (its fields' meaning is there)."""
+
+    _fields_ = [
+        ("model", ctypes.c_void_p),
+        ("data", ctypes.c_void_p),
+        ("n_state", ctypes.c_int),
+        ("state_kind", ctypes.c_void_p),
+        ("state_ids", ctypes.c_void_p),
+        ("state_axis", ctypes.c_void_p),
+        ("state_ref", ctypes.c_void_p),
+        ("state_has_ref", ctypes.c_void_p),
+        ("state_take", ctypes.c_void_p),
+        ("state_flags", ctypes.c_void_p),
+        ("n_coll", ctypes.c_int),
+        ("coll_in", ctypes.c_void_p),
+        ("coll_limit", ctypes.c_void_p),
+        ("coll_hit", ctypes.c_void_p),
+        ("coll_pen", ctypes.c_void_p),
+        ("rows", ctypes.c_void_p),
+        ("stride", ctypes.c_int),
+        ("tip", ctypes.c_int),
+        ("time", ctypes.c_int),
+        ("n_slot", ctypes.c_int),
+        ("slot_entry", ctypes.c_void_p),
+        ("slot", ctypes.c_void_p),
+        ("entry", ctypes.c_void_p),
+        ("slack", ctypes.c_double),
+        ("slot_code", ctypes.c_void_p),
+        ("out", ctypes.c_void_p),
+        ("kept", ctypes.c_void_p),
+        ("kept_room", ctypes.c_int),
+        ("n_kept", ctypes.c_int),
+    ]
+
+
+#: _judge.c's measures of the state predicates (HAPTO_JOINT ...), their verdict's flags
+#: (HAPTO_LO ...) and what the call returns (HAPTO_SEEN_...).
+_JOINT, _BODY_BODY, _BODY_SITE, _SITE_SITE, _BODY_MOVED, _BODY_ALONG = range(6)
+_LO, _HI, _LOWER = 1, 2, 4
+_SEEN_CONTACT, _SEEN_REGION, _SEEN_REF = 1, 2, 4
+#: Doubles per forbidden region of a tip predicate (HAPTO_SLOT).
+_SLOT = 11
+
+
+def _state_kind(p: Predicate) -> tuple[int, int, int] | None:
+    """(measure, id, id) of a state predicate that :class:`BlockJudge` measures in C (None:
+    it keeps its own :meth:`_Threshold.measure`): the classes here, not subclasses, which may
+    measure otherwise."""
+    cls = type(p)
+    if cls is JointDisplacement or cls is JointRotation:
+        return _JOINT, p.adr, int(p.abs)  # type: ignore[attr-defined]
+    if cls is BodyDistance:
+        return (_BODY_SITE if p.site else _BODY_BODY), p.a, p.b  # type: ignore[attr-defined]
+    if cls is SiteNear:
+        return _SITE_SITE, p.a, p.b  # type: ignore[attr-defined]
+    if cls is BodyDisplacement:
+        along = p.axis is not None  # type: ignore[attr-defined]
+        return (_BODY_ALONG if along else _BODY_MOVED), p.body, 0  # type: ignore[attr-defined]
+    return None
+
+
+def _verdict(p: _Threshold) -> tuple[int, float, float]:
+    """(flags, lo, hi) of :meth:`_Threshold._ok` and :meth:`_Threshold._take`'s "better"
+    for ``p`` (_judge.c's HAPTO_LO, HAPTO_HI, HAPTO_LOWER)."""
+    flags = _LOWER if (p.upper or p.bound < 0.0) else 0
+    if isinstance(p, BodyDistance):
+        lo, hi = p.lo, p.hi
+        flags |= (0 if lo is None else _LO) | (0 if hi is None else _HI)
+        return flags, 0.0 if lo is None else lo, 0.0 if hi is None else hi
+    if p.upper or p.bound < 0.0:
+        return flags | _HI, 0.0, p.bound
+    if p.bound >= 0.0:
+        return flags | _LO, p.bound, 0.0
+    return flags | _HI, 0.0, p.bound  # (a NaN bound: never holds, as v <= NaN)
+
+
+class BlockJudge:
+    """The predicates of a phase that the engine's block step judges in one compiled call
+    per block (``hapto_judge_block`` of ``tasks/_judge.c``, a function of MuJoCo's model and
+    data and one struct; built per phase plan by
+    :meth:`~hapto_sim.session.run.TaskRun._plan`):
+
+    * the state predicates (:class:`_Threshold`'s classes here): their measure and what
+      :meth:`_Threshold._take` does with it (value, best, ever), kept in the struct within a
+      batch: :meth:`load` at the batch's start, :meth:`store` at its end (and every block for
+      the ``eager`` ones, which the failure poll or the phase's end read);
+    * the collision predicates: the contact scan of :meth:`Collision._observe`;
+    * the forbidden-entry predicates on the record rows' tool tips: the block's tip box and,
+      per region, the two exact skips of :meth:`ForbiddenEntry._block_region`.
+
+    :meth:`block` returns what Python must act on (0 in most blocks), :meth:`settle` acts on
+    it: a contact between a collision predicate's groups (:meth:`Collision._hit`), a state
+    predicate's first measure (its reference), a region not skipped (the predicate's own
+    :meth:`ForbiddenEntry._block_region`, and for its later regions in that block).
+
+    The reference is every predicate's own ``_observe``, which the engine runs without the
+    library; ``tests/test_task_predicates.py`` runs tasks both ways and compares every
+    predicate's state after every batch.
+    """
+
+    def __init__(
+        self,
+        call: Any,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        predicates: Sequence[Predicate],
+        tips: Sequence[ForbiddenEntry],
+        regions: Mapping[str, Any],
+        rows: np.ndarray,
+        columns: tuple[int, int],
+        eager: Collection[Predicate] = (),
+    ) -> None:
+        """``call``: :attr:`JudgeKernels.judge_block`; ``predicates``: those the engine
+        updates every block (the ones this class does not take are left in :attr:`rest`);
+        ``tips``: the forbidden-entry predicates on the record rows' tool tips, ``regions``
+        their regions by name; ``rows``: the record rows (their address stays), ``columns``:
+        the tip's first and the time's column; ``eager``: predicates read between two blocks
+        (stored after every block)."""
+        c_int, c_double = ctypes.c_int, ctypes.c_double
+        self.states: list[tuple[int, _Threshold]] = []
+        """The state predicates it takes, with their index in the struct."""
+        kinds: list[tuple[int, int, int]] = []
+        axes: list[float] = []
+        verdicts: list[tuple[int, float, float]] = []
+        self.collisions: list[Collision] = []
+        self.rest: list[Predicate] = []
+        """The per-block predicates left to their own ``_observe``."""
+        for p in predicates:
+            kind = _state_kind(p)
+            if kind is not None:
+                assert isinstance(p, _Threshold)
+                self.states.append((len(kinds), p))
+                kinds.append(kind)
+                axis = getattr(p, "axis", None)
+                axes += [0.0] * 3 if axis is None else [float(x) for x in axis]
+                verdicts.append(_verdict(p))
+            elif type(p) is Collision:
+                self.collisions.append(p)
+            else:
+                self.rest.append(p)
+        self.referenced = [
+            (i, p) for i, p in self.states if isinstance(p, (JointDisplacement, BodyDisplacement))
+        ]
+        """The state predicates measured from a reference taken at their first measure."""
+        self.eager = [(i, p) for i, p in self.states if p in eager]
+        self.slots = [
+            (e, f, name, regions[name])
+            for e, f in enumerate(tips)
+            for name in f.names
+            if regions.get(name) is not None
+        ]
+        """(its predicate's index, the predicate, the region's name, the region), in the
+        order :meth:`ForbiddenEntry._observe_block` goes through them."""
+        self.tips = list(tips)
+        ns, nc, nt = len(kinds), len(self.collisions), len(self.slots)
+        self._kind = (c_int * max(ns, 1))(*[k[0] for k in kinds])
+        self._ids = (c_int * max(2 * ns, 1))(*[i for k in kinds for i in k[1:]])
+        self._axis = (c_double * max(3 * ns, 1))(*axes)
+        self.ref = (c_double * max(3 * ns, 1))()
+        self.has_ref = (c_int * max(ns, 1))()
+        self.take = (c_double * max(4 * ns, 1))(
+            *[x for _, lo, hi in verdicts for x in (math.nan, math.nan, lo, hi)]
+        )
+        """Per state predicate: its value, its best so far, the bounds of its verdict."""
+        self.flags = (c_int * max(2 * ns, 1))(*[x for f, _, _ in verdicts for x in (0, f)])
+        """Per state predicate: whether it ever held, its verdict's flags."""
+        masks = np.zeros((max(nc, 1), 2, model.ngeom), dtype=np.uint8)
+        for c, p in enumerate(self.collisions):
+            masks[c, 0], masks[c, 1] = p.in_a, p.in_b
+        self._masks = masks
+        self._limit = (c_double * max(nc, 1))(*[-p.min_depth for p in self.collisions])
+        self.hit = (c_int * max(nc, 1))()
+        self.pen = (c_double * max(nc, 1))()
+        self._slot_entry = (c_int * max(nt, 1))(*[e for e, *_ in self.slots])
+        self.slot = (c_double * max(_SLOT * nt, 1))()
+        self.entry = (c_double * max(2 * len(tips), 1))()
+        self.code = (c_int * max(nt, 1))()
+        self.out = (c_double * 10)()
+        """The block's tips' box (9: smallest, largest, last) and its last period's time."""
+        room = rows.shape[0] * nt  # (a batch's blocks at most, each slot once)
+        self.kept = (c_int * max(2 * room, 1))()
+        """(slot, record row) of the blocks' last tips kept for the batch's closest approach
+        (code 1 in a block where no region is measured), in order; :meth:`_take_kept`."""
+        address = ctypes.addressof
+        self._args = _BlockJudgeArgs(
+            model._address, data._address,
+            ns, address(self._kind), address(self._ids), address(self._axis),
+            address(self.ref), address(self.has_ref), address(self.take), address(self.flags),
+            nc, masks.ctypes.data, address(self._limit), address(self.hit), address(self.pen),
+            rows.ctypes.data, rows.shape[1], columns[0], columns[1],
+            nt, address(self._slot_entry), address(self.slot), address(self.entry), _SLACK,
+            address(self.code), address(self.out), address(self.kept), room, 0,
+        )  # fmt: skip
+        self._tip = slice(columns[0], columns[0] + 3)
+        self._keep = (model, data, rows)  # (their memory, while the struct holds addresses)
+        self._data = data
+        self._call = call
+        self._struct = ctypes.byref(self._args)
+        self.held = False
+        """Whether the struct holds the state predicates' state ahead of their attributes
+        (a block ran since the last :meth:`store`)."""
+        for i, (_, f, name, region) in enumerate(self.slots):
+            self.slot[_SLOT * i + 5 : _SLOT * (i + 1)] = f._box(name, region)[1:]
+        for e in range(len(tips)):
+            self._load_anchors(e)
+        self.load()
+
+    def load(self) -> None:
+        """Load what the call reads of the predicates' state (at each batch's start: a key
+        frame may have been restored, a batch's end measured the tips' closest approach):
+        the state predicates' references, values, bests and whether they ever held, the
+        tip predicates' depths."""
+        if self.held:  # (a batch that raised: its blocks' state first)
+            self.store()
+        ref, has, take, flags = self.ref, self.has_ref, self.take, self.flags
+        for i, p in self.referenced:
+            r = p.p0 if isinstance(p, BodyDisplacement) else p.q0  # type: ignore[attr-defined]
+            has[i] = r is not None
+            if r is not None:
+                ref[3 * i : 3 * i + 3] = [r, 0.0, 0.0] if type(r) is float else r.tolist()
+        for i, p in self.states:
+            take[4 * i] = p.value
+            take[4 * i + 1] = p.best
+            flags[2 * i] = p.ever
+        entry = self.entry
+        for e, f in enumerate(self.tips):
+            entry[2 * e : 2 * e + 2] = [f.depth, f.margin]
+
+    def store(self) -> None:
+        """Write the state predicates' state from the struct into their attributes, and the
+        tips it kept into their predicates' (at a batch's end, before anything reads them:
+        the flush, a key frame, a result)."""
+        self.held = False
+        self._take_kept()
+        take, flags = self.take, self.flags
+        for i, p in self.states:
+            p.value = take[4 * i]
+            p.best = take[4 * i + 1]
+            p.ever = flags[2 * i] != 0
+
+    def _take_kept(self) -> None:
+        """Hand the blocks' last tips the call kept to their predicates' ``_pending``, in the
+        order :meth:`ForbiddenEntry._block_region` would have (blocks, then slots)."""
+        args = self._args
+        n = args.n_kept
+        if n:
+            args.n_kept = 0
+            kept, slots, rows, tip = self.kept[: 2 * n], self.slots, self._keep[2], self._tip
+            for j in range(0, 2 * n, 2):
+                _, f, name, region = slots[kept[j]]
+                f._pending.append((name, region, tuple(rows[kept[j + 1], tip].tolist())))
+
+    def _load_anchors(self, e: int) -> None:
+        """Load tip predicate ``e``'s anchors and depth (only its own
+        :meth:`ForbiddenEntry._block_region` changes its anchors: here, or in the reference
+        path, which runs without this class)."""
+        f = self.tips[e]
+        self.entry[2 * e : 2 * e + 2] = [f.depth, f.margin]
+        slot = self.slot
+        for i, (k, _, name, region) in enumerate(self.slots):
+            if k == e:
+                anchor = f._anchors.get(name)
+                if anchor is not None and anchor[0] is region:
+                    slot[_SLOT * i : _SLOT * i + 5] = [1.0, *anchor[3], anchor[2]]
+                else:
+                    slot[_SLOT * i] = 0.0
+
+    def block(self, row: int, n: int) -> int:
+        """Judge the block of ``n`` periods from record row ``row`` (the state after it in
+        ``data``). Returns the call's flags (0: nothing else to do; else :meth:`settle`)."""
+        seen: int = self._call(self._struct, row, n)
+        self.held = True
+        if self.eager:
+            take, flags = self.take, self.flags
+            for i, p in self.eager:
+                p.value = take[4 * i]
+                p.best = take[4 * i + 1]
+                p.ever = flags[2 * i] != 0
+        return seen
+
+    @property
+    def time(self) -> float:
+        """The block's last period's time [s] (its record row's)."""
+        return self.out[9]  # type: ignore[no-any-return]
+
+    def settle(self, seen: int, rows: np.ndarray, tip: slice, time: int) -> list[Predicate]:
+        """What the call flagged (``seen``) for the block's record rows ``rows`` (their
+        tip columns ``tip``, time column ``time``): a state predicate's reference, a
+        collision predicate's contact, a region not skipped. Returns the predicates whose
+        verdict may have changed (for the failure poll)."""
+        touched: list[Predicate] = []
+        n, t = rows.shape[0], self.time
+        if seen & _SEEN_REF:
+            for i, p in self.referenced:
+                if isinstance(p, BodyDisplacement):
+                    if p.p0 is None:
+                        p.p0 = np.array(self.ref[3 * i : 3 * i + 3])
+                elif p.q0 is None:  # type: ignore[attr-defined]
+                    p.q0 = self.ref[3 * i]  # type: ignore[attr-defined]
+        if seen & _SEEN_CONTACT:
+            hit, pen = self.hit, self.pen
+            for c, p in enumerate(self.collisions):
+                k = hit[c]
+                if k >= 0:
+                    p._hit(self._data.contact.geom[k].tolist(), pen[c], t, n)
+                    touched.append(p)
+        if seen & _SEEN_REGION:
+            self._take_kept()  # (the earlier blocks' first)
+            box, code = self.out, self.code
+            lo, hi, end = box[0:3], box[3:6], tuple(box[6:9])
+            tips, times = rows[:, tip], rows[:, time]
+            redo: set[int] = set()  # the predicates whose state their own method changed
+            for i, (e, f, name, region) in enumerate(self.slots):
+                c = code[i]
+                if e in redo:  # (the call's skips took its depth before the change)
+                    f._block_region(name, region, tips, times, t, lo, hi, end)
+                elif c == 1:
+                    f._pending.append((name, region, end))
+                elif c == 2:
+                    f._block_region(name, region, tips, times, t, lo, hi, end)
+                    redo.add(e)
+                    touched.append(f)
+            for e in redo:
+                self._load_anchors(e)
+        return touched
+
+
 #: Slack of the clearance broad phase [m]: a pair is skipped only if its lower bound exceeds
 #: ``distmax`` by this much, so rounding in the bound can never skip a pair that is nearer.
 #: Also the slack of a measured pair's lower bound: ``mj_geomDistance`` on meshes converges
@@ -768,7 +1119,7 @@ _ROT_SLACK = 1e-12
 
 
 #: _judge.c's HAPTO_JUDGE_LAYOUT.
-_JUDGE_LAYOUT = 2
+_JUDGE_LAYOUT = 3
 #: _judge.c's hapto_clearance_sample layout: its pointer block (CA_*), its ints (CI_*) and
 #: doubles (CD_*), a pair's ints (CP_*) and doubles (CR_*), and what it did (CLEAR_*).
 (_CA_MODEL, _CA_DATA, _CA_DISTANCE, _CA_INTS, _CA_DOUBLES, _CA_IDS, _CA_ARM, _CA_REFERENCE,
@@ -797,9 +1148,34 @@ class JudgeKernels(NamedTuple):
     count_beyond: Any
     """How many rows have any of their columns at |u| >= a threshold
     (:meth:`ValveSaturation.observe_count`)."""
+    judge_block: Any = None
+    """:class:`BlockJudge`'s call (None: its norms are not numpy's here, :func:`_norms_agree`;
+    the engine judges a block with the predicates' own methods)."""
 
 
 _kernels: list[JudgeKernels | None] = []
+
+
+def _norms_agree(norms: Any) -> bool:
+    """Whether the compiled state predicates' two measures, ``|a − b|`` and ``(a − b) · axis``
+    (``hapto_judge_norms``), are bit for bit :func:`_norm` and ``@`` here (numpy's dot may
+    take another order or fused multiply-adds on another build or CPU), on vectors that tell
+    those apart (random scales and signs, and a few exact cases)."""
+    rng = np.random.default_rng(20261224)
+    n = 512
+    v = rng.standard_normal((n, 9)) * np.exp(rng.uniform(-9.0, 3.0, (n, 1)))
+    v[:4] = 0.0
+    v[1, :3] = (3.0, 4.0, 12.0)
+    v[2, :6] = (1e-170, 2e-170, -3e-170, 1e150, -1e150, 2e150)
+    v[3, :3] = v[3, 3:6] = (0.1, 0.2, 0.3)
+    v = np.ascontiguousarray(v)
+    out = np.zeros(2 * n)
+    norms(v.ctypes.data, n, out.ctypes.data)
+    for i in range(n):
+        a, b, axis = v[i, :3], v[i, 3:6], v[i, 6:]
+        if out[2 * i] != _norm(a - b) or out[2 * i + 1] != float((a - b) @ axis):
+            return False
+    return True
 
 
 def judge_kernels() -> JudgeKernels | None:
@@ -835,6 +1211,21 @@ def judge_kernels() -> JudgeKernels | None:
         kernels.tip_box.argtypes = [p, i, i, p]
         kernels.count_beyond.restype = ctypes.c_int
         kernels.count_beyond.argtypes = [p, i, i, i, f]
+        lib.hapto_judge_norms.restype = None
+        lib.hapto_judge_norms.argtypes = [p, i, p]
+        # The block judge: called once a block with ctypes objects and two ints, no argtypes
+        # (their conversions cost more than the call), the GIL held (it is short).
+        address = ctypes.cast(lib.hapto_judge_block_of, ctypes.c_void_p).value
+        block = ctypes.PYFUNCTYPE(ctypes.c_int)(address)
+        if _norms_agree(lib.hapto_judge_norms):
+            kernels = kernels._replace(judge_block=block)
+        else:
+            warnings.warn(
+                "hapto_sim: the compiled norms differ from numpy's here; judging a block "
+                "with the predicates' own methods",
+                RuntimeWarning,
+                stacklevel=3,
+            )
     except (OSError, AttributeError) as exc:
         warnings.warn(
             f"hapto_sim: compiled judging unavailable, using numpy ({exc})",
