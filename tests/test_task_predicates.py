@@ -897,3 +897,121 @@ def test_state_predicates_norm_is_numpys() -> None:
     rng = np.random.default_rng(13)
     for v in rng.normal(0.0, 1.0, (2000, 3)) * rng.uniform(1e-6, 10.0, (2000, 1)):
         assert _norm(v) == float(np.linalg.norm(v))
+
+
+def test_the_block_judges_norms_are_numpys() -> None:
+    """The compiled state predicates' two measures (``hapto_judge_norms``: |a − b| and
+    (a − b) · axis) are bit for bit :func:`_norm` and numpy's ``@`` on 20,000 random vector
+    triples of every scale; the load-time check (_norms_agree) passes here and fails for
+    norms summed in another order."""
+    from hapto_sim.tasks import predicates
+
+    kernels = predicates.judge_kernels()
+    if kernels is None:
+        pytest.skip("the compiled judging is not built")
+    lib = ctypes.CDLL(str(predicates.native.extension_path(predicates.__file__, "_judge")))
+    norms = lib.hapto_judge_norms
+    norms.restype, norms.argtypes = None, [ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p]
+    rng = np.random.default_rng(14)
+    n = 20000
+    v = rng.standard_normal((n, 9)) * np.exp(rng.uniform(-12.0, 5.0, (n, 3))).repeat(3, axis=1)
+    out = np.zeros(2 * n)
+    norms(v.ctypes.data, n, out.ctypes.data)
+    for i in range(n):
+        a, b, axis = v[i, :3], v[i, 3:6], v[i, 6:]
+        assert out[2 * i] == predicates._norm(a - b) == float(np.linalg.norm(a - b)), i
+        assert out[2 * i + 1] == float((a - b) @ axis), i
+    assert predicates._norms_agree(norms) and kernels.judge_block is not None
+
+    def right_first(at: int, count: int, into: int) -> None:  # (x² + (y² + z²))
+        w = np.ctypeslib.as_array((ctypes.c_double * (9 * count)).from_address(at))
+        r = np.ctypeslib.as_array((ctypes.c_double * (2 * count)).from_address(into))
+        for k in range(count):
+            x, y, z = (w[9 * k : 9 * k + 3] - w[9 * k + 3 : 9 * k + 6]).tolist()
+            r[2 * k] = math.sqrt(x * x + (y * y + z * z))
+            r[2 * k + 1] = float(
+                (w[9 * k : 9 * k + 3] - w[9 * k + 3 : 9 * k + 6]) @ w[9 * k + 6 : 9 * k + 9]
+            )
+
+    assert not predicates._norms_agree(right_first)
+
+
+def test_the_block_judge_falls_back_when_its_norms_are_not_numpys(monkeypatch) -> None:
+    """A library whose norms differ from numpy's here is loaded without its block judge (one
+    warning): the engine then judges with the predicates' own methods."""
+    from hapto_sim.tasks import predicates
+
+    if predicates.judge_kernels() is None:
+        pytest.skip("the compiled judging is not built")
+    monkeypatch.setattr(predicates, "_kernels", [])
+    monkeypatch.setattr(predicates, "_norms_agree", lambda norms: False)
+    with pytest.warns(RuntimeWarning, match="norms differ from numpy's"):
+        kernels = predicates.judge_kernels()
+    assert kernels is not None and kernels.judge_block is None and kernels.tip_box is not None
+
+
+def test_the_block_judge_takes_the_state_predicates_as_their_own_observe(sim) -> None:
+    """On 3,000 random states of the inline scene, the compiled block judge's state
+    predicates (every class, both signs of a bound, both ends of a range, end and any time)
+    end each block, once stored, with the value, best, ever and reference their own update
+    gives, bit for bit; a block judge loaded again mid-way (a batch's start) goes on alike."""
+    from hapto_sim.tasks import predicates
+    from hapto_sim.tasks.predicates import BlockJudge
+
+    kernels = predicates.judge_kernels()
+    if kernels is None or kernels.judge_block is None:
+        pytest.skip("the compiled judging is not built")
+    m, d = sim
+    anytime = {"when": When.ANY}
+    specs = [
+        JointDisplacementSpec(**common("joint_displacement"), joint="pin_slide", min=0.03),
+        JointDisplacementSpec(**common("joint_displacement"), joint="pin_slide", min=-0.03),
+        JointDisplacementSpec(
+            **common("joint_displacement", **anytime), joint="pin_slide", min=0.03, abs=True
+        ),
+        JointRotationSpec(**common("joint_rotation", **anytime), joint="nut_turn", min_deg=30.0),
+        BodyDistanceSpec(**common("body_distance"), body_a="pin", body_b="nut", min=0.45),
+        BodyDistanceSpec(
+            **common("body_distance", **anytime), body_a="pin", site="target", max=0.02
+        ),
+        BodyDistanceSpec(
+            **common("body_distance", **anytime),
+            body_a="stick_link",
+            body_b="pin",
+            min=0.3,
+            max=0.6,
+        ),
+        BodyDisplacementSpec(**common("body_displacement", **anytime), body="pin", min=0.02),
+        BodyDisplacementSpec(
+            **common("body_displacement", **anytime), body="stick_link", axis=(0, 1, 0), min=-0.1
+        ),
+        SiteNearSpec(**common("site_near", **anytime), site_a="tip", site_b="target", max=0.6),
+    ]
+    mine, ref = ([make_predicate(s, m) for s in specs] for _ in range(2))
+    rows = np.zeros((10, 40))
+    judge = BlockJudge(kernels.judge_block, m, d, mine, [], {}, rows, (19, 0))
+    assert len(judge.states) == len(specs) and not judge.rest
+    rng = np.random.default_rng(15)
+    names = ("pin_slide", "nut_turn", "stick_y")
+    for k in range(3000):
+        for name in names:
+            d.qpos[m.joint(name).qposadr[0]] = rng.normal(0.0, 0.05 if name != "nut_turn" else 1.0)
+        mujoco.mj_forward(m, d)
+        rows[0, 0] = 0.01 * k
+        seen = judge.block(0, 1)
+        if seen:
+            judge.settle(seen, rows[:1], slice(19, 22), 0)
+        for p in ref:
+            p.update(d, 0.01 * k)
+        if k % 10 == 9:  # a batch's end, and the next one's start
+            judge.store()
+            for a, b in zip(mine, ref, strict=True):
+                assert (a.value, a.best, a.ever) == (b.value, b.best, b.ever), (k, a.spec.name)
+                ra, rb = getattr(a, "q0", None), getattr(b, "q0", None)
+                pa, pb = getattr(a, "p0", None), getattr(b, "p0", None)
+                assert ra == rb and (pa is None) == (pb is None), a.spec.name
+                if pa is not None:
+                    assert pa.tolist() == pb.tolist() and pa.dtype == pb.dtype
+            judge.load()
+    kinds = {(r.holds, r.value is not None) for r in (p.result() for p in ref)}
+    assert {(True, True), (False, True)} <= kinds
