@@ -457,7 +457,8 @@ def test_the_saturation_room_keeps_every_predicate_within_its_bound() -> None:
 #: b_insert_upper_pin's scene and script: every state predicate class and verdict rule (the
 #: approach ends when the first holds) and a forbidden-entry predicate on one region twice and
 #: another; with "zone" a region at the pin's eye, which the tip enters at the approach's end;
-#: with "contact" two collision predicates between the hook and the pin, which it pushes.
+#: with "contact" two collision predicates between the pin and the hook (the contacts name the
+#: hook first), which pushes it.
 _EVERY_KIND = {
     "plain": """
 [groups]
@@ -543,16 +544,16 @@ radius = 0.02
 """,
     "contact": """
 [[failure]]
-name = "hook_on_pin"
+name = "pin_under_hook"
 kind = "collision"
-group_a = "hook"
-group_b = "pin"
+group_a = "pin"
+group_b = "hook"
 
 [[failure]]
 name = "hook_deep_in_pin"
 kind = "collision"
-group_a = "pin"
-group_b = "hook"
+group_a = "hook"
+group_b = "pin"
 min_depth = 0.0005
 """,
 }
@@ -707,7 +708,7 @@ def test_the_block_judge_judges_every_kind_as_the_predicates_own(
         assert failure.startswith("keep_out: tool tip entered forbidden region 'eye_zone'")
         assert {("flag", 2), ("code", 0), ("code", 1), ("code", 2)} <= seen
     else:
-        assert failure.startswith("hook_on_pin: contact between 'hook' and 'pin'")
+        assert failure.startswith("pin_under_hook: contact between 'pin' and 'hook'")
         assert ("flag", 1) in seen
 
 
