@@ -1022,16 +1022,12 @@ class TaskRun:
                     f._observe_block(tips, times, regions, t, box)
         else:
             seen = judge.block(done - n, n)
-            t = judge.time
+            t = judge.out[9]  # (the block's last time: BlockJudge.time, without the property)
             touched = judge.settle(seen, rows, _TIP, _TIME.start) if seen else ()
             if judge.rest:  # (clearance, and what the judge does not take)
-                extra = {
-                    "phase": plan.phase,
-                    "tool_tip": rows[:, _TIP],
-                    "times": rows[:, _TIME.start],
-                    "periods": n,
-                    "regions": plan.regions,
-                }
+                extra = {"phase": plan.phase, "periods": n, "regions": plan.regions}
+                if judge.rest_reads_rows:  # (clearance does not: no views to make)
+                    extra["tool_tip"], extra["times"] = rows[:, _TIP], rows[:, _TIME.start]
                 d = self.data
                 for p in judge.rest:
                     p._observe(d, t, extra)
@@ -1051,7 +1047,10 @@ class TaskRun:
                 asked = {*plan.poll, *touched}  # type: ignore[misc]
                 self._poll([p for p in self._failure_predicates if p in asked])
             else:
-                self._poll(plan.poll)  # type: ignore[arg-type]
+                for p in plan.poll:  # type: ignore[union-attr]
+                    if p.holding():  # (the poll's call only when one holds)
+                        self._poll(plan.poll)  # type: ignore[arg-type]
+                        break
         return pending
 
     def _flush_saturation(self, plan: _Plan, pending: int, done: int) -> int:

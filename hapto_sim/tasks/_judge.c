@@ -359,7 +359,8 @@ typedef struct {
   double slack;                 /* the skips' slack [m] */
   int* slot_code;               /* out */
   double* out;                  /* out: the tips' box (9: lo, hi, last) then the block's last time */
-  int* kept;                    /* 2 each: a slot whose block's last tip is kept (code 1), that row */
+  int* kept;                    /* a slot whose block's last tip is kept (code 1), in order */
+  double* kept_tip;             /* 3 each: that tip */
   int kept_room, n_kept;        /* room in kept, the entries so far (Python takes and zeroes them) */
 } hapto_block_judge;
 
@@ -460,7 +461,7 @@ static int contact_scan(const mjModel* m, const mjData* d, hapto_block_judge* s)
   return seen;
 }
 
-static int region_skips(hapto_block_judge* s, const double* box, int last) {
+static int region_skips(hapto_block_judge* s, const double* box) {
   const double *lo = box, *hi = box + 3;
   int seen = 0, kept = 0;
   for (int i = 0; i < s->n_slot; i++) {
@@ -503,9 +504,9 @@ static int region_skips(hapto_block_judge* s, const double* box, int last) {
     if (s->n_kept + kept > s->kept_room) return HAPTO_SEEN_REGION;
     for (int i = 0; i < s->n_slot; i++) {
       if (s->slot_code[i] == 1) {
-        s->kept[2 * s->n_kept] = i;
-        s->kept[2 * s->n_kept + 1] = last;
-        s->n_kept++;
+        double* tip = s->kept_tip + 3 * s->n_kept;
+        tip[0] = box[6], tip[1] = box[7], tip[2] = box[8];
+        s->kept[s->n_kept++] = i;
       }
     }
   }
@@ -518,7 +519,7 @@ HAPTO_API int hapto_judge_block(const mjModel* m, const mjData* d, hapto_block_j
   const double* rows = s->rows + (ptrdiff_t)row * s->stride;
   if (s->n_slot) {
     hapto_tip_box(rows + s->tip, s->stride, n, s->out);
-    seen |= region_skips(s, s->out, row + n - 1);
+    seen |= region_skips(s, s->out);
   }
   s->out[9] = rows[(ptrdiff_t)(n - 1) * s->stride + s->time];
   return seen;

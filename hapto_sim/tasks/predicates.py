@@ -751,6 +751,7 @@ class _BlockJudgeArgs(ctypes.Structure):
         ("slot_code", ctypes.c_void_p),
         ("out", ctypes.c_void_p),
         ("kept", ctypes.c_void_p),
+        ("kept_tip", ctypes.c_void_p),
         ("kept_room", ctypes.c_int),
         ("n_kept", ctypes.c_int),
     ]
@@ -861,6 +862,9 @@ class BlockJudge:
                 self.collisions.append(p)
             else:
                 self.rest.append(p)
+        self.rest_reads_rows = any(type(p) is not Clearance for p in self.rest)
+        """Whether a predicate of :attr:`rest` may read the block's tool tips and times from
+        its extra (clearance reads neither)."""
         self.referenced = [
             (i, p) for i, p in self.states if isinstance(p, (JointDisplacement, BodyDisplacement))
         ]
@@ -901,9 +905,10 @@ class BlockJudge:
         self.out = (c_double * 10)()
         """The block's tips' box (9: smallest, largest, last) and its last period's time."""
         room = rows.shape[0] * nt  # (a batch's blocks at most, each slot once)
-        self.kept = (c_int * max(2 * room, 1))()
-        """(slot, record row) of the blocks' last tips kept for the batch's closest approach
-        (code 1 in a block where no region is measured), in order; :meth:`_take_kept`."""
+        self.kept = (c_int * max(room, 1))()
+        self.kept_tip = (c_double * max(3 * room, 1))()
+        """The slots and the blocks' last tips kept for the batch's closest approach (code 1
+        in a block where no region is measured), in order; :meth:`_take_kept`."""
         address = ctypes.addressof
         self._args = _BlockJudgeArgs(
             model._address, data._address,
@@ -912,9 +917,9 @@ class BlockJudge:
             nc, masks.ctypes.data, address(self._limit), address(self.hit), address(self.pen),
             rows.ctypes.data, rows.shape[1], columns[0], columns[1],
             nt, address(self._slot_entry), address(self.slot), address(self.entry), _SLACK,
-            address(self.code), address(self.out), address(self.kept), room, 0,
+            address(self.code), address(self.out), address(self.kept), address(self.kept_tip),
+            room, 0,
         )  # fmt: skip
-        self._tip = slice(columns[0], columns[0] + 3)
         self._keep = (model, data, rows)  # (their memory, while the struct holds addresses)
         self._data = data
         self._call = call
@@ -968,10 +973,11 @@ class BlockJudge:
         n = args.n_kept
         if n:
             args.n_kept = 0
-            kept, slots, rows, tip = self.kept[: 2 * n], self.slots, self._keep[2], self._tip
-            for j in range(0, 2 * n, 2):
-                _, f, name, region = slots[kept[j]]
-                f._pending.append((name, region, tuple(rows[kept[j + 1], tip].tolist())))
+            slots, tips = self.slots, self.kept_tip[: 3 * n]
+            ends = zip(tips[0::3], tips[1::3], tips[2::3], strict=True)  # (as the box's)
+            for i, end in zip(self.kept[:n], ends, strict=True):
+                _, f, name, region = slots[i]
+                f._pending.append((name, region, end))
 
     def _load_anchors(self, e: int) -> None:
         """Load tip predicate ``e``'s anchors and depth (only its own
