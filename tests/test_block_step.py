@@ -458,7 +458,7 @@ def test_the_saturation_room_keeps_every_predicate_within_its_bound() -> None:
 #: approach ends when the first holds) and a forbidden-entry predicate on one region twice and
 #: another; with "zone" a region at the pin's eye, which the tip enters at the approach's end;
 #: with "contact" two collision predicates between the pin and the hook (the contacts name the
-#: hook first), which pushes it.
+#: hook first), which pushes it; with "saturation" a valve-saturation predicate that fires.
 _EVERY_KIND = {
     "plain": """
 [groups]
@@ -555,6 +555,13 @@ kind = "collision"
 group_a = "hook"
 group_b = "pin"
 min_depth = 0.0005
+""",
+    "saturation": """
+[[failure]]
+name = "valves_busy"
+kind = "valve_saturation"
+threshold_v = 0.5
+max_fraction = 0.3
 """,
 }
 
@@ -663,7 +670,7 @@ def test_the_compiled_judging_judges_as_its_references(monkeypatch: pytest.Monke
     assert boxes["box"] > 500 and boxes["block"] > 500
 
 
-@pytest.mark.parametrize("variant", ["plain", "zone", "contact"])
+@pytest.mark.parametrize("variant", ["plain", "zone", "contact", "saturation"])
 def test_the_block_judge_judges_every_kind_as_the_predicates_own(
     monkeypatch: pytest.MonkeyPatch, tmp_path: Path, variant: str
 ) -> None:
@@ -682,7 +689,7 @@ def test_the_block_judge_judges_every_kind_as_the_predicates_own(
     settle = predicates.BlockJudge.settle
 
     def counted(self, flags, rows, tip, time):  # type: ignore[no-untyped-def]
-        seen.update(("flag", f) for f in (1, 2, 4) if flags & f)
+        seen.update(("flag", f) for f in (1, 2, 4, 8) if flags & f)
         seen.update(("code", c) for c in self.code[: len(self.slots)])
         return settle(self, flags, rows, tip, time)
 
@@ -707,9 +714,12 @@ def test_the_block_judge_judges_every_kind_as_the_predicates_own(
     elif variant == "zone":
         assert failure.startswith("keep_out: tool tip entered forbidden region 'eye_zone'")
         assert {("flag", 2), ("code", 0), ("code", 1), ("code", 2)} <= seen
-    else:
+    elif variant == "contact":
         assert failure.startswith("pin_under_hook: contact between 'pin' and 'hook'")
         assert ("flag", 1) in seen
+    else:
+        assert failure.startswith("valves_busy: valves at |u| >= 0.5 V in 30.")
+        assert ("flag", 8) in seen
 
 
 def test_the_compiled_saturation_count_takes_the_batchs_valve_columns() -> None:

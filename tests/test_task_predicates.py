@@ -989,7 +989,7 @@ def test_the_block_judge_takes_the_state_predicates_as_their_own_observe(sim) ->
     ]
     mine, ref = ([make_predicate(s, m) for s in specs] for _ in range(2))
     rows = np.zeros((10, 40))
-    judge = BlockJudge(kernels.judge_block, m, d, mine, [], {}, rows, (19, 0))
+    judge = BlockJudge(kernels.judge_block, m, d, mine, [], {}, rows, (19, 0, 43, 6))
     assert len(judge.states) == len(specs) and not judge.rest
     rng = np.random.default_rng(15)
     names = ("pin_slide", "nut_turn", "stick_y")

@@ -1033,12 +1033,12 @@ class TaskRun:
                     p._observe(d, t, extra)
             else:
                 extra = plan.extra  # type: ignore[assignment]
-        if plan.saturation and done - pending > plan.saturation_room:
+        if judge is not None:  # (it counts the saturation predicates' periods itself)
+            pending = done
+        elif plan.saturation and done - pending > plan.saturation_room:
             m = done - pending
             if any(p.saturated + m > p.max_fraction * (p.samples + m) for p in plan.saturation):
                 pending = self._flush_saturation(plan, pending, done)
-                if touched is not None:
-                    touched = [*touched, *plan.saturation]
         plan.last = (t, extra)
         if self.failure is None:
             if touched is None or done == n:
@@ -1129,8 +1129,9 @@ class TaskRun:
                     plan.tips,
                     plan.regions,
                     self._rows,
-                    (_TIP.start, _TIME.start),
+                    (_TIP.start, _TIME.start, _VALVE.start, _VALVE.stop - _VALVE.start),
                     eager={*plan.ends_it, *failing},  # (read between blocks)
+                    saturation=plan.saturation,
                 )
                 every = {*judge.rest, *(p for _, p in judge.states)}
                 plan.poll = [p for p in self._failure_predicates if p in every]

@@ -37,8 +37,9 @@
  * tool-tip box (as hapto_tip_box) and, per forbidden region of a tip predicate, the exact
  * skips of ForbiddenEntry._observe_block (0: the block changes nothing; 1: the last tip is kept
  * for the batch's closest approach, here in `kept` while no region of the block is measured;
- * 2: Python measures). The state predicates' value, best and
- * whether they ever held are kept here within a batch (_Threshold._take's rule; Python loads and
+ * 2: Python measures), and every valve-saturation predicate's count of the block's periods
+ * (hapto_count_beyond over the valve columns). The state predicates' value, best and whether
+ * they ever held and the saturation counts are kept here within a batch (_Threshold._take's rule; Python loads and
  * stores them at a batch's ends). Returns a bit mask of what Python must look at (HAPTO_SEEN_*);
  * 0 is the common case.
  *
@@ -321,7 +322,8 @@ enum { /* a state predicate's measure (state_kind) */
 enum { /* the bits hapto_judge_block returns */
   HAPTO_SEEN_CONTACT = 1,  /* a collision predicate has a contact (coll_hit >= 0) */
   HAPTO_SEEN_REGION = 2,   /* a forbidden region's slot is not skipped (slot_code != 0) */
-  HAPTO_SEEN_REF = 4       /* a state predicate took its reference (state_has_ref set now) */
+  HAPTO_SEEN_REF = 4,      /* a state predicate took its reference (state_has_ref set now) */
+  HAPTO_SEEN_SATURATED = 8 /* a valve-saturation predicate's fraction is beyond its bound */
 };
 
 enum { /* a state predicate's verdict (state_flags[2i + 1]): _Threshold._take's */
@@ -362,6 +364,10 @@ typedef struct {
   int* kept;                    /* a slot whose block's last tip is kept (code 1), in order */
   double* kept_tip;             /* 3 each: that tip */
   int kept_room, n_kept;        /* room in kept, the entries so far (Python takes and zeroes them) */
+  int n_sat;                    /* valve-saturation predicates */
+  int valve, n_valve;           /* the rows' first valve column, how many */
+  const double* sat_bound;      /* 2 each: the threshold [V], the largest fraction */
+  int* sat_count;               /* 2 each: periods, saturated periods (in and out) */
 } hapto_block_judge;
 
 static double dist3(const double* a, const double* b) {
@@ -513,10 +519,23 @@ static int region_skips(hapto_block_judge* s, const double* box) {
   return seen;
 }
 
+static int saturation_counts(hapto_block_judge* s, const double* rows, int n) {
+  int seen = 0;
+  for (int i = 0; i < s->n_sat; i++) {
+    int* c = s->sat_count + 2 * i;
+    c[0] += n;
+    c[1] += hapto_count_beyond(rows + s->valve, s->stride, n, s->n_valve, s->sat_bound[2 * i]);
+    /* ValveSaturation.holding: saturated / samples > max_fraction (the same division) */
+    if ((double)c[1] / (double)c[0] > s->sat_bound[2 * i + 1]) seen = HAPTO_SEEN_SATURATED;
+  }
+  return seen;
+}
+
 HAPTO_API int hapto_judge_block(const mjModel* m, const mjData* d, hapto_block_judge* s, int row,
                                 int n) {
   int seen = state_measures(d, s) | contact_scan(m, d, s);
   const double* rows = s->rows + (ptrdiff_t)row * s->stride;
+  if (s->n_sat) seen |= saturation_counts(s, rows, n);
   if (s->n_slot) {
     hapto_tip_box(rows + s->tip, s->stride, n, s->out);
     seen |= region_skips(s, s->out);

@@ -754,6 +754,11 @@ class _BlockJudgeArgs(ctypes.Structure):
         ("kept_tip", ctypes.c_void_p),
         ("kept_room", ctypes.c_int),
         ("n_kept", ctypes.c_int),
+        ("n_sat", ctypes.c_int),
+        ("valve", ctypes.c_int),
+        ("n_valve", ctypes.c_int),
+        ("sat_bound", ctypes.c_void_p),
+        ("sat_count", ctypes.c_void_p),
     ]
 
 
@@ -761,7 +766,7 @@ class _BlockJudgeArgs(ctypes.Structure):
 #: (HAPTO_LO ...) and what the call returns (HAPTO_SEEN_...).
 _JOINT, _BODY_BODY, _BODY_SITE, _SITE_SITE, _BODY_MOVED, _BODY_ALONG = range(6)
 _LO, _HI, _LOWER = 1, 2, 4
-_SEEN_CONTACT, _SEEN_REGION, _SEEN_REF = 1, 2, 4
+_SEEN_CONTACT, _SEEN_REGION, _SEEN_REF, _SEEN_SATURATED = 1, 2, 4, 8
 #: Doubles per forbidden region of a tip predicate (HAPTO_SLOT).
 _SLOT = 11
 
@@ -810,7 +815,10 @@ class BlockJudge:
       the ``eager`` ones, which the failure poll or the phase's end read);
     * the collision predicates: the contact scan of :meth:`Collision._observe`;
     * the forbidden-entry predicates on the record rows' tool tips: the block's tip box and,
-      per region, the two exact skips of :meth:`ForbiddenEntry._block_region`.
+      per region, the two exact skips of :meth:`ForbiddenEntry._block_region`;
+    * the valve-saturation predicates: every period's count (the compiled count of
+      :meth:`ValveSaturation.observe_count`), kept in the struct within a batch, and whether
+      one's fraction is beyond its bound.
 
     :meth:`block` returns what Python must act on (0 in most blocks), :meth:`settle` acts on
     it: a contact between a collision predicate's groups (:meth:`Collision._hit`), a state
@@ -831,15 +839,18 @@ class BlockJudge:
         tips: Sequence[ForbiddenEntry],
         regions: Mapping[str, Any],
         rows: np.ndarray,
-        columns: tuple[int, int],
+        columns: tuple[int, int, int, int],
         eager: Collection[Predicate] = (),
+        saturation: Sequence[ValveSaturation] = (),
     ) -> None:
         """``call``: :attr:`JudgeKernels.judge_block`; ``predicates``: those the engine
         updates every block (the ones this class does not take are left in :attr:`rest`);
         ``tips``: the forbidden-entry predicates on the record rows' tool tips, ``regions``
         their regions by name; ``rows``: the record rows (their address stays), ``columns``:
-        the tip's first and the time's column; ``eager``: predicates read between two blocks
-        (stored after every block)."""
+        the tip's first, the time's, the first valve's column and how many valves;
+        ``eager``: predicates read between two blocks (stored after every block);
+        ``saturation``: the valve-saturation predicates, which count every period's valves
+        (as their ``observe_count`` of the engine's compiled count)."""
         c_int, c_double = ctypes.c_int, ctypes.c_double
         self.states: list[tuple[int, _Threshold]] = []
         """The state predicates it takes, with their index in the struct."""
@@ -909,6 +920,11 @@ class BlockJudge:
         self.kept_tip = (c_double * max(3 * room, 1))()
         """The slots and the blocks' last tips kept for the batch's closest approach (code 1
         in a block where no region is measured), in order; :meth:`_take_kept`."""
+        self.saturation = list(saturation)
+        bounds = [x for p in self.saturation for x in (p.threshold, p.max_fraction)]
+        self._sat_bound = (c_double * max(len(bounds), 1))(*bounds)
+        self.sat_count = (c_int * max(len(bounds), 1))()
+        """Per valve-saturation predicate: its periods and saturated periods so far."""
         address = ctypes.addressof
         self._args = _BlockJudgeArgs(
             model._address, data._address,
@@ -918,7 +934,8 @@ class BlockJudge:
             rows.ctypes.data, rows.shape[1], columns[0], columns[1],
             nt, address(self._slot_entry), address(self.slot), address(self.entry), _SLACK,
             address(self.code), address(self.out), address(self.kept), address(self.kept_tip),
-            room, 0,
+            room, 0, len(self.saturation), columns[2], columns[3], address(self._sat_bound),
+            address(self.sat_count),
         )  # fmt: skip
         self._keep = (model, data, rows)  # (their memory, while the struct holds addresses)
         self._data = data
@@ -953,6 +970,9 @@ class BlockJudge:
         entry = self.entry
         for e, f in enumerate(self.tips):
             entry[2 * e : 2 * e + 2] = [f.depth, f.margin]
+        count = self.sat_count
+        for i, v in enumerate(self.saturation):
+            count[2 * i : 2 * i + 2] = [v.samples, v.saturated]
 
     def store(self) -> None:
         """Write the state predicates' state from the struct into their attributes, and the
@@ -965,6 +985,12 @@ class BlockJudge:
             p.value = take[4 * i]
             p.best = take[4 * i + 1]
             p.ever = flags[2 * i] != 0
+        self._store_counts()
+
+    def _store_counts(self) -> None:
+        count = self.sat_count
+        for i, v in enumerate(self.saturation):
+            v.samples, v.saturated = count[2 * i], count[2 * i + 1]
 
     def _take_kept(self) -> None:
         """Hand the blocks' last tips the call kept to their predicates' ``_pending``, in the
@@ -1019,6 +1045,9 @@ class BlockJudge:
         verdict may have changed (for the failure poll)."""
         touched: list[Predicate] = []
         n, t = rows.shape[0], self.time
+        if seen & _SEEN_SATURATED:  # (one may hold: the poll reads their counts)
+            self._store_counts()
+            touched += self.saturation
         if seen & _SEEN_REF:
             for i, p in self.referenced:
                 if isinstance(p, BodyDisplacement):
