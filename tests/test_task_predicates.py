@@ -1015,3 +1015,47 @@ def test_the_block_judge_takes_the_state_predicates_as_their_own_observe(sim) ->
             judge.load()
     kinds = {(r.holds, r.value is not None) for r in (p.result() for p in ref)}
     assert {(True, True), (False, True)} <= kinds
+
+
+def test_the_block_judge_counts_saturation_as_the_predicates_own(sim) -> None:
+    """The compiled block judge's valve-saturation counts (every block's periods over the
+    valve columns of the record rows; NaN, as numpy's maximum, counts as not saturated) are
+    those of the predicates' own update with the same rows' voltages, and it flags a block
+    exactly when one's fraction is beyond its bound (its ``holding``)."""
+    from hapto_sim.tasks import predicates
+    from hapto_sim.tasks.predicates import BlockJudge
+
+    kernels = predicates.judge_kernels()
+    if kernels is None or kernels.judge_block is None:
+        pytest.skip("the compiled judging is not built")
+    m, d = sim
+    specs = [
+        ValveSaturationSpec(
+            **common("valve_saturation", Role.FAILURE), max_fraction=f, threshold_v=v
+        )
+        for f, v in ((0.6, 9.9), (0.999, 4.0), (0.5, 10.0))
+    ]
+    rng = np.random.default_rng(16)
+    rows = np.zeros((100, 66))
+    flagged = set()
+    for trial in range(30):
+        mine, ref = ([make_predicate(s, m) for s in specs] for _ in range(2))
+        judge = BlockJudge(
+            kernels.judge_block, m, d, [], [], {}, rows, (19, 0, 43, 6), saturation=mine
+        )
+        for _ in range(20):
+            rows[:] = rng.normal(0.0, 6.0, rows.shape)  # (every column its own values)
+            u = rows[:, 43:49]
+            u[rng.random(u.shape) < 0.05] = 9.9  # exactly at the threshold
+            u[rng.random(u.shape) < 0.01] = np.nan
+            row, n = int(rng.integers(0, 90)), int(rng.integers(1, 11))
+            seen = judge.block(row, n)
+            for p in ref:
+                p.update(None, 0.0, {"valve_voltages": rows[row : row + n, 43:49]})  # type: ignore[arg-type]
+            judge.store()
+            for a, b in zip(mine, ref, strict=True):
+                assert (a.samples, a.saturated) == (b.samples, b.saturated), trial
+            assert bool(seen & 8) == any(p.holding() for p in ref), trial
+            flagged.add(bool(seen & 8))
+            judge.load()
+    assert flagged == {True, False}
