@@ -742,7 +742,11 @@ def test_the_compiled_saturation_count_takes_the_batchs_valve_columns() -> None:
         fake = SimpleNamespace(_rows=rows, data=None)
         fast, ref = ValveSaturation(spec, model), ValveSaturation(spec, model)
         plan = SimpleNamespace(
-            kernels=kernels, rows_at=rows.ctypes.data, saturation=[fast], saturation_room=0
+            kernels=kernels,
+            judge=None,
+            rows_at=rows.ctypes.data,
+            saturation=[fast],
+            saturation_room=0,
         )
         pending, done = sorted(rng.choice(101, 2, replace=False).tolist())
         assert TaskRun._flush_saturation(fake, plan, pending, done) == done  # type: ignore[arg-type]
@@ -805,3 +809,45 @@ def test_the_compiled_measures_are_the_numpy_ones(monkeypatch: pytest.MonkeyPatc
         assert len(batches) >= 150 and run.max_force > 0.0 and run.max_path_deviation
     finally:
         session.close()
+
+
+def test_a_batch_that_raises_leaves_the_block_judges_state_in_the_result(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """A batch that raises in its middle (here a diverged simulation after a batch's fifth
+    block) ends the session with the predicates' state as the references leave it: the
+    compiled block judge's held state of the blocks judged until then is written back for the
+    result (the saturation counts as of their last update, as the references'), bit for
+    bit."""
+    from hapto_sim.exceptions import SimulationDiverged
+    from hapto_sim.hydraulics import callbacks
+    from hapto_sim.session.headless import step_source
+    from hapto_sim.tasks import predicates
+
+    if not _compiled_judging():
+        pytest.skip("the compiled judging is not built")
+    judge_block = TaskRun._judge_block
+
+    def diverging(self, rows, plan, pending, done):  # type: ignore[no-untyped-def]
+        pending = judge_block(self, rows, plan, pending, done)
+        if self.steps >= 5050:
+            raise SimulationDiverged("simulation diverged: on purpose")
+        return pending
+
+    monkeypatch.setattr(TaskRun, "_judge_block", diverging)
+    results = []
+    task = _every_kind(tmp_path, "plain")
+    for use in (_LOADED[0], None):
+        monkeypatch.setattr(predicates, "_kernels", [use])
+        session = Session(task, block_periods=10)
+        session.start()
+        source = ScriptedInputs(session.run)
+        with callbacks.installed():
+            while session.state is SessionState.RUNNING and step_source(session, source):
+                pass
+        assert session.run.steps == 5050 and session.reason.endswith("on purpose")
+        results.append(session.result.predicates)
+        session.close()
+    assert results[0] == results[1]
+    values = {r["name"]: r["value"] for r in results[0]}
+    assert values["stick_moved"] is not None and values["hook_by_pin"] is not None

@@ -1052,7 +1052,7 @@ def test_the_block_judge_counts_saturation_as_the_predicates_own(sim) -> None:
             seen = judge.block(row, n)
             for p in ref:
                 p.update(None, 0.0, {"valve_voltages": rows[row : row + n, 43:49]})  # type: ignore[arg-type]
-            judge.store()
+            judge.store_counts()
             for a, b in zip(mine, ref, strict=True):
                 assert (a.samples, a.saturated) == (b.samples, b.saturated), trial
             assert bool(seen & 8) == any(p.holding() for p in ref), trial

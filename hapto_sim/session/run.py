@@ -1033,9 +1033,7 @@ class TaskRun:
                     p._observe(d, t, extra)
             else:
                 extra = plan.extra  # type: ignore[assignment]
-        if judge is not None:  # (it counts the saturation predicates' periods itself)
-            pending = done
-        elif plan.saturation and done - pending > plan.saturation_room:
+        if plan.saturation and done - pending > plan.saturation_room:
             m = done - pending
             if any(p.saturated + m > p.max_fraction * (p.samples + m) for p in plan.saturation):
                 pending = self._flush_saturation(plan, pending, done)
@@ -1054,9 +1052,13 @@ class TaskRun:
         return pending
 
     def _flush_saturation(self, plan: _Plan, pending: int, done: int) -> int:
+        """Bring the valve-saturation predicates up to date with rows pending … done − 1
+        (the block judge counted them already: its counts are written into them)."""
         if done > pending:
             k = plan.kernels
-            if k is not None:  # the count over rows pending … done − 1 in one compiled call
+            if plan.judge is not None:
+                plan.judge.store_counts()
+            elif k is not None:  # the count over rows pending … done − 1 in one compiled call
                 at = plan.rows_at + 8 * (pending * RECORD_WIDTH + _VALVE.start)
                 width = _VALVE.stop - _VALVE.start
                 for p in plan.saturation:

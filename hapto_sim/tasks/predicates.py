@@ -26,7 +26,9 @@ Per-step cost: state predicates read a few entries of ``data``; ``collision`` sc
 ``data.contact`` with two boolean geom masks (no distance queries); ``clearance`` calls
 ``mujoco.mj_geomDistance`` only every ``every`` seconds (100 Hz by default), and only for the
 geom pairs of its groups whose bounding spheres come within its cap ``distmax`` (an exact broad
-phase: the others would measure ``distmax``).
+phase: the others would measure ``distmax``). The engine's block step judges the state,
+collision, tool-tip forbidden-entry and valve-saturation predicates of a phase in one compiled
+call per block (:class:`BlockJudge`); their own ``_observe`` is the reference.
 """
 
 from __future__ import annotations
@@ -817,8 +819,9 @@ class BlockJudge:
     * the forbidden-entry predicates on the record rows' tool tips: the block's tip box and,
       per region, the two exact skips of :meth:`ForbiddenEntry._block_region`;
     * the valve-saturation predicates: every period's count (the compiled count of
-      :meth:`ValveSaturation.observe_count`), kept in the struct within a batch, and whether
-      one's fraction is beyond its bound.
+      :meth:`ValveSaturation.observe_count`), kept in the struct and written into them where
+      the engine brings them up to date (:meth:`store_counts`: when one could hold, at a
+      batch's end), and whether one's fraction is beyond its bound.
 
     :meth:`block` returns what Python must act on (0 in most blocks), :meth:`settle` acts on
     it: a contact between a collision predicate's groups (:meth:`Collision._hit`), a state
@@ -977,7 +980,8 @@ class BlockJudge:
     def store(self) -> None:
         """Write the state predicates' state from the struct into their attributes, and the
         tips it kept into their predicates' (at a batch's end, before anything reads them:
-        the flush, a key frame, a result)."""
+        the flush, a key frame, a result). The saturation counts are written where the engine
+        brings those predicates up to date (:meth:`store_counts`)."""
         self.held = False
         self._take_kept()
         take, flags = self.take, self.flags
@@ -985,9 +989,10 @@ class BlockJudge:
             p.value = take[4 * i]
             p.best = take[4 * i + 1]
             p.ever = flags[2 * i] != 0
-        self._store_counts()
 
-    def _store_counts(self) -> None:
+    def store_counts(self) -> None:
+        """Write the valve-saturation counts into their predicates (where the engine brings
+        them up to date: when one could hold, at a batch's end)."""
         count = self.sat_count
         for i, v in enumerate(self.saturation):
             v.samples, v.saturated = count[2 * i], count[2 * i + 1]
@@ -1046,7 +1051,7 @@ class BlockJudge:
         touched: list[Predicate] = []
         n, t = rows.shape[0], self.time
         if seen & _SEEN_SATURATED:  # (one may hold: the poll reads their counts)
-            self._store_counts()
+            self.store_counts()
             touched += self.saturation
         if seen & _SEEN_REF:
             for i, p in self.referenced:
