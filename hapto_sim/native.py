@@ -5,8 +5,8 @@ They are plain C shared libraries without the CPython API, opened with :mod:`cty
 loader (:mod:`hapto_sim.hydraulics.kernel`, :mod:`hapto_sim.teleop.fast_step`,
 :mod:`hapto_sim.rig.fast_loop`, :func:`hapto_sim.virtual_fixtures.mesh_region.compiled_query`,
 :func:`hapto_sim.tasks.predicates.judge_kernels`, :func:`hapto_sim.logs.splice.compiled`) checks
-its own layout after opening and falls back to its reference (Python, numpy or coal), with the
-reason, when a library is missing or stale.
+its layout after opening (:func:`load_extension`) and falls back to its reference (Python,
+numpy or coal), with the reason, when a library is missing or stale.
 """
 
 from __future__ import annotations
@@ -36,3 +36,32 @@ def open_extension(path: Path | None, stem: str, module_file: str) -> ctypes.CDL
             "(reinstall with `pip install -e .` and a C compiler)"
         )
     return ctypes.CDLL(str(path))
+
+
+def load_extension(
+    module_file: str, stem: str, layout: str, expected: int | tuple[int, ...]
+) -> ctypes.CDLL:
+    """The built ``stem`` library next to ``module_file`` (:func:`extension_path`), once its
+    ``layout`` function gives ``expected``: an int its C function of no argument returns, or a
+    tuple of what it returns for 0, 1, ... (the sizes the Python side was written for).
+
+    Raises:
+        OSError: Naming the file and the fix if it is missing or has another layout (a stale
+            build).
+        AttributeError: If the library has no ``layout`` function.
+    """
+    path = extension_path(module_file, stem)
+    lib = open_extension(path, stem, module_file)
+    assert path is not None
+    fn = getattr(lib, layout)
+    fn.restype = ctypes.c_int
+    if isinstance(expected, int):
+        fn.argtypes = []
+        got: int | tuple[int, ...] = fn()
+    else:
+        fn.argtypes = [ctypes.c_int]
+        got = tuple(fn(i) for i in range(len(expected)))
+    if got != expected:
+        here = Path(module_file).name
+        raise OSError(f"{path.name} has layout {got}, {here} expects {expected}: rebuild it")
+    return lib

@@ -38,12 +38,7 @@ _MESSAGE = 0x05
 def compiled() -> ctypes.CDLL | None:
     """The compiled splice (None, with a warning once, if it is missing or stale)."""
     try:
-        path = native.extension_path(__file__, "_splice")
-        lib = native.open_extension(path, "_splice", __file__)
-        lib.hapto_splice_layout.restype = ctypes.c_int
-        lib.hapto_splice_layout.argtypes = []
-        if lib.hapto_splice_layout() != _LAYOUT:
-            raise OSError(f"{path.name} has layout {lib.hapto_splice_layout()}: rebuild it")
+        lib = native.load_extension(__file__, "_splice", "hapto_splice_layout", _LAYOUT)
         lib.hapto_splice.restype = ctypes.c_int64
         lib.hapto_splice.argtypes = (
             [ctypes.c_char_p, ctypes.c_int64, ctypes.c_int64, ctypes.c_int64, ctypes.c_int64]

@@ -55,13 +55,8 @@ def _load() -> ctypes.CDLL | None:
         return _lib
     _loaded = True
     try:
-        path = native.extension_path(__file__, "_rig_loop")
-        lib = native.open_extension(path, "_rig_loop", __file__)
-        lib.hapto_rig_layout.restype = ctypes.c_int
-        lib.hapto_rig_layout.argtypes = [ctypes.c_int]
-        sizes = tuple(lib.hapto_rig_layout(i) for i in range(3))
-        if sizes != (_RC_COUNT, _RI_COUNT, ROW_WIDTH):
-            raise OSError(f"{path.name} has layout {sizes}: rebuild it")
+        expected = (_RC_COUNT, _RI_COUNT, ROW_WIDTH)
+        lib = native.load_extension(__file__, "_rig_loop", "hapto_rig_layout", expected)
         lib.hapto_rig_run.restype = ctypes.c_int
         lib.hapto_rig_run.argtypes = (
             [ctypes.c_void_p] * 6 + [ctypes.c_int] * 3 + [ctypes.c_void_p] * 3

@@ -1225,12 +1225,7 @@ def judge_kernels() -> JudgeKernels | None:
         return _kernels[0]
     _kernels.append(None)
     try:
-        path = native.extension_path(__file__, "_judge")
-        lib = native.open_extension(path, "_judge", __file__)
-        lib.hapto_judge_layout.restype = ctypes.c_int
-        lib.hapto_judge_layout.argtypes = []
-        if lib.hapto_judge_layout() != _JUDGE_LAYOUT:
-            raise OSError(f"{path.name if path else '_judge'} has another layout: rebuild it")
+        lib = native.load_extension(__file__, "_judge", "hapto_judge_layout", _JUDGE_LAYOUT)
         p, i, f = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
         lib.hapto_clearance_layout.restype = ctypes.c_int
         lib.hapto_clearance_layout.argtypes = [i]

@@ -48,7 +48,6 @@ import operator
 import os
 import warnings
 from collections.abc import Callable
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -166,28 +165,17 @@ _load_error: str | None = None
 _loaded = False
 
 
-def library_path() -> Path | None:
-    """The built ``_fast_step`` shared library next to this module, if there is one."""
-    return native.extension_path(__file__, "_fast_step")
-
-
 def _load() -> ctypes.CDLL | None:
     global _lib, _mj_fns, _load_error, _loaded
     if _loaded:
         return _lib
     _loaded = True
     try:
-        path = library_path()
-        lib = native.open_extension(path, "_fast_step", __file__)
-        lib.hapto_fast_layout.restype = ctypes.c_int
-        lib.hapto_fast_layout.argtypes = [ctypes.c_int]
-        sizes = tuple(lib.hapto_fast_layout(i) for i in range(12))
         expected = (
             _C_COUNT, _I_COUNT, _S_COUNT, _FIX_STRIDE, RECORD_WIDTH, _N_NPI, _G_STATE, _G_SIZE,
             _P_COUNT, _LAYOUT_VERSION, _A_COUNT, 1,
         )  # fmt: skip
-        if sizes != expected:
-            raise OSError(f"{path.name} has layout {sizes}, fast_step.py {expected}: rebuild it")
+        lib = native.load_extension(__file__, "_fast_step", "hapto_fast_layout", expected)
         lib.hapto_fast_call.restype = ctypes.c_int
         # No argtypes: the call passes the pointer block (a ctypes array: its address) and two
         # Python ints as they are, about 0.5 µs a call less than converting each argument.
