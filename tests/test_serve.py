@@ -574,9 +574,11 @@ def test_a_simulation_error_ends_the_session_and_keeps_the_log(
         def diverge(*args: object, **kwargs: object) -> None:
             raise SimulationDiverged("simulation diverged: non-finite pressures at t = 1 s")
 
-        with app.lock:  # the per-period step and the session engine's block step
-            app.session.run.loop.step = diverge  # type: ignore[method-assign]
-            app.session.run.loop.run_rows = diverge  # type: ignore[method-assign]
+        with app.lock:  # the per-period step and the session engine's block step (its runs
+            # of blocks, one runner a batch)
+            loop = app.session.run.loop
+            loop.step = diverge  # type: ignore[method-assign]
+            loop.rows_runner = lambda *arrays: diverge  # type: ignore[method-assign]
         # The physics thread records the divergence just after it ends the session.
         assert wait_for(lambda: app.session.state is SessionState.FAILED and app.diverged)
         assert app.session.reason.startswith("simulation diverged: non-finite pressures")

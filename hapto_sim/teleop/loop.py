@@ -1056,17 +1056,12 @@ class TeleopLoop:
         previous range, the compiled call alone
         (:meth:`FastStep.held_runner <hapto_sim.teleop.fast_step.FastStep.held_runner>`)."""
 
-        def rest(start: int, stop: int, code: int | None) -> None:
-            if code is None:  # (through run_rows itself)
-                self.run_rows(hands, buttons, clutch, rows, start, stop, True)
-            else:
-                self._rows_from(hands, buttons, clutch, rows, start, stop, True, code)
+        def rest(start: int, stop: int, code: int | None = None) -> None:
+            self._rows_from(hands, buttons, clutch, rows, start, stop, True, code)
 
         fast = self._fast
         if fast is None:
-            return lambda start, stop: self.run_rows(
-                hands, buttons, clutch, rows, start, stop, True
-            )
+            return rest
         return fast.held_runner((hands, buttons, clutch, rows), rest)
 
     def hand_over(self) -> None:
