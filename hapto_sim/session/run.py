@@ -969,13 +969,13 @@ class TaskRun:
         if guidance:
             settle = max(DEVIATION_SETTLE, self.loop.config.fixture_ramp_time)  # engaged
             # from the first row engaged (the times ascend: the first and last row tell most)
-            n, start = rows.shape[0], self.phase_started
-            if rows[0, 0] - start >= settle:
+            n, start, time = rows.shape[0], self.phase_started, _TIME.start
+            if rows[0, time] - start >= settle:
                 j = 0
-            elif rows[n - 1, 0] - start < settle:
+            elif rows[n - 1, time] - start < settle:
                 j = n
             else:
-                j = int(np.searchsorted(rows[:, _TIME.start] - start >= settle, True))
+                j = int(np.searchsorted(rows[:, time] - start >= settle, True))
             if j < n:
                 slave = _nearest(guidance, rows[j:, _TIP])
                 master = _nearest(in_master, rows[j:, _MASTER])
@@ -1045,10 +1045,7 @@ class TaskRun:
                 asked = {*plan.poll, *touched}  # type: ignore[misc]
                 self._poll([p for p in self._failure_predicates if p in asked])
             else:
-                for p in plan.poll:  # type: ignore[union-attr]
-                    if p.holding():  # (the poll's call only when one holds)
-                        self._poll(plan.poll)  # type: ignore[arg-type]
-                        break
+                self._poll(plan.poll)  # type: ignore[arg-type]
         return pending
 
     def _flush_saturation(self, plan: _Plan, pending: int, done: int) -> int:

@@ -984,8 +984,13 @@ class BlockJudge:
         brings those predicates up to date (:meth:`store_counts`)."""
         self.held = False
         self._take_kept()
+        self._store_states(self.states)
+
+    def _store_states(self, states: list[tuple[int, _Threshold]]) -> None:
+        """Write ``states``' value, best and whether it ever held from the struct (their
+        index in it, the predicate) into their attributes."""
         take, flags = self.take, self.flags
-        for i, p in self.states:
+        for i, p in states:
             p.value = take[4 * i]
             p.best = take[4 * i + 1]
             p.ever = flags[2 * i] != 0
@@ -1031,11 +1036,7 @@ class BlockJudge:
         seen: int = self._call(self._struct, row, n)
         self.held = True
         if self.eager:
-            take, flags = self.take, self.flags
-            for i, p in self.eager:
-                p.value = take[4 * i]
-                p.best = take[4 * i + 1]
-                p.ever = flags[2 * i] != 0
+            self._store_states(self.eager)
         return seen
 
     @property
